@@ -1,0 +1,62 @@
+#version 450
+// Matched back-projection b = A^T c by gather (DESIGN section 5): one
+// invocation per lattice point, no atomics. For every angle it enumerates
+// the samples inside the box that bounds its Voronoi cell and keeps those
+// whose nearest texel is itself, with the same sample placement and lookup
+// as forward.comp, so the pair is the exact transpose.
+// With SENSITIVITY the ratio is taken as 1 everywhere: s = A^T 1.
+#extension GL_GOOGLE_include_directive : require
+
+layout(local_size_x = 4, local_size_y = 4, local_size_z = 4) in;
+layout(constant_id = 0) const bool SENSITIVITY = false;
+
+#include "bindings.glsl"
+#include "lattice.glsl"
+
+layout(std430, set = 0, binding = BINDING_RATIO) readonly buffer Ratio {
+    float ratio[];
+};
+layout(set = 0, binding = BINDING_BACKPROJECTION, r32f) uniform writeonly image3D backprojection;
+layout(set = 0, binding = BINDING_SENSITIVITY, r32f) uniform writeonly image3D sensitivity;
+
+void main() {
+    ivec3 self = ivec3(gl_GlobalInvocationID);
+    if (any(greaterThanEqual(self, ivec3(g.nx, g.ny, g.nz)))) return;
+    vec3 x = texel_position(self);
+
+    // Detector rows do not depend on the angle.
+    int b_lo = max(0, int(ceil((x.z - g.cell_half_v - g.margin - g.v0) * g.inv_dv)));
+    int b_hi = min(int(g.nv) - 1, int(floor((x.z + g.cell_half_v + g.margin - g.v0) * g.inv_dv)));
+
+    float acc = 0.0;
+    for (uint k = 0u; k < g.n_angles; ++k) {
+        vec4 e = angle_table[k];
+        float uj = x.x * e.x + x.y * e.y;
+        float tj = x.y * e.x - x.x * e.y;
+        int a_lo = max(0, int(ceil((uj - e.z - g.margin - g.u0) * g.inv_du)));
+        int a_hi = min(int(g.nu) - 1, int(floor((uj + e.z + g.margin - g.u0) * g.inv_du)));
+        int s_lo = max(0, int(ceil((tj - e.w - g.margin - g.t0) * g.inv_dt)));
+        int s_hi = min(int(g.n_samples) - 1, int(floor((tj + e.w + g.margin - g.t0) * g.inv_dt)));
+        for (int b = b_lo; b <= b_hi; ++b) {
+            for (int a = a_lo; a <= a_hi; ++a) {
+                vec2 uv = pixel_uv(uint(a), uint(b));
+                uint hits = 0u;
+                for (int s = s_lo; s <= s_hi; ++s) {
+                    ivec3 t;
+                    if (nearest_texel(sample_coords(e, uv.x, uv.y, uint(s)), t) && t == self) {
+                        hits += 1u;
+                    }
+                }
+                if (hits > 0u) {
+                    float c = SENSITIVITY ? 1.0 : ratio[(k * g.nv + uint(b)) * g.nu + uint(a)];
+                    acc += float(hits) * c;
+                }
+            }
+        }
+    }
+    if (SENSITIVITY) {
+        imageStore(sensitivity, self, vec4(g.dt * acc));
+    } else {
+        imageStore(backprojection, self, vec4(g.dt * acc));
+    }
+}

@@ -1,0 +1,75 @@
+#version 450
+// Division-based correction c = y / p with the safety rules of src/mlem.rs,
+// and this slot's Poisson log-likelihood partial sums and rule counters.
+// A fixed grid strides over the data so the partials have a fixed count.
+#extension GL_GOOGLE_include_directive : require
+
+#define GROUP_SIZE 256
+layout(local_size_x = GROUP_SIZE, local_size_y = 1, local_size_z = 1) in;
+layout(constant_id = 0) const float MODEL_FLOOR = 1e-30;
+layout(constant_id = 1) const float RATIO_CAP = 1e6;
+
+#include "bindings.glsl"
+
+layout(std430, set = 0, binding = BINDING_MEASURED) readonly buffer Measured {
+    float measured[];
+};
+layout(std430, set = 0, binding = BINDING_MODEL) readonly buffer Model {
+    float model[];
+};
+layout(std430, set = 0, binding = BINDING_RATIO) writeonly buffer Ratio {
+    float ratio[];
+};
+layout(std430, set = 0, binding = BINDING_LOGLIK) writeonly buffer LogLikelihood {
+    float loglik_partials[];
+};
+layout(std430, set = 0, binding = BINDING_COUNTERS) buffer Counters {
+    uint counters[];
+};
+
+shared float partial[GROUP_SIZE];
+shared uint group_counts[3];
+
+void main() {
+    uint lid = gl_LocalInvocationID.x;
+    if (lid < 3u) group_counts[lid] = 0u;
+    barrier();
+
+    float ll = 0.0;
+    uint empty = 0u, unexplained = 0u, capped = 0u;
+    uint stride = gl_NumWorkGroups.x * GROUP_SIZE;
+    for (uint i = gl_GlobalInvocationID.x; i < pc.n_data; i += stride) {
+        float y = measured[i];
+        float p = model[i];
+        float c;
+        if (p <= MODEL_FLOOR) {
+            c = 0.0;
+            if (y > 0.0) unexplained += 1u; else empty += 1u;
+        } else {
+            c = y / p;
+            if (c > RATIO_CAP) {
+                c = RATIO_CAP;
+                capped += 1u;
+            }
+            ll += (y > 0.0 ? y * log(p) : 0.0) - p;
+        }
+        ratio[i] = c;
+    }
+
+    if (empty > 0u) atomicAdd(group_counts[0], empty);
+    if (unexplained > 0u) atomicAdd(group_counts[1], unexplained);
+    if (capped > 0u) atomicAdd(group_counts[2], capped);
+    partial[lid] = ll;
+    barrier();
+    for (uint w = GROUP_SIZE / 2u; w > 0u; w >>= 1u) {
+        if (lid < w) partial[lid] += partial[lid + w];
+        barrier();
+    }
+    if (lid == 0u) {
+        loglik_partials[pc.slot * pc.partials_per_slot + gl_WorkGroupID.x] = partial[0];
+        uint base = pc.slot * COUNTERS_PER_SLOT;
+        if (group_counts[0] > 0u) atomicAdd(counters[base + COUNTER_EMPTY_RAYS], group_counts[0]);
+        if (group_counts[1] > 0u) atomicAdd(counters[base + COUNTER_UNEXPLAINED_RAYS], group_counts[1]);
+        if (group_counts[2] > 0u) atomicAdd(counters[base + COUNTER_CAPPED_RATIOS], group_counts[2]);
+    }
+}

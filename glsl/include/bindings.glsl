@@ -1,0 +1,32 @@
+// The one descriptor set every pass uses; a pass declares what it touches.
+// Binding numbers are listed once, here and in src/engine/workspace.rs.
+#ifndef VKEM_BINDINGS_GLSL
+#define VKEM_BINDINGS_GLSL
+
+#define BINDING_VOLUME 2
+#define BINDING_BACKPROJECTION 3
+#define BINDING_SENSITIVITY 4
+#define BINDING_MEASURED 5
+#define BINDING_MODEL 6
+#define BINDING_RATIO 7
+#define BINDING_LOGLIK 8
+#define BINDING_COUNTERS 9
+
+// Safety-rule counters of one slot (src/mlem.rs, SafetyCounts).
+#define COUNTER_EMPTY_RAYS 0
+#define COUNTER_UNEXPLAINED_RAYS 1
+#define COUNTER_CAPPED_RATIOS 2
+#define COUNTER_UNSEEN_POINTS 3
+#define COUNTERS_PER_SLOT 4
+
+// Per-dispatch values.
+layout(push_constant) uniform PassConstants {
+    // Which slot of the log-likelihood and counter buffers this pass writes.
+    uint slot;
+    // Correction: data element count; partial sums per slot.
+    uint n_data;
+    uint partials_per_slot;
+    uint pad;
+} pc;
+
+#endif

@@ -1,0 +1,79 @@
+// Ray-sample placement shared by every pass (DESIGN section 3).
+// Mirrors src/geometry.rs (Sampling): the same f32 operations in the same
+// order, all `precise`, so that the forward and back-projection (and the CPU
+// reference) place every sample at the same bits.
+#ifndef VKEM_SAMPLING_GLSL
+#define VKEM_SAMPLING_GLSL
+
+layout(std140, set = 0, binding = 0) uniform SamplingConstants {
+    uint nu, nv, n_angles, n_samples;
+    uint nx, ny, nz, pad0;
+    float du, dv, u0, v0;
+    float dt, t0, inv_du, inv_dv;
+    float inv_dt, margin, cell_half_v, spacing;
+    float origin_x, origin_y, origin_z, inv_spacing;
+    float box_lo_x, box_lo_y, box_lo_z, pad1;
+    float box_hi_x, box_hi_y, box_hi_z, pad2;
+} g;
+
+// Per angle: (cos, sin, cell half-extent along e_u, along e_d).
+layout(std430, set = 0, binding = 1) readonly buffer AngleTable {
+    vec4 angle_table[];
+};
+
+// Detector coordinates of pixel (a, b).
+vec2 pixel_uv(uint a, uint b) {
+    precise float u = float(a) * g.du + g.u0;
+    precise float v = float(b) * g.dv + g.v0;
+    return vec2(u, v);
+}
+
+// Lattice index coordinates of sample s on the ray through (u, v) at the
+// angle whose table entry is e.
+vec3 sample_coords(vec4 e, float u, float v, uint s) {
+    precise float t = float(s) * g.dt + g.t0;
+    precise float x = u * e.x - t * e.y;
+    precise float y = u * e.y + t * e.x;
+    precise float qx = (x - g.origin_x) * g.inv_spacing;
+    precise float qy = (y - g.origin_y) * g.inv_spacing;
+    precise float qz = (v - g.origin_z) * g.inv_spacing;
+    return vec3(qx, qy, qz);
+}
+
+// Conservative range [lo, hi] of the samples of ray (e, u, v) that can lie
+// in the lattice's support box; false when the ray misses it.
+bool ray_sample_range(vec4 e, float u, float v, out uint lo, out uint hi) {
+    lo = 1u;
+    hi = 0u;
+    float m = g.margin;
+    if (v < g.box_lo_z - m || v > g.box_hi_z + m) return false;
+    float t_in = -3.0e38;
+    float t_out = 3.0e38;
+    float px = u * e.x;
+    if (abs(e.y) > 1e-6) {
+        float t1 = (px - (g.box_hi_x + m)) / e.y;
+        float t2 = (px - (g.box_lo_x - m)) / e.y;
+        t_in = max(t_in, min(t1, t2));
+        t_out = min(t_out, max(t1, t2));
+    } else if (px < g.box_lo_x - m || px > g.box_hi_x + m) {
+        return false;
+    }
+    float py = u * e.y;
+    if (abs(e.x) > 1e-6) {
+        float t1 = (g.box_lo_y - m - py) / e.x;
+        float t2 = (g.box_hi_y + m - py) / e.x;
+        t_in = max(t_in, min(t1, t2));
+        t_out = min(t_out, max(t1, t2));
+    } else if (py < g.box_lo_y - m || py > g.box_hi_y + m) {
+        return false;
+    }
+    if (t_in > t_out) return false;
+    float flo = max(floor((t_in - g.t0) * g.inv_dt), 0.0);
+    float fhi = min(ceil((t_out - g.t0) * g.inv_dt), float(g.n_samples) - 1.0);
+    if (flo > fhi) return false;
+    lo = uint(flo);
+    hi = uint(fhi);
+    return true;
+}
+
+#endif

@@ -1,0 +1,38 @@
+#version 450
+// Multiplicative MLEM update l <- l * b / s; lattice points no ray sees
+// (s = 0) are held at 0 and counted.
+#extension GL_GOOGLE_include_directive : require
+
+layout(local_size_x = 4, local_size_y = 4, local_size_z = 4) in;
+
+#include "bindings.glsl"
+#include "sampling.glsl"
+
+layout(set = 0, binding = BINDING_VOLUME, r32f) uniform image3D volume;
+layout(set = 0, binding = BINDING_BACKPROJECTION, r32f) uniform readonly image3D backprojection;
+layout(set = 0, binding = BINDING_SENSITIVITY, r32f) uniform readonly image3D sensitivity;
+layout(std430, set = 0, binding = BINDING_COUNTERS) buffer Counters {
+    uint counters[];
+};
+
+shared uint unseen;
+
+void main() {
+    if (gl_LocalInvocationIndex == 0u) unseen = 0u;
+    barrier();
+    ivec3 t = ivec3(gl_GlobalInvocationID);
+    if (all(lessThan(t, ivec3(g.nx, g.ny, g.nz)))) {
+        float s = imageLoad(sensitivity, t).x;
+        float l = 0.0;
+        if (s > 0.0) {
+            l = imageLoad(volume, t).x * imageLoad(backprojection, t).x / s;
+        } else {
+            atomicAdd(unseen, 1u);
+        }
+        imageStore(volume, t, vec4(l));
+    }
+    barrier();
+    if (gl_LocalInvocationIndex == 0u && unseen > 0u) {
+        atomicAdd(counters[pc.slot * COUNTERS_PER_SLOT + COUNTER_UNSEEN_POINTS], unseen);
+    }
+}

@@ -1,0 +1,719 @@
+//! The safe engine of passes on top of [`crate::vk`]: the GPU resources of
+//! one problem (a [`Sampling`]), the pipelines of its lattice, and the
+//! operations that run on them.
+//!
+//! Every pass binds the same descriptor set; bindings 0..9 are listed once in
+//! [`BINDINGS`] and in `glsl/include/bindings.glsl`.
+
+pub mod recording;
+
+use crate::geometry::Sampling;
+use crate::lattice::LatticeKind;
+use crate::mlem::{CorrectionPolicy, IterationRecord, SafetyCounts};
+use crate::shaders;
+use crate::vk::{
+    BindingKind, Bound, Buffer, Commands, ComputePipeline, DescriptorSet, Device, Image3d,
+    PipelineLayout, Timestamps,
+};
+use anyhow::{bail, ensure, Context as _, Result};
+use ash::vk;
+use gpu_allocator::MemoryLocation;
+use recording::{mlem_ops, plan_barriers, Dispatches, Op, Pass, PassConstants, Resource};
+use std::sync::Arc;
+use std::time::Instant;
+
+/// The shared descriptor set: binding i has kind BINDINGS[i].
+const BINDINGS: [BindingKind; 10] = [
+    BindingKind::Uniform,      // 0 sampling constants
+    BindingKind::Storage,      // 1 angle table
+    BindingKind::StorageImage, // 2 volume
+    BindingKind::StorageImage, // 3 back-projection
+    BindingKind::StorageImage, // 4 sensitivity
+    BindingKind::Storage,      // 5 measured
+    BindingKind::Storage,      // 6 model
+    BindingKind::Storage,      // 7 ratio
+    BindingKind::Storage,      // 8 log-likelihood partials
+    BindingKind::Storage,      // 9 counters
+];
+
+/// Workgroup sizes, as declared in the shaders.
+const RAY_GROUP: [u32; 2] = [8, 8];
+const LATTICE_GROUP: u32 = 4;
+const CORRECTION_GROUP: u32 = 256;
+/// Upper bound on correction workgroups (each strides over the data).
+const MAX_CORRECTION_GROUPS: u32 = 1024;
+/// Counters per statistics slot (`COUNTERS_PER_SLOT`).
+const COUNTERS_PER_SLOT: u32 = 4;
+
+/// MLEM run settings.
+#[derive(Clone, Copy, Debug)]
+pub struct MlemSettings {
+    pub iterations: u32,
+    /// Value of the positive start estimate.
+    pub initial: f32,
+    /// Iterations recorded into one command buffer and submitted together.
+    pub iterations_per_submit: u32,
+    pub policy: CorrectionPolicy,
+}
+
+impl Default for MlemSettings {
+    fn default() -> Self {
+        MlemSettings {
+            iterations: 10,
+            initial: 1.0,
+            iterations_per_submit: 8,
+            policy: CorrectionPolicy::default(),
+        }
+    }
+}
+
+/// What a reconstruction returns.
+pub struct MlemResult {
+    pub volume: Vec<f32>,
+    /// Log-likelihood of the start estimate.
+    pub initial_log_likelihood: f64,
+    pub records: Vec<IterationRecord>,
+}
+
+struct Pipelines {
+    forward: ComputePipeline,
+    backproject: ComputePipeline,
+    sensitivity: ComputePipeline,
+    correction: ComputePipeline,
+    update: ComputePipeline,
+}
+
+impl Pipelines {
+    fn get(&self, pass: Pass) -> &ComputePipeline {
+        match pass {
+            Pass::Forward => &self.forward,
+            Pass::Backproject => &self.backproject,
+            Pass::Sensitivity => &self.sensitivity,
+            Pass::Correction => &self.correction,
+            Pass::Update => &self.update,
+        }
+    }
+}
+
+/// The GPU state of one problem.
+pub struct Engine {
+    sampling: Sampling,
+    dispatches: Dispatches,
+    slots: u32,
+    sensitivity_ready: bool,
+    commands: Commands,
+    timestamps: Option<Timestamps>,
+    set: DescriptorSet,
+    pipelines: Pipelines,
+    layout: PipelineLayout,
+    _constants: Buffer,
+    _angles: Buffer,
+    volume: Image3d,
+    backprojection: Image3d,
+    sensitivity: Image3d,
+    measured: Buffer,
+    model: Buffer,
+    ratio: Buffer,
+    loglik: Buffer,
+    counters: Buffer,
+    device: Arc<Device>,
+}
+
+fn ceil_div(a: u32, b: u32) -> u32 {
+    a.div_ceil(b)
+}
+
+/// Checks a problem against the device's limits before anything is allocated.
+pub fn check_limits(device: &Device, sampling: &Sampling, slots: u32) -> Result<()> {
+    let l = &device.info.limits;
+    let dims = sampling.lattice.dims;
+    let max3d = l.max_image_dimension3_d;
+    for (axis, n) in ["x", "y", "z"].iter().zip(dims) {
+        ensure!(
+            n <= max3d,
+            "lattice storage {dims:?}: {n} texels along {axis} exceeds the device's \
+             maxImageDimension3D = {max3d}"
+        );
+    }
+    let data_bytes = sampling.geometry.len() as u64 * 4;
+    let range = u64::from(l.max_storage_buffer_range);
+    ensure!(
+        data_bytes <= range,
+        "projection set of {} values ({data_bytes} bytes) exceeds the device's \
+         maxStorageBufferRange = {range} bytes; use fewer angles or a smaller detector",
+        sampling.geometry.len()
+    );
+    ensure!(
+        sampling.geometry.len() < u32::MAX as usize,
+        "projection set of {} values exceeds 2^32 - 1",
+        sampling.geometry.len()
+    );
+    let counts = l.max_compute_work_group_count;
+    let m = sampling.geometry.angles.len() as u32;
+    ensure!(
+        m <= counts[2],
+        "{m} angles exceed the device's maxComputeWorkGroupCount[2] = {}",
+        counts[2]
+    );
+    let volume_bytes = sampling.lattice.len() as u64 * 4;
+    let total = 3 * volume_bytes
+        + 3 * data_bytes
+        + u64::from(slots) * u64::from(MAX_CORRECTION_GROUPS + COUNTERS_PER_SLOT) * 4;
+    let heap = device.info.heap_bytes;
+    ensure!(
+        total <= heap,
+        "the problem needs {total} bytes of device memory (3 volumes of {volume_bytes}, \
+         3 projection sets of {data_bytes}) but the device's largest heap has {heap}"
+    );
+    Ok(())
+}
+
+impl Engine {
+    /// Allocates every resource of the problem and builds the pipelines of
+    /// its lattice.
+    pub fn new(device: &Arc<Device>, sampling: Sampling) -> Result<Engine> {
+        let slots = MlemSettings::default().iterations_per_submit + 1;
+        Self::with_slots(device, sampling, slots)
+    }
+
+    /// As [`Engine::new`], with room for `iterations_per_submit` iterations per submit.
+    pub fn with_slots(device: &Arc<Device>, sampling: Sampling, slots: u32) -> Result<Engine> {
+        check_limits(device, &sampling, slots)?;
+        let c = &sampling.constants;
+        let n_data = sampling.geometry.len() as u32;
+        let correction_groups = ceil_div(n_data, CORRECTION_GROUP).clamp(1, MAX_CORRECTION_GROUPS);
+        let dispatches = Dispatches {
+            forward: [
+                ceil_div(c.nu, RAY_GROUP[0]),
+                ceil_div(c.nv, RAY_GROUP[1]),
+                c.n_angles,
+            ],
+            lattice: [c.nx, c.ny, c.nz].map(|n| ceil_div(n, LATTICE_GROUP)),
+            correction: [correction_groups, 1, 1],
+            n_data,
+        };
+        let storage = vk::BufferUsageFlags::STORAGE_BUFFER
+            | vk::BufferUsageFlags::TRANSFER_SRC
+            | vk::BufferUsageFlags::TRANSFER_DST;
+        let data_bytes = u64::from(n_data) * 4;
+        let gpu = MemoryLocation::GpuOnly;
+        let constants = Buffer::with_data(
+            device,
+            "sampling constants",
+            bytemuck::bytes_of(&sampling.constants),
+            vk::BufferUsageFlags::UNIFORM_BUFFER,
+        )?;
+        let angles = Buffer::with_data(
+            device,
+            "angle table",
+            bytemuck::cast_slice(&sampling.angle_table),
+            vk::BufferUsageFlags::STORAGE_BUFFER,
+        )?;
+        let dims = sampling.lattice.dims;
+        let volume = Image3d::new(device, "volume", dims)?;
+        let backprojection = Image3d::new(device, "back-projection", dims)?;
+        let sensitivity = Image3d::new(device, "sensitivity", dims)?;
+        let measured = Buffer::new(device, "measured projections", data_bytes, storage, gpu)?;
+        let model = Buffer::new(device, "model projections", data_bytes, storage, gpu)?;
+        let ratio = Buffer::new(device, "correction ratios", data_bytes, storage, gpu)?;
+        let loglik = Buffer::new(
+            device,
+            "log-likelihood partials",
+            u64::from(slots * correction_groups) * 4,
+            storage,
+            gpu,
+        )?;
+        let counters = Buffer::new(
+            device,
+            "safety counters",
+            u64::from(slots * COUNTERS_PER_SLOT) * 4,
+            storage,
+            gpu,
+        )?;
+
+        let layout = PipelineLayout::new(
+            device,
+            &BINDINGS,
+            std::mem::size_of::<PassConstants>() as u32,
+        )?;
+        let set = DescriptorSet::new(
+            device,
+            &layout,
+            &[
+                Bound::Buffer(&constants),
+                Bound::Buffer(&angles),
+                Bound::Image(&volume),
+                Bound::Image(&backprojection),
+                Bound::Image(&sensitivity),
+                Bound::Buffer(&measured),
+                Bound::Buffer(&model),
+                Bound::Buffer(&ratio),
+                Bound::Buffer(&loglik),
+                Bound::Buffer(&counters),
+            ],
+        )?;
+        let (fwd, back) = match sampling.lattice.kind {
+            LatticeKind::Cc => (shaders::FORWARD_CC, shaders::BACKPROJECT_CC),
+            LatticeKind::Bcc => (shaders::FORWARD_BCC, shaders::BACKPROJECT_BCC),
+        };
+        let yes = 1u32.to_le_bytes();
+        let policy = CorrectionPolicy::default();
+        let pipelines = Pipelines {
+            forward: ComputePipeline::new(device, &layout, fwd.name, fwd.spirv, &[])?,
+            backproject: ComputePipeline::new(device, &layout, back.name, back.spirv, &[])?,
+            sensitivity: ComputePipeline::new(device, &layout, back.name, back.spirv, &[(0, yes)])?,
+            correction: ComputePipeline::new(
+                device,
+                &layout,
+                shaders::CORRECTION.name,
+                shaders::CORRECTION.spirv,
+                &[
+                    (0, policy.model_floor.to_le_bytes()),
+                    (1, policy.ratio_cap.to_le_bytes()),
+                ],
+            )?,
+            update: ComputePipeline::new(
+                device,
+                &layout,
+                shaders::UPDATE.name,
+                shaders::UPDATE.spirv,
+                &[],
+            )?,
+        };
+        let timestamps = match device.timestamp_period_ns {
+            Some(_) => Some(Timestamps::new(device, slots)?),
+            None => None,
+        };
+        let mut engine = Engine {
+            sampling,
+            dispatches,
+            slots,
+            sensitivity_ready: false,
+            commands: Commands::new(device)?,
+            timestamps,
+            set,
+            pipelines,
+            layout,
+            _constants: constants,
+            _angles: angles,
+            volume,
+            backprojection,
+            sensitivity,
+            measured,
+            model,
+            ratio,
+            loglik,
+            counters,
+            device: device.clone(),
+        };
+        engine.initialise_images()?;
+        Ok(engine)
+    }
+
+    /// The problem this engine solves.
+    pub fn sampling(&self) -> &Sampling {
+        &self.sampling
+    }
+
+    /// The device.
+    pub fn device(&self) -> &Arc<Device> {
+        &self.device
+    }
+
+    /// Moves the images to GENERAL layout once; they stay there.
+    fn initialise_images(&mut self) -> Result<()> {
+        let cmd = self.commands.begin()?;
+        let barriers: Vec<_> = [&self.volume, &self.backprojection, &self.sensitivity]
+            .iter()
+            .map(|img| {
+                vk::ImageMemoryBarrier::default()
+                    .src_access_mask(vk::AccessFlags::empty())
+                    .dst_access_mask(vk::AccessFlags::MEMORY_READ | vk::AccessFlags::MEMORY_WRITE)
+                    .old_layout(vk::ImageLayout::UNDEFINED)
+                    .new_layout(vk::ImageLayout::GENERAL)
+                    .src_queue_family_index(vk::QUEUE_FAMILY_IGNORED)
+                    .dst_queue_family_index(vk::QUEUE_FAMILY_IGNORED)
+                    .image(img.raw)
+                    .subresource_range(Image3d::range())
+            })
+            .collect();
+        // SAFETY: `cmd` is recording; the images are live and unused.
+        unsafe {
+            self.device.raw.cmd_pipeline_barrier(
+                cmd,
+                vk::PipelineStageFlags::TOP_OF_PIPE,
+                vk::PipelineStageFlags::ALL_COMMANDS,
+                vk::DependencyFlags::empty(),
+                &[],
+                &[],
+                &barriers,
+            );
+        }
+        self.commands.submit_and_wait("image initialisation")
+    }
+
+    fn image(&self, r: Resource) -> Option<&Image3d> {
+        match r {
+            Resource::Volume => Some(&self.volume),
+            Resource::Backprojection => Some(&self.backprojection),
+            Resource::Sensitivity => Some(&self.sensitivity),
+            _ => None,
+        }
+    }
+
+    fn buffer(&self, r: Resource) -> Option<&Buffer> {
+        match r {
+            Resource::Measured => Some(&self.measured),
+            Resource::Model => Some(&self.model),
+            Resource::Ratio => Some(&self.ratio),
+            Resource::LogLikelihood => Some(&self.loglik),
+            Resource::Counters => Some(&self.counters),
+            _ => None,
+        }
+    }
+
+    /// A full barrier between transfers and compute work in a helper submit.
+    fn full_barrier(&self, cmd: vk::CommandBuffer) {
+        let b = [vk::MemoryBarrier::default()
+            .src_access_mask(vk::AccessFlags::MEMORY_WRITE)
+            .dst_access_mask(vk::AccessFlags::MEMORY_READ | vk::AccessFlags::MEMORY_WRITE)];
+        // SAFETY: `cmd` is recording.
+        unsafe {
+            self.device.raw.cmd_pipeline_barrier(
+                cmd,
+                vk::PipelineStageFlags::ALL_COMMANDS,
+                vk::PipelineStageFlags::ALL_COMMANDS,
+                vk::DependencyFlags::empty(),
+                &b,
+                &[],
+                &[],
+            )
+        };
+    }
+
+    /// Uploads f32 values into an image or buffer resource.
+    pub fn upload(&mut self, r: Resource, values: &[f32]) -> Result<()> {
+        let expected = self.resource_len(r);
+        ensure!(
+            values.len() == expected,
+            "{r:?}: {} values given, {expected} expected",
+            values.len()
+        );
+        let staging = Buffer::with_data(
+            &self.device,
+            "upload staging",
+            bytemuck::cast_slice(values),
+            vk::BufferUsageFlags::TRANSFER_SRC,
+        )?;
+        let cmd = self.commands.begin()?;
+        self.full_barrier(cmd);
+        // SAFETY: `cmd` is recording; source and destination are live and
+        // large enough; images are in GENERAL layout.
+        unsafe {
+            if let Some(img) = self.image(r) {
+                self.device.raw.cmd_copy_buffer_to_image(
+                    cmd,
+                    staging.raw,
+                    img.raw,
+                    vk::ImageLayout::GENERAL,
+                    &[img.copy_region()],
+                );
+            } else if let Some(buf) = self.buffer(r) {
+                let region = vk::BufferCopy {
+                    src_offset: 0,
+                    dst_offset: 0,
+                    size: (values.len() * 4) as u64,
+                };
+                self.device
+                    .raw
+                    .cmd_copy_buffer(cmd, staging.raw, buf.raw, &[region]);
+            }
+        }
+        self.full_barrier(cmd);
+        self.commands.submit_and_wait("upload")?;
+        if r == Resource::Sensitivity {
+            self.sensitivity_ready = true;
+        }
+        Ok(())
+    }
+
+    /// Downloads an image or buffer resource as f32 values.
+    pub fn download(&mut self, r: Resource) -> Result<Vec<f32>> {
+        self.download_as(r)
+    }
+
+    /// Downloads a resource as 4-byte values of type `T`.
+    fn download_as<T: bytemuck::Pod>(&mut self, r: Resource) -> Result<Vec<T>> {
+        let n = self.resource_len(r);
+        let staging = Buffer::new(
+            &self.device,
+            "download staging",
+            (n * 4) as u64,
+            vk::BufferUsageFlags::TRANSFER_DST,
+            MemoryLocation::GpuToCpu,
+        )?;
+        let cmd = self.commands.begin()?;
+        self.full_barrier(cmd);
+        // SAFETY: as in `upload`, in the other direction.
+        unsafe {
+            if let Some(img) = self.image(r) {
+                self.device.raw.cmd_copy_image_to_buffer(
+                    cmd,
+                    img.raw,
+                    vk::ImageLayout::GENERAL,
+                    staging.raw,
+                    &[img.copy_region()],
+                );
+            } else if let Some(buf) = self.buffer(r) {
+                let region = vk::BufferCopy {
+                    src_offset: 0,
+                    dst_offset: 0,
+                    size: (n * 4) as u64,
+                };
+                self.device
+                    .raw
+                    .cmd_copy_buffer(cmd, buf.raw, staging.raw, &[region]);
+            }
+        }
+        self.full_barrier(cmd);
+        self.commands.submit_and_wait("download")?;
+        let bytes = staging.read()?;
+        Ok(bytemuck::pod_collect_to_vec(&bytes[..n * 4]))
+    }
+
+    fn resource_len(&self, r: Resource) -> usize {
+        match r {
+            Resource::Volume | Resource::Backprojection | Resource::Sensitivity => {
+                self.sampling.lattice.len()
+            }
+            Resource::Measured | Resource::Model | Resource::Ratio => self.sampling.geometry.len(),
+            Resource::LogLikelihood => (self.slots * self.dispatches.correction[0]) as usize,
+            Resource::Counters => (self.slots * COUNTERS_PER_SLOT) as usize,
+        }
+    }
+
+    /// Records `ops` into `cmd`, with the barriers [`plan_barriers`] derives.
+    /// `cmd` may belong to the caller (append model): it must be recording,
+    /// on this engine's device, and the caller orders its own work around it.
+    pub fn record(&self, cmd: vk::CommandBuffer, ops: &[Op]) {
+        let d = &self.device.raw;
+        let plan = plan_barriers(ops);
+        // SAFETY: `cmd` is in the recording state (caller's contract); every
+        // handle used below belongs to this engine and outlives the submission
+        // because the engine waits for it (or the caller does, in the append model).
+        unsafe {
+            d.cmd_bind_descriptor_sets(
+                cmd,
+                vk::PipelineBindPoint::COMPUTE,
+                self.layout.raw,
+                0,
+                &[self.set.raw],
+                &[],
+            );
+            for (op, barrier) in ops.iter().zip(plan) {
+                if let Some(b) = barrier {
+                    let mb = [vk::MemoryBarrier::default()
+                        .src_access_mask(b.src_access)
+                        .dst_access_mask(b.dst_access)];
+                    d.cmd_pipeline_barrier(
+                        cmd,
+                        b.src_stage,
+                        b.dst_stage,
+                        vk::DependencyFlags::empty(),
+                        &mb,
+                        &[],
+                        &[],
+                    );
+                }
+                match *op {
+                    Op::Dispatch {
+                        pass,
+                        groups,
+                        constants,
+                    } => {
+                        d.cmd_bind_pipeline(
+                            cmd,
+                            vk::PipelineBindPoint::COMPUTE,
+                            self.pipelines.get(pass).raw,
+                        );
+                        d.cmd_push_constants(
+                            cmd,
+                            self.layout.raw,
+                            vk::ShaderStageFlags::COMPUTE,
+                            0,
+                            bytemuck::bytes_of(&constants),
+                        );
+                        d.cmd_dispatch(cmd, groups[0], groups[1], groups[2]);
+                    }
+                    Op::Clear(r) => {
+                        let buf = self.buffer(r).expect("only buffers are cleared");
+                        d.cmd_fill_buffer(cmd, buf.raw, 0, vk::WHOLE_SIZE, 0);
+                    }
+                    Op::Timestamp(n) => {
+                        if let Some(ts) = &self.timestamps {
+                            d.cmd_write_timestamp(
+                                cmd,
+                                vk::PipelineStageFlags::BOTTOM_OF_PIPE,
+                                ts.pool,
+                                n,
+                            );
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    fn run(&mut self, ops: &[Op], what: &str) -> Result<()> {
+        let cmd = self.commands.begin()?;
+        if let Some(ts) = &self.timestamps {
+            // SAFETY: `cmd` is recording; the pool is live and idle.
+            unsafe { self.device.raw.cmd_reset_query_pool(cmd, ts.pool, 0, ts.count) };
+        }
+        self.record(cmd, ops);
+        self.commands.submit_and_wait(what)
+    }
+
+    /// `p = A l` for a volume given in storage order.
+    pub fn forward(&mut self, volume: &[f32]) -> Result<Vec<f32>> {
+        self.upload(Resource::Volume, volume)?;
+        let op = self.dispatches.op(Pass::Forward, 0);
+        self.run(&[op], "forward projection")?;
+        self.download(Resource::Model)
+    }
+
+    /// `b = A^T c` for projections given as `[M][Nv][Nu]`.
+    pub fn back(&mut self, projections: &[f32]) -> Result<Vec<f32>> {
+        self.upload(Resource::Ratio, projections)?;
+        let op = self.dispatches.op(Pass::Backproject, 0);
+        self.run(&[op], "back-projection")?;
+        self.download(Resource::Backprojection)
+    }
+
+    /// Computes `s = A^T 1` on the device (once per geometry).
+    pub fn compute_sensitivity(&mut self) -> Result<()> {
+        if !self.sensitivity_ready {
+            let op = self.dispatches.op(Pass::Sensitivity, 0);
+            self.run(&[op], "sensitivity")?;
+            self.sensitivity_ready = true;
+        }
+        Ok(())
+    }
+
+    /// `s = A^T 1`, downloaded.
+    pub fn sensitivity(&mut self) -> Result<Vec<f32>> {
+        self.compute_sensitivity()?;
+        self.download(Resource::Sensitivity)
+    }
+
+    /// MLEM from a constant start; `progress(done, total)` is called after
+    /// every submit.
+    pub fn reconstruct(
+        &mut self,
+        measured: &[f32],
+        settings: &MlemSettings,
+        mut progress: impl FnMut(u32, u32),
+    ) -> Result<MlemResult> {
+        ensure!(settings.iterations > 0, "iterations must be at least 1");
+        ensure!(
+            settings.initial.is_finite() && settings.initial > 0.0,
+            "the start value must be positive and finite, got {}",
+            settings.initial
+        );
+        ensure!(
+            settings.policy == CorrectionPolicy::default(),
+            "the correction policy is built into the pipelines; only the default is supported"
+        );
+        if let Some((i, v)) = measured
+            .iter()
+            .enumerate()
+            .find(|(_, v)| !v.is_finite() || **v < 0.0)
+        {
+            bail!("measured projections: value {v} at index {i} is negative or not finite");
+        }
+        let per_submit = settings.iterations_per_submit.clamp(1, self.slots - 1);
+        self.upload(Resource::Measured, measured)?;
+        self.upload(
+            Resource::Volume,
+            &vec![settings.initial; self.sampling.lattice.len()],
+        )?;
+        self.compute_sensitivity()?;
+
+        let mut records = Vec::with_capacity(settings.iterations as usize);
+        let mut initial_log_likelihood = f64::NAN;
+        let mut done = 0;
+        while done < settings.iterations {
+            let n = per_submit.min(settings.iterations - done);
+            let ops = mlem_ops(n, &self.dispatches, self.timestamps.is_some());
+            let started = Instant::now();
+            self.run(&ops, "MLEM iterations")?;
+            let wall = started.elapsed().as_secs_f64();
+            let seconds = self.iteration_seconds(n, wall)?;
+            let (ll, counts) = self.read_statistics(n + 1)?;
+            if done == 0 {
+                initial_log_likelihood = ll[0];
+            }
+            // Slot i holds the correction and update of iteration i + 1.
+            for i in 0..n as usize {
+                records.push(IterationRecord {
+                    iteration: done + i as u32 + 1,
+                    seconds: seconds[i],
+                    log_likelihood: ll[i + 1],
+                    counts: counts[i],
+                });
+            }
+            done += n;
+            progress(done, settings.iterations);
+        }
+        let volume = self.download(Resource::Volume)?;
+        Ok(MlemResult {
+            volume,
+            initial_log_likelihood,
+            records,
+        })
+    }
+
+    /// Seconds of each of the `n` iterations of the last submit: from
+    /// timestamps when the queue has them, else the wall time shared evenly.
+    fn iteration_seconds(&self, n: u32, wall: f64) -> Result<Vec<f64>> {
+        match (&self.timestamps, self.device.timestamp_period_ns) {
+            (Some(ts), Some(period)) => {
+                let ticks = ts.read(n + 1)?;
+                Ok(ticks
+                    .windows(2)
+                    .map(|w| w[1].wrapping_sub(w[0]) as f64 * period * 1e-9)
+                    .collect())
+            }
+            _ => Ok(vec![wall / f64::from(n); n as usize]),
+        }
+    }
+
+    /// Log-likelihood and safety counts of the first `slots` slots.
+    fn read_statistics(&mut self, slots: u32) -> Result<(Vec<f64>, Vec<SafetyCounts>)> {
+        let partials = self.download(Resource::LogLikelihood)?;
+        let counters: Vec<u32> = self.download_as(Resource::Counters)?;
+        let g = self.dispatches.correction[0] as usize;
+        let ll = (0..slots as usize)
+            .map(|s| partials[s * g..(s + 1) * g].iter().map(|&v| f64::from(v)).sum())
+            .collect();
+        let counts = (0..slots as usize)
+            .map(|s| {
+                let c = &counters[s * COUNTERS_PER_SLOT as usize..];
+                SafetyCounts {
+                    empty_rays: u64::from(c[0]),
+                    unexplained_rays: u64::from(c[1]),
+                    capped_ratios: u64::from(c[2]),
+                    unseen_lattice_points: u64::from(c[3]),
+                }
+            })
+            .collect();
+        Ok((ll, counts))
+    }
+}
+
+impl Drop for Engine {
+    fn drop(&mut self) {
+        // Resources may still be in use by a submission that failed midway.
+        let _ = self.device.wait_idle().context("device wait before teardown");
+    }
+}

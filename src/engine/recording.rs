@@ -1,0 +1,295 @@
+//! An iteration as data: an ordered list of operations, each declaring the
+//! resources it reads and writes, and the one function that derives the
+//! barriers between them ([`plan_barriers`]).
+
+use ash::vk;
+use bytemuck::{Pod, Zeroable};
+
+/// The engine's GPU resources, named by what they hold.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Resource {
+    /// The current estimate l (3D image).
+    Volume,
+    /// b = A^T c (3D image).
+    Backprojection,
+    /// s = A^T 1 (3D image).
+    Sensitivity,
+    /// Measured projections y.
+    Measured,
+    /// Model projections p = A l.
+    Model,
+    /// Correction ratios c = y / p.
+    Ratio,
+    /// Log-likelihood partial sums, one row per slot.
+    LogLikelihood,
+    /// Safety-rule counters, one row per slot.
+    Counters,
+}
+
+/// The compute passes (one pipeline each).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Pass {
+    Forward,
+    Backproject,
+    Sensitivity,
+    Correction,
+    Update,
+}
+
+impl Pass {
+    /// What the pass reads and what it writes: the single source of truth
+    /// for synchronisation.
+    pub fn access(self) -> (&'static [Resource], &'static [Resource]) {
+        use Resource::*;
+        match self {
+            Pass::Forward => (&[Volume], &[Model]),
+            Pass::Backproject => (&[Ratio], &[Backprojection]),
+            Pass::Sensitivity => (&[], &[Sensitivity]),
+            Pass::Correction => (
+                &[Measured, Model, Counters],
+                &[Ratio, LogLikelihood, Counters],
+            ),
+            Pass::Update => (
+                &[Volume, Backprojection, Sensitivity, Counters],
+                &[Volume, Counters],
+            ),
+        }
+    }
+}
+
+/// Push constants of every pass (`PassConstants` in glsl/include/bindings.glsl).
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Pod, Zeroable)]
+pub struct PassConstants {
+    pub slot: u32,
+    pub n_data: u32,
+    pub partials_per_slot: u32,
+    pub pad: u32,
+}
+
+/// One recorded operation.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Op {
+    Dispatch {
+        pass: Pass,
+        groups: [u32; 3],
+        constants: PassConstants,
+    },
+    /// Fill a buffer with zeros (transfer).
+    Clear(Resource),
+    /// Write timestamp query `n` once all earlier work is done.
+    Timestamp(u32),
+}
+
+impl Op {
+    fn access(&self) -> (&'static [Resource], &'static [Resource]) {
+        match self {
+            Op::Dispatch { pass, .. } => pass.access(),
+            Op::Clear(Resource::Counters) => (&[], &[Resource::Counters]),
+            Op::Clear(Resource::LogLikelihood) => (&[], &[Resource::LogLikelihood]),
+            Op::Clear(r) => panic!("only buffers of statistics are cleared, not {r:?}"),
+            Op::Timestamp(_) => (&[], &[]),
+        }
+    }
+
+    fn stage(&self) -> vk::PipelineStageFlags {
+        match self {
+            Op::Dispatch { .. } => vk::PipelineStageFlags::COMPUTE_SHADER,
+            Op::Clear(_) => vk::PipelineStageFlags::TRANSFER,
+            Op::Timestamp(_) => vk::PipelineStageFlags::empty(),
+        }
+    }
+
+    fn write_access(&self) -> vk::AccessFlags {
+        match self {
+            Op::Dispatch { .. } => vk::AccessFlags::SHADER_WRITE,
+            Op::Clear(_) => vk::AccessFlags::TRANSFER_WRITE,
+            Op::Timestamp(_) => vk::AccessFlags::empty(),
+        }
+    }
+
+    fn read_write_access(&self) -> vk::AccessFlags {
+        match self {
+            Op::Dispatch { .. } => vk::AccessFlags::SHADER_READ | vk::AccessFlags::SHADER_WRITE,
+            Op::Clear(_) => vk::AccessFlags::TRANSFER_WRITE,
+            Op::Timestamp(_) => vk::AccessFlags::empty(),
+        }
+    }
+}
+
+/// A global memory barrier before an operation.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Barrier {
+    pub src_stage: vk::PipelineStageFlags,
+    pub dst_stage: vk::PipelineStageFlags,
+    pub src_access: vk::AccessFlags,
+    pub dst_access: vk::AccessFlags,
+}
+
+/// For each operation, the barrier that must precede it (if any).
+///
+/// A barrier is placed before an operation that reads or writes a resource
+/// written since the last barrier (read-after-write, write-after-write), or
+/// writes one read since then (write-after-read, an execution dependency).
+/// It waits for every stage that ran since the last barrier and makes their
+/// writes visible to the operation's stage.
+pub fn plan_barriers(ops: &[Op]) -> Vec<Option<Barrier>> {
+    let mut written: Vec<Resource> = Vec::new();
+    let mut read: Vec<Resource> = Vec::new();
+    let mut stages = vk::PipelineStageFlags::empty();
+    let mut writes = vk::AccessFlags::empty();
+    let mut plan = Vec::with_capacity(ops.len());
+    for op in ops {
+        let (reads, writes_now) = op.access();
+        let hazard = reads.iter().any(|r| written.contains(r))
+            || writes_now
+                .iter()
+                .any(|r| written.contains(r) || read.contains(r));
+        if hazard {
+            plan.push(Some(Barrier {
+                src_stage: stages,
+                dst_stage: op.stage(),
+                src_access: writes,
+                dst_access: op.read_write_access(),
+            }));
+            written.clear();
+            read.clear();
+            stages = vk::PipelineStageFlags::empty();
+            writes = vk::AccessFlags::empty();
+        } else {
+            plan.push(None);
+        }
+        if !op.stage().is_empty() {
+            stages |= op.stage();
+        }
+        if !writes_now.is_empty() {
+            writes |= op.write_access();
+        }
+        read.extend_from_slice(reads);
+        written.extend_from_slice(writes_now);
+    }
+    plan
+}
+
+/// Workgroup counts and data sizes of the passes for one problem.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Dispatches {
+    /// One invocation per ray.
+    pub forward: [u32; 3],
+    /// One invocation per lattice point (back-projection, sensitivity, update).
+    pub lattice: [u32; 3],
+    /// Fixed grid striding over the data.
+    pub correction: [u32; 3],
+    /// Number of projection values.
+    pub n_data: u32,
+}
+
+impl Dispatches {
+    /// The dispatch of `pass` writing statistics slot `slot`.
+    pub fn op(&self, pass: Pass, slot: u32) -> Op {
+        let groups = match pass {
+            Pass::Forward => self.forward,
+            Pass::Correction => self.correction,
+            Pass::Backproject | Pass::Sensitivity | Pass::Update => self.lattice,
+        };
+        Op::Dispatch {
+            pass,
+            groups,
+            constants: PassConstants {
+                slot,
+                n_data: self.n_data,
+                partials_per_slot: self.correction[0],
+                pad: 0,
+            },
+        }
+    }
+}
+
+/// The operations of `iterations` MLEM iterations, followed by one forward
+/// projection and correction that give the log-likelihood of the final
+/// estimate. Statistics slot `n` holds the correction of iterate `n`
+/// (slot 0: the start) and the update of iteration `n + 1`. Timestamp `n` is
+/// written after iteration `n` (timestamp 0 before the first).
+pub fn mlem_ops(iterations: u32, d: &Dispatches, timestamps: bool) -> Vec<Op> {
+    let mut ops = vec![
+        Op::Clear(Resource::Counters),
+        Op::Clear(Resource::LogLikelihood),
+    ];
+    if timestamps {
+        ops.push(Op::Timestamp(0));
+    }
+    for n in 0..iterations {
+        ops.push(d.op(Pass::Forward, n));
+        ops.push(d.op(Pass::Correction, n));
+        ops.push(d.op(Pass::Backproject, n));
+        ops.push(d.op(Pass::Update, n));
+        if timestamps {
+            ops.push(Op::Timestamp(n + 1));
+        }
+    }
+    ops.push(d.op(Pass::Forward, iterations));
+    ops.push(d.op(Pass::Correction, iterations));
+    ops
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn dispatches() -> Dispatches {
+        Dispatches {
+            forward: [1, 1, 1],
+            lattice: [1, 1, 1],
+            correction: [1, 1, 1],
+            n_data: 1,
+        }
+    }
+
+    #[test]
+    fn every_pass_waits_for_its_producer() {
+        let ops = mlem_ops(2, &dispatches(), true);
+        let plan = plan_barriers(&ops);
+        // Skip the clears, the first timestamp and the first forward.
+        for (i, (op, barrier)) in ops.iter().zip(&plan).enumerate().skip(4) {
+            if let Op::Dispatch { pass, .. } = op {
+                // Each pass of an iteration consumes the previous one's output.
+                assert!(barrier.is_some(), "op {i} ({pass:?}) has no barrier");
+            }
+        }
+        // The two clears touch different buffers: no barrier between them,
+        // and none before the first.
+        assert_eq!(plan[0], None);
+        assert_eq!(plan[1], None);
+        // The first forward only reads the volume, which nothing wrote.
+        assert_eq!(plan[3], None);
+        assert!(plan.iter().flatten().all(|b| !b.src_stage.is_empty()));
+    }
+
+    #[test]
+    fn write_after_read_is_ordered() {
+        let d = dispatches();
+        // Forward reads the volume; update then writes it.
+        let ops = [d.op(Pass::Forward, 0), d.op(Pass::Update, 0)];
+        let plan = plan_barriers(&ops);
+        assert_eq!(plan[0], None);
+        let b = plan[1].expect("WAR needs a barrier");
+        assert_eq!(b.src_stage, vk::PipelineStageFlags::COMPUTE_SHADER);
+    }
+
+    #[test]
+    fn independent_passes_share_no_barrier() {
+        let d = dispatches();
+        let ops = [d.op(Pass::Forward, 0), d.op(Pass::Sensitivity, 0)];
+        assert_eq!(plan_barriers(&ops), vec![None, None]);
+    }
+
+    #[test]
+    fn clear_then_atomic_counters() {
+        let d = dispatches();
+        let ops = [Op::Clear(Resource::Counters), d.op(Pass::Update, 0)];
+        let b = plan_barriers(&ops)[1].expect("counters were cleared");
+        assert_eq!(b.src_stage, vk::PipelineStageFlags::TRANSFER);
+        assert_eq!(b.src_access, vk::AccessFlags::TRANSFER_WRITE);
+        assert_eq!(b.dst_stage, vk::PipelineStageFlags::COMPUTE_SHADER);
+    }
+}

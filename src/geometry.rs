@@ -1,0 +1,325 @@
+//! Parallel-beam geometry and the ray-sample grid (DESIGN sections 1 and 3).
+//!
+//! Projection `k` at angle `theta_k` has detector axes
+//! `e_u = (cos t, sin t, 0)`, `e_v = (0, 0, 1)` and ray direction
+//! `e_d = (-sin t, cos t, 0)`. Ray `(k, a, b)` carries samples
+//! `x_s = u_a e_u + v_b e_v + t_s e_d` with `t_s = -R + (s + 1/2) dt` on a grid
+//! that is global per angle. Everything a pass needs to place a sample is in
+//! [`SamplingConstants`] (uploaded verbatim as the shaders' uniform block) and
+//! the per-angle table [`AngleEntry`]; the f32 arithmetic of
+//! [`Sampling::sample_coords`] is the one of `glsl/include/sampling.glsl`.
+
+use crate::lattice::{Lattice, LatticeF32};
+use anyhow::{ensure, Result};
+use bytemuck::{Pod, Zeroable};
+
+/// Largest sample index for which `float(s)` is exact.
+const MAX_SAMPLES_PER_RAY: u64 = 1 << 24;
+
+/// A parallel-beam acquisition: angles and a flat detector.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ParallelBeam {
+    /// Projection angles in radians.
+    pub angles: Vec<f64>,
+    /// Detector columns (u).
+    pub nu: u32,
+    /// Detector rows (v, along the rotation axis z).
+    pub nv: u32,
+    /// Pixel pitch along u and v.
+    pub pixel_size: [f64; 2],
+    /// Detector centre offset `[u_off, v_off]` (centre of rotation).
+    pub center_offset: [f64; 2],
+}
+
+impl ParallelBeam {
+    /// `m` angles evenly spread over 360 degrees, `theta_k = 2 pi k / m`.
+    pub fn full_circle(m: u32) -> Vec<f64> {
+        (0..m)
+            .map(|k| 2.0 * std::f64::consts::PI * f64::from(k) / f64::from(m))
+            .collect()
+    }
+
+    /// Checks every field; the message names the offending field and value.
+    pub fn validate(&self) -> Result<()> {
+        ensure!(!self.angles.is_empty(), "angles: at least one angle is needed");
+        if let Some((k, a)) = self.angles.iter().enumerate().find(|(_, a)| !a.is_finite()) {
+            anyhow::bail!("angles[{k}] = {a} is not a finite number");
+        }
+        ensure!(
+            self.nu > 0 && self.nv > 0,
+            "detector shape must be positive, got Nv = {}, Nu = {}",
+            self.nv,
+            self.nu
+        );
+        for (name, v) in [("du", self.pixel_size[0]), ("dv", self.pixel_size[1])] {
+            ensure!(
+                v.is_finite() && v > 0.0,
+                "pixel_size {name} must be positive and finite, got {v}"
+            );
+        }
+        for (name, v) in [("u", self.center_offset[0]), ("v", self.center_offset[1])] {
+            ensure!(v.is_finite(), "center_offset {name} must be finite, got {v}");
+        }
+        Ok(())
+    }
+
+    /// Number of detector pixels in one projection.
+    pub fn pixels_per_view(&self) -> usize {
+        self.nu as usize * self.nv as usize
+    }
+
+    /// Number of values in the whole projection stack `[M, Nv, Nu]`.
+    pub fn len(&self) -> usize {
+        self.angles.len() * self.pixels_per_view()
+    }
+
+    /// True when there is no datum (never for a validated geometry).
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// Centre of detector column `a` along u.
+    pub fn u(&self, a: u32) -> f64 {
+        (f64::from(a) - (f64::from(self.nu) - 1.0) / 2.0) * self.pixel_size[0] + self.center_offset[0]
+    }
+
+    /// Centre of detector row `b` along v.
+    pub fn v(&self, b: u32) -> f64 {
+        (f64::from(b) - (f64::from(self.nv) - 1.0) / 2.0) * self.pixel_size[1] + self.center_offset[1]
+    }
+
+    /// World width and height of the detector, `(Nu du, Nv dv)`.
+    pub fn extent(&self) -> (f64, f64) {
+        (
+            f64::from(self.nu) * self.pixel_size[0],
+            f64::from(self.nv) * self.pixel_size[1],
+        )
+    }
+}
+
+/// Uniform block shared by every pass (std140: scalars only, 16-byte rows).
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct SamplingConstants {
+    pub nu: u32,
+    pub nv: u32,
+    pub n_angles: u32,
+    pub n_samples: u32,
+
+    pub nx: u32,
+    pub ny: u32,
+    pub nz: u32,
+    pub _pad0: u32,
+
+    pub du: f32,
+    pub dv: f32,
+    pub u0: f32,
+    pub v0: f32,
+
+    pub dt: f32,
+    pub t0: f32,
+    pub inv_du: f32,
+    pub inv_dv: f32,
+
+    pub inv_dt: f32,
+    /// Slack added to every conservative bound (clip boxes, footprints).
+    pub margin: f32,
+    /// Half-extent of a cell along z (e_v).
+    pub cell_half_v: f32,
+    pub spacing: f32,
+
+    pub origin_x: f32,
+    pub origin_y: f32,
+    pub origin_z: f32,
+    pub inv_spacing: f32,
+
+    pub box_lo_x: f32,
+    pub box_lo_y: f32,
+    pub box_lo_z: f32,
+    pub _pad1: f32,
+
+    pub box_hi_x: f32,
+    pub box_hi_y: f32,
+    pub box_hi_z: f32,
+    pub _pad2: f32,
+}
+
+/// Per-angle table entry: direction cosines (rounded once from f64) and the
+/// cell's half-extents along e_u and e_d at that angle.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct AngleEntry {
+    pub cos: f32,
+    pub sin: f32,
+    pub cell_half_u: f32,
+    pub cell_half_t: f32,
+}
+
+/// A geometry, a lattice and a step: everything that places ray samples.
+#[derive(Clone, Debug)]
+pub struct Sampling {
+    pub geometry: ParallelBeam,
+    pub lattice: Lattice,
+    pub dt: f64,
+    pub constants: SamplingConstants,
+    pub angle_table: Vec<AngleEntry>,
+    lookup: LatticeF32,
+}
+
+impl Sampling {
+    /// Builds the sample grid; `dt` is the step along each ray in world units.
+    pub fn new(geometry: ParallelBeam, lattice: Lattice, dt: f64) -> Result<Self> {
+        geometry.validate()?;
+        ensure!(
+            dt.is_finite() && dt > 0.0,
+            "step dt must be positive and finite, got {dt}"
+        );
+        let (lo, hi) = lattice.support_box();
+        let radius = [(lo[0], lo[1]), (lo[0], hi[1]), (hi[0], lo[1]), (hi[0], hi[1])]
+            .iter()
+            .map(|&(x, y)| x.hypot(y))
+            .fold(0.0, f64::max);
+        let margin = 1e-3 * lattice.spacing + 1e-5 * radius;
+        let r = radius + 2.0 * margin;
+        let n_samples = (2.0 * r / dt).ceil() as u64;
+        ensure!(
+            n_samples <= MAX_SAMPLES_PER_RAY,
+            "step dt = {dt} needs {n_samples} samples per ray over a domain of radius {radius:.4} (limit {MAX_SAMPLES_PER_RAY})"
+        );
+        let angle_table = geometry
+            .angles
+            .iter()
+            .map(|&theta| {
+                let (s, c) = theta.sin_cos();
+                AngleEntry {
+                    cos: c as f32,
+                    sin: s as f32,
+                    cell_half_u: lattice.cell_half_extent([c, s, 0.0]) as f32,
+                    cell_half_t: lattice.cell_half_extent([-s, c, 0.0]) as f32,
+                }
+            })
+            .collect();
+        let f = |v: f64| v as f32;
+        let [du, dv] = geometry.pixel_size;
+        let lookup = lattice.f32_constants();
+        let constants = SamplingConstants {
+            nu: geometry.nu,
+            nv: geometry.nv,
+            n_angles: geometry.angles.len() as u32,
+            n_samples: n_samples as u32,
+            nx: lattice.dims[0],
+            ny: lattice.dims[1],
+            nz: lattice.dims[2],
+            du: f(du),
+            dv: f(dv),
+            u0: f(geometry.u(0)),
+            v0: f(geometry.v(0)),
+            dt: f(dt),
+            t0: f(-r + dt / 2.0),
+            inv_du: f(1.0 / du),
+            inv_dv: f(1.0 / dv),
+            inv_dt: f(1.0 / dt),
+            margin: f(margin),
+            cell_half_v: f(lattice.cell_half_extent([0.0, 0.0, 1.0])),
+            spacing: f(lattice.spacing),
+            origin_x: lookup.origin[0],
+            origin_y: lookup.origin[1],
+            origin_z: lookup.origin[2],
+            inv_spacing: lookup.inv_spacing,
+            box_lo_x: f(lo[0]),
+            box_lo_y: f(lo[1]),
+            box_lo_z: f(lo[2]),
+            box_hi_x: f(hi[0]),
+            box_hi_y: f(hi[1]),
+            box_hi_z: f(hi[2]),
+            ..Default::default()
+        };
+        Ok(Sampling {
+            geometry,
+            lattice,
+            dt,
+            constants,
+            angle_table,
+            lookup,
+        })
+    }
+
+    /// Number of samples on every ray's global grid.
+    pub fn samples_per_ray(&self) -> u32 {
+        self.constants.n_samples
+    }
+
+    /// Detector coordinates `(u, v)` of pixel `(a, b)` in f32.
+    pub fn pixel_uv(&self, a: u32, b: u32) -> (f32, f32) {
+        let c = &self.constants;
+        (a as f32 * c.du + c.u0, b as f32 * c.dv + c.v0)
+    }
+
+    /// Lattice index coordinates of sample `s` on the ray through `(u, v)`
+    /// at angle `k`, in f32 with the operation order of the shaders.
+    pub fn sample_coords(&self, k: usize, u: f32, v: f32, s: u32) -> [f32; 3] {
+        let c = &self.constants;
+        let e = &self.angle_table[k];
+        let t = s as f32 * c.dt + c.t0;
+        let x = u * e.cos - t * e.sin;
+        let y = u * e.sin + t * e.cos;
+        crate::lattice::index_coords(&self.lookup, [x, y, v])
+    }
+
+    /// Conservative range of samples `[lo, hi]` of ray `(k, u, v)` that can
+    /// fall inside the lattice's support box; `None` when the ray misses it.
+    /// Mirrors `ray_sample_range` in `glsl/include/sampling.glsl`.
+    pub fn ray_sample_range(&self, k: usize, u: f32, v: f32) -> Option<(u32, u32)> {
+        let c = &self.constants;
+        let e = &self.angle_table[k];
+        let m = c.margin;
+        if v < c.box_lo_z - m || v > c.box_hi_z + m {
+            return None;
+        }
+        let mut t_in = f32::NEG_INFINITY;
+        let mut t_out = f32::INFINITY;
+        // x(t) = u cos - t sin
+        let px = u * e.cos;
+        if e.sin.abs() > 1e-6 {
+            let t1 = (px - (c.box_hi_x + m)) / e.sin;
+            let t2 = (px - (c.box_lo_x - m)) / e.sin;
+            t_in = t_in.max(t1.min(t2));
+            t_out = t_out.min(t1.max(t2));
+        } else if px < c.box_lo_x - m || px > c.box_hi_x + m {
+            return None;
+        }
+        // y(t) = u sin + t cos
+        let py = u * e.sin;
+        if e.cos.abs() > 1e-6 {
+            let t1 = (c.box_lo_y - m - py) / e.cos;
+            let t2 = (c.box_hi_y + m - py) / e.cos;
+            t_in = t_in.max(t1.min(t2));
+            t_out = t_out.min(t1.max(t2));
+        } else if py < c.box_lo_y - m || py > c.box_hi_y + m {
+            return None;
+        }
+        if t_in > t_out {
+            return None;
+        }
+        let lo = ((t_in - c.t0) * c.inv_dt).floor().max(0.0);
+        let hi = ((t_out - c.t0) * c.inv_dt)
+            .ceil()
+            .min(c.n_samples as f32 - 1.0);
+        (lo <= hi).then_some((lo as u32, hi as u32))
+    }
+
+    /// Calls `visit(texel_index)` for every sample of ray `(k, a, b)` whose
+    /// nearest lattice point is stored: the discrete model's row `i`, one
+    /// call per sample (a cell met by n samples is visited n times).
+    pub fn for_each_sample_cell(&self, k: usize, a: u32, b: u32, mut visit: impl FnMut(usize)) {
+        let (u, v) = self.pixel_uv(a, b);
+        let Some((lo, hi)) = self.ray_sample_range(k, u, v) else {
+            return;
+        };
+        for s in lo..=hi {
+            if let Some(t) = self.lattice.nearest_texel(self.sample_coords(k, u, v, s)) {
+                visit(self.lattice.index(t));
+            }
+        }
+    }
+}

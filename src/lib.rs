@@ -1,0 +1,21 @@
+//! vkem: MLEM emission tomography on the Cartesian (CC) and body-centred
+//! cubic (BCC) lattices, as a raw Vulkan compute engine.
+//!
+//! Layers, from the problem down to the driver:
+//! - [`lattice`], [`geometry`], [`phantom`]: the problem's definitions
+//!   (DESIGN sections 1 to 3 and 7), shared by GPU and CPU code;
+//! - [`mlem`]: the algorithm's safety rules and its log;
+//! - [`reference`]: the f64 CPU twin of every pass, the tests' oracle;
+//! - [`engine`]: the safe engine of passes (resources, recording, barriers);
+//! - [`vk`]: the thin unsafe layer of RAII wrappers over ash;
+//! - [`io`]: raw + JSON files.
+
+pub mod engine;
+pub mod geometry;
+pub mod io;
+pub mod lattice;
+pub mod mlem;
+pub mod phantom;
+pub mod reference;
+pub mod shaders;
+pub mod vk;

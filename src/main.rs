@@ -1,0 +1,391 @@
+//! The `vkem` command line: `info`, `reconstruct` and `demo`.
+
+use anyhow::{bail, ensure, Context as _, Result};
+use clap::{Args, Parser, Subcommand};
+use std::io::{IsTerminal, Write as _};
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use vkem::engine::{Engine, MlemResult, MlemSettings};
+use vkem::geometry::{ParallelBeam, Sampling};
+use vkem::lattice::{Lattice, LatticeKind};
+use vkem::mlem::IterationRecord;
+use vkem::phantom::Phantom;
+use vkem::vk::{choose_adapter, list_adapters, Device, DeviceOptions};
+
+#[derive(Parser)]
+#[command(name = "vkem", version, about = "MLEM emission tomography on CC and BCC lattices, on Vulkan")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// List the Vulkan devices, the one vkem would choose, and the limits that matter.
+    Info(DeviceArgs),
+    /// Reconstruct a volume from a projection stack (NAME.raw + NAME.json).
+    Reconstruct(ReconstructArgs),
+    /// Reconstruct the built-in Shepp-Logan phantom on CC and BCC from its exact projections.
+    Demo(DemoArgs),
+}
+
+#[derive(Args, Clone)]
+struct DeviceArgs {
+    /// Device index (see `vkem info`) or part of its name.
+    #[arg(long)]
+    device: Option<String>,
+    /// Enable the Vulkan validation layer; its errors fail the run.
+    #[arg(long)]
+    validate: bool,
+}
+
+#[derive(Args, Clone)]
+struct LatticeArgs {
+    /// Lattice of the reconstruction.
+    #[arg(long, default_value = "cc", value_parser = ["cc", "bcc"])]
+    lattice: String,
+    /// Lattice spacing (h for CC, cubic cell side a for BCC). Default: CC at the
+    /// pixel pitch; BCC at equal sample density, a = 2^(1/3) h.
+    #[arg(long)]
+    spacing: Option<f64>,
+    /// BCC with 29% fewer samples than CC (a = sqrt(2) h) instead of equal density.
+    #[arg(long)]
+    bcc_fewer: bool,
+    /// Storage shape "Nz,Ny,Nx" (BCC: Nz counts interleaved slices). Default:
+    /// the box the detector sees, Nu du wide and Nv dv high.
+    #[arg(long, value_delimiter = ',', num_args = 3)]
+    shape: Option<Vec<u32>>,
+    /// Step along each ray (world units). Default: half the pixel pitch.
+    #[arg(long)]
+    step: Option<f64>,
+}
+
+#[derive(Args)]
+struct ReconstructArgs {
+    /// Projection stack: NAME, NAME.raw or NAME.json.
+    projections: PathBuf,
+    /// Output volume (NAME.raw + NAME.json are written).
+    #[arg(short, long)]
+    output: PathBuf,
+    #[command(flatten)]
+    lattice: LatticeArgs,
+    /// MLEM iterations.
+    #[arg(long, default_value_t = 20)]
+    iterations: u32,
+    /// Iterations recorded into one command buffer per submit.
+    #[arg(long, default_value_t = 8)]
+    iterations_per_submit: u32,
+    /// Per-iteration log (CSV). Default: OUTPUT.log.csv.
+    #[arg(long)]
+    log: Option<PathBuf>,
+    #[command(flatten)]
+    device: DeviceArgs,
+}
+
+#[derive(Args)]
+struct DemoArgs {
+    /// Folder for the results.
+    #[arg(long, default_value = "vkem-demo")]
+    out: PathBuf,
+    /// CC lattice size N (N^3 points) and detector N x N.
+    #[arg(long, default_value_t = 64)]
+    size: u32,
+    /// Angles over 360 degrees.
+    #[arg(long, default_value_t = 64)]
+    angles: u32,
+    #[arg(long, default_value_t = 20)]
+    iterations: u32,
+    #[command(flatten)]
+    device: DeviceArgs,
+}
+
+fn main() {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Info(a) => info(&a),
+        Command::Reconstruct(a) => reconstruct(&a),
+        Command::Demo(a) => demo(&a),
+    };
+    if let Err(e) = result {
+        eprintln!("vkem: error: {e:#}");
+        std::process::exit(1);
+    }
+}
+
+fn open_device(args: &DeviceArgs) -> Result<Arc<Device>> {
+    Device::new(&DeviceOptions {
+        selector: args.device.clone(),
+        validation: args.validate,
+    })
+}
+
+fn check_validation(device: &Device) -> Result<()> {
+    let errors = device.validation_errors();
+    if !errors.is_empty() {
+        bail!(
+            "the validation layer reported {} error(s); the first: {}",
+            errors.len(),
+            errors[0]
+        );
+    }
+    Ok(())
+}
+
+fn info(args: &DeviceArgs) -> Result<()> {
+    let list = list_adapters()?;
+    let chosen = choose_adapter(&list, args.device.as_deref())?;
+    for a in &list {
+        let mark = if a.index == chosen { "*" } else { " " };
+        let l = &a.limits;
+        println!(
+            "{mark} {}: {} ({}), Vulkan {}.{}.{}",
+            a.index,
+            a.name,
+            a.type_name(),
+            ash::vk::api_version_major(a.api_version),
+            ash::vk::api_version_minor(a.api_version),
+            ash::vk::api_version_patch(a.api_version)
+        );
+        println!(
+            "      maxImageDimension3D {}, maxStorageBufferRange {} MiB, device-local heap {} MiB",
+            l.max_image_dimension3_d,
+            l.max_storage_buffer_range >> 20,
+            a.heap_bytes >> 20
+        );
+        println!(
+            "      maxComputeWorkGroupCount {:?}, maxComputeWorkGroupInvocations {}, push constants {} B, timestamps {}",
+            l.max_compute_work_group_count,
+            l.max_compute_work_group_invocations,
+            l.max_push_constants_size,
+            if l.timestamp_compute_and_graphics == ash::vk::TRUE { "yes" } else { "no" }
+        );
+    }
+    println!("(* = the device vkem uses; choose another with --device INDEX or --device NAME)");
+    Ok(())
+}
+
+/// The lattice for a detector: explicit shape and spacing, or the default box.
+fn choose_lattice(args: &LatticeArgs, geometry: &ParallelBeam) -> Result<Lattice> {
+    let kind = LatticeKind::parse(&args.lattice)?;
+    let pitch = geometry.pixel_size[0];
+    let spacing = match (args.spacing, kind) {
+        (Some(s), _) => {
+            ensure!(s.is_finite() && s > 0.0, "--spacing {s}: must be positive");
+            s
+        }
+        (None, LatticeKind::Cc) => pitch,
+        (None, LatticeKind::Bcc) if args.bcc_fewer => pitch * 2f64.sqrt(),
+        (None, LatticeKind::Bcc) => pitch * 2f64.cbrt(),
+    };
+    match &args.shape {
+        Some(s) => Lattice::centred(kind, [s[2], s[1], s[0]], spacing),
+        None => {
+            let (w, h) = geometry.extent();
+            Lattice::for_box(kind, w, h, spacing)
+        }
+    }
+}
+
+fn step(args: &LatticeArgs, geometry: &ParallelBeam) -> Result<f64> {
+    let dt = args.step.unwrap_or(geometry.pixel_size[0] / 2.0);
+    ensure!(dt.is_finite() && dt > 0.0, "--step {dt}: must be positive");
+    Ok(dt)
+}
+
+/// A progress line on stderr, only when it is a terminal.
+fn progress(label: &str) -> impl FnMut(u32, u32) + '_ {
+    let tty = std::io::stderr().is_terminal();
+    move |done, total| {
+        if tty {
+            eprint!("\r{label}: iteration {done}/{total}");
+            if done == total {
+                eprintln!();
+            }
+            let _ = std::io::stderr().flush();
+        }
+    }
+}
+
+fn write_log(path: &Path, records: &[IterationRecord]) -> Result<()> {
+    let mut text = String::from(IterationRecord::CSV_HEADER);
+    text.push('\n');
+    for r in records {
+        text.push_str(&r.csv_row());
+        text.push('\n');
+    }
+    vkem::io::write_atomic(path, text.as_bytes())
+}
+
+fn same_file(a: &Path, b: &Path) -> bool {
+    match (a.canonicalize(), b.canonicalize()) {
+        (Ok(x), Ok(y)) => x == y,
+        _ => false,
+    }
+}
+
+fn reconstruct(args: &ReconstructArgs) -> Result<()> {
+    ensure!(args.iterations > 0, "--iterations must be at least 1");
+    let (geometry, data) = vkem::io::read_projections(&args.projections)?;
+    let (in_raw, in_json) = vkem::io::pair_paths(&args.projections);
+    let (out_raw, out_json) = vkem::io::pair_paths(&args.output);
+    for (o, i) in [(&out_raw, &in_raw), (&out_json, &in_json), (&out_raw, &in_json), (&out_json, &in_raw)] {
+        ensure!(
+            !same_file(o, i),
+            "output {} would overwrite the input {}",
+            o.display(),
+            i.display()
+        );
+    }
+    let lattice = choose_lattice(&args.lattice, &geometry)?;
+    let dt = step(&args.lattice, &geometry)?;
+    let sampling = Sampling::new(geometry, lattice.clone(), dt)?;
+    let device = open_device(&args.device)?;
+    println!(
+        "device: {}; lattice {} {:?} (spacing {:.6}), {} angles of {} x {}, step {:.6}",
+        device.info.name,
+        lattice.kind.name(),
+        lattice.dims,
+        lattice.spacing,
+        sampling.geometry.angles.len(),
+        sampling.geometry.nu,
+        sampling.geometry.nv,
+        dt
+    );
+    let settings = MlemSettings {
+        iterations: args.iterations,
+        iterations_per_submit: args.iterations_per_submit.max(1),
+        ..Default::default()
+    };
+    let mut engine = Engine::with_slots(&device, sampling, settings.iterations_per_submit + 1)?;
+    let result = engine.reconstruct(&data, &settings, progress("reconstruct"))?;
+    drop(engine);
+    check_validation(&device)?;
+    let log = args
+        .log
+        .clone()
+        .unwrap_or_else(|| PathBuf::from(format!("{}.log.csv", args.output.with_extension("").display())));
+    let extra = serde_json::json!({
+        "iterations": args.iterations,
+        "step": dt,
+        "projections": args.projections.display().to_string(),
+        "device": device.info.name,
+    });
+    let (raw, json) = vkem::io::write_volume(
+        &args.output,
+        &lattice,
+        &result.volume,
+        "MLEM reconstruction (nearest-neighbour matched pair)",
+        Some(extra),
+    )?;
+    write_log(&log, &result.records)?;
+    let last = result.records.last().expect("at least one iteration");
+    let total: f64 = result.records.iter().map(|r| r.seconds).sum();
+    println!(
+        "{} iterations in {:.3} s on the device; log-likelihood {:.6e} -> {:.6e}",
+        args.iterations, total, result.initial_log_likelihood, last.log_likelihood
+    );
+    println!("wrote {}, {} and {}", raw.display(), json.display(), log.display());
+    Ok(())
+}
+
+/// Root-mean-square difference.
+fn rmse(a: &[f32], b: &[f64]) -> f64 {
+    let s: f64 = a
+        .iter()
+        .zip(b)
+        .map(|(&x, &y)| (f64::from(x) - y).powi(2))
+        .sum();
+    (s / a.len() as f64).sqrt()
+}
+
+/// Writes the central stored z-slice of a volume as an 8-bit PNG, scaled to [0, max].
+fn write_slice_png(path: &Path, lattice: &Lattice, data: &[f32], max: f32) -> Result<()> {
+    let [nx, ny, nz] = lattice.dims;
+    // The central slice of the even sub-lattice for BCC (nz counts both).
+    let mut z = nz / 2;
+    if lattice.kind == LatticeKind::Bcc {
+        z &= !1;
+    }
+    let mut img = image::GrayImage::new(nx, ny);
+    for y in 0..ny {
+        for x in 0..nx {
+            let v = data[lattice.index([x, y, z])] / max;
+            // Image rows run top to bottom; world y grows upwards.
+            img.put_pixel(x, ny - 1 - y, image::Luma([(v.clamp(0.0, 1.0) * 255.0).round() as u8]));
+        }
+    }
+    let mut bytes = Vec::new();
+    img.write_to(&mut std::io::Cursor::new(&mut bytes), image::ImageFormat::Png)
+        .context("PNG encoding failed")?;
+    vkem::io::write_atomic(path, &bytes)
+}
+
+fn demo(args: &DemoArgs) -> Result<()> {
+    ensure!(args.size >= 4, "--size {}: at least 4", args.size);
+    ensure!(args.angles >= 1, "--angles must be at least 1");
+    ensure!(args.iterations >= 1, "--iterations must be at least 1");
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("cannot create {}", args.out.display()))?;
+    let n = args.size;
+    let pitch = 2.0 / f64::from(n);
+    let geometry = ParallelBeam {
+        angles: ParallelBeam::full_circle(args.angles),
+        nu: n,
+        nv: n,
+        pixel_size: [pitch, pitch],
+        center_offset: [0.0, 0.0],
+    };
+    let phantom = Phantom::shepp_logan();
+    let exact: Vec<f32> = phantom.project(&geometry).iter().map(|&v| v as f32).collect();
+    let device = open_device(&args.device)?;
+    println!(
+        "vkem demo: 3D Shepp-Logan, exact projections at {} angles over 360 degrees on a {n} x {n} detector, \
+         {} MLEM iterations on {}",
+        args.angles, args.iterations, device.info.name
+    );
+    let proj_path = args.out.join("shepp-logan-projections");
+    vkem::io::write_projections(&proj_path, &geometry, &exact, "exact line integrals of the 3D Shepp-Logan phantom")?;
+
+    let dt = pitch / 2.0;
+    let cases = [
+        ("cc", LatticeKind::Cc, pitch, "CC"),
+        ("bcc-equal", LatticeKind::Bcc, pitch * 2f64.cbrt(), "BCC, equal density"),
+        ("bcc-fewer", LatticeKind::Bcc, pitch * 2f64.sqrt(), "BCC, 29% fewer samples"),
+    ];
+    println!("{:<24} {:>16} {:>9} {:>10} {:>12} {:>10}", "lattice", "storage", "points", "RMSE", "log-lik.", "s/iter");
+    for (tag, kind, spacing, label) in cases {
+        let lattice = Lattice::for_box(kind, 2.0, 2.0, spacing)?;
+        let truth = phantom.sample(&lattice);
+        let sampling = Sampling::new(geometry.clone(), lattice.clone(), dt)?;
+        let settings = MlemSettings {
+            iterations: args.iterations,
+            ..Default::default()
+        };
+        let mut engine = Engine::with_slots(&device, sampling, settings.iterations_per_submit + 1)?;
+        let MlemResult { volume, records, .. } = engine.reconstruct(&exact, &settings, progress(label))?;
+        drop(engine);
+        check_validation(&device)?;
+        let err = rmse(&volume, &truth);
+        let per_iter = records.iter().map(|r| r.seconds).sum::<f64>() / records.len() as f64;
+        let last = records.last().expect("iterations >= 1");
+        println!(
+            "{label:<24} {:>16} {:>9} {err:>10.5} {:>12.5e} {per_iter:>10.4}",
+            format!("{:?}", lattice.dims),
+            lattice.len(),
+            last.log_likelihood
+        );
+        let base = args.out.join(format!("reconstruction-{tag}"));
+        let extra = serde_json::json!({"iterations": args.iterations, "step": dt, "rmse_vs_point_samples": err});
+        vkem::io::write_volume(&base, &lattice, &volume, &format!("MLEM reconstruction of Shepp-Logan on {label}"), Some(extra))?;
+        let truth32: Vec<f32> = truth.iter().map(|&v| v as f32).collect();
+        vkem::io::write_volume(&args.out.join(format!("truth-{tag}")), &lattice, &truth32, &format!("Shepp-Logan point-sampled on {label}"), None)?;
+        write_log(&args.out.join(format!("log-{tag}.csv")), &records)?;
+        write_slice_png(&args.out.join(format!("slice-{tag}.png")), &lattice, &volume, 2.0)?;
+        write_slice_png(&args.out.join(format!("slice-truth-{tag}.png")), &lattice, &truth32, 2.0)?;
+    }
+    println!(
+        "wrote volumes (raw + json), logs (CSV) and central slices (PNG, intensity 0 to 2) to {}",
+        args.out.display()
+    );
+    Ok(())
+}

@@ -1,0 +1,101 @@
+//! The f64 CPU reference of every pass: the oracle of the GPU tests.
+//!
+//! Sample placement and the nearest-neighbour decision are the shared f32
+//! functions of [`Sampling`] (the same decisions as the shaders); everything
+//! accumulated is f64. The back-projection here is the literal transpose,
+//! scattering each ray's value into the cells its samples fall in, while the
+//! GPU gathers per lattice point: their agreement checks the gather.
+
+use crate::geometry::Sampling;
+use crate::mlem::{CorrectionPolicy, SafetyCounts};
+
+/// `p = A l`: `p_i = dt * sum over samples of l(nearest texel)`.
+pub fn forward(sampling: &Sampling, volume: &[f64]) -> Vec<f64> {
+    assert_eq!(volume.len(), sampling.lattice.len(), "volume size");
+    let g = &sampling.geometry;
+    let mut out = Vec::with_capacity(g.len());
+    for k in 0..g.angles.len() {
+        for b in 0..g.nv {
+            for a in 0..g.nu {
+                let mut sum = 0.0;
+                sampling.for_each_sample_cell(k, a, b, |j| sum += volume[j]);
+                out.push(sampling.dt * sum);
+            }
+        }
+    }
+    out
+}
+
+/// `b = A^T c` by scatter.
+pub fn back(sampling: &Sampling, projections: &[f64]) -> Vec<f64> {
+    let g = &sampling.geometry;
+    assert_eq!(projections.len(), g.len(), "projection size");
+    let mut out = vec![0.0; sampling.lattice.len()];
+    let mut i = 0;
+    for k in 0..g.angles.len() {
+        for b in 0..g.nv {
+            for a in 0..g.nu {
+                let c = projections[i] * sampling.dt;
+                sampling.for_each_sample_cell(k, a, b, |j| out[j] += c);
+                i += 1;
+            }
+        }
+    }
+    out
+}
+
+/// Poisson log-likelihood `sum y log p - p` over rays the model sees
+/// (`p > 0`); the same terms the GPU sums.
+pub fn log_likelihood(measured: &[f64], model: &[f64], policy: &CorrectionPolicy) -> f64 {
+    measured
+        .iter()
+        .zip(model)
+        .filter(|(_, &p)| p > f64::from(policy.model_floor))
+        .map(|(&y, &p)| if y > 0.0 { y * p.ln() - p } else { -p })
+        .sum()
+}
+
+/// Result of a CPU MLEM run.
+pub struct MlemTrace {
+    pub volume: Vec<f64>,
+    /// Log-likelihood of the start and of every iterate.
+    pub log_likelihood: Vec<f64>,
+    pub counts: SafetyCounts,
+}
+
+/// MLEM with the same safety rules as the GPU engine.
+pub fn mlem(
+    sampling: &Sampling,
+    measured: &[f64],
+    initial: f64,
+    iterations: u32,
+    policy: &CorrectionPolicy,
+) -> MlemTrace {
+    let sens = back(sampling, &vec![1.0; measured.len()]);
+    let mut counts = SafetyCounts::default();
+    let mut l: Vec<f64> = sens
+        .iter()
+        .map(|&s| if s > 0.0 { initial } else { 0.0 })
+        .collect();
+    counts.unseen_lattice_points = sens.iter().filter(|&&s| s <= 0.0).count() as u64;
+    let mut ll = Vec::new();
+    for _ in 0..iterations {
+        let p = forward(sampling, &l);
+        ll.push(log_likelihood(measured, &p, policy));
+        let c: Vec<f64> = measured
+            .iter()
+            .zip(&p)
+            .map(|(&y, &p)| policy.correction(y, p, &mut counts))
+            .collect();
+        let b = back(sampling, &c);
+        for ((lj, bj), sj) in l.iter_mut().zip(&b).zip(&sens) {
+            *lj = if *sj > 0.0 { *lj * bj / sj } else { 0.0 };
+        }
+    }
+    ll.push(log_likelihood(measured, &forward(sampling, &l), policy));
+    MlemTrace {
+        volume: l,
+        log_likelihood: ll,
+        counts,
+    }
+}

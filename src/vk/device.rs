@@ -1,0 +1,398 @@
+//! Instance, physical-device choice, logical device, queue and allocator.
+
+use anyhow::{anyhow, bail, Context as _, Result};
+use ash::vk;
+use gpu_allocator::vulkan::{Allocator, AllocatorCreateDesc};
+use std::ffi::{c_void, CStr};
+use std::mem::ManuallyDrop;
+use std::sync::{Arc, Mutex, MutexGuard};
+
+const VALIDATION_LAYER: &CStr = c"VK_LAYER_KHRONOS_validation";
+
+/// How to open a device.
+#[derive(Clone, Debug, Default)]
+pub struct DeviceOptions {
+    /// Index (as listed by `vkem info`) or a case-insensitive part of the name.
+    /// Default: discrete GPU, then integrated, virtual, CPU.
+    pub selector: Option<String>,
+    /// Enable the Khronos validation layer and record its errors.
+    pub validation: bool,
+}
+
+/// A physical device as `vkem info` shows it.
+#[derive(Clone, Debug)]
+pub struct AdapterInfo {
+    pub index: usize,
+    pub name: String,
+    pub device_type: vk::PhysicalDeviceType,
+    pub api_version: u32,
+    pub limits: vk::PhysicalDeviceLimits,
+    pub heap_bytes: u64,
+}
+
+impl AdapterInfo {
+    /// Human-readable type.
+    pub fn type_name(&self) -> &'static str {
+        match self.device_type {
+            vk::PhysicalDeviceType::DISCRETE_GPU => "discrete GPU",
+            vk::PhysicalDeviceType::INTEGRATED_GPU => "integrated GPU",
+            vk::PhysicalDeviceType::VIRTUAL_GPU => "virtual GPU",
+            vk::PhysicalDeviceType::CPU => "CPU",
+            _ => "other",
+        }
+    }
+
+    fn preference(&self) -> u32 {
+        match self.device_type {
+            vk::PhysicalDeviceType::DISCRETE_GPU => 0,
+            vk::PhysicalDeviceType::INTEGRATED_GPU => 1,
+            vk::PhysicalDeviceType::VIRTUAL_GPU => 2,
+            vk::PhysicalDeviceType::CPU => 3,
+            _ => 4,
+        }
+    }
+}
+
+/// Messages of severity error from the validation layer.
+#[derive(Default)]
+pub struct ValidationLog {
+    errors: Mutex<Vec<String>>,
+}
+
+impl ValidationLog {
+    /// Every error reported so far.
+    pub fn errors(&self) -> Vec<String> {
+        self.errors.lock().unwrap_or_else(|e| e.into_inner()).clone()
+    }
+}
+
+unsafe extern "system" fn on_validation_message(
+    severity: vk::DebugUtilsMessageSeverityFlagsEXT,
+    _types: vk::DebugUtilsMessageTypeFlagsEXT,
+    data: *const vk::DebugUtilsMessengerCallbackDataEXT<'_>,
+    user: *mut c_void,
+) -> vk::Bool32 {
+    if severity.contains(vk::DebugUtilsMessageSeverityFlagsEXT::ERROR) && !user.is_null() {
+        // SAFETY: `user` is the ValidationLog kept alive by the Device that owns
+        // the messenger; `data` and its message are valid for this call.
+        let (log, message) = unsafe {
+            let log = &*(user as *const ValidationLog);
+            let msg = if data.is_null() || (*data).p_message.is_null() {
+                String::from("(no message)")
+            } else {
+                CStr::from_ptr((*data).p_message).to_string_lossy().into_owned()
+            };
+            (log, msg)
+        };
+        log.errors
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .push(message);
+    }
+    vk::FALSE
+}
+
+/// The logical device and everything it needs; shared by every object made
+/// from it, which keeps it alive until the last of them is dropped.
+pub struct Device {
+    _entry: ash::Entry,
+    instance: ash::Instance,
+    debug: Option<(ash::ext::debug_utils::Instance, vk::DebugUtilsMessengerEXT)>,
+    validation: Arc<ValidationLog>,
+    pub(crate) physical: vk::PhysicalDevice,
+    pub(crate) raw: ash::Device,
+    pub(crate) queue: vk::Queue,
+    pub(crate) queue_family: u32,
+    allocator: ManuallyDrop<Mutex<Allocator>>,
+    pub info: AdapterInfo,
+    /// Nanoseconds per timestamp tick; `None` when the queue has no timestamps.
+    pub timestamp_period_ns: Option<f64>,
+}
+
+fn load_entry() -> Result<ash::Entry> {
+    // SAFETY: loading the system Vulkan loader has no preconditions beyond
+    // the library being a conforming loader.
+    unsafe { ash::Entry::load() }.map_err(|e| {
+        anyhow!(
+            "no Vulkan loader found ({e}); install libvulkan1 and a driver \
+             (mesa-vulkan-drivers provides lavapipe)"
+        )
+    })
+}
+
+fn create_instance(entry: &ash::Entry, validation: bool) -> Result<ash::Instance> {
+    let mut layers = Vec::new();
+    let mut extensions = Vec::new();
+    if validation {
+        // SAFETY: plain enumeration query on a loaded entry.
+        let available = unsafe { entry.enumerate_instance_layer_properties() }?;
+        let found = available
+            .iter()
+            .any(|l| l.layer_name_as_c_str().ok() == Some(VALIDATION_LAYER));
+        if !found {
+            bail!(
+                "the Vulkan validation layer VK_LAYER_KHRONOS_validation was requested \
+                 but is not installed (Debian: vulkan-validationlayers)"
+            );
+        }
+        layers.push(VALIDATION_LAYER.as_ptr());
+        extensions.push(ash::ext::debug_utils::NAME.as_ptr());
+    }
+    let app = vk::ApplicationInfo::default()
+        .application_name(c"vkem")
+        .engine_name(c"vkem")
+        .api_version(vk::API_VERSION_1_1);
+    let info = vk::InstanceCreateInfo::default()
+        .application_info(&app)
+        .enabled_layer_names(&layers)
+        .enabled_extension_names(&extensions);
+    // SAFETY: the create info and the strings it points to outlive the call.
+    unsafe { entry.create_instance(&info, None) }.context("vkCreateInstance failed")
+}
+
+fn adapters(instance: &ash::Instance) -> Result<Vec<(vk::PhysicalDevice, AdapterInfo)>> {
+    // SAFETY: queries on a valid instance.
+    let devices = unsafe { instance.enumerate_physical_devices() }?;
+    Ok(devices
+        .into_iter()
+        .enumerate()
+        .map(|(index, pd)| {
+            // SAFETY: `pd` came from this instance.
+            let (props, mem) = unsafe {
+                (
+                    instance.get_physical_device_properties(pd),
+                    instance.get_physical_device_memory_properties(pd),
+                )
+            };
+            let heap_bytes = mem.memory_heaps[..mem.memory_heap_count as usize]
+                .iter()
+                .filter(|h| h.flags.contains(vk::MemoryHeapFlags::DEVICE_LOCAL))
+                .map(|h| h.size)
+                .max()
+                .unwrap_or(0);
+            let name = props
+                .device_name_as_c_str()
+                .map(|s| s.to_string_lossy().into_owned())
+                .unwrap_or_else(|_| String::from("(unnamed)"));
+            let info = AdapterInfo {
+                index,
+                name,
+                device_type: props.device_type,
+                api_version: props.api_version,
+                limits: props.limits,
+                heap_bytes,
+            };
+            (pd, info)
+        })
+        .collect())
+}
+
+/// Lists the Vulkan devices of this machine.
+pub fn list_adapters() -> Result<Vec<AdapterInfo>> {
+    let entry = load_entry()?;
+    let instance = create_instance(&entry, false)?;
+    let list = adapters(&instance);
+    // SAFETY: nothing was created from the instance.
+    unsafe { instance.destroy_instance(None) };
+    Ok(list?.into_iter().map(|(_, i)| i).collect())
+}
+
+/// Picks an adapter by the selector, or the most capable one.
+pub fn choose_adapter(list: &[AdapterInfo], selector: Option<&str>) -> Result<usize> {
+    if list.is_empty() {
+        bail!(
+            "no Vulkan device found; install a driver (mesa-vulkan-drivers provides lavapipe) \
+             or check VK_DRIVER_FILES / VK_ICD_FILENAMES"
+        );
+    }
+    let names = || {
+        list.iter()
+            .map(|a| format!("{}: {}", a.index, a.name))
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
+    match selector {
+        Some(sel) => {
+            if let Ok(i) = sel.parse::<usize>() {
+                if i < list.len() {
+                    return Ok(i);
+                }
+                bail!("--device {i}: there are {} devices ({})", list.len(), names());
+            }
+            let needle = sel.to_lowercase();
+            list.iter()
+                .position(|a| a.name.to_lowercase().contains(&needle))
+                .ok_or_else(|| anyhow!("--device {sel:?} matches no device ({})", names()))
+        }
+        None => Ok(list
+            .iter()
+            .min_by_key(|a| (a.preference(), a.index))
+            .map(|a| a.index)
+            .unwrap_or(0)),
+    }
+}
+
+impl Device {
+    /// Opens a device with one compute queue.
+    pub fn new(options: &DeviceOptions) -> Result<Arc<Device>> {
+        let entry = load_entry()?;
+        let instance = create_instance(&entry, options.validation)?;
+        // From here on, `guard` destroys what exists if a later step fails.
+        let mut guard = Partial {
+            instance: Some(instance.clone()),
+            debug: None,
+            device: None,
+        };
+        let validation = Arc::new(ValidationLog::default());
+        if options.validation {
+            let loader = ash::ext::debug_utils::Instance::new(&entry, &instance);
+            let info = vk::DebugUtilsMessengerCreateInfoEXT::default()
+                .message_severity(
+                    vk::DebugUtilsMessageSeverityFlagsEXT::ERROR
+                        | vk::DebugUtilsMessageSeverityFlagsEXT::WARNING,
+                )
+                .message_type(
+                    vk::DebugUtilsMessageTypeFlagsEXT::GENERAL
+                        | vk::DebugUtilsMessageTypeFlagsEXT::VALIDATION
+                        | vk::DebugUtilsMessageTypeFlagsEXT::PERFORMANCE,
+                )
+                .pfn_user_callback(Some(on_validation_message))
+                .user_data(Arc::as_ptr(&validation) as *mut c_void);
+            // SAFETY: the callback's user data outlives the messenger (both
+            // are owned by the Device, the messenger is destroyed first).
+            let messenger = unsafe { loader.create_debug_utils_messenger(&info, None) }?;
+            guard.debug = Some((loader, messenger));
+        }
+        let list = adapters(&instance)?;
+        let infos: Vec<AdapterInfo> = list.iter().map(|(_, i)| i.clone()).collect();
+        let index = choose_adapter(&infos, options.selector.as_deref())?;
+        let (physical, info) = list[index].clone();
+
+        // SAFETY: `physical` belongs to `instance`.
+        let families =
+            unsafe { instance.get_physical_device_queue_family_properties(physical) };
+        let (queue_family, family) = families
+            .iter()
+            .enumerate()
+            .find(|(_, f)| f.queue_flags.contains(vk::QueueFlags::COMPUTE))
+            .map(|(i, f)| (i as u32, *f))
+            .ok_or_else(|| anyhow!("device {:?} has no compute queue", info.name))?;
+        let timestamp_period_ns = (family.timestamp_valid_bits > 0
+            && info.limits.timestamp_compute_and_graphics == vk::TRUE)
+            .then_some(f64::from(info.limits.timestamp_period));
+
+        let priorities = [1.0f32];
+        let queue_info = [vk::DeviceQueueCreateInfo::default()
+            .queue_family_index(queue_family)
+            .queue_priorities(&priorities)];
+        let device_info = vk::DeviceCreateInfo::default().queue_create_infos(&queue_info);
+        // SAFETY: create info and arrays outlive the call; `physical` is valid.
+        let raw = unsafe { instance.create_device(physical, &device_info, None) }
+            .with_context(|| format!("vkCreateDevice failed on {:?}", info.name))?;
+        guard.device = Some(raw.clone());
+        // SAFETY: the family and index were requested at device creation.
+        let queue = unsafe { raw.get_device_queue(queue_family, 0) };
+        let allocator = Allocator::new(&AllocatorCreateDesc {
+            instance: instance.clone(),
+            device: raw.clone(),
+            physical_device: physical,
+            debug_settings: Default::default(),
+            buffer_device_address: false,
+            allocation_sizes: Default::default(),
+        })
+        .context("cannot create the GPU memory allocator")?;
+        let debug = guard.debug.take();
+        guard.device = None;
+        guard.instance = None;
+        Ok(Arc::new(Device {
+            _entry: entry,
+            instance,
+            debug,
+            validation,
+            physical,
+            raw,
+            queue,
+            queue_family,
+            allocator: ManuallyDrop::new(Mutex::new(allocator)),
+            info,
+            timestamp_period_ns,
+        }))
+    }
+
+    /// The allocator (locked).
+    pub(crate) fn allocator(&self) -> MutexGuard<'_, Allocator> {
+        self.allocator.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
+    /// Errors the validation layer reported so far (empty when it is off).
+    pub fn validation_errors(&self) -> Vec<String> {
+        self.validation.errors()
+    }
+
+    /// True when the validation layer is on.
+    pub fn validation_enabled(&self) -> bool {
+        self.debug.is_some()
+    }
+
+    /// The ash instance (for hosts that share the device).
+    pub fn instance(&self) -> &ash::Instance {
+        &self.instance
+    }
+
+    /// The physical device (for hosts that share the device).
+    pub fn physical_device(&self) -> vk::PhysicalDevice {
+        self.physical
+    }
+
+    /// The ash device (for hosts that record vkem's work into their own command buffers).
+    pub fn raw(&self) -> &ash::Device {
+        &self.raw
+    }
+
+    /// Waits until the device is idle.
+    pub fn wait_idle(&self) -> Result<()> {
+        // SAFETY: the device is valid; no other thread submits to our queue.
+        unsafe { self.raw.device_wait_idle() }.context("vkDeviceWaitIdle failed (device lost?)")
+    }
+}
+
+impl Drop for Device {
+    fn drop(&mut self) {
+        // SAFETY: every object made from this device holds an Arc to it, so
+        // none is left; allocations go back before the device is destroyed,
+        // the messenger before the instance.
+        unsafe {
+            let _ = self.raw.device_wait_idle();
+            ManuallyDrop::drop(&mut self.allocator);
+            self.raw.destroy_device(None);
+            if let Some((loader, messenger)) = self.debug.take() {
+                loader.destroy_debug_utils_messenger(messenger, None);
+            }
+            self.instance.destroy_instance(None);
+        }
+    }
+}
+
+/// Destroys a half-built device on an early error return.
+struct Partial {
+    instance: Option<ash::Instance>,
+    debug: Option<(ash::ext::debug_utils::Instance, vk::DebugUtilsMessengerEXT)>,
+    device: Option<ash::Device>,
+}
+
+impl Drop for Partial {
+    fn drop(&mut self) {
+        // SAFETY: only objects that were created and not handed over remain.
+        unsafe {
+            if let Some(d) = self.device.take() {
+                d.destroy_device(None);
+            }
+            if let Some((loader, m)) = self.debug.take() {
+                loader.destroy_debug_utils_messenger(m, None);
+            }
+            if let Some(i) = self.instance.take() {
+                i.destroy_instance(None);
+            }
+        }
+    }
+}

@@ -1,0 +1,69 @@
+//! The dot-product test <A x, y> = <x, A^T y> for the GPU pair (gather
+//! back-projection) and for the f64 CPU pair.
+
+mod common;
+use common::*;
+use vkem::engine::Engine;
+use vkem::geometry::{ParallelBeam, Sampling};
+use vkem::lattice::{Lattice, LatticeKind};
+use vkem::reference;
+
+fn problems(kind: LatticeKind) -> Vec<Sampling> {
+    let mut v = vec![awkward_sampling(kind)];
+    // A detector narrower than the volume, dt larger than the spacing.
+    let lattice = Lattice::centred(kind, [10, 12, 9], 0.2).unwrap();
+    let geometry = ParallelBeam {
+        angles: deg(&[0.0, 45.0, 90.0, 180.0, 250.0]),
+        nu: 6,
+        nv: 11,
+        pixel_size: [0.23, 0.15],
+        center_offset: [0.0, 0.05],
+    };
+    v.push(Sampling::new(geometry, lattice, 1.3 * 0.2).unwrap());
+    v
+}
+
+fn gpu_adjoint(kind: LatticeKind) {
+    let device = device();
+    for (n, sampling) in problems(kind).into_iter().enumerate() {
+        let mut rng = Rng::new(7 + n as u64);
+        let x = rng.values(sampling.lattice.len(), 0.1, 1.0);
+        let y = rng.values(sampling.geometry.len(), 0.1, 1.0);
+        let mut engine = Engine::new(&device, sampling).unwrap();
+        let ax = to_f64(&engine.forward(&x).unwrap());
+        let aty = to_f64(&engine.back(&y).unwrap());
+        let lhs = dot(&ax, &to_f64(&y));
+        let rhs = dot(&to_f64(&x), &aty);
+        let rel = (lhs - rhs).abs() / lhs.abs();
+        eprintln!("{kind:?} problem {n}: <Ax,y> = {lhs:.9e}, <x,A^T y> = {rhs:.9e}, relative {rel:.2e}");
+        assert!(lhs > 0.0, "the forward projection saw nothing");
+        assert!(rel <= 1e-5, "{kind:?} problem {n}: adjoint mismatch {rel:.3e}");
+    }
+    assert_clean(&device);
+}
+
+#[test]
+fn gpu_pair_is_the_exact_transpose_cc() {
+    gpu_adjoint(LatticeKind::Cc);
+}
+
+#[test]
+fn gpu_pair_is_the_exact_transpose_bcc() {
+    gpu_adjoint(LatticeKind::Bcc);
+}
+
+#[test]
+fn cpu_pair_is_the_exact_transpose() {
+    for kind in [LatticeKind::Cc, LatticeKind::Bcc] {
+        for (n, sampling) in problems(kind).into_iter().enumerate() {
+            let mut rng = Rng::new(100 + n as u64);
+            let x = to_f64(&rng.values(sampling.lattice.len(), 0.1, 1.0));
+            let y = to_f64(&rng.values(sampling.geometry.len(), 0.1, 1.0));
+            let lhs = dot(&reference::forward(&sampling, &x), &y);
+            let rhs = dot(&x, &reference::back(&sampling, &y));
+            let rel = (lhs - rhs).abs() / lhs.abs();
+            assert!(lhs > 0.0);
+            assert!(rel <= 1e-12, "{kind:?} problem {n}: CPU adjoint mismatch {rel:.3e}");
+        }
+    }
+}

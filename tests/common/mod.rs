@@ -1,0 +1,107 @@
+//! Shared helpers of the integration tests: a validated Vulkan device, a
+//! seeded random generator, norms.
+#![allow(dead_code)]
+
+use std::sync::Arc;
+use vkem::geometry::{ParallelBeam, Sampling};
+use vkem::lattice::{Lattice, LatticeKind};
+use vkem::vk::{list_adapters, Device, DeviceOptions};
+
+/// Opens the test device with the validation layer on. Prefers lavapipe
+/// (`VKEM_TEST_DEVICE` overrides: an index or part of a name). Fails the test
+/// loudly when there is no Vulkan device or no validation layer.
+pub fn device() -> Arc<Device> {
+    let selector = std::env::var("VKEM_TEST_DEVICE").ok().or_else(|| {
+        let list = list_adapters().unwrap_or_else(|e| panic!("GPU test needs a Vulkan device: {e:#}"));
+        list.iter()
+            .find(|a| a.name.contains("llvmpipe"))
+            .map(|a| a.index.to_string())
+    });
+    let device = Device::new(&DeviceOptions {
+        selector,
+        validation: true,
+    })
+    .unwrap_or_else(|e| panic!("GPU test needs a Vulkan device with the validation layer: {e:#}"));
+    assert!(device.validation_enabled());
+    eprintln!("test device: {}", device.info.name);
+    device
+}
+
+/// Fails the test if the validation layer reported any error.
+pub fn assert_clean(device: &Device) {
+    let errors = device.validation_errors();
+    assert!(
+        errors.is_empty(),
+        "validation layer reported {} error(s):\n{}",
+        errors.len(),
+        errors.join("\n")
+    );
+}
+
+/// SplitMix64: small, seeded, good enough for test data.
+pub struct Rng(u64);
+
+impl Rng {
+    pub fn new(seed: u64) -> Self {
+        Rng(seed)
+    }
+
+    pub fn next_u64(&mut self) -> u64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^ (z >> 31)
+    }
+
+    /// Uniform in [0, 1).
+    pub fn uniform(&mut self) -> f64 {
+        (self.next_u64() >> 11) as f64 / (1u64 << 53) as f64
+    }
+
+    /// `n` values uniform in [lo, hi), as f32.
+    pub fn values(&mut self, n: usize, lo: f64, hi: f64) -> Vec<f32> {
+        (0..n).map(|_| (lo + (hi - lo) * self.uniform()) as f32).collect()
+    }
+}
+
+pub fn to_f64(v: &[f32]) -> Vec<f64> {
+    v.iter().map(|&x| f64::from(x)).collect()
+}
+
+pub fn dot(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| x * y).sum()
+}
+
+/// ||a - b|| / ||b|| and the largest |a_i - b_i|.
+pub fn relative_l2(a: &[f64], b: &[f64]) -> (f64, f64) {
+    assert_eq!(a.len(), b.len());
+    let num: f64 = a.iter().zip(b).map(|(x, y)| (x - y).powi(2)).sum();
+    let den: f64 = b.iter().map(|y| y * y).sum();
+    let max = a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max);
+    ((num / den).sqrt(), max)
+}
+
+/// Degrees to radians.
+pub fn deg(d: &[f64]) -> Vec<f64> {
+    d.iter().map(|x| x.to_radians()).collect()
+}
+
+/// A deliberately awkward problem: odd lattice, non-square detector with a
+/// centre offset, an odd number of angles including 0, 45, 90 and 180 degrees,
+/// and a step unrelated to the spacing.
+pub fn awkward_sampling(kind: LatticeKind) -> Sampling {
+    let geometry = ParallelBeam {
+        angles: deg(&[0.0, 45.0, 90.0, 180.0, 17.3, 123.4, 301.7]),
+        nu: 15,
+        nv: 9,
+        pixel_size: [0.17, 0.21],
+        center_offset: [0.031, -0.027],
+    };
+    let lattice = match kind {
+        LatticeKind::Cc => Lattice::centred(kind, [11, 9, 7], 0.19).unwrap(),
+        LatticeKind::Bcc => Lattice::centred(kind, [9, 7, 13], 0.24).unwrap(),
+    };
+    let dt = 0.37 * lattice.spacing;
+    Sampling::new(geometry, lattice, dt).unwrap()
+}

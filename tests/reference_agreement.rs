@@ -1,0 +1,106 @@
+//! GPU forward and back-projection against the f64 CPU reference, and
+//! axis-aligned rays against exact column sums.
+
+mod common;
+use common::*;
+use vkem::engine::Engine;
+use vkem::geometry::{ParallelBeam, Sampling};
+use vkem::lattice::{Lattice, LatticeKind};
+use vkem::reference;
+
+fn compare(kind: LatticeKind, sampling: Sampling) {
+    let device = device();
+    let mut rng = Rng::new(42);
+    let x = rng.values(sampling.lattice.len(), 0.0, 2.0);
+    let y = rng.values(sampling.geometry.len(), 0.0, 2.0);
+    let cpu_fwd = reference::forward(&sampling, &to_f64(&x));
+    let cpu_back = reference::back(&sampling, &to_f64(&y));
+    let mut engine = Engine::new(&device, sampling).unwrap();
+    let gpu_fwd = to_f64(&engine.forward(&x).unwrap());
+    let gpu_back = to_f64(&engine.back(&y).unwrap());
+    let (rf, mf) = relative_l2(&gpu_fwd, &cpu_fwd);
+    let (rb, mb) = relative_l2(&gpu_back, &cpu_back);
+    eprintln!("{kind:?}: forward relative L2 {rf:.2e} (largest element error {mf:.2e}); back {rb:.2e} (largest {mb:.2e})");
+    assert!(rf <= 1e-4, "{kind:?} forward differs from the reference: {rf:.3e}");
+    assert!(rb <= 1e-4, "{kind:?} back-projection differs from the reference: {rb:.3e}");
+    drop(engine);
+    assert_clean(&device);
+}
+
+#[test]
+fn gpu_matches_cpu_reference_cc() {
+    compare(LatticeKind::Cc, awkward_sampling(LatticeKind::Cc));
+    let lattice = Lattice::for_box(LatticeKind::Cc, 2.0, 2.0, 2.0 / 20.0).unwrap();
+    let g = ParallelBeam {
+        angles: ParallelBeam::full_circle(24),
+        nu: 20,
+        nv: 20,
+        pixel_size: [0.1, 0.1],
+        center_offset: [0.0, 0.0],
+    };
+    compare(LatticeKind::Cc, Sampling::new(g, lattice, 0.05).unwrap());
+}
+
+#[test]
+fn gpu_matches_cpu_reference_bcc() {
+    compare(LatticeKind::Bcc, awkward_sampling(LatticeKind::Bcc));
+    let lattice = Lattice::for_box(LatticeKind::Bcc, 2.0, 2.0, 0.1 * 2f64.cbrt()).unwrap();
+    let g = ParallelBeam {
+        angles: ParallelBeam::full_circle(24),
+        nu: 20,
+        nv: 20,
+        pixel_size: [0.1, 0.1],
+        center_offset: [0.0, 0.0],
+    };
+    compare(LatticeKind::Bcc, Sampling::new(g, lattice, 0.05).unwrap());
+}
+
+/// At 0 degrees the rays run along +y, at 90 degrees along -x; with pixels
+/// centred on lattice columns and dt = h/4, every cell holds exactly four
+/// samples, so each datum is h times the column sum.
+#[test]
+fn axis_aligned_rays_give_exact_column_sums() {
+    let (nx, ny, nz) = (7u32, 6u32, 5u32);
+    let h = 0.125;
+    let lattice = Lattice::centred(LatticeKind::Cc, [nx, ny, nz], h).unwrap();
+    let mut rng = Rng::new(3);
+    let x = rng.values(lattice.len(), 0.5, 1.5);
+    let vol = |i: u32, j: u32, k: u32| f64::from(x[lattice.index([i, j, k])]);
+
+    let along_y = ParallelBeam {
+        angles: vec![0.0],
+        nu: nx,
+        nv: nz,
+        pixel_size: [h, h],
+        center_offset: [0.0, 0.0],
+    };
+    let along_x = ParallelBeam {
+        angles: vec![std::f64::consts::FRAC_PI_2],
+        nu: ny,
+        nv: nz,
+        ..along_y.clone()
+    };
+    let device = device();
+    for (geometry, column) in [(along_y, 0), (along_x, 1)] {
+        let sampling = Sampling::new(geometry.clone(), lattice.clone(), h / 4.0).unwrap();
+        let expected: Vec<f64> = (0..nz)
+            .flat_map(|k| {
+                (0..geometry.nu).map(move |a| {
+                    if column == 0 {
+                        h * (0..ny).map(|j| vol(a, j, k)).sum::<f64>()
+                    } else {
+                        h * (0..nx).map(|i| vol(i, a, k)).sum::<f64>()
+                    }
+                })
+            })
+            .collect();
+        let cpu = reference::forward(&sampling, &to_f64(&x));
+        let mut engine = Engine::new(&device, sampling).unwrap();
+        let gpu = to_f64(&engine.forward(&x).unwrap());
+        for (i, e) in expected.iter().enumerate() {
+            assert!((cpu[i] - e).abs() <= 1e-12 * e, "CPU datum {i}: {} vs {e}", cpu[i]);
+            assert!((gpu[i] - e).abs() <= 2e-6 * e, "GPU datum {i}: {} vs {e}", gpu[i]);
+        }
+    }
+    assert_clean(&device);
+}
