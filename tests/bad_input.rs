@@ -1,0 +1,152 @@
+//! Bad input gets a clear error naming the file, field, value or limit.
+
+mod common;
+use common::*;
+use std::path::{Path, PathBuf};
+use vkem::engine::Engine;
+use vkem::geometry::{ParallelBeam, Sampling};
+use vkem::lattice::{Lattice, LatticeKind};
+
+fn scratch(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("vkem-test-{}-{name}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+fn write(path: &Path, json: &str, values: &[f32]) {
+    std::fs::write(path.with_extension("json"), json).unwrap();
+    let bytes: Vec<u8> = values.iter().flat_map(|v| v.to_le_bytes()).collect();
+    std::fs::write(path.with_extension("raw"), bytes).unwrap();
+}
+
+fn error_of(path: &Path) -> String {
+    match vkem::io::read_projections(path) {
+        Ok(_) => panic!("{} was accepted", path.display()),
+        Err(e) => format!("{e:#}"),
+    }
+}
+
+const GOOD: &str = r#"{"kind": "projections", "shape": [2, 1, 3], "angles": [0, 1.5],
+    "pixel_size": [0.1, 0.1]}"#;
+
+#[test]
+fn projection_files_round_trip() {
+    let dir = scratch("roundtrip");
+    let geometry = ParallelBeam {
+        angles: vec![0.0, 0.5, 2.0],
+        nu: 4,
+        nv: 2,
+        pixel_size: [0.1, 0.2],
+        center_offset: [0.01, -0.02],
+    };
+    let data: Vec<f32> = (0..geometry.len()).map(|i| i as f32 * 0.25).collect();
+    vkem::io::write_projections(&dir.join("p"), &geometry, &data, "test").unwrap();
+    let (g, d) = vkem::io::read_projections(&dir.join("p.json")).unwrap();
+    assert_eq!(g, geometry);
+    assert_eq!(d, data);
+    let lattice = Lattice::centred(LatticeKind::Bcc, [3, 4, 5], 0.3).unwrap();
+    let vol: Vec<f32> = (0..lattice.len()).map(|i| i as f32).collect();
+    vkem::io::write_volume(&dir.join("v"), &lattice, &vol, "test", None).unwrap();
+    let (l, v) = vkem::io::read_volume(&dir.join("v.raw")).unwrap();
+    assert_eq!(l.kind, lattice.kind);
+    assert_eq!(l.dims, lattice.dims);
+    assert_eq!(v, vol);
+}
+
+#[test]
+fn malformed_projection_files_are_rejected_with_their_reason() {
+    let dir = scratch("bad");
+    let cases: &[(&str, &str, usize, f32, &str)] = &[
+        ("size", GOOD, 5, 1.0, "needs 24"),
+        ("noangles", r#"{"kind": "projections", "shape": [2, 1, 3], "pixel_size": [0.1, 0.1]}"#, 6, 1.0, "missing field \"angles\""),
+        ("zeroangles", r#"{"kind": "projections", "shape": [0, 1, 3], "angles": [], "pixel_size": [0.1, 0.1]}"#, 0, 1.0, "\"shape\"[0] = 0"),
+        ("emptyangles", r#"{"kind": "projections", "shape": [1, 1, 3], "angles": [], "pixel_size": [0.1, 0.1]}"#, 3, 1.0, "\"angles\" is empty"),
+        ("pitch", r#"{"kind": "projections", "shape": [2, 1, 3], "angles": [0, 1], "pixel_size": [0.1, -2]}"#, 6, 1.0, "\"pixel_size\"[1] = -2"),
+        ("type", r#"{"kind": "projections", "shape": [2, 1, 3], "angles": [0, "x"], "pixel_size": [0.1, 0.1]}"#, 6, 1.0, "angles[1]"),
+        ("kind", r#"{"kind": "volume", "shape": [2, 1, 3]}"#, 6, 1.0, "\"kind\" must be \"projections\""),
+        ("json", "{not json", 6, 1.0, "not valid JSON"),
+        ("nan", GOOD, 6, f32::NAN, "NaN or infinite; the first is NaN at index 0"),
+        ("inf", GOOD, 6, f32::INFINITY, "NaN or infinite"),
+        ("negative", GOOD, 6, -1.0, "negative"),
+        ("count", r#"{"kind": "projections", "shape": [3, 1, 3], "angles": [0, 1], "pixel_size": [0.1, 0.1]}"#, 9, 1.0, "has 2 entries but \"shape\"[0] = 3"),
+        ("huge", r#"{"kind": "projections", "shape": [100000, 100000, 100000], "angles": [0], "pixel_size": [0.1, 0.1]}"#, 1, 1.0, "limit"),
+    ];
+    for (name, json, n, first, expect) in cases {
+        let path = dir.join(name);
+        let mut values = vec![1.0f32; *n];
+        if let Some(v) = values.first_mut() {
+            *v = *first;
+        }
+        write(&path, json, &values);
+        let msg = error_of(&path);
+        assert!(msg.contains(expect), "case {name}: message {msg:?} lacks {expect:?}");
+        assert!(msg.contains(name), "case {name}: message {msg:?} does not name the file");
+    }
+}
+
+#[test]
+fn bad_geometry_and_steps_are_rejected() {
+    let lattice = Lattice::centred(LatticeKind::Cc, [4, 4, 4], 0.1).unwrap();
+    let g = ParallelBeam {
+        angles: vec![0.0],
+        nu: 4,
+        nv: 4,
+        pixel_size: [0.1, 0.1],
+        center_offset: [0.0, 0.0],
+    };
+    for dt in [0.0, -1.0, f64::NAN] {
+        let e = Sampling::new(g.clone(), lattice.clone(), dt).unwrap_err();
+        assert!(format!("{e}").contains("step dt"), "{e}");
+    }
+    let e = Sampling::new(g.clone(), lattice.clone(), 1e-9).unwrap_err();
+    assert!(format!("{e}").contains("samples per ray"), "{e}");
+    let e = Sampling::new(ParallelBeam { angles: vec![], ..g.clone() }, lattice.clone(), 0.1).unwrap_err();
+    assert!(format!("{e}").contains("at least one angle"), "{e}");
+    let e = Sampling::new(ParallelBeam { pixel_size: [0.0, 0.1], ..g.clone() }, lattice.clone(), 0.1).unwrap_err();
+    assert!(format!("{e}").contains("du"), "{e}");
+    let e = Lattice::centred(LatticeKind::Bcc, [4, 0, 4], 0.1).unwrap_err();
+    assert!(format!("{e}").contains("positive"), "{e}");
+    let e = Lattice::centred(LatticeKind::Bcc, [4, 4, 4], -0.1).unwrap_err();
+    assert!(format!("{e}").contains("spacing"), "{e}");
+}
+
+#[test]
+fn problems_beyond_device_limits_fail_before_allocation() {
+    let device = device();
+    let limits = device.info.limits;
+    let g = ParallelBeam {
+        angles: vec![0.0],
+        nu: 4,
+        nv: 4,
+        pixel_size: [0.1, 0.1],
+        center_offset: [0.0, 0.0],
+    };
+    let too_long = Lattice::centred(LatticeKind::Cc, [limits.max_image_dimension3_d + 1, 1, 1], 0.1).unwrap();
+    let s = Sampling::new(g.clone(), too_long, 50.0).unwrap();
+    let e = Engine::new(&device, s).err().expect("accepted an oversized image");
+    assert!(format!("{e}").contains("maxImageDimension3D"), "{e}");
+
+    // A projection set just beyond one storage-buffer binding.
+    let values = u64::from(limits.max_storage_buffer_range) / 4 + 1;
+    let nu = 4096u32;
+    let nv = values.div_ceil(u64::from(nu)) as u32;
+    let big = ParallelBeam { nu, nv, ..g };
+    let lattice = Lattice::centred(LatticeKind::Cc, [4, 4, 4], 0.1).unwrap();
+    let s = Sampling::new(big, lattice, 0.05).unwrap();
+    let e = Engine::new(&device, s).err().expect("accepted an oversized projection set");
+    assert!(format!("{e}").contains("maxStorageBufferRange"), "{e}");
+
+    // Data of the wrong length.
+    let lattice = Lattice::centred(LatticeKind::Cc, [4, 4, 4], 0.1).unwrap();
+    let g = ParallelBeam { angles: vec![0.0], nu: 4, nv: 4, pixel_size: [0.1, 0.1], center_offset: [0.0, 0.0] };
+    let mut engine = Engine::new(&device, Sampling::new(g, lattice, 0.05).unwrap()).unwrap();
+    let e = engine.forward(&[1.0; 10]).unwrap_err();
+    assert!(format!("{e}").contains("10 values given, 64 expected"), "{e}");
+    let settings = vkem::engine::MlemSettings::default();
+    let mut y = vec![1.0; 16];
+    y[3] = f32::NAN;
+    let e = engine.reconstruct(&y, &settings, |_, _| {}).err().unwrap();
+    assert!(format!("{e}").contains("index 3"), "{e}");
+    drop(engine);
+    assert_clean(&device);
+}
