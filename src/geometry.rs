@@ -41,7 +41,10 @@ impl ParallelBeam {
 
     /// Checks every field; the message names the offending field and value.
     pub fn validate(&self) -> Result<()> {
-        ensure!(!self.angles.is_empty(), "angles: at least one angle is needed");
+        ensure!(
+            !self.angles.is_empty(),
+            "angles: at least one angle is needed"
+        );
         if let Some((k, a)) = self.angles.iter().enumerate().find(|(_, a)| !a.is_finite()) {
             anyhow::bail!("angles[{k}] = {a} is not a finite number");
         }
@@ -58,7 +61,10 @@ impl ParallelBeam {
             );
         }
         for (name, v) in [("u", self.center_offset[0]), ("v", self.center_offset[1])] {
-            ensure!(v.is_finite(), "center_offset {name} must be finite, got {v}");
+            ensure!(
+                v.is_finite(),
+                "center_offset {name} must be finite, got {v}"
+            );
         }
         Ok(())
     }
@@ -80,12 +86,14 @@ impl ParallelBeam {
 
     /// Centre of detector column `a` along u.
     pub fn u(&self, a: u32) -> f64 {
-        (f64::from(a) - (f64::from(self.nu) - 1.0) / 2.0) * self.pixel_size[0] + self.center_offset[0]
+        (f64::from(a) - (f64::from(self.nu) - 1.0) / 2.0) * self.pixel_size[0]
+            + self.center_offset[0]
     }
 
     /// Centre of detector row `b` along v.
     pub fn v(&self, b: u32) -> f64 {
-        (f64::from(b) - (f64::from(self.nv) - 1.0) / 2.0) * self.pixel_size[1] + self.center_offset[1]
+        (f64::from(b) - (f64::from(self.nv) - 1.0) / 2.0) * self.pixel_size[1]
+            + self.center_offset[1]
     }
 
     /// World width and height of the detector, `(Nu du, Nv dv)`.
@@ -175,10 +183,15 @@ impl Sampling {
             "step dt must be positive and finite, got {dt}"
         );
         let (lo, hi) = lattice.support_box();
-        let radius = [(lo[0], lo[1]), (lo[0], hi[1]), (hi[0], lo[1]), (hi[0], hi[1])]
-            .iter()
-            .map(|&(x, y)| x.hypot(y))
-            .fold(0.0, f64::max);
+        let radius = [
+            (lo[0], lo[1]),
+            (lo[0], hi[1]),
+            (hi[0], lo[1]),
+            (hi[0], hi[1]),
+        ]
+        .iter()
+        .map(|&(x, y)| x.hypot(y))
+        .fold(0.0, f64::max);
         let margin = 1e-3 * lattice.spacing + 1e-5 * radius;
         let r = radius + 2.0 * margin;
         let n_samples = (2.0 * r / dt).ceil() as u64;

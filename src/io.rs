@@ -48,7 +48,8 @@ fn read_header(json_path: &Path, kind: &str) -> Result<Map<String, Value>> {
         found == Some(kind),
         "{}: field \"kind\" must be {kind:?}, found {}",
         json_path.display(),
-        map.get("kind").map_or("nothing".to_string(), |v| v.to_string())
+        map.get("kind")
+            .map_or("nothing".to_string(), |v| v.to_string())
     );
     Ok(map)
 }
@@ -67,7 +68,10 @@ impl Fields<'_> {
 
     fn number(&self, name: &str, v: &Value) -> Result<f64> {
         let x = v.as_f64().ok_or_else(|| {
-            anyhow!("{}: field {name:?}: expected a number, found {v}", self.file.display())
+            anyhow!(
+                "{}: field {name:?}: expected a number, found {v}",
+                self.file.display()
+            )
         })?;
         ensure!(
             x.is_finite(),
@@ -80,7 +84,10 @@ impl Fields<'_> {
     fn numbers(&self, name: &str, len: Option<usize>) -> Result<Vec<f64>> {
         let v = self.get(name)?;
         let arr = v.as_array().ok_or_else(|| {
-            anyhow!("{}: field {name:?}: expected an array, found {v}", self.file.display())
+            anyhow!(
+                "{}: field {name:?}: expected an array, found {v}",
+                self.file.display()
+            )
         })?;
         if let Some(n) = len {
             ensure!(
@@ -129,7 +136,8 @@ fn read_data(raw_path: &Path, count: usize) -> Result<Vec<f32>> {
         raw_path.display(),
         meta.len()
     );
-    let bytes = std::fs::read(raw_path).with_context(|| format!("cannot read {}", raw_path.display()))?;
+    let bytes =
+        std::fs::read(raw_path).with_context(|| format!("cannot read {}", raw_path.display()))?;
     let data: Vec<f32> = bytes
         .chunks_exact(4)
         .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
@@ -252,8 +260,12 @@ pub fn read_volume(path: &Path) -> Result<(Lattice, Vec<f32>)> {
         map: &map,
     };
     let kind = match f.get("lattice")?.as_str() {
-        Some(s) => LatticeKind::parse(s).with_context(|| format!("{}: field \"lattice\"", json_path.display()))?,
-        None => bail!("{}: field \"lattice\" must be \"cc\" or \"bcc\"", json_path.display()),
+        Some(s) => LatticeKind::parse(s)
+            .with_context(|| format!("{}: field \"lattice\"", json_path.display()))?,
+        None => bail!(
+            "{}: field \"lattice\" must be \"cc\" or \"bcc\"",
+            json_path.display()
+        ),
     };
     let [nz, ny, nx] = f.shape()?;
     let spacing = f.number("spacing", f.get("spacing")?)?;

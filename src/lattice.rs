@@ -300,7 +300,10 @@ mod tests {
             let l = Lattice::centred(kind, [5, 4, 7], 0.3).unwrap();
             let (lo, hi) = l.support_box();
             for c in 0..3 {
-                assert!((lo[c] + hi[c]).abs() < 1e-12, "{kind:?} axis {c}: {lo:?} {hi:?}");
+                assert!(
+                    (lo[c] + hi[c]).abs() < 1e-12,
+                    "{kind:?} axis {c}: {lo:?} {hi:?}"
+                );
             }
         }
     }

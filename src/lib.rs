@@ -5,7 +5,7 @@
 //! - [`lattice`], [`geometry`], [`phantom`]: the problem's definitions
 //!   (DESIGN sections 1 to 3 and 7), shared by GPU and CPU code;
 //! - [`mlem`]: the algorithm's safety rules and its log;
-//! - [`reference`]: the f64 CPU twin of every pass, the tests' oracle;
+//! - [`reference`](mod@reference): the f64 CPU twin of every pass, the tests' oracle;
 //! - [`engine`]: the safe engine of passes (resources, recording, barriers);
 //! - [`vk`]: the thin unsafe layer of RAII wrappers over ash;
 //! - [`io`]: raw + JSON files.

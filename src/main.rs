@@ -13,7 +13,11 @@ use vkem::phantom::Phantom;
 use vkem::vk::{choose_adapter, list_adapters, Device, DeviceOptions};
 
 #[derive(Parser)]
-#[command(name = "vkem", version, about = "MLEM emission tomography on CC and BCC lattices, on Vulkan")]
+#[command(
+    name = "vkem",
+    version,
+    about = "MLEM emission tomography on CC and BCC lattices, on Vulkan"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -228,7 +232,12 @@ fn reconstruct(args: &ReconstructArgs) -> Result<()> {
     let (geometry, data) = vkem::io::read_projections(&args.projections)?;
     let (in_raw, in_json) = vkem::io::pair_paths(&args.projections);
     let (out_raw, out_json) = vkem::io::pair_paths(&args.output);
-    for (o, i) in [(&out_raw, &in_raw), (&out_json, &in_json), (&out_raw, &in_json), (&out_json, &in_raw)] {
+    for (o, i) in [
+        (&out_raw, &in_raw),
+        (&out_json, &in_json),
+        (&out_raw, &in_json),
+        (&out_json, &in_raw),
+    ] {
         ensure!(
             !same_file(o, i),
             "output {} would overwrite the input {}",
@@ -260,10 +269,12 @@ fn reconstruct(args: &ReconstructArgs) -> Result<()> {
     let result = engine.reconstruct(&data, &settings, progress("reconstruct"))?;
     drop(engine);
     check_validation(&device)?;
-    let log = args
-        .log
-        .clone()
-        .unwrap_or_else(|| PathBuf::from(format!("{}.log.csv", args.output.with_extension("").display())));
+    let log = args.log.clone().unwrap_or_else(|| {
+        PathBuf::from(format!(
+            "{}.log.csv",
+            args.output.with_extension("").display()
+        ))
+    });
     let extra = serde_json::json!({
         "iterations": args.iterations,
         "step": dt,
@@ -284,7 +295,12 @@ fn reconstruct(args: &ReconstructArgs) -> Result<()> {
         "{} iterations in {:.3} s on the device; log-likelihood {:.6e} -> {:.6e}",
         args.iterations, total, result.initial_log_likelihood, last.log_likelihood
     );
-    println!("wrote {}, {} and {}", raw.display(), json.display(), log.display());
+    println!(
+        "wrote {}, {} and {}",
+        raw.display(),
+        json.display(),
+        log.display()
+    );
     Ok(())
 }
 
@@ -311,12 +327,19 @@ fn write_slice_png(path: &Path, lattice: &Lattice, data: &[f32], max: f32) -> Re
         for x in 0..nx {
             let v = data[lattice.index([x, y, z])] / max;
             // Image rows run top to bottom; world y grows upwards.
-            img.put_pixel(x, ny - 1 - y, image::Luma([(v.clamp(0.0, 1.0) * 255.0).round() as u8]));
+            img.put_pixel(
+                x,
+                ny - 1 - y,
+                image::Luma([(v.clamp(0.0, 1.0) * 255.0).round() as u8]),
+            );
         }
     }
     let mut bytes = Vec::new();
-    img.write_to(&mut std::io::Cursor::new(&mut bytes), image::ImageFormat::Png)
-        .context("PNG encoding failed")?;
+    img.write_to(
+        &mut std::io::Cursor::new(&mut bytes),
+        image::ImageFormat::Png,
+    )
+    .context("PNG encoding failed")?;
     vkem::io::write_atomic(path, &bytes)
 }
 
@@ -336,7 +359,11 @@ fn demo(args: &DemoArgs) -> Result<()> {
         center_offset: [0.0, 0.0],
     };
     let phantom = Phantom::shepp_logan();
-    let exact: Vec<f32> = phantom.project(&geometry).iter().map(|&v| v as f32).collect();
+    let exact: Vec<f32> = phantom
+        .project(&geometry)
+        .iter()
+        .map(|&v| v as f32)
+        .collect();
     let device = open_device(&args.device)?;
     println!(
         "vkem demo: 3D Shepp-Logan, exact projections at {} angles over 360 degrees on a {n} x {n} detector, \
@@ -344,15 +371,33 @@ fn demo(args: &DemoArgs) -> Result<()> {
         args.angles, args.iterations, device.info.name
     );
     let proj_path = args.out.join("shepp-logan-projections");
-    vkem::io::write_projections(&proj_path, &geometry, &exact, "exact line integrals of the 3D Shepp-Logan phantom")?;
+    vkem::io::write_projections(
+        &proj_path,
+        &geometry,
+        &exact,
+        "exact line integrals of the 3D Shepp-Logan phantom",
+    )?;
 
     let dt = pitch / 2.0;
     let cases = [
         ("cc", LatticeKind::Cc, pitch, "CC"),
-        ("bcc-equal", LatticeKind::Bcc, pitch * 2f64.cbrt(), "BCC, equal density"),
-        ("bcc-fewer", LatticeKind::Bcc, pitch * 2f64.sqrt(), "BCC, 29% fewer samples"),
+        (
+            "bcc-equal",
+            LatticeKind::Bcc,
+            pitch * 2f64.cbrt(),
+            "BCC, equal density",
+        ),
+        (
+            "bcc-fewer",
+            LatticeKind::Bcc,
+            pitch * 2f64.sqrt(),
+            "BCC, 29% fewer samples",
+        ),
     ];
-    println!("{:<24} {:>16} {:>9} {:>10} {:>12} {:>10}", "lattice", "storage", "points", "RMSE", "log-lik.", "s/iter");
+    println!(
+        "{:<24} {:>16} {:>9} {:>10} {:>12} {:>10}",
+        "lattice", "storage", "points", "RMSE", "log-lik.", "s/iter"
+    );
     for (tag, kind, spacing, label) in cases {
         let lattice = Lattice::for_box(kind, 2.0, 2.0, spacing)?;
         let truth = phantom.sample(&lattice);
@@ -362,7 +407,9 @@ fn demo(args: &DemoArgs) -> Result<()> {
             ..Default::default()
         };
         let mut engine = Engine::with_slots(&device, sampling, settings.iterations_per_submit + 1)?;
-        let MlemResult { volume, records, .. } = engine.reconstruct(&exact, &settings, progress(label))?;
+        let MlemResult {
+            volume, records, ..
+        } = engine.reconstruct(&exact, &settings, progress(label))?;
         drop(engine);
         check_validation(&device)?;
         let err = rmse(&volume, &truth);
@@ -376,12 +423,34 @@ fn demo(args: &DemoArgs) -> Result<()> {
         );
         let base = args.out.join(format!("reconstruction-{tag}"));
         let extra = serde_json::json!({"iterations": args.iterations, "step": dt, "rmse_vs_point_samples": err});
-        vkem::io::write_volume(&base, &lattice, &volume, &format!("MLEM reconstruction of Shepp-Logan on {label}"), Some(extra))?;
+        vkem::io::write_volume(
+            &base,
+            &lattice,
+            &volume,
+            &format!("MLEM reconstruction of Shepp-Logan on {label}"),
+            Some(extra),
+        )?;
         let truth32: Vec<f32> = truth.iter().map(|&v| v as f32).collect();
-        vkem::io::write_volume(&args.out.join(format!("truth-{tag}")), &lattice, &truth32, &format!("Shepp-Logan point-sampled on {label}"), None)?;
+        vkem::io::write_volume(
+            &args.out.join(format!("truth-{tag}")),
+            &lattice,
+            &truth32,
+            &format!("Shepp-Logan point-sampled on {label}"),
+            None,
+        )?;
         write_log(&args.out.join(format!("log-{tag}.csv")), &records)?;
-        write_slice_png(&args.out.join(format!("slice-{tag}.png")), &lattice, &volume, 2.0)?;
-        write_slice_png(&args.out.join(format!("slice-truth-{tag}.png")), &lattice, &truth32, 2.0)?;
+        write_slice_png(
+            &args.out.join(format!("slice-{tag}.png")),
+            &lattice,
+            &volume,
+            2.0,
+        )?;
+        write_slice_png(
+            &args.out.join(format!("slice-truth-{tag}.png")),
+            &lattice,
+            &truth32,
+            2.0,
+        )?;
     }
     println!(
         "wrote volumes (raw + json), logs (CSV) and central slices (PNG, intensity 0 to 2) to {}",

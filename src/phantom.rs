@@ -3,6 +3,7 @@
 
 use crate::geometry::ParallelBeam;
 use crate::lattice::Lattice;
+use glam::{DMat3, DVec3};
 
 /// One ellipsoid: semi-axes along its own axes, centre, rotation about z
 /// (degrees, counter-clockwise) and an additive density.
@@ -15,43 +16,28 @@ pub struct Ellipsoid {
 }
 
 impl Ellipsoid {
-    /// Maps a world point (or direction, with `translate = false`) into the
-    /// frame where the ellipsoid is the unit sphere.
-    fn to_unit(&self, p: [f64; 3], translate: bool) -> [f64; 3] {
-        let q = if translate {
-            [p[0] - self.centre[0], p[1] - self.centre[1], p[2] - self.centre[2]]
-        } else {
-            p
-        };
-        let (s, c) = self.phi_degrees.to_radians().sin_cos();
-        // Rz(-phi) q
-        let r = [c * q[0] + s * q[1], -s * q[0] + c * q[1], q[2]];
-        [
-            r[0] / self.semi_axes[0],
-            r[1] / self.semi_axes[1],
-            r[2] / self.semi_axes[2],
-        ]
+    /// Rz(-phi) S^-1, the map into the frame where the ellipsoid is the unit sphere.
+    fn unit_frame(&self) -> DMat3 {
+        let scale = DMat3::from_diagonal(DVec3::from(self.semi_axes).recip());
+        scale * DMat3::from_rotation_z(-self.phi_degrees.to_radians())
     }
 
     /// True when `p` lies inside or on the ellipsoid.
     pub fn contains(&self, p: [f64; 3]) -> bool {
-        let q = self.to_unit(p, true);
-        q[0] * q[0] + q[1] * q[1] + q[2] * q[2] <= 1.0
+        let q = self.unit_frame() * (DVec3::from(p) - DVec3::from(self.centre));
+        q.length_squared() <= 1.0
     }
 
     /// Length of the chord of the line `p + t d` (`|d| = 1`) through the ellipsoid.
     pub fn chord_length(&self, p: [f64; 3], d: [f64; 3]) -> f64 {
-        let pp = self.to_unit(p, true);
-        let dd = self.to_unit(d, false);
-        let a = dot(dd, dd);
-        let b = 2.0 * dot(pp, dd);
-        let c = dot(pp, pp) - 1.0;
+        let m = self.unit_frame();
+        let pp = m * (DVec3::from(p) - DVec3::from(self.centre));
+        let dd = m * DVec3::from(d);
+        let a = dd.dot(dd);
+        let b = 2.0 * pp.dot(dd);
+        let c = pp.dot(pp) - 1.0;
         (b * b - 4.0 * a * c).max(0.0).sqrt() / a
     }
-}
-
-fn dot(a: [f64; 3], b: [f64; 3]) -> f64 {
-    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 }
 
 /// A sum of ellipsoids.
@@ -92,7 +78,9 @@ impl Phantom {
 
     /// One ellipsoid of constant density.
     pub fn single(e: Ellipsoid) -> Self {
-        Phantom { ellipsoids: vec![e] }
+        Phantom {
+            ellipsoids: vec![e],
+        }
     }
 
     /// Density at a point.

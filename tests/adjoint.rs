@@ -35,9 +35,14 @@ fn gpu_adjoint(kind: LatticeKind) {
         let lhs = dot(&ax, &to_f64(&y));
         let rhs = dot(&to_f64(&x), &aty);
         let rel = (lhs - rhs).abs() / lhs.abs();
-        eprintln!("{kind:?} problem {n}: <Ax,y> = {lhs:.9e}, <x,A^T y> = {rhs:.9e}, relative {rel:.2e}");
+        eprintln!(
+            "{kind:?} problem {n}: <Ax,y> = {lhs:.9e}, <x,A^T y> = {rhs:.9e}, relative {rel:.2e}"
+        );
         assert!(lhs > 0.0, "the forward projection saw nothing");
-        assert!(rel <= 1e-5, "{kind:?} problem {n}: adjoint mismatch {rel:.3e}");
+        assert!(
+            rel <= 1e-5,
+            "{kind:?} problem {n}: adjoint mismatch {rel:.3e}"
+        );
     }
     assert_clean(&device);
 }
@@ -63,7 +68,10 @@ fn cpu_pair_is_the_exact_transpose() {
             let rhs = dot(&x, &reference::back(&sampling, &y));
             let rel = (lhs - rhs).abs() / lhs.abs();
             assert!(lhs > 0.0);
-            assert!(rel <= 1e-12, "{kind:?} problem {n}: CPU adjoint mismatch {rel:.3e}");
+            assert!(
+                rel <= 1e-12,
+                "{kind:?} problem {n}: CPU adjoint mismatch {rel:.3e}"
+            );
         }
     }
 }

@@ -58,18 +58,72 @@ fn malformed_projection_files_are_rejected_with_their_reason() {
     let dir = scratch("bad");
     let cases: &[(&str, &str, usize, f32, &str)] = &[
         ("size", GOOD, 5, 1.0, "needs 24"),
-        ("noangles", r#"{"kind": "projections", "shape": [2, 1, 3], "pixel_size": [0.1, 0.1]}"#, 6, 1.0, "missing field \"angles\""),
-        ("zeroangles", r#"{"kind": "projections", "shape": [0, 1, 3], "angles": [], "pixel_size": [0.1, 0.1]}"#, 0, 1.0, "\"shape\"[0] = 0"),
-        ("emptyangles", r#"{"kind": "projections", "shape": [1, 1, 3], "angles": [], "pixel_size": [0.1, 0.1]}"#, 3, 1.0, "\"angles\" is empty"),
-        ("pitch", r#"{"kind": "projections", "shape": [2, 1, 3], "angles": [0, 1], "pixel_size": [0.1, -2]}"#, 6, 1.0, "\"pixel_size\"[1] = -2"),
-        ("type", r#"{"kind": "projections", "shape": [2, 1, 3], "angles": [0, "x"], "pixel_size": [0.1, 0.1]}"#, 6, 1.0, "angles[1]"),
-        ("kind", r#"{"kind": "volume", "shape": [2, 1, 3]}"#, 6, 1.0, "\"kind\" must be \"projections\""),
+        (
+            "noangles",
+            r#"{"kind": "projections", "shape": [2, 1, 3], "pixel_size": [0.1, 0.1]}"#,
+            6,
+            1.0,
+            "missing field \"angles\"",
+        ),
+        (
+            "zeroangles",
+            r#"{"kind": "projections", "shape": [0, 1, 3], "angles": [], "pixel_size": [0.1, 0.1]}"#,
+            0,
+            1.0,
+            "\"shape\"[0] = 0",
+        ),
+        (
+            "emptyangles",
+            r#"{"kind": "projections", "shape": [1, 1, 3], "angles": [], "pixel_size": [0.1, 0.1]}"#,
+            3,
+            1.0,
+            "\"angles\" is empty",
+        ),
+        (
+            "pitch",
+            r#"{"kind": "projections", "shape": [2, 1, 3], "angles": [0, 1], "pixel_size": [0.1, -2]}"#,
+            6,
+            1.0,
+            "\"pixel_size\"[1] = -2",
+        ),
+        (
+            "type",
+            r#"{"kind": "projections", "shape": [2, 1, 3], "angles": [0, "x"], "pixel_size": [0.1, 0.1]}"#,
+            6,
+            1.0,
+            "angles[1]",
+        ),
+        (
+            "kind",
+            r#"{"kind": "volume", "shape": [2, 1, 3]}"#,
+            6,
+            1.0,
+            "\"kind\" must be \"projections\"",
+        ),
         ("json", "{not json", 6, 1.0, "not valid JSON"),
-        ("nan", GOOD, 6, f32::NAN, "NaN or infinite; the first is NaN at index 0"),
+        (
+            "nan",
+            GOOD,
+            6,
+            f32::NAN,
+            "NaN or infinite; the first is NaN at index 0",
+        ),
         ("inf", GOOD, 6, f32::INFINITY, "NaN or infinite"),
         ("negative", GOOD, 6, -1.0, "negative"),
-        ("count", r#"{"kind": "projections", "shape": [3, 1, 3], "angles": [0, 1], "pixel_size": [0.1, 0.1]}"#, 9, 1.0, "has 2 entries but \"shape\"[0] = 3"),
-        ("huge", r#"{"kind": "projections", "shape": [100000, 100000, 100000], "angles": [0], "pixel_size": [0.1, 0.1]}"#, 1, 1.0, "limit"),
+        (
+            "count",
+            r#"{"kind": "projections", "shape": [3, 1, 3], "angles": [0, 1], "pixel_size": [0.1, 0.1]}"#,
+            9,
+            1.0,
+            "has 2 entries but \"shape\"[0] = 3",
+        ),
+        (
+            "huge",
+            r#"{"kind": "projections", "shape": [100000, 100000, 100000], "angles": [0], "pixel_size": [0.1, 0.1]}"#,
+            1,
+            1.0,
+            "limit",
+        ),
     ];
     for (name, json, n, first, expect) in cases {
         let path = dir.join(name);
@@ -79,8 +133,14 @@ fn malformed_projection_files_are_rejected_with_their_reason() {
         }
         write(&path, json, &values);
         let msg = error_of(&path);
-        assert!(msg.contains(expect), "case {name}: message {msg:?} lacks {expect:?}");
-        assert!(msg.contains(name), "case {name}: message {msg:?} does not name the file");
+        assert!(
+            msg.contains(expect),
+            "case {name}: message {msg:?} lacks {expect:?}"
+        );
+        assert!(
+            msg.contains(name),
+            "case {name}: message {msg:?} does not name the file"
+        );
     }
 }
 
@@ -100,9 +160,25 @@ fn bad_geometry_and_steps_are_rejected() {
     }
     let e = Sampling::new(g.clone(), lattice.clone(), 1e-9).unwrap_err();
     assert!(format!("{e}").contains("samples per ray"), "{e}");
-    let e = Sampling::new(ParallelBeam { angles: vec![], ..g.clone() }, lattice.clone(), 0.1).unwrap_err();
+    let e = Sampling::new(
+        ParallelBeam {
+            angles: vec![],
+            ..g.clone()
+        },
+        lattice.clone(),
+        0.1,
+    )
+    .unwrap_err();
     assert!(format!("{e}").contains("at least one angle"), "{e}");
-    let e = Sampling::new(ParallelBeam { pixel_size: [0.0, 0.1], ..g.clone() }, lattice.clone(), 0.1).unwrap_err();
+    let e = Sampling::new(
+        ParallelBeam {
+            pixel_size: [0.0, 0.1],
+            ..g.clone()
+        },
+        lattice.clone(),
+        0.1,
+    )
+    .unwrap_err();
     assert!(format!("{e}").contains("du"), "{e}");
     let e = Lattice::centred(LatticeKind::Bcc, [4, 0, 4], 0.1).unwrap_err();
     assert!(format!("{e}").contains("positive"), "{e}");
@@ -121,9 +197,16 @@ fn problems_beyond_device_limits_fail_before_allocation() {
         pixel_size: [0.1, 0.1],
         center_offset: [0.0, 0.0],
     };
-    let too_long = Lattice::centred(LatticeKind::Cc, [limits.max_image_dimension3_d + 1, 1, 1], 0.1).unwrap();
+    let too_long = Lattice::centred(
+        LatticeKind::Cc,
+        [limits.max_image_dimension3_d + 1, 1, 1],
+        0.1,
+    )
+    .unwrap();
     let s = Sampling::new(g.clone(), too_long, 50.0).unwrap();
-    let e = Engine::new(&device, s).err().expect("accepted an oversized image");
+    let e = Engine::new(&device, s)
+        .err()
+        .expect("accepted an oversized image");
     assert!(format!("{e}").contains("maxImageDimension3D"), "{e}");
 
     // A projection set just beyond one storage-buffer binding.
@@ -133,15 +216,26 @@ fn problems_beyond_device_limits_fail_before_allocation() {
     let big = ParallelBeam { nu, nv, ..g };
     let lattice = Lattice::centred(LatticeKind::Cc, [4, 4, 4], 0.1).unwrap();
     let s = Sampling::new(big, lattice, 0.05).unwrap();
-    let e = Engine::new(&device, s).err().expect("accepted an oversized projection set");
+    let e = Engine::new(&device, s)
+        .err()
+        .expect("accepted an oversized projection set");
     assert!(format!("{e}").contains("maxStorageBufferRange"), "{e}");
 
     // Data of the wrong length.
     let lattice = Lattice::centred(LatticeKind::Cc, [4, 4, 4], 0.1).unwrap();
-    let g = ParallelBeam { angles: vec![0.0], nu: 4, nv: 4, pixel_size: [0.1, 0.1], center_offset: [0.0, 0.0] };
+    let g = ParallelBeam {
+        angles: vec![0.0],
+        nu: 4,
+        nv: 4,
+        pixel_size: [0.1, 0.1],
+        center_offset: [0.0, 0.0],
+    };
     let mut engine = Engine::new(&device, Sampling::new(g, lattice, 0.05).unwrap()).unwrap();
     let e = engine.forward(&[1.0; 10]).unwrap_err();
-    assert!(format!("{e}").contains("10 values given, 64 expected"), "{e}");
+    assert!(
+        format!("{e}").contains("10 values given, 64 expected"),
+        "{e}"
+    );
     let settings = vkem::engine::MlemSettings::default();
     let mut y = vec![1.0; 16];
     y[3] = f32::NAN;

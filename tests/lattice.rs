@@ -12,7 +12,11 @@ fn every_texel_maps_to_itself() {
         for i in 0..l.len() {
             let t = l.texel(i);
             let p = l.position(t).map(|v| v as f32);
-            assert_eq!(l.nearest_texel(index_coords(&c, p)), Some(t), "{kind:?} texel {t:?}");
+            assert_eq!(
+                l.nearest_texel(index_coords(&c, p)),
+                Some(t),
+                "{kind:?} texel {t:?}"
+            );
         }
     }
 }
@@ -59,7 +63,11 @@ fn random_points_map_to_the_nearest_lattice_point() {
             if l.index(got) != best {
                 // Only acceptable where two points are equally near to f32 precision.
                 let gap = (order[1].0 - order[0].0) / order[0].0.max(1e-12);
-                assert!(gap < 1e-5, "{kind:?}: point {p:?} mapped to {got:?}, nearest is {:?}", l.texel(best));
+                assert!(
+                    gap < 1e-5,
+                    "{kind:?}: point {p:?} mapped to {got:?}, nearest is {:?}",
+                    l.texel(best)
+                );
                 assert_eq!(l.index(got), order[1].1);
                 near_ties += 1;
             }

@@ -34,13 +34,20 @@ fn problem(kind: LatticeKind) -> (Sampling, Phantom) {
         phi_degrees: 25.0,
         density: 1.0,
     });
-    (Sampling::new(geometry, lattice, pitch / 2.0).unwrap(), phantom)
+    (
+        Sampling::new(geometry, lattice, pitch / 2.0).unwrap(),
+        phantom,
+    )
 }
 
 fn mlem_converges(kind: LatticeKind) {
     let (sampling, phantom) = problem(kind);
     let truth = phantom.sample(&sampling.lattice);
-    let exact: Vec<f32> = phantom.project(&sampling.geometry).iter().map(|&v| v as f32).collect();
+    let exact: Vec<f32> = phantom
+        .project(&sampling.geometry)
+        .iter()
+        .map(|&v| v as f32)
+        .collect();
     let device = device();
     let mut engine = Engine::with_slots(&device, sampling.clone(), 5).unwrap();
 
@@ -54,7 +61,10 @@ fn mlem_converges(kind: LatticeKind) {
             ..Default::default()
         };
         let result = engine.reconstruct(&exact, &settings, |_, _| {}).unwrap();
-        assert!(result.volume.iter().all(|v| v.is_finite() && *v >= 0.0), "non-finite or negative value");
+        assert!(
+            result.volume.iter().all(|v| v.is_finite() && *v >= 0.0),
+            "non-finite or negative value"
+        );
         assert!(result.initial_log_likelihood.is_finite());
         errors.push(rmse(&to_f64(&result.volume), &truth));
         ll = std::iter::once(result.initial_log_likelihood)
@@ -71,8 +81,14 @@ fn mlem_converges(kind: LatticeKind) {
     // MLEM semi-converges: with sharp edges the error against point samples
     // may rise again late; it must fall over the first iterations and stay
     // far below the start.
-    assert!(errors[1] < errors[0] && errors[2] < errors[1], "{kind:?}: RMSE did not fall: {errors:?}");
-    assert!(errors[3] < 0.2 * errors[0], "{kind:?}: RMSE did not fall: {errors:?}");
+    assert!(
+        errors[1] < errors[0] && errors[2] < errors[1],
+        "{kind:?}: RMSE did not fall: {errors:?}"
+    );
+    assert!(
+        errors[3] < 0.2 * errors[0],
+        "{kind:?}: RMSE did not fall: {errors:?}"
+    );
     // Monotone log-likelihood, within f32 summation rounding.
     let scale: f64 = exact.iter().map(|&y| f64::from(y)).sum();
     for (i, w) in ll.windows(2).enumerate() {
@@ -87,10 +103,21 @@ fn mlem_converges(kind: LatticeKind) {
     assert!(ll.last().unwrap() > &ll[0]);
 
     // The same 16 iterations in f64 on the CPU.
-    let cpu = reference::mlem(&sampling, &to_f64(&exact), 1.0, 16, &CorrectionPolicy::default());
+    let cpu = reference::mlem(
+        &sampling,
+        &to_f64(&exact),
+        1.0,
+        16,
+        &CorrectionPolicy::default(),
+    );
     let (rel, max) = relative_l2(&last_volume, &cpu.volume);
-    eprintln!("{kind:?}: GPU vs CPU MLEM after 16 iterations: relative L2 {rel:.2e}, largest {max:.2e}");
-    assert!(rel <= 1e-4, "{kind:?}: GPU MLEM differs from the f64 reference by {rel:.3e}");
+    eprintln!(
+        "{kind:?}: GPU vs CPU MLEM after 16 iterations: relative L2 {rel:.2e}, largest {max:.2e}"
+    );
+    assert!(
+        rel <= 1e-4,
+        "{kind:?}: GPU MLEM differs from the f64 reference by {rel:.3e}"
+    );
     let ll_cpu = *cpu.log_likelihood.last().unwrap();
     let ll_gpu = *ll.last().unwrap();
     assert!(

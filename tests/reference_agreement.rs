@@ -21,8 +21,14 @@ fn compare(kind: LatticeKind, sampling: Sampling) {
     let (rf, mf) = relative_l2(&gpu_fwd, &cpu_fwd);
     let (rb, mb) = relative_l2(&gpu_back, &cpu_back);
     eprintln!("{kind:?}: forward relative L2 {rf:.2e} (largest element error {mf:.2e}); back {rb:.2e} (largest {mb:.2e})");
-    assert!(rf <= 1e-4, "{kind:?} forward differs from the reference: {rf:.3e}");
-    assert!(rb <= 1e-4, "{kind:?} back-projection differs from the reference: {rb:.3e}");
+    assert!(
+        rf <= 1e-4,
+        "{kind:?} forward differs from the reference: {rf:.3e}"
+    );
+    assert!(
+        rb <= 1e-4,
+        "{kind:?} back-projection differs from the reference: {rb:.3e}"
+    );
     drop(engine);
     assert_clean(&device);
 }
@@ -98,9 +104,61 @@ fn axis_aligned_rays_give_exact_column_sums() {
         let mut engine = Engine::new(&device, sampling).unwrap();
         let gpu = to_f64(&engine.forward(&x).unwrap());
         for (i, e) in expected.iter().enumerate() {
-            assert!((cpu[i] - e).abs() <= 1e-12 * e, "CPU datum {i}: {} vs {e}", cpu[i]);
-            assert!((gpu[i] - e).abs() <= 2e-6 * e, "GPU datum {i}: {} vs {e}", gpu[i]);
+            assert!(
+                (cpu[i] - e).abs() <= 1e-12 * e,
+                "CPU datum {i}: {} vs {e}",
+                cpu[i]
+            );
+            assert!(
+                (gpu[i] - e).abs() <= 2e-6 * e,
+                "GPU datum {i}: {} vs {e}",
+                gpu[i]
+            );
         }
+    }
+    assert_clean(&device);
+}
+
+/// The sensitivity counts samples: every element of the GPU's gather must
+/// equal the CPU's scatter, also where rays run exactly along cell faces
+/// (pixel centres on faces at 0 and 90 degrees, rays parallel to the BCC
+/// hexagons at 45 degrees), where one misplaced sample changes an element
+/// by several percent.
+#[test]
+fn sensitivity_matches_sample_counts_elementwise() {
+    let device = device();
+    let mut problems = vec![
+        awkward_sampling(LatticeKind::Cc),
+        awkward_sampling(LatticeKind::Bcc),
+    ];
+    for kind in [LatticeKind::Cc, LatticeKind::Bcc] {
+        let h = 0.125;
+        let lattice = Lattice::centred(kind, [9, 9, 10], h).unwrap();
+        let geometry = ParallelBeam {
+            angles: deg(&[0.0, 45.0, 90.0, 135.0, 180.0, 270.0]),
+            nu: 12,
+            nv: 12,
+            pixel_size: [h / 2.0, h / 2.0],
+            center_offset: [h / 4.0, h / 4.0],
+        };
+        problems.push(Sampling::new(geometry, lattice, h / 2.0).unwrap());
+    }
+    for sampling in problems {
+        let kind = sampling.lattice.kind;
+        let cpu = reference::back(&sampling, &vec![1.0; sampling.geometry.len()]);
+        let mut engine = Engine::new(&device, sampling).unwrap();
+        let gpu = to_f64(&engine.sensitivity().unwrap());
+        let mut seen = 0;
+        for (j, (g, c)) in gpu.iter().zip(&cpu).enumerate() {
+            assert!(
+                (g - c).abs() <= 1e-6 * c.max(1e-30),
+                "{kind:?} point {j}: GPU {g} vs CPU {c}"
+            );
+            if *c > 0.0 {
+                seen += 1;
+            }
+        }
+        assert!(seen > 0);
     }
     assert_clean(&device);
 }

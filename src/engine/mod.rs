@@ -3,7 +3,7 @@
 //! operations that run on them.
 //!
 //! Every pass binds the same descriptor set; bindings 0..9 are listed once in
-//! [`BINDINGS`] and in `glsl/include/bindings.glsl`.
+//! `BINDINGS` and in `glsl/include/bindings.glsl`.
 
 pub mod recording;
 
@@ -568,10 +568,40 @@ impl Engine {
         let cmd = self.commands.begin()?;
         if let Some(ts) = &self.timestamps {
             // SAFETY: `cmd` is recording; the pool is live and idle.
-            unsafe { self.device.raw.cmd_reset_query_pool(cmd, ts.pool, 0, ts.count) };
+            unsafe {
+                self.device
+                    .raw
+                    .cmd_reset_query_pool(cmd, ts.pool, 0, ts.count)
+            };
         }
         self.record(cmd, ops);
         self.commands.submit_and_wait(what)
+    }
+
+    /// Seconds per dispatch of `pass`, recorded `repeats` times into one
+    /// submit on the current contents (device timestamps when available).
+    pub fn time_pass(&mut self, pass: Pass, repeats: u32) -> Result<f64> {
+        ensure!(
+            repeats >= 1 && repeats < self.slots,
+            "repeats must be in 1..{}",
+            self.slots
+        );
+        let stamps = self.timestamps.is_some();
+        let mut ops = Vec::new();
+        if stamps {
+            ops.push(Op::Timestamp(0));
+        }
+        for n in 0..repeats {
+            ops.push(self.dispatches.op(pass, 0));
+            if stamps {
+                ops.push(Op::Timestamp(n + 1));
+            }
+        }
+        let started = Instant::now();
+        self.run(&ops, "benchmark")?;
+        let wall = started.elapsed().as_secs_f64();
+        let per = self.iteration_seconds(repeats, wall)?;
+        Ok(per.iter().sum::<f64>() / f64::from(repeats))
     }
 
     /// `p = A l` for a volume given in storage order.
@@ -694,7 +724,12 @@ impl Engine {
         let counters: Vec<u32> = self.download_as(Resource::Counters)?;
         let g = self.dispatches.correction[0] as usize;
         let ll = (0..slots as usize)
-            .map(|s| partials[s * g..(s + 1) * g].iter().map(|&v| f64::from(v)).sum())
+            .map(|s| {
+                partials[s * g..(s + 1) * g]
+                    .iter()
+                    .map(|&v| f64::from(v))
+                    .sum()
+            })
             .collect();
         let counts = (0..slots as usize)
             .map(|s| {
@@ -714,6 +749,9 @@ impl Engine {
 impl Drop for Engine {
     fn drop(&mut self) {
         // Resources may still be in use by a submission that failed midway.
-        let _ = self.device.wait_idle().context("device wait before teardown");
+        let _ = self
+            .device
+            .wait_idle()
+            .context("device wait before teardown");
     }
 }

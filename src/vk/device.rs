@@ -62,7 +62,10 @@ pub struct ValidationLog {
 impl ValidationLog {
     /// Every error reported so far.
     pub fn errors(&self) -> Vec<String> {
-        self.errors.lock().unwrap_or_else(|e| e.into_inner()).clone()
+        self.errors
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .clone()
     }
 }
 
@@ -80,7 +83,9 @@ unsafe extern "system" fn on_validation_message(
             let msg = if data.is_null() || (*data).p_message.is_null() {
                 String::from("(no message)")
             } else {
-                CStr::from_ptr((*data).p_message).to_string_lossy().into_owned()
+                CStr::from_ptr((*data).p_message)
+                    .to_string_lossy()
+                    .into_owned()
             };
             (log, msg)
         };
@@ -217,7 +222,11 @@ pub fn choose_adapter(list: &[AdapterInfo], selector: Option<&str>) -> Result<us
                 if i < list.len() {
                     return Ok(i);
                 }
-                bail!("--device {i}: there are {} devices ({})", list.len(), names());
+                bail!(
+                    "--device {i}: there are {} devices ({})",
+                    list.len(),
+                    names()
+                );
             }
             let needle = sel.to_lowercase();
             list.iter()
@@ -269,8 +278,7 @@ impl Device {
         let (physical, info) = list[index].clone();
 
         // SAFETY: `physical` belongs to `instance`.
-        let families =
-            unsafe { instance.get_physical_device_queue_family_properties(physical) };
+        let families = unsafe { instance.get_physical_device_queue_family_properties(physical) };
         let (queue_family, family) = families
             .iter()
             .enumerate()

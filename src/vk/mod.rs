@@ -8,6 +8,8 @@ mod memory;
 mod pipeline;
 
 pub use command::{Commands, Timestamps};
-pub use device::{choose_adapter, list_adapters, AdapterInfo, Device, DeviceOptions, ValidationLog};
+pub use device::{
+    choose_adapter, list_adapters, AdapterInfo, Device, DeviceOptions, ValidationLog,
+};
 pub use memory::{Buffer, Image3d};
 pub use pipeline::{BindingKind, Bound, ComputePipeline, DescriptorSet, PipelineLayout};

@@ -177,7 +177,11 @@ pub struct DescriptorSet {
 impl DescriptorSet {
     /// Allocates the set and writes every binding.
     pub fn new(device: &Arc<Device>, layout: &PipelineLayout, bound: &[Bound]) -> Result<Self> {
-        assert_eq!(bound.len(), layout.bindings.len(), "one resource per binding");
+        assert_eq!(
+            bound.len(),
+            layout.bindings.len(),
+            "one resource per binding"
+        );
         let mut sizes: Vec<vk::DescriptorPoolSize> = Vec::new();
         for kind in &layout.bindings {
             let ty = kind.descriptor_type();

@@ -12,7 +12,8 @@ use vkem::vk::{list_adapters, Device, DeviceOptions};
 /// loudly when there is no Vulkan device or no validation layer.
 pub fn device() -> Arc<Device> {
     let selector = std::env::var("VKEM_TEST_DEVICE").ok().or_else(|| {
-        let list = list_adapters().unwrap_or_else(|e| panic!("GPU test needs a Vulkan device: {e:#}"));
+        let list =
+            list_adapters().unwrap_or_else(|e| panic!("GPU test needs a Vulkan device: {e:#}"));
         list.iter()
             .find(|a| a.name.contains("llvmpipe"))
             .map(|a| a.index.to_string())
@@ -61,7 +62,9 @@ impl Rng {
 
     /// `n` values uniform in [lo, hi), as f32.
     pub fn values(&mut self, n: usize, lo: f64, hi: f64) -> Vec<f32> {
-        (0..n).map(|_| (lo + (hi - lo) * self.uniform()) as f32).collect()
+        (0..n)
+            .map(|_| (lo + (hi - lo) * self.uniform()) as f32)
+            .collect()
     }
 }
 
@@ -78,7 +81,11 @@ pub fn relative_l2(a: &[f64], b: &[f64]) -> (f64, f64) {
     assert_eq!(a.len(), b.len());
     let num: f64 = a.iter().zip(b).map(|(x, y)| (x - y).powi(2)).sum();
     let den: f64 = b.iter().map(|y| y * y).sum();
-    let max = a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max);
+    let max = a
+        .iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0, f64::max);
     ((num / den).sqrt(), max)
 }
 
