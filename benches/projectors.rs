@@ -74,19 +74,9 @@ fn visited_samples(s: &Sampling) -> u64 {
 }
 
 fn bench(device: &Arc<Device>, o: &Options, n: u32, kind: LatticeKind) -> Result<()> {
-    let pitch = 2.0 / f64::from(n);
-    let geometry = ParallelBeam {
-        angles: ParallelBeam::full_circle(o.angles),
-        nu: n,
-        nv: n,
-        pixel_size: [pitch, pitch],
-        center_offset: [0.0, 0.0],
-    };
-    let spacing = match kind {
-        LatticeKind::Cc => pitch,
-        LatticeKind::Bcc => pitch * 2f64.cbrt(),
-    };
-    let lattice = Lattice::for_box(kind, 2.0, 2.0, spacing)?;
+    let geometry = ParallelBeam::unit_square(o.angles, n);
+    let pitch = geometry.pixel_size[0];
+    let lattice = Lattice::for_box(kind, 2.0, 2.0, kind.comparable_spacing(pitch, false))?;
     let sampling = Sampling::new(geometry, lattice, pitch / 2.0)?;
     let samples = visited_samples(&sampling);
     let updates = sampling.lattice.len() as u64 * u64::from(o.angles);

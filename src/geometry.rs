@@ -39,6 +39,19 @@ impl ParallelBeam {
             .collect()
     }
 
+    /// The standard test acquisition: `m` angles over 360 degrees on an
+    /// `n` x `n` detector covering [-1, 1]^2 (pitch 2/n), no offset.
+    pub fn unit_square(m: u32, n: u32) -> Self {
+        let pitch = 2.0 / f64::from(n);
+        ParallelBeam {
+            angles: Self::full_circle(m),
+            nu: n,
+            nv: n,
+            pixel_size: [pitch, pitch],
+            center_offset: [0.0, 0.0],
+        }
+    }
+
     /// Checks every field; the message names the offending field and value.
     pub fn validate(&self) -> Result<()> {
         ensure!(

@@ -30,6 +30,17 @@ impl LatticeKind {
         }
     }
 
+    /// The spacing that compares fairly with a CC lattice of spacing `h`
+    /// (DESIGN section 2): `h` for CC; for BCC the same number of samples,
+    /// a = 2^(1/3) h, or with `fewer` the 29% sparser a = sqrt(2) h.
+    pub fn comparable_spacing(self, h: f64, fewer: bool) -> f64 {
+        match (self, fewer) {
+            (LatticeKind::Cc, _) => h,
+            (LatticeKind::Bcc, false) => h * 2f64.cbrt(),
+            (LatticeKind::Bcc, true) => h * 2f64.sqrt(),
+        }
+    }
+
     /// Parses `cc` or `bcc`.
     pub fn parse(s: &str) -> Result<Self> {
         match s {
@@ -288,9 +299,21 @@ mod tests {
     #[test]
     fn bcc_sizes_match_design() {
         let h = 2.0 / 128.0;
-        let eq = Lattice::for_box(LatticeKind::Bcc, 2.0, 2.0, h * 2f64.cbrt()).unwrap();
+        let eq = Lattice::for_box(
+            LatticeKind::Bcc,
+            2.0,
+            2.0,
+            LatticeKind::Bcc.comparable_spacing(h, false),
+        )
+        .unwrap();
         assert_eq!(eq.dims, [102, 102, 203]);
-        let fewer = Lattice::for_box(LatticeKind::Bcc, 2.0, 2.0, h * 2f64.sqrt()).unwrap();
+        let fewer = Lattice::for_box(
+            LatticeKind::Bcc,
+            2.0,
+            2.0,
+            LatticeKind::Bcc.comparable_spacing(h, true),
+        )
+        .unwrap();
         assert_eq!(fewer.dims, [91, 91, 181]);
     }
 

@@ -172,14 +172,12 @@ fn info(args: &DeviceArgs) -> Result<()> {
 fn choose_lattice(args: &LatticeArgs, geometry: &ParallelBeam) -> Result<Lattice> {
     let kind = LatticeKind::parse(&args.lattice)?;
     let pitch = geometry.pixel_size[0];
-    let spacing = match (args.spacing, kind) {
-        (Some(s), _) => {
+    let spacing = match args.spacing {
+        Some(s) => {
             ensure!(s.is_finite() && s > 0.0, "--spacing {s}: must be positive");
             s
         }
-        (None, LatticeKind::Cc) => pitch,
-        (None, LatticeKind::Bcc) if args.bcc_fewer => pitch * 2f64.sqrt(),
-        (None, LatticeKind::Bcc) => pitch * 2f64.cbrt(),
+        None => kind.comparable_spacing(pitch, args.bcc_fewer),
     };
     match &args.shape {
         Some(s) => Lattice::centred(kind, [s[2], s[1], s[0]], spacing),
@@ -350,14 +348,8 @@ fn demo(args: &DemoArgs) -> Result<()> {
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("cannot create {}", args.out.display()))?;
     let n = args.size;
-    let pitch = 2.0 / f64::from(n);
-    let geometry = ParallelBeam {
-        angles: ParallelBeam::full_circle(args.angles),
-        nu: n,
-        nv: n,
-        pixel_size: [pitch, pitch],
-        center_offset: [0.0, 0.0],
-    };
+    let geometry = ParallelBeam::unit_square(args.angles, n);
+    let pitch = geometry.pixel_size[0];
     let phantom = Phantom::shepp_logan();
     let exact: Vec<f32> = phantom
         .project(&geometry)
@@ -380,17 +372,12 @@ fn demo(args: &DemoArgs) -> Result<()> {
 
     let dt = pitch / 2.0;
     let cases = [
-        ("cc", LatticeKind::Cc, pitch, "CC"),
-        (
-            "bcc-equal",
-            LatticeKind::Bcc,
-            pitch * 2f64.cbrt(),
-            "BCC, equal density",
-        ),
+        ("cc", LatticeKind::Cc, false, "CC"),
+        ("bcc-equal", LatticeKind::Bcc, false, "BCC, equal density"),
         (
             "bcc-fewer",
             LatticeKind::Bcc,
-            pitch * 2f64.sqrt(),
+            true,
             "BCC, 29% fewer samples",
         ),
     ];
@@ -398,8 +385,8 @@ fn demo(args: &DemoArgs) -> Result<()> {
         "{:<24} {:>16} {:>9} {:>10} {:>12} {:>10}",
         "lattice", "storage", "points", "RMSE", "log-lik.", "s/iter"
     );
-    for (tag, kind, spacing, label) in cases {
-        let lattice = Lattice::for_box(kind, 2.0, 2.0, spacing)?;
+    for (tag, kind, fewer, label) in cases {
+        let lattice = Lattice::for_box(kind, 2.0, 2.0, kind.comparable_spacing(pitch, fewer))?;
         let truth = phantom.sample(&lattice);
         let sampling = Sampling::new(geometry.clone(), lattice.clone(), dt)?;
         let settings = MlemSettings {

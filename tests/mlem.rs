@@ -15,19 +15,9 @@ fn rmse(a: &[f64], b: &[f64]) -> f64 {
 
 fn problem(kind: LatticeKind) -> (Sampling, Phantom) {
     let n = 16;
-    let pitch = 2.0 / f64::from(n);
-    let geometry = ParallelBeam {
-        angles: ParallelBeam::full_circle(20),
-        nu: n,
-        nv: n,
-        pixel_size: [pitch, pitch],
-        center_offset: [0.0, 0.0],
-    };
-    let spacing = match kind {
-        LatticeKind::Cc => pitch,
-        LatticeKind::Bcc => pitch * 2f64.cbrt(),
-    };
-    let lattice = Lattice::for_box(kind, 2.0, 2.0, spacing).unwrap();
+    let geometry = ParallelBeam::unit_square(20, n);
+    let pitch = geometry.pixel_size[0];
+    let lattice = Lattice::for_box(kind, 2.0, 2.0, kind.comparable_spacing(pitch, false)).unwrap();
     let phantom = Phantom::single(Ellipsoid {
         semi_axes: [0.62, 0.5, 0.45],
         centre: [0.05, -0.03, 0.02],
