@@ -3,7 +3,7 @@
 //! `cargo bench --bench projectors` runs CC 64^3 and 128^3 with 256 angles
 //! over 360 degrees on N x N detectors, and the BCC lattices of equal
 //! density. Options after `--`: `--sizes 64,128`, `--angles 256`,
-//! `--iterations 2`, `--repeats 3`, `--device NAME`.
+//! `--iterations 2`, `--repeats 3`, `--lattices cc,bcc`, `--device NAME`.
 
 use anyhow::{Context as _, Result};
 use std::sync::Arc;
@@ -19,6 +19,7 @@ struct Options {
     angles: u32,
     iterations: u32,
     repeats: u32,
+    lattices: Vec<LatticeKind>,
     device: Option<String>,
 }
 
@@ -28,6 +29,7 @@ fn options() -> Result<Options> {
         angles: 256,
         iterations: 2,
         repeats: 3,
+        lattices: vec![LatticeKind::Cc, LatticeKind::Bcc],
         device: None,
     };
     let args: Vec<String> = std::env::args().skip(1).collect();
@@ -45,6 +47,12 @@ fn options() -> Result<Options> {
             "--iterations" => o.iterations = value()?.parse()?,
             "--repeats" => o.repeats = value()?.parse()?,
             "--device" => o.device = Some(value()?.clone()),
+            "--lattices" => {
+                o.lattices = value()?
+                    .split(',')
+                    .map(LatticeKind::parse)
+                    .collect::<Result<_>>()?
+            }
             // cargo bench passes --bench; ignore flags that are not ours.
             _ => {
                 i += 1;
@@ -132,7 +140,7 @@ fn main() -> Result<()> {
     );
     for &n in &o.sizes {
         println!("-- CC {n}^3 and BCC of equal density, detector {n} x {n}");
-        for kind in [LatticeKind::Cc, LatticeKind::Bcc] {
+        for &kind in &o.lattices {
             bench(&device, &o, n, kind)?;
         }
     }

@@ -492,6 +492,12 @@ impl Engine {
         }
     }
 
+    /// The dispatch of `pass` on this problem, writing statistics slot `slot`
+    /// (for hosts that record vkem's passes themselves).
+    pub fn op(&self, pass: Pass, slot: u32) -> Op {
+        self.dispatches.op(pass, slot)
+    }
+
     /// Records `ops` into `cmd`, with the barriers [`plan_barriers`] derives.
     /// `cmd` may belong to the caller (append model): it must be recording,
     /// on this engine's device, and the caller orders its own work around it.

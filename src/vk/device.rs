@@ -112,6 +112,20 @@ pub struct Device {
     pub info: AdapterInfo,
     /// Nanoseconds per timestamp tick; `None` when the queue has no timestamps.
     pub timestamp_period_ns: Option<f64>,
+    /// False for a device the host application created ([`Device::from_raw`]):
+    /// vkem then frees only its own objects and memory.
+    owned: bool,
+}
+
+/// A device created by a host application, for [`Device::from_raw`].
+pub struct HostDevice {
+    pub entry: ash::Entry,
+    pub instance: ash::Instance,
+    pub physical: vk::PhysicalDevice,
+    pub device: ash::Device,
+    /// A queue with compute capability, and its family.
+    pub queue: vk::Queue,
+    pub queue_family: u32,
 }
 
 fn load_entry() -> Result<ash::Entry> {
@@ -155,40 +169,72 @@ fn create_instance(entry: &ash::Entry, validation: bool) -> Result<ash::Instance
     unsafe { entry.create_instance(&info, None) }.context("vkCreateInstance failed")
 }
 
+fn adapter_info(instance: &ash::Instance, index: usize, pd: vk::PhysicalDevice) -> AdapterInfo {
+    // SAFETY: `pd` came from this instance.
+    let (props, mem) = unsafe {
+        (
+            instance.get_physical_device_properties(pd),
+            instance.get_physical_device_memory_properties(pd),
+        )
+    };
+    let heap_bytes = mem.memory_heaps[..mem.memory_heap_count as usize]
+        .iter()
+        .filter(|h| h.flags.contains(vk::MemoryHeapFlags::DEVICE_LOCAL))
+        .map(|h| h.size)
+        .max()
+        .unwrap_or(0);
+    let name = props
+        .device_name_as_c_str()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|_| String::from("(unnamed)"));
+    AdapterInfo {
+        index,
+        name,
+        device_type: props.device_type,
+        api_version: props.api_version,
+        limits: props.limits,
+        heap_bytes,
+    }
+}
+
+fn timestamp_period(
+    instance: &ash::Instance,
+    physical: vk::PhysicalDevice,
+    family: u32,
+    info: &AdapterInfo,
+) -> Option<f64> {
+    // SAFETY: `physical` belongs to `instance`.
+    let families = unsafe { instance.get_physical_device_queue_family_properties(physical) };
+    let bits = families
+        .get(family as usize)
+        .map_or(0, |f| f.timestamp_valid_bits);
+    (bits > 0 && info.limits.timestamp_compute_and_graphics == vk::TRUE)
+        .then_some(f64::from(info.limits.timestamp_period))
+}
+
+fn create_allocator(
+    instance: &ash::Instance,
+    device: &ash::Device,
+    physical: vk::PhysicalDevice,
+) -> Result<Allocator> {
+    Allocator::new(&AllocatorCreateDesc {
+        instance: instance.clone(),
+        device: device.clone(),
+        physical_device: physical,
+        debug_settings: Default::default(),
+        buffer_device_address: false,
+        allocation_sizes: Default::default(),
+    })
+    .context("cannot create the GPU memory allocator")
+}
+
 fn adapters(instance: &ash::Instance) -> Result<Vec<(vk::PhysicalDevice, AdapterInfo)>> {
     // SAFETY: queries on a valid instance.
     let devices = unsafe { instance.enumerate_physical_devices() }?;
     Ok(devices
         .into_iter()
         .enumerate()
-        .map(|(index, pd)| {
-            // SAFETY: `pd` came from this instance.
-            let (props, mem) = unsafe {
-                (
-                    instance.get_physical_device_properties(pd),
-                    instance.get_physical_device_memory_properties(pd),
-                )
-            };
-            let heap_bytes = mem.memory_heaps[..mem.memory_heap_count as usize]
-                .iter()
-                .filter(|h| h.flags.contains(vk::MemoryHeapFlags::DEVICE_LOCAL))
-                .map(|h| h.size)
-                .max()
-                .unwrap_or(0);
-            let name = props
-                .device_name_as_c_str()
-                .map(|s| s.to_string_lossy().into_owned())
-                .unwrap_or_else(|_| String::from("(unnamed)"));
-            let info = AdapterInfo {
-                index,
-                name,
-                device_type: props.device_type,
-                api_version: props.api_version,
-                limits: props.limits,
-                heap_bytes,
-            };
-            (pd, info)
-        })
+        .map(|(index, pd)| (pd, adapter_info(instance, index, pd)))
         .collect())
 }
 
@@ -279,15 +325,12 @@ impl Device {
 
         // SAFETY: `physical` belongs to `instance`.
         let families = unsafe { instance.get_physical_device_queue_family_properties(physical) };
-        let (queue_family, family) = families
+        let queue_family = families
             .iter()
-            .enumerate()
-            .find(|(_, f)| f.queue_flags.contains(vk::QueueFlags::COMPUTE))
-            .map(|(i, f)| (i as u32, *f))
+            .position(|f| f.queue_flags.contains(vk::QueueFlags::COMPUTE))
+            .map(|i| i as u32)
             .ok_or_else(|| anyhow!("device {:?} has no compute queue", info.name))?;
-        let timestamp_period_ns = (family.timestamp_valid_bits > 0
-            && info.limits.timestamp_compute_and_graphics == vk::TRUE)
-            .then_some(f64::from(info.limits.timestamp_period));
+        let timestamp_period_ns = timestamp_period(&instance, physical, queue_family, &info);
 
         let priorities = [1.0f32];
         let queue_info = [vk::DeviceQueueCreateInfo::default()
@@ -300,15 +343,7 @@ impl Device {
         guard.device = Some(raw.clone());
         // SAFETY: the family and index were requested at device creation.
         let queue = unsafe { raw.get_device_queue(queue_family, 0) };
-        let allocator = Allocator::new(&AllocatorCreateDesc {
-            instance: instance.clone(),
-            device: raw.clone(),
-            physical_device: physical,
-            debug_settings: Default::default(),
-            buffer_device_address: false,
-            allocation_sizes: Default::default(),
-        })
-        .context("cannot create the GPU memory allocator")?;
+        let allocator = create_allocator(&instance, &raw, physical)?;
         let debug = guard.debug.take();
         guard.device = None;
         guard.instance = None;
@@ -324,6 +359,37 @@ impl Device {
             allocator: ManuallyDrop::new(Mutex::new(allocator)),
             info,
             timestamp_period_ns,
+            owned: true,
+        }))
+    }
+
+    /// Wraps a device the host application created, so that vkem's engine
+    /// can record into the host's command buffers (append model). vkem needs
+    /// Vulkan 1.1 and no optional feature; it allocates its own memory with
+    /// its own allocator and destroys only what it created.
+    ///
+    /// # Safety
+    /// The handles must be valid and outlive the returned `Device` and every
+    /// object made from it; `queue` must belong to `queue_family`, support
+    /// compute, and not be used by the host while vkem submits to it.
+    pub unsafe fn from_raw(host: HostDevice) -> Result<Arc<Device>> {
+        let info = adapter_info(&host.instance, 0, host.physical);
+        let timestamp_period_ns =
+            timestamp_period(&host.instance, host.physical, host.queue_family, &info);
+        let allocator = create_allocator(&host.instance, &host.device, host.physical)?;
+        Ok(Arc::new(Device {
+            _entry: host.entry,
+            instance: host.instance,
+            debug: None,
+            validation: Arc::new(ValidationLog::default()),
+            physical: host.physical,
+            raw: host.device,
+            queue: host.queue,
+            queue_family: host.queue_family,
+            allocator: ManuallyDrop::new(Mutex::new(allocator)),
+            info,
+            timestamp_period_ns,
+            owned: false,
         }))
     }
 
@@ -367,11 +433,15 @@ impl Device {
 impl Drop for Device {
     fn drop(&mut self) {
         // SAFETY: every object made from this device holds an Arc to it, so
-        // none is left; allocations go back before the device is destroyed,
+        // none is left; a host's device is only waited for; allocations go back before the device is destroyed,
         // the messenger before the instance.
         unsafe {
             let _ = self.raw.device_wait_idle();
             ManuallyDrop::drop(&mut self.allocator);
+            if !self.owned {
+                // The host's device and instance are the host's to destroy.
+                return;
+            }
             self.raw.destroy_device(None);
             if let Some((loader, messenger)) = self.debug.take() {
                 loader.destroy_debug_utils_messenger(messenger, None);

@@ -9,7 +9,7 @@ mod pipeline;
 
 pub use command::{Commands, Timestamps};
 pub use device::{
-    choose_adapter, list_adapters, AdapterInfo, Device, DeviceOptions, ValidationLog,
+    choose_adapter, list_adapters, AdapterInfo, Device, DeviceOptions, HostDevice, ValidationLog,
 };
 pub use memory::{Buffer, Image3d};
 pub use pipeline::{BindingKind, Bound, ComputePipeline, DescriptorSet, PipelineLayout};
