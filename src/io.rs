@@ -21,18 +21,21 @@ use std::path::{Path, PathBuf};
 /// Largest number of values one file may declare (2^31 floats, 8 GiB).
 const MAX_VALUES: u64 = 1 << 31;
 
-/// `(NAME.raw, NAME.json)` for a path given as NAME, NAME.raw or NAME.json.
-pub fn pair_paths(path: &Path) -> (PathBuf, PathBuf) {
+/// `NAME` + `suffix` for a path given as NAME, NAME.raw or NAME.json; other
+/// dots in the name are kept (`run-0.5` stays `run-0.5`).
+pub fn sibling(path: &Path, suffix: &str) -> PathBuf {
     let base = match path.extension().and_then(|e| e.to_str()) {
         Some("raw") | Some("json") => path.with_extension(""),
         _ => path.to_path_buf(),
     };
-    let with = |ext: &str| {
-        let mut s = base.clone().into_os_string();
-        s.push(ext);
-        PathBuf::from(s)
-    };
-    (with(".raw"), with(".json"))
+    let mut s = base.into_os_string();
+    s.push(suffix);
+    PathBuf::from(s)
+}
+
+/// `(NAME.raw, NAME.json)` for a path given as NAME, NAME.raw or NAME.json.
+pub fn pair_paths(path: &Path) -> (PathBuf, PathBuf) {
+    (sibling(path, ".raw"), sibling(path, ".json"))
 }
 
 fn read_header(json_path: &Path, kind: &str) -> Result<Map<String, Value>> {

@@ -267,12 +267,10 @@ fn reconstruct(args: &ReconstructArgs) -> Result<()> {
     let result = engine.reconstruct(&data, &settings, progress("reconstruct"))?;
     drop(engine);
     check_validation(&device)?;
-    let log = args.log.clone().unwrap_or_else(|| {
-        PathBuf::from(format!(
-            "{}.log.csv",
-            args.output.with_extension("").display()
-        ))
-    });
+    let log = args
+        .log
+        .clone()
+        .unwrap_or_else(|| vkem::io::sibling(&args.output, ".log.csv"));
     let extra = serde_json::json!({
         "iterations": args.iterations,
         "step": dt,

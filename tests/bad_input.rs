@@ -54,6 +54,19 @@ fn projection_files_round_trip() {
 }
 
 #[test]
+fn names_with_dots_keep_them() {
+    use vkem::io::{pair_paths, sibling};
+    let (raw, json) = pair_paths(Path::new("out/run-0.5"));
+    assert_eq!(raw, Path::new("out/run-0.5.raw"));
+    assert_eq!(json, Path::new("out/run-0.5.json"));
+    assert_eq!(
+        sibling(Path::new("a.b.raw"), ".log.csv"),
+        Path::new("a.b.log.csv")
+    );
+    assert_eq!(pair_paths(Path::new("x.json")).0, Path::new("x.raw"));
+}
+
+#[test]
 fn malformed_projection_files_are_rejected_with_their_reason() {
     let dir = scratch("bad");
     let cases: &[(&str, &str, usize, f32, &str)] = &[
