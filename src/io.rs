@@ -159,6 +159,9 @@ fn read_data(raw_path: &Path, count: usize) -> Result<Vec<f32>> {
 
 /// Writes `bytes` to `path` through a temporary file and a rename.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    }
     let mut tmp = path.as_os_str().to_owned();
     tmp.push(format!(".tmp-{}", std::process::id()));
     let tmp = PathBuf::from(tmp);
@@ -236,14 +239,16 @@ pub fn read_projections(path: &Path) -> Result<(ParallelBeam, Vec<f32>)> {
 }
 
 /// Writes a projection stack; returns the paths written.
+/// `extra` fields (simulation settings, realised PSNR) go under `"vkem"`.
 pub fn write_projections(
     path: &Path,
     geometry: &ParallelBeam,
     data: &[f32],
     description: &str,
+    extra: Option<Value>,
 ) -> Result<(PathBuf, PathBuf)> {
     ensure!(data.len() == geometry.len(), "projection data size");
-    let header = json!({
+    let mut header = json!({
         "kind": "projections",
         "shape": [geometry.angles.len(), geometry.nv, geometry.nu],
         "angles": geometry.angles,
@@ -251,7 +256,24 @@ pub fn write_projections(
         "center_offset": geometry.center_offset,
         "description": description,
     });
+    merge_extra(&mut header, extra);
     write_pair(path, header, data)
+}
+
+fn merge_extra(header: &mut Value, extra: Option<Value>) {
+    if let (Some(Value::Object(extra)), Value::Object(h)) = (extra, header) {
+        h.insert("vkem".into(), Value::Object(extra));
+    }
+}
+
+/// The `"vkem"` object of a sidecar, if any (simulation or run settings).
+pub fn read_extra(path: &Path) -> Result<Option<Value>> {
+    let (_, json_path) = pair_paths(path);
+    let text = std::fs::read_to_string(&json_path)
+        .with_context(|| format!("cannot read {}", json_path.display()))?;
+    let value: Value = serde_json::from_str(&text)
+        .with_context(|| format!("{}: not valid JSON", json_path.display()))?;
+    Ok(value.get("vkem").cloned())
 }
 
 /// Reads a volume and its lattice.
@@ -306,8 +328,6 @@ pub fn write_volume(
         "origin": lattice.origin,
         "description": description,
     });
-    if let (Some(Value::Object(extra)), Value::Object(h)) = (extra, &mut header) {
-        h.insert("vkem".into(), Value::Object(extra));
-    }
+    merge_extra(&mut header, extra);
     write_pair(path, header, data)
 }

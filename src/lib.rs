@@ -18,4 +18,5 @@ pub mod mlem;
 pub mod phantom;
 pub mod reference;
 pub mod shaders;
+pub mod simulate;
 pub mod vk;

@@ -31,6 +31,52 @@ enum Command {
     Reconstruct(ReconstructArgs),
     /// Reconstruct the built-in Shepp-Logan phantom on CC and BCC from its exact projections.
     Demo(DemoArgs),
+    /// Simulate projections of a phantom (exact line integrals, optional
+    /// Poisson noise) and, optionally, its ground truth on a lattice.
+    Simulate(SimulateArgs),
+}
+
+#[derive(Args)]
+struct SimulateArgs {
+    /// Output projection stack (NAME.raw + NAME.json).
+    #[arg(short, long)]
+    output: PathBuf,
+    /// `shepp-logan`, `small-spheres` (radius 2 pixel pitches) or a phantom
+    /// file (one ellipsoid per line: a b c x0 y0 z0 phi rho).
+    #[arg(long, default_value = "shepp-logan")]
+    phantom: String,
+    /// Number of angles, evenly over 360 degrees.
+    #[arg(long, default_value_t = 256)]
+    angles: u32,
+    /// Explicit angles in degrees (replaces --angles).
+    #[arg(long, value_delimiter = ',')]
+    angle_list: Option<Vec<f64>>,
+    /// Detector "Nu,Nv".
+    #[arg(long, value_delimiter = ',', default_values_t = [128, 128])]
+    detector: Vec<u32>,
+    /// Pixel pitch "du,dv". Default: the detector spans [-1, 1] in u, square pixels.
+    #[arg(long, value_delimiter = ',')]
+    pixel_size: Option<Vec<f64>>,
+    /// Centre offset "u,v".
+    #[arg(long, value_delimiter = ',', default_values_t = [0.0, 0.0])]
+    center_offset: Vec<f64>,
+    /// Each datum is the mean of r x r rays through its pixel.
+    #[arg(long, default_value_t = 1)]
+    rays_per_pixel: u32,
+    /// Poisson noise with count scale n: datum = Poisson(n p) / n.
+    #[arg(long, conflicts_with = "psnr")]
+    counts: Option<f64>,
+    /// Poisson noise at this PSNR in dB (the paper: 32.9 and 22.9).
+    #[arg(long)]
+    psnr: Option<f64>,
+    /// Seed of the noise.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Also write the phantom point-sampled on a lattice to this volume.
+    #[arg(long)]
+    truth: Option<PathBuf>,
+    #[command(flatten)]
+    lattice: LatticeArgs,
 }
 
 #[derive(Args, Clone)]
@@ -57,11 +103,8 @@ struct LatticeArgs {
     bcc_fewer: bool,
     /// Storage shape "Nz,Ny,Nx" (BCC: Nz counts interleaved slices). Default:
     /// the box the detector sees, Nu du wide and Nv dv high.
-    #[arg(long, value_delimiter = ',', num_args = 3)]
+    #[arg(long, value_delimiter = ',')]
     shape: Option<Vec<u32>>,
-    /// Step along each ray (world units). Default: half the pixel pitch.
-    #[arg(long)]
-    step: Option<f64>,
 }
 
 #[derive(Args)]
@@ -73,6 +116,9 @@ struct ReconstructArgs {
     output: PathBuf,
     #[command(flatten)]
     lattice: LatticeArgs,
+    /// Step along each ray (world units). Default: half the pixel pitch.
+    #[arg(long)]
+    step: Option<f64>,
     /// MLEM iterations.
     #[arg(long, default_value_t = 20)]
     iterations: u32,
@@ -109,6 +155,7 @@ fn main() {
         Command::Info(a) => info(&a),
         Command::Reconstruct(a) => reconstruct(&a),
         Command::Demo(a) => demo(&a),
+        Command::Simulate(a) => simulate(&a),
     };
     if let Err(e) = result {
         eprintln!("vkem: error: {e:#}");
@@ -180,7 +227,10 @@ fn choose_lattice(args: &LatticeArgs, geometry: &ParallelBeam) -> Result<Lattice
         None => kind.comparable_spacing(pitch, args.bcc_fewer),
     };
     match &args.shape {
-        Some(s) => Lattice::centred(kind, [s[2], s[1], s[0]], spacing),
+        Some(s) => {
+            count("--shape", s, 3)?;
+            Lattice::centred(kind, [s[2], s[1], s[0]], spacing)
+        }
         None => {
             let (w, h) = geometry.extent();
             Lattice::for_box(kind, w, h, spacing)
@@ -188,8 +238,8 @@ fn choose_lattice(args: &LatticeArgs, geometry: &ParallelBeam) -> Result<Lattice
     }
 }
 
-fn step(args: &LatticeArgs, geometry: &ParallelBeam) -> Result<f64> {
-    let dt = args.step.unwrap_or(geometry.pixel_size[0] / 2.0);
+fn step(step: Option<f64>, geometry: &ParallelBeam) -> Result<f64> {
+    let dt = step.unwrap_or(geometry.pixel_size[0] / 2.0);
     ensure!(dt.is_finite() && dt > 0.0, "--step {dt}: must be positive");
     Ok(dt)
 }
@@ -244,7 +294,7 @@ fn reconstruct(args: &ReconstructArgs) -> Result<()> {
         );
     }
     let lattice = choose_lattice(&args.lattice, &geometry)?;
-    let dt = step(&args.lattice, &geometry)?;
+    let dt = step(args.step, &geometry)?;
     let sampling = Sampling::new(geometry, lattice.clone(), dt)?;
     let device = open_device(&args.device)?;
     println!(
@@ -366,6 +416,7 @@ fn demo(args: &DemoArgs) -> Result<()> {
         &geometry,
         &exact,
         "exact line integrals of the 3D Shepp-Logan phantom",
+        None,
     )?;
 
     let dt = pitch / 2.0;
@@ -441,5 +492,112 @@ fn demo(args: &DemoArgs) -> Result<()> {
         "wrote volumes (raw + json), logs (CSV) and central slices (PNG, intensity 0 to 2) to {}",
         args.out.display()
     );
+    Ok(())
+}
+
+/// Checks that a comma-separated option has `n` values.
+fn count(name: &str, values: &[impl std::fmt::Debug], n: usize) -> Result<()> {
+    ensure!(
+        values.len() == n,
+        "{name} takes {n} comma-separated values, got {values:?}"
+    );
+    Ok(())
+}
+
+fn simulate(args: &SimulateArgs) -> Result<()> {
+    count("--detector", &args.detector, 2)?;
+    count("--center-offset", &args.center_offset, 2)?;
+    if let Some(p) = &args.pixel_size {
+        count("--pixel-size", p, 2)?;
+    }
+    let nu = args.detector[0];
+    let nv = args.detector[1];
+    ensure!(
+        nu > 0 && nv > 0,
+        "--detector {nu},{nv}: both must be positive"
+    );
+    let pixel_size = match &args.pixel_size {
+        Some(p) => [p[0], p[1]],
+        None => [2.0 / f64::from(nu), 2.0 / f64::from(nu)],
+    };
+    let angles = match &args.angle_list {
+        Some(list) => list.iter().map(|d| d.to_radians()).collect(),
+        None => {
+            ensure!(args.angles > 0, "--angles must be at least 1");
+            ParallelBeam::full_circle(args.angles)
+        }
+    };
+    let geometry = ParallelBeam {
+        angles,
+        nu,
+        nv,
+        pixel_size,
+        center_offset: [args.center_offset[0], args.center_offset[1]],
+    };
+    geometry.validate()?;
+    ensure!(
+        (1..=64).contains(&args.rays_per_pixel),
+        "--rays-per-pixel {}: must be 1 to 64",
+        args.rays_per_pixel
+    );
+    let phantom = Phantom::from_name(&args.phantom, pixel_size[0])?;
+    let clean = phantom.project_supersampled(&geometry, args.rays_per_pixel);
+    let mut extra = serde_json::json!({
+        "phantom": args.phantom,
+        "ellipsoids": phantom.ellipsoids.len(),
+        "rays_per_pixel": args.rays_per_pixel,
+    });
+    let data = match (args.counts, args.psnr) {
+        (Some(n), _) => {
+            let noisy = vkem::simulate::poisson_noise(&clean, n, args.seed)?;
+            let realised = vkem::simulate::psnr(&clean, &noisy);
+            extra["noise"] = serde_json::json!({"model": "Poisson(n p)/n", "n": n, "seed": args.seed, "psnr_db": realised});
+            println!("Poisson noise at n = {n:.4e}: PSNR {realised:.2} dB");
+            noisy
+        }
+        (None, Some(db)) => {
+            let (n, noisy, realised) = vkem::simulate::noise_for_psnr(&clean, db, args.seed)?;
+            extra["noise"] = serde_json::json!({"model": "Poisson(n p)/n", "n": n, "seed": args.seed, "psnr_db": realised, "target_psnr_db": db});
+            println!("Poisson noise for {db} dB: n = {n:.4e}, realised PSNR {realised:.3} dB");
+            noisy
+        }
+        (None, None) => clean,
+    };
+    let data32: Vec<f32> = data.iter().map(|&v| v as f32).collect();
+    let (raw, json) = vkem::io::write_projections(
+        &args.output,
+        &geometry,
+        &data32,
+        &format!("simulated projections of {}", args.phantom),
+        Some(extra),
+    )?;
+    println!(
+        "wrote {} angles of {nu} x {nv} to {} and {}",
+        geometry.angles.len(),
+        raw.display(),
+        json.display()
+    );
+    if let Some(truth) = &args.truth {
+        let lattice = choose_lattice(&args.lattice, &geometry)?;
+        let values: Vec<f32> = phantom.sample(&lattice).iter().map(|&v| v as f32).collect();
+        let (raw, json) = vkem::io::write_volume(
+            truth,
+            &lattice,
+            &values,
+            &format!(
+                "{} point-sampled on the {} lattice",
+                args.phantom,
+                lattice.kind.name()
+            ),
+            Some(serde_json::json!({"phantom": args.phantom})),
+        )?;
+        println!(
+            "wrote the ground truth on {} {:?} to {} and {}",
+            lattice.kind.name(),
+            lattice.dims,
+            raw.display(),
+            json.display()
+        );
+    }
     Ok(())
 }

@@ -1,9 +1,16 @@
 //! Analytic ellipsoid phantoms with exact parallel-beam line integrals
 //! (DESIGN section 7; table in `shared/reference/shepp-logan-3d.md`).
+//!
+//! Phantom files list one ellipsoid per line, eight numbers separated by
+//! spaces or commas: `a b c x0 y0 z0 phi rho` (semi-axes, centre, rotation
+//! about z in degrees, additive density), the columns of the Shepp-Logan
+//! table. `#` starts a comment; blank lines are skipped.
 
 use crate::geometry::ParallelBeam;
 use crate::lattice::Lattice;
+use anyhow::{bail, ensure, Context as _, Result};
 use glam::{DMat3, DVec3};
+use std::path::Path;
 
 /// One ellipsoid: semi-axes along its own axes, centre, rotation about z
 /// (degrees, counter-clockwise) and an additive density.
@@ -76,6 +83,98 @@ impl Phantom {
         }
     }
 
+    /// The small-spheres test: spheres of radius `2 h` and density 1 on a
+    /// cubic grid of pitch `6 h` filling [-0.75, 0.75]^3, so that every
+    /// sphere lies well inside the domain and none touches another.
+    pub fn small_spheres(h: f64) -> Self {
+        let pitch = 6.0 * h;
+        let n = (1.5 / pitch).floor() as i64;
+        let mut ellipsoids = Vec::new();
+        for k in -n / 2..=n / 2 {
+            for j in -n / 2..=n / 2 {
+                for i in -n / 2..=n / 2 {
+                    ellipsoids.push(Ellipsoid {
+                        semi_axes: [2.0 * h; 3],
+                        centre: [i, j, k].map(|c| c as f64 * pitch),
+                        phi_degrees: 0.0,
+                        density: 1.0,
+                    });
+                }
+            }
+        }
+        Phantom { ellipsoids }
+    }
+
+    /// Parses a phantom file (format in the module documentation).
+    pub fn parse(text: &str, name: &str) -> Result<Self> {
+        let mut ellipsoids = Vec::new();
+        for (i, line) in text.lines().enumerate() {
+            let content = line.split('#').next().unwrap_or("").trim();
+            if content.is_empty() {
+                continue;
+            }
+            let fields: Vec<&str> = content
+                .split(|c: char| c == ',' || c.is_whitespace())
+                .filter(|f| !f.is_empty())
+                .collect();
+            let at = || format!("{name}:{}", i + 1);
+            ensure!(
+                fields.len() == 8,
+                "{}: expected 8 numbers (a b c x0 y0 z0 phi rho), found {}",
+                at(),
+                fields.len()
+            );
+            let mut v = [0.0; 8];
+            for (k, f) in fields.iter().enumerate() {
+                v[k] = f
+                    .parse::<f64>()
+                    .ok()
+                    .filter(|x| x.is_finite())
+                    .with_context(|| {
+                        format!("{}: column {}: {f:?} is not a finite number", at(), k + 1)
+                    })?;
+            }
+            for (k, axis) in ["a", "b", "c"].iter().enumerate() {
+                ensure!(
+                    v[k] > 0.0,
+                    "{}: semi-axis {axis} = {} must be positive",
+                    at(),
+                    v[k]
+                );
+            }
+            ellipsoids.push(Ellipsoid {
+                semi_axes: [v[0], v[1], v[2]],
+                centre: [v[3], v[4], v[5]],
+                phi_degrees: v[6],
+                density: v[7],
+            });
+        }
+        ensure!(!ellipsoids.is_empty(), "{name}: no ellipsoid found");
+        Ok(Phantom { ellipsoids })
+    }
+
+    /// A built-in phantom by name (`shepp-logan`, `small-spheres`, with `h`
+    /// the CC spacing the spheres are sized for) or a phantom file.
+    pub fn from_name(name: &str, h: f64) -> Result<Self> {
+        match name {
+            "shepp-logan" => Ok(Phantom::shepp_logan()),
+            "small-spheres" => Ok(Phantom::small_spheres(h)),
+            path if Path::new(path).is_file() => {
+                let text = std::fs::read_to_string(path)
+                    .with_context(|| format!("cannot read phantom file {path}"))?;
+                Phantom::parse(&text, path)
+            }
+            other => bail!(
+                "unknown phantom {other:?}: expected \"shepp-logan\", \"small-spheres\" or the path of a phantom file"
+            ),
+        }
+    }
+
+    /// Largest density anywhere (sum of the positive densities: an upper bound).
+    pub fn density_bound(&self) -> f64 {
+        self.ellipsoids.iter().map(|e| e.density.max(0.0)).sum()
+    }
+
     /// One ellipsoid of constant density.
     pub fn single(e: Ellipsoid) -> Self {
         Phantom {
@@ -102,15 +201,33 @@ impl Phantom {
 
     /// Exact projections `[M][Nv][Nu]` of the phantom in `geometry`.
     pub fn project(&self, geometry: &ParallelBeam) -> Vec<f64> {
+        self.project_supersampled(geometry, 1)
+    }
+
+    /// Projections where each datum is the mean of `r x r` exact line
+    /// integrals through the pixel, at offsets `((i + 1/2)/r - 1/2)` pitches.
+    pub fn project_supersampled(&self, geometry: &ParallelBeam, r: u32) -> Vec<f64> {
+        let r = r.max(1);
+        let offsets: Vec<f64> = (0..r)
+            .map(|i| (f64::from(i) + 0.5) / f64::from(r) - 0.5)
+            .collect();
+        let [du, dv] = geometry.pixel_size;
+        let weight = 1.0 / f64::from(r * r);
         let mut out = Vec::with_capacity(geometry.len());
         for &theta in &geometry.angles {
             let (s, c) = theta.sin_cos();
             let d = [-s, c, 0.0];
             for b in 0..geometry.nv {
-                let v = geometry.v(b);
                 for a in 0..geometry.nu {
-                    let u = geometry.u(a);
-                    out.push(self.line_integral([u * c, u * s, v], d));
+                    let mut sum = 0.0;
+                    for ov in &offsets {
+                        let v = geometry.v(b) + ov * dv;
+                        for ou in &offsets {
+                            let u = geometry.u(a) + ou * du;
+                            sum += self.line_integral([u * c, u * s, v], d);
+                        }
+                    }
+                    out.push(sum * weight);
                 }
             }
         }
@@ -141,6 +258,41 @@ mod tests {
         let l = e.chord_length([0.3, -5.0, 0.0], [0.0, 1.0, 0.0]);
         assert!((l - 0.8).abs() < 1e-14, "{l}");
         assert_eq!(e.chord_length([0.6, 0.0, 0.0], [0.0, 1.0, 0.0]), 0.0);
+    }
+
+    #[test]
+    fn phantom_files_name_their_bad_lines() {
+        let ok = Phantom::parse("# test\n0.5 0.4 0.3, 0 0 0, 10 1.0\n\n", "p.txt").unwrap();
+        assert_eq!(ok.ellipsoids.len(), 1);
+        assert_eq!(ok.ellipsoids[0].phi_degrees, 10.0);
+        for (text, expect) in [
+            ("0.5 0.4 0.3 0 0 0 10\n", "p.txt:1: expected 8 numbers"),
+            ("# c\n0.5 0.4 0.3 0 0 0 10 x\n", "p.txt:2: column 8"),
+            ("0.5 0 0.3 0 0 0 10 1\n", "p.txt:1: semi-axis b"),
+            ("0.5 0.4 0.3 0 0 0 10 inf\n", "p.txt:1: column 8"),
+            ("# nothing\n", "no ellipsoid"),
+        ] {
+            let e = format!("{:#}", Phantom::parse(text, "p.txt").unwrap_err());
+            assert!(e.contains(expect), "{e:?} lacks {expect:?}");
+        }
+        let e = format!(
+            "{:#}",
+            Phantom::from_name("no-such-phantom", 0.1).unwrap_err()
+        );
+        assert!(e.contains("unknown phantom \"no-such-phantom\""), "{e}");
+    }
+
+    #[test]
+    fn small_spheres_do_not_touch() {
+        let p = Phantom::small_spheres(2.0 / 64.0);
+        assert!(p.ellipsoids.len() >= 27);
+        for (i, a) in p.ellipsoids.iter().enumerate() {
+            for b in &p.ellipsoids[i + 1..] {
+                let d = DVec3::from(a.centre).distance(DVec3::from(b.centre));
+                assert!(d > a.semi_axes[0] + b.semi_axes[0]);
+            }
+            assert!(a.centre.iter().all(|c| c.abs() + a.semi_axes[0] < 1.0));
+        }
     }
 
     #[test]

@@ -40,7 +40,7 @@ fn projection_files_round_trip() {
         center_offset: [0.01, -0.02],
     };
     let data: Vec<f32> = (0..geometry.len()).map(|i| i as f32 * 0.25).collect();
-    vkem::io::write_projections(&dir.join("p"), &geometry, &data, "test").unwrap();
+    vkem::io::write_projections(&dir.join("p"), &geometry, &data, "test", None).unwrap();
     let (g, d) = vkem::io::read_projections(&dir.join("p.json")).unwrap();
     assert_eq!(g, geometry);
     assert_eq!(d, data);

@@ -1,0 +1,113 @@
+//! Analytic projections against brute-force integration along the same rays.
+
+mod common;
+use common::Rng;
+use vkem::geometry::ParallelBeam;
+use vkem::phantom::{Ellipsoid, Phantom};
+
+/// Length of the part of the line `p + t d`, |t| <= 2, inside `e`, found
+/// without the chord formula: scan the indicator on a fine grid, then locate
+/// each change of inside/outside by bisection.
+fn brute_force_chord(e: &Ellipsoid, p: [f64; 3], d: [f64; 3]) -> f64 {
+    let at = |t: f64| e.contains([p[0] + t * d[0], p[1] + t * d[1], p[2] + t * d[2]]);
+    let n = 20_000;
+    let t = |i: usize| -2.0 + 4.0 * i as f64 / n as f64;
+    let mut length = 0.0;
+    let mut entered: Option<f64> = if at(t(0)) { Some(t(0)) } else { None };
+    for i in 0..n {
+        let (a, b) = (t(i), t(i + 1));
+        if at(a) != at(b) {
+            let (mut lo, mut hi) = (a, b);
+            for _ in 0..80 {
+                let mid = 0.5 * (lo + hi);
+                if at(mid) == at(a) {
+                    lo = mid;
+                } else {
+                    hi = mid;
+                }
+            }
+            let crossing = 0.5 * (lo + hi);
+            match entered.take() {
+                Some(start) => length += crossing - start,
+                None => entered = Some(crossing),
+            }
+        }
+    }
+    if let Some(start) = entered {
+        length += t(n) - start;
+    }
+    length
+}
+
+#[test]
+fn analytic_projections_match_brute_force_integration() {
+    let phantom = Phantom::shepp_logan();
+    let geometry = ParallelBeam {
+        angles: vec![0.0, 0.7, 1.9, 3.3],
+        nu: 7,
+        nv: 5,
+        pixel_size: [0.23, 0.31],
+        center_offset: [0.02, -0.01],
+    };
+    let analytic = phantom.project(&geometry);
+    let mut rng = Rng::new(1);
+    let mut i = 0;
+    let mut checked = 0;
+    for &theta in &geometry.angles {
+        let (s, c) = theta.sin_cos();
+        for b in 0..geometry.nv {
+            for a in 0..geometry.nu {
+                // Check a random third of the rays (brute force is slow).
+                if rng.uniform() < 0.35 {
+                    let (u, v) = (geometry.u(a), geometry.v(b));
+                    let p = [u * c, u * s, v];
+                    let d = [-s, c, 0.0];
+                    let brute: f64 = phantom
+                        .ellipsoids
+                        .iter()
+                        .map(|e| e.density * brute_force_chord(e, p, d))
+                        .sum();
+                    let scale = brute.abs().max(1e-3);
+                    assert!(
+                        (analytic[i] - brute).abs() <= 1e-6 * scale,
+                        "ray {i}: analytic {} vs brute force {brute}",
+                        analytic[i]
+                    );
+                    checked += 1;
+                }
+                i += 1;
+            }
+        }
+    }
+    assert!(checked > 20);
+}
+
+#[test]
+fn supersampled_projection_is_the_mean_of_its_rays() {
+    let e = Ellipsoid {
+        semi_axes: [0.5, 0.4, 0.3],
+        centre: [0.1, 0.0, -0.05],
+        phi_degrees: 30.0,
+        density: 2.0,
+    };
+    let phantom = Phantom::single(e);
+    let g = ParallelBeam {
+        angles: vec![0.4],
+        nu: 3,
+        nv: 2,
+        pixel_size: [0.2, 0.3],
+        center_offset: [0.0, 0.0],
+    };
+    let r2 = phantom.project_supersampled(&g, 2);
+    // Pixel (a = 1, b = 0): rays at u = +-0.05, v = v(0) +- 0.075.
+    let (s, c) = 0.4f64.sin_cos();
+    let mut sum = 0.0;
+    for du in [-0.05, 0.05] {
+        for dv in [-0.075, 0.075] {
+            let u = g.u(1) + du;
+            sum += phantom.line_integral([u * c, u * s, g.v(0) + dv], [-s, c, 0.0]);
+        }
+    }
+    assert!((r2[1] - sum / 4.0).abs() < 1e-14);
+    assert_eq!(phantom.project_supersampled(&g, 1), phantom.project(&g));
+}
