@@ -15,6 +15,7 @@ const VARIANTS: &[(&str, &str, &[&str])] = &[
     ("BACKPROJECT_BCC", "backproject.comp", &["LATTICE_BCC"]),
     ("CORRECTION", "correction.comp", &[]),
     ("UPDATE", "update.comp", &[]),
+    ("METRICS", "metrics.comp", &[]),
 ];
 
 fn main() {

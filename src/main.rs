@@ -5,7 +5,7 @@ use clap::{Args, Parser, Subcommand};
 use std::io::{IsTerminal, Write as _};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
-use vkem::engine::{Engine, MlemResult, MlemSettings};
+use vkem::engine::{Engine, EngineOptions, MlemResult, MlemSettings};
 use vkem::geometry::{ParallelBeam, Sampling};
 use vkem::lattice::{Lattice, LatticeKind};
 use vkem::mlem::IterationRecord;
@@ -128,6 +128,15 @@ struct ReconstructArgs {
     /// Per-iteration log (CSV). Default: OUTPUT.log.csv.
     #[arg(long)]
     log: Option<PathBuf>,
+    /// Ground truth on the reconstruction's lattice (a volume file): adds
+    /// RMSE and PSNR per iteration to the log.
+    #[arg(long)]
+    truth: Option<PathBuf>,
+    /// Homogeneous region for the noise variance: `shepp-logan-brain` (brain
+    /// matter, 3 spacings from every edge) or a mask volume (non-zero inside)
+    /// on the reconstruction's lattice. Needs --truth.
+    #[arg(long, requires = "truth")]
+    region: Option<String>,
     #[command(flatten)]
     device: DeviceArgs,
 }
@@ -313,7 +322,25 @@ fn reconstruct(args: &ReconstructArgs) -> Result<()> {
         iterations_per_submit: args.iterations_per_submit.max(1),
         ..Default::default()
     };
-    let mut engine = Engine::with_slots(&device, sampling, settings.iterations_per_submit + 1)?;
+    let truth = match &args.truth {
+        Some(path) => Some(read_on_lattice(path, &lattice, "--truth")?),
+        None => None,
+    };
+    let region = match args.region.as_deref() {
+        Some("shepp-logan-brain") => {
+            Some(Phantom::shepp_logan_brain(&lattice, 3.0 * lattice.spacing))
+        }
+        Some(path) => Some(read_on_lattice(Path::new(path), &lattice, "--region")?),
+        None => None,
+    };
+    let options = EngineOptions {
+        iterations_per_submit: settings.iterations_per_submit,
+        figures_of_merit: truth.is_some(),
+    };
+    let mut engine = Engine::with_options(&device, sampling, options)?;
+    if let Some(t) = &truth {
+        engine.set_truth(t, region.as_deref())?;
+    }
     let result = engine.reconstruct(&data, &settings, progress("reconstruct"))?;
     drop(engine);
     check_validation(&device)?;
@@ -341,6 +368,15 @@ fn reconstruct(args: &ReconstructArgs) -> Result<()> {
         "{} iterations in {:.3} s on the device; log-likelihood {:.6e} -> {:.6e}",
         args.iterations, total, result.initial_log_likelihood, last.log_likelihood
     );
+    if let Some(f) = last.figures {
+        let variance = f.region_variance.map_or(String::new(), |v| {
+            format!(", variance in the region {v:.4e}")
+        });
+        println!(
+            "against the truth: RMSE {:.5e}, PSNR {:.2} dB{variance}",
+            f.rmse, f.psnr_db
+        );
+    }
     println!(
         "wrote {}, {} and {}",
         raw.display(),
@@ -348,6 +384,30 @@ fn reconstruct(args: &ReconstructArgs) -> Result<()> {
         log.display()
     );
     Ok(())
+}
+
+/// Reads a volume that must lie on `lattice` (same kind, storage, spacing and origin).
+fn read_on_lattice(path: &Path, lattice: &Lattice, option: &str) -> Result<Vec<f32>> {
+    let (l, data) = vkem::io::read_volume(path)?;
+    let close = |a: f64, b: f64| (a - b).abs() <= 1e-9 * a.abs().max(b.abs()).max(1.0);
+    ensure!(
+        l.kind == lattice.kind
+            && l.dims == lattice.dims
+            && close(l.spacing, lattice.spacing)
+            && (0..3).all(|k| close(l.origin[k], lattice.origin[k])),
+        "{option} {}: lies on {} {:?} (spacing {}, origin {:?}) but the reconstruction is on {} {:?} \
+         (spacing {}, origin {:?})",
+        path.display(),
+        l.kind.name(),
+        l.dims,
+        l.spacing,
+        l.origin,
+        lattice.kind.name(),
+        lattice.dims,
+        lattice.spacing,
+        lattice.origin
+    );
+    Ok(data)
 }
 
 /// Root-mean-square difference.

@@ -170,6 +170,66 @@ impl Phantom {
         }
     }
 
+    /// Indices of the ellipsoids that contain `p`, as a bit set.
+    fn membership(&self, p: [f64; 3]) -> u128 {
+        self.ellipsoids
+            .iter()
+            .enumerate()
+            .filter(|(_, e)| e.contains(p))
+            .fold(0, |m, (i, _)| m | (1u128 << i.min(127)))
+    }
+
+    /// A homogeneous region for noise measurements: the lattice points whose
+    /// whole ball of radius `clearance` lies inside exactly the ellipsoids
+    /// `inside` (indices into the list) and no other. The ball is checked at
+    /// its centre and on 3 shells in 78 directions (the axes, the cube diagonals
+    /// and 64 spread over the sphere), a sampled test that is
+    /// conservative for every feature wider than clearance / 8.
+    pub fn region_mask(&self, lattice: &Lattice, inside: &[usize], clearance: f64) -> Vec<f32> {
+        let want = inside.iter().fold(0u128, |m, &i| m | (1u128 << i.min(127)));
+        // Fibonacci-sphere directions, plus the 6 axes and 8 cube diagonals.
+        let golden = std::f64::consts::PI * (3.0 - 5f64.sqrt());
+        let mut dirs: Vec<DVec3> = (0..64)
+            .map(|i| {
+                let z = 1.0 - (2.0 * f64::from(i) + 1.0) / 64.0;
+                let r = (1.0 - z * z).sqrt();
+                let phi = golden * f64::from(i);
+                DVec3::new(r * phi.cos(), r * phi.sin(), z)
+            })
+            .collect();
+        for a in [DVec3::X, DVec3::Y, DVec3::Z] {
+            dirs.extend([a, -a]);
+        }
+        for sx in [-1.0, 1.0] {
+            for sy in [-1.0, 1.0] {
+                for sz in [-1.0, 1.0] {
+                    dirs.push(DVec3::new(sx, sy, sz).normalize());
+                }
+            }
+        }
+        (0..lattice.len())
+            .map(|j| {
+                let c = DVec3::from(lattice.position(lattice.texel(j)));
+                let ok = self.membership(c.to_array()) == want
+                    && [1.0 / 3.0, 2.0 / 3.0, 1.0].iter().all(|&f| {
+                        dirs.iter()
+                            .all(|d| self.membership((c + *d * (f * clearance)).to_array()) == want)
+                    });
+                if ok {
+                    1.0
+                } else {
+                    0.0
+                }
+            })
+            .collect()
+    }
+
+    /// The brain-matter region of the Shepp-Logan phantom (inside ellipsoid
+    /// 2, outside 3 to 10), `clearance` away from every boundary.
+    pub fn shepp_logan_brain(lattice: &Lattice, clearance: f64) -> Vec<f32> {
+        Phantom::shepp_logan().region_mask(lattice, &[0, 1], clearance)
+    }
+
     /// Largest density anywhere (sum of the positive densities: an upper bound).
     pub fn density_bound(&self) -> f64 {
         self.ellipsoids.iter().map(|e| e.density.max(0.0)).sum()
@@ -293,6 +353,36 @@ mod tests {
             }
             assert!(a.centre.iter().all(|c| c.abs() + a.semi_axes[0] < 1.0));
         }
+    }
+
+    #[test]
+    fn brain_region_is_homogeneous_and_clear_of_edges() {
+        let lattice = Lattice::for_box(crate::lattice::LatticeKind::Bcc, 2.0, 2.0, 0.05).unwrap();
+        let mask = Phantom::shepp_logan_brain(&lattice, 0.06);
+        let p = Phantom::shepp_logan();
+        let mut n = 0;
+        for (j, &m) in mask.iter().enumerate() {
+            let x = lattice.position(lattice.texel(j));
+            if m > 0.0 {
+                n += 1;
+                assert!((p.density(x) - 1.02).abs() < 1e-12);
+                // Axis neighbours at the clearance are brain too, and so are
+                // points in other directions at three quarters of it.
+                for k in 0..3 {
+                    for s in [-0.06, 0.06] {
+                        let mut y = x;
+                        y[k] += s;
+                        assert!((p.density(y) - 1.02).abs() < 1e-12, "{x:?} is near an edge");
+                    }
+                }
+                for d in [[0.3, 0.5, 0.812], [-0.7, 0.1, -0.707], [0.2, -0.9, 0.387]] {
+                    let d = DVec3::from(d).normalize() * 0.045;
+                    let y = (DVec3::from(x) + d).to_array();
+                    assert!((p.density(y) - 1.02).abs() < 1e-12, "{x:?} is near an edge");
+                }
+            }
+        }
+        assert!(n > 1000, "region of {n} points");
     }
 
     #[test]

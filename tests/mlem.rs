@@ -165,3 +165,61 @@ fn safety_rules_fire_and_are_counted() {
     drop(engine);
     assert_clean(&device);
 }
+
+/// The metrics pass tracks RMSE, PSNR and the region's variance every
+/// iteration; its figures equal the host's f64 ones on the downloaded volume.
+#[test]
+fn figures_of_merit_match_the_host() {
+    use vkem::engine::{host_figures, EngineOptions};
+    for kind in [LatticeKind::Cc, LatticeKind::Bcc] {
+        let (sampling, phantom) = problem(kind);
+        let truth: Vec<f32> = phantom
+            .sample(&sampling.lattice)
+            .iter()
+            .map(|&v| v as f32)
+            .collect();
+        let region = phantom.region_mask(&sampling.lattice, &[0], 0.15);
+        assert!(region.iter().filter(|&&m| m > 0.0).count() > 50);
+        let exact: Vec<f32> = phantom
+            .project(&sampling.geometry)
+            .iter()
+            .map(|&v| v as f32)
+            .collect();
+        let device = device();
+        let options = EngineOptions {
+            iterations_per_submit: 3,
+            figures_of_merit: true,
+        };
+        let mut engine = Engine::with_options(&device, sampling.clone(), options).unwrap();
+        engine.set_truth(&truth, Some(&region)).unwrap();
+        let mut previous = f64::INFINITY;
+        for iterations in [1, 3, 5] {
+            let settings = MlemSettings {
+                iterations,
+                iterations_per_submit: 3,
+                ..Default::default()
+            };
+            let result = engine.reconstruct(&exact, &settings, |_, _| {}).unwrap();
+            assert_eq!(result.records.len(), iterations as usize);
+            let gpu = result
+                .records
+                .last()
+                .unwrap()
+                .figures
+                .expect("figures tracked");
+            let host = host_figures(&result.volume, &truth, Some(&region));
+            eprintln!("{kind:?} after {iterations}: GPU {gpu:?}, host {host:?}");
+            assert!((gpu.rmse - host.rmse).abs() <= 1e-5 * host.rmse);
+            assert!((gpu.psnr_db - host.psnr_db).abs() <= 1e-4);
+            let (gv, hv) = (gpu.region_variance.unwrap(), host.region_variance.unwrap());
+            assert!(
+                (gv - hv).abs() <= 1e-3 * hv + 1e-12,
+                "variance {gv} vs {hv}"
+            );
+            assert!(gpu.rmse < previous);
+            previous = gpu.rmse;
+        }
+        drop(engine);
+        assert_clean(&device);
+    }
+}

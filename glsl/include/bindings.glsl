@@ -11,6 +11,9 @@
 #define BINDING_RATIO 7
 #define BINDING_LOGLIK 8
 #define BINDING_COUNTERS 9
+#define BINDING_TRUTH 10
+#define BINDING_REGION 11
+#define BINDING_METRICS 12
 
 // Safety-rule counters of one slot (src/mlem.rs, SafetyCounts).
 #define COUNTER_EMPTY_RAYS 0
@@ -23,7 +26,7 @@
 layout(push_constant) uniform PassConstants {
     // Which slot of the log-likelihood and counter buffers this pass writes.
     uint slot;
-    // Correction: data element count; partial sums per slot.
+    // Correction and metrics: data element count; partial sums per slot.
     uint n_data;
     uint partials_per_slot;
     uint pad;

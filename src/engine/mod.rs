@@ -2,7 +2,7 @@
 //! one problem (a [`Sampling`]), the pipelines of its lattice, and the
 //! operations that run on them.
 //!
-//! Every pass binds the same descriptor set; bindings 0..9 are listed once in
+//! Every pass binds the same descriptor set; bindings 0..12 are listed once in
 //! `BINDINGS` and in `glsl/include/bindings.glsl`.
 
 pub mod recording;
@@ -23,7 +23,7 @@ use std::sync::Arc;
 use std::time::Instant;
 
 /// The shared descriptor set: binding i has kind BINDINGS[i].
-const BINDINGS: [BindingKind; 10] = [
+const BINDINGS: [BindingKind; 13] = [
     BindingKind::Uniform,      // 0 sampling constants
     BindingKind::Storage,      // 1 angle table
     BindingKind::StorageImage, // 2 volume
@@ -34,6 +34,9 @@ const BINDINGS: [BindingKind; 10] = [
     BindingKind::Storage,      // 7 ratio
     BindingKind::Storage,      // 8 log-likelihood partials
     BindingKind::Storage,      // 9 counters
+    BindingKind::StorageImage, // 10 ground truth
+    BindingKind::StorageImage, // 11 homogeneous region
+    BindingKind::Storage,      // 12 figure-of-merit partials
 ];
 
 /// Workgroup sizes, as declared in the shaders.
@@ -67,6 +70,34 @@ impl Default for MlemSettings {
     }
 }
 
+/// How to build an [`Engine`].
+#[derive(Clone, Copy, Debug)]
+pub struct EngineOptions {
+    /// Most iterations recorded into one submit.
+    pub iterations_per_submit: u32,
+    /// Allocate a ground truth and a region and track RMSE, PSNR and the
+    /// region's variance every iteration (see [`Engine::set_truth`]).
+    pub figures_of_merit: bool,
+}
+
+impl Default for EngineOptions {
+    fn default() -> Self {
+        EngineOptions {
+            iterations_per_submit: MlemSettings::default().iterations_per_submit,
+            figures_of_merit: false,
+        }
+    }
+}
+
+/// The ground truth's figures of merit for one estimate.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Figures {
+    pub rmse: f64,
+    pub psnr_db: f64,
+    /// Sample variance of the estimate in the region (its truth is constant there).
+    pub region_variance: Option<f64>,
+}
+
 /// What a reconstruction returns.
 pub struct MlemResult {
     pub volume: Vec<f32>,
@@ -81,6 +112,7 @@ struct Pipelines {
     sensitivity: ComputePipeline,
     correction: ComputePipeline,
     update: ComputePipeline,
+    metrics: ComputePipeline,
 }
 
 impl Pipelines {
@@ -91,6 +123,7 @@ impl Pipelines {
             Pass::Sensitivity => &self.sensitivity,
             Pass::Correction => &self.correction,
             Pass::Update => &self.update,
+            Pass::Metrics => &self.metrics,
         }
     }
 }
@@ -116,6 +149,12 @@ pub struct Engine {
     ratio: Buffer,
     loglik: Buffer,
     counters: Buffer,
+    truth: Image3d,
+    region: Image3d,
+    metrics: Buffer,
+    /// Set by [`Engine::set_truth`]: (largest truth value, region size).
+    truth_info: Option<(f64, u64)>,
+    figures_of_merit: bool,
     device: Arc<Device>,
 }
 
@@ -123,8 +162,54 @@ fn ceil_div(a: u32, b: u32) -> u32 {
     a.div_ceil(b)
 }
 
+/// RMSE, PSNR and region variance from the sums the metrics pass computes:
+/// sum of squared errors over `n` points, largest truth value, region size,
+/// and the sum and sum of squares of the error over the region.
+fn figures_from_sums(sq: f64, n: f64, max: f64, inside: u64, rsum: f64, rsq: f64) -> Figures {
+    let rmse = (sq / n).sqrt();
+    let region_variance = (inside >= 2).then(|| {
+        let m = inside as f64;
+        ((rsq - rsum * rsum / m) / (m - 1.0)).max(0.0)
+    });
+    Figures {
+        rmse,
+        psnr_db: 20.0 * (max / rmse).log10(),
+        region_variance,
+    }
+}
+
+/// The figures of merit computed on the host (f64): the oracle of the
+/// metrics pass and the figures of the start estimate.
+pub fn host_figures(volume: &[f32], truth: &[f32], region: Option<&[f32]>) -> Figures {
+    let mut sums = [0.0f64; 3];
+    let mut inside = 0u64;
+    for (i, (&l, &t)) in volume.iter().zip(truth).enumerate() {
+        let d = f64::from(l) - f64::from(t);
+        sums[0] += d * d;
+        if region.is_some_and(|r| r[i] > 0.0) {
+            inside += 1;
+            sums[1] += d;
+            sums[2] += d * d;
+        }
+    }
+    let max = truth.iter().fold(0.0f32, |m, &v| m.max(v));
+    figures_from_sums(
+        sums[0],
+        volume.len() as f64,
+        f64::from(max),
+        inside,
+        sums[1],
+        sums[2],
+    )
+}
+
 /// Checks a problem against the device's limits before anything is allocated.
-pub fn check_limits(device: &Device, sampling: &Sampling, slots: u32) -> Result<()> {
+pub fn check_limits(
+    device: &Device,
+    sampling: &Sampling,
+    slots: u32,
+    figures_of_merit: bool,
+) -> Result<()> {
     let l = &device.info.limits;
     let dims = sampling.lattice.dims;
     let max3d = l.max_image_dimension3_d;
@@ -156,13 +241,14 @@ pub fn check_limits(device: &Device, sampling: &Sampling, slots: u32) -> Result<
         counts[2]
     );
     let volume_bytes = sampling.lattice.len() as u64 * 4;
-    let total = 3 * volume_bytes
+    let volumes = if figures_of_merit { 5 } else { 3 };
+    let total = volumes * volume_bytes
         + 3 * data_bytes
         + u64::from(slots) * u64::from(MAX_CORRECTION_GROUPS + COUNTERS_PER_SLOT) * 4;
     let heap = device.info.heap_bytes;
     ensure!(
         total <= heap,
-        "the problem needs {total} bytes of device memory (3 volumes of {volume_bytes}, \
+        "the problem needs {total} bytes of device memory ({volumes} volumes of {volume_bytes}, \
          3 projection sets of {data_bytes}) but the device's largest heap has {heap}"
     );
     Ok(())
@@ -172,13 +258,26 @@ impl Engine {
     /// Allocates every resource of the problem and builds the pipelines of
     /// its lattice.
     pub fn new(device: &Arc<Device>, sampling: Sampling) -> Result<Engine> {
-        let slots = MlemSettings::default().iterations_per_submit + 1;
-        Self::with_slots(device, sampling, slots)
+        Self::with_options(device, sampling, EngineOptions::default())
     }
 
     /// As [`Engine::new`], with room for `iterations_per_submit` iterations per submit.
     pub fn with_slots(device: &Arc<Device>, sampling: Sampling, slots: u32) -> Result<Engine> {
-        check_limits(device, &sampling, slots)?;
+        let options = EngineOptions {
+            iterations_per_submit: slots.max(2) - 1,
+            ..Default::default()
+        };
+        Self::with_options(device, sampling, options)
+    }
+
+    /// As [`Engine::new`], with the given options.
+    pub fn with_options(
+        device: &Arc<Device>,
+        sampling: Sampling,
+        options: EngineOptions,
+    ) -> Result<Engine> {
+        let slots = options.iterations_per_submit.max(1) + 1;
+        check_limits(device, &sampling, slots, options.figures_of_merit)?;
         let c = &sampling.constants;
         let n_data = sampling.geometry.len() as u32;
         let correction_groups = ceil_div(n_data, CORRECTION_GROUP).clamp(1, MAX_CORRECTION_GROUPS);
@@ -190,6 +289,11 @@ impl Engine {
             ],
             lattice: [c.nx, c.ny, c.nz].map(|n| ceil_div(n, LATTICE_GROUP)),
             correction: [correction_groups, 1, 1],
+            metrics: [
+                ceil_div(c.nx, LATTICE_GROUP),
+                ceil_div(c.ny, LATTICE_GROUP),
+                1,
+            ],
             n_data,
         };
         let storage = vk::BufferUsageFlags::STORAGE_BUFFER
@@ -230,6 +334,27 @@ impl Engine {
             storage,
             gpu,
         )?;
+        // Without figures of merit the truth and region are 1-texel stand-ins
+        // that keep the descriptor set complete; the metrics pass never runs.
+        let fom_dims = if options.figures_of_merit {
+            dims
+        } else {
+            [1, 1, 1]
+        };
+        let truth = Image3d::new(device, "ground truth", fom_dims)?;
+        let region = Image3d::new(device, "homogeneous region", fom_dims)?;
+        let metric_groups = if options.figures_of_merit {
+            u64::from(dispatches.metrics[0] * dispatches.metrics[1])
+        } else {
+            1
+        };
+        let metrics = Buffer::new(
+            device,
+            "figure-of-merit partials",
+            u64::from(slots) * metric_groups * 16,
+            storage,
+            gpu,
+        )?;
 
         let layout = PipelineLayout::new(
             device,
@@ -250,6 +375,9 @@ impl Engine {
                 Bound::Buffer(&ratio),
                 Bound::Buffer(&loglik),
                 Bound::Buffer(&counters),
+                Bound::Image(&truth),
+                Bound::Image(&region),
+                Bound::Buffer(&metrics),
             ],
         )?;
         let (fwd, back) = match sampling.lattice.kind {
@@ -279,6 +407,13 @@ impl Engine {
                 shaders::UPDATE.spirv,
                 &[],
             )?,
+            metrics: ComputePipeline::new(
+                device,
+                &layout,
+                shaders::METRICS.name,
+                shaders::METRICS.spirv,
+                &[],
+            )?,
         };
         let timestamps = match device.timestamp_period_ns {
             Some(_) => Some(Timestamps::new(device, slots)?),
@@ -304,6 +439,11 @@ impl Engine {
             ratio,
             loglik,
             counters,
+            truth,
+            region,
+            metrics,
+            truth_info: None,
+            figures_of_merit: options.figures_of_merit,
             device: device.clone(),
         };
         engine.initialise_images()?;
@@ -323,20 +463,26 @@ impl Engine {
     /// Moves the images to GENERAL layout once; they stay there.
     fn initialise_images(&mut self) -> Result<()> {
         let cmd = self.commands.begin()?;
-        let barriers: Vec<_> = [&self.volume, &self.backprojection, &self.sensitivity]
-            .iter()
-            .map(|img| {
-                vk::ImageMemoryBarrier::default()
-                    .src_access_mask(vk::AccessFlags::empty())
-                    .dst_access_mask(vk::AccessFlags::MEMORY_READ | vk::AccessFlags::MEMORY_WRITE)
-                    .old_layout(vk::ImageLayout::UNDEFINED)
-                    .new_layout(vk::ImageLayout::GENERAL)
-                    .src_queue_family_index(vk::QUEUE_FAMILY_IGNORED)
-                    .dst_queue_family_index(vk::QUEUE_FAMILY_IGNORED)
-                    .image(img.raw)
-                    .subresource_range(Image3d::range())
-            })
-            .collect();
+        let barriers: Vec<_> = [
+            &self.volume,
+            &self.backprojection,
+            &self.sensitivity,
+            &self.truth,
+            &self.region,
+        ]
+        .iter()
+        .map(|img| {
+            vk::ImageMemoryBarrier::default()
+                .src_access_mask(vk::AccessFlags::empty())
+                .dst_access_mask(vk::AccessFlags::MEMORY_READ | vk::AccessFlags::MEMORY_WRITE)
+                .old_layout(vk::ImageLayout::UNDEFINED)
+                .new_layout(vk::ImageLayout::GENERAL)
+                .src_queue_family_index(vk::QUEUE_FAMILY_IGNORED)
+                .dst_queue_family_index(vk::QUEUE_FAMILY_IGNORED)
+                .image(img.raw)
+                .subresource_range(Image3d::range())
+        })
+        .collect();
         // SAFETY: `cmd` is recording; the images are live and unused.
         unsafe {
             self.device.raw.cmd_pipeline_barrier(
@@ -357,6 +503,8 @@ impl Engine {
             Resource::Volume => Some(&self.volume),
             Resource::Backprojection => Some(&self.backprojection),
             Resource::Sensitivity => Some(&self.sensitivity),
+            Resource::Truth => Some(&self.truth),
+            Resource::Region => Some(&self.region),
             _ => None,
         }
     }
@@ -368,6 +516,7 @@ impl Engine {
             Resource::Ratio => Some(&self.ratio),
             Resource::LogLikelihood => Some(&self.loglik),
             Resource::Counters => Some(&self.counters),
+            Resource::Metrics => Some(&self.metrics),
             _ => None,
         }
     }
@@ -489,6 +638,8 @@ impl Engine {
             Resource::Measured | Resource::Model | Resource::Ratio => self.sampling.geometry.len(),
             Resource::LogLikelihood => (self.slots * self.dispatches.correction[0]) as usize,
             Resource::Counters => (self.slots * COUNTERS_PER_SLOT) as usize,
+            Resource::Truth | Resource::Region => self.truth.texel_count(),
+            Resource::Metrics => (self.metrics.size / 4) as usize,
         }
     }
 
@@ -642,6 +793,45 @@ impl Engine {
         self.download(Resource::Sensitivity)
     }
 
+    /// Sets the ground truth (storage order, on this engine's lattice) and
+    /// optionally the homogeneous region (non-zero inside) for the figures
+    /// of merit of every following reconstruction.
+    pub fn set_truth(&mut self, truth: &[f32], region: Option<&[f32]>) -> Result<()> {
+        ensure!(
+            self.figures_of_merit,
+            "this engine was built without figures of merit (EngineOptions::figures_of_merit)"
+        );
+        let n = self.sampling.lattice.len();
+        ensure!(
+            truth.len() == n,
+            "ground truth has {} values, the lattice {n}",
+            truth.len()
+        );
+        if let Some((i, v)) = truth.iter().enumerate().find(|(_, v)| !v.is_finite()) {
+            bail!("ground truth: value {v} at index {i} is not finite");
+        }
+        let inside = match region {
+            Some(r) => {
+                ensure!(
+                    r.len() == n,
+                    "region has {} values, the lattice {n}",
+                    r.len()
+                );
+                let mask: Vec<f32> = r.iter().map(|&v| if v > 0.0 { 1.0 } else { 0.0 }).collect();
+                self.upload(Resource::Region, &mask)?;
+                mask.iter().filter(|&&v| v > 0.0).count() as u64
+            }
+            None => {
+                self.upload(Resource::Region, &vec![0.0; n])?;
+                0
+            }
+        };
+        self.upload(Resource::Truth, truth)?;
+        let max = truth.iter().fold(0.0f32, |m, &v| m.max(v));
+        self.truth_info = Some((f64::from(max), inside));
+        Ok(())
+    }
+
     /// MLEM from a constant start; `progress(done, total)` is called after
     /// every submit.
     pub fn reconstruct(
@@ -680,12 +870,18 @@ impl Engine {
         let mut done = 0;
         while done < settings.iterations {
             let n = per_submit.min(settings.iterations - done);
-            let ops = mlem_ops(n, &self.dispatches, self.timestamps.is_some());
+            let ops = mlem_ops(
+                n,
+                &self.dispatches,
+                self.timestamps.is_some(),
+                self.truth_info.is_some(),
+            );
             let started = Instant::now();
             self.run(&ops, "MLEM iterations")?;
             let wall = started.elapsed().as_secs_f64();
             let seconds = self.iteration_seconds(n, wall)?;
             let (ll, counts) = self.read_statistics(n + 1)?;
+            let figures = self.read_figures(n)?;
             if done == 0 {
                 initial_log_likelihood = ll[0];
             }
@@ -696,6 +892,7 @@ impl Engine {
                     seconds: seconds[i],
                     log_likelihood: ll[i + 1],
                     counts: counts[i],
+                    figures: figures.get(i).copied(),
                 });
             }
             done += n;
@@ -722,6 +919,31 @@ impl Engine {
             }
             _ => Ok(vec![wall / f64::from(n); n as usize]),
         }
+    }
+
+    /// Figures of merit of the first `slots` slots (empty without a truth).
+    fn read_figures(&mut self, slots: u32) -> Result<Vec<Figures>> {
+        let Some((max, inside)) = self.truth_info else {
+            return Ok(Vec::new());
+        };
+        let partials: Vec<[f32; 4]> = self
+            .download_as::<f32>(Resource::Metrics)?
+            .chunks_exact(4)
+            .map(|c| [c[0], c[1], c[2], c[3]])
+            .collect();
+        let g = (self.dispatches.metrics[0] * self.dispatches.metrics[1]) as usize;
+        let n = self.sampling.lattice.len() as f64;
+        Ok((0..slots as usize)
+            .map(|s| {
+                let mut sum = [0.0f64; 4];
+                for p in &partials[s * g..(s + 1) * g] {
+                    for k in 0..4 {
+                        sum[k] += f64::from(p[k]);
+                    }
+                }
+                figures_from_sums(sum[0], n, max, inside, sum[2], sum[3])
+            })
+            .collect())
     }
 
     /// Log-likelihood and safety counts of the first `slots` slots.

@@ -24,6 +24,12 @@ pub enum Resource {
     LogLikelihood,
     /// Safety-rule counters, one row per slot.
     Counters,
+    /// Ground truth on the reconstruction's lattice (3D image).
+    Truth,
+    /// Homogeneous region for the noise variance, 1 inside (3D image).
+    Region,
+    /// Figure-of-merit partial sums, one row per slot.
+    Metrics,
 }
 
 /// The compute passes (one pipeline each).
@@ -34,6 +40,8 @@ pub enum Pass {
     Sensitivity,
     Correction,
     Update,
+    /// RMSE and region statistics against the ground truth.
+    Metrics,
 }
 
 impl Pass {
@@ -53,6 +61,7 @@ impl Pass {
                 &[Volume, Backprojection, Sensitivity, Counters],
                 &[Volume, Counters],
             ),
+            Pass::Metrics => (&[Volume, Truth, Region], &[Metrics]),
         }
     }
 }
@@ -180,6 +189,8 @@ pub struct Dispatches {
     pub lattice: [u32; 3],
     /// Fixed grid striding over the data.
     pub correction: [u32; 3],
+    /// One group per 4 x 4 column of the lattice, striding over z.
+    pub metrics: [u32; 3],
     /// Number of projection values.
     pub n_data: u32,
 }
@@ -190,7 +201,12 @@ impl Dispatches {
         let groups = match pass {
             Pass::Forward => self.forward,
             Pass::Correction => self.correction,
+            Pass::Metrics => self.metrics,
             Pass::Backproject | Pass::Sensitivity | Pass::Update => self.lattice,
+        };
+        let partials_per_slot = match pass {
+            Pass::Metrics => self.metrics[0] * self.metrics[1],
+            _ => self.correction[0],
         };
         Op::Dispatch {
             pass,
@@ -198,7 +214,7 @@ impl Dispatches {
             constants: PassConstants {
                 slot,
                 n_data: self.n_data,
-                partials_per_slot: self.correction[0],
+                partials_per_slot,
                 pad: 0,
             },
         }
@@ -208,9 +224,10 @@ impl Dispatches {
 /// The operations of `iterations` MLEM iterations, followed by one forward
 /// projection and correction that give the log-likelihood of the final
 /// estimate. Statistics slot `n` holds the correction of iterate `n`
-/// (slot 0: the start) and the update of iteration `n + 1`. Timestamp `n` is
+/// (slot 0: the start), the update of iteration `n + 1` and, with
+/// `metrics`, the figures of merit of iterate `n + 1`. Timestamp `n` is
 /// written after iteration `n` (timestamp 0 before the first).
-pub fn mlem_ops(iterations: u32, d: &Dispatches, timestamps: bool) -> Vec<Op> {
+pub fn mlem_ops(iterations: u32, d: &Dispatches, timestamps: bool, metrics: bool) -> Vec<Op> {
     let mut ops = vec![
         Op::Clear(Resource::Counters),
         Op::Clear(Resource::LogLikelihood),
@@ -223,6 +240,9 @@ pub fn mlem_ops(iterations: u32, d: &Dispatches, timestamps: bool) -> Vec<Op> {
         ops.push(d.op(Pass::Correction, n));
         ops.push(d.op(Pass::Backproject, n));
         ops.push(d.op(Pass::Update, n));
+        if metrics {
+            ops.push(d.op(Pass::Metrics, n));
+        }
         if timestamps {
             ops.push(Op::Timestamp(n + 1));
         }
@@ -241,13 +261,14 @@ mod tests {
             forward: [1, 1, 1],
             lattice: [1, 1, 1],
             correction: [1, 1, 1],
+            metrics: [1, 1, 1],
             n_data: 1,
         }
     }
 
     #[test]
     fn every_pass_waits_for_its_producer() {
-        let ops = mlem_ops(2, &dispatches(), true);
+        let ops = mlem_ops(2, &dispatches(), true, false);
         let plan = plan_barriers(&ops);
         // Skip the clears, the first timestamp and the first forward.
         for (i, (op, barrier)) in ops.iter().zip(&plan).enumerate().skip(4) {
@@ -263,6 +284,35 @@ mod tests {
         // The first forward only reads the volume, which nothing wrote.
         assert_eq!(plan[3], None);
         assert!(plan.iter().flatten().all(|b| !b.src_stage.is_empty()));
+    }
+
+    #[test]
+    fn metrics_wait_for_the_update_and_the_next_forward_need_not_wait_for_them() {
+        let ops = mlem_ops(2, &dispatches(), false, true);
+        let plan = plan_barriers(&ops);
+        let metrics: Vec<usize> = ops
+            .iter()
+            .enumerate()
+            .filter(|(_, op)| {
+                matches!(
+                    op,
+                    Op::Dispatch {
+                        pass: Pass::Metrics,
+                        ..
+                    }
+                )
+            })
+            .map(|(i, _)| i)
+            .collect();
+        assert_eq!(metrics.len(), 2);
+        for &i in &metrics {
+            assert!(
+                plan[i].is_some(),
+                "metrics read the volume the update wrote"
+            );
+            // The next forward projection only reads the volume, as the metrics do.
+            assert!(plan[i + 1].is_none());
+        }
     }
 
     #[test]
