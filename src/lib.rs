@@ -8,14 +8,17 @@
 //! - [`reference`](mod@reference): the f64 CPU twin of every pass, the tests' oracle;
 //! - [`engine`]: the safe engine of passes (resources, recording, barriers);
 //! - [`vk`]: the thin unsafe layer of RAII wrappers over ash;
-//! - [`io`]: raw + JSON files.
+//! - [`io`]: raw + JSON files; [`picture`]: slices, renderings and plots;
+//! - [`simulate`]: Poisson noise at a count scale or a target PSNR.
 
 pub mod engine;
+pub mod experiment;
 pub mod geometry;
 pub mod io;
 pub mod lattice;
 pub mod mlem;
 pub mod phantom;
+pub mod picture;
 pub mod reference;
 pub mod shaders;
 pub mod simulate;

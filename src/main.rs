@@ -1,11 +1,11 @@
 //! The `vkem` command line: `info`, `reconstruct` and `demo`.
 
-use anyhow::{bail, ensure, Context as _, Result};
+use anyhow::{bail, ensure, Result};
 use clap::{Args, Parser, Subcommand};
 use std::io::{IsTerminal, Write as _};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
-use vkem::engine::{Engine, EngineOptions, MlemResult, MlemSettings};
+use vkem::engine::{Engine, EngineOptions, MlemSettings};
 use vkem::geometry::{ParallelBeam, Sampling};
 use vkem::lattice::{Lattice, LatticeKind};
 use vkem::mlem::IterationRecord;
@@ -29,8 +29,12 @@ enum Command {
     Info(DeviceArgs),
     /// Reconstruct a volume from a projection stack (NAME.raw + NAME.json).
     Reconstruct(ReconstructArgs),
-    /// Reconstruct the built-in Shepp-Logan phantom on CC and BCC from its exact projections.
+    /// The built-in default job: a small version of `experiment` (about two
+    /// minutes on lavapipe), report and pictures in one folder.
     Demo(DemoArgs),
+    /// Reproduce the paper's nearest-neighbour experiments (Section 5):
+    /// CC against BCC, three noise levels, report, tables and pictures.
+    Experiment(ExperimentArgs),
     /// Simulate projections of a phantom (exact line integrals, optional
     /// Poisson noise) and, optionally, its ground truth on a lattice.
     Simulate(SimulateArgs),
@@ -142,18 +146,39 @@ struct ReconstructArgs {
 }
 
 #[derive(Args)]
+struct ExperimentArgs {
+    /// Folder for the report, tables and pictures.
+    #[arg(long, default_value = "vkem-experiment")]
+    out: PathBuf,
+    /// CC lattice N^3 on [-1, 1]^3 and an N x N detector.
+    #[arg(long, default_value_t = 128)]
+    size: u32,
+    /// Angles over 360 degrees.
+    #[arg(long, default_value_t = 256)]
+    angles: u32,
+    /// Detector rows (default: N, the paper's square detector).
+    #[arg(long)]
+    detector_rows: Option<u32>,
+    #[arg(long, default_value_t = 30)]
+    iterations: u32,
+    /// Target PSNRs (dB) of the noisy sets; the noiseless set always runs.
+    #[arg(long, value_delimiter = ',', default_values_t = [32.9, 22.9])]
+    psnr: Vec<f64>,
+    /// Seed of the noise.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Skip the small-spheres test.
+    #[arg(long)]
+    no_spheres: bool,
+    #[command(flatten)]
+    device: DeviceArgs,
+}
+
+#[derive(Args)]
 struct DemoArgs {
     /// Folder for the results.
     #[arg(long, default_value = "vkem-demo")]
     out: PathBuf,
-    /// CC lattice size N (N^3 points) and detector N x N.
-    #[arg(long, default_value_t = 64)]
-    size: u32,
-    /// Angles over 360 degrees.
-    #[arg(long, default_value_t = 64)]
-    angles: u32,
-    #[arg(long, default_value_t = 20)]
-    iterations: u32,
     #[command(flatten)]
     device: DeviceArgs,
 }
@@ -164,6 +189,7 @@ fn main() {
         Command::Info(a) => info(&a),
         Command::Reconstruct(a) => reconstruct(&a),
         Command::Demo(a) => demo(&a),
+        Command::Experiment(a) => experiment(&a),
         Command::Simulate(a) => simulate(&a),
     };
     if let Err(e) = result {
@@ -410,147 +436,69 @@ fn read_on_lattice(path: &Path, lattice: &Lattice, option: &str) -> Result<Vec<f
     Ok(data)
 }
 
-/// Root-mean-square difference.
-fn rmse(a: &[f32], b: &[f64]) -> f64 {
-    let s: f64 = a
-        .iter()
-        .zip(b)
-        .map(|(&x, &y)| (f64::from(x) - y).powi(2))
-        .sum();
-    (s / a.len() as f64).sqrt()
-}
-
-/// Writes the central stored z-slice of a volume as an 8-bit PNG, scaled to [0, max].
-fn write_slice_png(path: &Path, lattice: &Lattice, data: &[f32], max: f32) -> Result<()> {
-    let [nx, ny, nz] = lattice.dims;
-    // The central slice of the even sub-lattice for BCC (nz counts both).
-    let mut z = nz / 2;
-    if lattice.kind == LatticeKind::Bcc {
-        z &= !1;
-    }
-    let mut img = image::GrayImage::new(nx, ny);
-    for y in 0..ny {
-        for x in 0..nx {
-            let v = data[lattice.index([x, y, z])] / max;
-            // Image rows run top to bottom; world y grows upwards.
-            img.put_pixel(
-                x,
-                ny - 1 - y,
-                image::Luma([(v.clamp(0.0, 1.0) * 255.0).round() as u8]),
-            );
-        }
-    }
-    let mut bytes = Vec::new();
-    img.write_to(
-        &mut std::io::Cursor::new(&mut bytes),
-        image::ImageFormat::Png,
-    )
-    .context("PNG encoding failed")?;
-    vkem::io::write_atomic(path, &bytes)
-}
-
 fn demo(args: &DemoArgs) -> Result<()> {
-    ensure!(args.size >= 4, "--size {}: at least 4", args.size);
-    ensure!(args.angles >= 1, "--angles must be at least 1");
-    ensure!(args.iterations >= 1, "--iterations must be at least 1");
-    std::fs::create_dir_all(&args.out)
-        .with_context(|| format!("cannot create {}", args.out.display()))?;
-    let n = args.size;
-    let geometry = ParallelBeam::unit_square(args.angles, n);
-    let pitch = geometry.pixel_size[0];
-    let phantom = Phantom::shepp_logan();
-    let exact: Vec<f32> = phantom
-        .project(&geometry)
-        .iter()
-        .map(|&v| v as f32)
-        .collect();
-    let device = open_device(&args.device)?;
+    let config = vkem::experiment::ExperimentConfig {
+        size: 40,
+        angles: 80,
+        iterations: 20,
+        ..vkem::experiment::ExperimentConfig::paper(args.out.clone())
+    };
     println!(
-        "vkem demo: 3D Shepp-Logan, exact projections at {} angles over 360 degrees on a {n} x {n} detector, \
-         {} MLEM iterations on {}",
-        args.angles, args.iterations, device.info.name
+        "vkem demo: the paper's nearest-neighbour experiment at a small size \
+         (CC {}^3, {} angles of {} x {}, {} iterations; `vkem experiment` runs it at full size)",
+        config.size, config.angles, config.size, config.size, config.iterations
     );
-    let proj_path = args.out.join("shepp-logan-projections");
-    vkem::io::write_projections(
-        &proj_path,
-        &geometry,
-        &exact,
-        "exact line integrals of the 3D Shepp-Logan phantom",
-        None,
-    )?;
+    run_experiment(&args.device, &config)
+}
 
-    let dt = pitch / 2.0;
-    let cases = [
-        ("cc", LatticeKind::Cc, false, "CC"),
-        ("bcc-equal", LatticeKind::Bcc, false, "BCC, equal density"),
-        (
-            "bcc-fewer",
-            LatticeKind::Bcc,
-            true,
-            "BCC, 29% fewer samples",
-        ),
-    ];
-    println!(
-        "{:<24} {:>16} {:>9} {:>10} {:>12} {:>10}",
-        "lattice", "storage", "points", "RMSE", "log-lik.", "s/iter"
-    );
-    for (tag, kind, fewer, label) in cases {
-        let lattice = Lattice::for_box(kind, 2.0, 2.0, kind.comparable_spacing(pitch, fewer))?;
-        let truth = phantom.sample(&lattice);
-        let sampling = Sampling::new(geometry.clone(), lattice.clone(), dt)?;
-        let settings = MlemSettings {
-            iterations: args.iterations,
-            ..Default::default()
-        };
-        let mut engine = Engine::with_slots(&device, sampling, settings.iterations_per_submit + 1)?;
-        let MlemResult {
-            volume, records, ..
-        } = engine.reconstruct(&exact, &settings, progress(label))?;
-        drop(engine);
-        check_validation(&device)?;
-        let err = rmse(&volume, &truth);
-        let per_iter = records.iter().map(|r| r.seconds).sum::<f64>() / records.len() as f64;
-        let last = records.last().expect("iterations >= 1");
-        println!(
-            "{label:<24} {:>16} {:>9} {err:>10.5} {:>12.5e} {per_iter:>10.4}",
-            format!("{:?}", lattice.dims),
-            lattice.len(),
-            last.log_likelihood
-        );
-        let base = args.out.join(format!("reconstruction-{tag}"));
-        let extra = serde_json::json!({"iterations": args.iterations, "step": dt, "rmse_vs_point_samples": err});
-        vkem::io::write_volume(
-            &base,
-            &lattice,
-            &volume,
-            &format!("MLEM reconstruction of Shepp-Logan on {label}"),
-            Some(extra),
-        )?;
-        let truth32: Vec<f32> = truth.iter().map(|&v| v as f32).collect();
-        vkem::io::write_volume(
-            &args.out.join(format!("truth-{tag}")),
-            &lattice,
-            &truth32,
-            &format!("Shepp-Logan point-sampled on {label}"),
-            None,
-        )?;
-        write_log(&args.out.join(format!("log-{tag}.csv")), &records)?;
-        write_slice_png(
-            &args.out.join(format!("slice-{tag}.png")),
-            &lattice,
-            &volume,
-            2.0,
-        )?;
-        write_slice_png(
-            &args.out.join(format!("slice-truth-{tag}.png")),
-            &lattice,
-            &truth32,
-            2.0,
-        )?;
+fn experiment(args: &ExperimentArgs) -> Result<()> {
+    let config = vkem::experiment::ExperimentConfig {
+        size: args.size,
+        angles: args.angles,
+        detector_rows: args.detector_rows,
+        iterations: args.iterations,
+        noise_psnr: args.psnr.clone(),
+        seed: args.seed,
+        small_spheres: !args.no_spheres,
+        out: args.out.clone(),
+    };
+    run_experiment(&args.device, &config)
+}
+
+fn run_experiment(
+    device_args: &DeviceArgs,
+    config: &vkem::experiment::ExperimentConfig,
+) -> Result<()> {
+    let device = open_device(device_args)?;
+    println!("device: {}", device.info.name);
+    let started = std::time::Instant::now();
+    let tty = std::io::stderr().is_terminal();
+    let report = vkem::experiment::run(&device, config, |label, done, total| {
+        if tty {
+            let width = 30;
+            let filled = (done * width / total.max(1)) as usize;
+            eprint!(
+                "\r{label:<28} [{}{}] {done}/{total}",
+                "#".repeat(filled),
+                " ".repeat(width as usize - filled)
+            );
+            if done == total {
+                eprintln!();
+            }
+        }
+    })?;
+    check_validation(&device)?;
+    let text = std::fs::read_to_string(&report)?;
+    // Echo the claims section: the report's point.
+    if let Some(i) = text.find("## The paper's claims") {
+        let end = text[i..].find("## Pictures").map_or(text.len(), |e| i + e);
+        println!("{}", text[i..end].trim_end());
     }
     println!(
-        "wrote volumes (raw + json), logs (CSV) and central slices (PNG, intensity 0 to 2) to {}",
-        args.out.display()
+        "\nfinished in {:.0} s; report, tables (rmse.csv) and pictures (PNG) in {}; open {}",
+        started.elapsed().as_secs_f64(),
+        config.out.display(),
+        report.display()
     );
     Ok(())
 }

@@ -983,3 +983,28 @@ impl Drop for Engine {
             .context("device wait before teardown");
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn figures_by_hand() {
+        // Errors (1, -1, 2, 0): MSE 6/4, RMSE sqrt(1.5); max truth 4.
+        let truth = [1.0, 2.0, 3.0, 4.0];
+        let volume = [2.0, 1.0, 5.0, 4.0];
+        let region = [0.0, 1.0, 1.0, 1.0];
+        let f = host_figures(&volume, &truth, Some(&region));
+        assert!((f.rmse - 1.5f64.sqrt()).abs() < 1e-15);
+        assert!((f.psnr_db - 20.0 * (4.0 / 1.5f64.sqrt()).log10()).abs() < 1e-12);
+        // Region errors (-1, 2, 0): mean 1/3, sample variance ((16 + 25 + 1) / 9) / 2 = 7/3.
+        assert!((f.region_variance.unwrap() - 7.0 / 3.0).abs() < 1e-12);
+        assert_eq!(host_figures(&volume, &truth, None).region_variance, None);
+        // One point is no variance.
+        let one = [0.0, 0.0, 1.0, 0.0];
+        assert_eq!(
+            host_figures(&volume, &truth, Some(&one)).region_variance,
+            None
+        );
+    }
+}

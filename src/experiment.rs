@@ -1,0 +1,606 @@
+//! The paper's nearest-neighbour experiments (Section 5) at any size: RMSE
+//! per iteration on CC, BCC at equal density and BCC with 29% fewer samples
+//! for noiseless data and two Poisson noise levels; slices, profiles,
+//! region variance, the small-spheres test; a Markdown report that states
+//! which of the paper's claims these runs support.
+
+use crate::engine::{host_figures, Engine, EngineOptions, Figures, MlemSettings};
+use crate::geometry::{ParallelBeam, Sampling};
+use crate::lattice::{Lattice, LatticeKind};
+use crate::mlem::IterationRecord;
+use crate::phantom::Phantom;
+use crate::picture::{self, Plane, Series, PALETTE};
+use crate::vk::Device;
+use anyhow::{ensure, Result};
+use std::fmt::Write as _;
+use std::path::PathBuf;
+use std::sync::Arc;
+
+/// What to run.
+#[derive(Clone, Debug)]
+pub struct ExperimentConfig {
+    /// CC lattice N^3 on [-1, 1]^3; detector N x N unless `detector_rows`.
+    pub size: u32,
+    pub angles: u32,
+    /// Detector rows (v), default N: the paper's square detector.
+    pub detector_rows: Option<u32>,
+    pub iterations: u32,
+    /// Target PSNRs of the noisy sets (dB); the noiseless set always runs.
+    pub noise_psnr: Vec<f64>,
+    pub seed: u64,
+    /// Also reconstruct and render the small-spheres test.
+    pub small_spheres: bool,
+    pub out: PathBuf,
+}
+
+impl ExperimentConfig {
+    /// The paper's setting: CC 128^3, 256 angles of 128 x 128, 30 iterations.
+    pub fn paper(out: PathBuf) -> Self {
+        ExperimentConfig {
+            size: 128,
+            angles: 256,
+            detector_rows: None,
+            iterations: 30,
+            noise_psnr: vec![32.9, 22.9],
+            seed: 1,
+            small_spheres: true,
+            out,
+        }
+    }
+}
+
+/// One lattice of the comparison.
+#[derive(Clone, Copy, Debug)]
+struct Case {
+    tag: &'static str,
+    label: &'static str,
+    kind: LatticeKind,
+    fewer: bool,
+}
+
+const CASES: [Case; 3] = [
+    Case {
+        tag: "cc",
+        label: "CC",
+        kind: LatticeKind::Cc,
+        fewer: false,
+    },
+    Case {
+        tag: "bcc-equal",
+        label: "BCC equal",
+        kind: LatticeKind::Bcc,
+        fewer: false,
+    },
+    Case {
+        tag: "bcc-fewer",
+        label: "BCC -29%",
+        kind: LatticeKind::Bcc,
+        fewer: true,
+    },
+];
+
+/// The result of one reconstruction.
+struct Run {
+    case: Case,
+    noise: String,
+    lattice: Lattice,
+    volume: Vec<f32>,
+    truth: Vec<f32>,
+    /// Figures of iterate 0..=iterations.
+    figures: Vec<Figures>,
+    records: Vec<IterationRecord>,
+}
+
+impl Run {
+    fn final_rmse(&self) -> f64 {
+        self.figures.last().map_or(f64::NAN, |f| f.rmse)
+    }
+    fn best_rmse(&self) -> f64 {
+        self.figures
+            .iter()
+            .map(|f| f.rmse)
+            .fold(f64::INFINITY, f64::min)
+    }
+    fn variance(&self) -> f64 {
+        self.figures
+            .last()
+            .and_then(|f| f.region_variance)
+            .unwrap_or(f64::NAN)
+    }
+}
+
+fn noise_name(psnr: Option<f64>) -> String {
+    psnr.map_or("noiseless".to_string(), |p| format!("PSNR {p}"))
+}
+
+/// Runs everything and writes the report; returns the report's path.
+pub fn run(
+    device: &Arc<Device>,
+    config: &ExperimentConfig,
+    mut progress: impl FnMut(&str, u32, u32),
+) -> Result<PathBuf> {
+    ensure!(
+        config.size >= 8,
+        "experiment size {} is below 8",
+        config.size
+    );
+    ensure!(
+        config.angles >= 1 && config.iterations >= 1,
+        "angles and iterations must be at least 1"
+    );
+    std::fs::create_dir_all(&config.out)?;
+    let n = config.size;
+    let rows = config.detector_rows.unwrap_or(n);
+    let pitch = 2.0 / f64::from(n);
+    let geometry = ParallelBeam {
+        angles: ParallelBeam::full_circle(config.angles),
+        nu: n,
+        nv: rows,
+        pixel_size: [pitch, 2.0 / f64::from(rows)],
+        center_offset: [0.0, 0.0],
+    };
+    let dt = pitch / 2.0;
+    let phantom = Phantom::shepp_logan();
+    let clean = phantom.project(&geometry);
+    let setup = Setup {
+        device,
+        config,
+        geometry: geometry.clone(),
+        dt,
+    };
+
+    let mut runs = Vec::new();
+    let mut noise_sets = vec![(None, clean.clone(), f64::INFINITY)];
+    for &db in &config.noise_psnr {
+        let (_, noisy, realised) = crate::simulate::noise_for_psnr(&clean, db, config.seed)?;
+        noise_sets.push((Some(db), noisy, realised));
+    }
+    for (psnr, data, _) in &noise_sets {
+        let data32: Vec<f32> = data.iter().map(|&v| v as f32).collect();
+        for case in CASES {
+            let label = format!("{} {}", case.label, noise_name(*psnr));
+            let lattice = Lattice::for_box(
+                case.kind,
+                2.0,
+                2.0,
+                case.kind.comparable_spacing(pitch, case.fewer),
+            )?;
+            let run = reconstruct(&setup, &phantom, lattice, &data32, |d, t| {
+                progress(&label, d, t)
+            })?;
+            runs.push(Run {
+                case,
+                noise: noise_name(*psnr),
+                ..run
+            });
+        }
+    }
+    write_outputs(config, &runs, &noise_sets)?;
+    let spheres = if config.small_spheres {
+        Some(small_spheres(&setup, &mut progress)?)
+    } else {
+        None
+    };
+    write_report(
+        config,
+        &geometry,
+        dt,
+        &runs,
+        &noise_sets,
+        spheres.as_deref(),
+    )
+}
+
+/// What every reconstruction of one experiment shares.
+struct Setup<'a> {
+    device: &'a Arc<Device>,
+    config: &'a ExperimentConfig,
+    geometry: ParallelBeam,
+    dt: f64,
+}
+
+fn reconstruct(
+    setup: &Setup,
+    phantom: &Phantom,
+    lattice: Lattice,
+    data: &[f32],
+    progress: impl FnMut(u32, u32),
+) -> Result<Run> {
+    let Setup {
+        device,
+        config,
+        geometry,
+        dt,
+    } = setup;
+    let truth: Vec<f32> = phantom.sample(&lattice).iter().map(|&v| v as f32).collect();
+    // The same physical region on every lattice: three CC spacings from every edge.
+    let clearance = 3.0 * 2.0 / f64::from(config.size);
+    let region = phantom.region_mask(&lattice, &[0, 1], clearance);
+    let sampling = Sampling::new(geometry.clone(), lattice.clone(), *dt)?;
+    let settings = MlemSettings {
+        iterations: config.iterations,
+        ..Default::default()
+    };
+    let options = EngineOptions {
+        iterations_per_submit: settings.iterations_per_submit,
+        figures_of_merit: true,
+    };
+    let mut engine = Engine::with_options(device, sampling, options)?;
+    engine.set_truth(&truth, Some(&region))?;
+    let result = engine.reconstruct(data, &settings, progress)?;
+    let start = vec![settings.initial; lattice.len()];
+    let mut figures = vec![host_figures(&start, &truth, Some(&region))];
+    figures.extend(result.records.iter().map(|r| r.figures.unwrap_or_default()));
+    Ok(Run {
+        case: CASES[0],
+        noise: String::new(),
+        lattice,
+        volume: result.volume,
+        truth,
+        figures,
+        records: result.records,
+    })
+}
+
+/// The slice through the small ellipsoids (z = -0.25) and the profile line
+/// y = -0.605 that crosses ellipsoids 7 and 8 and the skull.
+const SLICE_Z: f64 = -0.25;
+const PROFILE_Y: f64 = -0.605;
+const WINDOW: (f32, f32) = (0.8, 1.2);
+
+fn write_outputs(
+    config: &ExperimentConfig,
+    runs: &[Run],
+    noise_sets: &[(Option<f64>, Vec<f64>, f64)],
+) -> Result<()> {
+    let out = &config.out;
+    // RMSE per iteration, CSV.
+    let mut csv = String::from(
+        "noise,lattice,points,iteration,rmse,psnr_db,region_variance,log_likelihood,seconds\n",
+    );
+    for r in runs {
+        for (i, f) in r.figures.iter().enumerate() {
+            let (ll, s) = match i.checked_sub(1).and_then(|k| r.records.get(k)) {
+                Some(rec) => (
+                    format!("{:.10e}", rec.log_likelihood),
+                    format!("{:.6}", rec.seconds),
+                ),
+                None => (String::new(), String::new()),
+            };
+            writeln!(
+                csv,
+                "{},{},{},{i},{:.8e},{:.4},{},{ll},{s}",
+                r.noise,
+                r.case.tag,
+                r.lattice.len(),
+                f.rmse,
+                f.psnr_db,
+                f.region_variance
+                    .map_or(String::new(), |v| format!("{v:.8e}"))
+            )?;
+        }
+    }
+    crate::io::write_atomic(&out.join("rmse.csv"), csv.as_bytes())?;
+
+    // Figure 6: RMSE curves, one plot per noise level.
+    for (psnr, _, _) in noise_sets {
+        let name = noise_name(*psnr);
+        let series: Vec<Series> = runs
+            .iter()
+            .filter(|r| r.noise == name)
+            .enumerate()
+            .map(|(k, r)| Series {
+                label: r.case.label.to_string(),
+                points: r
+                    .figures
+                    .iter()
+                    .enumerate()
+                    .map(|(i, f)| (i as f64, f.rmse))
+                    .collect(),
+                colour: PALETTE[k],
+                markers: true,
+            })
+            .collect();
+        picture::write_plot(
+            &out.join(format!("rmse-{}.png", file_tag(&name))),
+            &format!("RMSE per iteration, {name}"),
+            "iteration",
+            "RMSE",
+            &series,
+        )?;
+    }
+
+    // Figure 8: slices and profiles of every run, and of the truths.
+    let n = config.size;
+    for r in runs {
+        let base = format!("{}-{}", r.case.tag, file_tag(&r.noise));
+        let slice = picture::axial_slice(&r.lattice, &r.volume, SLICE_Z, n);
+        let zoom = (512 / n).max(1);
+        picture::write_grey_png(&out.join(format!("slice-{base}.png")), &slice, WINDOW, zoom)?;
+        if r.case.kind == LatticeKind::Bcc {
+            let native = native_slice(&r.lattice, &r.volume, SLICE_Z);
+            picture::write_grey_png(
+                &out.join(format!("slice-{base}-native.png")),
+                &native,
+                WINDOW,
+                zoom,
+            )?;
+        }
+        if r.noise == "noiseless" {
+            let t = picture::axial_slice(&r.lattice, &r.truth, SLICE_Z, n);
+            picture::write_grey_png(
+                &out.join(format!("slice-truth-{}.png", r.case.tag)),
+                &t,
+                WINDOW,
+                zoom,
+            )?;
+        }
+    }
+    for (psnr, _, _) in noise_sets {
+        let name = noise_name(*psnr);
+        let mut series = vec![Series {
+            label: "truth".into(),
+            points: profile(|p| Phantom::shepp_logan().density(p) as f32, n),
+            colour: [0, 0, 0],
+            markers: false,
+        }];
+        for (k, r) in runs.iter().filter(|r| r.noise == name).enumerate() {
+            series.push(Series {
+                label: r.case.label.to_string(),
+                points: profile(|p| picture::sample_nn(&r.lattice, &r.volume, p), n),
+                colour: PALETTE[k],
+                markers: false,
+            });
+        }
+        picture::write_plot(
+            &out.join(format!("profile-{}.png", file_tag(&name))),
+            &format!("profile at y = {PROFILE_Y}, z = {SLICE_Z}, {name}"),
+            "x",
+            "activity",
+            &series,
+        )?;
+    }
+    Ok(())
+}
+
+/// The stored even BCC slice nearest to `z`, one texel per pixel (the
+/// paper's "same pixel size" view).
+fn native_slice(lattice: &Lattice, values: &[f32], z: f64) -> Plane {
+    let [nx, ny, nz] = lattice.dims;
+    let k = (((z - lattice.origin[2]) / (lattice.spacing / 2.0))
+        .round()
+        .max(0.0) as u32)
+        .min(nz - 1)
+        & !1;
+    let mut data = Vec::with_capacity((nx * ny) as usize);
+    for row in 0..ny {
+        let j = ny - 1 - row;
+        for i in 0..nx {
+            data.push(values[lattice.index([i, j, k])]);
+        }
+    }
+    Plane {
+        width: nx,
+        height: ny,
+        data,
+    }
+}
+
+/// A profile along x at (PROFILE_Y, SLICE_Z), four samples per CC pixel.
+fn profile(f: impl Fn([f64; 3]) -> f32, n: u32) -> Vec<(f64, f64)> {
+    let m = 4 * n;
+    (0..m)
+        .map(|i| {
+            let x = -1.0 + 2.0 * (f64::from(i) + 0.5) / f64::from(m);
+            (x, f64::from(f([x, PROFILE_Y, SLICE_Z])))
+        })
+        .collect()
+}
+
+fn file_tag(noise: &str) -> String {
+    noise.to_lowercase().replace(' ', "-")
+}
+
+/// Small-spheres test: noiseless data, CC and BCC at equal density, MIP and
+/// emission rendering of each. Returns a Markdown paragraph.
+fn small_spheres(setup: &Setup, progress: &mut impl FnMut(&str, u32, u32)) -> Result<String> {
+    let (config, geometry) = (setup.config, &setup.geometry);
+    let pitch = 2.0 / f64::from(config.size);
+    let phantom = Phantom::small_spheres(pitch);
+    let data: Vec<f32> = phantom
+        .project(geometry)
+        .iter()
+        .map(|&v| v as f32)
+        .collect();
+    let mut text = format!(
+        "{} spheres of radius 2 CC spacings, noiseless data, {} iterations:\n\n| lattice | RMSE | images |\n|---|---|---|\n",
+        phantom.ellipsoids.len(),
+        config.iterations
+    );
+    for case in &CASES[..2] {
+        let lattice = Lattice::for_box(
+            case.kind,
+            2.0,
+            2.0,
+            case.kind.comparable_spacing(pitch, false),
+        )?;
+        let label = format!("small spheres {}", case.label);
+        let run = reconstruct(setup, &phantom, lattice, &data, |d, t| {
+            progress(&label, d, t)
+        })?;
+        let n = config.size;
+        let zoom = (512 / n).max(1);
+        let mip = picture::project_along_y(&run.lattice, &run.volume, n, true);
+        let render = picture::project_along_y(&run.lattice, &run.volume, n, false);
+        let (mip_name, render_name) = (
+            format!("spheres-{}-mip.png", case.tag),
+            format!("spheres-{}-render.png", case.tag),
+        );
+        picture::write_grey_png(&config.out.join(&mip_name), &mip, (0.0, 1.2), zoom)?;
+        picture::write_grey_png(
+            &config.out.join(&render_name),
+            &render,
+            picture::range(&render),
+            zoom,
+        )?;
+        writeln!(
+            text,
+            "| {} | {:.5} | ![MIP]({mip_name}) ![emission]({render_name}) |",
+            case.label,
+            run.final_rmse()
+        )?;
+    }
+    Ok(text)
+}
+
+fn verdict(ok: bool) -> &'static str {
+    if ok {
+        "supported"
+    } else {
+        "**not supported**"
+    }
+}
+
+fn write_report(
+    config: &ExperimentConfig,
+    geometry: &ParallelBeam,
+    dt: f64,
+    runs: &[Run],
+    noise_sets: &[(Option<f64>, Vec<f64>, f64)],
+    spheres: Option<&str>,
+) -> Result<PathBuf> {
+    let mut md = String::new();
+    writeln!(md, "# vkem experiment: NN-MLEM on CC and BCC\n")?;
+    writeln!(
+        md,
+        "3D Shepp-Logan, {} angles over 360 degrees on a {} x {} detector (pitch {:.5} x {:.5}), \
+         step {:.5}, {} MLEM iterations from a constant 1. RMSE is over every lattice point \
+         against the phantom point-sampled on the same lattice; the region variance is over the \
+         brain matter three CC spacings from every edge. Noise: Poisson(n p)/n with n set for the \
+         target PSNR (seed {}).\n",
+        geometry.angles.len(),
+        geometry.nu,
+        geometry.nv,
+        geometry.pixel_size[0],
+        geometry.pixel_size[1],
+        dt,
+        config.iterations,
+        config.seed
+    )?;
+    writeln!(md, "| noise | realised PSNR | lattice | storage | points | RMSE final | RMSE best | region variance | s / iteration |")?;
+    writeln!(md, "|---|---|---|---|---|---|---|---|---|")?;
+    for r in runs {
+        let realised = noise_sets
+            .iter()
+            .find(|(p, _, _)| noise_name(*p) == r.noise)
+            .map_or(f64::NAN, |s| s.2);
+        let secs = r.records.iter().map(|x| x.seconds).sum::<f64>() / r.records.len() as f64;
+        writeln!(
+            md,
+            "| {} | {} | {} | {:?} | {} | {:.5} | {:.5} | {:.3e} | {:.3} |",
+            r.noise,
+            if realised.is_finite() {
+                format!("{realised:.2} dB")
+            } else {
+                "-".into()
+            },
+            r.case.label,
+            r.lattice.dims,
+            r.lattice.len(),
+            r.final_rmse(),
+            r.best_rmse(),
+            r.variance(),
+            secs
+        )?;
+    }
+    writeln!(md, "\n## The paper's claims\n")?;
+    let by = |noise: &str, tag: &str| runs.iter().find(|r| r.noise == noise && r.case.tag == tag);
+    let levels: Vec<String> = noise_sets.iter().map(|(p, _, _)| noise_name(*p)).collect();
+    let mut equal_better = true;
+    let mut fewer_ok = true;
+    let mut lines = String::new();
+    for l in &levels {
+        let (Some(cc), Some(be), Some(bf)) = (by(l, "cc"), by(l, "bcc-equal"), by(l, "bcc-fewer"))
+        else {
+            continue;
+        };
+        equal_better &= be.final_rmse() < cc.final_rmse();
+        fewer_ok &= bf.final_rmse() <= cc.final_rmse();
+        writeln!(
+            lines,
+            "- {l}: final RMSE CC {:.5}, BCC equal {:.5} ({:+.1}%), BCC -29% {:.5} ({:+.1}%)",
+            cc.final_rmse(),
+            be.final_rmse(),
+            100.0 * (be.final_rmse() / cc.final_rmse() - 1.0),
+            bf.final_rmse(),
+            100.0 * (bf.final_rmse() / cc.final_rmse() - 1.0)
+        )?;
+    }
+    writeln!(
+        md,
+        "1. *BCC is more accurate than CC at every noise level*: {}.",
+        verdict(equal_better)
+    )?;
+    writeln!(
+        md,
+        "2. *BCC with 29% fewer samples is still at least as accurate as CC*: {}.\n",
+        verdict(fewer_ok)
+    )?;
+    md.push_str(&lines);
+    let mut ratios = Vec::new();
+    for l in levels.iter().filter(|l| l.as_str() != "noiseless") {
+        if let (Some(cc), Some(be)) = (by(l, "cc"), by(l, "bcc-equal")) {
+            ratios.push((l.clone(), be.variance() / cc.variance()));
+        }
+    }
+    let lower = !ratios.is_empty() && ratios.iter().all(|(_, r)| *r < 1.0);
+    writeln!(
+        md,
+        "\n3. *Lower noise variance on BCC (the paper saw about half)*: {}.\n",
+        verdict(lower)
+    )?;
+    for (l, r) in &ratios {
+        writeln!(md, "- {l}: variance BCC equal / CC = {r:.3}")?;
+    }
+    writeln!(
+        md,
+        "\nThese verdicts are what this run measured, at this size; nothing was tuned to agree. \
+         With a detector of N rows for N CC slices, each detector row meets the interleaved BCC \
+         slices (a/2 apart) at varying heights, so some BCC cells are cut only near their tips; \
+         `--detector-rows` samples z more finely.\n"
+    )?;
+    writeln!(md, "## Pictures\n")?;
+    writeln!(md, "RMSE per iteration (Figure 6): ")?;
+    for l in &levels {
+        write!(md, "![{l}](rmse-{}.png) ", file_tag(l))?;
+    }
+    writeln!(
+        md,
+        "\n\nSlices at z = {SLICE_Z} (window {:.2} to {:.2}), each lattice shown through its own \
+         nearest-neighbour function on the CC display grid (same physical size); BCC also as its \
+         stored even slice, one texel per pixel (`*-native.png`, same pixel size):\n",
+        WINDOW.0, WINDOW.1
+    )?;
+    for r in runs {
+        let base = format!("{}-{}", r.case.tag, file_tag(&r.noise));
+        write!(md, "![{} {}](slice-{base}.png) ", r.case.label, r.noise)?;
+    }
+    writeln!(
+        md,
+        "\n\nTruths: ![CC](slice-truth-cc.png) ![BCC](slice-truth-bcc-equal.png)\n"
+    )?;
+    writeln!(
+        md,
+        "Profiles at y = {PROFILE_Y}, z = {SLICE_Z} (Figure 8, bottom row): "
+    )?;
+    for l in &levels {
+        write!(md, "![{l}](profile-{}.png) ", file_tag(l))?;
+    }
+    if let Some(s) = spheres {
+        writeln!(md, "\n\n## Small spheres\n\n{s}")?;
+    }
+    writeln!(md, "\nAll numbers per iteration are in `rmse.csv`.")?;
+    let path = config.out.join("report.md");
+    crate::io::write_atomic(&path, md.as_bytes())?;
+    Ok(path)
+}

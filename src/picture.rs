@@ -1,0 +1,398 @@
+//! Pictures people would rather see than read: slices, maximum-intensity
+//! projections, emission renderings and line plots, as PNG.
+//!
+//! A volume on either lattice is shown through its own reconstruction
+//! function: a display pixel at world point x shows the value of the lattice
+//! point whose Voronoi cell holds x (the nearest-neighbour basis of the
+//! model), so a BCC volume appears on a CC display grid exactly as the
+//! projector sees it, truncated octahedra and all.
+
+use crate::lattice::{index_coords, Lattice};
+use anyhow::{Context as _, Result};
+use font8x8::UnicodeFonts;
+use image::{Rgb, RgbImage};
+use std::path::Path;
+
+/// A CC display grid over the world box `[lo, hi]` with `n` pixels along x
+/// (square pixels).
+#[derive(Clone, Copy, Debug)]
+pub struct DisplayGrid {
+    pub lo: [f64; 3],
+    pub pixel: f64,
+    pub size: [u32; 3],
+}
+
+impl DisplayGrid {
+    /// The grid of `n` pixels across the lattice's support box in x.
+    pub fn covering(lattice: &Lattice, n: u32) -> Self {
+        let (lo, hi) = lattice.support_box();
+        let pixel = (hi[0] - lo[0]) / f64::from(n);
+        let count = |k: usize| (((hi[k] - lo[k]) / pixel).round() as u32).max(1);
+        DisplayGrid {
+            lo,
+            pixel,
+            size: [n, count(1), count(2)],
+        }
+    }
+
+    /// World centre of display voxel (i, j, k).
+    pub fn centre(&self, i: u32, j: u32, k: u32) -> [f64; 3] {
+        [i, j, k]
+            .map(f64::from)
+            .map(|v| v + 0.5)
+            .iter()
+            .enumerate()
+            .fold([0.0; 3], |mut p, (c, v)| {
+                p[c] = self.lo[c] + v * self.pixel;
+                p
+            })
+    }
+}
+
+/// Value of the volume's nearest-neighbour function at a world point (0
+/// outside the stored lattice).
+pub fn sample_nn(lattice: &Lattice, values: &[f32], p: [f64; 3]) -> f32 {
+    let c = lattice.f32_constants();
+    let q = index_coords(&c, p.map(|v| v as f32));
+    lattice
+        .nearest_texel(q)
+        .map_or(0.0, |t| values[lattice.index(t)])
+}
+
+/// The volume resampled onto a display grid, `[k][j][i]`.
+pub fn resample(lattice: &Lattice, values: &[f32], grid: &DisplayGrid) -> Vec<f32> {
+    let [nx, ny, nz] = grid.size;
+    let mut out = Vec::with_capacity((nx * ny * nz) as usize);
+    for k in 0..nz {
+        for j in 0..ny {
+            for i in 0..nx {
+                out.push(sample_nn(lattice, values, grid.centre(i, j, k)));
+            }
+        }
+    }
+    out
+}
+
+/// A 2D f32 image, row 0 at the top.
+#[derive(Clone, Debug)]
+pub struct Plane {
+    pub width: u32,
+    pub height: u32,
+    pub data: Vec<f32>,
+}
+
+/// The axial slice `z = z0` of the volume's NN function on an `n`-pixel grid.
+pub fn axial_slice(lattice: &Lattice, values: &[f32], z0: f64, n: u32) -> Plane {
+    let grid = DisplayGrid::covering(lattice, n);
+    let [w, h, _] = grid.size;
+    let mut data = Vec::with_capacity((w * h) as usize);
+    for row in 0..h {
+        // World y grows upwards, image rows downwards.
+        let j = h - 1 - row;
+        for i in 0..w {
+            let mut p = grid.centre(i, j, 0);
+            p[2] = z0;
+            data.push(sample_nn(lattice, values, p));
+        }
+    }
+    Plane {
+        width: w,
+        height: h,
+        data,
+    }
+}
+
+/// Maximum-intensity projection (`max`) or emission rendering (line
+/// integral, `sum` times the pixel length) along y of the resampled volume,
+/// seen from -y with z up.
+pub fn project_along_y(lattice: &Lattice, values: &[f32], n: u32, max: bool) -> Plane {
+    let grid = DisplayGrid::covering(lattice, n);
+    let [nx, ny, nz] = grid.size;
+    let vol = resample(lattice, values, &grid);
+    let mut data = Vec::with_capacity((nx * nz) as usize);
+    for row in 0..nz {
+        let k = nz - 1 - row;
+        for i in 0..nx {
+            let column = (0..ny).map(|j| vol[((k * ny + j) * nx + i) as usize]);
+            data.push(if max {
+                column.fold(f32::NEG_INFINITY, f32::max)
+            } else {
+                column.sum::<f32>() * grid.pixel as f32
+            });
+        }
+    }
+    Plane {
+        width: nx,
+        height: nz,
+        data,
+    }
+}
+
+/// Writes a plane as a grey PNG, `window = (black, white)`, each pixel
+/// repeated `zoom` times.
+pub fn write_grey_png(path: &Path, plane: &Plane, window: (f32, f32), zoom: u32) -> Result<()> {
+    let zoom = zoom.max(1);
+    let mut img = RgbImage::new(plane.width * zoom, plane.height * zoom);
+    let span = (window.1 - window.0).max(f32::MIN_POSITIVE);
+    for (x, y, px) in img.enumerate_pixels_mut() {
+        let v = plane.data[((y / zoom) * plane.width + x / zoom) as usize];
+        let g = (((v - window.0) / span).clamp(0.0, 1.0) * 255.0).round() as u8;
+        *px = Rgb([g, g, g]);
+    }
+    save_png(path, &img)
+}
+
+/// The (min, max) of a plane's values.
+pub fn range(plane: &Plane) -> (f32, f32) {
+    plane
+        .data
+        .iter()
+        .fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), &v| {
+            (lo.min(v), hi.max(v))
+        })
+}
+
+fn save_png(path: &Path, img: &RgbImage) -> Result<()> {
+    let mut bytes = Vec::new();
+    img.write_to(
+        &mut std::io::Cursor::new(&mut bytes),
+        image::ImageFormat::Png,
+    )
+    .context("PNG encoding failed")?;
+    crate::io::write_atomic(path, &bytes)
+}
+
+/// One curve of a plot.
+pub struct Series {
+    pub label: String,
+    pub points: Vec<(f64, f64)>,
+    pub colour: [u8; 3],
+    /// Draw a marker at every point.
+    pub markers: bool,
+}
+
+/// Distinct colours for up to eight series.
+pub const PALETTE: [[u8; 3]; 8] = [
+    [31, 119, 180],
+    [214, 39, 40],
+    [44, 160, 44],
+    [255, 127, 14],
+    [148, 103, 189],
+    [23, 190, 207],
+    [140, 86, 75],
+    [127, 127, 127],
+];
+
+const WHITE: Rgb<u8> = Rgb([255, 255, 255]);
+const BLACK: Rgb<u8> = Rgb([0, 0, 0]);
+
+fn put(img: &mut RgbImage, x: i64, y: i64, c: Rgb<u8>) {
+    if x >= 0 && y >= 0 && (x as u32) < img.width() && (y as u32) < img.height() {
+        img.put_pixel(x as u32, y as u32, c);
+    }
+}
+
+fn line(img: &mut RgbImage, (x0, y0): (i64, i64), (x1, y1): (i64, i64), c: Rgb<u8>) {
+    let (dx, dy) = ((x1 - x0).abs(), -(y1 - y0).abs());
+    let (sx, sy) = (if x0 < x1 { 1 } else { -1 }, if y0 < y1 { 1 } else { -1 });
+    let (mut x, mut y, mut err) = (x0, y0, dx + dy);
+    loop {
+        put(img, x, y, c);
+        put(img, x, y + 1, c);
+        if x == x1 && y == y1 {
+            break;
+        }
+        let e2 = 2 * err;
+        if e2 >= dy {
+            err += dy;
+            x += sx;
+        }
+        if e2 <= dx {
+            err += dx;
+            y += sy;
+        }
+    }
+}
+
+/// Draws ASCII text with the 8x8 font, top-left at (x, y).
+fn text(img: &mut RgbImage, x: i64, y: i64, s: &str, c: Rgb<u8>) {
+    for (n, ch) in s.chars().enumerate() {
+        if let Some(glyph) = font8x8::BASIC_FONTS.get(ch) {
+            for (row, bits) in glyph.iter().enumerate() {
+                for col in 0..8 {
+                    if bits >> col & 1 == 1 {
+                        put(img, x + 8 * n as i64 + col, y + row as i64, c);
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// Round tick positions covering [lo, hi].
+fn ticks(lo: f64, hi: f64) -> Vec<f64> {
+    let span = (hi - lo).max(f64::MIN_POSITIVE);
+    let raw = span / 5.0;
+    let mag = 10f64.powf(raw.log10().floor());
+    let step = [1.0, 2.0, 5.0, 10.0]
+        .iter()
+        .map(|m| m * mag)
+        .find(|s| span / s <= 6.0)
+        .unwrap_or(10.0 * mag);
+    let first = (lo / step).ceil() as i64;
+    let last = (hi / step).floor() as i64;
+    (first..=last).map(|i| i as f64 * step).collect()
+}
+
+fn label(v: f64) -> String {
+    if v == 0.0 {
+        "0".into()
+    } else if v.abs() >= 1e4 || v.abs() < 1e-2 {
+        format!("{v:.1e}")
+    } else {
+        let s = format!("{v:.4}");
+        s.trim_end_matches('0').trim_end_matches('.').to_string()
+    }
+}
+
+/// A line plot with axes, ticks, a title, axis labels and a legend.
+pub fn write_plot(
+    path: &Path,
+    title: &str,
+    x_label: &str,
+    y_label: &str,
+    series: &[Series],
+) -> Result<()> {
+    let (w, h) = (800u32, 520u32);
+    let (left, right, top, bottom) = (90i64, 20i64, 40i64, 60i64);
+    let mut img = RgbImage::from_pixel(w, h, WHITE);
+    let pts = series.iter().flat_map(|s| s.points.iter());
+    let (mut x0, mut x1, mut y0, mut y1) = (
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+    );
+    for &(x, y) in pts.filter(|(x, y)| x.is_finite() && y.is_finite()) {
+        x0 = x0.min(x);
+        x1 = x1.max(x);
+        y0 = y0.min(y);
+        y1 = y1.max(y);
+    }
+    if !x0.is_finite() {
+        (x0, x1, y0, y1) = (0.0, 1.0, 0.0, 1.0);
+    }
+    if x1 <= x0 {
+        x1 = x0 + 1.0;
+    }
+    let pad = 0.05 * (y1 - y0).max(1e-12 * y1.abs().max(1.0));
+    (y0, y1) = (y0 - pad, y1 + pad);
+    let (pw, ph) = (w as i64 - left - right, h as i64 - top - bottom);
+    let px = |x: f64| left + ((x - x0) / (x1 - x0) * pw as f64).round() as i64;
+    let py = |y: f64| top + ph - ((y - y0) / (y1 - y0) * ph as f64).round() as i64;
+    let grey = Rgb([225, 225, 225]);
+    for t in ticks(y0, y1) {
+        line(&mut img, (left, py(t)), (left + pw, py(t)), grey);
+        let l = label(t);
+        text(
+            &mut img,
+            left - 8 - 8 * l.len() as i64,
+            py(t) - 4,
+            &l,
+            BLACK,
+        );
+    }
+    for t in ticks(x0, x1) {
+        line(&mut img, (px(t), top), (px(t), top + ph), grey);
+        let l = label(t);
+        text(
+            &mut img,
+            px(t) - 4 * l.len() as i64,
+            top + ph + 8,
+            &l,
+            BLACK,
+        );
+    }
+    line(&mut img, (left, top), (left, top + ph), BLACK);
+    line(&mut img, (left, top + ph), (left + pw, top + ph), BLACK);
+    for s in series {
+        let c = Rgb(s.colour);
+        let mut prev = None;
+        for &(x, y) in s
+            .points
+            .iter()
+            .filter(|(x, y)| x.is_finite() && y.is_finite())
+        {
+            let p = (px(x), py(y));
+            if let Some(q) = prev {
+                line(&mut img, q, p, c);
+            }
+            if s.markers {
+                for d in -2..=2 {
+                    put(&mut img, p.0 + d, p.1, c);
+                    put(&mut img, p.0, p.1 + d, c);
+                }
+            }
+            prev = Some(p);
+        }
+    }
+    text(&mut img, left, 14, title, BLACK);
+    text(
+        &mut img,
+        left + pw / 2 - 4 * x_label.len() as i64,
+        h as i64 - 24,
+        x_label,
+        BLACK,
+    );
+    text(&mut img, 8, 26, y_label, BLACK);
+    for (n, s) in series.iter().enumerate() {
+        let y = top + 10 + 14 * n as i64;
+        let x = left + pw - 12 - 8 * s.label.len() as i64 - 24;
+        line(&mut img, (x, y + 4), (x + 16, y + 4), Rgb(s.colour));
+        text(&mut img, x + 22, y, &s.label, BLACK);
+    }
+    save_png(path, &img)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::lattice::LatticeKind;
+
+    #[test]
+    fn resampling_shows_each_point_in_its_own_cell() {
+        for kind in [LatticeKind::Cc, LatticeKind::Bcc] {
+            let l = Lattice::centred(kind, [5, 4, 6], 0.25).unwrap();
+            let values: Vec<f32> = (0..l.len()).map(|i| i as f32 + 1.0).collect();
+            for j in 0..l.len() {
+                let p = l.position(l.texel(j));
+                assert_eq!(sample_nn(&l, &values, p), values[j]);
+            }
+            // Outside the support box nothing is shown.
+            assert_eq!(sample_nn(&l, &values, [10.0, 0.0, 0.0]), 0.0);
+        }
+    }
+
+    #[test]
+    fn emission_rendering_of_a_constant_is_its_thickness() {
+        let l = Lattice::centred(LatticeKind::Cc, [8, 8, 8], 0.25).unwrap();
+        let values = vec![2.0f32; l.len()];
+        let r = project_along_y(&l, &values, 16, false);
+        // Through the 2 x 2 x 2 box the line integral of 2 is 4.
+        for v in &r.data {
+            assert!((v - 4.0).abs() < 1e-5, "{v}");
+        }
+        let m = project_along_y(&l, &values, 16, true);
+        assert!(m.data.iter().all(|&v| v == 2.0));
+    }
+
+    #[test]
+    fn ticks_are_round_and_cover_the_range() {
+        assert_eq!(
+            ticks(0.0, 1.0),
+            vec![0.0, 0.2, 0.4, 0.6000000000000001, 0.8, 1.0]
+        );
+        let t = ticks(0.013, 0.087);
+        assert!(t.len() >= 3 && t[0] >= 0.013 && *t.last().unwrap() <= 0.087);
+    }
+}

@@ -1,0 +1,62 @@
+//! The experiment end to end at a tiny size: every output is written, the
+//! CSV is complete and finite, and the report's verdicts follow from it.
+
+mod common;
+use vkem::experiment::{run, ExperimentConfig};
+
+#[test]
+fn tiny_experiment_writes_a_consistent_report() {
+    let device = common::device();
+    let out = std::env::temp_dir().join(format!("vkem-test-experiment-{}", std::process::id()));
+    let config = ExperimentConfig {
+        size: 12,
+        angles: 10,
+        detector_rows: None,
+        iterations: 3,
+        noise_psnr: vec![30.0],
+        seed: 4,
+        small_spheres: true,
+        out: out.clone(),
+    };
+    let report = run(&device, &config, |_, _, _| {}).unwrap();
+    common::assert_clean(&device);
+    let text = std::fs::read_to_string(&report).unwrap();
+    let csv = std::fs::read_to_string(out.join("rmse.csv")).unwrap();
+    let rows: Vec<Vec<&str>> = csv
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').collect())
+        .collect();
+    // 2 noise levels x 3 lattices x iterates 0..=3.
+    assert_eq!(rows.len(), 2 * 3 * 4);
+    for r in &rows {
+        let rmse: f64 = r[4].parse().unwrap();
+        assert!(rmse.is_finite() && rmse > 0.0, "{r:?}");
+    }
+    let final_rmse = |noise: &str, lattice: &str| -> f64 {
+        rows.iter()
+            .find(|r| r[0] == noise && r[1] == lattice && r[3] == "3")
+            .unwrap()[4]
+            .parse()
+            .unwrap()
+    };
+    let better = ["noiseless", "PSNR 30"]
+        .iter()
+        .all(|n| final_rmse(n, "bcc-equal") < final_rmse(n, "cc"));
+    let claim = text
+        .lines()
+        .find(|l| l.starts_with("1. *BCC is more accurate"))
+        .expect("claim 1 in the report");
+    assert_eq!(claim.contains("**not supported**"), !better, "{claim}");
+    for name in [
+        "rmse-noiseless.png",
+        "profile-psnr-30.png",
+        "slice-bcc-equal-psnr-30-native.png",
+        "spheres-cc-mip.png",
+    ] {
+        let img = image::open(out.join(name)).unwrap_or_else(|e| panic!("{name}: {e}"));
+        assert!(img.width() > 0);
+    }
+    assert!(text.contains("## Small spheres"));
+    let _ = std::fs::remove_dir_all(&out);
+}
