@@ -101,6 +101,12 @@ impl Run {
             .map(|f| f.rmse)
             .fold(f64::INFINITY, f64::min)
     }
+    fn region_rmse(&self) -> f64 {
+        self.figures
+            .last()
+            .and_then(|f| f.region_rmse)
+            .unwrap_or(f64::NAN)
+    }
     fn variance(&self) -> f64 {
         self.figures
             .last()
@@ -256,7 +262,7 @@ fn write_outputs(
     let out = &config.out;
     // RMSE per iteration, CSV.
     let mut csv = String::from(
-        "noise,lattice,points,iteration,rmse,psnr_db,region_variance,log_likelihood,seconds\n",
+        "noise,lattice,points,iteration,rmse,psnr_db,region_variance,region_rmse,log_likelihood,seconds\n",
     );
     for r in runs {
         for (i, f) in r.figures.iter().enumerate() {
@@ -269,14 +275,15 @@ fn write_outputs(
             };
             writeln!(
                 csv,
-                "{},{},{},{i},{:.8e},{:.4},{},{ll},{s}",
+                "{},{},{},{i},{:.8e},{:.4},{},{},{ll},{s}",
                 r.noise,
                 r.case.tag,
                 r.lattice.len(),
                 f.rmse,
                 f.psnr_db,
                 f.region_variance
-                    .map_or(String::new(), |v| format!("{v:.8e}"))
+                    .map_or(String::new(), |v| format!("{v:.8e}")),
+                f.region_rmse.map_or(String::new(), |v| format!("{v:.8e}"))
             )?;
         }
     }
@@ -487,8 +494,8 @@ fn write_report(
         config.iterations,
         config.seed
     )?;
-    writeln!(md, "| noise | realised PSNR | lattice | storage | points | RMSE final | RMSE best | region variance | s / iteration |")?;
-    writeln!(md, "|---|---|---|---|---|---|---|---|---|")?;
+    writeln!(md, "| noise | realised PSNR | lattice | storage | points | RMSE final | RMSE best | region RMSE | region variance | s / iteration |")?;
+    writeln!(md, "|---|---|---|---|---|---|---|---|---|---|")?;
     for r in runs {
         let realised = noise_sets
             .iter()
@@ -497,7 +504,7 @@ fn write_report(
         let secs = r.records.iter().map(|x| x.seconds).sum::<f64>() / r.records.len() as f64;
         writeln!(
             md,
-            "| {} | {} | {} | {:?} | {} | {:.5} | {:.5} | {:.3e} | {:.3} |",
+            "| {} | {} | {} | {:?} | {} | {:.5} | {:.5} | {:.5} | {:.3e} | {:.3} |",
             r.noise,
             if realised.is_finite() {
                 format!("{realised:.2} dB")
@@ -509,6 +516,7 @@ fn write_report(
             r.lattice.len(),
             r.final_rmse(),
             r.best_rmse(),
+            r.region_rmse(),
             r.variance(),
             secs
         )?;
@@ -526,6 +534,13 @@ fn write_report(
         };
         equal_better &= be.final_rmse() < cc.final_rmse();
         fewer_ok &= bf.final_rmse() <= cc.final_rmse();
+        writeln!(
+            lines,
+            "- {l}: region RMSE CC {:.5}, BCC equal {:.5}, BCC -29% {:.5}",
+            cc.region_rmse(),
+            be.region_rmse(),
+            bf.region_rmse()
+        )?;
         writeln!(
             lines,
             "- {l}: final RMSE CC {:.5}, BCC equal {:.5} ({:+.1}%), BCC -29% {:.5} ({:+.1}%)",

@@ -9,6 +9,13 @@
 //! reconstructions, the run's settings under `"vkem"`; readers ignore fields
 //! they do not know.
 //!
+//! The data may also be a 32-bit float TIFF (`NAME.tif`, one page per slice
+//! or projection), a folder of one TIFF per slice (`NAME.slices/`), or an
+//! OpenEXR image (`NAME.exr`, slices stacked vertically); the writer picks
+//! the format from the path's extension and records it in the sidecar as
+//! `"data": {"format": "raw" | "tiff" | "tiff-slices" | "exr", "file": ...}`.
+//! Readers start from the sidecar; without `"data"` the data are `NAME.raw`.
+//!
 //! Every file is written under a temporary name and renamed into place, so
 //! an interrupted run never leaves a half-written file under the final name.
 
@@ -21,16 +28,87 @@ use std::path::{Path, PathBuf};
 /// Largest number of values one file may declare (2^31 floats, 8 GiB).
 const MAX_VALUES: u64 = 1 << 31;
 
-/// `NAME` + `suffix` for a path given as NAME, NAME.raw or NAME.json; other
-/// dots in the name are kept (`run-0.5` stays `run-0.5`).
+/// How the values of a data file are stored.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum DataFormat {
+    Raw,
+    Tiff,
+    TiffSlices,
+    Exr,
+}
+
+impl DataFormat {
+    /// Name in the sidecar.
+    pub fn name(self) -> &'static str {
+        match self {
+            DataFormat::Raw => "raw",
+            DataFormat::Tiff => "tiff",
+            DataFormat::TiffSlices => "tiff-slices",
+            DataFormat::Exr => "exr",
+        }
+    }
+
+    fn parse(s: &str) -> Option<Self> {
+        [
+            DataFormat::Raw,
+            DataFormat::Tiff,
+            DataFormat::TiffSlices,
+            DataFormat::Exr,
+        ]
+        .into_iter()
+        .find(|f| f.name() == s)
+    }
+
+    /// The format a path asks for by its extension (raw otherwise).
+    pub fn of_path(path: &Path) -> Self {
+        match path.extension().and_then(|e| e.to_str()) {
+            Some("tif") | Some("tiff") => DataFormat::Tiff,
+            Some("slices") => DataFormat::TiffSlices,
+            Some("exr") => DataFormat::Exr,
+            _ => DataFormat::Raw,
+        }
+    }
+
+    fn extension(self) -> &'static str {
+        match self {
+            DataFormat::Raw => ".raw",
+            DataFormat::Tiff => ".tif",
+            DataFormat::TiffSlices => ".slices",
+            DataFormat::Exr => ".exr",
+        }
+    }
+}
+
+/// `NAME` + `suffix` for a path given as NAME, or NAME with a data or
+/// sidecar extension (.raw, .json, .tif, .tiff, .slices, .exr); other dots
+/// in the name are kept (`run-0.5` stays `run-0.5`).
 pub fn sibling(path: &Path, suffix: &str) -> PathBuf {
     let base = match path.extension().and_then(|e| e.to_str()) {
-        Some("raw") | Some("json") => path.with_extension(""),
+        Some("raw" | "json" | "tif" | "tiff" | "slices" | "exr") => path.with_extension(""),
         _ => path.to_path_buf(),
     };
     let mut s = base.into_os_string();
     s.push(suffix);
     PathBuf::from(s)
+}
+
+/// `(data, sidecar)` a writer would produce for `path`.
+pub fn output_paths(path: &Path) -> (PathBuf, PathBuf) {
+    let format = DataFormat::of_path(path);
+    (sibling(path, format.extension()), sibling(path, ".json"))
+}
+
+/// `(data, sidecar)` of an existing file, as its sidecar names them.
+pub fn input_paths(path: &Path) -> Result<(PathBuf, PathBuf)> {
+    let json_path = sibling(path, ".json");
+    let text = std::fs::read_to_string(&json_path)
+        .with_context(|| format!("cannot read {}", json_path.display()))?;
+    let value: Value = serde_json::from_str(&text)
+        .with_context(|| format!("{}: not valid JSON", json_path.display()))?;
+    let Value::Object(map) = value else {
+        bail!("{}: expected a JSON object", json_path.display());
+    };
+    Ok((data_location(&json_path, &map)?.0, json_path))
 }
 
 /// `(NAME.raw, NAME.json)` for a path given as NAME, NAME.raw or NAME.json.
@@ -127,9 +205,58 @@ impl Fields<'_> {
     }
 }
 
-/// Reads the f32 data of `raw_path`, which must hold exactly `count` values,
-/// all finite.
-fn read_data(raw_path: &Path, count: usize) -> Result<Vec<f32>> {
+/// The data file and format a sidecar names (or `NAME.raw`).
+fn data_location(json_path: &Path, map: &Map<String, Value>) -> Result<(PathBuf, DataFormat)> {
+    let Some(d) = map.get("data") else {
+        return Ok((sibling(json_path, ".raw"), DataFormat::Raw));
+    };
+    let bad = || {
+        anyhow!(
+            "{}: field \"data\" must be {{\"format\": \"raw\" | \"tiff\" | \"tiff-slices\" | \"exr\", \"file\": NAME}}, found {d}",
+            json_path.display()
+        )
+    };
+    let format = d
+        .get("format")
+        .and_then(Value::as_str)
+        .and_then(DataFormat::parse)
+        .ok_or_else(bad)?;
+    let file = d.get("file").and_then(Value::as_str).ok_or_else(bad)?;
+    ensure!(
+        !file.is_empty()
+            && !file.contains('/')
+            && !file.contains('\\')
+            && file != ".."
+            && file != ".",
+        "{}: field \"data\".\"file\" = {file:?} must be a plain file name beside the sidecar",
+        json_path.display()
+    );
+    let dir = json_path.parent().unwrap_or(Path::new(""));
+    Ok((dir.join(file), format))
+}
+
+/// Reads the f32 data a sidecar points to: exactly `shape` = `[width,
+/// height, depth]` values, all finite.
+fn read_data(json_path: &Path, map: &Map<String, Value>, shape: [u32; 3]) -> Result<Vec<f32>> {
+    let (path, format) = data_location(json_path, map)?;
+    let count = shape.iter().map(|&n| n as usize).product::<usize>();
+    let data = match format {
+        DataFormat::Raw => read_raw(&path, count)?,
+        DataFormat::Tiff => crate::formats::read_tiff(&path, shape)?,
+        DataFormat::TiffSlices => crate::formats::read_tiff_slices(&path, shape)?,
+        DataFormat::Exr => crate::formats::read_exr(&path, shape)?,
+    };
+    ensure!(
+        data.len() == count,
+        "{}: {} values read, {count} expected",
+        path.display(),
+        data.len()
+    );
+    check_finite(&path, &data)?;
+    Ok(data)
+}
+
+fn read_raw(raw_path: &Path, count: usize) -> Result<Vec<f32>> {
     let meta = std::fs::metadata(raw_path)
         .with_context(|| format!("cannot read {}", raw_path.display()))?;
     let expected = count as u64 * 4;
@@ -141,20 +268,23 @@ fn read_data(raw_path: &Path, count: usize) -> Result<Vec<f32>> {
     );
     let bytes =
         std::fs::read(raw_path).with_context(|| format!("cannot read {}", raw_path.display()))?;
-    let data: Vec<f32> = bytes
+    Ok(bytes
         .chunks_exact(4)
         .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
-        .collect();
+        .collect())
+}
+
+fn check_finite(path: &Path, data: &[f32]) -> Result<()> {
     let bad = data.iter().filter(|v| !v.is_finite()).count();
     if bad > 0 {
         let first = data.iter().position(|v| !v.is_finite()).unwrap_or(0);
         bail!(
             "{}: {bad} values are NaN or infinite; the first is {} at index {first}",
-            raw_path.display(),
+            path.display(),
             data[first]
         );
     }
-    Ok(data)
+    Ok(())
 }
 
 /// Writes `bytes` to `path` through a temporary file and a rename.
@@ -172,18 +302,60 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     })
 }
 
-fn write_pair(path: &Path, header: Value, data: &[f32]) -> Result<(PathBuf, PathBuf)> {
-    let (raw, json_path) = pair_paths(path);
-    let bytes: Vec<u8> = data.iter().flat_map(|v| v.to_le_bytes()).collect();
-    write_atomic(&raw, &bytes)?;
+/// Writes the data in the format `path` asks for, then the sidecar that
+/// names it; returns (data path, sidecar path). `shape` is `[width, height,
+/// depth]`.
+fn write_pair(
+    path: &Path,
+    mut header: Value,
+    data: &[f32],
+    shape: [u32; 3],
+) -> Result<(PathBuf, PathBuf)> {
+    let format = DataFormat::of_path(path);
+    let target = sibling(path, format.extension());
+    let json_path = sibling(path, ".json");
+    let name = target
+        .file_name()
+        .and_then(|n| n.to_str())
+        .ok_or_else(|| anyhow!("{}: not a valid file name", target.display()))?
+        .to_string();
+    // Written under a temporary name and renamed, like every output.
+    let mut tmp = target.clone().into_os_string();
+    tmp.push(format!(".tmp-{}", std::process::id()));
+    let tmp = PathBuf::from(tmp);
+    if let Some(dir) = target.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    }
+    match format {
+        DataFormat::Raw => {
+            let bytes: Vec<u8> = data.iter().flat_map(|v| v.to_le_bytes()).collect();
+            std::fs::write(&tmp, bytes)
+                .with_context(|| format!("cannot write {}", tmp.display()))?
+        }
+        DataFormat::Tiff => crate::formats::write_tiff(&tmp, shape, data)?,
+        DataFormat::TiffSlices => crate::formats::write_tiff_slices(&tmp, shape, data)?,
+        DataFormat::Exr => crate::formats::write_exr(&tmp, shape, data)?,
+    }
+    if format == DataFormat::TiffSlices && target.is_dir() {
+        std::fs::remove_dir_all(&target)
+            .with_context(|| format!("cannot replace {}", target.display()))?;
+    }
+    std::fs::rename(&tmp, &target)
+        .with_context(|| format!("cannot rename {} to {}", tmp.display(), target.display()))?;
+    if let Value::Object(h) = &mut header {
+        h.insert(
+            "data".into(),
+            json!({"format": format.name(), "file": name}),
+        );
+    }
     let text = serde_json::to_string_pretty(&header)? + "\n";
     write_atomic(&json_path, text.as_bytes())?;
-    Ok((raw, json_path))
+    Ok((target, json_path))
 }
 
 /// Reads a projection stack.
 pub fn read_projections(path: &Path) -> Result<(ParallelBeam, Vec<f32>)> {
-    let (raw, json_path) = pair_paths(path);
+    let json_path = sibling(path, ".json");
     let map = read_header(&json_path, "projections")?;
     let f = Fields {
         file: &json_path,
@@ -226,12 +398,12 @@ pub fn read_projections(path: &Path) -> Result<(ParallelBeam, Vec<f32>)> {
     geometry
         .validate()
         .with_context(|| format!("{}", json_path.display()))?;
-    let data = read_data(&raw, geometry.len())?;
+    let data = read_data(&json_path, &map, [nu, nv, m])?;
     if let Some(i) = data.iter().position(|&v| v < 0.0) {
         let n = data.iter().filter(|&&v| v < 0.0).count();
         bail!(
             "{}: {n} values are negative (emission data are counts); the first is {} at index {i}",
-            raw.display(),
+            data_location(&json_path, &map)?.0.display(),
             data[i]
         );
     }
@@ -257,7 +429,8 @@ pub fn write_projections(
         "description": description,
     });
     merge_extra(&mut header, extra);
-    write_pair(path, header, data)
+    let shape = [geometry.nu, geometry.nv, geometry.angles.len() as u32];
+    write_pair(path, header, data, shape)
 }
 
 fn merge_extra(header: &mut Value, extra: Option<Value>) {
@@ -268,7 +441,7 @@ fn merge_extra(header: &mut Value, extra: Option<Value>) {
 
 /// The `"vkem"` object of a sidecar, if any (simulation or run settings).
 pub fn read_extra(path: &Path) -> Result<Option<Value>> {
-    let (_, json_path) = pair_paths(path);
+    let json_path = sibling(path, ".json");
     let text = std::fs::read_to_string(&json_path)
         .with_context(|| format!("cannot read {}", json_path.display()))?;
     let value: Value = serde_json::from_str(&text)
@@ -278,7 +451,7 @@ pub fn read_extra(path: &Path) -> Result<Option<Value>> {
 
 /// Reads a volume and its lattice.
 pub fn read_volume(path: &Path) -> Result<(Lattice, Vec<f32>)> {
-    let (raw, json_path) = pair_paths(path);
+    let json_path = sibling(path, ".json");
     let map = read_header(&json_path, "volume")?;
     let f = Fields {
         file: &json_path,
@@ -306,7 +479,7 @@ pub fn read_volume(path: &Path) -> Result<(Lattice, Vec<f32>)> {
         spacing,
         origin: [o[0], o[1], o[2]],
     };
-    let data = read_data(&raw, lattice.len())?;
+    let data = read_data(&json_path, &map, lattice.dims)?;
     Ok((lattice, data))
 }
 
@@ -329,5 +502,5 @@ pub fn write_volume(
         "description": description,
     });
     merge_extra(&mut header, extra);
-    write_pair(path, header, data)
+    write_pair(path, header, data, lattice.dims)
 }

@@ -13,6 +13,7 @@
 
 pub mod engine;
 pub mod experiment;
+pub mod formats;
 pub mod geometry;
 pub mod io;
 pub mod lattice;

@@ -38,6 +38,28 @@ enum Command {
     /// Simulate projections of a phantom (exact line integrals, optional
     /// Poisson noise) and, optionally, its ground truth on a lattice.
     Simulate(SimulateArgs),
+    /// Pictures of a volume: the axial slice, a maximum-intensity projection
+    /// and an emission rendering, as PNG (BCC shown through its
+    /// nearest-neighbour function on a CC display grid).
+    Render(RenderArgs),
+}
+
+#[derive(Args)]
+struct RenderArgs {
+    /// Volume: NAME, or NAME with its data or sidecar extension.
+    volume: PathBuf,
+    /// Output prefix: PREFIX-slice.png, PREFIX-mip.png, PREFIX-render.png.
+    #[arg(short, long)]
+    output: PathBuf,
+    /// Display pixels across x.
+    #[arg(long, default_value_t = 256)]
+    pixels: u32,
+    /// Height z of the slice (world units).
+    #[arg(long, default_value_t = 0.0)]
+    z: f64,
+    /// Grey window "black,white" of the slice and the MIP; default: the value range.
+    #[arg(long, value_delimiter = ',')]
+    window: Option<Vec<f32>>,
 }
 
 #[derive(Args)]
@@ -191,6 +213,7 @@ fn main() {
         Command::Demo(a) => demo(&a),
         Command::Experiment(a) => experiment(&a),
         Command::Simulate(a) => simulate(&a),
+        Command::Render(a) => render(&a),
     };
     if let Err(e) = result {
         eprintln!("vkem: error: {e:#}");
@@ -313,20 +336,17 @@ fn same_file(a: &Path, b: &Path) -> bool {
 fn reconstruct(args: &ReconstructArgs) -> Result<()> {
     ensure!(args.iterations > 0, "--iterations must be at least 1");
     let (geometry, data) = vkem::io::read_projections(&args.projections)?;
-    let (in_raw, in_json) = vkem::io::pair_paths(&args.projections);
-    let (out_raw, out_json) = vkem::io::pair_paths(&args.output);
-    for (o, i) in [
-        (&out_raw, &in_raw),
-        (&out_json, &in_json),
-        (&out_raw, &in_json),
-        (&out_json, &in_raw),
-    ] {
-        ensure!(
-            !same_file(o, i),
-            "output {} would overwrite the input {}",
-            o.display(),
-            i.display()
-        );
+    let inputs = vkem::io::input_paths(&args.projections)?;
+    let outputs = vkem::io::output_paths(&args.output);
+    for o in [&outputs.0, &outputs.1] {
+        for i in [&inputs.0, &inputs.1] {
+            ensure!(
+                !same_file(o, i) && o != i,
+                "output {} would overwrite the input {}",
+                o.display(),
+                i.display()
+            );
+        }
     }
     let lattice = choose_lattice(&args.lattice, &geometry)?;
     let dt = step(args.step, &geometry)?;
@@ -607,5 +627,49 @@ fn simulate(args: &SimulateArgs) -> Result<()> {
             json.display()
         );
     }
+    Ok(())
+}
+
+fn render(args: &RenderArgs) -> Result<()> {
+    use vkem::picture;
+    ensure!(
+        (8..=4096).contains(&args.pixels),
+        "--pixels {}: must be 8 to 4096",
+        args.pixels
+    );
+    let (lattice, values) = vkem::io::read_volume(&args.volume)?;
+    let window = match &args.window {
+        Some(w) => {
+            count("--window", w, 2)?;
+            ensure!(
+                w[1] > w[0],
+                "--window {},{}: white must exceed black",
+                w[0],
+                w[1]
+            );
+            Some((w[0], w[1]))
+        }
+        None => None,
+    };
+    let out = |what: &str| vkem::io::sibling(&args.output, &format!("-{what}.png"));
+    let slice = picture::axial_slice(&lattice, &values, args.z, args.pixels);
+    let mip = picture::project_along_y(&lattice, &values, args.pixels, true);
+    let emission = picture::project_along_y(&lattice, &values, args.pixels, false);
+    picture::write_grey_png(
+        &out("slice"),
+        &slice,
+        window.unwrap_or(picture::range(&slice)),
+        1,
+    )?;
+    picture::write_grey_png(&out("mip"), &mip, window.unwrap_or(picture::range(&mip)), 1)?;
+    picture::write_grey_png(&out("render"), &emission, picture::range(&emission), 1)?;
+    println!(
+        "wrote {}, {} and {} ({} lattice {:?} shown through its nearest-neighbour function)",
+        out("slice").display(),
+        out("mip").display(),
+        out("render").display(),
+        lattice.kind.name(),
+        lattice.dims
+    );
     Ok(())
 }

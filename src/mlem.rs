@@ -81,7 +81,7 @@ pub struct IterationRecord {
 impl IterationRecord {
     /// Header of the CSV log.
     pub const CSV_HEADER: &'static str =
-        "iteration,seconds,log_likelihood,rmse,psnr_db,region_variance,\
+        "iteration,seconds,log_likelihood,rmse,psnr_db,region_variance,region_rmse,\
          empty_rays,unexplained_rays,capped_ratios,unseen_lattice_points";
 
     /// One CSV row; figures of merit are empty when there is no truth.
@@ -89,13 +89,14 @@ impl IterationRecord {
         let f = self.figures;
         let opt = |v: Option<f64>| v.map_or(String::new(), |x| format!("{x:.8e}"));
         format!(
-            "{},{:.6},{:.10e},{},{},{},{},{},{},{}",
+            "{},{:.6},{:.10e},{},{},{},{},{},{},{},{}",
             self.iteration,
             self.seconds,
             self.log_likelihood,
             opt(f.map(|f| f.rmse)),
             opt(f.map(|f| f.psnr_db)),
             opt(f.and_then(|f| f.region_variance)),
+            opt(f.and_then(|f| f.region_rmse)),
             self.counts.empty_rays,
             self.counts.unexplained_rays,
             self.counts.capped_ratios,

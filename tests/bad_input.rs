@@ -257,3 +257,83 @@ fn problems_beyond_device_limits_fail_before_allocation() {
     drop(engine);
     assert_clean(&device);
 }
+
+/// Every format round-trips bit for bit with its metadata; a truncated or
+/// corrupted file, or one whose shape disagrees with its sidecar, is refused.
+#[test]
+fn every_format_round_trips_and_damage_is_detected() {
+    let dir = scratch("formats");
+    let lattice = Lattice::centred(LatticeKind::Bcc, [5, 3, 4], 0.3).unwrap();
+    let mut rng = Rng::new(12);
+    // Values that exercise every bit: tiny, huge, negative zero, subnormal.
+    let mut vol = rng.values(lattice.len(), -3.0, 3.0);
+    vol[0] = -0.0;
+    vol[1] = f32::MIN_POSITIVE / 8.0;
+    vol[2] = 3.0e38;
+    let geometry = ParallelBeam {
+        angles: vec![0.0, 0.25, 2.5],
+        nu: 6,
+        nv: 2,
+        pixel_size: [0.1, 0.2],
+        center_offset: [0.01, 0.0],
+    };
+    let proj = rng.values(geometry.len(), 0.0, 5.0);
+    for ext in ["raw", "tif", "slices", "exr"] {
+        let vpath = dir.join(format!("vol.{ext}"));
+        let (data, json) = vkem::io::write_volume(&vpath, &lattice, &vol, "t", None).unwrap();
+        assert!(data.exists() && json.exists(), "{ext}");
+        let (l, v) = vkem::io::read_volume(&json).unwrap();
+        assert_eq!(l, lattice, "{ext}");
+        assert_eq!(
+            v.iter().map(|x| x.to_bits()).collect::<Vec<_>>(),
+            vol.iter().map(|x| x.to_bits()).collect::<Vec<_>>(),
+            "{ext}: not bit-exact"
+        );
+        let ppath = dir.join(format!("proj.{ext}"));
+        vkem::io::write_projections(&ppath, &geometry, &proj, "t", None).unwrap();
+        let (g, p) = vkem::io::read_projections(&ppath).unwrap();
+        assert_eq!(g, geometry, "{ext}");
+        assert_eq!(p, proj, "{ext}");
+
+        // Truncate the data: a clear error naming the file.
+        if ext != "slices" {
+            let bytes = std::fs::read(&data).unwrap();
+            std::fs::write(&data, &bytes[..bytes.len() / 2]).unwrap();
+            let e = format!("{:#}", vkem::io::read_volume(&json).unwrap_err());
+            assert!(e.contains("vol"), "{ext}: {e}");
+            // Garbage of the same length (raw has no structure to check:
+            // any finite bytes are data).
+            if ext != "raw" {
+                std::fs::write(&data, vec![0x5a; bytes.len()]).unwrap();
+                assert!(
+                    vkem::io::read_volume(&json).is_err(),
+                    "{ext}: garbage accepted"
+                );
+            }
+        } else {
+            std::fs::remove_file(vkem::formats::slice_file(&data, 2)).unwrap();
+            let e = format!("{:#}", vkem::io::read_volume(&json).unwrap_err());
+            assert!(e.contains("slice-00002.tif"), "{e}");
+        }
+    }
+    // A TIFF whose pages disagree with the sidecar's shape.
+    let (_, json) = vkem::io::write_volume(&dir.join("a.tif"), &lattice, &vol, "t", None).unwrap();
+    let text = std::fs::read_to_string(&json)
+        .unwrap()
+        .replace("\"shape\": [\n    4,", "\"shape\": [\n    3,");
+    std::fs::write(&json, text).unwrap();
+    let e = format!("{:#}", vkem::io::read_volume(&json).unwrap_err());
+    assert!(e.contains("more pages"), "{e}");
+    // A sidecar that points outside its folder.
+    std::fs::write(
+        dir.join("evil.json"),
+        r#"{"kind": "volume", "lattice": "cc", "shape": [1, 1, 1], "spacing": 1, "origin": [0, 0, 0],
+            "data": {"format": "raw", "file": "../etc/passwd"}}"#,
+    )
+    .unwrap();
+    let e = format!(
+        "{:#}",
+        vkem::io::read_volume(&dir.join("evil.json")).unwrap_err()
+    );
+    assert!(e.contains("plain file name"), "{e}");
+}

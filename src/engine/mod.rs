@@ -96,6 +96,8 @@ pub struct Figures {
     pub psnr_db: f64,
     /// Sample variance of the estimate in the region (its truth is constant there).
     pub region_variance: Option<f64>,
+    /// RMSE over the region only (away from the edges that dominate `rmse`).
+    pub region_rmse: Option<f64>,
 }
 
 /// What a reconstruction returns.
@@ -175,6 +177,7 @@ fn figures_from_sums(sq: f64, n: f64, max: f64, inside: u64, rsum: f64, rsq: f64
         rmse,
         psnr_db: 20.0 * (max / rmse).log10(),
         region_variance,
+        region_rmse: (inside >= 1).then(|| (rsq / inside as f64).sqrt()),
     }
 }
 
@@ -999,6 +1002,7 @@ mod tests {
         assert!((f.psnr_db - 20.0 * (4.0 / 1.5f64.sqrt()).log10()).abs() < 1e-12);
         // Region errors (-1, 2, 0): mean 1/3, sample variance ((16 + 25 + 1) / 9) / 2 = 7/3.
         assert!((f.region_variance.unwrap() - 7.0 / 3.0).abs() < 1e-12);
+        assert!((f.region_rmse.unwrap() - (5.0f64 / 3.0).sqrt()).abs() < 1e-15);
         assert_eq!(host_figures(&volume, &truth, None).region_variance, None);
         // One point is no variance.
         let one = [0.0, 0.0, 1.0, 0.0];
