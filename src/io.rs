@@ -483,6 +483,31 @@ pub fn read_volume(path: &Path) -> Result<(Lattice, Vec<f32>)> {
     Ok((lattice, data))
 }
 
+/// Reads a volume that must lie on `lattice` (same kind, storage shape,
+/// spacing and origin, to 1e-9 relative); `what` names it in the error.
+pub fn read_volume_on(path: &Path, lattice: &Lattice, what: &str) -> Result<Vec<f32>> {
+    let (l, data) = read_volume(path)?;
+    let close = |a: f64, b: f64| (a - b).abs() <= 1e-9 * a.abs().max(b.abs()).max(1.0);
+    ensure!(
+        l.kind == lattice.kind
+            && l.dims == lattice.dims
+            && close(l.spacing, lattice.spacing)
+            && (0..3).all(|k| close(l.origin[k], lattice.origin[k])),
+        "{what} {}: lies on {} {:?} (spacing {}, origin {:?}) but the reconstruction is on {} {:?} \
+         (spacing {}, origin {:?})",
+        path.display(),
+        l.kind.name(),
+        l.dims,
+        l.spacing,
+        l.origin,
+        lattice.kind.name(),
+        lattice.dims,
+        lattice.spacing,
+        lattice.origin
+    );
+    Ok(data)
+}
+
 /// Writes a volume; `extra` fields are merged into the header.
 pub fn write_volume(
     path: &Path,

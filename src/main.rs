@@ -369,14 +369,18 @@ fn reconstruct(args: &ReconstructArgs) -> Result<()> {
         ..Default::default()
     };
     let truth = match &args.truth {
-        Some(path) => Some(read_on_lattice(path, &lattice, "--truth")?),
+        Some(path) => Some(vkem::io::read_volume_on(path, &lattice, "--truth")?),
         None => None,
     };
     let region = match args.region.as_deref() {
         Some("shepp-logan-brain") => {
             Some(Phantom::shepp_logan_brain(&lattice, 3.0 * lattice.spacing))
         }
-        Some(path) => Some(read_on_lattice(Path::new(path), &lattice, "--region")?),
+        Some(path) => Some(vkem::io::read_volume_on(
+            Path::new(path),
+            &lattice,
+            "--region",
+        )?),
         None => None,
     };
     let options = EngineOptions {
@@ -430,30 +434,6 @@ fn reconstruct(args: &ReconstructArgs) -> Result<()> {
         log.display()
     );
     Ok(())
-}
-
-/// Reads a volume that must lie on `lattice` (same kind, storage, spacing and origin).
-fn read_on_lattice(path: &Path, lattice: &Lattice, option: &str) -> Result<Vec<f32>> {
-    let (l, data) = vkem::io::read_volume(path)?;
-    let close = |a: f64, b: f64| (a - b).abs() <= 1e-9 * a.abs().max(b.abs()).max(1.0);
-    ensure!(
-        l.kind == lattice.kind
-            && l.dims == lattice.dims
-            && close(l.spacing, lattice.spacing)
-            && (0..3).all(|k| close(l.origin[k], lattice.origin[k])),
-        "{option} {}: lies on {} {:?} (spacing {}, origin {:?}) but the reconstruction is on {} {:?} \
-         (spacing {}, origin {:?})",
-        path.display(),
-        l.kind.name(),
-        l.dims,
-        l.spacing,
-        l.origin,
-        lattice.kind.name(),
-        lattice.dims,
-        lattice.spacing,
-        lattice.origin
-    );
-    Ok(data)
 }
 
 fn demo(args: &DemoArgs) -> Result<()> {

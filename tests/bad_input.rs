@@ -337,3 +337,24 @@ fn every_format_round_trips_and_damage_is_detected() {
     );
     assert!(e.contains("plain file name"), "{e}");
 }
+
+#[test]
+fn a_truth_on_another_lattice_is_refused() {
+    let dir = scratch("truth");
+    let cc = Lattice::centred(LatticeKind::Cc, [4, 4, 4], 0.5).unwrap();
+    let bcc = Lattice::centred(LatticeKind::Bcc, [4, 4, 4], 0.5).unwrap();
+    let wider = Lattice::centred(LatticeKind::Cc, [4, 4, 4], 0.6).unwrap();
+    let taller = Lattice::centred(LatticeKind::Cc, [4, 4, 5], 0.5).unwrap();
+    vkem::io::write_volume(&dir.join("t"), &cc, &vec![1.0; cc.len()], "t", None).unwrap();
+    assert!(vkem::io::read_volume_on(&dir.join("t"), &cc, "--truth").is_ok());
+    for other in [bcc, wider, taller] {
+        let e = format!(
+            "{:#}",
+            vkem::io::read_volume_on(&dir.join("t"), &other, "--truth").unwrap_err()
+        );
+        assert!(
+            e.contains("--truth") && e.contains("but the reconstruction is on"),
+            "{e}"
+        );
+    }
+}
