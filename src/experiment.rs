@@ -248,10 +248,10 @@ fn reconstruct(
     })
 }
 
-/// The slice through the small ellipsoids (z = -0.25) and the profile line
-/// y = -0.605 that crosses ellipsoids 7 and 8 and the skull.
-const SLICE_Z: f64 = -0.25;
-const PROFILE_Y: f64 = -0.605;
+/// The central axial slice, and the profile line y = 0.35 across it, which
+/// crosses the skull, the brain and ellipsoid 5.
+const SLICE_Z: f64 = 0.0;
+const PROFILE_Y: f64 = 0.35;
 const WINDOW: (f32, f32) = (0.8, 1.2);
 
 fn write_outputs(
