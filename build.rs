@@ -6,13 +6,52 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 /// The variant table: (Rust constant, GLSL file, #defines). One SPIR-V each.
-/// A #define only where the code path really differs (the lattice); per-run
-/// values are specialisation or push constants.
+/// A #define only where the code path really differs (the lattice and the
+/// kernel: each variant holds only its pair's code); per-run values are
+/// specialisation or push constants.
 const VARIANTS: &[(&str, &str, &[&str])] = &[
-    ("FORWARD_CC", "forward.comp", &["LATTICE_CC"]),
-    ("FORWARD_BCC", "forward.comp", &["LATTICE_BCC"]),
-    ("BACKPROJECT_CC", "backproject.comp", &["LATTICE_CC"]),
-    ("BACKPROJECT_BCC", "backproject.comp", &["LATTICE_BCC"]),
+    ("FORWARD_CC", "forward.comp", &["LATTICE_CC", "KERNEL_NN"]),
+    ("FORWARD_BCC", "forward.comp", &["LATTICE_BCC", "KERNEL_NN"]),
+    (
+        "FORWARD_CC_TRILINEAR",
+        "forward.comp",
+        &["LATTICE_CC", "KERNEL_TRILINEAR"],
+    ),
+    (
+        "FORWARD_CC_CUBIC",
+        "forward.comp",
+        &["LATTICE_CC", "KERNEL_CUBIC"],
+    ),
+    (
+        "BACKPROJECT_CC",
+        "backproject.comp",
+        &["LATTICE_CC", "KERNEL_NN"],
+    ),
+    (
+        "BACKPROJECT_BCC",
+        "backproject.comp",
+        &["LATTICE_BCC", "KERNEL_NN"],
+    ),
+    (
+        "BACKPROJECT_CC_TRILINEAR",
+        "backproject.comp",
+        &["LATTICE_CC", "KERNEL_TRILINEAR"],
+    ),
+    (
+        "BACKPROJECT_CC_CUBIC",
+        "backproject.comp",
+        &["LATTICE_CC", "KERNEL_CUBIC"],
+    ),
+    (
+        "BACKPROJECT_VOXEL_CC",
+        "backproject_voxel.comp",
+        &["LATTICE_CC"],
+    ),
+    (
+        "BACKPROJECT_VOXEL_BCC",
+        "backproject_voxel.comp",
+        &["LATTICE_BCC"],
+    ),
     ("CORRECTION", "correction.comp", &[]),
     ("UPDATE", "update.comp", &[]),
     ("METRICS", "metrics.comp", &[]),

@@ -1,9 +1,10 @@
 #version 450
 // Matched back-projection b = A^T c by gather (DESIGN section 5): one
 // invocation per lattice point, no atomics. For every angle it enumerates
-// the samples inside the box that bounds its Voronoi cell and keeps those
-// whose nearest texel is itself, with the same sample placement and lookup
-// as forward.comp, so the pair is the exact transpose.
+// the samples inside the box that bounds its basis function's support (its
+// Voronoi cell for nearest neighbour) and weighs each as forward.comp does:
+// the same sample placement, lookup and kernel, so the pair is the exact
+// transpose.
 // With SENSITIVITY the ratio is taken as 1 everywhere: s = A^T 1.
 #extension GL_GOOGLE_include_directive : require
 
@@ -12,6 +13,19 @@ layout(constant_id = 0) const bool SENSITIVITY = false;
 
 #include "bindings.glsl"
 #include "lattice.glsl"
+#include "kernel.glsl"
+
+// Weight of this lattice point's basis function at sample q: 1 when the
+// sample lies in its Voronoi cell (KERNEL_NN), else the kernel weight.
+float basis_weight(vec3 q, ivec3 self) {
+#if KERNEL_RADIUS == 0
+    ivec3 t;
+    return (nearest_texel(q, t) && t == self) ? 1.0 : 0.0;
+#else
+    precise vec3 d = q - vec3(self);
+    return kernel_weight(d);
+#endif
+}
 
 layout(std430, set = 0, binding = BINDING_RATIO) readonly buffer Ratio {
     float ratio[];
@@ -40,16 +54,13 @@ void main() {
         for (int b = b_lo; b <= b_hi; ++b) {
             for (int a = a_lo; a <= a_hi; ++a) {
                 vec2 uv = pixel_uv(uint(a), uint(b));
-                uint hits = 0u;
+                float weight = 0.0;
                 for (int s = s_lo; s <= s_hi; ++s) {
-                    ivec3 t;
-                    if (nearest_texel(sample_coords(e, uv.x, uv.y, uint(s)), t) && t == self) {
-                        hits += 1u;
-                    }
+                    weight += basis_weight(sample_coords(e, uv.x, uv.y, uint(s)), self);
                 }
-                if (hits > 0u) {
+                if (weight > 0.0) {
                     float c = SENSITIVITY ? 1.0 : ratio[(k * g.nv + uint(b)) * g.nu + uint(a)];
-                    acc += float(hits) * c;
+                    acc += weight * c;
                 }
             }
         }

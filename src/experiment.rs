@@ -230,6 +230,7 @@ fn reconstruct(
     let options = EngineOptions {
         iterations_per_submit: settings.iterations_per_submit,
         figures_of_merit: true,
+        ..Default::default()
     };
     let mut engine = Engine::with_options(device, sampling, options)?;
     engine.set_truth(&truth, Some(&region))?;

@@ -9,6 +9,7 @@
 //! the per-angle table [`AngleEntry`]; the f32 arithmetic of
 //! [`Sampling::sample_coords`] is the one of `glsl/include/sampling.glsl`.
 
+use crate::kernel::Kernel;
 use crate::lattice::{Lattice, LatticeF32};
 use anyhow::{ensure, Result};
 use bytemuck::{Pod, Zeroable};
@@ -182,6 +183,8 @@ pub struct Sampling {
     pub geometry: ParallelBeam,
     pub lattice: Lattice,
     pub dt: f64,
+    /// The forward projector's basis function.
+    pub kernel: Kernel,
     pub constants: SamplingConstants,
     pub angle_table: Vec<AngleEntry>,
     lookup: LatticeF32,
@@ -190,12 +193,31 @@ pub struct Sampling {
 impl Sampling {
     /// Builds the sample grid; `dt` is the step along each ray in world units.
     pub fn new(geometry: ParallelBeam, lattice: Lattice, dt: f64) -> Result<Self> {
+        Self::with_kernel(geometry, lattice, dt, Kernel::Nearest)
+    }
+
+    /// As [`Sampling::new`], for the forward projector's kernel: rays are
+    /// clipped to the kernel's support and the gather's footprints bound it.
+    pub fn with_kernel(
+        geometry: ParallelBeam,
+        lattice: Lattice,
+        dt: f64,
+        kernel: Kernel,
+    ) -> Result<Self> {
+        if !Kernel::available(lattice.kind).contains(&kernel) {
+            anyhow::bail!(
+                "kernel {} does not exist on the {} lattice",
+                kernel.name(),
+                lattice.kind.name()
+            );
+        }
         geometry.validate()?;
         ensure!(
             dt.is_finite() && dt > 0.0,
             "step dt must be positive and finite, got {dt}"
         );
-        let (lo, hi) = lattice.support_box();
+        let (lo, hi) = support_box(&lattice, kernel);
+        let half_extent = |d: [f64; 3]| support_half_extent(&lattice, kernel, d);
         let radius = [
             (lo[0], lo[1]),
             (lo[0], hi[1]),
@@ -220,8 +242,8 @@ impl Sampling {
                 AngleEntry {
                     cos: c as f32,
                     sin: s as f32,
-                    cell_half_u: lattice.cell_half_extent([c, s, 0.0]) as f32,
-                    cell_half_t: lattice.cell_half_extent([-s, c, 0.0]) as f32,
+                    cell_half_u: half_extent([c, s, 0.0]) as f32,
+                    cell_half_t: half_extent([-s, c, 0.0]) as f32,
                 }
             })
             .collect();
@@ -246,7 +268,7 @@ impl Sampling {
             inv_dv: f(1.0 / dv),
             inv_dt: f(1.0 / dt),
             margin: f(margin),
-            cell_half_v: f(lattice.cell_half_extent([0.0, 0.0, 1.0])),
+            cell_half_v: f(half_extent([0.0, 0.0, 1.0])),
             spacing: f(lattice.spacing),
             origin_x: lookup.origin[0],
             origin_y: lookup.origin[1],
@@ -264,6 +286,7 @@ impl Sampling {
             geometry,
             lattice,
             dt,
+            kernel,
             constants,
             angle_table,
             lookup,
@@ -334,6 +357,46 @@ impl Sampling {
         (lo <= hi).then_some((lo as u32, hi as u32))
     }
 
+    /// Calls `visit(texel_index, weight)` for every sample of ray `(k, a, b)`
+    /// and every lattice point whose basis function is non-zero there: the
+    /// discrete model's row `i` is `dt` times the sum of the weights.
+    pub fn for_each_sample_weight(
+        &self,
+        k: usize,
+        a: u32,
+        b: u32,
+        mut visit: impl FnMut(usize, f32),
+    ) {
+        if self.kernel == Kernel::Nearest {
+            return self.for_each_sample_cell(k, a, b, |j| visit(j, 1.0));
+        }
+        let (u, v) = self.pixel_uv(a, b);
+        let Some((lo, hi)) = self.ray_sample_range(k, u, v) else {
+            return;
+        };
+        let r = self.kernel.radius() as i64;
+        let dims = self.lattice.dims.map(i64::from);
+        for s in lo..=hi {
+            let q = self.sample_coords(k, u, v, s);
+            let base = q.map(|x| x.floor() as i64 - (r - 1));
+            for tz in base[2]..base[2] + 2 * r {
+                for ty in base[1]..base[1] + 2 * r {
+                    for tx in base[0]..base[0] + 2 * r {
+                        let t = [tx, ty, tz];
+                        if (0..3).any(|c| t[c] < 0 || t[c] >= dims[c]) {
+                            continue;
+                        }
+                        let d = [q[0] - tx as f32, q[1] - ty as f32, q[2] - tz as f32];
+                        let w = self.kernel.weight(d);
+                        if w != 0.0 {
+                            visit(self.lattice.index(t.map(|x| x as u32)), w);
+                        }
+                    }
+                }
+            }
+        }
+    }
+
     /// Calls `visit(texel_index)` for every sample of ray `(k, a, b)` whose
     /// nearest lattice point is stored: the discrete model's row `i`, one
     /// call per sample (a cell met by n samples is visited n times).
@@ -346,6 +409,32 @@ impl Sampling {
             if let Some(t) = self.lattice.nearest_texel(self.sample_coords(k, u, v, s)) {
                 visit(self.lattice.index(t));
             }
+        }
+    }
+}
+
+/// Box holding the support of `sum_j l_j phi(x - x_j)`: the Voronoi cells
+/// for nearest neighbour, else the points' box grown by the kernel radius.
+fn support_box(lattice: &Lattice, kernel: Kernel) -> ([f64; 3], [f64; 3]) {
+    if kernel == Kernel::Nearest {
+        return lattice.support_box();
+    }
+    let r = f64::from(kernel.radius()) * lattice.spacing;
+    let last = lattice.position(lattice.dims.map(|n| n - 1));
+    let first = lattice.origin;
+    (
+        [0, 1, 2].map(|c| first[c] - r),
+        [0, 1, 2].map(|c| last[c] + r),
+    )
+}
+
+/// Half-extent along `dir` of one basis function's support.
+fn support_half_extent(lattice: &Lattice, kernel: Kernel, dir: [f64; 3]) -> f64 {
+    match kernel {
+        Kernel::Nearest => lattice.cell_half_extent(dir),
+        // A cube of half-side r h.
+        _ => {
+            f64::from(kernel.radius()) * lattice.spacing * dir.iter().map(|d| d.abs()).sum::<f64>()
         }
     }
 }

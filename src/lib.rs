@@ -16,6 +16,7 @@ pub mod experiment;
 pub mod formats;
 pub mod geometry;
 pub mod io;
+pub mod kernel;
 pub mod lattice;
 pub mod mlem;
 pub mod phantom;

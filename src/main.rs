@@ -145,6 +145,14 @@ struct ReconstructArgs {
     /// Step along each ray (world units). Default: half the pixel pitch.
     #[arg(long)]
     step: Option<f64>,
+    /// Forward projector's kernel: nn (the discrete EM model), or on CC
+    /// trilinear or cubic (B-spline).
+    #[arg(long, default_value = "nn")]
+    forward: String,
+    /// Back-projector: matched (the exact transpose of the forward kernel,
+    /// by gather) or voxel (unmatched, voxel-driven bilinear).
+    #[arg(long, default_value = "matched")]
+    back: String,
     /// MLEM iterations.
     #[arg(long, default_value_t = 20)]
     iterations: u32,
@@ -350,7 +358,11 @@ fn reconstruct(args: &ReconstructArgs) -> Result<()> {
     }
     let lattice = choose_lattice(&args.lattice, &geometry)?;
     let dt = step(args.step, &geometry)?;
-    let sampling = Sampling::new(geometry, lattice.clone(), dt)?;
+    let kernel = vkem::kernel::Kernel::parse(&args.forward, lattice.kind)
+        .map_err(|e| anyhow::anyhow!("--forward: {e}"))?;
+    let back = vkem::kernel::BackProjector::parse(&args.back)
+        .map_err(|e| anyhow::anyhow!("--back: {e}"))?;
+    let sampling = Sampling::with_kernel(geometry, lattice.clone(), dt, kernel)?;
     let device = open_device(&args.device)?;
     println!(
         "device: {}; lattice {} {:?} (spacing {:.6}), {} angles of {} x {}, step {:.6}",
@@ -386,6 +398,7 @@ fn reconstruct(args: &ReconstructArgs) -> Result<()> {
     let options = EngineOptions {
         iterations_per_submit: settings.iterations_per_submit,
         figures_of_merit: truth.is_some(),
+        back_projector: back,
     };
     let mut engine = Engine::with_options(&device, sampling, options)?;
     if let Some(t) = &truth {
@@ -401,6 +414,8 @@ fn reconstruct(args: &ReconstructArgs) -> Result<()> {
     let extra = serde_json::json!({
         "iterations": args.iterations,
         "step": dt,
+        "forward": kernel.name(),
+        "back": back.name(),
         "projections": args.projections.display().to_string(),
         "device": device.info.name,
     });
@@ -408,7 +423,11 @@ fn reconstruct(args: &ReconstructArgs) -> Result<()> {
         &args.output,
         &lattice,
         &result.volume,
-        "MLEM reconstruction (nearest-neighbour matched pair)",
+        &format!(
+            "MLEM reconstruction ({} forward, {} back-projection)",
+            kernel.name(),
+            back.name()
+        ),
         Some(extra),
     )?;
     write_log(&log, &result.records)?;

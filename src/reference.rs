@@ -18,7 +18,7 @@ pub fn forward(sampling: &Sampling, volume: &[f64]) -> Vec<f64> {
         for b in 0..g.nv {
             for a in 0..g.nu {
                 let mut sum = 0.0;
-                sampling.for_each_sample_cell(k, a, b, |j| sum += volume[j]);
+                sampling.for_each_sample_weight(k, a, b, |j, w| sum += volume[j] * f64::from(w));
                 out.push(sampling.dt * sum);
             }
         }
@@ -36,7 +36,7 @@ pub fn back(sampling: &Sampling, projections: &[f64]) -> Vec<f64> {
         for b in 0..g.nv {
             for a in 0..g.nu {
                 let c = projections[i] * sampling.dt;
-                sampling.for_each_sample_cell(k, a, b, |j| out[j] += c);
+                sampling.for_each_sample_weight(k, a, b, |j, w| out[j] += c * f64::from(w));
                 i += 1;
             }
         }
@@ -98,4 +98,42 @@ pub fn mlem(
         log_likelihood: ll,
         counts,
     }
+}
+
+/// The unmatched voxel-driven back-projection (twin of
+/// `glsl/backproject_voxel.comp`): bilinear interpolation of each projection
+/// at every lattice point's (u, v), times cell volume / pixel area.
+pub fn back_voxel_driven(sampling: &Sampling, projections: &[f64]) -> Vec<f64> {
+    let g = &sampling.geometry;
+    assert_eq!(projections.len(), g.len(), "projection size");
+    let lattice = &sampling.lattice;
+    let [du, dv] = g.pixel_size;
+    let weight = lattice.cell_volume() / (du * dv);
+    let (nu, nv) = (i64::from(g.nu), i64::from(g.nv));
+    let (u0, v0) = (g.u(0), g.v(0));
+    (0..lattice.len())
+        .map(|j| {
+            let x = lattice.position(lattice.texel(j));
+            let fb = (x[2] - v0) / dv;
+            let b0 = fb.floor() as i64;
+            let wb = fb - b0 as f64;
+            let mut acc = 0.0;
+            for (k, &theta) in g.angles.iter().enumerate() {
+                let (s, c) = theta.sin_cos();
+                let fa = (x[0] * c + x[1] * s - u0) / du;
+                let a0 = fa.floor() as i64;
+                let wa = fa - a0 as f64;
+                let px = |a: i64, b: i64| {
+                    if a < 0 || b < 0 || a >= nu || b >= nv {
+                        0.0
+                    } else {
+                        projections[((k as i64 * nv + b) * nu + a) as usize]
+                    }
+                };
+                acc += (1.0 - wb) * ((1.0 - wa) * px(a0, b0) + wa * px(a0 + 1, b0))
+                    + wb * ((1.0 - wa) * px(a0, b0 + 1) + wa * px(a0 + 1, b0 + 1));
+            }
+            weight * acc
+        })
+        .collect()
 }

@@ -189,6 +189,7 @@ fn figures_of_merit_match_the_host() {
         let options = EngineOptions {
             iterations_per_submit: 3,
             figures_of_merit: true,
+            ..Default::default()
         };
         let mut engine = Engine::with_options(&device, sampling.clone(), options).unwrap();
         engine.set_truth(&truth, Some(&region)).unwrap();

@@ -8,6 +8,7 @@
 pub mod recording;
 
 use crate::geometry::Sampling;
+use crate::kernel::{BackProjector, Kernel};
 use crate::lattice::LatticeKind;
 use crate::mlem::{CorrectionPolicy, IterationRecord, SafetyCounts};
 use crate::shaders;
@@ -70,9 +71,39 @@ impl Default for MlemSettings {
     }
 }
 
+/// The SPIR-V of the forward and back-projection passes of a problem.
+fn shader_pair(
+    lattice: LatticeKind,
+    kernel: Kernel,
+    back: BackProjector,
+) -> (shaders::ShaderVariant, shaders::ShaderVariant) {
+    use shaders::*;
+    let forward = match (lattice, kernel) {
+        (LatticeKind::Cc, Kernel::Nearest) => FORWARD_CC,
+        (LatticeKind::Bcc, Kernel::Nearest) => FORWARD_BCC,
+        (LatticeKind::Cc, Kernel::Trilinear) => FORWARD_CC_TRILINEAR,
+        (LatticeKind::Cc, Kernel::CubicBspline) => FORWARD_CC_CUBIC,
+        (LatticeKind::Bcc, _) => unreachable!("Sampling admits only the lattice's kernels"),
+    };
+    let backward = match (back, lattice, kernel) {
+        (BackProjector::VoxelDriven, LatticeKind::Cc, _) => BACKPROJECT_VOXEL_CC,
+        (BackProjector::VoxelDriven, LatticeKind::Bcc, _) => BACKPROJECT_VOXEL_BCC,
+        (BackProjector::Matched, LatticeKind::Cc, Kernel::Nearest) => BACKPROJECT_CC,
+        (BackProjector::Matched, LatticeKind::Bcc, Kernel::Nearest) => BACKPROJECT_BCC,
+        (BackProjector::Matched, LatticeKind::Cc, Kernel::Trilinear) => BACKPROJECT_CC_TRILINEAR,
+        (BackProjector::Matched, LatticeKind::Cc, Kernel::CubicBspline) => BACKPROJECT_CC_CUBIC,
+        (BackProjector::Matched, LatticeKind::Bcc, _) => {
+            unreachable!("Sampling admits only the lattice's kernels")
+        }
+    };
+    (forward, backward)
+}
+
 /// How to build an [`Engine`].
 #[derive(Clone, Copy, Debug)]
 pub struct EngineOptions {
+    /// The back-projector paired with the sampling's forward kernel.
+    pub back_projector: BackProjector,
     /// Most iterations recorded into one submit.
     pub iterations_per_submit: u32,
     /// Allocate a ground truth and a region and track RMSE, PSNR and the
@@ -83,6 +114,7 @@ pub struct EngineOptions {
 impl Default for EngineOptions {
     fn default() -> Self {
         EngineOptions {
+            back_projector: BackProjector::Matched,
             iterations_per_submit: MlemSettings::default().iterations_per_submit,
             figures_of_merit: false,
         }
@@ -383,10 +415,11 @@ impl Engine {
                 Bound::Buffer(&metrics),
             ],
         )?;
-        let (fwd, back) = match sampling.lattice.kind {
-            LatticeKind::Cc => (shaders::FORWARD_CC, shaders::BACKPROJECT_CC),
-            LatticeKind::Bcc => (shaders::FORWARD_BCC, shaders::BACKPROJECT_BCC),
-        };
+        let (fwd, back) = shader_pair(
+            sampling.lattice.kind,
+            sampling.kernel,
+            options.back_projector,
+        );
         let yes = 1u32.to_le_bytes();
         let policy = CorrectionPolicy::default();
         let pipelines = Pipelines {

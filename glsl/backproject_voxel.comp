@@ -1,0 +1,55 @@
+#version 450
+// Unmatched, voxel-driven back-projection (Chidlow and Moeller 2003; the
+// paper's "smearing"): for every lattice point and angle, the correction
+// image is interpolated bilinearly at the point's projection (u_j, v_j)
+// (zero outside the detector) and weighted by the cell's mean path length
+// per pixel, cell volume / (du dv). It is not the transpose of any forward
+// kernel; the dot-product mismatch of such pairs is measured, not assumed.
+// With SENSITIVITY the image is 1 everywhere.
+#extension GL_GOOGLE_include_directive : require
+
+layout(local_size_x = 4, local_size_y = 4, local_size_z = 4) in;
+layout(constant_id = 0) const bool SENSITIVITY = false;
+
+#include "bindings.glsl"
+#include "lattice.glsl"
+
+layout(std430, set = 0, binding = BINDING_RATIO) readonly buffer Ratio {
+    float ratio[];
+};
+layout(set = 0, binding = BINDING_BACKPROJECTION, r32f) uniform writeonly image3D backprojection;
+layout(set = 0, binding = BINDING_SENSITIVITY, r32f) uniform writeonly image3D sensitivity;
+
+float pixel(uint k, int a, int b) {
+    if (a < 0 || b < 0 || a >= int(g.nu) || b >= int(g.nv)) return 0.0;
+    return SENSITIVITY ? 1.0 : ratio[(k * g.nv + uint(b)) * g.nu + uint(a)];
+}
+
+void main() {
+    ivec3 self = ivec3(gl_GlobalInvocationID);
+    if (any(greaterThanEqual(self, ivec3(g.nx, g.ny, g.nz)))) return;
+    vec3 x = texel_position(self);
+#ifdef LATTICE_CC
+    float cell = g.spacing * g.spacing * g.spacing;
+#else
+    float cell = 0.5 * g.spacing * g.spacing * g.spacing;
+#endif
+    float weight = cell * g.inv_du * g.inv_dv;
+    float fb = (x.z - g.v0) * g.inv_dv;
+    int b0 = int(floor(fb));
+    float wb = fb - float(b0);
+    float acc = 0.0;
+    for (uint k = 0u; k < g.n_angles; ++k) {
+        vec4 e = angle_table[k];
+        float fa = (x.x * e.x + x.y * e.y - g.u0) * g.inv_du;
+        int a0 = int(floor(fa));
+        float wa = fa - float(a0);
+        acc += (1.0 - wb) * ((1.0 - wa) * pixel(k, a0, b0) + wa * pixel(k, a0 + 1, b0))
+             + wb * ((1.0 - wa) * pixel(k, a0, b0 + 1) + wa * pixel(k, a0 + 1, b0 + 1));
+    }
+    if (SENSITIVITY) {
+        imageStore(sensitivity, self, vec4(weight * acc));
+    } else {
+        imageStore(backprojection, self, vec4(weight * acc));
+    }
+}

@@ -1,0 +1,127 @@
+//! Higher-order kernels and projector pairs: every matched pair is the
+//! exact transpose on the GPU; each kernel's GPU forward agrees with the CPU
+//! reference; the voxel-driven back-projector agrees with its CPU twin and
+//! its mismatch with each forward kernel is measured and reported.
+
+mod common;
+use common::*;
+use vkem::engine::{Engine, EngineOptions, MlemSettings};
+use vkem::geometry::{ParallelBeam, Sampling};
+use vkem::kernel::{BackProjector, Kernel};
+use vkem::lattice::{Lattice, LatticeKind};
+use vkem::phantom::{Ellipsoid, Phantom};
+use vkem::reference;
+
+fn problem(kernel: Kernel) -> Sampling {
+    let geometry = ParallelBeam {
+        angles: deg(&[0.0, 45.0, 90.0, 180.0, 17.3, 123.4, 301.7]),
+        nu: 15,
+        nv: 11,
+        pixel_size: [0.17, 0.16],
+        center_offset: [0.031, -0.027],
+    };
+    let lattice = Lattice::centred(LatticeKind::Cc, [11, 9, 7], 0.19).unwrap();
+    Sampling::with_kernel(geometry, lattice, 0.37 * 0.19, kernel).unwrap()
+}
+
+fn engine(device: &std::sync::Arc<vkem::vk::Device>, s: &Sampling, back: BackProjector) -> Engine {
+    let options = EngineOptions {
+        back_projector: back,
+        ..Default::default()
+    };
+    Engine::with_options(device, s.clone(), options).unwrap()
+}
+
+#[test]
+fn matched_pairs_are_exact_transposes_and_match_the_reference() {
+    let device = device();
+    for kernel in [Kernel::Trilinear, Kernel::CubicBspline] {
+        let s = problem(kernel);
+        let mut rng = Rng::new(21);
+        let x = rng.values(s.lattice.len(), 0.1, 1.0);
+        let y = rng.values(s.geometry.len(), 0.1, 1.0);
+        let mut e = engine(&device, &s, BackProjector::Matched);
+        let ax = to_f64(&e.forward(&x).unwrap());
+        let aty = to_f64(&e.back(&y).unwrap());
+        let (lhs, rhs) = (dot(&ax, &to_f64(&y)), dot(&to_f64(&x), &aty));
+        let rel = (lhs - rhs).abs() / lhs;
+        eprintln!("{kernel:?}: matched pair, <Ax,y> vs <x,A^T y> relative {rel:.2e}");
+        assert!(rel <= 1e-5, "{kernel:?}: adjoint mismatch {rel:.3e}");
+        let (rf, mf) = relative_l2(&ax, &reference::forward(&s, &to_f64(&x)));
+        let (rb, mb) = relative_l2(&aty, &reference::back(&s, &to_f64(&y)));
+        eprintln!("{kernel:?}: forward vs CPU {rf:.2e} (largest {mf:.2e}), back {rb:.2e} (largest {mb:.2e})");
+        assert!(rf <= 1e-4 && rb <= 1e-4, "{kernel:?}: {rf:.3e} {rb:.3e}");
+        // The CPU pair is a transpose to f64 rounding.
+        let cl = dot(&reference::forward(&s, &to_f64(&x)), &to_f64(&y));
+        let cr = dot(&to_f64(&x), &reference::back(&s, &to_f64(&y)));
+        assert!((cl - cr).abs() <= 1e-12 * cl);
+    }
+    assert_clean(&device);
+}
+
+#[test]
+fn voxel_driven_back_projector_matches_its_twin_and_its_mismatch_is_measured() {
+    let device = device();
+    for kernel in [Kernel::Nearest, Kernel::Trilinear, Kernel::CubicBspline] {
+        let s = problem(kernel);
+        let mut rng = Rng::new(5);
+        let x = rng.values(s.lattice.len(), 0.1, 1.0);
+        let y = rng.values(s.geometry.len(), 0.1, 1.0);
+        let mut e = engine(&device, &s, BackProjector::VoxelDriven);
+        let ax = to_f64(&e.forward(&x).unwrap());
+        let bty = to_f64(&e.back(&y).unwrap());
+        let (r, m) = relative_l2(&bty, &reference::back_voxel_driven(&s, &to_f64(&y)));
+        assert!(
+            r <= 1e-4,
+            "{kernel:?}: voxel-driven back vs CPU {r:.3e} (largest {m:.2e})"
+        );
+        let (lhs, rhs) = (dot(&ax, &to_f64(&y)), dot(&to_f64(&x), &bty));
+        eprintln!(
+            "{kernel:?} forward with voxel-driven back: <Ax,y> = {lhs:.6e}, <x,B^T y> = {rhs:.6e}, \
+             mismatch {:.3e} (measured, not asserted)",
+            (lhs - rhs).abs() / lhs
+        );
+        assert!(lhs.is_finite() && rhs.is_finite() && rhs > 0.0);
+    }
+    assert_clean(&device);
+}
+
+#[test]
+fn mlem_with_every_matched_pair_never_lowers_the_likelihood() {
+    let device = device();
+    let phantom = Phantom::single(Ellipsoid {
+        semi_axes: [0.6, 0.45, 0.5],
+        centre: [0.05, 0.0, 0.0],
+        phi_degrees: 20.0,
+        density: 1.0,
+    });
+    for kernel in [Kernel::Nearest, Kernel::Trilinear, Kernel::CubicBspline] {
+        let geometry = ParallelBeam::unit_square(16, 16);
+        let lattice = Lattice::for_box(LatticeKind::Cc, 2.0, 2.0, 0.125).unwrap();
+        let s = Sampling::with_kernel(geometry, lattice, 0.0625, kernel).unwrap();
+        let y: Vec<f32> = phantom
+            .project(&s.geometry)
+            .iter()
+            .map(|&v| v as f32)
+            .collect();
+        let mut e = engine(&device, &s, BackProjector::Matched);
+        let settings = MlemSettings {
+            iterations: 12,
+            ..Default::default()
+        };
+        let result = e.reconstruct(&y, &settings, |_, _| {}).unwrap();
+        let scale: f64 = y.iter().map(|&v| f64::from(v)).sum();
+        let mut ll = vec![result.initial_log_likelihood];
+        ll.extend(result.records.iter().map(|r| r.log_likelihood));
+        for w in ll.windows(2) {
+            assert!(w[1] >= w[0] - 1e-5 * scale, "{kernel:?}: {ll:?}");
+        }
+        assert!(result.volume.iter().all(|v| v.is_finite() && *v >= 0.0));
+        eprintln!(
+            "{kernel:?}: log-likelihood {:.4e} -> {:.4e}",
+            ll[0],
+            ll[ll.len() - 1]
+        );
+    }
+    assert_clean(&device);
+}
