@@ -52,6 +52,16 @@ const VARIANTS: &[(&str, &str, &[&str])] = &[
         "backproject_voxel.comp",
         &["LATTICE_BCC"],
     ),
+    (
+        "FORWARD_BCC_LINEAR_BOX",
+        "forward.comp",
+        &["LATTICE_BCC", "KERNEL_LINEAR_BOX"],
+    ),
+    (
+        "BACKPROJECT_BCC_LINEAR_BOX",
+        "backproject.comp",
+        &["LATTICE_BCC", "KERNEL_LINEAR_BOX"],
+    ),
     ("CORRECTION", "correction.comp", &[]),
     ("UPDATE", "update.comp", &[]),
     ("METRICS", "metrics.comp", &[]),

@@ -22,7 +22,14 @@ float basis_weight(vec3 q, ivec3 self) {
     ivec3 t;
     return (nearest_texel(q, t) && t == self) ? 1.0 : 0.0;
 #else
-    precise vec3 d = q - vec3(self);
+    // This point in index units, as forward.comp places it.
+#ifdef LATTICE_CC
+    precise vec3 p = vec3(self);
+#else
+    float shift = 0.5 * float(self.z & 1);
+    precise vec3 p = vec3(ivec3(self.x, self.y, self.z >> 1)) + shift;
+#endif
+    precise vec3 d = q - p;
     return kernel_weight(d);
 #endif
 }

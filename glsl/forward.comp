@@ -21,16 +21,31 @@ float interpolate(vec3 q) {
     ivec3 t;
     return nearest_texel(q, t) ? imageLoad(volume, t).x : 0.0;
 #else
-    ivec3 base = ivec3(floor(q)) - (KERNEL_RADIUS - 1);
     ivec3 dims = ivec3(g.nx, g.ny, g.nz);
     float acc = 0.0;
-    for (int z = 0; z < 2 * KERNEL_RADIUS; ++z) {
-        for (int y = 0; y < 2 * KERNEL_RADIUS; ++y) {
-            for (int x = 0; x < 2 * KERNEL_RADIUS; ++x) {
-                ivec3 t = base + ivec3(x, y, z);
-                if (all(greaterThanEqual(t, ivec3(0))) && all(lessThan(t, dims))) {
-                    precise vec3 d = q - vec3(t);
-                    acc += kernel_weight(d) * imageLoad(volume, t).x;
+#ifdef LATTICE_CC
+    const int sublattices = 1;
+#else
+    const int sublattices = 2;
+#endif
+    for (int odd = 0; odd < sublattices; ++odd) {
+        // The odd BCC sub-lattice sits at +1/2 and lives in the odd slices.
+        float shift = 0.5 * float(odd);
+        ivec3 base = ivec3(floor(q - shift)) - (KERNEL_RADIUS - 1);
+        for (int z = 0; z < 2 * KERNEL_RADIUS; ++z) {
+            for (int y = 0; y < 2 * KERNEL_RADIUS; ++y) {
+                for (int x = 0; x < 2 * KERNEL_RADIUS; ++x) {
+                    ivec3 c = base + ivec3(x, y, z);
+                    precise vec3 p = vec3(c) + shift;
+                    precise vec3 d = q - p;
+#ifdef LATTICE_CC
+                    ivec3 t = c;
+#else
+                    ivec3 t = ivec3(c.x, c.y, 2 * c.z + odd);
+#endif
+                    if (all(greaterThanEqual(t, ivec3(0))) && all(lessThan(t, dims))) {
+                        acc += kernel_weight(d) * imageLoad(volume, t).x;
+                    }
                 }
             }
         }

@@ -10,7 +10,7 @@
 //! [`Sampling::sample_coords`] is the one of `glsl/include/sampling.glsl`.
 
 use crate::kernel::Kernel;
-use crate::lattice::{Lattice, LatticeF32};
+use crate::lattice::{Lattice, LatticeF32, LatticeKind};
 use anyhow::{ensure, Result};
 use bytemuck::{Pod, Zeroable};
 
@@ -376,20 +376,32 @@ impl Sampling {
         };
         let r = self.kernel.radius() as i64;
         let dims = self.lattice.dims.map(i64::from);
+        // Sub-lattices: CC has one; BCC's odd one is shifted by 1/2 and
+        // stored in the odd slices.
+        let shifts: &[f32] = match self.lattice.kind {
+            LatticeKind::Cc => &[0.0],
+            LatticeKind::Bcc => &[0.0, 0.5],
+        };
         for s in lo..=hi {
             let q = self.sample_coords(k, u, v, s);
-            let base = q.map(|x| x.floor() as i64 - (r - 1));
-            for tz in base[2]..base[2] + 2 * r {
-                for ty in base[1]..base[1] + 2 * r {
-                    for tx in base[0]..base[0] + 2 * r {
-                        let t = [tx, ty, tz];
-                        if (0..3).any(|c| t[c] < 0 || t[c] >= dims[c]) {
-                            continue;
-                        }
-                        let d = [q[0] - tx as f32, q[1] - ty as f32, q[2] - tz as f32];
-                        let w = self.kernel.weight(d);
-                        if w != 0.0 {
-                            visit(self.lattice.index(t.map(|x| x as u32)), w);
+            for (odd, &shift) in shifts.iter().enumerate() {
+                let base = q.map(|x| (x - shift).floor() as i64 - (r - 1));
+                for tz in base[2]..base[2] + 2 * r {
+                    for ty in base[1]..base[1] + 2 * r {
+                        for tx in base[0]..base[0] + 2 * r {
+                            let p = [tx as f32 + shift, ty as f32 + shift, tz as f32 + shift];
+                            let d = [q[0] - p[0], q[1] - p[1], q[2] - p[2]];
+                            let t = match self.lattice.kind {
+                                LatticeKind::Cc => [tx, ty, tz],
+                                LatticeKind::Bcc => [tx, ty, 2 * tz + odd as i64],
+                            };
+                            if (0..3).any(|c| t[c] < 0 || t[c] >= dims[c]) {
+                                continue;
+                            }
+                            let w = self.kernel.weight(d);
+                            if w != 0.0 {
+                                visit(self.lattice.index(t.map(|x| x as u32)), w);
+                            }
                         }
                     }
                 }
@@ -420,21 +432,29 @@ fn support_box(lattice: &Lattice, kernel: Kernel) -> ([f64; 3], [f64; 3]) {
         return lattice.support_box();
     }
     let r = f64::from(kernel.radius()) * lattice.spacing;
-    let last = lattice.position(lattice.dims.map(|n| n - 1));
-    let first = lattice.origin;
-    (
-        [0, 1, 2].map(|c| first[c] - r),
-        [0, 1, 2].map(|c| last[c] + r),
-    )
+    // The points' box: corner texels of the first and last two slices
+    // (both BCC sub-lattices).
+    let [nx, ny, nz] = lattice.dims;
+    let mut lo = [f64::INFINITY; 3];
+    let mut hi = [f64::NEG_INFINITY; 3];
+    for k in [0, 1, nz.saturating_sub(2), nz - 1] {
+        for j in [0, ny - 1] {
+            for i in [0, nx - 1] {
+                let p = lattice.position([i, j, k.min(nz - 1)]);
+                for c in 0..3 {
+                    lo[c] = lo[c].min(p[c]);
+                    hi[c] = hi[c].max(p[c]);
+                }
+            }
+        }
+    }
+    (lo.map(|v| v - r), hi.map(|v| v + r))
 }
 
 /// Half-extent along `dir` of one basis function's support.
 fn support_half_extent(lattice: &Lattice, kernel: Kernel, dir: [f64; 3]) -> f64 {
     match kernel {
         Kernel::Nearest => lattice.cell_half_extent(dir),
-        // A cube of half-side r h.
-        _ => {
-            f64::from(kernel.radius()) * lattice.spacing * dir.iter().map(|d| d.abs()).sum::<f64>()
-        }
+        _ => kernel.support_half_extent(dir) * lattice.spacing,
     }
 }

@@ -19,6 +19,11 @@ pub enum Kernel {
     Trilinear,
     /// CC: the tensor-product cubic B-spline, support +-2 spacings, C2.
     CubicBspline,
+    /// BCC: the linear box spline of the four cube diagonals, support the
+    /// rhombic dodecahedron spanned by the 14 nearest points, C0. It is the
+    /// piecewise-linear hat `max(0, 1 - y1 - y2)`, y1 >= y2 the two largest
+    /// of |d_x|, |d_y|, |d_z| in units of a.
+    LinearBox,
 }
 
 impl Kernel {
@@ -28,6 +33,7 @@ impl Kernel {
             Kernel::Nearest => "nn",
             Kernel::Trilinear => "trilinear",
             Kernel::CubicBspline => "cubic",
+            Kernel::LinearBox => "linear-box",
         }
     }
 
@@ -35,7 +41,7 @@ impl Kernel {
     pub fn available(lattice: LatticeKind) -> &'static [Kernel] {
         match lattice {
             LatticeKind::Cc => &[Kernel::Nearest, Kernel::Trilinear, Kernel::CubicBspline],
-            LatticeKind::Bcc => &[Kernel::Nearest],
+            LatticeKind::Bcc => &[Kernel::Nearest, Kernel::LinearBox],
         }
     }
 
@@ -52,7 +58,8 @@ impl Kernel {
             "nn" | "nearest" => Kernel::Nearest,
             "trilinear" => Kernel::Trilinear,
             "cubic" | "tricubic" => Kernel::CubicBspline,
-            "linear-box" | "quintic-box" | "quintic-box-prefiltered" | "cubic-prefiltered" => {
+            "linear-box" => Kernel::LinearBox,
+            "quintic-box" | "quintic-box-prefiltered" | "cubic-prefiltered" => {
                 bail!(
                     "kernel {name:?} is not implemented yet; on the {} lattice the kernels are: {}",
                     lattice.name(),
@@ -80,7 +87,7 @@ impl Kernel {
     pub fn radius(self) -> u32 {
         match self {
             Kernel::Nearest => 0,
-            Kernel::Trilinear => 1,
+            Kernel::Trilinear | Kernel::LinearBox => 1,
             Kernel::CubicBspline => 2,
         }
     }
@@ -97,7 +104,7 @@ impl Kernel {
                     0.0
                 }
             }
-            Kernel::Trilinear => (1.0 - a).max(0.0),
+            Kernel::Trilinear | Kernel::LinearBox => (1.0 - a).max(0.0),
             Kernel::CubicBspline => {
                 if a < 1.0 {
                     // 2/3 - a^2 + a^3/2
@@ -112,10 +119,30 @@ impl Kernel {
         }
     }
 
-    /// The tensor-product weight at offset `d` (index units): the product of
-    /// the three 1D factors, left to right.
+    /// The weight at offset `d` (index units): for tensor-product kernels the
+    /// product of the three 1D factors, left to right. Mirrors
+    /// `kernel_weight` in glsl/include/kernel.glsl.
     pub fn weight(self, d: [f32; 3]) -> f32 {
-        self.factor(d[0]) * self.factor(d[1]) * self.factor(d[2])
+        match self {
+            Kernel::LinearBox => {
+                let (x, y, z) = (d[0].abs(), d[1].abs(), d[2].abs());
+                // The sum of the two largest: all three less the smallest.
+                let two = x + y + z - x.min(y.min(z));
+                (1.0 - two).max(0.0)
+            }
+            _ => self.factor(d[0]) * self.factor(d[1]) * self.factor(d[2]),
+        }
+    }
+
+    /// Half-extent of one basis function's support along a unit direction,
+    /// in spacings (not for NN, whose support is the Voronoi cell).
+    pub fn support_half_extent(self, dir: [f64; 3]) -> f64 {
+        let a = dir.map(f64::abs);
+        match self {
+            // Rhombic dodecahedron: vertices (+-1, 0, 0) and (+-1/2, +-1/2, +-1/2).
+            Kernel::LinearBox => a[0].max(a[1]).max(a[2]).max((a[0] + a[1] + a[2]) / 2.0),
+            _ => f64::from(self.radius()) * (a[0] + a[1] + a[2]),
+        }
     }
 }
 
@@ -197,15 +224,143 @@ mod tests {
         }
     }
 
+    /// Points of the BCC lattice (a = 1) near the origin.
+    fn bcc_points() -> Vec<[f32; 3]> {
+        let mut v = Vec::new();
+        for i in -3..=3 {
+            for j in -3..=3 {
+                for k in -3..=3 {
+                    v.push([i as f32, j as f32, k as f32]);
+                    v.push([i as f32 + 0.5, j as f32 + 0.5, k as f32 + 0.5]);
+                }
+            }
+        }
+        v
+    }
+
+    /// A small seeded generator for the tests of this module.
+    fn lcg(seed: u64) -> impl FnMut() -> f64 {
+        let mut state = seed;
+        move || {
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (state >> 11) as f64 / (1u64 << 53) as f64
+        }
+    }
+
+    #[test]
+    fn linear_box_spline_is_a_partition_of_unity_on_bcc() {
+        let pts = bcc_points();
+        let mut uniform = lcg(0x1234_5678);
+        for _ in 0..500 {
+            let x = [0, 1, 2].map(|_| (uniform() - 0.5) as f32);
+            let sum: f64 = pts
+                .iter()
+                .map(|p| {
+                    f64::from(Kernel::LinearBox.weight([x[0] - p[0], x[1] - p[1], x[2] - p[2]]))
+                })
+                .sum();
+            assert!((sum - 1.0).abs() < 2e-6, "at {x:?}: {sum}");
+        }
+        // 1 at its own point, 0 at the 14 nearest.
+        assert_eq!(Kernel::LinearBox.weight([0.0; 3]), 1.0);
+        assert_eq!(Kernel::LinearBox.weight([1.0, 0.0, 0.0]), 0.0);
+        assert_eq!(Kernel::LinearBox.weight([0.5, -0.5, 0.5]), 0.0);
+    }
+
+    #[test]
+    fn linear_box_spline_integrates_to_the_cell_volume_and_is_symmetric() {
+        // Midpoint rule on [-1, 1]^3: the BCC cell volume is a^3 / 2.
+        let n = 120;
+        let h = 2.0 / n as f64;
+        let mut sum = 0.0;
+        for i in 0..n {
+            for j in 0..n {
+                for k in 0..n {
+                    let d = [i, j, k].map(|m| (-1.0 + (m as f64 + 0.5) * h) as f32);
+                    sum += f64::from(Kernel::LinearBox.weight(d)) * h * h * h;
+                }
+            }
+        }
+        assert!((sum - 0.5).abs() < 1e-4, "{sum}");
+        let d = [0.3f32, -0.1, 0.2];
+        let w = Kernel::LinearBox.weight(d);
+        for p in [[d[1], d[2], d[0]], [-d[0], d[1], d[2]], [d[2], d[0], -d[1]]] {
+            assert_eq!(Kernel::LinearBox.weight(p), w);
+        }
+    }
+
+    /// The box spline is the density of sum t_n xi_n, t_n uniform on [0, 1],
+    /// xi_n the four cube diagonals of BCC (centred), times the cell volume.
+    #[test]
+    fn linear_box_spline_is_the_density_of_its_directions() {
+        let xi = [
+            [1.0, 1.0, 1.0],
+            [1.0, -1.0, -1.0],
+            [-1.0, 1.0, -1.0],
+            [-1.0, -1.0, 1.0],
+        ];
+        let mut uniform = lcg(0x9e37_79b9);
+        let r = 0.08; // half-side of the counting box
+        let probes = [
+            [0.0, 0.0, 0.0],
+            [0.3, 0.1, 0.0],
+            [0.5, 0.2, -0.1],
+            [0.2, 0.2, 0.2],
+        ];
+        let mut hits = [0u64; 4];
+        let n = 2_000_000;
+        for _ in 0..n {
+            let mut x = [0.0f64; 3];
+            for d in &xi {
+                let t = uniform() - 0.5;
+                for c in 0..3 {
+                    x[c] += t * d[c] * 0.5;
+                }
+            }
+            for (p, h) in probes.iter().zip(hits.iter_mut()) {
+                if (0..3).all(|c| (x[c] - p[c]).abs() < r) {
+                    *h += 1;
+                }
+            }
+        }
+        for (p, h) in probes.iter().zip(hits) {
+            let density = h as f64 / n as f64 / (2.0 * r).powi(3);
+            // The kernel's average over the same counting box.
+            let m = 16;
+            let mut avg = 0.0;
+            for i in 0..m {
+                for j in 0..m {
+                    for k in 0..m {
+                        let o = [i, j, k].map(|q| -r + 2.0 * r * (q as f64 + 0.5) / m as f64);
+                        let d = [p[0] + o[0], p[1] + o[1], p[2] + o[2]].map(|v| v as f32);
+                        avg += f64::from(Kernel::LinearBox.weight(d));
+                    }
+                }
+            }
+            avg /= (m * m * m) as f64;
+            let expect = 0.5 * density;
+            assert!(
+                (avg - expect).abs() < 0.03,
+                "at {p:?}: kernel {avg:.4}, Monte-Carlo {expect:.4}"
+            );
+        }
+    }
+
     #[test]
     fn kernels_that_do_not_exist_name_the_choices() {
         let e = Kernel::parse("trilinear", LatticeKind::Bcc)
             .unwrap_err()
             .to_string();
         assert!(
-            e.contains("does not exist on the bcc lattice") && e.contains("nn"),
+            e.contains("does not exist on the bcc lattice") && e.contains("nn, linear-box"),
             "{e}"
         );
+        let e = Kernel::parse("linear-box", LatticeKind::Cc)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("does not exist on the cc lattice"), "{e}");
         let e = Kernel::parse("quintic-box", LatticeKind::Cc)
             .unwrap_err()
             .to_string();

@@ -20,8 +20,12 @@ fn problem(kernel: Kernel) -> Sampling {
         pixel_size: [0.17, 0.16],
         center_offset: [0.031, -0.027],
     };
-    let lattice = Lattice::centred(LatticeKind::Cc, [11, 9, 7], 0.19).unwrap();
-    Sampling::with_kernel(geometry, lattice, 0.37 * 0.19, kernel).unwrap()
+    let lattice = match kernel {
+        Kernel::LinearBox => Lattice::centred(LatticeKind::Bcc, [9, 7, 13], 0.24).unwrap(),
+        _ => Lattice::centred(LatticeKind::Cc, [11, 9, 7], 0.19).unwrap(),
+    };
+    let dt = 0.37 * lattice.spacing;
+    Sampling::with_kernel(geometry, lattice, dt, kernel).unwrap()
 }
 
 fn engine(device: &std::sync::Arc<vkem::vk::Device>, s: &Sampling, back: BackProjector) -> Engine {
@@ -35,7 +39,7 @@ fn engine(device: &std::sync::Arc<vkem::vk::Device>, s: &Sampling, back: BackPro
 #[test]
 fn matched_pairs_are_exact_transposes_and_match_the_reference() {
     let device = device();
-    for kernel in [Kernel::Trilinear, Kernel::CubicBspline] {
+    for kernel in [Kernel::Trilinear, Kernel::CubicBspline, Kernel::LinearBox] {
         let s = problem(kernel);
         let mut rng = Rng::new(21);
         let x = rng.values(s.lattice.len(), 0.1, 1.0);
@@ -46,10 +50,10 @@ fn matched_pairs_are_exact_transposes_and_match_the_reference() {
         let (lhs, rhs) = (dot(&ax, &to_f64(&y)), dot(&to_f64(&x), &aty));
         let rel = (lhs - rhs).abs() / lhs;
         eprintln!("{kernel:?}: matched pair, <Ax,y> vs <x,A^T y> relative {rel:.2e}");
-        assert!(rel <= 1e-5, "{kernel:?}: adjoint mismatch {rel:.3e}");
         let (rf, mf) = relative_l2(&ax, &reference::forward(&s, &to_f64(&x)));
         let (rb, mb) = relative_l2(&aty, &reference::back(&s, &to_f64(&y)));
         eprintln!("{kernel:?}: forward vs CPU {rf:.2e} (largest {mf:.2e}), back {rb:.2e} (largest {mb:.2e})");
+        assert!(rel <= 1e-5, "{kernel:?}: adjoint mismatch {rel:.3e}");
         assert!(rf <= 1e-4 && rb <= 1e-4, "{kernel:?}: {rf:.3e} {rb:.3e}");
         // The CPU pair is a transpose to f64 rounding.
         let cl = dot(&reference::forward(&s, &to_f64(&x)), &to_f64(&y));
@@ -62,7 +66,12 @@ fn matched_pairs_are_exact_transposes_and_match_the_reference() {
 #[test]
 fn voxel_driven_back_projector_matches_its_twin_and_its_mismatch_is_measured() {
     let device = device();
-    for kernel in [Kernel::Nearest, Kernel::Trilinear, Kernel::CubicBspline] {
+    for kernel in [
+        Kernel::Nearest,
+        Kernel::Trilinear,
+        Kernel::CubicBspline,
+        Kernel::LinearBox,
+    ] {
         let s = problem(kernel);
         let mut rng = Rng::new(5);
         let x = rng.values(s.lattice.len(), 0.1, 1.0);
@@ -95,9 +104,18 @@ fn mlem_with_every_matched_pair_never_lowers_the_likelihood() {
         phi_degrees: 20.0,
         density: 1.0,
     });
-    for kernel in [Kernel::Nearest, Kernel::Trilinear, Kernel::CubicBspline] {
+    for kernel in [
+        Kernel::Nearest,
+        Kernel::Trilinear,
+        Kernel::CubicBspline,
+        Kernel::LinearBox,
+    ] {
         let geometry = ParallelBeam::unit_square(16, 16);
-        let lattice = Lattice::for_box(LatticeKind::Cc, 2.0, 2.0, 0.125).unwrap();
+        let lattice = match kernel {
+            Kernel::LinearBox => Lattice::for_box(LatticeKind::Bcc, 2.0, 2.0, 0.125 * 2f64.cbrt()),
+            _ => Lattice::for_box(LatticeKind::Cc, 2.0, 2.0, 0.125),
+        }
+        .unwrap();
         let s = Sampling::with_kernel(geometry, lattice, 0.0625, kernel).unwrap();
         let y: Vec<f32> = phantom
             .project(&s.geometry)

@@ -28,11 +28,21 @@ float kernel_1d(float t) {
     }
     return 0.0;
 }
+#elif defined(KERNEL_LINEAR_BOX)
+#define KERNEL_RADIUS 1
 #else
-#error "define one of KERNEL_NN, KERNEL_TRILINEAR, KERNEL_CUBIC"
+#error "define one of KERNEL_NN, KERNEL_TRILINEAR, KERNEL_CUBIC, KERNEL_LINEAR_BOX"
 #endif
 
-#if KERNEL_RADIUS > 0
+#if defined(KERNEL_LINEAR_BOX)
+// BCC linear box spline: max(0, 1 - (sum of the two largest |d_k|)).
+float kernel_weight(vec3 d) {
+    precise vec3 a = abs(d);
+    precise float two = a.x + a.y + a.z - min(a.x, min(a.y, a.z));
+    precise float w = max(1.0 - two, 0.0);
+    return w;
+}
+#elif KERNEL_RADIUS > 0
 // Tensor-product weight of offset d (index units).
 float kernel_weight(vec3 d) {
     precise float w = kernel_1d(d.x) * kernel_1d(d.y) * kernel_1d(d.z);

@@ -83,7 +83,8 @@ fn shader_pair(
         (LatticeKind::Bcc, Kernel::Nearest) => FORWARD_BCC,
         (LatticeKind::Cc, Kernel::Trilinear) => FORWARD_CC_TRILINEAR,
         (LatticeKind::Cc, Kernel::CubicBspline) => FORWARD_CC_CUBIC,
-        (LatticeKind::Bcc, _) => unreachable!("Sampling admits only the lattice's kernels"),
+        (LatticeKind::Bcc, Kernel::LinearBox) => FORWARD_BCC_LINEAR_BOX,
+        _ => unreachable!("Sampling admits only the lattice's kernels"),
     };
     let backward = match (back, lattice, kernel) {
         (BackProjector::VoxelDriven, LatticeKind::Cc, _) => BACKPROJECT_VOXEL_CC,
@@ -92,9 +93,8 @@ fn shader_pair(
         (BackProjector::Matched, LatticeKind::Bcc, Kernel::Nearest) => BACKPROJECT_BCC,
         (BackProjector::Matched, LatticeKind::Cc, Kernel::Trilinear) => BACKPROJECT_CC_TRILINEAR,
         (BackProjector::Matched, LatticeKind::Cc, Kernel::CubicBspline) => BACKPROJECT_CC_CUBIC,
-        (BackProjector::Matched, LatticeKind::Bcc, _) => {
-            unreachable!("Sampling admits only the lattice's kernels")
-        }
+        (BackProjector::Matched, LatticeKind::Bcc, Kernel::LinearBox) => BACKPROJECT_BCC_LINEAR_BOX,
+        _ => unreachable!("Sampling admits only the lattice's kernels"),
     };
     (forward, backward)
 }
