@@ -11,6 +11,7 @@
 //! - [`io`]: raw + JSON files; [`picture`]: slices, renderings and plots;
 //! - [`simulate`]: Poisson noise at a count scale or a target PSNR.
 
+pub mod bench;
 pub mod engine;
 pub mod experiment;
 pub mod formats;

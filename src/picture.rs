@@ -345,7 +345,7 @@ pub fn write_plot(
         BLACK,
     );
     text(&mut img, 8, 26, y_label, BLACK);
-    for (n, s) in series.iter().enumerate() {
+    for (n, s) in series.iter().filter(|s| !s.label.is_empty()).enumerate() {
         let y = top + 10 + 14 * n as i64;
         let x = left + pw - 12 - 8 * s.label.len() as i64 - 24;
         line(&mut img, (x, y + 4), (x + 16, y + 4), Rgb(s.colour));

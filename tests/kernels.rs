@@ -143,3 +143,43 @@ fn mlem_with_every_matched_pair_never_lowers_the_likelihood() {
     }
     assert_clean(&device);
 }
+
+/// `vkem bench` at a tiny size: every matched pair is a transpose and keeps
+/// the likelihood rising; every voxel-driven pair's mismatch is measured.
+#[test]
+fn bench_measures_every_pair() {
+    let device = device();
+    let out = std::env::temp_dir().join(format!("vkem-test-bench-{}", std::process::id()));
+    let config = vkem::bench::BenchConfig {
+        size: 10,
+        angles: 8,
+        iterations: 3,
+        steps: vec![0.5],
+        noise: vec![None],
+        lattices: vec![LatticeKind::Cc, LatticeKind::Bcc],
+        seed: 2,
+        out: out.clone(),
+    };
+    let rows = vkem::bench::run(&device, &config, |_| {}).unwrap();
+    assert_eq!(rows.len(), 2 * (3 + 2));
+    for r in &rows {
+        assert!(r.final_rmse.is_finite() && r.total_seconds >= 0.0, "{r:?}");
+        match r.back {
+            BackProjector::Matched => {
+                assert!(r.mismatch <= 1e-5, "{r:?}");
+                assert!(!r.likelihood_fell, "{r:?}");
+            }
+            BackProjector::VoxelDriven => eprintln!(
+                "{} {} with voxel-driven back: mismatch {:.2e}",
+                r.lattice.name(),
+                r.kernel.name(),
+                r.mismatch
+            ),
+        }
+    }
+    for f in ["bench.csv", "bench.md", "bench.png"] {
+        assert!(out.join(f).exists(), "{f}");
+    }
+    let _ = std::fs::remove_dir_all(&out);
+    assert_clean(&device);
+}

@@ -1,0 +1,325 @@
+//! `vkem bench`: run time against error for every projector pair. For each
+//! lattice, forward kernel, back-projector (matched or voxel-driven), step
+//! and noise level it reconstructs simulated Shepp-Logan data and records
+//! seconds per iteration, total seconds, RMSE after the last iteration and
+//! the best RMSE reached, the pair's dot-product mismatch, and whether the
+//! log-likelihood ever fell.
+
+use crate::engine::{Engine, EngineOptions, MlemSettings};
+use crate::geometry::{ParallelBeam, Sampling};
+use crate::kernel::{BackProjector, Kernel};
+use crate::lattice::{Lattice, LatticeKind};
+use crate::phantom::Phantom;
+use crate::picture::{self, Series, PALETTE};
+use crate::vk::Device;
+use anyhow::{ensure, Result};
+use std::fmt::Write as _;
+use std::path::PathBuf;
+use std::sync::Arc;
+
+/// What to measure.
+#[derive(Clone, Debug)]
+pub struct BenchConfig {
+    /// CC lattice N^3 and N x N detector; BCC at equal density.
+    pub size: u32,
+    pub angles: u32,
+    pub iterations: u32,
+    /// Steps as fractions of the pixel pitch.
+    pub steps: Vec<f64>,
+    /// Target PSNRs; `None` is noiseless.
+    pub noise: Vec<Option<f64>>,
+    pub lattices: Vec<LatticeKind>,
+    pub seed: u64,
+    pub out: PathBuf,
+}
+
+/// One measured configuration.
+#[derive(Clone, Debug)]
+pub struct BenchRow {
+    pub lattice: LatticeKind,
+    pub kernel: Kernel,
+    pub back: BackProjector,
+    pub step: f64,
+    pub noise: Option<f64>,
+    pub seconds_per_iteration: f64,
+    pub total_seconds: f64,
+    pub final_rmse: f64,
+    pub best_rmse: f64,
+    /// |<Ax, y> - <x, B^T y>| / <Ax, y> for random positive x, y.
+    pub mismatch: f64,
+    pub likelihood_fell: bool,
+}
+
+/// Runs every configuration; writes `bench.csv`, `bench.md` and
+/// `bench.png` into `config.out` and returns the rows.
+pub fn run(
+    device: &Arc<Device>,
+    config: &BenchConfig,
+    mut progress: impl FnMut(&str),
+) -> Result<Vec<BenchRow>> {
+    ensure!(config.size >= 8, "bench size {} is below 8", config.size);
+    ensure!(
+        !config.steps.is_empty() && config.steps.iter().all(|s| *s > 0.0 && s.is_finite()),
+        "steps must be positive fractions of the pitch, got {:?}",
+        config.steps
+    );
+    std::fs::create_dir_all(&config.out)?;
+    let geometry = ParallelBeam::unit_square(config.angles, config.size);
+    let pitch = geometry.pixel_size[0];
+    let phantom = Phantom::shepp_logan();
+    let clean = phantom.project(&geometry);
+    let mut rows = Vec::new();
+    for &noise in &config.noise {
+        let data: Vec<f32> = match noise {
+            None => clean.iter().map(|&v| v as f32).collect(),
+            Some(db) => crate::simulate::noise_for_psnr(&clean, db, config.seed)?
+                .1
+                .iter()
+                .map(|&v| v as f32)
+                .collect(),
+        };
+        for &kind in &config.lattices {
+            let lattice = Lattice::for_box(kind, 2.0, 2.0, kind.comparable_spacing(pitch, false))?;
+            let truth: Vec<f32> = phantom.sample(&lattice).iter().map(|&v| v as f32).collect();
+            for &kernel in Kernel::available(kind) {
+                for back in [BackProjector::Matched, BackProjector::VoxelDriven] {
+                    for &step in &config.steps {
+                        let sampling = Sampling::with_kernel(
+                            geometry.clone(),
+                            lattice.clone(),
+                            step * pitch,
+                            kernel,
+                        )?;
+                        let label = format!(
+                            "{} {} / {} step {step} {}",
+                            kind.name(),
+                            kernel.name(),
+                            back.name(),
+                            noise.map_or("noiseless".into(), |d| format!("{d} dB"))
+                        );
+                        progress(&label);
+                        rows.push(measure(
+                            device,
+                            config,
+                            sampling,
+                            &data,
+                            &truth,
+                            (kind, kernel, back, step, noise),
+                        )?);
+                    }
+                }
+            }
+        }
+    }
+    write_outputs(config, &rows)?;
+    Ok(rows)
+}
+
+type Key = (LatticeKind, Kernel, BackProjector, f64, Option<f64>);
+
+fn measure(
+    device: &Arc<Device>,
+    config: &BenchConfig,
+    sampling: Sampling,
+    data: &[f32],
+    truth: &[f32],
+    key: Key,
+) -> Result<BenchRow> {
+    let (lattice, kernel, back, step, noise) = key;
+    let options = EngineOptions {
+        back_projector: back,
+        figures_of_merit: true,
+        ..Default::default()
+    };
+    let mut engine = Engine::with_options(device, sampling.clone(), options)?;
+    // The pair's mismatch on random positive vectors.
+    let mut state = config.seed ^ 0x5eed;
+    let mut uniform = move || {
+        state = state
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        0.1 + 0.9 * ((state >> 11) as f64 / (1u64 << 53) as f64) as f32
+    };
+    let x: Vec<f32> = (0..sampling.lattice.len()).map(|_| uniform()).collect();
+    let y: Vec<f32> = (0..sampling.geometry.len()).map(|_| uniform()).collect();
+    let ax = engine.forward(&x)?;
+    let bty = engine.back(&y)?;
+    let dot = |a: &[f32], b: &[f32]| {
+        a.iter()
+            .zip(b)
+            .map(|(p, q)| f64::from(*p) * f64::from(*q))
+            .sum::<f64>()
+    };
+    let (lhs, rhs) = (dot(&ax, &y), dot(&x, &bty));
+    let mismatch = (lhs - rhs).abs() / lhs.abs();
+
+    engine.set_truth(truth, None)?;
+    let settings = MlemSettings {
+        iterations: config.iterations,
+        ..Default::default()
+    };
+    let result = engine.reconstruct(data, &settings, |_, _| {})?;
+    let scale: f64 = data.iter().map(|&v| f64::from(v)).sum::<f64>().max(1.0);
+    let mut previous = result.initial_log_likelihood;
+    let mut likelihood_fell = false;
+    for r in &result.records {
+        likelihood_fell |= r.log_likelihood < previous - 1e-6 * scale;
+        previous = r.log_likelihood;
+    }
+    let rmse: Vec<f64> = result
+        .records
+        .iter()
+        .map(|r| r.figures.map_or(f64::NAN, |f| f.rmse))
+        .collect();
+    let total: f64 = result.records.iter().map(|r| r.seconds).sum();
+    Ok(BenchRow {
+        lattice,
+        kernel,
+        back,
+        step,
+        noise,
+        seconds_per_iteration: total / f64::from(config.iterations),
+        total_seconds: total,
+        final_rmse: *rmse.last().unwrap_or(&f64::NAN),
+        best_rmse: rmse.iter().copied().fold(f64::INFINITY, f64::min),
+        mismatch,
+        likelihood_fell,
+    })
+}
+
+/// Indices of the rows on the Pareto front of (total seconds, final RMSE):
+/// no other row is both faster and more accurate.
+pub fn pareto_front(rows: &[BenchRow]) -> Vec<usize> {
+    (0..rows.len())
+        .filter(|&i| {
+            !rows.iter().enumerate().any(|(j, o)| {
+                j != i
+                    && o.total_seconds <= rows[i].total_seconds
+                    && o.final_rmse <= rows[i].final_rmse
+                    && (o.total_seconds < rows[i].total_seconds
+                        || o.final_rmse < rows[i].final_rmse)
+            })
+        })
+        .collect()
+}
+
+fn write_outputs(config: &BenchConfig, rows: &[BenchRow]) -> Result<()> {
+    let noise = |n: Option<f64>| n.map_or("noiseless".to_string(), |d| format!("PSNR {d}"));
+    let mut csv = String::from("lattice,kernel,back,step,noise,seconds_per_iteration,total_seconds,final_rmse,best_rmse,mismatch,likelihood_fell\n");
+    for r in rows {
+        writeln!(
+            csv,
+            "{},{},{},{},{},{:.6},{:.6},{:.8e},{:.8e},{:.3e},{}",
+            r.lattice.name(),
+            r.kernel.name(),
+            r.back.name(),
+            r.step,
+            noise(r.noise),
+            r.seconds_per_iteration,
+            r.total_seconds,
+            r.final_rmse,
+            r.best_rmse,
+            r.mismatch,
+            r.likelihood_fell
+        )?;
+    }
+    crate::io::write_atomic(&config.out.join("bench.csv"), csv.as_bytes())?;
+    let mut md = format!(
+        "# vkem bench\n\nShepp-Logan, CC {}^3 (BCC at equal density), {} angles of {} x {}, {} iterations. \
+         Step is a fraction of the pixel pitch; mismatch is |<Ax,y> - <x,B^T y>| / <Ax,y> on random \
+         positive vectors; a Pareto row is one no other row beats in both total seconds and final RMSE \
+         (within its noise level).\n\n",
+        config.size, config.angles, config.size, config.size, config.iterations
+    );
+    md.push_str("| noise | lattice | kernel | back | step | s/iter | total s | RMSE final | RMSE best | mismatch | LL fell | Pareto |\n|---|---|---|---|---|---|---|---|---|---|---|---|\n");
+    let mut series = Vec::new();
+    for (n_level, level) in config.noise.iter().enumerate() {
+        let idx: Vec<usize> = (0..rows.len())
+            .filter(|&i| rows[i].noise == *level)
+            .collect();
+        let subset: Vec<BenchRow> = idx.iter().map(|&i| rows[i].clone()).collect();
+        let front = pareto_front(&subset);
+        for (k, r) in subset.iter().enumerate() {
+            writeln!(
+                md,
+                "| {} | {} | {} | {} | {} | {:.4} | {:.3} | {:.5} | {:.5} | {:.2e} | {} | {} |",
+                noise(r.noise),
+                r.lattice.name(),
+                r.kernel.name(),
+                r.back.name(),
+                r.step,
+                r.seconds_per_iteration,
+                r.total_seconds,
+                r.final_rmse,
+                r.best_rmse,
+                r.mismatch,
+                if r.likelihood_fell { "**yes**" } else { "no" },
+                if front.contains(&k) { "*" } else { "" }
+            )?;
+        }
+        // One marker series per pair for this level, and the front as a line.
+        for (k, r) in subset.iter().enumerate() {
+            series.push(Series {
+                label: String::new(),
+                points: vec![(r.total_seconds, r.final_rmse)],
+                colour: PALETTE[k % PALETTE.len()],
+                markers: true,
+            });
+        }
+        let mut f: Vec<(f64, f64)> = front
+            .iter()
+            .map(|&k| (subset[k].total_seconds, subset[k].final_rmse))
+            .collect();
+        f.sort_by(|a, b| a.0.total_cmp(&b.0));
+        series.push(Series {
+            label: format!("Pareto front, {}", noise(*level)),
+            points: f,
+            colour: [[0, 0, 0], [150, 150, 150], [90, 60, 30]][n_level % 3],
+            markers: false,
+        });
+    }
+    md.push_str("\n![run time against RMSE](bench.png)\n");
+    crate::io::write_atomic(&config.out.join("bench.md"), md.as_bytes())?;
+    // Only the fronts carry legend labels: the markers are listed in bench.md.
+    picture::write_plot(
+        &config.out.join("bench.png"),
+        "final RMSE against total seconds (markers: configurations; lines: Pareto fronts)",
+        "total seconds",
+        "RMSE",
+        &series,
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn row(t: f64, e: f64) -> BenchRow {
+        BenchRow {
+            lattice: LatticeKind::Cc,
+            kernel: Kernel::Nearest,
+            back: BackProjector::Matched,
+            step: 0.5,
+            noise: None,
+            seconds_per_iteration: t,
+            total_seconds: t,
+            final_rmse: e,
+            best_rmse: e,
+            mismatch: 0.0,
+            likelihood_fell: false,
+        }
+    }
+
+    #[test]
+    fn pareto_front_keeps_only_the_undominated() {
+        let rows = [
+            row(1.0, 0.5),
+            row(2.0, 0.3),
+            row(3.0, 0.4),
+            row(0.5, 0.9),
+            row(2.0, 0.3),
+        ];
+        // (3, 0.4) is beaten by (2, 0.3); the two equal rows both stay.
+        assert_eq!(pareto_front(&rows), vec![0, 1, 3, 4]);
+    }
+}
