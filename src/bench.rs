@@ -133,15 +133,8 @@ fn measure(
     };
     let mut engine = Engine::with_options(device, sampling.clone(), options)?;
     // The pair's mismatch on random positive vectors.
-    let mut state = config.seed ^ 0x5eed;
-    let mut uniform = move || {
-        state = state
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
-        0.1 + 0.9 * ((state >> 11) as f64 / (1u64 << 53) as f64) as f32
-    };
-    let x: Vec<f32> = (0..sampling.lattice.len()).map(|_| uniform()).collect();
-    let y: Vec<f32> = (0..sampling.geometry.len()).map(|_| uniform()).collect();
+    let x = crate::simulate::uniform_values(sampling.lattice.len(), 0.1, 1.0, config.seed);
+    let y = crate::simulate::uniform_values(sampling.geometry.len(), 0.1, 1.0, config.seed + 1);
     let ax = engine.forward(&x)?;
     let bty = engine.back(&y)?;
     let dot = |a: &[f32], b: &[f32]| {

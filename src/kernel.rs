@@ -238,21 +238,10 @@ mod tests {
         v
     }
 
-    /// A small seeded generator for the tests of this module.
-    fn lcg(seed: u64) -> impl FnMut() -> f64 {
-        let mut state = seed;
-        move || {
-            state = state
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            (state >> 11) as f64 / (1u64 << 53) as f64
-        }
-    }
-
     #[test]
     fn linear_box_spline_is_a_partition_of_unity_on_bcc() {
         let pts = bcc_points();
-        let mut uniform = lcg(0x1234_5678);
+        let mut uniform = crate::simulate::uniform_stream(0x1234_5678);
         for _ in 0..500 {
             let x = [0, 1, 2].map(|_| (uniform() - 0.5) as f32);
             let sum: f64 = pts
@@ -301,7 +290,7 @@ mod tests {
             [-1.0, 1.0, -1.0],
             [-1.0, -1.0, 1.0],
         ];
-        let mut uniform = lcg(0x9e37_79b9);
+        let mut uniform = crate::simulate::uniform_stream(0x9e37_79b9);
         let r = 0.08; // half-side of the counting box
         let probes = [
             [0.0, 0.0, 0.0],

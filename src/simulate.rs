@@ -14,6 +14,20 @@ use rand_distr::{Distribution, Poisson};
 /// the f32 data lose their meaning.
 pub const MAX_MEAN_COUNT: f64 = 1e12;
 
+/// A stream of values uniform in [0, 1) from `seed`.
+pub fn uniform_stream(seed: u64) -> impl FnMut() -> f64 {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let d = rand_distr::Uniform::new(0.0, 1.0).expect("0 < 1");
+    move || d.sample(&mut rng)
+}
+
+/// `n` values uniform in `[lo, hi)` from `seed` (test vectors, dot-product
+/// checks).
+pub fn uniform_values(n: usize, lo: f32, hi: f32, seed: u64) -> Vec<f32> {
+    let mut u = uniform_stream(seed);
+    (0..n).map(|_| lo + (hi - lo) * u() as f32).collect()
+}
+
 /// PSNR (dB) of `noisy` against `clean`; infinite when they are equal.
 pub fn psnr(clean: &[f64], noisy: &[f64]) -> f64 {
     let max = clean.iter().copied().fold(0.0, f64::max);

@@ -13,13 +13,7 @@ use vkem::phantom::{Ellipsoid, Phantom};
 use vkem::reference;
 
 fn problem(kernel: Kernel) -> Sampling {
-    let geometry = ParallelBeam {
-        angles: deg(&[0.0, 45.0, 90.0, 180.0, 17.3, 123.4, 301.7]),
-        nu: 15,
-        nv: 11,
-        pixel_size: [0.17, 0.16],
-        center_offset: [0.031, -0.027],
-    };
+    let geometry = awkward_geometry();
     let lattice = match kernel {
         Kernel::LinearBox => Lattice::centred(LatticeKind::Bcc, [9, 7, 13], 0.24).unwrap(),
         _ => Lattice::centred(LatticeKind::Cc, [11, 9, 7], 0.19).unwrap(),

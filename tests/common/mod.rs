@@ -98,17 +98,21 @@ pub fn deg(d: &[f64]) -> Vec<f64> {
 /// centre offset, an odd number of angles including 0, 45, 90 and 180 degrees,
 /// and a step unrelated to the spacing.
 pub fn awkward_sampling(kind: LatticeKind) -> Sampling {
-    let geometry = ParallelBeam {
-        angles: deg(&[0.0, 45.0, 90.0, 180.0, 17.3, 123.4, 301.7]),
-        nu: 15,
-        nv: 9,
-        pixel_size: [0.17, 0.21],
-        center_offset: [0.031, -0.027],
-    };
     let lattice = match kind {
         LatticeKind::Cc => Lattice::centred(kind, [11, 9, 7], 0.19).unwrap(),
         LatticeKind::Bcc => Lattice::centred(kind, [9, 7, 13], 0.24).unwrap(),
     };
     let dt = 0.37 * lattice.spacing;
-    Sampling::new(geometry, lattice, dt).unwrap()
+    Sampling::new(awkward_geometry(), lattice, dt).unwrap()
+}
+
+/// The detector and angles of [`awkward_sampling`].
+pub fn awkward_geometry() -> ParallelBeam {
+    ParallelBeam {
+        angles: deg(&[0.0, 45.0, 90.0, 180.0, 17.3, 123.4, 301.7]),
+        nu: 15,
+        nv: 9,
+        pixel_size: [0.17, 0.21],
+        center_offset: [0.031, -0.027],
+    }
 }
