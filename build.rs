@@ -62,6 +62,12 @@ const VARIANTS: &[(&str, &str, &[&str])] = &[
         "backproject.comp",
         &["LATTICE_BCC", "KERNEL_LINEAR_BOX"],
     ),
+    (
+        "FORWARD_CC_CUBIC_PREFILTERED",
+        "forward.comp",
+        &["LATTICE_CC", "KERNEL_CUBIC", "FORWARD_FROM_COEFFICIENTS"],
+    ),
+    ("PREFILTER", "prefilter.comp", &[]),
     ("CORRECTION", "correction.comp", &[]),
     ("UPDATE", "update.comp", &[]),
     ("METRICS", "metrics.comp", &[]),

@@ -10,7 +10,12 @@ layout(local_size_x = 8, local_size_y = 8, local_size_z = 1) in;
 #include "lattice.glsl"
 #include "kernel.glsl"
 
+// With an interpolation prefilter the forward pass reads the coefficients.
+#ifdef FORWARD_FROM_COEFFICIENTS
+layout(set = 0, binding = BINDING_COEFFICIENTS, r32f) uniform readonly image3D volume;
+#else
 layout(set = 0, binding = BINDING_VOLUME, r32f) uniform readonly image3D volume;
+#endif
 layout(std430, set = 0, binding = BINDING_MODEL) writeonly buffer Model {
     float model[];
 };

@@ -19,6 +19,13 @@ pub enum Kernel {
     Trilinear,
     /// CC: the tensor-product cubic B-spline, support +-2 spacings, C2.
     CubicBspline,
+    /// CC: the cubic B-spline with its interpolation prefilter: the volume's
+    /// values are turned into B-spline coefficients c = P l (P = B^-1, B the
+    /// B-spline's sampling matrix (1, 4, 1)/6 per axis, zero outside the
+    /// lattice, so P is symmetric) before the forward projection, and the
+    /// matched back-projection applies P after the gather. The coefficients
+    /// can be negative, so the pair is not a non-negative EM model.
+    CubicPrefiltered,
     /// BCC: the linear box spline of the four cube diagonals, support the
     /// rhombic dodecahedron spanned by the 14 nearest points, C0. It is the
     /// piecewise-linear hat `max(0, 1 - y1 - y2)`, y1 >= y2 the two largest
@@ -33,6 +40,7 @@ impl Kernel {
             Kernel::Nearest => "nn",
             Kernel::Trilinear => "trilinear",
             Kernel::CubicBspline => "cubic",
+            Kernel::CubicPrefiltered => "cubic-prefiltered",
             Kernel::LinearBox => "linear-box",
         }
     }
@@ -40,7 +48,12 @@ impl Kernel {
     /// The kernels available on a lattice.
     pub fn available(lattice: LatticeKind) -> &'static [Kernel] {
         match lattice {
-            LatticeKind::Cc => &[Kernel::Nearest, Kernel::Trilinear, Kernel::CubicBspline],
+            LatticeKind::Cc => &[
+                Kernel::Nearest,
+                Kernel::Trilinear,
+                Kernel::CubicBspline,
+                Kernel::CubicPrefiltered,
+            ],
             LatticeKind::Bcc => &[Kernel::Nearest, Kernel::LinearBox],
         }
     }
@@ -58,8 +71,9 @@ impl Kernel {
             "nn" | "nearest" => Kernel::Nearest,
             "trilinear" => Kernel::Trilinear,
             "cubic" | "tricubic" => Kernel::CubicBspline,
+            "cubic-prefiltered" => Kernel::CubicPrefiltered,
             "linear-box" => Kernel::LinearBox,
-            "quintic-box" | "quintic-box-prefiltered" | "cubic-prefiltered" => {
+            "quintic-box" | "quintic-box-prefiltered" => {
                 bail!(
                     "kernel {name:?} is not implemented yet; on the {} lattice the kernels are: {}",
                     lattice.name(),
@@ -88,7 +102,7 @@ impl Kernel {
         match self {
             Kernel::Nearest => 0,
             Kernel::Trilinear | Kernel::LinearBox => 1,
-            Kernel::CubicBspline => 2,
+            Kernel::CubicBspline | Kernel::CubicPrefiltered => 2,
         }
     }
 
@@ -105,7 +119,7 @@ impl Kernel {
                 }
             }
             Kernel::Trilinear | Kernel::LinearBox => (1.0 - a).max(0.0),
-            Kernel::CubicBspline => {
+            Kernel::CubicBspline | Kernel::CubicPrefiltered => {
                 if a < 1.0 {
                     // 2/3 - a^2 + a^3/2
                     0.666_666_7 - a * a + 0.5 * (a * a * a)
@@ -134,6 +148,11 @@ impl Kernel {
         }
     }
 
+    /// True when the volume passes through the interpolation prefilter.
+    pub fn prefiltered(self) -> bool {
+        self == Kernel::CubicPrefiltered
+    }
+
     /// Half-extent of one basis function's support along a unit direction,
     /// in spacings (not for NN, whose support is the Voronoi cell).
     pub fn support_half_extent(self, dir: [f64; 3]) -> f64 {
@@ -143,6 +162,67 @@ impl Kernel {
             Kernel::LinearBox => a[0].max(a[1]).max(a[2]).max((a[0] + a[1] + a[2]) / 2.0),
             _ => f64::from(self.radius()) * (a[0] + a[1] + a[2]),
         }
+    }
+}
+
+/// The cubic B-spline's sampling matrix per axis: (1, 4, 1)/6 off and on
+/// the diagonal.
+const PREFILTER_OFF: f64 = 1.0 / 6.0;
+const PREFILTER_DIAGONAL: f64 = 4.0 / 6.0;
+
+/// The Thomas algorithm's factors for a line of `n` points: per index the
+/// super-diagonal ratio c'_i and the pivot reciprocal m_i, as the shader
+/// uses them (`glsl/prefilter.comp`).
+pub fn prefilter_factors(n: u32) -> Vec<[f32; 2]> {
+    let mut out = Vec::with_capacity(n as usize);
+    let mut c_prev = 0.0f64;
+    for i in 0..n {
+        let pivot = PREFILTER_DIAGONAL - if i == 0 { 0.0 } else { PREFILTER_OFF * c_prev };
+        let c = PREFILTER_OFF / pivot;
+        out.push([c as f32, (1.0 / pivot) as f32]);
+        c_prev = c;
+    }
+    out
+}
+
+/// Solves B c = v along every line of `axis` of a `dims` array in place (f64
+/// twin of `glsl/prefilter.comp`; B the tridiagonal (1, 4, 1)/6 matrix).
+pub fn prefilter_axis(values: &mut [f64], dims: [u32; 3], axis: usize) {
+    let [nx, ny, nz] = dims.map(|n| n as usize);
+    let n = dims[axis] as usize;
+    let stride = [1, nx, nx * ny][axis];
+    let lines: Vec<usize> = (0..nx * ny * nz)
+        .filter(|&i| (i / stride) % n == 0)
+        .collect();
+    let mut c = vec![0.0; n];
+    let mut d = vec![0.0; n];
+    for start in lines {
+        for i in 0..n {
+            let pivot = PREFILTER_DIAGONAL
+                - if i == 0 {
+                    0.0
+                } else {
+                    PREFILTER_OFF * c[i - 1]
+                };
+            c[i] = PREFILTER_OFF / pivot;
+            let prev = if i == 0 { 0.0 } else { d[i - 1] };
+            d[i] = (values[start + i * stride] - PREFILTER_OFF * prev) / pivot;
+        }
+        for i in (0..n).rev() {
+            let next = if i + 1 < n {
+                values[start + (i + 1) * stride]
+            } else {
+                0.0
+            };
+            values[start + i * stride] = d[i] - c[i] * next;
+        }
+    }
+}
+
+/// The 3D prefilter P = B^-1 along x, y and z.
+pub fn prefilter(values: &mut [f64], dims: [u32; 3]) {
+    for axis in 0..3 {
+        prefilter_axis(values, dims, axis);
     }
 }
 
@@ -338,6 +418,51 @@ mod tests {
     }
 
     #[test]
+    fn prefilter_makes_the_cubic_spline_interpolate() {
+        // Coefficients c = P v reproduce v at the points: (c[i-1] + 4 c[i] + c[i+1]) / 6 = v[i].
+        let dims = [7u32, 5, 4];
+        let n = 7 * 5 * 4;
+        let mut u = crate::simulate::uniform_stream(3);
+        let v: Vec<f64> = (0..n).map(|_| u()).collect();
+        let mut c = v.clone();
+        prefilter(&mut c, dims);
+        let at = |x: i64, y: i64, z: i64| {
+            if x < 0 || y < 0 || z < 0 || x >= 7 || y >= 5 || z >= 4 {
+                0.0
+            } else {
+                c[((z * 5 + y) * 7 + x) as usize]
+            }
+        };
+        let w = [1.0 / 6.0, 4.0 / 6.0, 1.0 / 6.0];
+        for z in 0..4i64 {
+            for y in 0..5i64 {
+                for x in 0..7i64 {
+                    let mut f = 0.0;
+                    for (a, wa) in w.iter().enumerate() {
+                        for (b, wb) in w.iter().enumerate() {
+                            for (d, wd) in w.iter().enumerate() {
+                                f += wa
+                                    * wb
+                                    * wd
+                                    * at(x + a as i64 - 1, y + b as i64 - 1, z + d as i64 - 1);
+                            }
+                        }
+                    }
+                    let i = ((z * 5 + y) * 7 + x) as usize;
+                    assert!((f - v[i]).abs() < 1e-12, "{x} {y} {z}: {f} vs {}", v[i]);
+                }
+            }
+        }
+        // P is symmetric: <P x, y> = <x, P y>.
+        let y: Vec<f64> = (0..n).map(|_| u()).collect();
+        let mut py = y.clone();
+        prefilter(&mut py, dims);
+        let lhs: f64 = c.iter().zip(&y).map(|(a, b)| a * b).sum();
+        let rhs: f64 = v.iter().zip(&py).map(|(a, b)| a * b).sum();
+        assert!((lhs - rhs).abs() < 1e-12 * lhs.abs());
+    }
+
+    #[test]
     fn kernels_that_do_not_exist_name_the_choices() {
         let e = Kernel::parse("trilinear", LatticeKind::Bcc)
             .unwrap_err()
@@ -353,7 +478,7 @@ mod tests {
         let e = Kernel::parse("quintic-box", LatticeKind::Cc)
             .unwrap_err()
             .to_string();
-        assert!(e.contains("nn, trilinear, cubic"), "{e}");
+        assert!(e.contains("nn, trilinear, cubic, cubic-prefiltered"), "{e}");
         let e = Kernel::parse("sinc", LatticeKind::Cc)
             .unwrap_err()
             .to_string();

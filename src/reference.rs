@@ -12,6 +12,15 @@ use crate::mlem::{CorrectionPolicy, SafetyCounts};
 /// `p = A l`: `p_i = dt * sum over samples of l(nearest texel)`.
 pub fn forward(sampling: &Sampling, volume: &[f64]) -> Vec<f64> {
     assert_eq!(volume.len(), sampling.lattice.len(), "volume size");
+    let coefficients;
+    let volume = if sampling.kernel.prefiltered() {
+        let mut c = volume.to_vec();
+        crate::kernel::prefilter(&mut c, sampling.lattice.dims);
+        coefficients = c;
+        &coefficients[..]
+    } else {
+        volume
+    };
     let g = &sampling.geometry;
     let mut out = Vec::with_capacity(g.len());
     for k in 0..g.angles.len() {
@@ -40,6 +49,9 @@ pub fn back(sampling: &Sampling, projections: &[f64]) -> Vec<f64> {
                 i += 1;
             }
         }
+    }
+    if sampling.kernel.prefiltered() {
+        crate::kernel::prefilter(&mut out, sampling.lattice.dims);
     }
     out
 }

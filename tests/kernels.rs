@@ -33,7 +33,12 @@ fn engine(device: &std::sync::Arc<vkem::vk::Device>, s: &Sampling, back: BackPro
 #[test]
 fn matched_pairs_are_exact_transposes_and_match_the_reference() {
     let device = device();
-    for kernel in [Kernel::Trilinear, Kernel::CubicBspline, Kernel::LinearBox] {
+    for kernel in [
+        Kernel::Trilinear,
+        Kernel::CubicBspline,
+        Kernel::CubicPrefiltered,
+        Kernel::LinearBox,
+    ] {
         let s = problem(kernel);
         let mut rng = Rng::new(21);
         let x = rng.values(s.lattice.len(), 0.1, 1.0);
@@ -64,6 +69,7 @@ fn voxel_driven_back_projector_matches_its_twin_and_its_mismatch_is_measured() {
         Kernel::Nearest,
         Kernel::Trilinear,
         Kernel::CubicBspline,
+        Kernel::CubicPrefiltered,
         Kernel::LinearBox,
     ] {
         let s = problem(kernel);
@@ -102,6 +108,7 @@ fn mlem_with_every_matched_pair_never_lowers_the_likelihood() {
         Kernel::Nearest,
         Kernel::Trilinear,
         Kernel::CubicBspline,
+        Kernel::CubicPrefiltered,
         Kernel::LinearBox,
     ] {
         let geometry = ParallelBeam::unit_square(16, 16);
@@ -155,7 +162,9 @@ fn bench_measures_every_pair() {
         out: out.clone(),
     };
     let rows = vkem::bench::run(&device, &config, |_| {}).unwrap();
-    assert_eq!(rows.len(), 2 * (3 + 2));
+    let pairs =
+        Kernel::available(LatticeKind::Cc).len() + Kernel::available(LatticeKind::Bcc).len();
+    assert_eq!(rows.len(), 2 * pairs);
     for r in &rows {
         assert!(r.final_rmse.is_finite() && r.total_seconds >= 0.0, "{r:?}");
         match r.back {

@@ -14,6 +14,8 @@
 #define BINDING_TRUTH 10
 #define BINDING_REGION 11
 #define BINDING_METRICS 12
+#define BINDING_COEFFICIENTS 13
+#define BINDING_PREFILTER 14
 
 // Safety-rule counters of one slot (src/mlem.rs, SafetyCounts).
 #define COUNTER_EMPTY_RAYS 0

@@ -2,7 +2,7 @@
 //! one problem (a [`Sampling`]), the pipelines of its lattice, and the
 //! operations that run on them.
 //!
-//! Every pass binds the same descriptor set; bindings 0..12 are listed once in
+//! Every pass binds the same descriptor set; bindings 0..14 are listed once in
 //! `BINDINGS` and in `glsl/include/bindings.glsl`.
 
 pub mod recording;
@@ -24,7 +24,7 @@ use std::sync::Arc;
 use std::time::Instant;
 
 /// The shared descriptor set: binding i has kind BINDINGS[i].
-const BINDINGS: [BindingKind; 13] = [
+const BINDINGS: [BindingKind; 15] = [
     BindingKind::Uniform,      // 0 sampling constants
     BindingKind::Storage,      // 1 angle table
     BindingKind::StorageImage, // 2 volume
@@ -38,6 +38,8 @@ const BINDINGS: [BindingKind; 13] = [
     BindingKind::StorageImage, // 10 ground truth
     BindingKind::StorageImage, // 11 homogeneous region
     BindingKind::Storage,      // 12 figure-of-merit partials
+    BindingKind::StorageImage, // 13 prefilter coefficients
+    BindingKind::Storage,      // 14 prefilter factors
 ];
 
 /// Workgroup sizes, as declared in the shaders.
@@ -83,6 +85,7 @@ fn shader_pair(
         (LatticeKind::Bcc, Kernel::Nearest) => FORWARD_BCC,
         (LatticeKind::Cc, Kernel::Trilinear) => FORWARD_CC_TRILINEAR,
         (LatticeKind::Cc, Kernel::CubicBspline) => FORWARD_CC_CUBIC,
+        (LatticeKind::Cc, Kernel::CubicPrefiltered) => FORWARD_CC_CUBIC_PREFILTERED,
         (LatticeKind::Bcc, Kernel::LinearBox) => FORWARD_BCC_LINEAR_BOX,
         _ => unreachable!("Sampling admits only the lattice's kernels"),
     };
@@ -92,7 +95,12 @@ fn shader_pair(
         (BackProjector::Matched, LatticeKind::Cc, Kernel::Nearest) => BACKPROJECT_CC,
         (BackProjector::Matched, LatticeKind::Bcc, Kernel::Nearest) => BACKPROJECT_BCC,
         (BackProjector::Matched, LatticeKind::Cc, Kernel::Trilinear) => BACKPROJECT_CC_TRILINEAR,
-        (BackProjector::Matched, LatticeKind::Cc, Kernel::CubicBspline) => BACKPROJECT_CC_CUBIC,
+        // The prefilter is applied after the cubic gather (recording.rs).
+        (
+            BackProjector::Matched,
+            LatticeKind::Cc,
+            Kernel::CubicBspline | Kernel::CubicPrefiltered,
+        ) => BACKPROJECT_CC_CUBIC,
         (BackProjector::Matched, LatticeKind::Bcc, Kernel::LinearBox) => BACKPROJECT_BCC_LINEAR_BOX,
         _ => unreachable!("Sampling admits only the lattice's kernels"),
     };
@@ -147,6 +155,8 @@ struct Pipelines {
     correction: ComputePipeline,
     update: ComputePipeline,
     metrics: ComputePipeline,
+    /// Prefilter passes by (target, axis), `3 target + axis`; empty without one.
+    prefilter: Vec<ComputePipeline>,
 }
 
 impl Pipelines {
@@ -158,6 +168,7 @@ impl Pipelines {
             Pass::Correction => &self.correction,
             Pass::Update => &self.update,
             Pass::Metrics => &self.metrics,
+            Pass::Prefilter(target, axis) => &self.prefilter[3 * target as usize + axis as usize],
         }
     }
 }
@@ -186,6 +197,8 @@ pub struct Engine {
     truth: Image3d,
     region: Image3d,
     metrics: Buffer,
+    coefficients: Image3d,
+    _prefilter_factors: Buffer,
     /// Set by [`Engine::set_truth`]: (largest truth value, region size).
     truth_info: Option<(f64, u64)>,
     figures_of_merit: bool,
@@ -276,7 +289,8 @@ pub fn check_limits(
         counts[2]
     );
     let volume_bytes = sampling.lattice.len() as u64 * 4;
-    let volumes = if figures_of_merit { 5 } else { 3 };
+    let volumes =
+        3 + if figures_of_merit { 2 } else { 0 } + u64::from(sampling.kernel.prefiltered());
     let total = volumes * volume_bytes
         + 3 * data_bytes
         + u64::from(slots) * u64::from(MAX_CORRECTION_GROUPS + COUNTERS_PER_SLOT) * 4;
@@ -329,6 +343,12 @@ impl Engine {
                 ceil_div(c.ny, LATTICE_GROUP),
                 1,
             ],
+            prefilter: sampling.kernel.prefiltered().then(|| {
+                let g = |a: u32, b: u32| [ceil_div(a, RAY_GROUP[0]), ceil_div(b, RAY_GROUP[1]), 1];
+                [g(c.ny, c.nz), g(c.nx, c.nz), g(c.nx, c.ny)]
+            }),
+            prefilter_back: sampling.kernel.prefiltered()
+                && options.back_projector == BackProjector::Matched,
             n_data,
         };
         let storage = vk::BufferUsageFlags::STORAGE_BUFFER
@@ -383,6 +403,25 @@ impl Engine {
         } else {
             1
         };
+        let prefiltered = sampling.kernel.prefiltered();
+        let coefficients = Image3d::new(
+            device,
+            "prefilter coefficients",
+            if prefiltered { dims } else { [1, 1, 1] },
+        )?;
+        let factors: Vec<[f32; 2]> = if prefiltered {
+            dims.iter()
+                .flat_map(|&n| crate::kernel::prefilter_factors(n))
+                .collect()
+        } else {
+            vec![[0.0; 2]]
+        };
+        let prefilter_factors = Buffer::with_data(
+            device,
+            "prefilter factors",
+            bytemuck::cast_slice(&factors),
+            vk::BufferUsageFlags::STORAGE_BUFFER,
+        )?;
         let metrics = Buffer::new(
             device,
             "figure-of-merit partials",
@@ -413,6 +452,8 @@ impl Engine {
                 Bound::Image(&truth),
                 Bound::Image(&region),
                 Bound::Buffer(&metrics),
+                Bound::Image(&coefficients),
+                Bound::Buffer(&prefilter_factors),
             ],
         )?;
         let (fwd, back) = shader_pair(
@@ -450,6 +491,23 @@ impl Engine {
                 shaders::METRICS.spirv,
                 &[],
             )?,
+            prefilter: if prefiltered {
+                let mut v = Vec::with_capacity(9);
+                for target in 0u32..3 {
+                    for axis in 0u32..3 {
+                        v.push(ComputePipeline::new(
+                            device,
+                            &layout,
+                            shaders::PREFILTER.name,
+                            shaders::PREFILTER.spirv,
+                            &[(0, axis.to_le_bytes()), (1, target.to_le_bytes())],
+                        )?);
+                    }
+                }
+                v
+            } else {
+                Vec::new()
+            },
         };
         let timestamps = match device.timestamp_period_ns {
             Some(_) => Some(Timestamps::new(device, slots)?),
@@ -478,6 +536,8 @@ impl Engine {
             truth,
             region,
             metrics,
+            coefficients,
+            _prefilter_factors: prefilter_factors,
             truth_info: None,
             figures_of_merit: options.figures_of_merit,
             device: device.clone(),
@@ -505,6 +565,7 @@ impl Engine {
             &self.sensitivity,
             &self.truth,
             &self.region,
+            &self.coefficients,
         ]
         .iter()
         .map(|img| {
@@ -541,6 +602,7 @@ impl Engine {
             Resource::Sensitivity => Some(&self.sensitivity),
             Resource::Truth => Some(&self.truth),
             Resource::Region => Some(&self.region),
+            Resource::Coefficients => Some(&self.coefficients),
             _ => None,
         }
     }
@@ -675,6 +737,7 @@ impl Engine {
             Resource::LogLikelihood => (self.slots * self.dispatches.correction[0]) as usize,
             Resource::Counters => (self.slots * COUNTERS_PER_SLOT) as usize,
             Resource::Truth | Resource::Region => self.truth.texel_count(),
+            Resource::Coefficients => self.coefficients.texel_count(),
             Resource::Metrics => (self.metrics.size / 4) as usize,
         }
     }
@@ -800,24 +863,24 @@ impl Engine {
     /// `p = A l` for a volume given in storage order.
     pub fn forward(&mut self, volume: &[f32]) -> Result<Vec<f32>> {
         self.upload(Resource::Volume, volume)?;
-        let op = self.dispatches.op(Pass::Forward, 0);
-        self.run(&[op], "forward projection")?;
+        let ops = self.dispatches.forward_ops(0);
+        self.run(&ops, "forward projection")?;
         self.download(Resource::Model)
     }
 
     /// `b = A^T c` for projections given as `[M][Nv][Nu]`.
     pub fn back(&mut self, projections: &[f32]) -> Result<Vec<f32>> {
         self.upload(Resource::Ratio, projections)?;
-        let op = self.dispatches.op(Pass::Backproject, 0);
-        self.run(&[op], "back-projection")?;
+        let ops = self.dispatches.back_ops(0);
+        self.run(&ops, "back-projection")?;
         self.download(Resource::Backprojection)
     }
 
     /// Computes `s = A^T 1` on the device (once per geometry).
     pub fn compute_sensitivity(&mut self) -> Result<()> {
         if !self.sensitivity_ready {
-            let op = self.dispatches.op(Pass::Sensitivity, 0);
-            self.run(&[op], "sensitivity")?;
+            let ops = self.dispatches.sensitivity_ops();
+            self.run(&ops, "sensitivity")?;
             self.sensitivity_ready = true;
         }
         Ok(())

@@ -30,6 +30,17 @@ pub enum Resource {
     Region,
     /// Figure-of-merit partial sums, one row per slot.
     Metrics,
+    /// Interpolation-prefilter coefficients of the volume (3D image).
+    Coefficients,
+}
+
+/// What the interpolation prefilter works on.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum PrefilterTarget {
+    /// The volume's coefficients (the x pass reads the volume).
+    Coefficients = 0,
+    Backprojection = 1,
+    Sensitivity = 2,
 }
 
 /// The compute passes (one pipeline each).
@@ -42,6 +53,8 @@ pub enum Pass {
     Update,
     /// RMSE and region statistics against the ground truth.
     Metrics,
+    /// The prefilter along one axis (0, 1, 2), in place.
+    Prefilter(PrefilterTarget, u8),
 }
 
 impl Pass {
@@ -50,7 +63,7 @@ impl Pass {
     pub fn access(self) -> (&'static [Resource], &'static [Resource]) {
         use Resource::*;
         match self {
-            Pass::Forward => (&[Volume], &[Model]),
+            Pass::Forward => (&[Volume, Coefficients], &[Model]),
             Pass::Backproject => (&[Ratio], &[Backprojection]),
             Pass::Sensitivity => (&[], &[Sensitivity]),
             Pass::Correction => (
@@ -62,6 +75,12 @@ impl Pass {
                 &[Volume, Counters],
             ),
             Pass::Metrics => (&[Volume, Truth, Region], &[Metrics]),
+            Pass::Prefilter(PrefilterTarget::Coefficients, 0) => (&[Volume], &[Coefficients]),
+            Pass::Prefilter(PrefilterTarget::Coefficients, _) => (&[Coefficients], &[Coefficients]),
+            Pass::Prefilter(PrefilterTarget::Backprojection, _) => {
+                (&[Backprojection], &[Backprojection])
+            }
+            Pass::Prefilter(PrefilterTarget::Sensitivity, _) => (&[Sensitivity], &[Sensitivity]),
         }
     }
 }
@@ -191,6 +210,12 @@ pub struct Dispatches {
     pub correction: [u32; 3],
     /// One group per 4 x 4 column of the lattice, striding over z.
     pub metrics: [u32; 3],
+    /// One invocation per lattice line along each axis; `None` without a
+    /// prefilter.
+    pub prefilter: Option<[[u32; 3]; 3]>,
+    /// The back-projection is followed by the prefilter (the matched
+    /// transpose of a prefiltered forward projector; not for voxel-driven).
+    pub prefilter_back: bool,
     /// Number of projection values.
     pub n_data: u32,
 }
@@ -202,6 +227,9 @@ impl Dispatches {
             Pass::Forward => self.forward,
             Pass::Correction => self.correction,
             Pass::Metrics => self.metrics,
+            Pass::Prefilter(_, axis) => {
+                self.prefilter.expect("a prefiltered kernel")[axis as usize]
+            }
             Pass::Backproject | Pass::Sensitivity | Pass::Update => self.lattice,
         };
         let partials_per_slot = match pass {
@@ -217,6 +245,40 @@ impl Dispatches {
                 partials_per_slot,
                 pad: 0,
             },
+        }
+    }
+
+    /// The forward projection of the volume (after the prefilter, if any).
+    pub fn forward_ops(&self, slot: u32) -> Vec<Op> {
+        let mut ops = self.prefilter_ops(PrefilterTarget::Coefficients);
+        ops.push(self.op(Pass::Forward, slot));
+        ops
+    }
+
+    /// The back-projection of the ratios (then the prefilter, if any).
+    pub fn back_ops(&self, slot: u32) -> Vec<Op> {
+        let mut ops = vec![self.op(Pass::Backproject, slot)];
+        if self.prefilter_back {
+            ops.extend(self.prefilter_ops(PrefilterTarget::Backprojection));
+        }
+        ops
+    }
+
+    /// The sensitivity `s = A^T 1` (then the prefilter, if any).
+    pub fn sensitivity_ops(&self) -> Vec<Op> {
+        let mut ops = vec![self.op(Pass::Sensitivity, 0)];
+        if self.prefilter_back {
+            ops.extend(self.prefilter_ops(PrefilterTarget::Sensitivity));
+        }
+        ops
+    }
+
+    fn prefilter_ops(&self, target: PrefilterTarget) -> Vec<Op> {
+        match self.prefilter {
+            Some(_) => (0..3)
+                .map(|axis| self.op(Pass::Prefilter(target, axis), 0))
+                .collect(),
+            None => Vec::new(),
         }
     }
 }
@@ -236,9 +298,9 @@ pub fn mlem_ops(iterations: u32, d: &Dispatches, timestamps: bool, metrics: bool
         ops.push(Op::Timestamp(0));
     }
     for n in 0..iterations {
-        ops.push(d.op(Pass::Forward, n));
+        ops.extend(d.forward_ops(n));
         ops.push(d.op(Pass::Correction, n));
-        ops.push(d.op(Pass::Backproject, n));
+        ops.extend(d.back_ops(n));
         ops.push(d.op(Pass::Update, n));
         if metrics {
             ops.push(d.op(Pass::Metrics, n));
@@ -247,7 +309,7 @@ pub fn mlem_ops(iterations: u32, d: &Dispatches, timestamps: bool, metrics: bool
             ops.push(Op::Timestamp(n + 1));
         }
     }
-    ops.push(d.op(Pass::Forward, iterations));
+    ops.extend(d.forward_ops(iterations));
     ops.push(d.op(Pass::Correction, iterations));
     ops
 }
@@ -262,6 +324,8 @@ mod tests {
             lattice: [1, 1, 1],
             correction: [1, 1, 1],
             metrics: [1, 1, 1],
+            prefilter: None,
+            prefilter_back: false,
             n_data: 1,
         }
     }
@@ -313,6 +377,50 @@ mod tests {
             // The next forward projection only reads the volume, as the metrics do.
             assert!(plan[i + 1].is_none());
         }
+    }
+
+    #[test]
+    fn prefilter_passes_are_chained() {
+        let d = Dispatches {
+            prefilter: Some([[1, 1, 1]; 3]),
+            prefilter_back: true,
+            ..dispatches()
+        };
+        let ops = mlem_ops(1, &d, false, false);
+        let plan = plan_barriers(&ops);
+        // Clear, clear, then x, y, z prefilter of the coefficients, forward.
+        assert!(matches!(
+            ops[2],
+            Op::Dispatch {
+                pass: Pass::Prefilter(PrefilterTarget::Coefficients, 0),
+                ..
+            }
+        ));
+        assert_eq!(plan[2], None, "the x pass reads the volume nothing wrote");
+        for (i, barrier) in plan.iter().enumerate().take(6).skip(3) {
+            assert!(barrier.is_some(), "op {i} reads what op {} wrote", i - 1);
+        }
+        // The update waits for the last prefilter pass of the back-projection.
+        let u = ops
+            .iter()
+            .position(|o| {
+                matches!(
+                    o,
+                    Op::Dispatch {
+                        pass: Pass::Update,
+                        ..
+                    }
+                )
+            })
+            .unwrap();
+        assert!(matches!(
+            ops[u - 1],
+            Op::Dispatch {
+                pass: Pass::Prefilter(PrefilterTarget::Backprojection, 2),
+                ..
+            }
+        ));
+        assert!(plan[u].is_some());
     }
 
     #[test]
