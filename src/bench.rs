@@ -50,8 +50,8 @@ pub struct BenchRow {
     pub likelihood_fell: bool,
 }
 
-/// Runs every configuration; writes `bench.csv`, `bench.md` and
-/// `bench.png` into `config.out` and returns the rows.
+/// Runs every configuration; writes `bench.csv`, `bench.md`, `bench.png`
+/// and `figure5.png` into `config.out` and returns the rows.
 pub fn run(
     device: &Arc<Device>,
     config: &BenchConfig,
@@ -272,6 +272,39 @@ fn write_outputs(config: &BenchConfig, rows: &[BenchRow]) -> Result<()> {
         });
     }
     md.push_str("\n![run time against RMSE](bench.png)\n");
+    // The paper's Figure 5: RMSE after the last iteration by lattice and
+    // kernel (matched pairs, the first step), grouped by noise level.
+    let groups: Vec<(String, Vec<(String, f64)>)> = config
+        .noise
+        .iter()
+        .map(|level| {
+            let bars = rows
+                .iter()
+                .filter(|r| {
+                    r.noise == *level
+                        && r.back == BackProjector::Matched
+                        && r.step == config.steps[0]
+                })
+                .map(|r| {
+                    (
+                        format!("{} {}", r.lattice.name(), r.kernel.name()),
+                        r.final_rmse,
+                    )
+                })
+                .collect();
+            (noise(*level), bars)
+        })
+        .collect();
+    picture::write_bar_chart(
+        &config.out.join("figure5.png"),
+        &format!(
+            "RMSE after {} iterations, matched pairs (the paper's Figure 5)",
+            config.iterations
+        ),
+        "RMSE",
+        &groups,
+    )?;
+    md.push_str("\n![RMSE by lattice, kernel and noise level](figure5.png)\n");
     crate::io::write_atomic(&config.out.join("bench.md"), md.as_bytes())?;
     // Only the fronts carry legend labels: the markers are listed in bench.md.
     picture::write_plot(

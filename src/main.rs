@@ -761,7 +761,7 @@ fn bench(args: &BenchArgs) -> Result<()> {
         );
     }
     println!(
-        "wrote bench.csv, bench.md and bench.png to {}",
+        "wrote bench.csv, bench.md, bench.png and figure5.png to {}",
         args.out.display()
     );
     Ok(())

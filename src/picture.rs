@@ -354,6 +354,86 @@ pub fn write_plot(
     save_png(path, &img)
 }
 
+/// A grouped bar chart: one group per entry of `groups` (its label under
+/// it), one bar per (label, value) inside, bars coloured by their position.
+pub fn write_bar_chart(
+    path: &Path,
+    title: &str,
+    y_label: &str,
+    groups: &[(String, Vec<(String, f64)>)],
+) -> Result<()> {
+    let (w, h) = (900u32, 520u32);
+    let (left, right, top, bottom) = (90i64, 20i64, 40i64, 70i64);
+    let mut img = RgbImage::from_pixel(w, h, WHITE);
+    let max = groups
+        .iter()
+        .flat_map(|(_, bars)| bars.iter().map(|b| b.1))
+        .filter(|v| v.is_finite())
+        .fold(0.0f64, f64::max)
+        .max(f64::MIN_POSITIVE);
+    let (pw, ph) = (w as i64 - left - right, h as i64 - top - bottom);
+    // Headroom above the tallest bar for the legend.
+    let py = |y: f64| top + ph - ((y / (1.45 * max)) * ph as f64).round() as i64;
+    let grey = Rgb([225, 225, 225]);
+    for t in ticks(0.0, 1.45 * max) {
+        line(&mut img, (left, py(t)), (left + pw, py(t)), grey);
+        let l = label(t);
+        text(
+            &mut img,
+            left - 8 - 8 * l.len() as i64,
+            py(t) - 4,
+            &l,
+            BLACK,
+        );
+    }
+    let n_groups = groups.len().max(1) as i64;
+    let group_w = pw / n_groups;
+    let mut legend: Vec<String> = Vec::new();
+    for (g, (name, bars)) in groups.iter().enumerate() {
+        let x0 = left + g as i64 * group_w;
+        let bar_w = ((group_w - 20) / bars.len().max(1) as i64).max(2);
+        for (b, (bar_label, value)) in bars.iter().enumerate() {
+            if !legend.contains(bar_label) {
+                legend.push(bar_label.clone());
+            }
+            let colour =
+                Rgb(PALETTE
+                    [legend.iter().position(|l| l == bar_label).unwrap_or(0) % PALETTE.len()]);
+            let xa = x0 + 10 + b as i64 * bar_w;
+            if value.is_finite() {
+                for x in xa..xa + bar_w - 2 {
+                    line(&mut img, (x, py(*value)), (x, top + ph), colour);
+                }
+            }
+        }
+        text(
+            &mut img,
+            x0 + group_w / 2 - 4 * name.len() as i64,
+            top + ph + 10,
+            name,
+            BLACK,
+        );
+    }
+    line(&mut img, (left, top), (left, top + ph), BLACK);
+    line(&mut img, (left, top + ph), (left + pw, top + ph), BLACK);
+    text(&mut img, left, 14, title, BLACK);
+    text(&mut img, 8, 26, y_label, BLACK);
+    for (n, l) in legend.iter().enumerate() {
+        let y = top + 10 + 14 * n as i64;
+        let x = left + pw - 12 - 8 * l.len() as i64 - 24;
+        for dy in 0..8 {
+            line(
+                &mut img,
+                (x, y + dy),
+                (x + 16, y + dy),
+                Rgb(PALETTE[n % PALETTE.len()]),
+            );
+        }
+        text(&mut img, x + 22, y, l, BLACK);
+    }
+    save_png(path, &img)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -180,7 +180,7 @@ fn bench_measures_every_pair() {
             ),
         }
     }
-    for f in ["bench.csv", "bench.md", "bench.png"] {
+    for f in ["bench.csv", "bench.md", "bench.png", "figure5.png"] {
         assert!(out.join(f).exists(), "{f}");
     }
     let _ = std::fs::remove_dir_all(&out);
