@@ -129,6 +129,7 @@ fn main() -> Result<()> {
     let device = Device::new(&DeviceOptions {
         selector: o.device.clone(),
         validation: false,
+        ..Default::default()
     })?;
     println!(
         "device: {}; {} angles over 360 degrees, N x N detector, step = pitch / 2",

@@ -264,6 +264,7 @@ fn open_device(args: &DeviceArgs) -> Result<Arc<Device>> {
     Device::new(&DeviceOptions {
         selector: args.device.clone(),
         validation: args.validate,
+        ..Default::default()
     })
 }
 

@@ -89,3 +89,36 @@ fn a_thousand_iterations_stay_finite_and_monotone() {
     }
     assert_clean(&device);
 }
+
+/// One full reconstruction (sensitivity, iterations, figures of merit,
+/// prefilter passes) under the validation layer's synchronisation checks:
+/// the barriers `plan_barriers` derives leave no hazard.
+#[test]
+fn synchronisation_validation_finds_no_hazard() {
+    use vkem::engine::EngineOptions;
+    use vkem::kernel::Kernel;
+    let device = device_with(true);
+    for kernel in [Kernel::Nearest, Kernel::CubicPrefiltered] {
+        let (s, y) = small(LatticeKind::Cc, 8);
+        let sampling = Sampling::with_kernel(s.geometry, s.lattice, s.dt, kernel).unwrap();
+        let truth: Vec<f32> = Phantom::shepp_logan()
+            .sample(&sampling.lattice)
+            .iter()
+            .map(|&v| v as f32)
+            .collect();
+        let options = EngineOptions {
+            figures_of_merit: true,
+            iterations_per_submit: 3,
+            ..Default::default()
+        };
+        let mut e = Engine::with_options(&device, sampling, options).unwrap();
+        e.set_truth(&truth, None).unwrap();
+        let settings = MlemSettings {
+            iterations: 5,
+            iterations_per_submit: 3,
+            ..Default::default()
+        };
+        e.reconstruct(&y, &settings, |_, _| {}).unwrap();
+    }
+    assert_clean(&device);
+}

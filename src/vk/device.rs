@@ -17,6 +17,9 @@ pub struct DeviceOptions {
     pub selector: Option<String>,
     /// Enable the Khronos validation layer and record its errors.
     pub validation: bool,
+    /// Also enable the layer's synchronisation validation (hazards between
+    /// commands are reported as errors). Slow; for tests.
+    pub synchronization_validation: bool,
 }
 
 /// A physical device as `vkem info` shows it.
@@ -139,7 +142,7 @@ fn load_entry() -> Result<ash::Entry> {
     })
 }
 
-fn create_instance(entry: &ash::Entry, validation: bool) -> Result<ash::Instance> {
+fn create_instance(entry: &ash::Entry, validation: bool, sync: bool) -> Result<ash::Instance> {
     let mut layers = Vec::new();
     let mut extensions = Vec::new();
     if validation {
@@ -161,10 +164,15 @@ fn create_instance(entry: &ash::Entry, validation: bool) -> Result<ash::Instance
         .application_name(c"vkem")
         .engine_name(c"vkem")
         .api_version(vk::API_VERSION_1_1);
-    let info = vk::InstanceCreateInfo::default()
+    let enables = [vk::ValidationFeatureEnableEXT::SYNCHRONIZATION_VALIDATION];
+    let mut features = vk::ValidationFeaturesEXT::default().enabled_validation_features(&enables);
+    let mut info = vk::InstanceCreateInfo::default()
         .application_info(&app)
         .enabled_layer_names(&layers)
         .enabled_extension_names(&extensions);
+    if validation && sync {
+        info = info.push_next(&mut features);
+    }
     // SAFETY: the create info and the strings it points to outlive the call.
     unsafe { entry.create_instance(&info, None) }.context("vkCreateInstance failed")
 }
@@ -241,7 +249,7 @@ fn adapters(instance: &ash::Instance) -> Result<Vec<(vk::PhysicalDevice, Adapter
 /// Lists the Vulkan devices of this machine.
 pub fn list_adapters() -> Result<Vec<AdapterInfo>> {
     let entry = load_entry()?;
-    let instance = create_instance(&entry, false)?;
+    let instance = create_instance(&entry, false, false)?;
     let list = adapters(&instance);
     // SAFETY: nothing was created from the instance.
     unsafe { instance.destroy_instance(None) };
@@ -291,7 +299,11 @@ impl Device {
     /// Opens a device with one compute queue.
     pub fn new(options: &DeviceOptions) -> Result<Arc<Device>> {
         let entry = load_entry()?;
-        let instance = create_instance(&entry, options.validation)?;
+        let instance = create_instance(
+            &entry,
+            options.validation,
+            options.synchronization_validation,
+        )?;
         // From here on, `guard` destroys what exists if a later step fails.
         let mut guard = Partial {
             instance: Some(instance.clone()),

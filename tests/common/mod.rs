@@ -11,6 +11,11 @@ use vkem::vk::{list_adapters, Device, DeviceOptions};
 /// (`VKEM_TEST_DEVICE` overrides: an index or part of a name). Fails the test
 /// loudly when there is no Vulkan device or no validation layer.
 pub fn device() -> Arc<Device> {
+    device_with(false)
+}
+
+/// As [`device`], with the layer's synchronisation validation on too.
+pub fn device_with(synchronization_validation: bool) -> Arc<Device> {
     let selector = std::env::var("VKEM_TEST_DEVICE").ok().or_else(|| {
         let list =
             list_adapters().unwrap_or_else(|e| panic!("GPU test needs a Vulkan device: {e:#}"));
@@ -21,6 +26,7 @@ pub fn device() -> Arc<Device> {
     let device = Device::new(&DeviceOptions {
         selector,
         validation: true,
+        synchronization_validation,
     })
     .unwrap_or_else(|e| panic!("GPU test needs a Vulkan device with the validation layer: {e:#}"));
     assert!(device.validation_enabled());
