@@ -46,24 +46,32 @@ void main() {
     vec3 x = texel_position(self);
 
     // Detector rows do not depend on the angle.
-    int b_lo = max(0, int(ceil((x.z - g.cell_half_v - g.margin - g.v0) * g.inv_dv)));
-    int b_hi = min(int(g.nv) - 1, int(floor((x.z + g.cell_half_v + g.margin - g.v0) * g.inv_dv)));
+    // Sub-rays reach up to half a pixel from the pixel centre.
+    float reach_v = g.cell_half_v + g.margin + (g.rays > 1u ? 0.5 * g.dv : 0.0);
+    float reach_u = g.margin + (g.rays > 1u ? 0.5 * g.du : 0.0);
+    int b_lo = max(0, int(ceil((x.z - reach_v - g.v0) * g.inv_dv)));
+    int b_hi = min(int(g.nv) - 1, int(floor((x.z + reach_v - g.v0) * g.inv_dv)));
 
     float acc = 0.0;
     for (uint k = 0u; k < g.n_angles; ++k) {
         vec4 e = angle_table[k];
         float uj = x.x * e.x + x.y * e.y;
         float tj = x.y * e.x - x.x * e.y;
-        int a_lo = max(0, int(ceil((uj - e.z - g.margin - g.u0) * g.inv_du)));
-        int a_hi = min(int(g.nu) - 1, int(floor((uj + e.z + g.margin - g.u0) * g.inv_du)));
+        int a_lo = max(0, int(ceil((uj - e.z - reach_u - g.u0) * g.inv_du)));
+        int a_hi = min(int(g.nu) - 1, int(floor((uj + e.z + reach_u - g.u0) * g.inv_du)));
         int s_lo = max(0, int(ceil((tj - e.w - g.margin - g.t0) * g.inv_dt)));
         int s_hi = min(int(g.n_samples) - 1, int(floor((tj + e.w + g.margin - g.t0) * g.inv_dt)));
         for (int b = b_lo; b <= b_hi; ++b) {
             for (int a = a_lo; a <= a_hi; ++a) {
-                vec2 uv = pixel_uv(uint(a), uint(b));
+                vec2 centre = pixel_uv(uint(a), uint(b));
                 float weight = 0.0;
-                for (int s = s_lo; s <= s_hi; ++s) {
-                    weight += basis_weight(sample_coords(e, uv.x, uv.y, uint(s)), self);
+                for (uint j = 0u; j < g.rays; ++j) {
+                    for (uint i = 0u; i < g.rays; ++i) {
+                        vec2 uv = sub_ray(centre, i, j);
+                        for (int s = s_lo; s <= s_hi; ++s) {
+                            weight += basis_weight(sample_coords(e, uv.x, uv.y, uint(s)), self);
+                        }
+                    }
                 }
                 if (weight > 0.0) {
                     float c = SENSITIVITY ? 1.0 : ratio[(k * g.nv + uint(b)) * g.nu + uint(a)];
@@ -72,9 +80,11 @@ void main() {
             }
         }
     }
+    // Each sub-ray carries 1 / r^2 of its pixel, as in forward.comp.
+    float share = g.dt / float(g.rays * g.rays);
     if (SENSITIVITY) {
-        imageStore(sensitivity, self, vec4(g.dt * acc));
+        imageStore(sensitivity, self, vec4(share * acc));
     } else {
-        imageStore(backprojection, self, vec4(g.dt * acc));
+        imageStore(backprojection, self, vec4(share * acc));
     }
 }

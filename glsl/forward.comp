@@ -65,13 +65,19 @@ void main() {
     uint k = gl_GlobalInvocationID.z;
     if (a >= g.nu || b >= g.nv) return;
     vec4 e = angle_table[k];
-    vec2 uv = pixel_uv(a, b);
+    vec2 centre = pixel_uv(a, b);
     float sum = 0.0;
-    uint lo, hi;
-    if (ray_sample_range(e, uv.x, uv.y, lo, hi)) {
-        for (uint s = lo; s <= hi; ++s) {
-            sum += interpolate(sample_coords(e, uv.x, uv.y, s));
+    for (uint j = 0u; j < g.rays; ++j) {
+        for (uint i = 0u; i < g.rays; ++i) {
+            vec2 uv = sub_ray(centre, i, j);
+            uint lo, hi;
+            if (ray_sample_range(e, uv.x, uv.y, lo, hi)) {
+                for (uint s = lo; s <= hi; ++s) {
+                    sum += interpolate(sample_coords(e, uv.x, uv.y, s));
+                }
+            }
         }
     }
-    model[(k * g.nv + b) * g.nu + a] = g.dt * sum;
+    // The datum is the mean of its r x r rays.
+    model[(k * g.nv + b) * g.nu + a] = g.dt * sum / float(g.rays * g.rays);
 }

@@ -131,7 +131,8 @@ pub struct SamplingConstants {
     pub nx: u32,
     pub ny: u32,
     pub nz: u32,
-    pub _pad0: u32,
+    /// Rays per pixel along each detector axis (r: r x r rays per pixel).
+    pub rays: u32,
 
     pub du: f32,
     pub dv: f32,
@@ -158,12 +159,14 @@ pub struct SamplingConstants {
     pub box_lo_x: f32,
     pub box_lo_y: f32,
     pub box_lo_z: f32,
-    pub _pad1: f32,
+    /// Sub-ray pitch along u, du / r.
+    pub sub_du: f32,
 
     pub box_hi_x: f32,
     pub box_hi_y: f32,
     pub box_hi_z: f32,
-    pub _pad2: f32,
+    /// Sub-ray pitch along v, dv / r.
+    pub sub_dv: f32,
 }
 
 /// Per-angle table entry: direction cosines (rounded once from f64) and the
@@ -280,7 +283,9 @@ impl Sampling {
             box_hi_x: f(hi[0]),
             box_hi_y: f(hi[1]),
             box_hi_z: f(hi[2]),
-            ..Default::default()
+            rays: 1,
+            sub_du: f(du),
+            sub_dv: f(dv),
         };
         Ok(Sampling {
             geometry,
@@ -291,6 +296,19 @@ impl Sampling {
             angle_table,
             lookup,
         })
+    }
+
+    /// Each datum becomes the mean of `r x r` rays through its pixel.
+    pub fn with_rays_per_pixel(mut self, r: u32) -> Result<Self> {
+        ensure!(
+            (1..=16).contains(&r),
+            "rays per pixel must be 1 to 16 along each axis, got {r}"
+        );
+        let [du, dv] = self.geometry.pixel_size;
+        self.constants.rays = r;
+        self.constants.sub_du = (du / f64::from(r)) as f32;
+        self.constants.sub_dv = (dv / f64::from(r)) as f32;
+        Ok(self)
     }
 
     /// Number of samples on every ray's global grid.
@@ -357,9 +375,10 @@ impl Sampling {
         (lo <= hi).then_some((lo as u32, hi as u32))
     }
 
-    /// Calls `visit(texel_index, weight)` for every sample of ray `(k, a, b)`
-    /// and every lattice point whose basis function is non-zero there: the
-    /// discrete model's row `i` is `dt` times the sum of the weights.
+    /// Calls `visit(texel_index, weight)` for every sample of every sub-ray
+    /// of pixel `(a, b)` at angle `k` and every lattice point whose basis
+    /// function is non-zero there, the weight shared among the r x r
+    /// sub-rays: the discrete model's row `i` is `dt` times the sum.
     pub fn for_each_sample_weight(
         &self,
         k: usize,
@@ -367,10 +386,33 @@ impl Sampling {
         b: u32,
         mut visit: impl FnMut(usize, f32),
     ) {
-        if self.kernel == Kernel::Nearest {
-            return self.for_each_sample_cell(k, a, b, |j| visit(j, 1.0));
+        let share = 1.0 / (self.constants.rays * self.constants.rays) as f32;
+        for (u, v) in self.sub_rays(a, b) {
+            if self.kernel == Kernel::Nearest {
+                self.for_each_cell_on_ray(k, u, v, |j| visit(j, share));
+            } else {
+                self.for_each_weight_on_ray(k, u, v, |j, w| visit(j, w * share));
+            }
         }
+    }
+
+    /// The centres `(u, v)` of the r x r sub-rays of pixel `(a, b)`, in f32
+    /// as the shaders compute them (r = 1: the pixel centre, exactly).
+    pub fn sub_rays(&self, a: u32, b: u32) -> Vec<(f32, f32)> {
+        let c = &self.constants;
         let (u, v) = self.pixel_uv(a, b);
+        let offset = |i: u32, sub: f32, pitch: f32| (i as f32 + 0.5) * sub - 0.5 * pitch;
+        let mut out = Vec::with_capacity((c.rays * c.rays) as usize);
+        for j in 0..c.rays {
+            for i in 0..c.rays {
+                out.push((u + offset(i, c.sub_du, c.du), v + offset(j, c.sub_dv, c.dv)));
+            }
+        }
+        out
+    }
+
+    /// Kernel weights of every sample of the ray through `(u, v)` at angle `k`.
+    fn for_each_weight_on_ray(&self, k: usize, u: f32, v: f32, mut visit: impl FnMut(usize, f32)) {
         let Some((lo, hi)) = self.ray_sample_range(k, u, v) else {
             return;
         };
@@ -409,11 +451,10 @@ impl Sampling {
         }
     }
 
-    /// Calls `visit(texel_index)` for every sample of ray `(k, a, b)` whose
-    /// nearest lattice point is stored: the discrete model's row `i`, one
-    /// call per sample (a cell met by n samples is visited n times).
-    pub fn for_each_sample_cell(&self, k: usize, a: u32, b: u32, mut visit: impl FnMut(usize)) {
-        let (u, v) = self.pixel_uv(a, b);
+    /// Calls `visit(texel_index)` for every sample of the ray through `(u, v)`
+    /// at angle `k` whose nearest lattice point is stored, one call per
+    /// sample (a cell met by n samples is visited n times).
+    fn for_each_cell_on_ray(&self, k: usize, u: f32, v: f32, mut visit: impl FnMut(usize)) {
         let Some((lo, hi)) = self.ray_sample_range(k, u, v) else {
             return;
         };

@@ -183,6 +183,9 @@ struct ReconstructArgs {
     /// by gather) or voxel (unmatched, voxel-driven bilinear).
     #[arg(long, default_value = "matched")]
     back: String,
+    /// Each datum is modelled as the mean of r x r rays through its pixel.
+    #[arg(long, default_value_t = 1)]
+    rays_per_pixel: u32,
     /// MLEM iterations.
     #[arg(long, default_value_t = 20)]
     iterations: u32,
@@ -394,7 +397,9 @@ fn reconstruct(args: &ReconstructArgs) -> Result<()> {
         .map_err(|e| anyhow::anyhow!("--forward: {e}"))?;
     let back = vkem::kernel::BackProjector::parse(&args.back)
         .map_err(|e| anyhow::anyhow!("--back: {e}"))?;
-    let sampling = Sampling::with_kernel(geometry, lattice.clone(), dt, kernel)?;
+    let sampling = Sampling::with_kernel(geometry, lattice.clone(), dt, kernel)?
+        .with_rays_per_pixel(args.rays_per_pixel)
+        .map_err(|e| anyhow::anyhow!("--rays-per-pixel: {e}"))?;
     let device = open_device(&args.device)?;
     println!(
         "device: {}; lattice {} {:?} (spacing {:.6}), {} angles of {} x {}, step {:.6}",
@@ -447,6 +452,7 @@ fn reconstruct(args: &ReconstructArgs) -> Result<()> {
         "iterations": args.iterations,
         "step": dt,
         "forward": kernel.name(),
+        "rays_per_pixel": args.rays_per_pixel,
         "back": back.name(),
         "projections": args.projections.display().to_string(),
         "device": device.info.name,

@@ -186,3 +186,32 @@ fn bench_measures_every_pair() {
     let _ = std::fs::remove_dir_all(&out);
     assert_clean(&device);
 }
+
+/// r x r rays per pixel: still exact transposes, still the CPU's numbers.
+#[test]
+fn rays_per_pixel_keep_the_pairs_matched() {
+    let device = device();
+    for (kernel, r) in [
+        (Kernel::Nearest, 2),
+        (Kernel::Trilinear, 3),
+        (Kernel::LinearBox, 2),
+    ] {
+        let s = problem(kernel).with_rays_per_pixel(r).unwrap();
+        let mut rng = Rng::new(8);
+        let x = rng.values(s.lattice.len(), 0.1, 1.0);
+        let y = rng.values(s.geometry.len(), 0.1, 1.0);
+        let mut e = engine(&device, &s, BackProjector::Matched);
+        let ax = to_f64(&e.forward(&x).unwrap());
+        let aty = to_f64(&e.back(&y).unwrap());
+        let (lhs, rhs) = (dot(&ax, &to_f64(&y)), dot(&to_f64(&x), &aty));
+        let rel = (lhs - rhs).abs() / lhs;
+        let (rf, _) = relative_l2(&ax, &reference::forward(&s, &to_f64(&x)));
+        let (rb, _) = relative_l2(&aty, &reference::back(&s, &to_f64(&y)));
+        eprintln!("{kernel:?} with {r} x {r} rays: adjoint {rel:.2e}, forward vs CPU {rf:.2e}, back {rb:.2e}");
+        assert!(
+            rel <= 1e-5 && rf <= 1e-4 && rb <= 1e-4,
+            "{kernel:?} r = {r}"
+        );
+    }
+    assert_clean(&device);
+}

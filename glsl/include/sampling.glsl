@@ -7,13 +7,13 @@
 
 layout(std140, set = 0, binding = 0) uniform SamplingConstants {
     uint nu, nv, n_angles, n_samples;
-    uint nx, ny, nz, pad0;
+    uint nx, ny, nz, rays;
     float du, dv, u0, v0;
     float dt, t0, inv_du, inv_dv;
     float inv_dt, margin, cell_half_v, spacing;
     float origin_x, origin_y, origin_z, inv_spacing;
-    float box_lo_x, box_lo_y, box_lo_z, pad1;
-    float box_hi_x, box_hi_y, box_hi_z, pad2;
+    float box_lo_x, box_lo_y, box_lo_z, sub_du;
+    float box_hi_x, box_hi_y, box_hi_z, sub_dv;
 } g;
 
 // Per angle: (cos, sin, cell half-extent along e_u, along e_d).
@@ -25,6 +25,16 @@ layout(std430, set = 0, binding = 1) readonly buffer AngleTable {
 vec2 pixel_uv(uint a, uint b) {
     precise float u = float(a) * g.du + g.u0;
     precise float v = float(b) * g.dv + g.v0;
+    return vec2(u, v);
+}
+
+// Centre of sub-ray (i, j) of the pixel centred at uv (r x r sub-rays;
+// r = 1 gives uv itself, exactly). Mirrors Sampling::sub_rays.
+vec2 sub_ray(vec2 uv, uint i, uint j) {
+    precise float ou = (float(i) + 0.5) * g.sub_du - 0.5 * g.du;
+    precise float ov = (float(j) + 0.5) * g.sub_dv - 0.5 * g.dv;
+    precise float u = uv.x + ou;
+    precise float v = uv.y + ov;
     return vec2(u, v);
 }
 
