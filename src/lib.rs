@@ -2,14 +2,17 @@
 //! cubic (BCC) lattices, as a raw Vulkan compute engine.
 //!
 //! Layers, from the problem down to the driver:
-//! - [`lattice`], [`geometry`], [`phantom`]: the problem's definitions
-//!   (DESIGN sections 1 to 3 and 7), shared by GPU and CPU code;
+//! - [`lattice`], [`geometry`], [`kernel`], [`phantom`]: the problem's
+//!   definitions (DESIGN sections 1 to 3, 6 and 7), shared by GPU and CPU code;
 //! - [`mlem`]: the algorithm's safety rules and its log;
 //! - [`reference`](mod@reference): the f64 CPU twin of every pass, the tests' oracle;
 //! - [`engine`]: the safe engine of passes (resources, recording, barriers);
 //! - [`vk`]: the thin unsafe layer of RAII wrappers over ash;
-//! - [`io`]: raw + JSON files; [`picture`]: slices, renderings and plots;
-//! - [`simulate`]: Poisson noise at a count scale or a target PSNR.
+//! - [`io`] and [`formats`]: raw, TIFF and OpenEXR data with JSON sidecars;
+//!   [`picture`]: slices, renderings and plots;
+//! - [`simulate`]: Poisson noise at a count scale or a target PSNR;
+//! - [`experiment`] and [`bench`]: the paper's experiments and the run time
+//!   against error of every projector pair.
 
 pub mod bench;
 pub mod engine;

@@ -1,4 +1,5 @@
-//! The `vkem` command line: `info`, `reconstruct` and `demo`.
+//! The `vkem` command line: `info`, `reconstruct`, `simulate`, `render`,
+//! `experiment`, `bench` and `demo` (the built-in default job).
 
 use anyhow::{bail, ensure, Result};
 use clap::{Args, Parser, Subcommand};
