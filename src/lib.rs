@@ -11,7 +11,7 @@
 //! - [`io`] and [`formats`]: raw, TIFF and OpenEXR data with JSON sidecars;
 //!   [`picture`]: slices, renderings and plots;
 //! - [`simulate`]: Poisson noise at a count scale or a target PSNR;
-//! - [`experiment`] and [`bench`]: the paper's experiments and the run time
+//! - [`experiment`] and [`bench`](mod@bench): the paper's experiments and the run time
 //!   against error of every projector pair.
 
 pub mod bench;
