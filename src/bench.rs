@@ -66,6 +66,7 @@ pub fn run(
     std::fs::create_dir_all(&config.out)?;
     let geometry = ParallelBeam::unit_square(config.angles, config.size);
     let pitch = geometry.pixel_size[0];
+    geometry.validate()?;
     let phantom = Phantom::shepp_logan();
     let clean = phantom.project(&geometry);
     let mut rows = Vec::new();

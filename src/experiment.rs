@@ -146,6 +146,7 @@ pub fn run(
         center_offset: [0.0, 0.0],
     };
     let dt = pitch / 2.0;
+    geometry.validate()?;
     let phantom = Phantom::shepp_logan();
     let clean = phantom.project(&geometry);
     let setup = Setup {

@@ -14,6 +14,9 @@ use crate::lattice::{Lattice, LatticeF32, LatticeKind};
 use anyhow::{ensure, Result};
 use bytemuck::{Pod, Zeroable};
 
+/// Largest number of values in one projection set (2^31, 8 GiB of f32).
+pub const MAX_DATA: u64 = 1 << 31;
+
 /// Largest sample index for which `float(s)` is exact.
 const MAX_SAMPLES_PER_RAY: u64 = 1 << 24;
 
@@ -80,6 +83,14 @@ impl ParallelBeam {
                 "center_offset {name} must be finite, got {v}"
             );
         }
+        let values = self.angles.len() as u64 * u64::from(self.nu) * u64::from(self.nv);
+        ensure!(
+            values <= MAX_DATA,
+            "{} angles of {} x {} pixels are {values} values, beyond the limit of {MAX_DATA}",
+            self.angles.len(),
+            self.nu,
+            self.nv
+        );
         Ok(())
     }
 

@@ -12,6 +12,9 @@
 
 use anyhow::{bail, ensure, Result};
 
+/// Largest number of stored points of a lattice (2^31, 8 GiB of f32).
+pub const MAX_POINTS: u64 = 1 << 31;
+
 /// Which lattice the volume is sampled on.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum LatticeKind {
@@ -82,6 +85,11 @@ impl Lattice {
         ensure!(
             spacing.is_finite() && spacing > 0.0,
             "lattice spacing must be a positive finite number, got {spacing}"
+        );
+        let points: u64 = dims.iter().map(|&n| u64::from(n)).product();
+        ensure!(
+            points <= MAX_POINTS,
+            "a lattice of {dims:?} texels has {points} points, beyond the limit of {MAX_POINTS}"
         );
         let [nx, ny, nz] = dims.map(f64::from);
         let origin = match kind {

@@ -195,6 +195,18 @@ fn bad_geometry_and_steps_are_rejected() {
     assert!(format!("{e}").contains("du"), "{e}");
     let e = Lattice::centred(LatticeKind::Bcc, [4, 0, 4], 0.1).unwrap_err();
     assert!(format!("{e}").contains("positive"), "{e}");
+    let huge = ParallelBeam {
+        angles: vec![0.0; 1000],
+        nu: 100_000,
+        nv: 100_000,
+        ..g.clone()
+    };
+    let e = huge.validate().unwrap_err();
+    assert!(format!("{e}").contains("beyond the limit"), "{e}");
+    let e = Lattice::centred(LatticeKind::Cc, [100_000, 100_000, 100_000], 0.1).unwrap_err();
+    assert!(format!("{e}").contains("beyond the limit"), "{e}");
+    let e = Lattice::for_box(LatticeKind::Cc, 2.0, 2.0, 1e-5).unwrap_err();
+    assert!(format!("{e}").contains("limit"), "{e}");
     let e = Lattice::centred(LatticeKind::Bcc, [4, 4, 4], -0.1).unwrap_err();
     assert!(format!("{e}").contains("spacing"), "{e}");
 }
