@@ -255,6 +255,20 @@ fn label(v: f64) -> String {
     }
 }
 
+/// Horizontal grid lines at the y ticks, labelled left of the plot area.
+fn y_grid(img: &mut RgbImage, left: i64, width: i64, ticks: Vec<f64>, py: impl Fn(f64) -> i64) {
+    for t in ticks {
+        line(
+            img,
+            (left, py(t)),
+            (left + width, py(t)),
+            Rgb([225, 225, 225]),
+        );
+        let l = label(t);
+        text(img, left - 8 - 8 * l.len() as i64, py(t) - 4, &l, BLACK);
+    }
+}
+
 /// A line plot with axes, ticks, a title, axis labels and a legend.
 pub fn write_plot(
     path: &Path,
@@ -291,17 +305,7 @@ pub fn write_plot(
     let px = |x: f64| left + ((x - x0) / (x1 - x0) * pw as f64).round() as i64;
     let py = |y: f64| top + ph - ((y - y0) / (y1 - y0) * ph as f64).round() as i64;
     let grey = Rgb([225, 225, 225]);
-    for t in ticks(y0, y1) {
-        line(&mut img, (left, py(t)), (left + pw, py(t)), grey);
-        let l = label(t);
-        text(
-            &mut img,
-            left - 8 - 8 * l.len() as i64,
-            py(t) - 4,
-            &l,
-            BLACK,
-        );
-    }
+    y_grid(&mut img, left, pw, ticks(y0, y1), py);
     for t in ticks(x0, x1) {
         line(&mut img, (px(t), top), (px(t), top + ph), grey);
         let l = label(t);
@@ -374,18 +378,7 @@ pub fn write_bar_chart(
     let (pw, ph) = (w as i64 - left - right, h as i64 - top - bottom);
     // Headroom above the tallest bar for the legend.
     let py = |y: f64| top + ph - ((y / (1.45 * max)) * ph as f64).round() as i64;
-    let grey = Rgb([225, 225, 225]);
-    for t in ticks(0.0, 1.45 * max) {
-        line(&mut img, (left, py(t)), (left + pw, py(t)), grey);
-        let l = label(t);
-        text(
-            &mut img,
-            left - 8 - 8 * l.len() as i64,
-            py(t) - 4,
-            &l,
-            BLACK,
-        );
-    }
+    y_grid(&mut img, left, pw, ticks(0.0, 1.45 * max), py);
     let n_groups = groups.len().max(1) as i64;
     let group_w = pw / n_groups;
     let mut legend: Vec<String> = Vec::new();

@@ -30,6 +30,26 @@ fn engine(device: &std::sync::Arc<vkem::vk::Device>, s: &Sampling, back: BackPro
     Engine::with_options(device, s.clone(), options).unwrap()
 }
 
+/// Random positive x, y; the matched pair's adjoint mismatch and the
+/// relative L2 of its forward and back-projection against the CPU reference.
+fn check_matched(
+    device: &std::sync::Arc<vkem::vk::Device>,
+    s: &Sampling,
+    seed: u64,
+) -> (Vec<f64>, Vec<f64>, f64, f64, f64) {
+    let mut rng = Rng::new(seed);
+    let x = rng.values(s.lattice.len(), 0.1, 1.0);
+    let y = rng.values(s.geometry.len(), 0.1, 1.0);
+    let mut e = engine(device, s, BackProjector::Matched);
+    let ax = to_f64(&e.forward(&x).unwrap());
+    let aty = to_f64(&e.back(&y).unwrap());
+    let (x, y) = (to_f64(&x), to_f64(&y));
+    let rel = (dot(&ax, &y) - dot(&x, &aty)).abs() / dot(&ax, &y);
+    let (rf, _) = relative_l2(&ax, &reference::forward(s, &x));
+    let (rb, _) = relative_l2(&aty, &reference::back(s, &y));
+    (x, y, rel, rf, rb)
+}
+
 #[test]
 fn matched_pairs_are_exact_transposes_and_match_the_reference() {
     let device = device();
@@ -40,23 +60,15 @@ fn matched_pairs_are_exact_transposes_and_match_the_reference() {
         Kernel::LinearBox,
     ] {
         let s = problem(kernel);
-        let mut rng = Rng::new(21);
-        let x = rng.values(s.lattice.len(), 0.1, 1.0);
-        let y = rng.values(s.geometry.len(), 0.1, 1.0);
-        let mut e = engine(&device, &s, BackProjector::Matched);
-        let ax = to_f64(&e.forward(&x).unwrap());
-        let aty = to_f64(&e.back(&y).unwrap());
-        let (lhs, rhs) = (dot(&ax, &to_f64(&y)), dot(&to_f64(&x), &aty));
-        let rel = (lhs - rhs).abs() / lhs;
-        eprintln!("{kernel:?}: matched pair, <Ax,y> vs <x,A^T y> relative {rel:.2e}");
-        let (rf, mf) = relative_l2(&ax, &reference::forward(&s, &to_f64(&x)));
-        let (rb, mb) = relative_l2(&aty, &reference::back(&s, &to_f64(&y)));
-        eprintln!("{kernel:?}: forward vs CPU {rf:.2e} (largest {mf:.2e}), back {rb:.2e} (largest {mb:.2e})");
+        let (x, y, rel, rf, rb) = check_matched(&device, &s, 21);
+        eprintln!(
+            "{kernel:?}: matched pair, adjoint {rel:.2e}, forward vs CPU {rf:.2e}, back {rb:.2e}"
+        );
         assert!(rel <= 1e-5, "{kernel:?}: adjoint mismatch {rel:.3e}");
         assert!(rf <= 1e-4 && rb <= 1e-4, "{kernel:?}: {rf:.3e} {rb:.3e}");
         // The CPU pair is a transpose to f64 rounding.
-        let cl = dot(&reference::forward(&s, &to_f64(&x)), &to_f64(&y));
-        let cr = dot(&to_f64(&x), &reference::back(&s, &to_f64(&y)));
+        let cl = dot(&reference::forward(&s, &x), &y);
+        let cr = dot(&x, &reference::back(&s, &y));
         assert!((cl - cr).abs() <= 1e-12 * cl);
     }
     assert_clean(&device);
@@ -197,16 +209,7 @@ fn rays_per_pixel_keep_the_pairs_matched() {
         (Kernel::LinearBox, 2),
     ] {
         let s = problem(kernel).with_rays_per_pixel(r).unwrap();
-        let mut rng = Rng::new(8);
-        let x = rng.values(s.lattice.len(), 0.1, 1.0);
-        let y = rng.values(s.geometry.len(), 0.1, 1.0);
-        let mut e = engine(&device, &s, BackProjector::Matched);
-        let ax = to_f64(&e.forward(&x).unwrap());
-        let aty = to_f64(&e.back(&y).unwrap());
-        let (lhs, rhs) = (dot(&ax, &to_f64(&y)), dot(&to_f64(&x), &aty));
-        let rel = (lhs - rhs).abs() / lhs;
-        let (rf, _) = relative_l2(&ax, &reference::forward(&s, &to_f64(&x)));
-        let (rb, _) = relative_l2(&aty, &reference::back(&s, &to_f64(&y)));
+        let (_, _, rel, rf, rb) = check_matched(&device, &s, 8);
         eprintln!("{kernel:?} with {r} x {r} rays: adjoint {rel:.2e}, forward vs CPU {rf:.2e}, back {rb:.2e}");
         assert!(
             rel <= 1e-5 && rf <= 1e-4 && rb <= 1e-4,
