@@ -58,7 +58,10 @@ fn read_pages(path: &Path, shape: StackShape, pages_expected: u32) -> Result<Vec
     let mut dec = Decoder::new(BufReader::new(file))
         .map_err(bad)?
         .with_limits(limits);
-    let mut out = Vec::with_capacity(page_len(shape) * pages_expected as usize);
+    // Reserve no more than the file could hold uncompressed: the sidecar's
+    // shape alone must not decide an allocation.
+    let file_values = std::fs::metadata(path).map_or(0, |m| m.len() / 4) as usize;
+    let mut out = Vec::with_capacity((page_len(shape) * pages_expected as usize).min(file_values));
     for page in 0..pages_expected {
         if page > 0 {
             ensure!(
@@ -158,6 +161,24 @@ pub fn write_exr(path: &Path, shape: StackShape, data: &[f32]) -> Result<()> {
 /// Reads a single-channel f32 OpenEXR image holding a stack of `shape`.
 pub fn read_exr(path: &Path, shape: StackShape) -> Result<Vec<f32>> {
     use exr::prelude::*;
+    let want = (shape[0] as usize, shape[1] as usize * shape[2] as usize);
+    // Check the header before any pixel is decoded, so that a file claiming
+    // a huge image is refused instead of allocated.
+    let meta = exr::meta::MetaData::read_from_file(path, false)
+        .map_err(|e| anyhow!("{}: not a readable OpenEXR file: {e}", path.display()))?;
+    for header in &meta.headers {
+        let size = (header.layer_size.0, header.layer_size.1);
+        ensure!(
+            size == want && header.channels.list.len() <= 4,
+            "{}: the image is {} x {} with {} channels, the sidecar's shape needs {} x {} with one",
+            path.display(),
+            size.0,
+            size.1,
+            header.channels.list.len(),
+            want.0,
+            want.1
+        );
+    }
     let image = read()
         .no_deep_data()
         .largest_resolution_level()
@@ -167,7 +188,6 @@ pub fn read_exr(path: &Path, shape: StackShape) -> Result<Vec<f32>> {
         .from_file(path)
         .map_err(|e| anyhow!("{}: not a readable OpenEXR file: {e}", path.display()))?;
     let layer = image.layer_data;
-    let want = (shape[0] as usize, shape[1] as usize * shape[2] as usize);
     let got = (layer.size.0, layer.size.1);
     ensure!(
         got == want,

@@ -370,3 +370,63 @@ fn a_truth_on_another_lattice_is_refused() {
         );
     }
 }
+
+/// Hostile files: truncations and byte flips of every format and of the
+/// sidecars give errors (or, where the damage is harmless, data of the
+/// declared shape), never a panic or an out-of-memory abort.
+#[test]
+fn damaged_files_never_panic() {
+    let dir = scratch("hostile");
+    let lattice = Lattice::centred(LatticeKind::Cc, [6, 5, 4], 0.3).unwrap();
+    let vol = Rng::new(77).values(lattice.len(), 0.0, 2.0);
+    let mut rng = Rng::new(99);
+    for ext in ["raw", "tif", "exr"] {
+        let (data, json) =
+            vkem::io::write_volume(&dir.join(format!("v.{ext}")), &lattice, &vol, "t", None)
+                .unwrap();
+        let original = std::fs::read(&data).unwrap();
+        let sidecar = std::fs::read(&json).unwrap();
+        for trial in 0..60 {
+            let mut bytes = original.clone();
+            if trial % 3 == 0 {
+                bytes.truncate((rng.uniform() * bytes.len() as f64) as usize);
+            } else {
+                for _ in 0..1 + trial % 7 {
+                    let i = (rng.uniform() * bytes.len() as f64) as usize % bytes.len();
+                    bytes[i] = (rng.next_u64() & 0xff) as u8;
+                }
+            }
+            std::fs::write(&data, &bytes).unwrap();
+            if let Ok((l, v)) = vkem::io::read_volume(&json) {
+                assert_eq!(v.len(), l.len(), "{ext} trial {trial}");
+                assert!(v.iter().all(|x| x.is_finite()));
+            }
+        }
+        std::fs::write(&data, &original).unwrap();
+        for trial in 0..60 {
+            let mut text = sidecar.clone();
+            if trial % 2 == 0 {
+                text.truncate((rng.uniform() * text.len() as f64) as usize);
+            } else {
+                let i = (rng.uniform() * text.len() as f64) as usize % text.len();
+                text[i] = b"0123456789-+.e,[]{}\":x "[rng.next_u64() as usize % 23];
+            }
+            std::fs::write(&json, &text).unwrap();
+            let _ = vkem::io::read_volume(&json);
+            let _ = vkem::io::read_projections(&json);
+        }
+        std::fs::write(&json, &sidecar).unwrap();
+    }
+    // A sidecar that declares an enormous shape for a small file.
+    std::fs::write(
+        dir.join("big.json"),
+        r#"{"kind": "volume", "lattice": "cc", "shape": [1024, 1024, 2048], "spacing": 1,
+            "origin": [0, 0, 0], "data": {"format": "exr", "file": "v.exr"}}"#,
+    )
+    .unwrap();
+    let e = format!(
+        "{:#}",
+        vkem::io::read_volume(&dir.join("big.json")).unwrap_err()
+    );
+    assert!(e.contains("the sidecar's shape needs"), "{e}");
+}
