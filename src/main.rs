@@ -187,6 +187,10 @@ struct ReconstructArgs {
     /// Each datum is modelled as the mean of r x r rays through its pixel.
     #[arg(long, default_value_t = 1)]
     rays_per_pixel: u32,
+    /// Start value: a positive number, or `matched` for the constant whose
+    /// projection has the data's total counts.
+    #[arg(long, default_value = "1")]
+    initial: String,
     /// MLEM iterations.
     #[arg(long, default_value_t = 20)]
     iterations: u32,
@@ -442,6 +446,17 @@ fn reconstruct(args: &ReconstructArgs) -> Result<()> {
     if let Some(t) = &truth {
         engine.set_truth(t, region.as_deref())?;
     }
+    let initial = match args.initial.as_str() {
+        "matched" => engine.count_matched_start(&data)?,
+        v => match v.parse::<f32>() {
+            Ok(x) if x.is_finite() && x > 0.0 => x,
+            _ => bail!("--initial {v:?}: expected a positive number or \"matched\""),
+        },
+    };
+    let settings = MlemSettings {
+        initial,
+        ..settings
+    };
     let result = engine.reconstruct(&data, &settings, progress("reconstruct"))?;
     drop(engine);
     check_validation(&device)?;
@@ -452,6 +467,7 @@ fn reconstruct(args: &ReconstructArgs) -> Result<()> {
     let extra = serde_json::json!({
         "iterations": args.iterations,
         "step": dt,
+        "initial": initial,
         "forward": kernel.name(),
         "rays_per_pixel": args.rays_per_pixel,
         "back": back.name(),

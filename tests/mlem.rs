@@ -224,3 +224,28 @@ fn figures_of_merit_match_the_host() {
         assert_clean(&device);
     }
 }
+
+/// The count-matched start projects to the data's total counts.
+#[test]
+fn count_matched_start_matches_the_counts() {
+    let (sampling, phantom) = problem(LatticeKind::Bcc);
+    let y: Vec<f32> = phantom
+        .project(&sampling.geometry)
+        .iter()
+        .map(|&v| v as f32)
+        .collect();
+    let device = device();
+    let mut engine = Engine::new(&device, sampling.clone()).unwrap();
+    let c = engine.count_matched_start(&y).unwrap();
+    let p: f64 = engine
+        .forward(&vec![c; sampling.lattice.len()])
+        .unwrap()
+        .iter()
+        .map(|&v| f64::from(v))
+        .sum();
+    let total: f64 = y.iter().map(|&v| f64::from(v)).sum();
+    assert!((p - total).abs() <= 1e-5 * total, "{p} vs {total}");
+    assert!(engine.count_matched_start(&vec![0.0; y.len()]).is_err());
+    drop(engine);
+    assert_clean(&device);
+}

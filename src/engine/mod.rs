@@ -860,6 +860,23 @@ impl Engine {
         Ok(per.iter().sum::<f64>() / f64::from(repeats))
     }
 
+    /// The constant start whose forward projection has the data's total
+    /// counts: `sum(y) / sum(A 1)` (one extra forward projection).
+    pub fn count_matched_start(&mut self, measured: &[f32]) -> Result<f32> {
+        let ones = vec![1.0f32; self.sampling.lattice.len()];
+        let model: f64 = self.forward(&ones)?.iter().map(|&v| f64::from(v)).sum();
+        let counts: f64 = measured.iter().map(|&v| f64::from(v)).sum();
+        ensure!(
+            model > 0.0,
+            "no ray meets the lattice: the geometry sees nothing to reconstruct"
+        );
+        ensure!(
+            counts > 0.0,
+            "the measured projections are all zero: no count-matched start exists"
+        );
+        Ok((counts / model) as f32)
+    }
+
     /// `p = A l` for a volume given in storage order.
     pub fn forward(&mut self, volume: &[f32]) -> Result<Vec<f32>> {
         self.upload(Resource::Volume, volume)?;
