@@ -34,9 +34,7 @@ float basis_weight(vec3 q, ivec3 self) {
 #endif
 }
 
-layout(std430, set = 0, binding = BINDING_RATIO) readonly buffer Ratio {
-    float ratio[];
-};
+layout(set = 0, binding = BINDING_RATIO, r32f) uniform readonly image3D ratio;
 layout(set = 0, binding = BINDING_BACKPROJECTION, r32f) uniform writeonly image3D backprojection;
 layout(set = 0, binding = BINDING_SENSITIVITY, r32f) uniform writeonly image3D sensitivity;
 
@@ -74,7 +72,7 @@ void main() {
                     }
                 }
                 if (weight > 0.0) {
-                    float c = SENSITIVITY ? 1.0 : ratio[(k * g.nv + uint(b)) * g.nu + uint(a)];
+                    float c = SENSITIVITY ? 1.0 : imageLoad(ratio, ivec3(a, b, int(k))).x;
                     acc += weight * c;
                 }
             }

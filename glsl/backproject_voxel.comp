@@ -14,15 +14,13 @@ layout(constant_id = 0) const bool SENSITIVITY = false;
 #include "bindings.glsl"
 #include "lattice.glsl"
 
-layout(std430, set = 0, binding = BINDING_RATIO) readonly buffer Ratio {
-    float ratio[];
-};
+layout(set = 0, binding = BINDING_RATIO, r32f) uniform readonly image3D ratio;
 layout(set = 0, binding = BINDING_BACKPROJECTION, r32f) uniform writeonly image3D backprojection;
 layout(set = 0, binding = BINDING_SENSITIVITY, r32f) uniform writeonly image3D sensitivity;
 
 float pixel(uint k, int a, int b) {
     if (a < 0 || b < 0 || a >= int(g.nu) || b >= int(g.nv)) return 0.0;
-    return SENSITIVITY ? 1.0 : ratio[(k * g.nv + uint(b)) * g.nu + uint(a)];
+    return SENSITIVITY ? 1.0 : imageLoad(ratio, ivec3(a, b, int(k))).x;
 }
 
 void main() {

@@ -10,16 +10,13 @@ layout(constant_id = 0) const float MODEL_FLOOR = 1e-30;
 layout(constant_id = 1) const float RATIO_CAP = 1e6;
 
 #include "bindings.glsl"
+#include "sampling.glsl"
 
-layout(std430, set = 0, binding = BINDING_MEASURED) readonly buffer Measured {
-    float measured[];
-};
-layout(std430, set = 0, binding = BINDING_MODEL) readonly buffer Model {
-    float model[];
-};
-layout(std430, set = 0, binding = BINDING_RATIO) writeonly buffer Ratio {
-    float ratio[];
-};
+// Projection sets are 3D images (Nu x Nv x M), which no storage-buffer
+// range limits.
+layout(set = 0, binding = BINDING_MEASURED, r32f) uniform readonly image3D measured;
+layout(set = 0, binding = BINDING_MODEL, r32f) uniform readonly image3D model;
+layout(set = 0, binding = BINDING_RATIO, r32f) uniform writeonly image3D ratio;
 layout(std430, set = 0, binding = BINDING_LOGLIK) writeonly buffer LogLikelihood {
     float loglik_partials[];
 };
@@ -39,8 +36,9 @@ void main() {
     uint empty = 0u, unexplained = 0u, capped = 0u;
     uint stride = gl_NumWorkGroups.x * GROUP_SIZE;
     for (uint i = gl_GlobalInvocationID.x; i < pc.n_data; i += stride) {
-        float y = measured[i];
-        float p = model[i];
+        ivec3 t = ivec3(i % g.nu, (i / g.nu) % g.nv, i / (g.nu * g.nv));
+        float y = imageLoad(measured, t).x;
+        float p = imageLoad(model, t).x;
         float c;
         if (p <= MODEL_FLOOR) {
             c = 0.0;
@@ -53,7 +51,7 @@ void main() {
             }
             ll += (y > 0.0 ? y * log(p) : 0.0) - p;
         }
-        ratio[i] = c;
+        imageStore(ratio, t, vec4(c));
     }
 
     if (empty > 0u) atomicAdd(group_counts[0], empty);

@@ -16,9 +16,7 @@ layout(set = 0, binding = BINDING_COEFFICIENTS, r32f) uniform readonly image3D v
 #else
 layout(set = 0, binding = BINDING_VOLUME, r32f) uniform readonly image3D volume;
 #endif
-layout(std430, set = 0, binding = BINDING_MODEL) writeonly buffer Model {
-    float model[];
-};
+layout(set = 0, binding = BINDING_MODEL, r32f) uniform writeonly image3D model;
 
 // Value of sum_j l_j phi(q - t_j) at index coordinates q.
 float interpolate(vec3 q) {
@@ -79,5 +77,5 @@ void main() {
         }
     }
     // The datum is the mean of its r x r rays.
-    model[(k * g.nv + b) * g.nu + a] = g.dt * sum / float(g.rays * g.rays);
+    imageStore(model, ivec3(a, b, k), vec4(g.dt * sum / float(g.rays * g.rays)));
 }

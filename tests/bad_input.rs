@@ -234,17 +234,18 @@ fn problems_beyond_device_limits_fail_before_allocation() {
         .expect("accepted an oversized image");
     assert!(format!("{e}").contains("maxImageDimension3D"), "{e}");
 
-    // A projection set just beyond one storage-buffer binding.
-    let values = u64::from(limits.max_storage_buffer_range) / 4 + 1;
-    let nu = 4096u32;
-    let nv = values.div_ceil(u64::from(nu)) as u32;
-    let big = ParallelBeam { nu, nv, ..g };
+    // A detector wider than one 3D image (projection sets are images).
+    let wide = ParallelBeam {
+        nu: limits.max_image_dimension3_d + 1,
+        ..g.clone()
+    };
     let lattice = Lattice::centred(LatticeKind::Cc, [4, 4, 4], 0.1).unwrap();
-    let s = Sampling::new(big, lattice, 0.05).unwrap();
+    let s = Sampling::new(wide, lattice, 0.05).unwrap();
     let e = Engine::new(&device, s)
         .err()
         .expect("accepted an oversized projection set");
-    assert!(format!("{e}").contains("maxStorageBufferRange"), "{e}");
+    let e = format!("{e}");
+    assert!(e.contains("maxImageDimension3D") && e.contains("Nu"), "{e}");
 
     // Data of the wrong length.
     let lattice = Lattice::centred(LatticeKind::Cc, [4, 4, 4], 0.1).unwrap();

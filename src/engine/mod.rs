@@ -30,9 +30,9 @@ const BINDINGS: [BindingKind; 15] = [
     BindingKind::StorageImage, // 2 volume
     BindingKind::StorageImage, // 3 back-projection
     BindingKind::StorageImage, // 4 sensitivity
-    BindingKind::Storage,      // 5 measured
-    BindingKind::Storage,      // 6 model
-    BindingKind::Storage,      // 7 ratio
+    BindingKind::StorageImage, // 5 measured (Nu x Nv x M)
+    BindingKind::StorageImage, // 6 model
+    BindingKind::StorageImage, // 7 ratio
     BindingKind::Storage,      // 8 log-likelihood partials
     BindingKind::Storage,      // 9 counters
     BindingKind::StorageImage, // 10 ground truth
@@ -189,9 +189,9 @@ pub struct Engine {
     volume: Image3d,
     backprojection: Image3d,
     sensitivity: Image3d,
-    measured: Buffer,
-    model: Buffer,
-    ratio: Buffer,
+    measured: Image3d,
+    model: Image3d,
+    ratio: Image3d,
     loglik: Buffer,
     counters: Buffer,
     truth: Image3d,
@@ -269,13 +269,21 @@ pub fn check_limits(
         );
     }
     let data_bytes = sampling.geometry.len() as u64 * 4;
-    let range = u64::from(l.max_storage_buffer_range);
-    ensure!(
-        data_bytes <= range,
-        "projection set of {} values ({data_bytes} bytes) exceeds the device's \
-         maxStorageBufferRange = {range} bytes; use fewer angles or a smaller detector",
-        sampling.geometry.len()
-    );
+    let g = &sampling.geometry;
+    for (what, n) in [
+        ("Nu", g.nu),
+        ("Nv", g.nv),
+        ("angles", g.angles.len() as u32),
+    ] {
+        ensure!(
+            n <= max3d,
+            "the projection set is stored as a 3D image of Nu x Nv x angles = {} x {} x {}: \
+             {what} = {n} exceeds the device's maxImageDimension3D = {max3d}",
+            g.nu,
+            g.nv,
+            g.angles.len()
+        );
+    }
     ensure!(
         sampling.geometry.len() < u32::MAX as usize,
         "projection set of {} values exceeds 2^32 - 1",
@@ -354,7 +362,6 @@ impl Engine {
         let storage = vk::BufferUsageFlags::STORAGE_BUFFER
             | vk::BufferUsageFlags::TRANSFER_SRC
             | vk::BufferUsageFlags::TRANSFER_DST;
-        let data_bytes = u64::from(n_data) * 4;
         let gpu = MemoryLocation::GpuOnly;
         let constants = Buffer::with_data(
             device,
@@ -372,9 +379,11 @@ impl Engine {
         let volume = Image3d::new(device, "volume", dims)?;
         let backprojection = Image3d::new(device, "back-projection", dims)?;
         let sensitivity = Image3d::new(device, "sensitivity", dims)?;
-        let measured = Buffer::new(device, "measured projections", data_bytes, storage, gpu)?;
-        let model = Buffer::new(device, "model projections", data_bytes, storage, gpu)?;
-        let ratio = Buffer::new(device, "correction ratios", data_bytes, storage, gpu)?;
+        // Projection sets are images, so that no storage-buffer range limits them.
+        let stack = [c.nu, c.nv, c.n_angles];
+        let measured = Image3d::new(device, "measured projections", stack)?;
+        let model = Image3d::new(device, "model projections", stack)?;
+        let ratio = Image3d::new(device, "correction ratios", stack)?;
         let loglik = Buffer::new(
             device,
             "log-likelihood partials",
@@ -444,9 +453,9 @@ impl Engine {
                 Bound::Image(&volume),
                 Bound::Image(&backprojection),
                 Bound::Image(&sensitivity),
-                Bound::Buffer(&measured),
-                Bound::Buffer(&model),
-                Bound::Buffer(&ratio),
+                Bound::Image(&measured),
+                Bound::Image(&model),
+                Bound::Image(&ratio),
                 Bound::Buffer(&loglik),
                 Bound::Buffer(&counters),
                 Bound::Image(&truth),
@@ -566,6 +575,9 @@ impl Engine {
             &self.truth,
             &self.region,
             &self.coefficients,
+            &self.measured,
+            &self.model,
+            &self.ratio,
         ]
         .iter()
         .map(|img| {
@@ -603,15 +615,15 @@ impl Engine {
             Resource::Truth => Some(&self.truth),
             Resource::Region => Some(&self.region),
             Resource::Coefficients => Some(&self.coefficients),
+            Resource::Measured => Some(&self.measured),
+            Resource::Model => Some(&self.model),
+            Resource::Ratio => Some(&self.ratio),
             _ => None,
         }
     }
 
     fn buffer(&self, r: Resource) -> Option<&Buffer> {
         match r {
-            Resource::Measured => Some(&self.measured),
-            Resource::Model => Some(&self.model),
-            Resource::Ratio => Some(&self.ratio),
             Resource::LogLikelihood => Some(&self.loglik),
             Resource::Counters => Some(&self.counters),
             Resource::Metrics => Some(&self.metrics),
