@@ -35,8 +35,8 @@ float basis_weight(vec3 q, ivec3 self) {
 }
 
 layout(set = 0, binding = BINDING_RATIO, r32f) uniform readonly image3D ratio;
-layout(set = 0, binding = BINDING_BACKPROJECTION, r32f) uniform writeonly image3D backprojection;
-layout(set = 0, binding = BINDING_SENSITIVITY, r32f) uniform writeonly image3D sensitivity;
+layout(set = 0, binding = BINDING_BACKPROJECTION, r32f) uniform image3D backprojection;
+layout(set = 0, binding = BINDING_SENSITIVITY, r32f) uniform image3D sensitivity;
 
 void main() {
     ivec3 self = ivec3(gl_GlobalInvocationID);
@@ -51,7 +51,7 @@ void main() {
     int b_hi = min(int(g.nv) - 1, int(floor((x.z + reach_v - g.v0) * g.inv_dv)));
 
     float acc = 0.0;
-    for (uint k = 0u; k < g.n_angles; ++k) {
+    for (uint k = pc.angle_begin; k < pc.angle_end; ++k) {
         vec4 e = angle_table[k];
         float uj = x.x * e.x + x.y * e.y;
         float tj = x.y * e.x - x.x * e.y;
@@ -80,9 +80,13 @@ void main() {
     }
     // Each sub-ray carries 1 / r^2 of its pixel, as in forward.comp.
     float share = g.dt / float(g.rays * g.rays);
+    float value = share * acc;
+    // Later angle chunks add to the earlier ones (the recording orders them).
     if (SENSITIVITY) {
-        imageStore(sensitivity, self, vec4(share * acc));
+        if (pc.angle_begin > 0u) value += imageLoad(sensitivity, self).x;
+        imageStore(sensitivity, self, vec4(value));
     } else {
-        imageStore(backprojection, self, vec4(share * acc));
+        if (pc.angle_begin > 0u) value += imageLoad(backprojection, self).x;
+        imageStore(backprojection, self, vec4(value));
     }
 }

@@ -15,8 +15,8 @@ layout(constant_id = 0) const bool SENSITIVITY = false;
 #include "lattice.glsl"
 
 layout(set = 0, binding = BINDING_RATIO, r32f) uniform readonly image3D ratio;
-layout(set = 0, binding = BINDING_BACKPROJECTION, r32f) uniform writeonly image3D backprojection;
-layout(set = 0, binding = BINDING_SENSITIVITY, r32f) uniform writeonly image3D sensitivity;
+layout(set = 0, binding = BINDING_BACKPROJECTION, r32f) uniform image3D backprojection;
+layout(set = 0, binding = BINDING_SENSITIVITY, r32f) uniform image3D sensitivity;
 
 float pixel(uint k, int a, int b) {
     if (a < 0 || b < 0 || a >= int(g.nu) || b >= int(g.nv)) return 0.0;
@@ -37,7 +37,7 @@ void main() {
     int b0 = int(floor(fb));
     float wb = fb - float(b0);
     float acc = 0.0;
-    for (uint k = 0u; k < g.n_angles; ++k) {
+    for (uint k = pc.angle_begin; k < pc.angle_end; ++k) {
         vec4 e = angle_table[k];
         float fa = (x.x * e.x + x.y * e.y - g.u0) * g.inv_du;
         int a0 = int(floor(fa));
@@ -45,9 +45,13 @@ void main() {
         acc += (1.0 - wb) * ((1.0 - wa) * pixel(k, a0, b0) + wa * pixel(k, a0 + 1, b0))
              + wb * ((1.0 - wa) * pixel(k, a0, b0 + 1) + wa * pixel(k, a0 + 1, b0 + 1));
     }
+    float value = weight * acc;
+    // Later angle chunks add to the earlier ones (the recording orders them).
     if (SENSITIVITY) {
-        imageStore(sensitivity, self, vec4(weight * acc));
+        if (pc.angle_begin > 0u) value += imageLoad(sensitivity, self).x;
+        imageStore(sensitivity, self, vec4(value));
     } else {
-        imageStore(backprojection, self, vec4(weight * acc));
+        if (pc.angle_begin > 0u) value += imageLoad(backprojection, self).x;
+        imageStore(backprojection, self, vec4(value));
     }
 }

@@ -122,3 +122,66 @@ fn synchronisation_validation_finds_no_hazard() {
     }
     assert_clean(&device);
 }
+
+/// A projection set larger than one storage-buffer binding (lavapipe:
+/// 128 MiB) is projected and back-projected correctly: projection sets live
+/// in 3D images, which that range does not limit.
+#[test]
+fn projection_sets_beyond_one_binding_work() {
+    use vkem::reference;
+    let device = device();
+    let range = u64::from(device.info.limits.max_storage_buffer_range);
+    let (nu, nv) = (256u32, 256u32);
+    let m = (range / 4).div_ceil(u64::from(nu * nv)) as u32 + 1;
+    let geometry = ParallelBeam {
+        angles: ParallelBeam::full_circle(m),
+        nu,
+        nv,
+        pixel_size: [2.0 / 256.0, 2.0 / 256.0],
+        center_offset: [0.0, 0.0],
+    };
+    assert!(geometry.len() as u64 * 4 > range);
+    let lattice = Lattice::centred(LatticeKind::Cc, [6, 6, 6], 0.3).unwrap();
+    let sampling = Sampling::new(geometry, lattice, 0.1).unwrap();
+    let mut rng = Rng::new(4);
+    let x = rng.values(sampling.lattice.len(), 0.5, 1.5);
+    let mut e = Engine::new(&device, sampling.clone()).unwrap();
+    let gpu = to_f64(&e.forward(&x).unwrap());
+    let cpu = reference::forward(&sampling, &to_f64(&x));
+    let (rel, _) = relative_l2(&gpu, &cpu);
+    eprintln!(
+        "{} values ({} MiB, binding range {} MiB): forward relative L2 {rel:.2e}",
+        gpu.len(),
+        (gpu.len() * 4) >> 20,
+        range >> 20
+    );
+    assert!(rel <= 1e-4);
+    // Each voxel spans about 38 x 38 pixels: the gather is split over angles
+    // to stay within one invocation's loop budget.
+    let ones = vec![1.0; gpu.len()];
+    let back = to_f64(&e.back(&vec![1.0f32; gpu.len()]).unwrap());
+    let (rb, _) = relative_l2(&back, &reference::back(&sampling, &ones));
+    assert!(rb <= 1e-4, "{rb}");
+    drop(e);
+    assert_clean(&device);
+}
+
+/// On lavapipe a ray whose loops would pass its 65535-iteration limit is
+/// refused with the limit named, not computed short.
+#[test]
+fn lavapipe_loop_limit_is_refused_not_truncated() {
+    use vkem::kernel::Kernel;
+    let device = device();
+    let geometry = ParallelBeam::unit_square(4, 8);
+    let lattice = Lattice::for_box(LatticeKind::Cc, 2.0, 2.0, 0.25).unwrap();
+    // Cubic: 85 loop iterations per sample; 2000 samples per ray.
+    let sampling = Sampling::with_kernel(geometry, lattice, 0.0015, Kernel::CubicBspline).unwrap();
+    let result = Engine::new(&device, sampling);
+    if device.info.name.contains("llvmpipe") {
+        let e = format!("{}", result.err().expect("accepted a truncated ray"));
+        assert!(e.contains("65535 loop iterations"), "{e}");
+    } else {
+        assert!(result.is_ok());
+    }
+    assert_clean(&device);
+}

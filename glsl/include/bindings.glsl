@@ -32,6 +32,10 @@ layout(push_constant) uniform PassConstants {
     uint n_data;
     uint partials_per_slot;
     uint pad;
+    // Gather: the angles [angle_begin, angle_end) of this dispatch; a
+    // dispatch after the first adds to what the earlier ones stored.
+    uint angle_begin;
+    uint angle_end;
 } pc;
 
 #endif

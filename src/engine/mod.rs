@@ -251,6 +251,59 @@ pub fn host_figures(volume: &[f32], truth: &[f32], region: Option<&[f32]>) -> Fi
     )
 }
 
+/// Loop iterations one shader invocation may run: lavapipe (llvmpipe) ends
+/// every loop of an invocation once their iterations together reach 65535
+/// (LP_MAX_TGSI_LOOP_ITERATIONS), silently; GPUs have no such limit, but
+/// bounded invocations also stay clear of their watchdogs.
+pub const LOOP_BUDGET: u64 = 60_000;
+
+/// Upper bound on the loop iterations of one gather invocation per angle.
+fn gather_iterations_per_angle(sampling: &Sampling) -> u64 {
+    let c = &sampling.constants;
+    let rays = u64::from(c.rays);
+    let reach = |half: f32, margin: f32, pitch: f32| -> u64 {
+        (2.0 * (half + margin) / pitch).floor() as u64 + 2
+    };
+    let sub_u = if c.rays > 1 { 0.5 * c.du } else { 0.0 };
+    let sub_v = if c.rays > 1 { 0.5 * c.dv } else { 0.0 };
+    let rows = reach(c.cell_half_v, c.margin + sub_v, c.dv);
+    let widest = |f: fn(&crate::geometry::AngleEntry) -> f32| {
+        sampling.angle_table.iter().map(f).fold(0.0f32, f32::max)
+    };
+    let pixels = reach(widest(|e| e.cell_half_u), c.margin + sub_u, c.du);
+    let samples = reach(widest(|e| e.cell_half_t), c.margin, c.dt);
+    1 + rows * (1 + pixels * (1 + rays * (1 + rays * (1 + samples))))
+}
+
+/// Angles per gather dispatch: as many as keep one invocation within
+/// [`LOOP_BUDGET`] (the voxel-driven back-projector runs one iteration per angle).
+fn angles_per_gather(sampling: &Sampling, back: BackProjector) -> u32 {
+    let per_angle = match back {
+        BackProjector::Matched => gather_iterations_per_angle(sampling),
+        BackProjector::VoxelDriven => 1,
+    };
+    ((LOOP_BUDGET / per_angle.max(1)) as u32).clamp(1, sampling.constants.n_angles)
+}
+
+/// Upper bound on the loop iterations of one forward invocation (one pixel).
+pub fn forward_iterations(sampling: &Sampling) -> u64 {
+    let c = &sampling.constants;
+    let r = u64::from(sampling.kernel.radius());
+    let sublattices = if sampling.lattice.kind == LatticeKind::Bcc {
+        2
+    } else {
+        1
+    };
+    // Per sample: the neighbourhood loops (z, y and x) of each sub-lattice.
+    let per_sample = if r == 0 {
+        0
+    } else {
+        sublattices * (1 + 2 * r + 4 * r * r + 8 * r * r * r)
+    };
+    let rays = u64::from(c.rays * c.rays);
+    rays * (1 + u64::from(c.n_samples) * (1 + per_sample)) + u64::from(c.rays)
+}
+
 /// Checks a problem against the device's limits before anything is allocated.
 pub fn check_limits(
     device: &Device,
@@ -296,6 +349,20 @@ pub fn check_limits(
         "{m} angles exceed the device's maxComputeWorkGroupCount[2] = {}",
         counts[2]
     );
+    // A single gather angle or forward ray beyond lavapipe's loop limit
+    // would come out silently short: refuse it there.
+    if device.info.name.contains("llvmpipe") {
+        let gather = gather_iterations_per_angle(sampling);
+        let forward = forward_iterations(sampling);
+        ensure!(
+            gather <= 65_535 && forward <= 65_535,
+            "on lavapipe one shader invocation stops after 65535 loop iterations, and this \
+             problem needs up to {} (a basis function's footprint of one angle: {gather}; one \
+             pixel's rays: {forward}); use a larger step, fewer rays per pixel or a coarser \
+             detector, or a GPU",
+            gather.max(forward)
+        );
+    }
     let volume_bytes = sampling.lattice.len() as u64 * 4;
     let volumes =
         3 + if figures_of_merit { 2 } else { 0 } + u64::from(sampling.kernel.prefiltered());
@@ -357,6 +424,8 @@ impl Engine {
             }),
             prefilter_back: sampling.kernel.prefiltered()
                 && options.back_projector == BackProjector::Matched,
+            angles: c.n_angles,
+            angles_per_gather: angles_per_gather(&sampling, options.back_projector),
             n_data,
         };
         let storage = vk::BufferUsageFlags::STORAGE_BUFFER

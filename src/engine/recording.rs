@@ -64,8 +64,9 @@ impl Pass {
         use Resource::*;
         match self {
             Pass::Forward => (&[Volume, Coefficients], &[Model]),
-            Pass::Backproject => (&[Ratio], &[Backprojection]),
-            Pass::Sensitivity => (&[], &[Sensitivity]),
+            // A gather split over angles adds to what it stored before.
+            Pass::Backproject => (&[Ratio, Backprojection], &[Backprojection]),
+            Pass::Sensitivity => (&[Sensitivity], &[Sensitivity]),
             Pass::Correction => (
                 &[Measured, Model, Counters],
                 &[Ratio, LogLikelihood, Counters],
@@ -93,6 +94,9 @@ pub struct PassConstants {
     pub n_data: u32,
     pub partials_per_slot: u32,
     pub pad: u32,
+    /// Gather: the angles of this dispatch.
+    pub angle_begin: u32,
+    pub angle_end: u32,
 }
 
 /// One recorded operation.
@@ -216,6 +220,10 @@ pub struct Dispatches {
     /// The back-projection is followed by the prefilter (the matched
     /// transpose of a prefiltered forward projector; not for voxel-driven).
     pub prefilter_back: bool,
+    /// Number of angles.
+    pub angles: u32,
+    /// Angles per gather dispatch (bounds the work of one invocation).
+    pub angles_per_gather: u32,
     /// Number of projection values.
     pub n_data: u32,
 }
@@ -244,8 +252,35 @@ impl Dispatches {
                 n_data: self.n_data,
                 partials_per_slot,
                 pad: 0,
+                angle_begin: 0,
+                angle_end: self.angles,
             },
         }
+    }
+
+    /// The gather `pass` (back-projection or sensitivity) as dispatches of
+    /// at most `angles_per_gather` angles each.
+    fn gather_ops(&self, pass: Pass, slot: u32) -> Vec<Op> {
+        let step = self.angles_per_gather.max(1);
+        (0..self.angles)
+            .step_by(step as usize)
+            .map(|begin| match self.op(pass, slot) {
+                Op::Dispatch {
+                    pass,
+                    groups,
+                    mut constants,
+                } => {
+                    constants.angle_begin = begin;
+                    constants.angle_end = (begin + step).min(self.angles);
+                    Op::Dispatch {
+                        pass,
+                        groups,
+                        constants,
+                    }
+                }
+                other => other,
+            })
+            .collect()
     }
 
     /// The forward projection of the volume (after the prefilter, if any).
@@ -257,7 +292,7 @@ impl Dispatches {
 
     /// The back-projection of the ratios (then the prefilter, if any).
     pub fn back_ops(&self, slot: u32) -> Vec<Op> {
-        let mut ops = vec![self.op(Pass::Backproject, slot)];
+        let mut ops = self.gather_ops(Pass::Backproject, slot);
         if self.prefilter_back {
             ops.extend(self.prefilter_ops(PrefilterTarget::Backprojection));
         }
@@ -266,7 +301,7 @@ impl Dispatches {
 
     /// The sensitivity `s = A^T 1` (then the prefilter, if any).
     pub fn sensitivity_ops(&self) -> Vec<Op> {
-        let mut ops = vec![self.op(Pass::Sensitivity, 0)];
+        let mut ops = self.gather_ops(Pass::Sensitivity, 0);
         if self.prefilter_back {
             ops.extend(self.prefilter_ops(PrefilterTarget::Sensitivity));
         }
@@ -326,6 +361,8 @@ mod tests {
             metrics: [1, 1, 1],
             prefilter: None,
             prefilter_back: false,
+            angles: 1,
+            angles_per_gather: 1,
             n_data: 1,
         }
     }
