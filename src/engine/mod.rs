@@ -915,8 +915,9 @@ impl Engine {
         self.commands.submit_and_wait(what)
     }
 
-    /// Seconds per dispatch of `pass`, recorded `repeats` times into one
-    /// submit on the current contents (device timestamps when available).
+    /// Seconds per run of `pass` (with the prefilter and angle splitting
+    /// the recording adds), recorded `repeats` times into one submit on the
+    /// current contents (device timestamps when available).
     pub fn time_pass(&mut self, pass: Pass, repeats: u32) -> Result<f64> {
         ensure!(
             repeats >= 1 && repeats < self.slots,
@@ -929,7 +930,13 @@ impl Engine {
             ops.push(Op::Timestamp(0));
         }
         for n in 0..repeats {
-            ops.push(self.dispatches.op(pass, 0));
+            // Gathers run as the recording splits them (loop budget).
+            match pass {
+                Pass::Forward => ops.extend(self.dispatches.forward_ops(0)),
+                Pass::Backproject => ops.extend(self.dispatches.back_ops(0)),
+                Pass::Sensitivity => ops.extend(self.dispatches.sensitivity_ops()),
+                _ => ops.push(self.dispatches.op(pass, 0)),
+            }
             if stamps {
                 ops.push(Op::Timestamp(n + 1));
             }
