@@ -101,13 +101,7 @@ pub fn output_paths(path: &Path) -> (PathBuf, PathBuf) {
 /// `(data, sidecar)` of an existing file, as its sidecar names them.
 pub fn input_paths(path: &Path) -> Result<(PathBuf, PathBuf)> {
     let json_path = sibling(path, ".json");
-    let text = std::fs::read_to_string(&json_path)
-        .with_context(|| format!("cannot read {}", json_path.display()))?;
-    let value: Value = serde_json::from_str(&text)
-        .with_context(|| format!("{}: not valid JSON", json_path.display()))?;
-    let Value::Object(map) = value else {
-        bail!("{}: expected a JSON object", json_path.display());
-    };
+    let map = read_sidecar(&json_path)?;
     Ok((data_location(&json_path, &map)?.0, json_path))
 }
 
@@ -116,7 +110,8 @@ pub fn pair_paths(path: &Path) -> (PathBuf, PathBuf) {
     (sibling(path, ".raw"), sibling(path, ".json"))
 }
 
-fn read_header(json_path: &Path, kind: &str) -> Result<Map<String, Value>> {
+/// The JSON object of a sidecar.
+fn read_sidecar(json_path: &Path) -> Result<Map<String, Value>> {
     let text = std::fs::read_to_string(json_path)
         .with_context(|| format!("cannot read {}", json_path.display()))?;
     let value: Value = serde_json::from_str(&text)
@@ -124,6 +119,12 @@ fn read_header(json_path: &Path, kind: &str) -> Result<Map<String, Value>> {
     let Value::Object(map) = value else {
         bail!("{}: expected a JSON object", json_path.display());
     };
+    Ok(map)
+}
+
+/// A sidecar whose `"kind"` must be `kind`.
+fn read_header(json_path: &Path, kind: &str) -> Result<Map<String, Value>> {
+    let map = read_sidecar(json_path)?;
     let found = map.get("kind").and_then(Value::as_str);
     ensure!(
         found == Some(kind),
@@ -437,16 +438,6 @@ fn merge_extra(header: &mut Value, extra: Option<Value>) {
     if let (Some(Value::Object(extra)), Value::Object(h)) = (extra, header) {
         h.insert("vkem".into(), Value::Object(extra));
     }
-}
-
-/// The `"vkem"` object of a sidecar, if any (simulation or run settings).
-pub fn read_extra(path: &Path) -> Result<Option<Value>> {
-    let json_path = sibling(path, ".json");
-    let text = std::fs::read_to_string(&json_path)
-        .with_context(|| format!("cannot read {}", json_path.display()))?;
-    let value: Value = serde_json::from_str(&text)
-        .with_context(|| format!("{}: not valid JSON", json_path.display()))?;
-    Ok(value.get("vkem").cloned())
 }
 
 /// Reads a volume and its lattice.

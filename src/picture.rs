@@ -37,15 +37,8 @@ impl DisplayGrid {
 
     /// World centre of display voxel (i, j, k).
     pub fn centre(&self, i: u32, j: u32, k: u32) -> [f64; 3] {
-        [i, j, k]
-            .map(f64::from)
-            .map(|v| v + 0.5)
-            .iter()
-            .enumerate()
-            .fold([0.0; 3], |mut p, (c, v)| {
-                p[c] = self.lo[c] + v * self.pixel;
-                p
-            })
+        let v = [i, j, k];
+        [0, 1, 2].map(|c| self.lo[c] + (f64::from(v[c]) + 0.5) * self.pixel)
     }
 }
 
