@@ -67,7 +67,27 @@ const VARIANTS: &[(&str, &str, &[&str])] = &[
         "forward.comp",
         &["LATTICE_CC", "KERNEL_CUBIC", "FORWARD_FROM_COEFFICIENTS"],
     ),
+    (
+        "FORWARD_BCC_QUINTIC_BOX",
+        "forward.comp",
+        &["LATTICE_BCC", "KERNEL_QUINTIC_BOX"],
+    ),
+    (
+        "BACKPROJECT_BCC_QUINTIC_BOX",
+        "backproject.comp",
+        &["LATTICE_BCC", "KERNEL_QUINTIC_BOX"],
+    ),
+    (
+        "FORWARD_BCC_QUINTIC_BOX_PREFILTERED",
+        "forward.comp",
+        &[
+            "LATTICE_BCC",
+            "KERNEL_QUINTIC_BOX",
+            "FORWARD_FROM_COEFFICIENTS",
+        ],
+    ),
     ("PREFILTER", "prefilter.comp", &[]),
+    ("PREFILTER_BCC", "prefilter_bcc.comp", &[]),
     ("CORRECTION", "correction.comp", &[]),
     ("UPDATE", "update.comp", &[]),
     ("METRICS", "metrics.comp", &[]),

@@ -1,6 +1,7 @@
 #version 450
 // Multiplicative MLEM update l <- l * b / s; lattice points no ray sees
-// (s = 0) are held at 0 and counted.
+// (s <= 0) are held at 0 and counted. A negative quotient (only with a
+// prefiltered pair, whose b and s can be negative) is set to 0 and counted.
 #extension GL_GOOGLE_include_directive : require
 
 layout(local_size_x = 4, local_size_y = 4, local_size_z = 4) in;
@@ -16,9 +17,13 @@ layout(std430, set = 0, binding = BINDING_COUNTERS) buffer Counters {
 };
 
 shared uint unseen;
+shared uint negative;
 
 void main() {
-    if (gl_LocalInvocationIndex == 0u) unseen = 0u;
+    if (gl_LocalInvocationIndex == 0u) {
+        unseen = 0u;
+        negative = 0u;
+    }
     barrier();
     ivec3 t = ivec3(gl_GlobalInvocationID);
     if (all(lessThan(t, ivec3(g.nx, g.ny, g.nz)))) {
@@ -26,6 +31,10 @@ void main() {
         float l = 0.0;
         if (s > 0.0) {
             l = imageLoad(volume, t).x * imageLoad(backprojection, t).x / s;
+            if (l < 0.0) {
+                l = 0.0;
+                atomicAdd(negative, 1u);
+            }
         } else {
             atomicAdd(unseen, 1u);
         }
@@ -34,5 +43,8 @@ void main() {
     barrier();
     if (gl_LocalInvocationIndex == 0u && unseen > 0u) {
         atomicAdd(counters[pc.slot * COUNTERS_PER_SLOT + COUNTER_UNSEEN_POINTS], unseen);
+    }
+    if (gl_LocalInvocationIndex == 0u && negative > 0u) {
+        atomicAdd(counters[pc.slot * COUNTERS_PER_SLOT + COUNTER_NEGATIVE_UPDATES], negative);
     }
 }

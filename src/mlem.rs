@@ -12,7 +12,13 @@
 //! - **Ratio cap** (`y_i / p_i > 1e6`): clamped to 1e6 and counted, so that one
 //!   update multiplies a value by at most 1e6 and never overflows f32.
 //! - **Unseen lattice points** (`s_j = 0`): no ray reaches them; they are held
-//!   at 0 and counted once.
+//!   at 0 and counted once. With a prefiltered pair the filtered sensitivity
+//!   `P A^T 1` can also be zero or negative at a point some ray meets; the
+//!   same rule holds it at 0.
+//! - **Negative update** (`l_j b_j / s_j < 0`): set to 0 and counted. Only a
+//!   prefiltered pair can produce it: its system matrix `A P` has negative
+//!   entries (P = B^-1 does), so `b` and `s` can be negative and MLEM's
+//!   non-negativity is no longer automatic.
 
 /// The numbers behind the rules above, identical on CPU and GPU.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -61,6 +67,7 @@ pub struct SafetyCounts {
     pub unexplained_rays: u64,
     pub capped_ratios: u64,
     pub unseen_lattice_points: u64,
+    pub negative_updates: u64,
 }
 
 /// One line of the iteration log.
@@ -82,14 +89,14 @@ impl IterationRecord {
     /// Header of the CSV log.
     pub const CSV_HEADER: &'static str =
         "iteration,seconds,log_likelihood,rmse,psnr_db,region_variance,region_rmse,\
-         empty_rays,unexplained_rays,capped_ratios,unseen_lattice_points";
+         empty_rays,unexplained_rays,capped_ratios,unseen_lattice_points,negative_updates";
 
     /// One CSV row; figures of merit are empty when there is no truth.
     pub fn csv_row(&self) -> String {
         let f = self.figures;
         let opt = |v: Option<f64>| v.map_or(String::new(), |x| format!("{x:.8e}"));
         format!(
-            "{},{:.6},{:.10e},{},{},{},{},{},{},{},{}",
+            "{},{:.6},{:.10e},{},{},{},{},{},{},{},{},{}",
             self.iteration,
             self.seconds,
             self.log_likelihood,
@@ -100,7 +107,8 @@ impl IterationRecord {
             self.counts.empty_rays,
             self.counts.unexplained_rays,
             self.counts.capped_ratios,
-            self.counts.unseen_lattice_points
+            self.counts.unseen_lattice_points,
+            self.counts.negative_updates
         )
     }
 }

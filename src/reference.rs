@@ -15,7 +15,7 @@ pub fn forward(sampling: &Sampling, volume: &[f64]) -> Vec<f64> {
     let coefficients;
     let volume = if sampling.kernel.prefiltered() {
         let mut c = volume.to_vec();
-        crate::kernel::prefilter(&mut c, sampling.lattice.dims);
+        crate::kernel::apply_prefilter(sampling.kernel, &mut c, sampling.lattice.dims);
         coefficients = c;
         &coefficients[..]
     } else {
@@ -50,9 +50,7 @@ pub fn back(sampling: &Sampling, projections: &[f64]) -> Vec<f64> {
             }
         }
     }
-    if sampling.kernel.prefiltered() {
-        crate::kernel::prefilter(&mut out, sampling.lattice.dims);
-    }
+    crate::kernel::apply_prefilter(sampling.kernel, &mut out, sampling.lattice.dims);
     out
 }
 
@@ -102,6 +100,10 @@ pub fn mlem(
         let b = back(sampling, &c);
         for ((lj, bj), sj) in l.iter_mut().zip(&b).zip(&sens) {
             *lj = if *sj > 0.0 { *lj * bj / sj } else { 0.0 };
+            if *lj < 0.0 {
+                *lj = 0.0;
+                counts.negative_updates += 1;
+            }
         }
     }
     ll.push(log_likelihood(measured, &forward(sampling, &l), policy));

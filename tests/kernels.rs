@@ -14,13 +14,32 @@ use vkem::reference;
 
 fn problem(kernel: Kernel) -> Sampling {
     let geometry = awkward_geometry();
-    let lattice = match kernel {
-        Kernel::LinearBox => Lattice::centred(LatticeKind::Bcc, [9, 7, 13], 0.24).unwrap(),
-        _ => Lattice::centred(LatticeKind::Cc, [11, 9, 7], 0.19).unwrap(),
+    let lattice = match lattice_of(kernel) {
+        LatticeKind::Bcc => Lattice::centred(LatticeKind::Bcc, [9, 7, 13], 0.24).unwrap(),
+        LatticeKind::Cc => Lattice::centred(LatticeKind::Cc, [11, 9, 7], 0.19).unwrap(),
     };
     let dt = 0.37 * lattice.spacing;
     Sampling::with_kernel(geometry, lattice, dt, kernel).unwrap()
 }
+
+/// The lattice a kernel is defined on (nearest neighbour: CC here).
+fn lattice_of(kernel: Kernel) -> LatticeKind {
+    if kernel != Kernel::Nearest && Kernel::available(LatticeKind::Bcc).contains(&kernel) {
+        LatticeKind::Bcc
+    } else {
+        LatticeKind::Cc
+    }
+}
+
+/// Every kernel but nearest neighbour, CC then BCC.
+const HIGHER_ORDER: [Kernel; 6] = [
+    Kernel::Trilinear,
+    Kernel::CubicBspline,
+    Kernel::CubicPrefiltered,
+    Kernel::LinearBox,
+    Kernel::QuinticBox,
+    Kernel::QuinticBoxPrefiltered,
+];
 
 fn engine(device: &std::sync::Arc<vkem::vk::Device>, s: &Sampling, back: BackProjector) -> Engine {
     let options = EngineOptions {
@@ -53,12 +72,7 @@ fn check_matched(
 #[test]
 fn matched_pairs_are_exact_transposes_and_match_the_reference() {
     let device = device();
-    for kernel in [
-        Kernel::Trilinear,
-        Kernel::CubicBspline,
-        Kernel::CubicPrefiltered,
-        Kernel::LinearBox,
-    ] {
+    for kernel in HIGHER_ORDER {
         let s = problem(kernel);
         let (x, y, rel, rf, rb) = check_matched(&device, &s, 21);
         eprintln!(
@@ -77,13 +91,7 @@ fn matched_pairs_are_exact_transposes_and_match_the_reference() {
 #[test]
 fn voxel_driven_back_projector_matches_its_twin_and_its_mismatch_is_measured() {
     let device = device();
-    for kernel in [
-        Kernel::Nearest,
-        Kernel::Trilinear,
-        Kernel::CubicBspline,
-        Kernel::CubicPrefiltered,
-        Kernel::LinearBox,
-    ] {
+    for kernel in std::iter::once(Kernel::Nearest).chain(HIGHER_ORDER) {
         let s = problem(kernel);
         let mut rng = Rng::new(5);
         let x = rng.values(s.lattice.len(), 0.1, 1.0);
@@ -116,17 +124,11 @@ fn mlem_with_every_matched_pair_never_lowers_the_likelihood() {
         phi_degrees: 20.0,
         density: 1.0,
     });
-    for kernel in [
-        Kernel::Nearest,
-        Kernel::Trilinear,
-        Kernel::CubicBspline,
-        Kernel::CubicPrefiltered,
-        Kernel::LinearBox,
-    ] {
+    for kernel in std::iter::once(Kernel::Nearest).chain(HIGHER_ORDER) {
         let geometry = ParallelBeam::unit_square(16, 16);
-        let lattice = match kernel {
-            Kernel::LinearBox => Lattice::for_box(LatticeKind::Bcc, 2.0, 2.0, 0.125 * 2f64.cbrt()),
-            _ => Lattice::for_box(LatticeKind::Cc, 2.0, 2.0, 0.125),
+        let lattice = match lattice_of(kernel) {
+            LatticeKind::Bcc => Lattice::for_box(LatticeKind::Bcc, 2.0, 2.0, 0.125 * 2f64.cbrt()),
+            LatticeKind::Cc => Lattice::for_box(LatticeKind::Cc, 2.0, 2.0, 0.125),
         }
         .unwrap();
         let s = Sampling::with_kernel(geometry, lattice, 0.0625, kernel).unwrap();
@@ -147,7 +149,19 @@ fn mlem_with_every_matched_pair_never_lowers_the_likelihood() {
         for w in ll.windows(2) {
             assert!(w[1] >= w[0] - 1e-5 * scale, "{kernel:?}: {ll:?}");
         }
-        assert!(result.volume.iter().all(|v| v.is_finite() && *v >= 0.0));
+        let bad: Vec<(usize, f32)> = result
+            .volume
+            .iter()
+            .copied()
+            .enumerate()
+            .filter(|(_, v)| !(v.is_finite() && *v >= 0.0))
+            .collect();
+        assert!(
+            bad.is_empty(),
+            "{kernel:?}: {} bad values, first {:?}",
+            bad.len(),
+            &bad[..bad.len().min(5)]
+        );
         eprintln!(
             "{kernel:?}: log-likelihood {:.4e} -> {:.4e}",
             ll[0],
@@ -207,6 +221,7 @@ fn rays_per_pixel_keep_the_pairs_matched() {
         (Kernel::Nearest, 2),
         (Kernel::Trilinear, 3),
         (Kernel::LinearBox, 2),
+        (Kernel::QuinticBoxPrefiltered, 2),
     ] {
         let s = problem(kernel).with_rays_per_pixel(r).unwrap();
         let (_, _, rel, rf, rb) = check_matched(&device, &s, 8);

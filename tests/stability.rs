@@ -98,8 +98,12 @@ fn synchronisation_validation_finds_no_hazard() {
     use vkem::engine::EngineOptions;
     use vkem::kernel::Kernel;
     let device = device_with(true);
-    for kernel in [Kernel::Nearest, Kernel::CubicPrefiltered] {
-        let (s, y) = small(LatticeKind::Cc, 8);
+    for (kind, kernel) in [
+        (LatticeKind::Cc, Kernel::Nearest),
+        (LatticeKind::Cc, Kernel::CubicPrefiltered),
+        (LatticeKind::Bcc, Kernel::QuinticBoxPrefiltered),
+    ] {
+        let (s, y) = small(kind, 8);
         let sampling = Sampling::with_kernel(s.geometry, s.lattice, s.dt, kernel).unwrap();
         let truth: Vec<f32> = Phantom::shepp_logan()
             .sample(&sampling.lattice)

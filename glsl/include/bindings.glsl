@@ -1,5 +1,5 @@
 // The one descriptor set every pass uses; a pass declares what it touches.
-// Binding numbers are listed once, here and in src/engine/workspace.rs.
+// Binding numbers are listed once, here and in BINDINGS in src/engine/mod.rs.
 #ifndef VKEM_BINDINGS_GLSL
 #define VKEM_BINDINGS_GLSL
 
@@ -16,13 +16,16 @@
 #define BINDING_METRICS 12
 #define BINDING_COEFFICIENTS 13
 #define BINDING_PREFILTER 14
+#define BINDING_ITERATE_A 15
+#define BINDING_ITERATE_B 16
 
 // Safety-rule counters of one slot (src/mlem.rs, SafetyCounts).
 #define COUNTER_EMPTY_RAYS 0
 #define COUNTER_UNEXPLAINED_RAYS 1
 #define COUNTER_CAPPED_RATIOS 2
 #define COUNTER_UNSEEN_POINTS 3
-#define COUNTERS_PER_SLOT 4
+#define COUNTER_NEGATIVE_UPDATES 4
+#define COUNTERS_PER_SLOT 5
 
 // Per-dispatch values.
 layout(push_constant) uniform PassConstants {
@@ -31,7 +34,8 @@ layout(push_constant) uniform PassConstants {
     // Correction and metrics: data element count; partial sums per slot.
     uint n_data;
     uint partials_per_slot;
-    uint pad;
+    // Chebyshev prefilter: the step's index into its weights.
+    uint step;
     // Gather: the angles [angle_begin, angle_end) of this dispatch; a
     // dispatch after the first adds to what the earlier ones stored.
     uint angle_begin;

@@ -8,7 +8,7 @@
 pub mod recording;
 
 use crate::geometry::Sampling;
-use crate::kernel::{BackProjector, Kernel};
+use crate::kernel::{BackProjector, Kernel, Prefilter};
 use crate::lattice::LatticeKind;
 use crate::mlem::{CorrectionPolicy, IterationRecord, SafetyCounts};
 use crate::shaders;
@@ -19,12 +19,14 @@ use crate::vk::{
 use anyhow::{bail, ensure, Context as _, Result};
 use ash::vk;
 use gpu_allocator::MemoryLocation;
-use recording::{mlem_ops, plan_barriers, Dispatches, Op, Pass, PassConstants, Resource};
+use recording::{
+    mlem_ops, plan_barriers, Dispatches, Op, Pass, PassConstants, PrefilterDispatch, Resource,
+};
 use std::sync::Arc;
 use std::time::Instant;
 
 /// The shared descriptor set: binding i has kind BINDINGS[i].
-const BINDINGS: [BindingKind; 15] = [
+const BINDINGS: [BindingKind; 17] = [
     BindingKind::Uniform,      // 0 sampling constants
     BindingKind::Storage,      // 1 angle table
     BindingKind::StorageImage, // 2 volume
@@ -39,7 +41,9 @@ const BINDINGS: [BindingKind; 15] = [
     BindingKind::StorageImage, // 11 homogeneous region
     BindingKind::Storage,      // 12 figure-of-merit partials
     BindingKind::StorageImage, // 13 prefilter coefficients
-    BindingKind::Storage,      // 14 prefilter factors
+    BindingKind::Storage,      // 14 prefilter factors (Thomas) or weights (Chebyshev)
+    BindingKind::StorageImage, // 15 Chebyshev prefilter iterate A
+    BindingKind::StorageImage, // 16 Chebyshev prefilter iterate B
 ];
 
 /// Workgroup sizes, as declared in the shaders.
@@ -49,7 +53,7 @@ const CORRECTION_GROUP: u32 = 256;
 /// Upper bound on correction workgroups (each strides over the data).
 const MAX_CORRECTION_GROUPS: u32 = 1024;
 /// Counters per statistics slot (`COUNTERS_PER_SLOT`).
-const COUNTERS_PER_SLOT: u32 = 4;
+const COUNTERS_PER_SLOT: u32 = 5;
 
 /// MLEM run settings.
 #[derive(Clone, Copy, Debug)]
@@ -87,6 +91,8 @@ fn shader_pair(
         (LatticeKind::Cc, Kernel::CubicBspline) => FORWARD_CC_CUBIC,
         (LatticeKind::Cc, Kernel::CubicPrefiltered) => FORWARD_CC_CUBIC_PREFILTERED,
         (LatticeKind::Bcc, Kernel::LinearBox) => FORWARD_BCC_LINEAR_BOX,
+        (LatticeKind::Bcc, Kernel::QuinticBox) => FORWARD_BCC_QUINTIC_BOX,
+        (LatticeKind::Bcc, Kernel::QuinticBoxPrefiltered) => FORWARD_BCC_QUINTIC_BOX_PREFILTERED,
         _ => unreachable!("Sampling admits only the lattice's kernels"),
     };
     let backward = match (back, lattice, kernel) {
@@ -102,6 +108,12 @@ fn shader_pair(
             Kernel::CubicBspline | Kernel::CubicPrefiltered,
         ) => BACKPROJECT_CC_CUBIC,
         (BackProjector::Matched, LatticeKind::Bcc, Kernel::LinearBox) => BACKPROJECT_BCC_LINEAR_BOX,
+        // The prefilter is applied after the quintic gather (recording.rs).
+        (
+            BackProjector::Matched,
+            LatticeKind::Bcc,
+            Kernel::QuinticBox | Kernel::QuinticBoxPrefiltered,
+        ) => BACKPROJECT_BCC_QUINTIC_BOX,
         _ => unreachable!("Sampling admits only the lattice's kernels"),
     };
     (forward, backward)
@@ -155,7 +167,9 @@ struct Pipelines {
     correction: ComputePipeline,
     update: ComputePipeline,
     metrics: ComputePipeline,
-    /// Prefilter passes by (target, axis), `3 target + axis`; empty without one.
+    /// Separable prefilter passes by (target, axis), `3 target + axis`, or
+    /// Chebyshev steps by (target, role), `5 target + role`; empty without a
+    /// prefilter.
     prefilter: Vec<ComputePipeline>,
 }
 
@@ -169,6 +183,7 @@ impl Pipelines {
             Pass::Update => &self.update,
             Pass::Metrics => &self.metrics,
             Pass::Prefilter(target, axis) => &self.prefilter[3 * target as usize + axis as usize],
+            Pass::Chebyshev(target, role) => &self.prefilter[5 * target as usize + role as usize],
         }
     }
 }
@@ -198,6 +213,8 @@ pub struct Engine {
     region: Image3d,
     metrics: Buffer,
     coefficients: Image3d,
+    iterate_a: Image3d,
+    iterate_b: Image3d,
     _prefilter_factors: Buffer,
     /// Set by [`Engine::set_truth`]: (largest truth value, region size).
     truth_info: Option<(f64, u64)>,
@@ -364,8 +381,13 @@ pub fn check_limits(
         );
     }
     let volume_bytes = sampling.lattice.len() as u64 * 4;
-    let volumes =
-        3 + if figures_of_merit { 2 } else { 0 } + u64::from(sampling.kernel.prefiltered());
+    let prefilter_volumes = match sampling.kernel.prefilter() {
+        None => 0,
+        Some(Prefilter::CubicSpline) => 1,
+        // The coefficients and the two Chebyshev iterates.
+        Some(Prefilter::QuinticBox) => 3,
+    };
+    let volumes = 3 + if figures_of_merit { 2 } else { 0 } + prefilter_volumes;
     let total = volumes * volume_bytes
         + 3 * data_bytes
         + u64::from(slots) * u64::from(MAX_CORRECTION_GROUPS + COUNTERS_PER_SLOT) * 4;
@@ -418,9 +440,15 @@ impl Engine {
                 ceil_div(c.ny, LATTICE_GROUP),
                 1,
             ],
-            prefilter: sampling.kernel.prefiltered().then(|| {
-                let g = |a: u32, b: u32| [ceil_div(a, RAY_GROUP[0]), ceil_div(b, RAY_GROUP[1]), 1];
-                [g(c.ny, c.nz), g(c.nx, c.nz), g(c.nx, c.ny)]
+            prefilter: sampling.kernel.prefilter().map(|p| match p {
+                Prefilter::CubicSpline => {
+                    let g =
+                        |a: u32, b: u32| [ceil_div(a, RAY_GROUP[0]), ceil_div(b, RAY_GROUP[1]), 1];
+                    PrefilterDispatch::Lines([g(c.ny, c.nz), g(c.nx, c.nz), g(c.nx, c.ny)])
+                }
+                Prefilter::QuinticBox => PrefilterDispatch::Chebyshev {
+                    steps: crate::kernel::QUINTIC_PREFILTER_STEPS,
+                },
             }),
             prefilter_back: sampling.kernel.prefiltered()
                 && options.back_projector == BackProjector::Matched,
@@ -487,12 +515,20 @@ impl Engine {
             "prefilter coefficients",
             if prefiltered { dims } else { [1, 1, 1] },
         )?;
-        let factors: Vec<[f32; 2]> = if prefiltered {
-            dims.iter()
+        let chebyshev = sampling.kernel.prefilter() == Some(Prefilter::QuinticBox);
+        let iterate_dims = if chebyshev { dims } else { [1, 1, 1] };
+        let iterate_a = Image3d::new(device, "prefilter iterate A", iterate_dims)?;
+        let iterate_b = Image3d::new(device, "prefilter iterate B", iterate_dims)?;
+        let factors: Vec<[f32; 2]> = match sampling.kernel.prefilter() {
+            Some(Prefilter::CubicSpline) => dims
+                .iter()
                 .flat_map(|&n| crate::kernel::prefilter_factors(n))
-                .collect()
-        } else {
-            vec![[0.0; 2]]
+                .collect(),
+            Some(Prefilter::QuinticBox) => {
+                let (gamma, omega) = crate::kernel::quintic_prefilter_weights();
+                omega.iter().map(|&w| [gamma as f32, w as f32]).collect()
+            }
+            None => vec![[0.0; 2]],
         };
         let prefilter_factors = Buffer::with_data(
             device,
@@ -532,6 +568,8 @@ impl Engine {
                 Bound::Buffer(&metrics),
                 Bound::Image(&coefficients),
                 Bound::Buffer(&prefilter_factors),
+                Bound::Image(&iterate_a),
+                Bound::Image(&iterate_b),
             ],
         )?;
         let (fwd, back) = shader_pair(
@@ -569,22 +607,33 @@ impl Engine {
                 shaders::METRICS.spirv,
                 &[],
             )?,
-            prefilter: if prefiltered {
-                let mut v = Vec::with_capacity(9);
+            prefilter: {
+                // (shader, variants per target): spec constant 0 the axis or
+                // step role, 1 the target for the separable shader; the
+                // Chebyshev shader takes the target first.
+                let (shader, per_target) = match sampling.kernel.prefilter() {
+                    Some(Prefilter::CubicSpline) => (shaders::PREFILTER, 3u32),
+                    Some(Prefilter::QuinticBox) => (shaders::PREFILTER_BCC, 5u32),
+                    None => (shaders::PREFILTER, 0u32),
+                };
+                let mut v = Vec::with_capacity(3 * per_target as usize);
                 for target in 0u32..3 {
-                    for axis in 0u32..3 {
+                    for stage in 0..per_target {
+                        let constants = if chebyshev {
+                            [(0, target.to_le_bytes()), (1, stage.to_le_bytes())]
+                        } else {
+                            [(0, stage.to_le_bytes()), (1, target.to_le_bytes())]
+                        };
                         v.push(ComputePipeline::new(
                             device,
                             &layout,
-                            shaders::PREFILTER.name,
-                            shaders::PREFILTER.spirv,
-                            &[(0, axis.to_le_bytes()), (1, target.to_le_bytes())],
+                            shader.name,
+                            shader.spirv,
+                            &constants,
                         )?);
                     }
                 }
                 v
-            } else {
-                Vec::new()
             },
         };
         let timestamps = match device.timestamp_period_ns {
@@ -615,6 +664,8 @@ impl Engine {
             region,
             metrics,
             coefficients,
+            iterate_a,
+            iterate_b,
             _prefilter_factors: prefilter_factors,
             truth_info: None,
             figures_of_merit: options.figures_of_merit,
@@ -644,6 +695,8 @@ impl Engine {
             &self.truth,
             &self.region,
             &self.coefficients,
+            &self.iterate_a,
+            &self.iterate_b,
             &self.measured,
             &self.model,
             &self.ratio,
@@ -684,6 +737,8 @@ impl Engine {
             Resource::Truth => Some(&self.truth),
             Resource::Region => Some(&self.region),
             Resource::Coefficients => Some(&self.coefficients),
+            Resource::IterateA => Some(&self.iterate_a),
+            Resource::IterateB => Some(&self.iterate_b),
             Resource::Measured => Some(&self.measured),
             Resource::Model => Some(&self.model),
             Resource::Ratio => Some(&self.ratio),
@@ -819,6 +874,7 @@ impl Engine {
             Resource::Counters => (self.slots * COUNTERS_PER_SLOT) as usize,
             Resource::Truth | Resource::Region => self.truth.texel_count(),
             Resource::Coefficients => self.coefficients.texel_count(),
+            Resource::IterateA | Resource::IterateB => self.iterate_a.texel_count(),
             Resource::Metrics => (self.metrics.size / 4) as usize,
         }
     }
@@ -1171,6 +1227,7 @@ impl Engine {
                     unexplained_rays: u64::from(c[1]),
                     capped_ratios: u64::from(c[2]),
                     unseen_lattice_points: u64::from(c[3]),
+                    negative_updates: u64::from(c[4]),
                 }
             })
             .collect();

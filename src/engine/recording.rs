@@ -32,6 +32,10 @@ pub enum Resource {
     Metrics,
     /// Interpolation-prefilter coefficients of the volume (3D image).
     Coefficients,
+    /// The two iterates the quintic box spline's Chebyshev prefilter
+    /// alternates between (3D images; one texel each without it).
+    IterateA,
+    IterateB,
 }
 
 /// What the interpolation prefilter works on.
@@ -55,14 +59,64 @@ pub enum Pass {
     Metrics,
     /// The prefilter along one axis (0, 1, 2), in place.
     Prefilter(PrefilterTarget, u8),
+    /// One step of the quintic box spline's Chebyshev prefilter.
+    Chebyshev(PrefilterTarget, ChebyshevStep),
+}
+
+/// Where a step of the Chebyshev prefilter reads and writes (iterates x_k,
+/// right-hand side l the values to be filtered): x_1 = gamma l goes to A,
+/// x_2 to B, then the odd steps overwrite A and the even ones B, each
+/// invocation reading x_{k-2} at its own texel before it writes x_k there,
+/// until the last step writes the target. Step k's weight omega_k is read
+/// from the factors buffer at index k - 1 (push constant `step`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum ChebyshevStep {
+    /// x_1 = gamma l into A.
+    First = 0,
+    /// x_2 from x_1 (A) into B.
+    Second = 1,
+    /// Odd k: from x_{k-1} (B) and x_{k-2} (A) into A.
+    Odd = 2,
+    /// Even k: from x_{k-1} (A) and x_{k-2} (B) into B.
+    Even = 3,
+    /// The last (even) step: from A and B into the target.
+    Last = 4,
+}
+
+impl ChebyshevStep {
+    /// The role of step `k` (1-based) of `steps` (even, at least 4).
+    pub fn of(k: u32, steps: u32) -> Self {
+        debug_assert!(steps >= 4 && steps % 2 == 0 && (1..=steps).contains(&k));
+        match k {
+            1 => ChebyshevStep::First,
+            2 => ChebyshevStep::Second,
+            k if k == steps => ChebyshevStep::Last,
+            k if k % 2 == 1 => ChebyshevStep::Odd,
+            _ => ChebyshevStep::Even,
+        }
+    }
 }
 
 impl Pass {
     /// What the pass reads and what it writes: the single source of truth
     /// for synchronisation.
-    pub fn access(self) -> (&'static [Resource], &'static [Resource]) {
+    pub fn access(self) -> (Vec<Resource>, Vec<Resource>) {
         use Resource::*;
-        match self {
+        if let Pass::Chebyshev(target, step) = self {
+            let (rhs, out) = match target {
+                PrefilterTarget::Coefficients => (Volume, Coefficients),
+                PrefilterTarget::Backprojection => (Backprojection, Backprojection),
+                PrefilterTarget::Sensitivity => (Sensitivity, Sensitivity),
+            };
+            return match step {
+                ChebyshevStep::First => (vec![rhs], vec![IterateA]),
+                ChebyshevStep::Second => (vec![rhs, IterateA], vec![IterateB]),
+                ChebyshevStep::Odd => (vec![rhs, IterateA, IterateB], vec![IterateA]),
+                ChebyshevStep::Even => (vec![rhs, IterateA, IterateB], vec![IterateB]),
+                ChebyshevStep::Last => (vec![rhs, IterateA, IterateB], vec![out]),
+            };
+        }
+        let (reads, writes): (&[Resource], &[Resource]) = match self {
             Pass::Forward => (&[Volume, Coefficients], &[Model]),
             // A gather split over angles adds to what it stored before.
             Pass::Backproject => (&[Ratio, Backprojection], &[Backprojection]),
@@ -82,7 +136,9 @@ impl Pass {
                 (&[Backprojection], &[Backprojection])
             }
             Pass::Prefilter(PrefilterTarget::Sensitivity, _) => (&[Sensitivity], &[Sensitivity]),
-        }
+            Pass::Chebyshev(..) => unreachable!("handled above"),
+        };
+        (reads.to_vec(), writes.to_vec())
     }
 }
 
@@ -93,7 +149,8 @@ pub struct PassConstants {
     pub slot: u32,
     pub n_data: u32,
     pub partials_per_slot: u32,
-    pub pad: u32,
+    /// Chebyshev prefilter: the step's index into the weights (k - 1).
+    pub step: u32,
     /// Gather: the angles of this dispatch.
     pub angle_begin: u32,
     pub angle_end: u32,
@@ -114,13 +171,12 @@ pub enum Op {
 }
 
 impl Op {
-    fn access(&self) -> (&'static [Resource], &'static [Resource]) {
+    fn access(&self) -> (Vec<Resource>, Vec<Resource>) {
         match self {
             Op::Dispatch { pass, .. } => pass.access(),
-            Op::Clear(Resource::Counters) => (&[], &[Resource::Counters]),
-            Op::Clear(Resource::LogLikelihood) => (&[], &[Resource::LogLikelihood]),
+            Op::Clear(r @ (Resource::Counters | Resource::LogLikelihood)) => (vec![], vec![*r]),
             Op::Clear(r) => panic!("only buffers of statistics are cleared, not {r:?}"),
-            Op::Timestamp(_) => (&[], &[]),
+            Op::Timestamp(_) => (vec![], vec![]),
         }
     }
 
@@ -197,10 +253,21 @@ pub fn plan_barriers(ops: &[Op]) -> Vec<Option<Barrier>> {
         if !writes_now.is_empty() {
             writes |= op.write_access();
         }
-        read.extend_from_slice(reads);
-        written.extend_from_slice(writes_now);
+        read.extend_from_slice(&reads);
+        written.extend_from_slice(&writes_now);
     }
     plan
+}
+
+/// How a kernel's interpolation prefilter is dispatched.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum PrefilterDispatch {
+    /// Separable: one invocation per lattice line along each axis, the
+    /// workgroups of the x, y and z passes.
+    Lines([[u32; 3]; 3]),
+    /// Chebyshev iteration: `steps` (even, at least 4) stencil passes of
+    /// one invocation per lattice point.
+    Chebyshev { steps: u32 },
 }
 
 /// Workgroup counts and data sizes of the passes for one problem.
@@ -214,9 +281,8 @@ pub struct Dispatches {
     pub correction: [u32; 3],
     /// One group per 4 x 4 column of the lattice, striding over z.
     pub metrics: [u32; 3],
-    /// One invocation per lattice line along each axis; `None` without a
-    /// prefilter.
-    pub prefilter: Option<[[u32; 3]; 3]>,
+    /// The prefilter's dispatches; `None` without a prefilter.
+    pub prefilter: Option<PrefilterDispatch>,
     /// The back-projection is followed by the prefilter (the matched
     /// transpose of a prefiltered forward projector; not for voxel-driven).
     pub prefilter_back: bool,
@@ -235,10 +301,13 @@ impl Dispatches {
             Pass::Forward => self.forward,
             Pass::Correction => self.correction,
             Pass::Metrics => self.metrics,
-            Pass::Prefilter(_, axis) => {
-                self.prefilter.expect("a prefiltered kernel")[axis as usize]
+            Pass::Prefilter(_, axis) => match self.prefilter {
+                Some(PrefilterDispatch::Lines(groups)) => groups[axis as usize],
+                other => panic!("a separable prefilter pass without one: {other:?}"),
+            },
+            Pass::Backproject | Pass::Sensitivity | Pass::Update | Pass::Chebyshev(..) => {
+                self.lattice
             }
-            Pass::Backproject | Pass::Sensitivity | Pass::Update => self.lattice,
         };
         let partials_per_slot = match pass {
             Pass::Metrics => self.metrics[0] * self.metrics[1],
@@ -251,7 +320,7 @@ impl Dispatches {
                 slot,
                 n_data: self.n_data,
                 partials_per_slot,
-                pad: 0,
+                step: 0,
                 angle_begin: 0,
                 angle_end: self.angles,
             },
@@ -310,8 +379,28 @@ impl Dispatches {
 
     fn prefilter_ops(&self, target: PrefilterTarget) -> Vec<Op> {
         match self.prefilter {
-            Some(_) => (0..3)
+            Some(PrefilterDispatch::Lines(_)) => (0..3)
                 .map(|axis| self.op(Pass::Prefilter(target, axis), 0))
+                .collect(),
+            Some(PrefilterDispatch::Chebyshev { steps }) => (1..=steps)
+                .map(|k| {
+                    let pass = Pass::Chebyshev(target, ChebyshevStep::of(k, steps));
+                    match self.op(pass, 0) {
+                        Op::Dispatch {
+                            pass,
+                            groups,
+                            mut constants,
+                        } => {
+                            constants.step = k - 1;
+                            Op::Dispatch {
+                                pass,
+                                groups,
+                                constants,
+                            }
+                        }
+                        other => other,
+                    }
+                })
                 .collect(),
             None => Vec::new(),
         }
@@ -419,7 +508,7 @@ mod tests {
     #[test]
     fn prefilter_passes_are_chained() {
         let d = Dispatches {
-            prefilter: Some([[1, 1, 1]; 3]),
+            prefilter: Some(PrefilterDispatch::Lines([[1, 1, 1]; 3])),
             prefilter_back: true,
             ..dispatches()
         };
@@ -458,6 +547,40 @@ mod tests {
             }
         ));
         assert!(plan[u].is_some());
+    }
+
+    #[test]
+    fn chebyshev_steps_alternate_their_iterates_and_end_in_the_target() {
+        let d = Dispatches {
+            prefilter: Some(PrefilterDispatch::Chebyshev { steps: 6 }),
+            prefilter_back: true,
+            ..dispatches()
+        };
+        let ops = d.back_ops(0);
+        // The gather, then six steps, each waiting for the one before.
+        assert_eq!(ops.len(), 7);
+        let plan = plan_barriers(&ops);
+        let roles: Vec<ChebyshevStep> = ops[1..]
+            .iter()
+            .enumerate()
+            .map(|(i, op)| match op {
+                Op::Dispatch {
+                    pass: Pass::Chebyshev(PrefilterTarget::Backprojection, role),
+                    constants,
+                    ..
+                } => {
+                    assert_eq!(constants.step, i as u32);
+                    *role
+                }
+                other => panic!("{other:?}"),
+            })
+            .collect();
+        use ChebyshevStep::*;
+        assert_eq!(roles, [First, Second, Odd, Even, Odd, Last]);
+        assert!(plan[1..].iter().all(Option::is_some));
+        // The last step writes the back-projection; the update waits for it.
+        let (_, writes) = ops[6].access();
+        assert_eq!(writes, [Resource::Backprojection]);
     }
 
     #[test]
