@@ -354,8 +354,27 @@ fn write_pair(
     Ok((target, json_path))
 }
 
-/// Reads a projection stack.
+/// What to do with negative projection values.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum NegativeData {
+    /// Refuse the file, naming the first negative value and the count.
+    Reject,
+    /// Set them to 0 (and report how many were set).
+    Clamp,
+}
+
+/// Reads a projection stack; negative values are refused.
 pub fn read_projections(path: &Path) -> Result<(ParallelBeam, Vec<f32>)> {
+    let (geometry, data, _) = read_projections_with(path, NegativeData::Reject)?;
+    Ok((geometry, data))
+}
+
+/// Reads a projection stack, with negative values refused or clamped to 0;
+/// also returns how many were clamped. NaN and infinities are always refused.
+pub fn read_projections_with(
+    path: &Path,
+    negatives: NegativeData,
+) -> Result<(ParallelBeam, Vec<f32>, u64)> {
     let json_path = sibling(path, ".json");
     let map = read_header(&json_path, "projections")?;
     let f = Fields {
@@ -399,16 +418,29 @@ pub fn read_projections(path: &Path) -> Result<(ParallelBeam, Vec<f32>)> {
     geometry
         .validate()
         .with_context(|| format!("{}", json_path.display()))?;
-    let data = read_data(&json_path, &map, [nu, nv, m])?;
+    let mut data = read_data(&json_path, &map, [nu, nv, m])?;
+    let mut clamped = 0;
     if let Some(i) = data.iter().position(|&v| v < 0.0) {
         let n = data.iter().filter(|&&v| v < 0.0).count();
-        bail!(
-            "{}: {n} values are negative (emission data are counts); the first is {} at index {i}",
-            data_location(&json_path, &map)?.0.display(),
-            data[i]
-        );
+        if negatives == NegativeData::Reject {
+            let (a, b, k) = (
+                i % nu as usize,
+                (i / nu as usize) % nv as usize,
+                i / (nu * nv) as usize,
+            );
+            bail!(
+                "{}: {n} values are negative (emission data are counts); the first is {} at \
+                 index {i} (pixel {a}, row {b}, angle {k}); --clamp-negative sets them to 0",
+                data_location(&json_path, &map)?.0.display(),
+                data[i]
+            );
+        }
+        for v in data.iter_mut().filter(|v| **v < 0.0) {
+            *v = 0.0;
+        }
+        clamped = n as u64;
     }
-    Ok((geometry, data))
+    Ok((geometry, data, clamped))
 }
 
 /// Writes a projection stack; returns the paths written.

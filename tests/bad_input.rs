@@ -29,6 +29,36 @@ fn error_of(path: &Path) -> String {
 const GOOD: &str = r#"{"kind": "projections", "shape": [2, 1, 3], "angles": [0, 1.5],
     "pixel_size": [0.1, 0.1]}"#;
 
+/// Negative data are refused with their position, or clamped to 0 and
+/// counted when the user asks; NaN is refused either way.
+#[test]
+fn negative_data_are_refused_or_clamped_on_request() {
+    use vkem::io::{read_projections_with, NegativeData};
+    let dir = scratch("negatives");
+    let path = dir.join("neg");
+    // Shape [M, Nv, Nu] = [2, 1, 3]: index 3 is pixel 0, row 0, angle 1.
+    write(&path, GOOD, &[1.0, 2.0, 0.0, -0.5, 3.0, -2.0]);
+    let msg = format!(
+        "{:#}",
+        read_projections_with(&path, NegativeData::Reject).unwrap_err()
+    );
+    assert!(
+        msg.contains("2 values are negative")
+            && msg.contains("the first is -0.5 at index 3 (pixel 0, row 0, angle 1)")
+            && msg.contains("--clamp-negative"),
+        "{msg}"
+    );
+    let (_, data, clamped) = read_projections_with(&path, NegativeData::Clamp).unwrap();
+    assert_eq!(clamped, 2);
+    assert_eq!(data, [1.0, 2.0, 0.0, 0.0, 3.0, 0.0]);
+    write(&path, GOOD, &[1.0, f32::NAN, 0.0, -0.5, 3.0, -2.0]);
+    let msg = format!(
+        "{:#}",
+        read_projections_with(&path, NegativeData::Clamp).unwrap_err()
+    );
+    assert!(msg.contains("NaN"), "{msg}");
+}
+
 #[test]
 fn projection_files_round_trip() {
     let dir = scratch("roundtrip");
