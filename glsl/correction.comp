@@ -49,7 +49,8 @@ void main() {
                 c = RATIO_CAP;
                 capped += 1u;
             }
-            ll += (y > 0.0 ? y * log(p) : 0.0) - p;
+            // In the data's units, divided by the scale: y (log p + log scale) - p.
+            ll += (y > 0.0 ? y * (log(p) + pc.log_data_scale) : 0.0) - p;
         }
         imageStore(ratio, t, vec4(c));
     }

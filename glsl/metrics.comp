@@ -29,7 +29,8 @@ void main() {
     if (xy.x < int(g.nx) && xy.y < int(g.ny)) {
         for (int z = int(gl_LocalInvocationID.z); z < int(g.nz); z += 4) {
             ivec3 t = ivec3(xy, z);
-            float d = imageLoad(volume, t).x - imageLoad(truth, t).x;
+            // The estimate is held divided by the data scale (a power of two).
+            float d = imageLoad(volume, t).x * pc.data_scale - imageLoad(truth, t).x;
             acc.x += d * d;
             if (imageLoad(region, t).x > 0.0) {
                 acc.y += 1.0;

@@ -40,6 +40,10 @@ layout(push_constant) uniform PassConstants {
     // dispatch after the first adds to what the earlier ones stored.
     uint angle_begin;
     uint angle_end;
+    // MLEM: the power of two the measured data were divided by, and its
+    // natural logarithm (the log-likelihood is reported in the data's units).
+    float data_scale;
+    float log_data_scale;
 } pc;
 
 #endif

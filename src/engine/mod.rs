@@ -216,6 +216,9 @@ pub struct Engine {
     iterate_a: Image3d,
     iterate_b: Image3d,
     _prefilter_factors: Buffer,
+    /// The power of two the measured data are divided by during
+    /// [`Engine::reconstruct`] (1 otherwise).
+    data_scale: f32,
     /// Set by [`Engine::set_truth`]: (largest truth value, region size).
     truth_info: Option<(f64, u64)>,
     figures_of_merit: bool,
@@ -266,6 +269,20 @@ pub fn host_figures(volume: &[f32], truth: &[f32], region: Option<&[f32]>) -> Fi
         sums[1],
         sums[2],
     )
+}
+
+/// The power of two nearest the mean of the positive values (1 when there
+/// are none): dividing by it is exact in f32.
+pub fn data_scale(measured: &[f32]) -> f32 {
+    let (sum, n) = measured
+        .iter()
+        .filter(|&&v| v > 0.0)
+        .fold((0.0f64, 0u64), |(s, n), &v| (s + f64::from(v), n + 1));
+    if n == 0 {
+        return 1.0;
+    }
+    let exponent = (sum / n as f64).log2().round().clamp(-120.0, 120.0);
+    2f32.powi(exponent as i32)
 }
 
 /// Loop iterations one shader invocation may run: lavapipe (llvmpipe) ends
@@ -667,6 +684,7 @@ impl Engine {
             iterate_a,
             iterate_b,
             _prefilter_factors: prefilter_factors,
+            data_scale: 1.0,
             truth_info: None,
             figures_of_merit: options.figures_of_merit,
             device: device.clone(),
@@ -924,6 +942,11 @@ impl Engine {
                         groups,
                         constants,
                     } => {
+                        let constants = PassConstants {
+                            data_scale: self.data_scale,
+                            log_data_scale: self.data_scale.ln(),
+                            ..constants
+                        };
                         d.cmd_bind_pipeline(
                             cmd,
                             vk::PipelineBindPoint::COMPUTE,
@@ -1118,17 +1141,59 @@ impl Engine {
             bail!("measured projections: value {v} at index {i} is negative or not finite");
         }
         let per_submit = settings.iterations_per_submit.clamp(1, self.slots - 1);
-        self.upload(Resource::Measured, measured)?;
-        self.upload(
-            Resource::Volume,
-            &vec![settings.initial; self.sampling.lattice.len()],
-        )?;
+        // The data and the estimate are held divided by a power of two near
+        // the data's mean: every f32 operation commutes with it exactly, so
+        // the iterates are those of the data as given, but the model floor
+        // and the f32 range are relative to the data's own scale.
+        let scale = data_scale(measured);
+        let start = settings.initial / scale;
+        ensure!(
+            (2f32.powi(-60)..=2f32.powi(60)).contains(&start),
+            "the start value {} is {:.1e} times the mean of the data ({:.3e}), beyond the \
+             range 2^-60 to 2^60 that keeps f32 safe; MLEM's iterates do not depend on the \
+             start's scale, so choose one near the data's (or the count-matched start, \
+             `--initial matched`)",
+            settings.initial,
+            start,
+            scale
+        );
+        let scaled: Vec<f32> = measured.iter().map(|&v| v / scale).collect();
+        self.upload(Resource::Measured, &scaled)?;
+        self.upload(Resource::Volume, &vec![start; self.sampling.lattice.len()])?;
         self.compute_sensitivity()?;
+        self.data_scale = scale;
+        let result = self.iterate(settings, per_submit, &mut progress);
+        self.data_scale = 1.0;
+        let (initial_log_likelihood, records) = result?;
+        let volume = self
+            .download(Resource::Volume)?
+            .iter()
+            .map(|&v| v * scale)
+            .collect();
+        Ok(MlemResult {
+            volume,
+            initial_log_likelihood,
+            records,
+        })
+    }
 
+    /// The submits of [`Engine::reconstruct`]: the start's log-likelihood
+    /// and one record per iteration, in the data's units.
+    fn iterate(
+        &mut self,
+        settings: &MlemSettings,
+        per_submit: u32,
+        progress: &mut impl FnMut(u32, u32),
+    ) -> Result<(f64, Vec<IterationRecord>)> {
         let mut records = Vec::with_capacity(settings.iterations as usize);
         let mut initial_log_likelihood = f64::NAN;
         let mut done = 0;
         while done < settings.iterations {
+            ensure!(
+                !crate::interrupt::requested(),
+                "interrupted (Ctrl-C) after iteration {done} of {}; nothing was written",
+                settings.iterations
+            );
             let n = per_submit.min(settings.iterations - done);
             let ops = mlem_ops(
                 n,
@@ -1158,12 +1223,7 @@ impl Engine {
             done += n;
             progress(done, settings.iterations);
         }
-        let volume = self.download(Resource::Volume)?;
-        Ok(MlemResult {
-            volume,
-            initial_log_likelihood,
-            records,
-        })
+        Ok((initial_log_likelihood, records))
     }
 
     /// Seconds of each of the `n` iterations of the last submit: from
@@ -1211,12 +1271,15 @@ impl Engine {
         let partials = self.download(Resource::LogLikelihood)?;
         let counters: Vec<u32> = self.download_as(Resource::Counters)?;
         let g = self.dispatches.correction[0] as usize;
+        // The partials are the log-likelihood divided by the data scale.
+        let scale = f64::from(self.data_scale);
         let ll = (0..slots as usize)
             .map(|s| {
-                partials[s * g..(s + 1) * g]
-                    .iter()
-                    .map(|&v| f64::from(v))
-                    .sum()
+                scale
+                    * partials[s * g..(s + 1) * g]
+                        .iter()
+                        .map(|&v| f64::from(v))
+                        .sum::<f64>()
             })
             .collect();
         let counts = (0..slots as usize)

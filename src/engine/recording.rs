@@ -144,7 +144,7 @@ impl Pass {
 
 /// Push constants of every pass (`PassConstants` in glsl/include/bindings.glsl).
 #[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Pod, Zeroable)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
 pub struct PassConstants {
     pub slot: u32,
     pub n_data: u32,
@@ -154,6 +154,11 @@ pub struct PassConstants {
     /// Gather: the angles of this dispatch.
     pub angle_begin: u32,
     pub angle_end: u32,
+    /// MLEM: the power of two the measured data were divided by (the
+    /// engine sets it when it records; 1 outside a reconstruction), and its
+    /// natural logarithm.
+    pub data_scale: f32,
+    pub log_data_scale: f32,
 }
 
 /// One recorded operation.
@@ -323,6 +328,8 @@ impl Dispatches {
                 step: 0,
                 angle_begin: 0,
                 angle_end: self.angles,
+                data_scale: 1.0,
+                log_data_scale: 0.0,
             },
         }
     }
