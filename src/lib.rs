@@ -12,13 +12,15 @@
 //!   [`picture`]: slices, renderings and plots;
 //! - [`simulate`]: Poisson noise at a count scale or a target PSNR;
 //! - [`experiment`] and [`bench`](mod@bench): the paper's experiments and the run time
-//!   against error of every projector pair.
+//!   against error of every projector pair;
+//! - [`interrupt`]: Ctrl-C stops a long run between submits.
 
 pub mod bench;
 pub mod engine;
 pub mod experiment;
 pub mod formats;
 pub mod geometry;
+pub mod interrupt;
 pub mod io;
 pub mod kernel;
 pub mod lattice;

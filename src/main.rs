@@ -171,13 +171,18 @@ struct ReconstructArgs {
     /// Output volume (NAME.raw + NAME.json are written).
     #[arg(short, long)]
     output: PathBuf,
+    /// Set negative projection values to 0 (counted, and recorded in the
+    /// output's sidecar) instead of refusing the file.
+    #[arg(long)]
+    clamp_negative: bool,
     #[command(flatten)]
     lattice: LatticeArgs,
     /// Step along each ray (world units). Default: half the pixel pitch.
     #[arg(long)]
     step: Option<f64>,
-    /// Forward projector's kernel: nn (the discrete EM model), or on CC
-    /// trilinear or cubic (B-spline).
+    /// Forward projector's kernel: nn (the discrete EM model); on CC
+    /// trilinear, cubic (B-spline) or cubic-prefiltered; on BCC linear-box,
+    /// quintic-box or quintic-box-prefiltered.
     #[arg(long, default_value = "nn")]
     forward: String,
     /// Back-projector: matched (the exact transpose of the forward kernel,
@@ -253,6 +258,9 @@ struct DemoArgs {
 
 fn main() {
     let cli = Cli::parse();
+    if let Err(e) = vkem::interrupt::install() {
+        eprintln!("vkem: warning: Ctrl-C will end the process at once: {e:#}");
+    }
     let result = match cli.command {
         Command::Info(a) => info(&a),
         Command::Reconstruct(a) => reconstruct(&a),
@@ -264,7 +272,7 @@ fn main() {
     };
     if let Err(e) = result {
         eprintln!("vkem: error: {e:#}");
-        std::process::exit(1);
+        std::process::exit(if vkem::interrupt::requested() { 130 } else { 1 });
     }
 }
 
@@ -383,7 +391,18 @@ fn same_file(a: &Path, b: &Path) -> bool {
 
 fn reconstruct(args: &ReconstructArgs) -> Result<()> {
     ensure!(args.iterations > 0, "--iterations must be at least 1");
-    let (geometry, data) = vkem::io::read_projections(&args.projections)?;
+    let negatives = if args.clamp_negative {
+        vkem::io::NegativeData::Clamp
+    } else {
+        vkem::io::NegativeData::Reject
+    };
+    let (geometry, data, clamped) = vkem::io::read_projections_with(&args.projections, negatives)?;
+    if clamped > 0 {
+        println!(
+            "{}: {clamped} negative values set to 0 (--clamp-negative)",
+            args.projections.display()
+        );
+    }
     let inputs = vkem::io::input_paths(&args.projections)?;
     let outputs = vkem::io::output_paths(&args.output);
     for o in [&outputs.0, &outputs.1] {
@@ -471,6 +490,7 @@ fn reconstruct(args: &ReconstructArgs) -> Result<()> {
         "forward": kernel.name(),
         "rays_per_pixel": args.rays_per_pixel,
         "back": back.name(),
+        "negative_values_clamped": clamped,
         "projections": args.projections.display().to_string(),
         "device": device.info.name,
     });

@@ -1,0 +1,115 @@
+//! The command line as a user runs it, in child processes: determinism with
+//! any number of lavapipe threads, and Ctrl-C.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn vkem() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_vkem"))
+}
+
+fn scratch(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("vkem-test-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+fn check(what: &str, out: &Output) {
+    assert!(
+        out.status.success(),
+        "{what} failed: {}\n{}",
+        out.status,
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+fn simulate(dir: &Path, detector: &str, angles: &str) -> PathBuf {
+    let p = dir.join("proj");
+    let out = vkem()
+        .args(["simulate", "-o"])
+        .arg(&p)
+        .args(["--detector", detector, "--angles", angles, "--psnr", "30"])
+        .output()
+        .unwrap();
+    check("simulate", &out);
+    p
+}
+
+/// The gather writes each lattice point from one invocation and sums in a
+/// fixed order, with no atomics on data: the volume is bit-identical
+/// however many threads lavapipe runs.
+#[test]
+fn reconstructions_are_bit_identical_with_any_number_of_lavapipe_threads() {
+    let dir = scratch("threads");
+    let proj = simulate(&dir, "20,20", "16");
+    let mut volumes = Vec::new();
+    for threads in ["1", "2", "5"] {
+        for lattice in ["cc", "bcc"] {
+            let out_path = dir.join(format!("rec-{lattice}-{threads}"));
+            let out = vkem()
+                .env("LP_NUM_THREADS", threads)
+                .arg("reconstruct")
+                .arg(&proj)
+                .arg("-o")
+                .arg(&out_path)
+                .args(["--lattice", lattice, "--iterations", "6", "--validate"])
+                .args(["--device", "llvmpipe"])
+                .output()
+                .unwrap();
+            check("reconstruct", &out);
+            let bytes = std::fs::read(out_path.with_extension("raw")).unwrap();
+            volumes.push((lattice, threads, bytes));
+        }
+    }
+    for (lattice, threads, bytes) in &volumes {
+        let (_, _, first) = volumes.iter().find(|(l, _, _)| l == lattice).unwrap();
+        assert!(
+            bytes == first,
+            "{lattice} with LP_NUM_THREADS={threads} differs from the first run"
+        );
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Ctrl-C during a long reconstruction: the process stops between
+/// submits, says so, exits with 130 and writes nothing (no output under its
+/// final name, no temporary file left).
+#[test]
+fn ctrl_c_leaves_no_output() {
+    let dir = scratch("interrupt");
+    let proj = simulate(&dir, "24,24", "24");
+    let out_path = dir.join("rec");
+    let child = vkem()
+        .arg("reconstruct")
+        .arg(&proj)
+        .arg("-o")
+        .arg(&out_path)
+        .args(["--iterations", "100000", "--iterations-per-submit", "4"])
+        .args(["--device", "llvmpipe"])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(std::time::Duration::from_secs(3));
+    let kill = Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(kill.success());
+    let out = child.wait_with_output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(130), "{stderr}");
+    assert!(
+        stderr.contains("interrupted (Ctrl-C) after iteration"),
+        "{stderr}"
+    );
+    let mut left: Vec<String> = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .filter(|n| !n.starts_with("proj"))
+        .collect();
+    left.sort();
+    assert!(left.is_empty(), "left behind: {left:?}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
