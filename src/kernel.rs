@@ -106,11 +106,26 @@ impl Kernel {
             "linear-box" => Kernel::LinearBox,
             "quintic-box" => Kernel::QuinticBox,
             "quintic-box-prefiltered" => Kernel::QuinticBoxPrefiltered,
-            other => bail!(
-                "unknown kernel {other:?}; on the {} lattice the kernels are: {}",
-                lattice.name(),
-                valid()
-            ),
+            other => {
+                // A prefilter asked of a kernel that has none.
+                if let Some(base) = other.strip_suffix("-prefiltered") {
+                    if let Ok(k) = Kernel::parse(base, lattice) {
+                        bail!(
+                            "kernel {other:?}: {} has no interpolation prefilter (only the \
+                             cubic B-spline and the quintic box spline have one); on the {} \
+                             lattice the kernels are: {}",
+                            k.name(),
+                            lattice.name(),
+                            valid()
+                        );
+                    }
+                }
+                bail!(
+                    "unknown kernel {other:?}; on the {} lattice the kernels are: {}",
+                    lattice.name(),
+                    valid()
+                )
+            }
         };
         if !Kernel::available(lattice).contains(&kernel) {
             bail!(
@@ -780,6 +795,21 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("nn, trilinear, cubic, cubic-prefiltered"), "{e}");
+        let e = Kernel::parse("trilinear-prefiltered", LatticeKind::Cc)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("trilinear has no interpolation prefilter"),
+            "{e}"
+        );
+        let e = Kernel::parse("linear-box-prefiltered", LatticeKind::Bcc)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("linear-box has no interpolation prefilter")
+                && e.contains("quintic-box-prefiltered"),
+            "{e}"
+        );
         let e = Kernel::parse("sinc", LatticeKind::Cc)
             .unwrap_err()
             .to_string();

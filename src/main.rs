@@ -54,7 +54,7 @@ struct BenchArgs {
     #[arg(long, default_value = "vkem-bench")]
     out: PathBuf,
     /// CC lattice N^3 and N x N detector (BCC at equal density).
-    #[arg(long, default_value_t = 32)]
+    #[arg(long, default_value_t = 24)]
     size: u32,
     #[arg(long, default_value_t = 48)]
     angles: u32,

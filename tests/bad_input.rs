@@ -59,6 +59,26 @@ fn negative_data_are_refused_or_clamped_on_request() {
     assert!(msg.contains("NaN"), "{msg}");
 }
 
+/// A sidecar with a million angles over a file of six values: refused by
+/// the size check before anything is read, not by running out of memory.
+#[test]
+fn a_huge_angle_list_over_a_short_file_is_refused() {
+    let dir = scratch("huge-angles");
+    let n = 1_000_000;
+    let angles: Vec<String> = (0..n).map(|k| format!("{}", k as f64 * 1e-6)).collect();
+    let json = format!(
+        r#"{{"kind": "projections", "shape": [{n}, 1, 3], "angles": [{}], "pixel_size": [0.1, 0.1]}}"#,
+        angles.join(",")
+    );
+    let path = dir.join("many");
+    write(&path, &json, &[1.0; 6]);
+    let msg = error_of(&path);
+    assert!(
+        msg.contains("holds 24 bytes but the header's shape needs 12000000"),
+        "{msg}"
+    );
+}
+
 #[test]
 fn projection_files_round_trip() {
     let dir = scratch("roundtrip");

@@ -170,6 +170,40 @@ fn projection_sets_beyond_one_binding_work() {
     assert_clean(&device);
 }
 
+/// A volume larger than one storage-buffer binding (lavapipe: 128 MiB):
+/// volumes live in 3D images too, so a 330^3 lattice (144 MB) projects and
+/// back-projects like the CPU reference.
+#[test]
+fn volumes_beyond_one_binding_work() {
+    use vkem::reference;
+    let device = device();
+    let range = u64::from(device.info.limits.max_storage_buffer_range);
+    let n = 330u32;
+    let mut geometry = ParallelBeam::unit_square(2, n);
+    geometry.angles = vec![0.3, 1.9];
+    let pitch = geometry.pixel_size[0];
+    let lattice = Lattice::for_box(LatticeKind::Cc, 2.0, 2.0, pitch).unwrap();
+    assert!(lattice.len() as u64 * 4 > range, "{:?}", lattice.dims);
+    let sampling = Sampling::new(geometry, lattice, pitch / 2.0).unwrap();
+    let mut rng = Rng::new(6);
+    let x = rng.values(sampling.lattice.len(), 0.5, 1.5);
+    let mut e = Engine::new(&device, sampling.clone()).unwrap();
+    let gpu = to_f64(&e.forward(&x).unwrap());
+    let (rel, _) = relative_l2(&gpu, &reference::forward(&sampling, &to_f64(&x)));
+    let y = rng.values(sampling.geometry.len(), 0.5, 1.5);
+    let back = to_f64(&e.back(&y).unwrap());
+    let (rb, _) = relative_l2(&back, &reference::back(&sampling, &to_f64(&y)));
+    eprintln!(
+        "{:?} lattice ({} MiB, binding range {} MiB): forward relative L2 {rel:.2e}, back {rb:.2e}",
+        sampling.lattice.dims,
+        (sampling.lattice.len() * 4) >> 20,
+        range >> 20
+    );
+    assert!(rel <= 1e-4 && rb <= 1e-4, "{rel:.3e} {rb:.3e}");
+    drop(e);
+    assert_clean(&device);
+}
+
 /// On lavapipe a ray whose loops would pass its 65535-iteration limit is
 /// refused with the limit named, not computed short.
 #[test]

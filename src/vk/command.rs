@@ -1,9 +1,25 @@
 //! Command pools and buffers, fenced submission, timestamp queries.
 
 use super::Device;
-use anyhow::{Context as _, Result};
+use anyhow::{anyhow, Context as _, Result};
 use ash::vk;
 use std::sync::Arc;
+
+/// What to try after a submission failed, by the cause Vulkan gives.
+pub fn fault_hint(e: vk::Result) -> &'static str {
+    match e {
+        vk::Result::ERROR_OUT_OF_DEVICE_MEMORY | vk::Result::ERROR_OUT_OF_HOST_MEMORY => {
+            "out of memory: try a smaller lattice, detector or number of angles, or a device \
+             with more memory (`vkem info` lists them)"
+        }
+        vk::Result::ERROR_DEVICE_LOST => {
+            "the device was lost (a driver reset, often a watchdog ending a long submit): try \
+             fewer --iterations-per-submit, a larger step or another device; files already \
+             written are intact"
+        }
+        _ => "try another device (`vkem info` lists them) or a smaller problem",
+    }
+}
 
 /// A command pool with one primary command buffer and a fence for its
 /// submissions. Reset and re-recorded for each submission.
@@ -75,15 +91,13 @@ impl Commands {
             self.device
                 .raw
                 .queue_submit(self.device.queue, &submit, self.fence)
-                .with_context(|| format!("submitting {what} failed"))?;
+                .map_err(|e| anyhow!("submitting {what} failed: {e}; {}", fault_hint(e)))?;
             let waited = self
                 .device
                 .raw
                 .wait_for_fences(&[self.fence], true, u64::MAX);
             self.device.raw.reset_fences(&[self.fence])?;
-            waited.with_context(|| {
-                format!("waiting for {what} failed (device lost or out of memory); try a smaller problem")
-            })?;
+            waited.map_err(|e| anyhow!("waiting for {what} failed: {e}; {}", fault_hint(e)))?;
         }
         Ok(())
     }
@@ -142,5 +156,17 @@ impl Drop for Timestamps {
     fn drop(&mut self) {
         // SAFETY: no submission using the pool is pending.
         unsafe { self.device.raw.destroy_query_pool(self.pool, None) };
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn faults_say_what_to_try() {
+        assert!(fault_hint(vk::Result::ERROR_OUT_OF_DEVICE_MEMORY).contains("smaller lattice"));
+        assert!(fault_hint(vk::Result::ERROR_DEVICE_LOST).contains("--iterations-per-submit"));
+        assert!(fault_hint(vk::Result::ERROR_UNKNOWN).contains("another device"));
     }
 }
