@@ -192,9 +192,11 @@ struct ReconstructArgs {
     /// Each datum is modelled as the mean of r x r rays through its pixel.
     #[arg(long, default_value_t = 1)]
     rays_per_pixel: u32,
-    /// Start value: a positive number, or `matched` for the constant whose
-    /// projection has the data's total counts.
-    #[arg(long, default_value = "1")]
+    /// Start: a positive number, `matched` for the constant whose
+    /// projection has the data's total counts, or a volume file on the
+    /// reconstruction's lattice (finite, non-negative, not all zero; its
+    /// zeros stay zero).
+    #[arg(long, default_value = "1", allow_hyphen_values = true)]
     initial: String,
     /// MLEM iterations.
     #[arg(long, default_value_t = 20)]
@@ -389,6 +391,12 @@ fn same_file(a: &Path, b: &Path) -> bool {
     }
 }
 
+/// The start of a reconstruction.
+enum Start {
+    Constant(f32),
+    Volume(Vec<f32>),
+}
+
 fn reconstruct(args: &ReconstructArgs) -> Result<()> {
     ensure!(args.iterations > 0, "--iterations must be at least 1");
     let negatives = if args.clamp_negative {
@@ -465,18 +473,49 @@ fn reconstruct(args: &ReconstructArgs) -> Result<()> {
     if let Some(t) = &truth {
         engine.set_truth(t, region.as_deref())?;
     }
-    let initial = match args.initial.as_str() {
-        "matched" => engine.count_matched_start(&data)?,
+    let start = match args.initial.as_str() {
+        "matched" => Start::Constant(engine.count_matched_start(&data)?),
         v => match v.parse::<f32>() {
-            Ok(x) if x.is_finite() && x > 0.0 => x,
-            _ => bail!("--initial {v:?}: expected a positive number or \"matched\""),
+            Ok(x) if x.is_finite() && x > 0.0 => Start::Constant(x),
+            Ok(_) => bail!("--initial {v:?}: a start value must be positive and finite"),
+            Err(_)
+                if Path::new(v).exists() || vkem::io::sibling(Path::new(v), ".json").exists() =>
+            {
+                Start::Volume(vkem::io::read_volume_on(
+                    Path::new(v),
+                    &lattice,
+                    "--initial",
+                )?)
+            }
+            Err(_) => bail!(
+                "--initial {v:?}: expected a positive number, \"matched\" or a volume file \
+                 (no such file)"
+            ),
         },
     };
-    let settings = MlemSettings {
-        initial,
-        ..settings
+    let result = match &start {
+        Start::Constant(initial) => {
+            let settings = MlemSettings {
+                initial: *initial,
+                ..settings
+            };
+            engine.reconstruct(&data, &settings, progress("reconstruct"))?
+        }
+        Start::Volume(v) => {
+            let zeros = v.iter().filter(|&&x| x == 0.0).count();
+            if zeros > 0 {
+                println!(
+                    "--initial {}: {zeros} start values are 0 and stay 0",
+                    args.initial
+                );
+            }
+            engine.reconstruct_from(&data, v, &settings, progress("reconstruct"))?
+        }
     };
-    let result = engine.reconstruct(&data, &settings, progress("reconstruct"))?;
+    let initial = match start {
+        Start::Constant(x) => serde_json::json!(x),
+        Start::Volume(_) => serde_json::json!(args.initial),
+    };
     drop(engine);
     check_validation(&device)?;
     let log = args

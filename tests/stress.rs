@@ -330,3 +330,66 @@ fn forward_projection_of_a_256_cube_agrees_with_f64() {
     );
     assert_clean(&device);
 }
+
+/// A start volume: continuing from iterate 4 for 4 more iterations gives
+/// iterate 8 bit for bit; the start's zeros stay zero; bad starts are
+/// refused with the first offending texel and the count.
+#[test]
+fn start_volumes_continue_runs_and_bad_ones_are_refused() {
+    let device = device();
+    let (s, exact) = problem(LatticeKind::Bcc, 12, 6);
+    let y = to_f32(&exact);
+    let eight = mlem(&device, &s, &y, &settings(8));
+    let four = mlem(&device, &s, &y, &settings(4));
+    let mut e = Engine::with_slots(&device, s.clone(), 9).unwrap();
+    let more = e
+        .reconstruct_from(&y, &four.volume, &settings(4), |_, _| {})
+        .unwrap();
+    let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+    assert_eq!(bits(&more.volume), bits(&eight.volume));
+    assert_eq!(
+        more.initial_log_likelihood.to_bits(),
+        four.records[3].log_likelihood.to_bits()
+    );
+    // A support: zeros stay zero, the rest is sound.
+    let mut start = vec![1.0f32; s.lattice.len()];
+    for v in start.iter_mut().step_by(3) {
+        *v = 0.0;
+    }
+    let r = e
+        .reconstruct_from(&y, &start, &settings(3), |_, _| {})
+        .unwrap();
+    assert_sound("support", &r, &y);
+    assert!(r.volume.iter().step_by(3).all(|&v| v == 0.0));
+    let mut bad = vec![1.0f32; s.lattice.len()];
+    bad[17] = -2.0;
+    bad[40] = f32::NAN;
+    let msg = format!(
+        "{:#}",
+        e.reconstruct_from(&y, &bad, &settings(2), |_, _| {})
+            .err()
+            .unwrap()
+    );
+    let texel = s.lattice.texel(17);
+    assert!(
+        msg.contains("2 negative or non-finite values")
+            && msg.contains(&format!("-2 at texel {texel:?} (index 17)")),
+        "{msg}"
+    );
+    let zero = vec![0.0f32; s.lattice.len()];
+    let msg = format!(
+        "{:#}",
+        e.reconstruct_from(&y, &zero, &settings(2), |_, _| {})
+            .err()
+            .unwrap()
+    );
+    assert!(msg.contains("zero everywhere"), "{msg}");
+    let msg = format!(
+        "{:#}",
+        e.reconstruct_from(&y, &zero[1..], &settings(2), |_, _| {})
+            .err()
+            .unwrap()
+    );
+    assert!(msg.contains("values but the lattice"), "{msg}");
+    assert_clean(&device);
+}

@@ -1115,19 +1115,59 @@ impl Engine {
         Ok(())
     }
 
-    /// MLEM from a constant start; `progress(done, total)` is called after
-    /// every submit.
+    /// MLEM from the constant start `settings.initial`; `progress(done,
+    /// total)` is called after every submit.
     pub fn reconstruct(
         &mut self,
         measured: &[f32],
         settings: &MlemSettings,
-        mut progress: impl FnMut(u32, u32),
+        progress: impl FnMut(u32, u32),
     ) -> Result<MlemResult> {
-        ensure!(settings.iterations > 0, "iterations must be at least 1");
         ensure!(
             settings.initial.is_finite() && settings.initial > 0.0,
             "the start value must be positive and finite, got {}",
             settings.initial
+        );
+        let start = vec![settings.initial; self.sampling.lattice.len()];
+        self.reconstruct_from(measured, &start, settings, progress)
+    }
+
+    /// MLEM from a start volume in storage order (`settings.initial` is not
+    /// used). The start must be finite and non-negative and not all zero;
+    /// its zeros stay zero (the update is multiplicative), which is how a
+    /// start can carry a support or continue an earlier reconstruction.
+    pub fn reconstruct_from(
+        &mut self,
+        measured: &[f32],
+        start: &[f32],
+        settings: &MlemSettings,
+        mut progress: impl FnMut(u32, u32),
+    ) -> Result<MlemResult> {
+        ensure!(settings.iterations > 0, "iterations must be at least 1");
+        let lattice = &self.sampling.lattice;
+        ensure!(
+            start.len() == lattice.len(),
+            "the start volume has {} values but the lattice {:?} has {}",
+            start.len(),
+            lattice.dims,
+            lattice.len()
+        );
+        if let Some(i) = start.iter().position(|v| !(v.is_finite() && *v >= 0.0)) {
+            let n = start
+                .iter()
+                .filter(|v| !(v.is_finite() && **v >= 0.0))
+                .count();
+            bail!(
+                "the start volume has {n} negative or non-finite values; the first is {} at \
+                 texel {:?} (index {i})",
+                start[i],
+                lattice.texel(i)
+            );
+        }
+        let largest = start.iter().fold(0.0f32, |m, &v| m.max(v));
+        ensure!(
+            largest > 0.0,
+            "the start volume is zero everywhere, and MLEM's multiplicative update keeps it zero"
         );
         ensure!(
             settings.policy == CorrectionPolicy::default(),
@@ -1146,20 +1186,18 @@ impl Engine {
         // the iterates are those of the data as given, but the model floor
         // and the f32 range are relative to the data's own scale.
         let scale = data_scale(measured);
-        let start = settings.initial / scale;
+        let ratio = largest / scale;
         ensure!(
-            (2f32.powi(-60)..=2f32.powi(60)).contains(&start),
-            "the start value {} is {:.1e} times the mean of the data ({:.3e}), beyond the \
-             range 2^-60 to 2^60 that keeps f32 safe; MLEM's iterates do not depend on the \
-             start's scale, so choose one near the data's (or the count-matched start, \
-             `--initial matched`)",
-            settings.initial,
-            start,
-            scale
+            (2f32.powi(-60)..=2f32.powi(60)).contains(&ratio),
+            "the start's largest value {largest} is {ratio:.1e} times the mean of the data \
+             ({scale:.3e}), beyond the range 2^-60 to 2^60 that keeps f32 safe; MLEM's iterates \
+             do not depend on the start's scale, so choose one near the data's (or the \
+             count-matched start, `--initial matched`)"
         );
         let scaled: Vec<f32> = measured.iter().map(|&v| v / scale).collect();
         self.upload(Resource::Measured, &scaled)?;
-        self.upload(Resource::Volume, &vec![start; self.sampling.lattice.len()])?;
+        let start: Vec<f32> = start.iter().map(|&v| v / scale).collect();
+        self.upload(Resource::Volume, &start)?;
         self.compute_sensitivity()?;
         self.data_scale = scale;
         let result = self.iterate(settings, per_submit, &mut progress);
