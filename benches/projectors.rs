@@ -3,13 +3,16 @@
 //! `cargo bench --bench projectors` runs CC 64^3 and 128^3 with 256 angles
 //! over 360 degrees on N x N detectors, and the BCC lattices of equal
 //! density. Options after `--`: `--sizes 64,128`, `--angles 256`,
-//! `--iterations 2`, `--repeats 3`, `--lattices cc,bcc`, `--device NAME`.
+//! `--iterations 2`, `--repeats 3`, `--lattices cc,bcc`, `--device NAME`,
+//! `--kernels nn,linear-box` (each lattice runs the listed kernels it has;
+//! default nn).
 
 use anyhow::{Context as _, Result};
 use std::sync::Arc;
 use vkem::engine::recording::Pass;
 use vkem::engine::{Engine, MlemSettings};
 use vkem::geometry::{ParallelBeam, Sampling};
+use vkem::kernel::Kernel;
 use vkem::lattice::{Lattice, LatticeKind};
 use vkem::phantom::Phantom;
 use vkem::vk::{Device, DeviceOptions};
@@ -20,6 +23,7 @@ struct Options {
     iterations: u32,
     repeats: u32,
     lattices: Vec<LatticeKind>,
+    kernels: Vec<String>,
     device: Option<String>,
 }
 
@@ -30,6 +34,7 @@ fn options() -> Result<Options> {
         iterations: 2,
         repeats: 3,
         lattices: vec![LatticeKind::Cc, LatticeKind::Bcc],
+        kernels: vec!["nn".into()],
         device: None,
     };
     let args: Vec<String> = std::env::args().skip(1).collect();
@@ -47,6 +52,7 @@ fn options() -> Result<Options> {
             "--iterations" => o.iterations = value()?.parse()?,
             "--repeats" => o.repeats = value()?.parse()?,
             "--device" => o.device = Some(value()?.clone()),
+            "--kernels" => o.kernels = value()?.split(',').map(String::from).collect(),
             "--lattices" => {
                 o.lattices = value()?
                     .split(',')
@@ -81,11 +87,17 @@ fn visited_samples(s: &Sampling) -> u64 {
     n
 }
 
-fn bench(device: &Arc<Device>, o: &Options, n: u32, kind: LatticeKind) -> Result<()> {
+fn bench(
+    device: &Arc<Device>,
+    o: &Options,
+    n: u32,
+    kind: LatticeKind,
+    kernel: Kernel,
+) -> Result<()> {
     let geometry = ParallelBeam::unit_square(o.angles, n);
     let pitch = geometry.pixel_size[0];
     let lattice = Lattice::for_box(kind, 2.0, 2.0, kind.comparable_spacing(pitch, false))?;
-    let sampling = Sampling::new(geometry, lattice, pitch / 2.0)?;
+    let sampling = Sampling::with_kernel(geometry, lattice, pitch / 2.0, kernel)?;
     let samples = visited_samples(&sampling);
     let updates = sampling.lattice.len() as u64 * u64::from(o.angles);
     let data: Vec<f32> = Phantom::shepp_logan()
@@ -111,8 +123,9 @@ fn bench(device: &Arc<Device>, o: &Options, n: u32, kind: LatticeKind) -> Result
     let per_iter =
         result.records.iter().map(|r| r.seconds).sum::<f64>() / result.records.len() as f64;
     println!(
-        "{:<4} {:>15} {:>9} {:>10.4} {:>12.3e} {:>10.4} {:>12.3e} {:>10.4}",
+        "{:<4} {:<24} {:>15} {:>9} {:>10.4} {:>12.3e} {:>10.4} {:>12.3e} {:>10.4}",
         kind.name(),
+        kernel.name(),
         format!("{:?}", sampling.lattice.dims),
         sampling.lattice.len(),
         fwd,
@@ -136,13 +149,34 @@ fn main() -> Result<()> {
         device.info.name, o.angles
     );
     println!(
-        "{:<4} {:>15} {:>9} {:>10} {:>12} {:>10} {:>12} {:>10}",
-        "lat", "storage", "points", "fwd s", "samples/s", "back s", "pt-angle/s", "s/iter"
+        "{:<4} {:<24} {:>15} {:>9} {:>10} {:>12} {:>10} {:>12} {:>10}",
+        "lat",
+        "kernel",
+        "storage",
+        "points",
+        "fwd s",
+        "samples/s",
+        "back s",
+        "pt-angle/s",
+        "s/iter"
     );
     for &n in &o.sizes {
         println!("-- CC {n}^3 and BCC of equal density, detector {n} x {n}");
         for &kind in &o.lattices {
-            bench(&device, &o, n, kind)?;
+            let kernels: Vec<Kernel> = o
+                .kernels
+                .iter()
+                .filter_map(|k| Kernel::parse(k, kind).ok())
+                .collect();
+            anyhow::ensure!(
+                !kernels.is_empty(),
+                "--kernels {:?}: none exists on the {} lattice",
+                o.kernels,
+                kind.name()
+            );
+            for kernel in kernels {
+                bench(&device, &o, n, kind, kernel)?;
+            }
         }
     }
     Ok(())
