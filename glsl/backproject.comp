@@ -66,7 +66,23 @@ void main() {
                 for (uint j = 0u; j < g.rays; ++j) {
                     for (uint i = 0u; i < g.rays; ++i) {
                         vec2 uv = sub_ray(centre, i, j);
+#ifdef KERNEL_QUINTIC_BOX
+                        // The support lies in the ball of radius 2a: only the
+                        // ray's chord through that ball can weigh, a fraction
+                        // of the box. Grown by the margin, so the cut is
+                        // conservative (weights outside are exactly 0).
+                        float ball = 2.0 * g.spacing + g.margin;
+                        float du = uv.x - uj;
+                        float dv = uv.y - x.z;
+                        float h2 = ball * ball - du * du - dv * dv;
+                        if (h2 <= 0.0) continue;
+                        float h = sqrt(h2);
+                        int c_lo = max(s_lo, int(ceil((tj - h - g.t0) * g.inv_dt)));
+                        int c_hi = min(s_hi, int(floor((tj + h - g.t0) * g.inv_dt)));
+                        for (int s = c_lo; s <= c_hi; ++s) {
+#else
                         for (int s = s_lo; s <= s_hi; ++s) {
+#endif
                             weight += basis_weight(sample_coords(e, uv.x, uv.y, uint(s)), self);
                         }
                     }

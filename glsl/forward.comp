@@ -37,7 +37,23 @@ float interpolate(vec3 q) {
         ivec3 base = ivec3(floor(q - shift)) - (KERNEL_RADIUS - 1);
         for (int z = 0; z < 2 * KERNEL_RADIUS; ++z) {
             for (int y = 0; y < 2 * KERNEL_RADIUS; ++y) {
+#ifdef KERNEL_QUINTIC_BOX
+                // The support is the rhombic dodecahedron |d_i| + |d_j| < 2:
+                // only part of this row of 4 can be inside. The margin keeps
+                // the cut conservative against rounding (weights outside are
+                // exactly 0 anyway), so the gather, which tests every
+                // candidate, still sees the same non-zero weights.
+                float dy = abs(q.y - (float(base.y + y) + shift));
+                float dz = abs(q.z - (float(base.z + z) + shift));
+                float reach = 2.0 + 1e-3 - max(dy, dz);
+                if (dy + dz >= 2.0 + 1e-3) continue;
+                float cx = q.x - shift;
+                int x_lo = max(0, int(ceil(cx - reach)) - base.x);
+                int x_hi = min(2 * KERNEL_RADIUS - 1, int(floor(cx + reach)) - base.x);
+                for (int x = x_lo; x <= x_hi; ++x) {
+#else
                 for (int x = 0; x < 2 * KERNEL_RADIUS; ++x) {
+#endif
                     ivec3 c = base + ivec3(x, y, z);
                     precise vec3 p = vec3(c) + shift;
                     precise vec3 d = q - p;
