@@ -29,8 +29,10 @@ void main() {
     if (xy.x < int(g.nx) && xy.y < int(g.ny)) {
         for (int z = int(gl_LocalInvocationID.z); z < int(g.nz); z += 4) {
             ivec3 t = ivec3(xy, z);
-            // The estimate is held divided by the data scale (a power of two).
-            float d = imageLoad(volume, t).x * pc.data_scale - imageLoad(truth, t).x;
+            // In the scaled units the estimate is held in (the data scale is a
+            // power of two, so the division is exact): the squares stay in
+            // f32's range for data of any size; the host scales the sums back.
+            float d = imageLoad(volume, t).x - imageLoad(truth, t).x / pc.data_scale;
             acc.x += d * d;
             if (imageLoad(region, t).x > 0.0) {
                 acc.y += 1.0;

@@ -7,7 +7,7 @@
 mod common;
 use common::*;
 use std::sync::Arc;
-use vkem::engine::{Engine, MlemResult, MlemSettings};
+use vkem::engine::{Engine, EngineOptions, MlemResult, MlemSettings};
 use vkem::geometry::{ParallelBeam, Sampling};
 use vkem::lattice::{Lattice, LatticeKind};
 use vkem::mlem::CorrectionPolicy;
@@ -174,10 +174,25 @@ fn tiny_and_huge_data_reconstruct_like_ordinary_data() {
     let device = device();
     let (s, exact) = problem(LatticeKind::Cc, 12, 6);
     let y = to_f32(&exact);
-    let base = mlem(&device, &s, &y, &settings(6));
+    let truth = to_f32(&Phantom::shepp_logan().sample(&s.lattice));
+    let with_figures = |scale: f32| {
+        let options = EngineOptions {
+            figures_of_merit: true,
+            iterations_per_submit: 6,
+            ..Default::default()
+        };
+        let mut e = Engine::with_options(&device, s.clone(), options).unwrap();
+        let t: Vec<f32> = truth.iter().map(|&v| v * scale).collect();
+        e.set_truth(&t, None).unwrap();
+        e
+    };
+    let base = with_figures(1.0)
+        .reconstruct(&y, &settings(6), |_, _| {})
+        .unwrap();
+    let base_rmse = base.records[5].figures.unwrap().rmse;
     for factor in [2f32.powi(-124), 2f32.powi(100)] {
         let scaled: Vec<f32> = y.iter().map(|&v| v * factor).collect();
-        let mut e = Engine::with_slots(&device, s.clone(), 7).unwrap();
+        let mut e = with_figures(factor);
         // A start of 1 is too far from data of this scale; the error says so.
         let msg = format!(
             "{:#}",
@@ -197,8 +212,15 @@ fn tiny_and_huge_data_reconstruct_like_ordinary_data() {
         let (rel, _) = relative_l2(&back, &to_f64(&base.volume));
         eprintln!("data scaled by {factor:e}: volume / scale vs the unscaled run {rel:.2e}");
         assert!(rel < 1e-5, "scale {factor:e}: {rel:.3e}");
-        let last = r.records.last().unwrap().counts;
-        assert_eq!(last.unexplained_rays, 0, "scale {factor:e}");
+        let last = r.records.last().unwrap();
+        assert_eq!(last.counts.unexplained_rays, 0, "scale {factor:e}");
+        // The figures of merit are the same, scaled (no f32 underflow in the
+        // squared errors).
+        let rmse = last.figures.unwrap().rmse / f64::from(factor);
+        assert!(
+            (rmse - base_rmse).abs() <= 1e-5 * base_rmse,
+            "scale {factor:e}: RMSE {rmse:e} against {base_rmse:e}"
+        );
     }
     assert_clean(&device);
 }

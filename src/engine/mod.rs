@@ -1291,6 +1291,8 @@ impl Engine {
             .collect();
         let g = (self.dispatches.metrics[0] * self.dispatches.metrics[1]) as usize;
         let n = self.sampling.lattice.len() as f64;
+        // The pass sums errors in the data-scaled units.
+        let scale = f64::from(self.data_scale);
         Ok((0..slots as usize)
             .map(|s| {
                 let mut sum = [0.0f64; 4];
@@ -1299,7 +1301,12 @@ impl Engine {
                         sum[k] += f64::from(p[k]);
                     }
                 }
-                figures_from_sums(sum[0], n, max, inside, sum[2], sum[3])
+                let (sq, rsum, rsq) = (
+                    sum[0] * scale * scale,
+                    sum[2] * scale,
+                    sum[3] * scale * scale,
+                );
+                figures_from_sums(sq, n, max, inside, rsum, rsq)
             })
             .collect())
     }
