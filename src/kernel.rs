@@ -151,8 +151,9 @@ impl Kernel {
     }
 
     /// The 1D factor of a tensor-product kernel at offset `t` (index units).
-    /// Mirrors `kernel_1d` in glsl/include/kernel.glsl.
-    pub fn factor(self, t: f32) -> f32 {
+    /// Mirrors `kernel_1d` in glsl/include/kernel.glsl. Only [`Kernel::weight`]
+    /// calls it, and never for a box spline.
+    fn factor(self, t: f32) -> f32 {
         let a = t.abs();
         match self {
             Kernel::Nearest => {
