@@ -255,7 +255,8 @@ pub fn quintic_box(d: [f32; 3]) -> f32 {
     let a = sort_descending(a);
     let lo = -a[3];
     let hi = 2.0 - a[0];
-    if hi <= lo {
+    // Outside the support, or a NaN offset (which clamp would refuse).
+    if hi <= lo || hi.is_nan() || lo.is_nan() {
         return 0.0;
     }
     let split = |n: usize| (1.0 - a[n]).clamp(lo, hi);
