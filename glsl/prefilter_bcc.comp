@@ -11,8 +11,9 @@
 #extension GL_GOOGLE_include_directive : require
 
 layout(local_size_x = 4, local_size_y = 4, local_size_z = 4) in;
-layout(constant_id = 0) const int TARGET = 0;
-layout(constant_id = 1) const int STEP = 0;
+// As in prefilter.comp: constant 0 the stage (here the step's role), 1 the target.
+layout(constant_id = 0) const int STEP = 0;
+layout(constant_id = 1) const int TARGET = 0;
 
 #include "bindings.glsl"
 #include "sampling.glsl"

@@ -625,9 +625,9 @@ impl Engine {
                 &[],
             )?,
             prefilter: {
-                // (shader, variants per target): spec constant 0 the axis or
-                // step role, 1 the target for the separable shader; the
-                // Chebyshev shader takes the target first.
+                // (shader, stages per target). Both shaders take the stage
+                // (the axis, or the Chebyshev step's role) as specialisation
+                // constant 0 and the target as 1.
                 let (shader, per_target) = match sampling.kernel.prefilter() {
                     Some(Prefilter::CubicSpline) => (shaders::PREFILTER, 3u32),
                     Some(Prefilter::QuinticBox) => (shaders::PREFILTER_BCC, 5u32),
@@ -636,17 +636,12 @@ impl Engine {
                 let mut v = Vec::with_capacity(3 * per_target as usize);
                 for target in 0u32..3 {
                     for stage in 0..per_target {
-                        let constants = if chebyshev {
-                            [(0, target.to_le_bytes()), (1, stage.to_le_bytes())]
-                        } else {
-                            [(0, stage.to_le_bytes()), (1, target.to_le_bytes())]
-                        };
                         v.push(ComputePipeline::new(
                             device,
                             &layout,
                             shader.name,
                             shader.spirv,
-                            &constants,
+                            &[(0, stage.to_le_bytes()), (1, target.to_le_bytes())],
                         )?);
                     }
                 }
