@@ -302,6 +302,12 @@ pub struct Dispatches {
 impl Dispatches {
     /// The dispatch of `pass` writing statistics slot `slot`.
     pub fn op(&self, pass: Pass, slot: u32) -> Op {
+        self.op_with(pass, slot, |_| {})
+    }
+
+    /// As [`Dispatches::op`], with its push constants adjusted by `adjust`
+    /// (a gather's angle range, a Chebyshev step's index).
+    fn op_with(&self, pass: Pass, slot: u32, adjust: impl FnOnce(&mut PassConstants)) -> Op {
         let groups = match pass {
             Pass::Forward => self.forward,
             Pass::Correction => self.correction,
@@ -318,19 +324,21 @@ impl Dispatches {
             Pass::Metrics => self.metrics[0] * self.metrics[1],
             _ => self.correction[0],
         };
+        let mut constants = PassConstants {
+            slot,
+            n_data: self.n_data,
+            partials_per_slot,
+            step: 0,
+            angle_begin: 0,
+            angle_end: self.angles,
+            data_scale: 1.0,
+            log_data_scale: 0.0,
+        };
+        adjust(&mut constants);
         Op::Dispatch {
             pass,
             groups,
-            constants: PassConstants {
-                slot,
-                n_data: self.n_data,
-                partials_per_slot,
-                step: 0,
-                angle_begin: 0,
-                angle_end: self.angles,
-                data_scale: 1.0,
-                log_data_scale: 0.0,
-            },
+            constants,
         }
     }
 
@@ -340,21 +348,11 @@ impl Dispatches {
         let step = self.angles_per_gather.max(1);
         (0..self.angles)
             .step_by(step as usize)
-            .map(|begin| match self.op(pass, slot) {
-                Op::Dispatch {
-                    pass,
-                    groups,
-                    mut constants,
-                } => {
-                    constants.angle_begin = begin;
-                    constants.angle_end = (begin + step).min(self.angles);
-                    Op::Dispatch {
-                        pass,
-                        groups,
-                        constants,
-                    }
-                }
-                other => other,
+            .map(|begin| {
+                self.op_with(pass, slot, |c| {
+                    c.angle_begin = begin;
+                    c.angle_end = (begin + step).min(self.angles);
+                })
             })
             .collect()
     }
@@ -392,21 +390,7 @@ impl Dispatches {
             Some(PrefilterDispatch::Chebyshev { steps }) => (1..=steps)
                 .map(|k| {
                     let pass = Pass::Chebyshev(target, ChebyshevStep::of(k, steps));
-                    match self.op(pass, 0) {
-                        Op::Dispatch {
-                            pass,
-                            groups,
-                            mut constants,
-                        } => {
-                            constants.step = k - 1;
-                            Op::Dispatch {
-                                pass,
-                                groups,
-                                constants,
-                            }
-                        }
-                        other => other,
-                    }
+                    self.op_with(pass, 0, |c| c.step = k - 1)
                 })
                 .collect(),
             None => Vec::new(),
