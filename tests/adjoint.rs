@@ -26,15 +26,13 @@ fn problems(kind: LatticeKind) -> Vec<Sampling> {
 fn gpu_adjoint(kind: LatticeKind) {
     let device = device();
     for (n, sampling) in problems(kind).into_iter().enumerate() {
-        let mut rng = Rng::new(7 + n as u64);
-        let x = rng.values(sampling.lattice.len(), 0.1, 1.0);
-        let y = rng.values(sampling.geometry.len(), 0.1, 1.0);
         let mut engine = Engine::new(&device, sampling).unwrap();
-        let ax = to_f64(&engine.forward(&x).unwrap());
-        let aty = to_f64(&engine.back(&y).unwrap());
-        let lhs = dot(&ax, &to_f64(&y));
-        let rhs = dot(&to_f64(&x), &aty);
-        let rel = (lhs - rhs).abs() / lhs.abs();
+        let Adjoint {
+            lhs,
+            rhs,
+            mismatch: rel,
+            ..
+        } = adjoint_check(&mut engine, 7 + n as u64);
         eprintln!(
             "{kind:?} problem {n}: <Ax,y> = {lhs:.9e}, <x,A^T y> = {rhs:.9e}, relative {rel:.2e}"
         );

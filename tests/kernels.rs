@@ -56,17 +56,10 @@ fn check_matched(
     s: &Sampling,
     seed: u64,
 ) -> (Vec<f64>, Vec<f64>, f64, f64, f64) {
-    let mut rng = Rng::new(seed);
-    let x = rng.values(s.lattice.len(), 0.1, 1.0);
-    let y = rng.values(s.geometry.len(), 0.1, 1.0);
-    let mut e = engine(device, s, BackProjector::Matched);
-    let ax = to_f64(&e.forward(&x).unwrap());
-    let aty = to_f64(&e.back(&y).unwrap());
-    let (x, y) = (to_f64(&x), to_f64(&y));
-    let rel = (dot(&ax, &y) - dot(&x, &aty)).abs() / dot(&ax, &y);
-    let (rf, _) = relative_l2(&ax, &reference::forward(s, &x));
-    let (rb, _) = relative_l2(&aty, &reference::back(s, &y));
-    (x, y, rel, rf, rb)
+    let a = adjoint_check(&mut engine(device, s, BackProjector::Matched), seed);
+    let (rf, _) = relative_l2(&a.ax, &reference::forward(s, &a.x));
+    let (rb, _) = relative_l2(&a.aty, &reference::back(s, &a.y));
+    (a.x, a.y, a.mismatch, rf, rb)
 }
 
 #[test]
@@ -93,22 +86,17 @@ fn voxel_driven_back_projector_matches_its_twin_and_its_mismatch_is_measured() {
     let device = device();
     for kernel in std::iter::once(Kernel::Nearest).chain(HIGHER_ORDER) {
         let s = problem(kernel);
-        let mut rng = Rng::new(5);
-        let x = rng.values(s.lattice.len(), 0.1, 1.0);
-        let y = rng.values(s.geometry.len(), 0.1, 1.0);
-        let mut e = engine(&device, &s, BackProjector::VoxelDriven);
-        let ax = to_f64(&e.forward(&x).unwrap());
-        let bty = to_f64(&e.back(&y).unwrap());
-        let (r, m) = relative_l2(&bty, &reference::back_voxel_driven(&s, &to_f64(&y)));
+        let a = adjoint_check(&mut engine(&device, &s, BackProjector::VoxelDriven), 5);
+        let (r, m) = relative_l2(&a.aty, &reference::back_voxel_driven(&s, &a.y));
         assert!(
             r <= 1e-4,
             "{kernel:?}: voxel-driven back vs CPU {r:.3e} (largest {m:.2e})"
         );
-        let (lhs, rhs) = (dot(&ax, &to_f64(&y)), dot(&to_f64(&x), &bty));
+        let (lhs, rhs) = (a.lhs, a.rhs);
         eprintln!(
             "{kernel:?} forward with voxel-driven back: <Ax,y> = {lhs:.6e}, <x,B^T y> = {rhs:.6e}, \
              mismatch {:.3e} (measured, not asserted)",
-            (lhs - rhs).abs() / lhs
+            a.mismatch
         );
         assert!(lhs.is_finite() && rhs.is_finite() && rhs > 0.0);
     }

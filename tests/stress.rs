@@ -240,13 +240,8 @@ fn very_small_and_very_large_steps() {
         let (s0, _) = problem(kind, 12, 5);
         let pitch = s0.geometry.pixel_size[0];
         let s = Sampling::new(s0.geometry, s0.lattice, fraction * pitch).unwrap();
-        let mut rng = Rng::new(3);
-        let x = rng.values(s.lattice.len(), 0.1, 1.0);
-        let yr = rng.values(s.geometry.len(), 0.1, 1.0);
         let mut e = Engine::new(&device, s.clone()).unwrap();
-        let ax = to_f64(&e.forward(&x).unwrap());
-        let aty = to_f64(&e.back(&yr).unwrap());
-        let rel = (dot(&ax, &to_f64(&yr)) - dot(&to_f64(&x), &aty)).abs() / dot(&ax, &to_f64(&yr));
+        let rel = adjoint_check(&mut e, 3).mismatch;
         assert!(rel < 1e-5, "{kind:?} step {fraction}: adjoint {rel:.2e}");
         let y = to_f32(&Phantom::shepp_logan().project(&s.geometry));
         let r = mlem(&device, &s, &y, &settings(5));

@@ -1,8 +1,9 @@
 //! Shared helpers of the integration tests: a validated Vulkan device, a
-//! seeded random generator, norms.
+//! seeded random generator, norms, the GPU dot-product test.
 #![allow(dead_code)]
 
 use std::sync::Arc;
+use vkem::engine::Engine;
 use vkem::geometry::{ParallelBeam, Sampling};
 use vkem::lattice::{Lattice, LatticeKind};
 use vkem::vk::{list_adapters, Device, DeviceOptions};
@@ -71,6 +72,40 @@ impl Rng {
         (0..n)
             .map(|_| (lo + (hi - lo) * self.uniform()) as f32)
             .collect()
+    }
+}
+
+/// The dot-product test of an engine's pair on seeded random positive x
+/// and y: the vectors, A x, B^T y, both products and their relative
+/// difference |<A x, y> - <x, B^T y>| / <A x, y>.
+pub struct Adjoint {
+    pub x: Vec<f64>,
+    pub y: Vec<f64>,
+    pub ax: Vec<f64>,
+    pub aty: Vec<f64>,
+    pub lhs: f64,
+    pub rhs: f64,
+    pub mismatch: f64,
+}
+
+pub fn adjoint_check(engine: &mut Engine, seed: u64) -> Adjoint {
+    let s = engine.sampling();
+    let mut rng = Rng::new(seed);
+    let x = rng.values(s.lattice.len(), 0.1, 1.0);
+    let y = rng.values(s.geometry.len(), 0.1, 1.0);
+    let ax = to_f64(&engine.forward(&x).unwrap());
+    let aty = to_f64(&engine.back(&y).unwrap());
+    let (x, y) = (to_f64(&x), to_f64(&y));
+    let lhs = dot(&ax, &y);
+    let rhs = dot(&x, &aty);
+    Adjoint {
+        mismatch: (lhs - rhs).abs() / lhs.abs(),
+        x,
+        y,
+        ax,
+        aty,
+        lhs,
+        rhs,
     }
 }
 
