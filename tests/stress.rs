@@ -93,6 +93,14 @@ fn half_size_shepp_logan() -> Phantom {
     p
 }
 
+/// The error of a reconstruction that must be refused.
+fn refusal(result: anyhow::Result<MlemResult>) -> String {
+    match result {
+        Ok(_) => panic!("accepted"),
+        Err(e) => format!("{e:#}"),
+    }
+}
+
 fn to_f32(v: &[f64]) -> Vec<f32> {
     v.iter().map(|&x| x as f32).collect()
 }
@@ -194,12 +202,7 @@ fn tiny_and_huge_data_reconstruct_like_ordinary_data() {
         let scaled: Vec<f32> = y.iter().map(|&v| v * factor).collect();
         let mut e = with_figures(factor);
         // A start of 1 is too far from data of this scale; the error says so.
-        let msg = format!(
-            "{:#}",
-            e.reconstruct(&scaled, &settings(6), |_, _| {})
-                .err()
-                .expect("refused")
-        );
+        let msg = refusal(e.reconstruct(&scaled, &settings(6), |_, _| {}));
         assert!(msg.contains("--initial matched"), "{msg}");
         let start = e.count_matched_start(&scaled).unwrap();
         let settings = MlemSettings {
@@ -381,12 +384,7 @@ fn start_volumes_continue_runs_and_bad_ones_are_refused() {
     let mut bad = vec![1.0f32; s.lattice.len()];
     bad[17] = -2.0;
     bad[40] = f32::NAN;
-    let msg = format!(
-        "{:#}",
-        e.reconstruct_from(&y, &bad, &settings(2), |_, _| {})
-            .err()
-            .unwrap()
-    );
+    let msg = refusal(e.reconstruct_from(&y, &bad, &settings(2), |_, _| {}));
     let texel = s.lattice.texel(17);
     assert!(
         msg.contains("2 negative or non-finite values")
@@ -394,19 +392,9 @@ fn start_volumes_continue_runs_and_bad_ones_are_refused() {
         "{msg}"
     );
     let zero = vec![0.0f32; s.lattice.len()];
-    let msg = format!(
-        "{:#}",
-        e.reconstruct_from(&y, &zero, &settings(2), |_, _| {})
-            .err()
-            .unwrap()
-    );
+    let msg = refusal(e.reconstruct_from(&y, &zero, &settings(2), |_, _| {}));
     assert!(msg.contains("zero everywhere"), "{msg}");
-    let msg = format!(
-        "{:#}",
-        e.reconstruct_from(&y, &zero[1..], &settings(2), |_, _| {})
-            .err()
-            .unwrap()
-    );
+    let msg = refusal(e.reconstruct_from(&y, &zero[1..], &settings(2), |_, _| {}));
     assert!(msg.contains("values but the lattice"), "{msg}");
     assert_clean(&device);
 }
