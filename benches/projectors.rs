@@ -11,10 +11,10 @@ use anyhow::{Context as _, Result};
 use std::sync::Arc;
 use vkem::engine::recording::Pass;
 use vkem::engine::{Engine, MlemSettings};
-use vkem::geometry::{ParallelBeam, Sampling};
-use vkem::kernel::Kernel;
-use vkem::lattice::{Lattice, LatticeKind};
-use vkem::phantom::Phantom;
+use vkem::model::geometry::{ParallelBeam, Sampling};
+use vkem::model::kernel::Kernel;
+use vkem::model::lattice::{Lattice, LatticeKind};
+use vkem::model::phantom::Phantom;
 use vkem::vk::{Device, DeviceOptions};
 
 struct Options {

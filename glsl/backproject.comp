@@ -8,8 +8,6 @@
 // With SENSITIVITY the ratio is taken as 1 everywhere: s = A^T 1.
 #extension GL_GOOGLE_include_directive : require
 
-layout(local_size_x = 4, local_size_y = 4, local_size_z = 4) in;
-layout(constant_id = 0) const bool SENSITIVITY = false;
 
 #include "bindings.glsl"
 #include "lattice.glsl"
@@ -34,9 +32,13 @@ float basis_weight(vec3 q, ivec3 self) {
 #endif
 }
 
+// The gathered image: the sensitivity, or the back-projection of the ratios.
+#ifdef SENSITIVITY
+layout(set = 0, binding = BINDING_SENSITIVITY, r32f) uniform image3D gathered;
+#else
 layout(set = 0, binding = BINDING_RATIO, r32f) uniform readonly image3D ratio;
-layout(set = 0, binding = BINDING_BACKPROJECTION, r32f) uniform image3D backprojection;
-layout(set = 0, binding = BINDING_SENSITIVITY, r32f) uniform image3D sensitivity;
+layout(set = 0, binding = BINDING_BACKPROJECTION, r32f) uniform image3D gathered;
+#endif
 
 void main() {
     ivec3 self = ivec3(gl_GlobalInvocationID);
@@ -88,7 +90,11 @@ void main() {
                     }
                 }
                 if (weight > 0.0) {
-                    float c = SENSITIVITY ? 1.0 : imageLoad(ratio, ivec3(a, b, int(k))).x;
+#ifdef SENSITIVITY
+                    float c = 1.0;
+#else
+                    float c = imageLoad(ratio, ivec3(a, b, int(k))).x;
+#endif
                     acc += weight * c;
                 }
             }
@@ -98,11 +104,6 @@ void main() {
     float share = g.dt / float(g.rays * g.rays);
     float value = share * acc;
     // Later angle chunks add to the earlier ones (the recording orders them).
-    if (SENSITIVITY) {
-        if (pc.angle_begin > 0u) value += imageLoad(sensitivity, self).x;
-        imageStore(sensitivity, self, vec4(value));
-    } else {
-        if (pc.angle_begin > 0u) value += imageLoad(backprojection, self).x;
-        imageStore(backprojection, self, vec4(value));
-    }
+    if (pc.angle_begin > 0u) value += imageLoad(gathered, self).x;
+    imageStore(gathered, self, vec4(value));
 }

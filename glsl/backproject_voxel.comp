@@ -8,19 +8,25 @@
 // With SENSITIVITY the image is 1 everywhere.
 #extension GL_GOOGLE_include_directive : require
 
-layout(local_size_x = 4, local_size_y = 4, local_size_z = 4) in;
-layout(constant_id = 0) const bool SENSITIVITY = false;
 
 #include "bindings.glsl"
 #include "lattice.glsl"
 
+// The gathered image: the sensitivity, or the back-projection of the ratios.
+#ifdef SENSITIVITY
+layout(set = 0, binding = BINDING_SENSITIVITY, r32f) uniform image3D gathered;
+#else
 layout(set = 0, binding = BINDING_RATIO, r32f) uniform readonly image3D ratio;
-layout(set = 0, binding = BINDING_BACKPROJECTION, r32f) uniform image3D backprojection;
-layout(set = 0, binding = BINDING_SENSITIVITY, r32f) uniform image3D sensitivity;
+layout(set = 0, binding = BINDING_BACKPROJECTION, r32f) uniform image3D gathered;
+#endif
 
 float pixel(uint k, int a, int b) {
     if (a < 0 || b < 0 || a >= int(g.nu) || b >= int(g.nv)) return 0.0;
-    return SENSITIVITY ? 1.0 : imageLoad(ratio, ivec3(a, b, int(k))).x;
+#ifdef SENSITIVITY
+    return 1.0;
+#else
+    return imageLoad(ratio, ivec3(a, b, int(k))).x;
+#endif
 }
 
 void main() {
@@ -47,11 +53,6 @@ void main() {
     }
     float value = weight * acc;
     // Later angle chunks add to the earlier ones (the recording orders them).
-    if (SENSITIVITY) {
-        if (pc.angle_begin > 0u) value += imageLoad(sensitivity, self).x;
-        imageStore(sensitivity, self, vec4(value));
-    } else {
-        if (pc.angle_begin > 0u) value += imageLoad(backprojection, self).x;
-        imageStore(backprojection, self, vec4(value));
-    }
+    if (pc.angle_begin > 0u) value += imageLoad(gathered, self).x;
+    imageStore(gathered, self, vec4(value));
 }

@@ -4,8 +4,6 @@
 // A fixed grid strides over the data so the partials have a fixed count.
 #extension GL_GOOGLE_include_directive : require
 
-#define GROUP_SIZE 256
-layout(local_size_x = GROUP_SIZE, local_size_y = 1, local_size_z = 1) in;
 layout(constant_id = 0) const float MODEL_FLOOR = 1e-30;
 layout(constant_id = 1) const float RATIO_CAP = 1e6;
 
@@ -17,14 +15,14 @@ layout(constant_id = 1) const float RATIO_CAP = 1e6;
 layout(set = 0, binding = BINDING_MEASURED, r32f) uniform readonly image3D measured;
 layout(set = 0, binding = BINDING_MODEL, r32f) uniform readonly image3D model;
 layout(set = 0, binding = BINDING_RATIO, r32f) uniform writeonly image3D ratio;
-layout(std430, set = 0, binding = BINDING_LOGLIK) writeonly buffer LogLikelihood {
+layout(std430, set = 0, binding = BINDING_LOG_LIKELIHOOD) writeonly buffer LogLikelihood {
     float loglik_partials[];
 };
 layout(std430, set = 0, binding = BINDING_COUNTERS) buffer Counters {
     uint counters[];
 };
 
-shared float partial[GROUP_SIZE];
+shared float partial[WORKGROUP_INVOCATIONS];
 shared uint group_counts[3];
 
 void main() {
@@ -34,7 +32,7 @@ void main() {
 
     float ll = 0.0;
     uint empty = 0u, unexplained = 0u, capped = 0u;
-    uint stride = gl_NumWorkGroups.x * GROUP_SIZE;
+    uint stride = gl_NumWorkGroups.x * WORKGROUP_X;
     for (uint i = gl_GlobalInvocationID.x; i < pc.n_data; i += stride) {
         ivec3 t = ivec3(i % g.nu, (i / g.nu) % g.nv, i / (g.nu * g.nv));
         float y = imageLoad(measured, t).x;
@@ -60,7 +58,7 @@ void main() {
     if (capped > 0u) atomicAdd(group_counts[2], capped);
     partial[lid] = ll;
     barrier();
-    for (uint w = GROUP_SIZE / 2u; w > 0u; w >>= 1u) {
+    for (uint w = WORKGROUP_INVOCATIONS / 2u; w > 0u; w >>= 1u) {
         if (lid < w) partial[lid] += partial[lid + w];
         barrier();
     }

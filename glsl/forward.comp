@@ -4,8 +4,6 @@
 // the nearest texel's value (KERNEL_NN) or the kernel-weighted neighbours.
 #extension GL_GOOGLE_include_directive : require
 
-layout(local_size_x = 8, local_size_y = 8, local_size_z = 1) in;
-
 #include "bindings.glsl"
 #include "lattice.glsl"
 #include "kernel.glsl"

@@ -8,8 +8,6 @@
 // Each invocation strides over z so that the partials have a fixed count.
 #extension GL_GOOGLE_include_directive : require
 
-layout(local_size_x = 4, local_size_y = 4, local_size_z = 4) in;
-
 #include "bindings.glsl"
 #include "sampling.glsl"
 
@@ -20,14 +18,14 @@ layout(std430, set = 0, binding = BINDING_METRICS) writeonly buffer Metrics {
     vec4 metric_partials[];
 };
 
-shared vec4 partial[64];
+shared vec4 partial[WORKGROUP_INVOCATIONS];
 
 void main() {
     uint lid = gl_LocalInvocationIndex;
     vec4 acc = vec4(0.0);
     ivec2 xy = ivec2(gl_GlobalInvocationID.xy);
     if (xy.x < int(g.nx) && xy.y < int(g.ny)) {
-        for (int z = int(gl_LocalInvocationID.z); z < int(g.nz); z += 4) {
+        for (int z = int(gl_LocalInvocationID.z); z < int(g.nz); z += int(WORKGROUP_Z)) {
             ivec3 t = ivec3(xy, z);
             // In the scaled units the estimate is held in (the data scale is a
             // power of two, so the division is exact): the squares stay in
@@ -43,7 +41,7 @@ void main() {
     }
     partial[lid] = acc;
     barrier();
-    for (uint w = 32u; w > 0u; w >>= 1u) {
+    for (uint w = WORKGROUP_INVOCATIONS / 2u; w > 0u; w >>= 1u) {
         if (lid < w) partial[lid] += partial[lid + w];
         barrier();
     }

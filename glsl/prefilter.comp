@@ -5,22 +5,30 @@
 // after the gather keeps the pair an exact transpose). Thomas algorithm with
 // the line's factors precomputed on the host (src/kernel.rs,
 // prefilter_factors; the f64 twin is prefilter_axis). One invocation per line.
-// TARGET 0: coefficients of the volume (the x pass reads the volume);
-// 1: the back-projection; 2: the sensitivity.
+// PREFILTER_TARGET 0: coefficients of the volume (the x pass reads the
+// volume); 1: the back-projection; 2: the sensitivity. PREFILTER_AXIS: 0, 1
+// or 2. Both are #defines (one variant each) because they decide which
+// images the pass binds (src/engine/recording.rs, Pass::access).
 #extension GL_GOOGLE_include_directive : require
 
-layout(local_size_x = 8, local_size_y = 8, local_size_z = 1) in;
-layout(constant_id = 0) const int AXIS = 0;
-layout(constant_id = 1) const int TARGET = 0;
+const int AXIS = PREFILTER_AXIS;
 
 #include "bindings.glsl"
 #include "sampling.glsl"
 
-layout(set = 0, binding = BINDING_VOLUME, r32f) uniform readonly image3D volume;
-layout(set = 0, binding = BINDING_COEFFICIENTS, r32f) uniform image3D coefficients;
-layout(set = 0, binding = BINDING_BACKPROJECTION, r32f) uniform image3D backprojection;
-layout(set = 0, binding = BINDING_SENSITIVITY, r32f) uniform image3D sensitivity;
-layout(std430, set = 0, binding = BINDING_PREFILTER) readonly buffer PrefilterFactors {
+// The image filtered in place (`line_image`) and, for the x pass of the
+// coefficients, the volume it starts from.
+#if PREFILTER_TARGET == 0
+#if PREFILTER_AXIS == 0
+layout(set = 0, binding = BINDING_VOLUME, r32f) uniform readonly image3D source;
+#endif
+layout(set = 0, binding = BINDING_COEFFICIENTS, r32f) uniform image3D line_image;
+#elif PREFILTER_TARGET == 1
+layout(set = 0, binding = BINDING_BACKPROJECTION, r32f) uniform image3D line_image;
+#else
+layout(set = 0, binding = BINDING_SENSITIVITY, r32f) uniform image3D line_image;
+#endif
+layout(std430, set = 0, binding = BINDING_PREFILTER_FACTORS) readonly buffer PrefilterFactors {
     vec2 factors[];  // per axis, per index: (c'_i, 1 / pivot_i)
 };
 
@@ -33,22 +41,16 @@ ivec3 texel(ivec2 line, int n) {
 }
 
 float load_source(ivec3 t) {
-    if (TARGET == 0) return AXIS == 0 ? imageLoad(volume, t).x : imageLoad(coefficients, t).x;
-    if (TARGET == 1) return imageLoad(backprojection, t).x;
-    return imageLoad(sensitivity, t).x;
+#if PREFILTER_TARGET == 0 && PREFILTER_AXIS == 0
+    return imageLoad(source, t).x;
+#else
+    return imageLoad(line_image, t).x;
+#endif
 }
 
-float load(ivec3 t) {
-    if (TARGET == 0) return imageLoad(coefficients, t).x;
-    if (TARGET == 1) return imageLoad(backprojection, t).x;
-    return imageLoad(sensitivity, t).x;
-}
+float load(ivec3 t) { return imageLoad(line_image, t).x; }
 
-void store(ivec3 t, float v) {
-    if (TARGET == 0) imageStore(coefficients, t, vec4(v));
-    else if (TARGET == 1) imageStore(backprojection, t, vec4(v));
-    else imageStore(sensitivity, t, vec4(v));
-}
+void store(ivec3 t, float v) { imageStore(line_image, t, vec4(v)); }
 
 void main() {
     ivec3 dims = ivec3(g.nx, g.ny, g.nz);

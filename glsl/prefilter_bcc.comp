@@ -6,68 +6,104 @@
 // so it is symmetric and applying it after the gather keeps the pair an
 // exact transpose. f64 twin: quintic_prefilter in src/kernel.rs; the roles
 // of the steps and their images: ChebyshevStep in src/engine/recording.rs.
-// TARGET 0: the volume's coefficients; 1: the back-projection; 2: the
-// sensitivity. STEP: 0 first, 1 second, 2 odd, 3 even, 4 last.
+// PREFILTER_TARGET 0: the volume's coefficients; 1: the back-projection;
+// 2: the sensitivity. CHEBYSHEV_STEP: 0 first, 1 second, 2 odd, 3 even,
+// 4 last. Both are #defines (one variant each) because they decide which
+// images the step binds and how (ChebyshevStep in src/engine/recording.rs).
 #extension GL_GOOGLE_include_directive : require
 
-layout(local_size_x = 4, local_size_y = 4, local_size_z = 4) in;
-// As in prefilter.comp: constant 0 the stage (here the step's role), 1 the target.
-layout(constant_id = 0) const int STEP = 0;
-layout(constant_id = 1) const int TARGET = 0;
+#define STEP_FIRST 0
+#define STEP_SECOND 1
+#define STEP_ODD 2
+#define STEP_EVEN 3
+#define STEP_LAST 4
+const int STEP = CHEBYSHEV_STEP;
+const int FIRST = STEP_FIRST;
+const int SECOND = STEP_SECOND;
+const int ODD = STEP_ODD;
+const int EVEN = STEP_EVEN;
+const int LAST = STEP_LAST;
 
 #include "bindings.glsl"
 #include "sampling.glsl"
 
-layout(set = 0, binding = BINDING_VOLUME, r32f) uniform readonly image3D volume;
-layout(set = 0, binding = BINDING_COEFFICIENTS, r32f) uniform writeonly image3D coefficients;
-layout(set = 0, binding = BINDING_BACKPROJECTION, r32f) uniform image3D backprojection;
-layout(set = 0, binding = BINDING_SENSITIVITY, r32f) uniform image3D sensitivity;
+// The right-hand side l and, in the last step, the target; they are one
+// image except for the coefficients, which start from the volume.
+#if PREFILTER_TARGET == 0
+layout(set = 0, binding = BINDING_VOLUME, r32f) uniform readonly image3D rhs_image;
+#if CHEBYSHEV_STEP == STEP_LAST
+layout(set = 0, binding = BINDING_COEFFICIENTS, r32f) uniform writeonly image3D target_image;
+#endif
+#else
+#if PREFILTER_TARGET == 1
+#define BINDING_RHS BINDING_BACKPROJECTION
+#else
+#define BINDING_RHS BINDING_SENSITIVITY
+#endif
+#if CHEBYSHEV_STEP == STEP_LAST
+layout(set = 0, binding = BINDING_RHS, r32f) uniform image3D rhs_image;
+#else
+layout(set = 0, binding = BINDING_RHS, r32f) uniform readonly image3D rhs_image;
+#endif
+#define target_image rhs_image
+#endif
+// The iterates: A holds x_1 and the odd steps, B x_2 and the even ones.
+#if CHEBYSHEV_STEP == STEP_FIRST
+layout(set = 0, binding = BINDING_ITERATE_A, r32f) uniform writeonly image3D iterate_a;
+#elif CHEBYSHEV_STEP == STEP_SECOND
+layout(set = 0, binding = BINDING_ITERATE_A, r32f) uniform readonly image3D iterate_a;
+layout(set = 0, binding = BINDING_ITERATE_B, r32f) uniform writeonly image3D iterate_b;
+#elif CHEBYSHEV_STEP == STEP_ODD
 layout(set = 0, binding = BINDING_ITERATE_A, r32f) uniform image3D iterate_a;
+layout(set = 0, binding = BINDING_ITERATE_B, r32f) uniform readonly image3D iterate_b;
+#elif CHEBYSHEV_STEP == STEP_EVEN
+layout(set = 0, binding = BINDING_ITERATE_A, r32f) uniform readonly image3D iterate_a;
 layout(set = 0, binding = BINDING_ITERATE_B, r32f) uniform image3D iterate_b;
-layout(std430, set = 0, binding = BINDING_PREFILTER) readonly buffer ChebyshevWeights {
+#else
+layout(set = 0, binding = BINDING_ITERATE_A, r32f) uniform readonly image3D iterate_a;
+layout(set = 0, binding = BINDING_ITERATE_B, r32f) uniform readonly image3D iterate_b;
+#endif
+layout(std430, set = 0, binding = BINDING_PREFILTER_FACTORS) readonly buffer ChebyshevWeights {
     vec2 weights[];  // per step k - 1: (gamma, omega_k)
 };
-
-const int FIRST = 0;
-const int SECOND = 1;
-const int ODD = 2;
-const int EVEN = 3;
-const int LAST = 4;
 
 ivec3 dims() { return ivec3(g.nx, g.ny, g.nz); }
 
 bool inside(ivec3 t) { return all(greaterThanEqual(t, ivec3(0))) && all(lessThan(t, dims())); }
 
-float rhs(ivec3 t) {
-    if (TARGET == 0) return imageLoad(volume, t).x;
-    if (TARGET == 1) return imageLoad(backprojection, t).x;
-    return imageLoad(sensitivity, t).x;
-}
+float rhs(ivec3 t) { return imageLoad(rhs_image, t).x; }
 
 // x_{k-1}, zero outside the lattice.
 float current(ivec3 t) {
     if (!inside(t)) return 0.0;
-    return STEP == ODD ? imageLoad(iterate_b, t).x : imageLoad(iterate_a, t).x;
+#if CHEBYSHEV_STEP == STEP_FIRST
+    return 0.0;
+#elif CHEBYSHEV_STEP == STEP_ODD
+    return imageLoad(iterate_b, t).x;
+#else
+    return imageLoad(iterate_a, t).x;
+#endif
 }
 
 // x_{k-2} at this invocation's own texel.
 float previous(ivec3 t) {
-    if (STEP == SECOND) return 0.0;
-    return STEP == ODD ? imageLoad(iterate_a, t).x : imageLoad(iterate_b, t).x;
+#if CHEBYSHEV_STEP == STEP_FIRST || CHEBYSHEV_STEP == STEP_SECOND
+    return 0.0;
+#elif CHEBYSHEV_STEP == STEP_ODD
+    return imageLoad(iterate_a, t).x;
+#else
+    return imageLoad(iterate_b, t).x;
+#endif
 }
 
 void store(ivec3 t, float v) {
-    if (STEP == FIRST || STEP == ODD) {
-        imageStore(iterate_a, t, vec4(v));
-    } else if (STEP == SECOND || STEP == EVEN) {
-        imageStore(iterate_b, t, vec4(v));
-    } else if (TARGET == 0) {
-        imageStore(coefficients, t, vec4(v));
-    } else if (TARGET == 1) {
-        imageStore(backprojection, t, vec4(v));
-    } else {
-        imageStore(sensitivity, t, vec4(v));
-    }
+#if CHEBYSHEV_STEP == STEP_FIRST || CHEBYSHEV_STEP == STEP_ODD
+    imageStore(iterate_a, t, vec4(v));
+#elif CHEBYSHEV_STEP == STEP_SECOND || CHEBYSHEV_STEP == STEP_EVEN
+    imageStore(iterate_b, t, vec4(v));
+#else
+    imageStore(target_image, t, vec4(v));
+#endif
 }
 
 void main() {

@@ -4,7 +4,6 @@
 // prefiltered pair, whose b and s can be negative) is set to 0 and counted.
 #extension GL_GOOGLE_include_directive : require
 
-layout(local_size_x = 4, local_size_y = 4, local_size_z = 4) in;
 
 #include "bindings.glsl"
 #include "sampling.glsl"

@@ -6,8 +6,8 @@
 //! scattering each ray's value into the cells its samples fall in, while the
 //! GPU gathers per lattice point: their agreement checks the gather.
 
-use crate::geometry::Sampling;
 use crate::mlem::{CorrectionPolicy, SafetyCounts};
+use crate::model::geometry::Sampling;
 
 /// `p = A l`: `p_i = dt * sum over samples of l(nearest texel)`.
 pub fn forward(sampling: &Sampling, volume: &[f64]) -> Vec<f64> {
@@ -15,7 +15,7 @@ pub fn forward(sampling: &Sampling, volume: &[f64]) -> Vec<f64> {
     let coefficients;
     let volume = if sampling.kernel.prefiltered() {
         let mut c = volume.to_vec();
-        crate::kernel::apply_prefilter(sampling.kernel, &mut c, sampling.lattice.dims);
+        crate::model::kernel::apply_prefilter(sampling.kernel, &mut c, sampling.lattice.dims);
         coefficients = c;
         &coefficients[..]
     } else {
@@ -50,7 +50,7 @@ pub fn back(sampling: &Sampling, projections: &[f64]) -> Vec<f64> {
             }
         }
     }
-    crate::kernel::apply_prefilter(sampling.kernel, &mut out, sampling.lattice.dims);
+    crate::model::kernel::apply_prefilter(sampling.kernel, &mut out, sampling.lattice.dims);
     out
 }
 

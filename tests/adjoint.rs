@@ -4,8 +4,8 @@
 mod common;
 use common::*;
 use vkem::engine::Engine;
-use vkem::geometry::{ParallelBeam, Sampling};
-use vkem::lattice::{Lattice, LatticeKind};
+use vkem::model::geometry::{ParallelBeam, Sampling};
+use vkem::model::lattice::{Lattice, LatticeKind};
 use vkem::reference;
 
 fn problems(kind: LatticeKind) -> Vec<Sampling> {

@@ -4,8 +4,8 @@ mod common;
 use common::*;
 use std::path::{Path, PathBuf};
 use vkem::engine::Engine;
-use vkem::geometry::{ParallelBeam, Sampling};
-use vkem::lattice::{Lattice, LatticeKind};
+use vkem::model::geometry::{ParallelBeam, Sampling};
+use vkem::model::lattice::{Lattice, LatticeKind};
 
 fn scratch(name: &str) -> PathBuf {
     let dir = std::env::temp_dir().join(format!("vkem-test-{}-{name}", std::process::id()));
@@ -374,7 +374,7 @@ fn every_format_round_trips_and_damage_is_detected() {
                 );
             }
         } else {
-            std::fs::remove_file(vkem::formats::slice_file(&data, 2)).unwrap();
+            std::fs::remove_file(vkem::io::slice_file(&data, 2)).unwrap();
             let e = format!("{:#}", vkem::io::read_volume(&json).unwrap_err());
             assert!(e.contains("slice-00002.tif"), "{e}");
         }

@@ -2,7 +2,7 @@
 //! CSV is complete and finite, and the report's verdicts follow from it.
 
 mod common;
-use vkem::experiment::{run, ExperimentConfig};
+use vkem::experiments::paper::{run, ExperimentConfig};
 
 #[test]
 fn tiny_experiment_writes_a_consistent_report() {

@@ -9,7 +9,7 @@ use std::ffi::c_void;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use vkem::engine::recording::{Pass, Resource};
 use vkem::engine::Engine;
-use vkem::lattice::LatticeKind;
+use vkem::model::lattice::LatticeKind;
 use vkem::vk::{Device, HostDevice};
 
 static HOST_VALIDATION_ERRORS: AtomicUsize = AtomicUsize::new(0);

@@ -6,10 +6,10 @@
 mod common;
 use common::*;
 use vkem::engine::{Engine, EngineOptions, MlemSettings};
-use vkem::geometry::{ParallelBeam, Sampling};
-use vkem::kernel::{BackProjector, Kernel};
-use vkem::lattice::{Lattice, LatticeKind};
-use vkem::phantom::{Ellipsoid, Phantom};
+use vkem::model::geometry::{ParallelBeam, Sampling};
+use vkem::model::kernel::{BackProjector, Kernel};
+use vkem::model::lattice::{Lattice, LatticeKind};
+use vkem::model::phantom::{Ellipsoid, Phantom};
 use vkem::reference;
 
 fn problem(kernel: Kernel) -> Sampling {
@@ -165,7 +165,7 @@ fn mlem_with_every_matched_pair_never_lowers_the_likelihood() {
 fn bench_measures_every_pair() {
     let device = device();
     let out = std::env::temp_dir().join(format!("vkem-test-bench-{}", std::process::id()));
-    let config = vkem::bench::BenchConfig {
+    let config = vkem::experiments::bench::BenchConfig {
         size: 10,
         angles: 8,
         iterations: 3,
@@ -175,7 +175,7 @@ fn bench_measures_every_pair() {
         seed: 2,
         out: out.clone(),
     };
-    let rows = vkem::bench::run(&device, &config, |_| {}).unwrap();
+    let rows = vkem::experiments::bench::run(&device, &config, |_| {}).unwrap();
     let pairs =
         Kernel::available(LatticeKind::Cc).len() + Kernel::available(LatticeKind::Bcc).len();
     assert_eq!(rows.len(), 2 * pairs);

@@ -2,7 +2,7 @@
 
 mod common;
 use common::Rng;
-use vkem::lattice::{index_coords, Lattice, LatticeKind};
+use vkem::model::lattice::{index_coords, Lattice, LatticeKind};
 
 #[test]
 fn every_texel_maps_to_itself() {

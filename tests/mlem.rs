@@ -3,10 +3,10 @@
 mod common;
 use common::*;
 use vkem::engine::{Engine, MlemSettings};
-use vkem::geometry::{ParallelBeam, Sampling};
-use vkem::lattice::{Lattice, LatticeKind};
 use vkem::mlem::CorrectionPolicy;
-use vkem::phantom::{Ellipsoid, Phantom};
+use vkem::model::geometry::{ParallelBeam, Sampling};
+use vkem::model::lattice::{Lattice, LatticeKind};
+use vkem::model::phantom::{Ellipsoid, Phantom};
 use vkem::reference;
 
 fn rmse(a: &[f64], b: &[f64]) -> f64 {

@@ -2,8 +2,8 @@
 
 mod common;
 use common::Rng;
-use vkem::geometry::ParallelBeam;
-use vkem::phantom::{Ellipsoid, Phantom};
+use vkem::model::geometry::ParallelBeam;
+use vkem::model::phantom::{Ellipsoid, Phantom};
 
 /// Length of the part of the line `p + t d`, |t| <= 2, inside `e`, found
 /// without the chord formula: scan the indicator on a fine grid, then locate

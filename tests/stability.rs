@@ -5,9 +5,9 @@
 mod common;
 use common::*;
 use vkem::engine::{Engine, MlemSettings};
-use vkem::geometry::{ParallelBeam, Sampling};
-use vkem::lattice::{Lattice, LatticeKind};
-use vkem::phantom::Phantom;
+use vkem::model::geometry::{ParallelBeam, Sampling};
+use vkem::model::lattice::{Lattice, LatticeKind};
+use vkem::model::phantom::Phantom;
 
 fn small(kind: LatticeKind, n: u32) -> (Sampling, Vec<f32>) {
     let geometry = ParallelBeam::unit_square(12, n);
@@ -96,7 +96,7 @@ fn a_thousand_iterations_stay_finite_and_monotone() {
 #[test]
 fn synchronisation_validation_finds_no_hazard() {
     use vkem::engine::EngineOptions;
-    use vkem::kernel::Kernel;
+    use vkem::model::kernel::Kernel;
     let device = device_with(true);
     for (kind, kernel) in [
         (LatticeKind::Cc, Kernel::Nearest),
@@ -208,7 +208,7 @@ fn volumes_beyond_one_binding_work() {
 /// refused with the limit named, not computed short.
 #[test]
 fn lavapipe_loop_limit_is_refused_not_truncated() {
-    use vkem::kernel::Kernel;
+    use vkem::model::kernel::Kernel;
     let device = device();
     let geometry = ParallelBeam::unit_square(4, 8);
     let lattice = Lattice::for_box(LatticeKind::Cc, 2.0, 2.0, 0.25).unwrap();

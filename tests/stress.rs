@@ -8,10 +8,10 @@ mod common;
 use common::*;
 use std::sync::Arc;
 use vkem::engine::{Engine, EngineOptions, MlemResult, MlemSettings};
-use vkem::geometry::{ParallelBeam, Sampling};
-use vkem::lattice::{Lattice, LatticeKind};
 use vkem::mlem::CorrectionPolicy;
-use vkem::phantom::Phantom;
+use vkem::model::geometry::{ParallelBeam, Sampling};
+use vkem::model::lattice::{Lattice, LatticeKind};
+use vkem::model::phantom::Phantom;
 use vkem::reference;
 use vkem::vk::Device;
 

@@ -5,7 +5,9 @@
 #ifndef VKEM_SAMPLING_GLSL
 #define VKEM_SAMPLING_GLSL
 
-layout(std140, set = 0, binding = 0) uniform SamplingConstants {
+#include "bindings.glsl"
+
+layout(std140, set = 0, binding = BINDING_SAMPLING_CONSTANTS) uniform SamplingConstants {
     uint nu, nv, n_angles, n_samples;
     uint nx, ny, nz, rays;
     float du, dv, u0, v0;
@@ -17,7 +19,7 @@ layout(std140, set = 0, binding = 0) uniform SamplingConstants {
 } g;
 
 // Per angle: (cos, sin, cell half-extent along e_u, along e_d).
-layout(std430, set = 0, binding = 1) readonly buffer AngleTable {
+layout(std430, set = 0, binding = BINDING_ANGLE_TABLE) readonly buffer AngleTable {
     vec4 angle_table[];
 };
 

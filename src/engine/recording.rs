@@ -2,41 +2,15 @@
 //! resources it reads and writes, and the one function that derives the
 //! barriers between them ([`plan_barriers`]).
 
+pub use super::resources::Resource;
+use super::table::{CORRECTION_GROUP, LATTICE_GROUP, LINE_GROUP, RAY_GROUP};
+use crate::model::geometry::Sampling;
+use crate::model::kernel::{BackProjector, Prefilter};
 use ash::vk;
 use bytemuck::{Pod, Zeroable};
 
-/// The engine's GPU resources, named by what they hold.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
-pub enum Resource {
-    /// The current estimate l (3D image).
-    Volume,
-    /// b = A^T c (3D image).
-    Backprojection,
-    /// s = A^T 1 (3D image).
-    Sensitivity,
-    /// Measured projections y.
-    Measured,
-    /// Model projections p = A l.
-    Model,
-    /// Correction ratios c = y / p.
-    Ratio,
-    /// Log-likelihood partial sums, one row per slot.
-    LogLikelihood,
-    /// Safety-rule counters, one row per slot.
-    Counters,
-    /// Ground truth on the reconstruction's lattice (3D image).
-    Truth,
-    /// Homogeneous region for the noise variance, 1 inside (3D image).
-    Region,
-    /// Figure-of-merit partial sums, one row per slot.
-    Metrics,
-    /// Interpolation-prefilter coefficients of the volume (3D image).
-    Coefficients,
-    /// The two iterates the quintic box spline's Chebyshev prefilter
-    /// alternates between (3D images; one texel each without it).
-    IterateA,
-    IterateB,
-}
+/// Upper bound on correction workgroups (each strides over the data).
+const MAX_CORRECTION_GROUPS: u32 = 1024;
 
 /// What the interpolation prefilter works on.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
@@ -99,7 +73,13 @@ impl ChebyshevStep {
 
 impl Pass {
     /// What the pass reads and what it writes: the single source of truth
-    /// for synchronisation.
+    /// for synchronisation. Every shader variant that runs the pass binds
+    /// only resources listed here, read only where read and written only
+    /// where written: build.rs reflects each variant's SPIR-V and
+    /// [`super::pipelines::undeclared_uses`] compares (tested for every
+    /// problem). Host data (the sampling constants, the angle table, the
+    /// prefilter factors) is never written, so it needs no barrier and is
+    /// not listed.
     pub fn access(self) -> (Vec<Resource>, Vec<Resource>) {
         use Resource::*;
         if let Pass::Chebyshev(target, step) = self {
@@ -130,7 +110,11 @@ impl Pass {
                 &[Volume, Counters],
             ),
             Pass::Metrics => (&[Volume, Truth, Region], &[Metrics]),
-            Pass::Prefilter(PrefilterTarget::Coefficients, 0) => (&[Volume], &[Coefficients]),
+            // The x pass reads the volume and, in its back substitution,
+            // the coefficients it wrote.
+            Pass::Prefilter(PrefilterTarget::Coefficients, 0) => {
+                (&[Volume, Coefficients], &[Coefficients])
+            }
             Pass::Prefilter(PrefilterTarget::Coefficients, _) => (&[Coefficients], &[Coefficients]),
             Pass::Prefilter(PrefilterTarget::Backprojection, _) => {
                 (&[Backprojection], &[Backprojection])
@@ -300,6 +284,40 @@ pub struct Dispatches {
 }
 
 impl Dispatches {
+    /// The dispatches of a problem, with the workgroup shapes of the table
+    /// and the gather split so that one invocation stays within
+    /// [`super::limits::LOOP_BUDGET`].
+    pub fn new(sampling: &Sampling, back: BackProjector) -> Dispatches {
+        let c = &sampling.constants;
+        let n_data = sampling.geometry.len() as u32;
+        let groups = |n: [u32; 3], shape: [u32; 3]| [0, 1, 2].map(|i| n[i].div_ceil(shape[i]));
+        let correction_groups = n_data
+            .div_ceil(CORRECTION_GROUP[0])
+            .clamp(1, MAX_CORRECTION_GROUPS);
+        let [mx, my, _] = groups([c.nx, c.ny, 1], LATTICE_GROUP);
+        Dispatches {
+            forward: groups([c.nu, c.nv, c.n_angles], RAY_GROUP),
+            lattice: groups([c.nx, c.ny, c.nz], LATTICE_GROUP),
+            correction: [correction_groups, 1, 1],
+            // Each invocation strides over z.
+            metrics: [mx, my, 1],
+            prefilter: sampling.kernel.prefilter().map(|p| match p {
+                Prefilter::CubicSpline => PrefilterDispatch::Lines([
+                    groups([c.ny, c.nz, 1], LINE_GROUP),
+                    groups([c.nx, c.nz, 1], LINE_GROUP),
+                    groups([c.nx, c.ny, 1], LINE_GROUP),
+                ]),
+                Prefilter::QuinticBox => PrefilterDispatch::Chebyshev {
+                    steps: crate::model::kernel::QUINTIC_PREFILTER_STEPS,
+                },
+            }),
+            prefilter_back: sampling.kernel.prefiltered() && back == BackProjector::Matched,
+            angles: c.n_angles,
+            angles_per_gather: super::limits::angles_per_gather(sampling, back),
+            n_data,
+        }
+    }
+
     /// The dispatch of `pass` writing statistics slot `slot`.
     pub fn op(&self, pass: Pass, slot: u32) -> Op {
         self.op_with(pass, slot, |_| {})

@@ -94,7 +94,6 @@ impl Drop for PipelineLayout {
 pub struct ComputePipeline {
     device: Arc<Device>,
     pub(crate) raw: vk::Pipeline,
-    pub name: &'static str,
 }
 
 impl ComputePipeline {
@@ -149,7 +148,6 @@ impl ComputePipeline {
         Ok(ComputePipeline {
             device: device.clone(),
             raw,
-            name,
         })
     }
 }

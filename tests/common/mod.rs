@@ -4,8 +4,8 @@
 
 use std::sync::Arc;
 use vkem::engine::Engine;
-use vkem::geometry::{ParallelBeam, Sampling};
-use vkem::lattice::{Lattice, LatticeKind};
+use vkem::model::geometry::{ParallelBeam, Sampling};
+use vkem::model::lattice::{Lattice, LatticeKind};
 use vkem::vk::{list_adapters, Device, DeviceOptions};
 
 /// Opens the test device with the validation layer on. Prefers lavapipe

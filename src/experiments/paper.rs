@@ -4,12 +4,14 @@
 //! region variance, the small-spheres test; a Markdown report that states
 //! which of the paper's claims these runs support.
 
-use crate::engine::{host_figures, Engine, EngineOptions, Figures, MlemSettings};
-use crate::geometry::{ParallelBeam, Sampling};
-use crate::lattice::{Lattice, LatticeKind};
+use crate::engine::{Engine, EngineOptions, MlemSettings};
 use crate::mlem::IterationRecord;
-use crate::phantom::Phantom;
-use crate::picture::{self, Plane, Series, PALETTE};
+use crate::mlem::{host_figures, Figures};
+use crate::model::geometry::{ParallelBeam, Sampling};
+use crate::model::lattice::{Lattice, LatticeKind};
+use crate::model::phantom::Phantom;
+use crate::report::picture::{self, Plane};
+use crate::report::plot::{self, Series, PALETTE};
 use crate::vk::Device;
 use anyhow::{ensure, Result};
 use std::fmt::Write as _;
@@ -159,7 +161,7 @@ pub fn run(
     let mut runs = Vec::new();
     let mut noise_sets = vec![(None, clean.clone(), f64::INFINITY)];
     for &db in &config.noise_psnr {
-        let (_, noisy, realised) = crate::simulate::noise_for_psnr(&clean, db, config.seed)?;
+        let (_, noisy, realised) = crate::model::simulate::noise_for_psnr(&clean, db, config.seed)?;
         noise_sets.push((Some(db), noisy, realised));
     }
     for (psnr, data, _) in &noise_sets {
@@ -310,7 +312,7 @@ fn write_outputs(
                 markers: true,
             })
             .collect();
-        picture::write_plot(
+        plot::write_plot(
             &out.join(format!("rmse-{}.png", file_tag(&name))),
             &format!("RMSE per iteration, {name}"),
             "iteration",
@@ -361,7 +363,7 @@ fn write_outputs(
                 markers: false,
             });
         }
-        picture::write_plot(
+        plot::write_plot(
             &out.join(format!("profile-{}.png", file_tag(&name))),
             &format!("profile at y = {PROFILE_Y}, z = {SLICE_Z}, {name}"),
             "x",

@@ -6,8 +6,8 @@
 //! about z in degrees, additive density), the columns of the Shepp-Logan
 //! table. `#` starts a comment; blank lines are skipped.
 
-use crate::geometry::ParallelBeam;
-use crate::lattice::Lattice;
+use crate::model::geometry::ParallelBeam;
+use crate::model::lattice::Lattice;
 use anyhow::{bail, ensure, Context as _, Result};
 use glam::{DMat3, DVec3};
 use std::path::Path;
@@ -357,7 +357,8 @@ mod tests {
 
     #[test]
     fn brain_region_is_homogeneous_and_clear_of_edges() {
-        let lattice = Lattice::for_box(crate::lattice::LatticeKind::Bcc, 2.0, 2.0, 0.05).unwrap();
+        let lattice =
+            Lattice::for_box(crate::model::lattice::LatticeKind::Bcc, 2.0, 2.0, 0.05).unwrap();
         let mask = Phantom::shepp_logan_brain(&lattice, 0.06);
         let p = Phantom::shepp_logan();
         let mut n = 0;

@@ -1,5 +1,7 @@
-//! MLEM (DESIGN section 4): the safety rules of the correction and update,
-//! shared by the GPU engine and the CPU reference, and the per-iteration log.
+//! MLEM (DESIGN section 4) as host math, below the engine: the safety rules
+//! of the correction and update, shared by the GPU engine and the CPU
+//! reference; the figures of merit and the data scale ([`figures`]); the
+//! per-iteration log ([`log`]).
 //!
 //! Rules (documented in the README, counted in the log):
 //! - **Model below the floor** (`p_i <= 1e-30`): the ray sees no activity in
@@ -19,6 +21,12 @@
 //!   prefiltered pair can produce it: its system matrix `A P` has negative
 //!   entries (P = B^-1 does), so `b` and `s` can be negative and MLEM's
 //!   non-negativity is no longer automatic.
+
+pub mod figures;
+pub mod log;
+
+pub use figures::{data_scale, host_figures, Figures};
+pub use log::IterationRecord;
 
 /// The numbers behind the rules above, identical on CPU and GPU.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -68,47 +76,4 @@ pub struct SafetyCounts {
     pub capped_ratios: u64,
     pub unseen_lattice_points: u64,
     pub negative_updates: u64,
-}
-
-/// One line of the iteration log.
-#[derive(Clone, Debug, PartialEq)]
-pub struct IterationRecord {
-    /// 1-based iteration number.
-    pub iteration: u32,
-    /// Device seconds spent on this iteration.
-    pub seconds: f64,
-    /// Poisson log-likelihood of the estimate after this iteration.
-    pub log_likelihood: f64,
-    /// Rules fired while computing this iteration's correction.
-    pub counts: SafetyCounts,
-    /// Against the ground truth, when one was given.
-    pub figures: Option<crate::engine::Figures>,
-}
-
-impl IterationRecord {
-    /// Header of the CSV log.
-    pub const CSV_HEADER: &'static str =
-        "iteration,seconds,log_likelihood,rmse,psnr_db,region_variance,region_rmse,\
-         empty_rays,unexplained_rays,capped_ratios,unseen_lattice_points,negative_updates";
-
-    /// One CSV row; figures of merit are empty when there is no truth.
-    pub fn csv_row(&self) -> String {
-        let f = self.figures;
-        let opt = |v: Option<f64>| v.map_or(String::new(), |x| format!("{x:.8e}"));
-        format!(
-            "{},{:.6},{:.10e},{},{},{},{},{},{},{},{},{}",
-            self.iteration,
-            self.seconds,
-            self.log_likelihood,
-            opt(f.map(|f| f.rmse)),
-            opt(f.map(|f| f.psnr_db)),
-            opt(f.and_then(|f| f.region_variance)),
-            opt(f.and_then(|f| f.region_rmse)),
-            self.counts.empty_rays,
-            self.counts.unexplained_rays,
-            self.counts.capped_ratios,
-            self.counts.unseen_lattice_points,
-            self.counts.negative_updates
-        )
-    }
 }

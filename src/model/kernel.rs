@@ -6,8 +6,10 @@
 //! in the same order, so that the forward pass and the matched gather take
 //! identical per-sample decisions, as for nearest neighbour.
 
-use crate::lattice::LatticeKind;
+use crate::model::lattice::LatticeKind;
 use anyhow::{bail, Result};
+
+include!(concat!(env!("OUT_DIR"), "/kernels.rs"));
 
 /// The interpolation kernel of the forward projection.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -71,21 +73,13 @@ impl Kernel {
         }
     }
 
-    /// The kernels available on a lattice.
+    /// The kernels available on a lattice: those with a forward shader
+    /// variant in build.rs's table (the matched gathers are tested to exist
+    /// for each).
     pub fn available(lattice: LatticeKind) -> &'static [Kernel] {
         match lattice {
-            LatticeKind::Cc => &[
-                Kernel::Nearest,
-                Kernel::Trilinear,
-                Kernel::CubicBspline,
-                Kernel::CubicPrefiltered,
-            ],
-            LatticeKind::Bcc => &[
-                Kernel::Nearest,
-                Kernel::LinearBox,
-                Kernel::QuinticBox,
-                Kernel::QuinticBoxPrefiltered,
-            ],
+            LatticeKind::Cc => CC_KERNELS,
+            LatticeKind::Bcc => BCC_KERNELS,
         }
     }
 
@@ -553,7 +547,7 @@ mod tests {
     #[test]
     fn box_splines_are_partitions_of_unity_on_bcc() {
         let pts = bcc_points();
-        let mut uniform = crate::simulate::uniform_stream(0x1234_5678);
+        let mut uniform = crate::model::simulate::uniform_stream(0x1234_5678);
         for k in BOX_SPLINES {
             for _ in 0..500 {
                 let x = [0, 1, 2].map(|_| (uniform() - 0.5) as f32);
@@ -607,7 +601,7 @@ mod tests {
                 }
             }
             assert!((sum - 0.5).abs() < 2e-4, "{k:?}: {sum}");
-            let mut uniform = crate::simulate::uniform_stream(17);
+            let mut uniform = crate::model::simulate::uniform_stream(17);
             for _ in 0..200 {
                 let d = [0, 1, 2].map(|_| (2.0 * r * (uniform() - 0.5)) as f32);
                 let w = k.weight(d);
@@ -638,7 +632,7 @@ mod tests {
             [-1.0, -1.0, 1.0],
         ];
         for (k, repeats) in [(Kernel::LinearBox, 1), (Kernel::QuinticBox, 2)] {
-            let mut uniform = crate::simulate::uniform_stream(0x9e37_79b9);
+            let mut uniform = crate::model::simulate::uniform_stream(0x9e37_79b9);
             let r = 0.08; // half-side of the counting box
             let probes = [
                 [0.0, 0.0, 0.0],
@@ -702,7 +696,7 @@ mod tests {
             let odd = 0.5 * (k % 2) as f32;
             [i as f32 + odd, j as f32 + odd, (k / 2) as f32 + odd]
         };
-        let mut u = crate::simulate::uniform_stream(4);
+        let mut u = crate::model::simulate::uniform_stream(4);
         let v: Vec<f64> = (0..n).map(|_| u()).collect();
         let mut c = v.clone();
         quintic_prefilter(&mut c, dims);
@@ -739,7 +733,7 @@ mod tests {
         // Coefficients c = P v reproduce v at the points: (c[i-1] + 4 c[i] + c[i+1]) / 6 = v[i].
         let dims = [7u32, 5, 4];
         let n = 7 * 5 * 4;
-        let mut u = crate::simulate::uniform_stream(3);
+        let mut u = crate::model::simulate::uniform_stream(3);
         let v: Vec<f64> = (0..n).map(|_| u()).collect();
         let mut c = v.clone();
         prefilter(&mut c, dims);

@@ -19,8 +19,13 @@
 //! Every file is written under a temporary name and renamed into place, so
 //! an interrupted run never leaves a half-written file under the final name.
 
-use crate::geometry::ParallelBeam;
-use crate::lattice::{Lattice, LatticeKind};
+pub mod exr;
+pub mod tiff;
+
+pub use tiff::slice_file;
+
+use crate::model::geometry::ParallelBeam;
+use crate::model::lattice::{Lattice, LatticeKind};
 use anyhow::{anyhow, bail, ensure, Context as _, Result};
 use serde_json::{json, Map, Value};
 use std::path::{Path, PathBuf};
@@ -243,9 +248,9 @@ fn read_data(json_path: &Path, map: &Map<String, Value>, shape: [u32; 3]) -> Res
     let count = shape.iter().map(|&n| n as usize).product::<usize>();
     let data = match format {
         DataFormat::Raw => read_raw(&path, count)?,
-        DataFormat::Tiff => crate::formats::read_tiff(&path, shape)?,
-        DataFormat::TiffSlices => crate::formats::read_tiff_slices(&path, shape)?,
-        DataFormat::Exr => crate::formats::read_exr(&path, shape)?,
+        DataFormat::Tiff => tiff::read_tiff(&path, shape)?,
+        DataFormat::TiffSlices => tiff::read_tiff_slices(&path, shape)?,
+        DataFormat::Exr => exr::read_exr(&path, shape)?,
     };
     ensure!(
         data.len() == count,
@@ -284,6 +289,26 @@ fn check_finite(path: &Path, data: &[f32]) -> Result<()> {
             path.display(),
             data[first]
         );
+    }
+    Ok(())
+}
+
+/// Refuses outputs that would replace an input: the same path, or another
+/// path to the same file. Nothing the user gave is overwritten.
+pub fn refuse_overwrite(inputs: &[&Path], outputs: &[&Path]) -> Result<()> {
+    let same_file = |a: &Path, b: &Path| match (a.canonicalize(), b.canonicalize()) {
+        (Ok(x), Ok(y)) => x == y,
+        _ => false,
+    };
+    for o in outputs {
+        for i in inputs {
+            ensure!(
+                !same_file(o, i) && o != i,
+                "output {} would overwrite the input {}",
+                o.display(),
+                i.display()
+            );
+        }
     }
     Ok(())
 }
@@ -333,9 +358,9 @@ fn write_pair(
             std::fs::write(&tmp, bytes)
                 .with_context(|| format!("cannot write {}", tmp.display()))?
         }
-        DataFormat::Tiff => crate::formats::write_tiff(&tmp, shape, data)?,
-        DataFormat::TiffSlices => crate::formats::write_tiff_slices(&tmp, shape, data)?,
-        DataFormat::Exr => crate::formats::write_exr(&tmp, shape, data)?,
+        DataFormat::Tiff => tiff::write_tiff(&tmp, shape, data)?,
+        DataFormat::TiffSlices => tiff::write_tiff_slices(&tmp, shape, data)?,
+        DataFormat::Exr => exr::write_exr(&tmp, shape, data)?,
     }
     if format == DataFormat::TiffSlices && target.is_dir() {
         std::fs::remove_dir_all(&target)

@@ -9,8 +9,8 @@
 //! the per-angle table [`AngleEntry`]; the f32 arithmetic of
 //! [`Sampling::sample_coords`] is the one of `glsl/include/sampling.glsl`.
 
-use crate::kernel::Kernel;
-use crate::lattice::{Lattice, LatticeF32, LatticeKind};
+use crate::model::kernel::Kernel;
+use crate::model::lattice::{Lattice, LatticeF32, LatticeKind};
 use anyhow::{ensure, Result};
 use bytemuck::{Pod, Zeroable};
 
@@ -341,7 +341,7 @@ impl Sampling {
         let t = s as f32 * c.dt + c.t0;
         let x = u * e.cos - t * e.sin;
         let y = u * e.sin + t * e.cos;
-        crate::lattice::index_coords(&self.lookup, [x, y, v])
+        crate::model::lattice::index_coords(&self.lookup, [x, y, v])
     }
 
     /// Conservative range of samples `[lo, hi]` of ray `(k, u, v)` that can

@@ -6,11 +6,11 @@
 //! log-likelihood ever fell.
 
 use crate::engine::{Engine, EngineOptions, MlemSettings};
-use crate::geometry::{ParallelBeam, Sampling};
-use crate::kernel::{BackProjector, Kernel};
-use crate::lattice::{Lattice, LatticeKind};
-use crate::phantom::Phantom;
-use crate::picture::{self, Series, PALETTE};
+use crate::model::geometry::{ParallelBeam, Sampling};
+use crate::model::kernel::{BackProjector, Kernel};
+use crate::model::lattice::{Lattice, LatticeKind};
+use crate::model::phantom::Phantom;
+use crate::report::plot::{self, Series, PALETTE};
 use crate::vk::Device;
 use anyhow::{ensure, Result};
 use std::fmt::Write as _;
@@ -73,7 +73,7 @@ pub fn run(
     for &noise in &config.noise {
         let data: Vec<f32> = match noise {
             None => clean.iter().map(|&v| v as f32).collect(),
-            Some(db) => crate::simulate::noise_for_psnr(&clean, db, config.seed)?
+            Some(db) => crate::model::simulate::noise_for_psnr(&clean, db, config.seed)?
                 .1
                 .iter()
                 .map(|&v| v as f32)
@@ -134,8 +134,9 @@ fn measure(
     };
     let mut engine = Engine::with_options(device, sampling.clone(), options)?;
     // The pair's mismatch on random positive vectors.
-    let x = crate::simulate::uniform_values(sampling.lattice.len(), 0.1, 1.0, config.seed);
-    let y = crate::simulate::uniform_values(sampling.geometry.len(), 0.1, 1.0, config.seed + 1);
+    let x = crate::model::simulate::uniform_values(sampling.lattice.len(), 0.1, 1.0, config.seed);
+    let y =
+        crate::model::simulate::uniform_values(sampling.geometry.len(), 0.1, 1.0, config.seed + 1);
     let ax = engine.forward(&x)?;
     let bty = engine.back(&y)?;
     let dot = |a: &[f32], b: &[f32]| {
@@ -296,7 +297,7 @@ fn write_outputs(config: &BenchConfig, rows: &[BenchRow]) -> Result<()> {
             (noise(*level), bars)
         })
         .collect();
-    picture::write_bar_chart(
+    plot::write_bar_chart(
         &config.out.join("figure5.png"),
         &format!(
             "RMSE after {} iterations, matched pairs (the paper's Figure 5)",
@@ -308,7 +309,7 @@ fn write_outputs(config: &BenchConfig, rows: &[BenchRow]) -> Result<()> {
     md.push_str("\n![RMSE by lattice, kernel and noise level](figure5.png)\n");
     crate::io::write_atomic(&config.out.join("bench.md"), md.as_bytes())?;
     // Only the fronts carry legend labels: the markers are listed in bench.md.
-    picture::write_plot(
+    plot::write_plot(
         &config.out.join("bench.png"),
         "final RMSE against total seconds (markers: configurations; lines: Pareto fronts)",
         "total seconds",

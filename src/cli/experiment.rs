@@ -1,0 +1,113 @@
+//! `vkem experiment` and `vkem demo` (the built-in default job): the
+//! paper's nearest-neighbour experiment, report and pictures in one folder.
+
+use super::{check_validation, open_device, DeviceArgs};
+use anyhow::Result;
+use clap::Args;
+use std::io::IsTerminal;
+use std::path::PathBuf;
+
+#[derive(Args)]
+pub struct ExperimentArgs {
+    /// Folder for the report, tables and pictures.
+    #[arg(long, default_value = "vkem-experiment")]
+    pub out: PathBuf,
+    /// CC lattice N^3 on [-1, 1]^3 and an N x N detector.
+    #[arg(long, default_value_t = 128)]
+    pub size: u32,
+    /// Angles over 360 degrees.
+    #[arg(long, default_value_t = 256)]
+    pub angles: u32,
+    /// Detector rows (default: N, the paper's square detector).
+    #[arg(long)]
+    pub detector_rows: Option<u32>,
+    #[arg(long, default_value_t = 30)]
+    pub iterations: u32,
+    /// Target PSNRs (dB) of the noisy sets; the noiseless set always runs.
+    #[arg(long, value_delimiter = ',', default_values_t = [32.9, 22.9])]
+    pub psnr: Vec<f64>,
+    /// Seed of the noise.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Skip the small-spheres test.
+    #[arg(long)]
+    pub no_spheres: bool,
+    #[command(flatten)]
+    pub device: DeviceArgs,
+}
+
+#[derive(Args)]
+pub struct DemoArgs {
+    /// Folder for the results.
+    #[arg(long, default_value = "vkem-demo")]
+    pub out: PathBuf,
+    #[command(flatten)]
+    pub device: DeviceArgs,
+}
+
+pub fn demo(args: &DemoArgs) -> Result<()> {
+    let config = crate::experiments::paper::ExperimentConfig {
+        size: 40,
+        angles: 80,
+        iterations: 20,
+        ..crate::experiments::paper::ExperimentConfig::paper(args.out.clone())
+    };
+    println!(
+        "vkem demo: the paper's nearest-neighbour experiment at a small size \
+         (CC {}^3, {} angles of {} x {}, {} iterations; `vkem experiment` runs it at full size)",
+        config.size, config.angles, config.size, config.size, config.iterations
+    );
+    run_experiment(&args.device, &config)
+}
+
+pub fn run(args: &ExperimentArgs) -> Result<()> {
+    let config = crate::experiments::paper::ExperimentConfig {
+        size: args.size,
+        angles: args.angles,
+        detector_rows: args.detector_rows,
+        iterations: args.iterations,
+        noise_psnr: args.psnr.clone(),
+        seed: args.seed,
+        small_spheres: !args.no_spheres,
+        out: args.out.clone(),
+    };
+    run_experiment(&args.device, &config)
+}
+
+fn run_experiment(
+    device_args: &DeviceArgs,
+    config: &crate::experiments::paper::ExperimentConfig,
+) -> Result<()> {
+    let device = open_device(device_args)?;
+    println!("device: {}", device.info.name);
+    let started = std::time::Instant::now();
+    let tty = std::io::stderr().is_terminal();
+    let report = crate::experiments::paper::run(&device, config, |label, done, total| {
+        if tty {
+            let width = 30;
+            let filled = (done * width / total.max(1)) as usize;
+            eprint!(
+                "\r{label:<28} [{}{}] {done}/{total}",
+                "#".repeat(filled),
+                " ".repeat(width as usize - filled)
+            );
+            if done == total {
+                eprintln!();
+            }
+        }
+    })?;
+    check_validation(&device)?;
+    let text = std::fs::read_to_string(&report)?;
+    // Echo the claims section: the report's point.
+    if let Some(i) = text.find("## The paper's claims") {
+        let end = text[i..].find("## Pictures").map_or(text.len(), |e| i + e);
+        println!("{}", text[i..end].trim_end());
+    }
+    println!(
+        "\nfinished in {:.0} s; report, tables (rmse.csv) and pictures (PNG) in {}; open {}",
+        started.elapsed().as_secs_f64(),
+        config.out.display(),
+        report.display()
+    );
+    Ok(())
+}

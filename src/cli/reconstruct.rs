@@ -1,0 +1,356 @@
+//! `vkem reconstruct`: MLEM from a projection file, writing the volume, its
+//! sidecar and the iteration log. The start (`--initial`) is parsed by
+//! [`StartSpec::parse`], the sidecar's run record built by
+//! [`run_record`]; both are library functions the tests call directly.
+
+use super::{
+    check_validation, choose_lattice, open_device, progress, step, DeviceArgs, LatticeArgs,
+};
+use crate::engine::{Engine, EngineOptions, MlemSettings};
+use crate::mlem::IterationRecord;
+use crate::model::geometry::Sampling;
+use crate::model::phantom::Phantom;
+use anyhow::{bail, ensure, Result};
+use clap::Args;
+use std::path::{Path, PathBuf};
+
+#[derive(Args)]
+pub struct ReconstructArgs {
+    /// Projection stack: NAME, NAME.raw or NAME.json.
+    pub projections: PathBuf,
+    /// Output volume (NAME.raw + NAME.json are written).
+    #[arg(short, long)]
+    pub output: PathBuf,
+    /// Set negative projection values to 0 (counted, and recorded in the
+    /// output's sidecar) instead of refusing the file.
+    #[arg(long)]
+    pub clamp_negative: bool,
+    #[command(flatten)]
+    pub lattice: LatticeArgs,
+    /// Step along each ray (world units). Default: half the pixel pitch.
+    #[arg(long)]
+    pub step: Option<f64>,
+    /// Forward projector's kernel: nn (the discrete EM model); on CC
+    /// trilinear, cubic (B-spline) or cubic-prefiltered; on BCC linear-box,
+    /// quintic-box or quintic-box-prefiltered.
+    #[arg(long, default_value = "nn")]
+    pub forward: String,
+    /// Back-projector: matched (the exact transpose of the forward kernel,
+    /// by gather) or voxel (unmatched, voxel-driven bilinear).
+    #[arg(long, default_value = "matched")]
+    pub back: String,
+    /// Each datum is modelled as the mean of r x r rays through its pixel.
+    #[arg(long, default_value_t = 1)]
+    pub rays_per_pixel: u32,
+    /// Start: a positive number, `matched` for the constant whose
+    /// projection has the data's total counts, or a volume file on the
+    /// reconstruction's lattice (finite, non-negative, not all zero; its
+    /// zeros stay zero).
+    #[arg(long, default_value = "1", allow_hyphen_values = true)]
+    pub initial: String,
+    /// MLEM iterations.
+    #[arg(long, default_value_t = 20)]
+    pub iterations: u32,
+    /// Iterations recorded into one command buffer per submit.
+    #[arg(long, default_value_t = 8)]
+    pub iterations_per_submit: u32,
+    /// Per-iteration log (CSV). Default: OUTPUT.log.csv.
+    #[arg(long)]
+    pub log: Option<PathBuf>,
+    /// Ground truth on the reconstruction's lattice (a volume file): adds
+    /// RMSE and PSNR per iteration to the log.
+    #[arg(long)]
+    pub truth: Option<PathBuf>,
+    /// Homogeneous region for the noise variance: `shepp-logan-brain` (brain
+    /// matter, 3 spacings from every edge) or a mask volume (non-zero inside)
+    /// on the reconstruction's lattice. Needs --truth.
+    #[arg(long, requires = "truth")]
+    pub region: Option<String>,
+    #[command(flatten)]
+    pub device: DeviceArgs,
+}
+
+fn write_log(path: &Path, records: &[IterationRecord]) -> Result<()> {
+    let mut text = String::from(IterationRecord::CSV_HEADER);
+    text.push('\n');
+    for r in records {
+        text.push_str(&r.csv_row());
+        text.push('\n');
+    }
+    crate::io::write_atomic(path, text.as_bytes())
+}
+
+/// The start of a reconstruction, as `--initial` gives it.
+#[derive(Clone, Debug, PartialEq)]
+pub enum StartSpec {
+    /// A positive, finite constant.
+    Constant(f32),
+    /// The constant whose projection has the data's total counts (`matched`).
+    CountMatched,
+    /// A volume file on the reconstruction's lattice.
+    Volume(PathBuf),
+}
+
+impl StartSpec {
+    /// Parses `--initial`: a positive number, `matched`, or an existing
+    /// volume (its data file or its sidecar).
+    pub fn parse(text: &str) -> Result<StartSpec> {
+        if text == "matched" {
+            return Ok(StartSpec::CountMatched);
+        }
+        match text.parse::<f32>() {
+            Ok(x) if x.is_finite() && x > 0.0 => Ok(StartSpec::Constant(x)),
+            Ok(_) => bail!("--initial {text:?}: a start value must be positive and finite"),
+            Err(_)
+                if Path::new(text).exists()
+                    || crate::io::sibling(Path::new(text), ".json").exists() =>
+            {
+                Ok(StartSpec::Volume(PathBuf::from(text)))
+            }
+            Err(_) => bail!(
+                "--initial {text:?}: expected a positive number, \"matched\" or a volume file \
+                 (no such file)"
+            ),
+        }
+    }
+}
+
+/// What the output's sidecar records of a reconstruction (under `"vkem"`).
+pub struct RunRecord<'a> {
+    pub iterations: u32,
+    pub step: f64,
+    /// The start: its value, or the path of the start volume.
+    pub initial: serde_json::Value,
+    pub kernel: crate::model::kernel::Kernel,
+    pub rays_per_pixel: u32,
+    pub back: crate::model::kernel::BackProjector,
+    pub negative_values_clamped: u64,
+    pub projections: &'a Path,
+    pub device: &'a str,
+}
+
+/// The sidecar's record of a run.
+pub fn run_record(r: &RunRecord) -> serde_json::Value {
+    serde_json::json!({
+        "iterations": r.iterations,
+        "step": r.step,
+        "initial": r.initial,
+        "forward": r.kernel.name(),
+        "rays_per_pixel": r.rays_per_pixel,
+        "back": r.back.name(),
+        "negative_values_clamped": r.negative_values_clamped,
+        "projections": r.projections.display().to_string(),
+        "device": r.device,
+    })
+}
+
+/// The start as the run uses it.
+enum Start {
+    Constant(f32),
+    Volume(Vec<f32>),
+}
+
+/// Runs `vkem reconstruct`.
+pub fn run(args: &ReconstructArgs) -> Result<()> {
+    ensure!(args.iterations > 0, "--iterations must be at least 1");
+    let negatives = if args.clamp_negative {
+        crate::io::NegativeData::Clamp
+    } else {
+        crate::io::NegativeData::Reject
+    };
+    let (geometry, data, clamped) = crate::io::read_projections_with(&args.projections, negatives)?;
+    if clamped > 0 {
+        println!(
+            "{}: {clamped} negative values set to 0 (--clamp-negative)",
+            args.projections.display()
+        );
+    }
+    let inputs = crate::io::input_paths(&args.projections)?;
+    let outputs = crate::io::output_paths(&args.output);
+    crate::io::refuse_overwrite(&[&inputs.0, &inputs.1], &[&outputs.0, &outputs.1])?;
+    let start_spec = StartSpec::parse(&args.initial)?;
+    let lattice = choose_lattice(&args.lattice, &geometry)?;
+    let dt = step(args.step, &geometry)?;
+    let kernel = crate::model::kernel::Kernel::parse(&args.forward, lattice.kind)
+        .map_err(|e| anyhow::anyhow!("--forward: {e}"))?;
+    let back = crate::model::kernel::BackProjector::parse(&args.back)
+        .map_err(|e| anyhow::anyhow!("--back: {e}"))?;
+    let sampling = Sampling::with_kernel(geometry, lattice.clone(), dt, kernel)?
+        .with_rays_per_pixel(args.rays_per_pixel)
+        .map_err(|e| anyhow::anyhow!("--rays-per-pixel: {e}"))?;
+    let device = open_device(&args.device)?;
+    println!(
+        "device: {}; lattice {} {:?} (spacing {:.6}), {} angles of {} x {}, step {:.6}",
+        device.info.name,
+        lattice.kind.name(),
+        lattice.dims,
+        lattice.spacing,
+        sampling.geometry.angles.len(),
+        sampling.geometry.nu,
+        sampling.geometry.nv,
+        dt
+    );
+    let settings = MlemSettings {
+        iterations: args.iterations,
+        iterations_per_submit: args.iterations_per_submit.max(1),
+        ..Default::default()
+    };
+    let truth = match &args.truth {
+        Some(path) => Some(crate::io::read_volume_on(path, &lattice, "--truth")?),
+        None => None,
+    };
+    let region = match args.region.as_deref() {
+        Some("shepp-logan-brain") => {
+            Some(Phantom::shepp_logan_brain(&lattice, 3.0 * lattice.spacing))
+        }
+        Some(path) => Some(crate::io::read_volume_on(
+            Path::new(path),
+            &lattice,
+            "--region",
+        )?),
+        None => None,
+    };
+    let options = EngineOptions {
+        iterations_per_submit: settings.iterations_per_submit,
+        figures_of_merit: truth.is_some(),
+        back_projector: back,
+    };
+    let mut engine = Engine::with_options(&device, sampling, options)?;
+    if let Some(t) = &truth {
+        engine.set_truth(t, region.as_deref())?;
+    }
+    let start = match start_spec {
+        StartSpec::Constant(x) => Start::Constant(x),
+        StartSpec::CountMatched => Start::Constant(engine.count_matched_start(&data)?),
+        StartSpec::Volume(path) => {
+            Start::Volume(crate::io::read_volume_on(&path, &lattice, "--initial")?)
+        }
+    };
+    let result = match &start {
+        Start::Constant(initial) => {
+            let settings = MlemSettings {
+                initial: *initial,
+                ..settings
+            };
+            engine.reconstruct(&data, &settings, progress("reconstruct"))?
+        }
+        Start::Volume(v) => {
+            let zeros = v.iter().filter(|&&x| x == 0.0).count();
+            if zeros > 0 {
+                println!(
+                    "--initial {}: {zeros} start values are 0 and stay 0",
+                    args.initial
+                );
+            }
+            engine.reconstruct_from(&data, v, &settings, progress("reconstruct"))?
+        }
+    };
+    let initial = match start {
+        Start::Constant(x) => serde_json::json!(x),
+        Start::Volume(_) => serde_json::json!(args.initial),
+    };
+    drop(engine);
+    check_validation(&device)?;
+    let log = args
+        .log
+        .clone()
+        .unwrap_or_else(|| crate::io::sibling(&args.output, ".log.csv"));
+    let extra = run_record(&RunRecord {
+        iterations: args.iterations,
+        step: dt,
+        initial,
+        kernel,
+        rays_per_pixel: args.rays_per_pixel,
+        back,
+        negative_values_clamped: clamped,
+        projections: &args.projections,
+        device: &device.info.name,
+    });
+    let (raw, json) = crate::io::write_volume(
+        &args.output,
+        &lattice,
+        &result.volume,
+        &format!(
+            "MLEM reconstruction ({} forward, {} back-projection)",
+            kernel.name(),
+            back.name()
+        ),
+        Some(extra),
+    )?;
+    write_log(&log, &result.records)?;
+    let last = result.records.last().expect("at least one iteration");
+    let total: f64 = result.records.iter().map(|r| r.seconds).sum();
+    println!(
+        "{} iterations in {:.3} s on the device; log-likelihood {:.6e} -> {:.6e}",
+        args.iterations, total, result.initial_log_likelihood, last.log_likelihood
+    );
+    if let Some(f) = last.figures {
+        let variance = f.region_variance.map_or(String::new(), |v| {
+            format!(", variance in the region {v:.4e}")
+        });
+        println!(
+            "against the truth: RMSE {:.5e}, PSNR {:.2} dB{variance}",
+            f.rmse, f.psnr_db
+        );
+    }
+    println!(
+        "wrote {}, {} and {}",
+        raw.display(),
+        json.display(),
+        log.display()
+    );
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_start_is_a_positive_number_matched_or_an_existing_volume() {
+        assert_eq!(StartSpec::parse("1").unwrap(), StartSpec::Constant(1.0));
+        assert_eq!(
+            StartSpec::parse("2.5e-3").unwrap(),
+            StartSpec::Constant(2.5e-3)
+        );
+        assert_eq!(
+            StartSpec::parse("matched").unwrap(),
+            StartSpec::CountMatched
+        );
+        for bad in ["0", "-1", "nan", "inf"] {
+            let e = StartSpec::parse(bad).unwrap_err().to_string();
+            assert!(e.contains("positive and finite"), "{bad}: {e}");
+        }
+        let e = StartSpec::parse("no/such/volume").unwrap_err().to_string();
+        assert!(e.contains("no such file"), "{e}");
+        let dir = std::env::temp_dir().join(format!("vkem-start-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        std::fs::write(dir.join("start.json"), "{}").unwrap();
+        let name = dir.join("start");
+        assert_eq!(
+            StartSpec::parse(name.to_str().unwrap()).unwrap(),
+            StartSpec::Volume(name.clone())
+        );
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn the_run_record_names_the_pair_and_the_input() {
+        let r = run_record(&RunRecord {
+            iterations: 3,
+            step: 0.5,
+            initial: serde_json::json!(1.0),
+            kernel: crate::model::kernel::Kernel::Nearest,
+            rays_per_pixel: 2,
+            back: crate::model::kernel::BackProjector::VoxelDriven,
+            negative_values_clamped: 7,
+            projections: Path::new("in/proj"),
+            device: "gpu",
+        });
+        assert_eq!(r["forward"], "nn");
+        assert_eq!(r["back"], "voxel");
+        assert_eq!(r["negative_values_clamped"], 7);
+        assert_eq!(r["projections"], "in/proj");
+        assert_eq!(r["rays_per_pixel"], 2);
+    }
+}

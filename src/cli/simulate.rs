@@ -1,0 +1,151 @@
+//! `vkem simulate`: projections of a phantom (exact line integrals,
+//! optional Poisson noise) and, optionally, its ground truth on a lattice.
+
+use super::{choose_lattice, count, LatticeArgs};
+use crate::model::geometry::ParallelBeam;
+use crate::model::phantom::Phantom;
+use anyhow::{ensure, Result};
+use clap::Args;
+use std::path::PathBuf;
+
+#[derive(Args)]
+pub struct SimulateArgs {
+    /// Output projection stack (NAME.raw + NAME.json).
+    #[arg(short, long)]
+    pub output: PathBuf,
+    /// `shepp-logan`, `small-spheres` (radius 2 pixel pitches) or a phantom
+    /// file (one ellipsoid per line: a b c x0 y0 z0 phi rho).
+    #[arg(long, default_value = "shepp-logan")]
+    pub phantom: String,
+    /// Number of angles, evenly over 360 degrees.
+    #[arg(long, default_value_t = 256)]
+    pub angles: u32,
+    /// Explicit angles in degrees (replaces --angles).
+    #[arg(long, value_delimiter = ',')]
+    pub angle_list: Option<Vec<f64>>,
+    /// Detector "Nu,Nv".
+    #[arg(long, value_delimiter = ',', default_values_t = [128, 128])]
+    pub detector: Vec<u32>,
+    /// Pixel pitch "du,dv". Default: the detector spans [-1, 1] in u, square pixels.
+    #[arg(long, value_delimiter = ',')]
+    pub pixel_size: Option<Vec<f64>>,
+    /// Centre offset "u,v".
+    #[arg(long, value_delimiter = ',', default_values_t = [0.0, 0.0])]
+    pub center_offset: Vec<f64>,
+    /// Each datum is the mean of r x r rays through its pixel.
+    #[arg(long, default_value_t = 1)]
+    pub rays_per_pixel: u32,
+    /// Poisson noise with count scale n: datum = Poisson(n p) / n.
+    #[arg(long, conflicts_with = "psnr")]
+    pub counts: Option<f64>,
+    /// Poisson noise at this PSNR in dB (the paper: 32.9 and 22.9).
+    #[arg(long)]
+    pub psnr: Option<f64>,
+    /// Seed of the noise.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Also write the phantom point-sampled on a lattice to this volume.
+    #[arg(long)]
+    pub truth: Option<PathBuf>,
+    #[command(flatten)]
+    pub lattice: LatticeArgs,
+}
+
+pub fn run(args: &SimulateArgs) -> Result<()> {
+    count("--detector", &args.detector, 2)?;
+    count("--center-offset", &args.center_offset, 2)?;
+    if let Some(p) = &args.pixel_size {
+        count("--pixel-size", p, 2)?;
+    }
+    let nu = args.detector[0];
+    let nv = args.detector[1];
+    ensure!(
+        nu > 0 && nv > 0,
+        "--detector {nu},{nv}: both must be positive"
+    );
+    let pixel_size = match &args.pixel_size {
+        Some(p) => [p[0], p[1]],
+        None => [2.0 / f64::from(nu), 2.0 / f64::from(nu)],
+    };
+    let angles = match &args.angle_list {
+        Some(list) => list.iter().map(|d| d.to_radians()).collect(),
+        None => {
+            ensure!(args.angles > 0, "--angles must be at least 1");
+            ParallelBeam::full_circle(args.angles)
+        }
+    };
+    let geometry = ParallelBeam {
+        angles,
+        nu,
+        nv,
+        pixel_size,
+        center_offset: [args.center_offset[0], args.center_offset[1]],
+    };
+    geometry.validate()?;
+    ensure!(
+        (1..=64).contains(&args.rays_per_pixel),
+        "--rays-per-pixel {}: must be 1 to 64",
+        args.rays_per_pixel
+    );
+    let phantom = Phantom::from_name(&args.phantom, pixel_size[0])?;
+    let clean = phantom.project_supersampled(&geometry, args.rays_per_pixel);
+    let mut extra = serde_json::json!({
+        "phantom": args.phantom,
+        "ellipsoids": phantom.ellipsoids.len(),
+        "rays_per_pixel": args.rays_per_pixel,
+    });
+    let data = match (args.counts, args.psnr) {
+        (Some(n), _) => {
+            let noisy = crate::model::simulate::poisson_noise(&clean, n, args.seed)?;
+            let realised = crate::model::simulate::psnr(&clean, &noisy);
+            extra["noise"] = serde_json::json!({"model": "Poisson(n p)/n", "n": n, "seed": args.seed, "psnr_db": realised});
+            println!("Poisson noise at n = {n:.4e}: PSNR {realised:.2} dB");
+            noisy
+        }
+        (None, Some(db)) => {
+            let (n, noisy, realised) =
+                crate::model::simulate::noise_for_psnr(&clean, db, args.seed)?;
+            extra["noise"] = serde_json::json!({"model": "Poisson(n p)/n", "n": n, "seed": args.seed, "psnr_db": realised, "target_psnr_db": db});
+            println!("Poisson noise for {db} dB: n = {n:.4e}, realised PSNR {realised:.3} dB");
+            noisy
+        }
+        (None, None) => clean,
+    };
+    let data32: Vec<f32> = data.iter().map(|&v| v as f32).collect();
+    let (raw, json) = crate::io::write_projections(
+        &args.output,
+        &geometry,
+        &data32,
+        &format!("simulated projections of {}", args.phantom),
+        Some(extra),
+    )?;
+    println!(
+        "wrote {} angles of {nu} x {nv} to {} and {}",
+        geometry.angles.len(),
+        raw.display(),
+        json.display()
+    );
+    if let Some(truth) = &args.truth {
+        let lattice = choose_lattice(&args.lattice, &geometry)?;
+        let values: Vec<f32> = phantom.sample(&lattice).iter().map(|&v| v as f32).collect();
+        let (raw, json) = crate::io::write_volume(
+            truth,
+            &lattice,
+            &values,
+            &format!(
+                "{} point-sampled on the {} lattice",
+                args.phantom,
+                lattice.kind.name()
+            ),
+            Some(serde_json::json!({"phantom": args.phantom})),
+        )?;
+        println!(
+            "wrote the ground truth on {} {:?} to {} and {}",
+            lattice.kind.name(),
+            lattice.dims,
+            raw.display(),
+            json.display()
+        );
+    }
+    Ok(())
+}

@@ -1,0 +1,287 @@
+//! The MLEM driver: forward, correct, back-project, update, as the recording
+//! lists them ([`mlem_ops`]), many iterations per submit, with the
+//! statistics and figures of merit read back after each submit.
+
+use super::recording::mlem_ops;
+use super::table::COUNTERS_PER_SLOT;
+use super::{Engine, Resource};
+use crate::mlem::figures::figures_from_sums;
+use crate::mlem::{data_scale, CorrectionPolicy, Figures, IterationRecord, SafetyCounts};
+use anyhow::{bail, ensure, Result};
+use std::time::Instant;
+
+/// MLEM run settings.
+#[derive(Clone, Copy, Debug)]
+pub struct MlemSettings {
+    pub iterations: u32,
+    /// Value of the positive start estimate.
+    pub initial: f32,
+    /// Iterations recorded into one command buffer and submitted together.
+    pub iterations_per_submit: u32,
+    pub policy: CorrectionPolicy,
+}
+
+impl Default for MlemSettings {
+    fn default() -> Self {
+        MlemSettings {
+            iterations: 10,
+            initial: 1.0,
+            iterations_per_submit: 8,
+            policy: CorrectionPolicy::default(),
+        }
+    }
+}
+
+/// What a reconstruction returns.
+pub struct MlemResult {
+    pub volume: Vec<f32>,
+    /// Log-likelihood of the start estimate.
+    pub initial_log_likelihood: f64,
+    pub records: Vec<IterationRecord>,
+}
+
+impl Engine {
+    /// The constant start whose forward projection has the data's total
+    /// counts: `sum(y) / sum(A 1)` (one extra forward projection).
+    pub fn count_matched_start(&mut self, measured: &[f32]) -> Result<f32> {
+        let ones = vec![1.0f32; self.sampling.lattice.len()];
+        let model: f64 = self.forward(&ones)?.iter().map(|&v| f64::from(v)).sum();
+        let counts: f64 = measured.iter().map(|&v| f64::from(v)).sum();
+        ensure!(
+            model > 0.0,
+            "no ray meets the lattice: the geometry sees nothing to reconstruct"
+        );
+        ensure!(
+            counts > 0.0,
+            "the measured projections are all zero: no count-matched start exists"
+        );
+        Ok((counts / model) as f32)
+    }
+
+    /// MLEM from the constant start `settings.initial`; `progress(done,
+    /// total)` is called after every submit.
+    pub fn reconstruct(
+        &mut self,
+        measured: &[f32],
+        settings: &MlemSettings,
+        progress: impl FnMut(u32, u32),
+    ) -> Result<MlemResult> {
+        ensure!(
+            settings.initial.is_finite() && settings.initial > 0.0,
+            "the start value must be positive and finite, got {}",
+            settings.initial
+        );
+        let start = vec![settings.initial; self.sampling.lattice.len()];
+        self.reconstruct_from(measured, &start, settings, progress)
+    }
+
+    /// MLEM from a start volume in storage order (`settings.initial` is not
+    /// used). The start must be finite and non-negative and not all zero;
+    /// its zeros stay zero (the update is multiplicative), which is how a
+    /// start can carry a support or continue an earlier reconstruction.
+    pub fn reconstruct_from(
+        &mut self,
+        measured: &[f32],
+        start: &[f32],
+        settings: &MlemSettings,
+        mut progress: impl FnMut(u32, u32),
+    ) -> Result<MlemResult> {
+        ensure!(settings.iterations > 0, "iterations must be at least 1");
+        let lattice = &self.sampling.lattice;
+        ensure!(
+            start.len() == lattice.len(),
+            "the start volume has {} values but the lattice {:?} has {}",
+            start.len(),
+            lattice.dims,
+            lattice.len()
+        );
+        if let Some(i) = start.iter().position(|v| !(v.is_finite() && *v >= 0.0)) {
+            let n = start
+                .iter()
+                .filter(|v| !(v.is_finite() && **v >= 0.0))
+                .count();
+            bail!(
+                "the start volume has {n} negative or non-finite values; the first is {} at \
+                 texel {:?} (index {i})",
+                start[i],
+                lattice.texel(i)
+            );
+        }
+        let largest = start.iter().fold(0.0f32, |m, &v| m.max(v));
+        ensure!(
+            largest > 0.0,
+            "the start volume is zero everywhere, and MLEM's multiplicative update keeps it zero"
+        );
+        ensure!(
+            settings.policy == CorrectionPolicy::default(),
+            "the correction policy is built into the pipelines; only the default is supported"
+        );
+        if let Some((i, v)) = measured
+            .iter()
+            .enumerate()
+            .find(|(_, v)| !v.is_finite() || **v < 0.0)
+        {
+            bail!("measured projections: value {v} at index {i} is negative or not finite");
+        }
+        let per_submit = settings.iterations_per_submit.clamp(1, self.slots - 1);
+        // The data and the estimate are held divided by a power of two near
+        // the data's mean: every f32 operation commutes with it exactly, so
+        // the iterates are those of the data as given, but the model floor
+        // and the f32 range are relative to the data's own scale.
+        let scale = data_scale(measured);
+        let ratio = largest / scale;
+        ensure!(
+            (2f32.powi(-60)..=2f32.powi(60)).contains(&ratio),
+            "the start's largest value {largest} is {ratio:.1e} times the mean of the data \
+             ({scale:.3e}), beyond the range 2^-60 to 2^60 that keeps f32 safe; MLEM's iterates \
+             do not depend on the start's scale, so choose one near the data's (or the \
+             count-matched start, `--initial matched`)"
+        );
+        let scaled: Vec<f32> = measured.iter().map(|&v| v / scale).collect();
+        self.upload(Resource::Measured, &scaled)?;
+        let start: Vec<f32> = start.iter().map(|&v| v / scale).collect();
+        self.upload(Resource::Volume, &start)?;
+        self.compute_sensitivity()?;
+        self.data_scale = scale;
+        let result = self.iterate(settings, per_submit, &mut progress);
+        self.data_scale = 1.0;
+        let (initial_log_likelihood, records) = result?;
+        let volume = self
+            .download(Resource::Volume)?
+            .iter()
+            .map(|&v| v * scale)
+            .collect();
+        Ok(MlemResult {
+            volume,
+            initial_log_likelihood,
+            records,
+        })
+    }
+
+    /// The submits of [`Engine::reconstruct`]: the start's log-likelihood
+    /// and one record per iteration, in the data's units.
+    fn iterate(
+        &mut self,
+        settings: &MlemSettings,
+        per_submit: u32,
+        progress: &mut impl FnMut(u32, u32),
+    ) -> Result<(f64, Vec<IterationRecord>)> {
+        let mut records = Vec::with_capacity(settings.iterations as usize);
+        let mut initial_log_likelihood = f64::NAN;
+        let mut done = 0;
+        while done < settings.iterations {
+            ensure!(
+                !crate::interrupt::requested(),
+                "interrupted (Ctrl-C) after iteration {done} of {}; nothing was written",
+                settings.iterations
+            );
+            let n = per_submit.min(settings.iterations - done);
+            let ops = mlem_ops(
+                n,
+                &self.dispatches,
+                self.timestamps.is_some(),
+                self.truth_info.is_some(),
+            );
+            let started = Instant::now();
+            self.run(&ops, "MLEM iterations")?;
+            let wall = started.elapsed().as_secs_f64();
+            let seconds = self.iteration_seconds(n, wall)?;
+            let (ll, counts) = self.read_statistics(n + 1)?;
+            let figures = self.read_figures(n)?;
+            if done == 0 {
+                initial_log_likelihood = ll[0];
+            }
+            // Slot i holds the correction and update of iteration i + 1.
+            for i in 0..n as usize {
+                records.push(IterationRecord {
+                    iteration: done + i as u32 + 1,
+                    seconds: seconds[i],
+                    log_likelihood: ll[i + 1],
+                    counts: counts[i],
+                    figures: figures.get(i).copied(),
+                });
+            }
+            done += n;
+            progress(done, settings.iterations);
+        }
+        Ok((initial_log_likelihood, records))
+    }
+
+    /// Seconds of each of the `n` iterations of the last submit: from
+    /// timestamps when the queue has them, else the wall time shared evenly.
+    pub(super) fn iteration_seconds(&self, n: u32, wall: f64) -> Result<Vec<f64>> {
+        match (&self.timestamps, self.device.timestamp_period_ns) {
+            (Some(ts), Some(period)) => {
+                let ticks = ts.read(n + 1)?;
+                Ok(ticks
+                    .windows(2)
+                    .map(|w| w[1].wrapping_sub(w[0]) as f64 * period * 1e-9)
+                    .collect())
+            }
+            _ => Ok(vec![wall / f64::from(n); n as usize]),
+        }
+    }
+
+    /// Figures of merit of the first `slots` slots (empty without a truth).
+    fn read_figures(&mut self, slots: u32) -> Result<Vec<Figures>> {
+        let Some((max, inside)) = self.truth_info else {
+            return Ok(Vec::new());
+        };
+        let partials: Vec<[f32; 4]> = self
+            .download_as::<f32>(Resource::Metrics)?
+            .chunks_exact(4)
+            .map(|c| [c[0], c[1], c[2], c[3]])
+            .collect();
+        let g = (self.dispatches.metrics[0] * self.dispatches.metrics[1]) as usize;
+        let n = self.sampling.lattice.len() as f64;
+        // The pass sums errors in the data-scaled units.
+        let scale = f64::from(self.data_scale);
+        Ok((0..slots as usize)
+            .map(|s| {
+                let mut sum = [0.0f64; 4];
+                for p in &partials[s * g..(s + 1) * g] {
+                    for k in 0..4 {
+                        sum[k] += f64::from(p[k]);
+                    }
+                }
+                let (sq, rsum, rsq) = (
+                    sum[0] * scale * scale,
+                    sum[2] * scale,
+                    sum[3] * scale * scale,
+                );
+                figures_from_sums(sq, n, max, inside, rsum, rsq)
+            })
+            .collect())
+    }
+
+    /// Log-likelihood and safety counts of the first `slots` slots.
+    fn read_statistics(&mut self, slots: u32) -> Result<(Vec<f64>, Vec<SafetyCounts>)> {
+        let partials = self.download(Resource::LogLikelihood)?;
+        let counters: Vec<u32> = self.download_as(Resource::Counters)?;
+        let g = self.dispatches.correction[0] as usize;
+        // The partials are the log-likelihood divided by the data scale.
+        let scale = f64::from(self.data_scale);
+        let ll = (0..slots as usize)
+            .map(|s| {
+                scale
+                    * partials[s * g..(s + 1) * g]
+                        .iter()
+                        .map(|&v| f64::from(v))
+                        .sum::<f64>()
+            })
+            .collect();
+        let counts = (0..slots as usize)
+            .map(|s| {
+                let c = &counters[s * COUNTERS_PER_SLOT as usize..];
+                SafetyCounts {
+                    empty_rays: u64::from(c[0]),
+                    unexplained_rays: u64::from(c[1]),
+                    capped_ratios: u64::from(c[2]),
+                    unseen_lattice_points: u64::from(c[3]),
+                    negative_updates: u64::from(c[4]),
+                }
+            })
+            .collect();
+        Ok((ll, counts))
+    }
+}

@@ -1,0 +1,129 @@
+//! The limits a problem is checked against before anything is allocated:
+//! the device's image and workgroup limits, its memory, and lavapipe's loop
+//! limit, with the loop budget that splits a gather over angles.
+
+use super::resources::Problem;
+use crate::model::geometry::Sampling;
+use crate::model::kernel::BackProjector;
+use crate::model::lattice::LatticeKind;
+use crate::vk::Device;
+use anyhow::{ensure, Result};
+
+/// Loop iterations one shader invocation may run: lavapipe (llvmpipe) ends
+/// every loop of an invocation once their iterations together reach 65535
+/// (LP_MAX_TGSI_LOOP_ITERATIONS), silently; GPUs have no such limit, but
+/// bounded invocations also stay clear of their watchdogs.
+pub const LOOP_BUDGET: u64 = 60_000;
+
+/// Upper bound on the loop iterations of one gather invocation per angle.
+fn gather_iterations_per_angle(sampling: &Sampling) -> u64 {
+    let c = &sampling.constants;
+    let rays = u64::from(c.rays);
+    let reach = |half: f32, margin: f32, pitch: f32| -> u64 {
+        (2.0 * (half + margin) / pitch).floor() as u64 + 2
+    };
+    let sub_u = if c.rays > 1 { 0.5 * c.du } else { 0.0 };
+    let sub_v = if c.rays > 1 { 0.5 * c.dv } else { 0.0 };
+    let rows = reach(c.cell_half_v, c.margin + sub_v, c.dv);
+    let widest = |f: fn(&crate::model::geometry::AngleEntry) -> f32| {
+        sampling.angle_table.iter().map(f).fold(0.0f32, f32::max)
+    };
+    let pixels = reach(widest(|e| e.cell_half_u), c.margin + sub_u, c.du);
+    let samples = reach(widest(|e| e.cell_half_t), c.margin, c.dt);
+    1 + rows * (1 + pixels * (1 + rays * (1 + rays * (1 + samples))))
+}
+
+/// Angles per gather dispatch: as many as keep one invocation within
+/// [`LOOP_BUDGET`] (the voxel-driven back-projector runs one iteration per angle).
+pub(crate) fn angles_per_gather(sampling: &Sampling, back: BackProjector) -> u32 {
+    let per_angle = match back {
+        BackProjector::Matched => gather_iterations_per_angle(sampling),
+        BackProjector::VoxelDriven => 1,
+    };
+    ((LOOP_BUDGET / per_angle.max(1)) as u32).clamp(1, sampling.constants.n_angles)
+}
+
+/// Upper bound on the loop iterations of one forward invocation (one pixel).
+pub fn forward_iterations(sampling: &Sampling) -> u64 {
+    let c = &sampling.constants;
+    let r = u64::from(sampling.kernel.radius());
+    let sublattices = if sampling.lattice.kind == LatticeKind::Bcc {
+        2
+    } else {
+        1
+    };
+    // Per sample: the neighbourhood loops (z, y and x) of each sub-lattice.
+    let per_sample = if r == 0 {
+        0
+    } else {
+        sublattices * (1 + 2 * r + 4 * r * r + 8 * r * r * r)
+    };
+    let rays = u64::from(c.rays * c.rays);
+    rays * (1 + u64::from(c.n_samples) * (1 + per_sample)) + u64::from(c.rays)
+}
+
+/// Checks a problem against the device's limits before anything is allocated.
+pub(crate) fn check_limits(device: &Device, problem: &Problem) -> Result<()> {
+    let sampling = problem.sampling;
+    let l = &device.info.limits;
+    let dims = sampling.lattice.dims;
+    let max3d = l.max_image_dimension3_d;
+    for (axis, n) in ["x", "y", "z"].iter().zip(dims) {
+        ensure!(
+            n <= max3d,
+            "lattice storage {dims:?}: {n} texels along {axis} exceeds the device's \
+             maxImageDimension3D = {max3d}"
+        );
+    }
+    let data_bytes = sampling.geometry.len() as u64 * 4;
+    let g = &sampling.geometry;
+    for (what, n) in [
+        ("Nu", g.nu),
+        ("Nv", g.nv),
+        ("angles", g.angles.len() as u32),
+    ] {
+        ensure!(
+            n <= max3d,
+            "the projection set is stored as a 3D image of Nu x Nv x angles = {} x {} x {}: \
+             {what} = {n} exceeds the device's maxImageDimension3D = {max3d}",
+            g.nu,
+            g.nv,
+            g.angles.len()
+        );
+    }
+    ensure!(
+        sampling.geometry.len() < u32::MAX as usize,
+        "projection set of {} values exceeds 2^32 - 1",
+        sampling.geometry.len()
+    );
+    let counts = l.max_compute_work_group_count;
+    let m = sampling.geometry.angles.len() as u32;
+    ensure!(
+        m <= counts[2],
+        "{m} angles exceed the device's maxComputeWorkGroupCount[2] = {}",
+        counts[2]
+    );
+    // A single gather angle or forward ray beyond lavapipe's loop limit
+    // would come out silently short: refuse it there.
+    if device.info.name.contains("llvmpipe") {
+        let gather = gather_iterations_per_angle(sampling);
+        let forward = forward_iterations(sampling);
+        ensure!(
+            gather <= 65_535 && forward <= 65_535,
+            "on lavapipe one shader invocation stops after 65535 loop iterations, and this \
+             problem needs up to {} (a basis function's footprint of one angle: {gather}; one \
+             pixel's rays: {forward}); use a larger step, fewer rays per pixel or a coarser \
+             detector, or a GPU",
+            gather.max(forward)
+        );
+    }
+    let total = problem.total_bytes();
+    let heap = device.info.heap_bytes;
+    ensure!(
+        total <= heap,
+        "the problem needs {total} bytes of device memory (a volume is {} bytes, a projection \
+         set {data_bytes}) but the device's largest heap has {heap}",
+        sampling.lattice.len() as u64 * 4
+    );
+    Ok(())
+}

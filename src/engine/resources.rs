@@ -1,0 +1,289 @@
+//! The GPU resources of one problem, allocated, bound and initialised from
+//! the one table ([`table::RESOURCES`]): the [`Resource`] enum is generated
+//! from it, each row's [`Size`] rule gives its extent, its
+//! [`ResourceKind`] its descriptor type, and its index its binding.
+
+use super::recording::Dispatches;
+use super::table::{Need, Per, ResourceKind, ResourceRow, Size, RESOURCES};
+use crate::model::geometry::Sampling;
+use crate::model::kernel::Prefilter;
+use crate::vk::{
+    BindingKind, Bound, Buffer, Commands, DescriptorSet, Device, Image3d, PipelineLayout,
+};
+use anyhow::Result;
+use ash::vk;
+use gpu_allocator::MemoryLocation;
+use std::sync::Arc;
+
+include!(concat!(env!("OUT_DIR"), "/resources.rs"));
+
+impl Resource {
+    /// Its row of the table.
+    pub fn row(self) -> &'static ResourceRow {
+        &RESOURCES[self as usize]
+    }
+
+    /// Its binding in the shared descriptor set.
+    pub fn binding(self) -> u32 {
+        self as u32
+    }
+
+    /// Filled once from the host when the engine is built; no pass writes it.
+    pub fn is_host_data(self) -> bool {
+        self.row().size == Size::HostData
+    }
+}
+
+/// The contents of a [`Size::HostData`] resource for a problem.
+fn host_data(r: Resource, sampling: &Sampling) -> Vec<u8> {
+    match r {
+        Resource::SamplingConstants => bytemuck::bytes_of(&sampling.constants).to_vec(),
+        Resource::AngleTable => bytemuck::cast_slice(&sampling.angle_table).to_vec(),
+        Resource::PrefilterFactors => {
+            let dims = sampling.lattice.dims;
+            let factors: Vec<[f32; 2]> = match sampling.kernel.prefilter() {
+                Some(Prefilter::CubicSpline) => dims
+                    .iter()
+                    .flat_map(|&n| crate::model::kernel::prefilter_factors(n))
+                    .collect(),
+                Some(Prefilter::QuinticBox) => {
+                    let (gamma, omega) = crate::model::kernel::quintic_prefilter_weights();
+                    omega.iter().map(|&w| [gamma as f32, w as f32]).collect()
+                }
+                None => vec![[0.0; 2]],
+            };
+            bytemuck::cast_slice(&factors).to_vec()
+        }
+        other => unreachable!("{other:?} is not host data"),
+    }
+}
+
+/// What a resource's size rule resolves to for one problem.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) enum Extent {
+    /// A 3D image of r32f texels.
+    Image([u32; 3]),
+    /// A buffer of this many bytes.
+    Buffer(u64),
+}
+
+impl Extent {
+    /// Bytes of device memory.
+    pub(crate) fn bytes(self) -> u64 {
+        match self {
+            Extent::Image(d) => 4 * d.iter().map(|&n| u64::from(n)).product::<u64>(),
+            Extent::Buffer(b) => b,
+        }
+    }
+}
+
+/// What decides the extents of the resources of one engine.
+pub(crate) struct Problem<'a> {
+    pub sampling: &'a Sampling,
+    pub dispatches: &'a Dispatches,
+    pub slots: u32,
+    pub figures_of_merit: bool,
+}
+
+impl Problem<'_> {
+    fn needs(&self, need: Need) -> bool {
+        match need {
+            Need::FiguresOfMerit => self.figures_of_merit,
+            Need::Prefilter => self.sampling.kernel.prefiltered(),
+            Need::ChebyshevPrefilter => {
+                self.sampling.kernel.prefilter() == Some(Prefilter::QuinticBox)
+            }
+        }
+    }
+
+    /// The extent of `r` by its row's rule.
+    pub(crate) fn extent(&self, r: Resource) -> Extent {
+        let c = &self.sampling.constants;
+        let lattice = self.sampling.lattice.dims;
+        match r.row().size {
+            Size::HostData => Extent::Buffer(host_data(r, self.sampling).len() as u64),
+            Size::Lattice => Extent::Image(lattice),
+            Size::LatticeIf(need) => {
+                Extent::Image(if self.needs(need) { lattice } else { [1, 1, 1] })
+            }
+            // Projection sets are images, so that no storage-buffer range limits them.
+            Size::Projections => Extent::Image([c.nu, c.nv, c.n_angles]),
+            Size::PerSlot { words, per } => {
+                let d = self.dispatches;
+                let units = match per {
+                    Per::Slot => 1,
+                    Per::CorrectionGroup => d.correction[0],
+                    Per::MetricsGroup if self.figures_of_merit => d.metrics[0] * d.metrics[1],
+                    Per::MetricsGroup => 1,
+                };
+                Extent::Buffer(4 * u64::from(self.slots) * u64::from(units * words))
+            }
+        }
+    }
+
+    /// Device bytes of every resource together.
+    pub(crate) fn total_bytes(&self) -> u64 {
+        Resource::ALL.iter().map(|&r| self.extent(r).bytes()).sum()
+    }
+}
+
+/// One allocated resource.
+enum Allocation {
+    Buffer(Buffer),
+    Image(Image3d),
+}
+
+/// Every resource of an engine, in binding order, with the descriptor set
+/// that binds them all.
+pub(crate) struct Resources {
+    items: Vec<Allocation>,
+    pub(crate) layout: PipelineLayout,
+    pub(crate) set: DescriptorSet,
+}
+
+fn binding_kind(kind: ResourceKind) -> BindingKind {
+    match kind {
+        ResourceKind::UniformBuffer => BindingKind::Uniform,
+        ResourceKind::StorageBuffer => BindingKind::Storage,
+        ResourceKind::StorageImage => BindingKind::StorageImage,
+    }
+}
+
+impl Resources {
+    /// Allocates every row's resource for `problem`, fills the host data,
+    /// builds the descriptor-set and pipeline layouts (with `push_bytes` of
+    /// push constants) and binds everything.
+    pub(crate) fn new(device: &Arc<Device>, problem: &Problem, push_bytes: u32) -> Result<Self> {
+        let mut items = Vec::with_capacity(RESOURCES.len());
+        for r in Resource::ALL {
+            let row = r.row();
+            let item = match (row.kind, problem.extent(r)) {
+                (ResourceKind::StorageImage, Extent::Image(dims)) => {
+                    Allocation::Image(Image3d::new(device, row.label, dims)?)
+                }
+                (kind, Extent::Buffer(bytes)) if row.size == Size::HostData => {
+                    let usage = match kind {
+                        ResourceKind::UniformBuffer => vk::BufferUsageFlags::UNIFORM_BUFFER,
+                        _ => vk::BufferUsageFlags::STORAGE_BUFFER,
+                    };
+                    let data = host_data(r, problem.sampling);
+                    debug_assert_eq!(data.len() as u64, bytes);
+                    Allocation::Buffer(Buffer::with_data(device, row.label, &data, usage)?)
+                }
+                (ResourceKind::StorageBuffer, Extent::Buffer(bytes)) => {
+                    let usage = vk::BufferUsageFlags::STORAGE_BUFFER
+                        | vk::BufferUsageFlags::TRANSFER_SRC
+                        | vk::BufferUsageFlags::TRANSFER_DST;
+                    Allocation::Buffer(Buffer::new(
+                        device,
+                        row.label,
+                        bytes,
+                        usage,
+                        MemoryLocation::GpuOnly,
+                    )?)
+                }
+                (kind, extent) => unreachable!(
+                    "table row {}: a {kind:?} cannot have the extent {extent:?}",
+                    row.name
+                ),
+            };
+            items.push(item);
+        }
+        let kinds: Vec<BindingKind> = RESOURCES.iter().map(|r| binding_kind(r.kind)).collect();
+        let layout = PipelineLayout::new(device, &kinds, push_bytes)?;
+        let bound: Vec<Bound> = items
+            .iter()
+            .map(|item| match item {
+                Allocation::Buffer(b) => Bound::Buffer(b),
+                Allocation::Image(i) => Bound::Image(i),
+            })
+            .collect();
+        let set = DescriptorSet::new(device, &layout, &bound)?;
+        Ok(Resources { items, layout, set })
+    }
+
+    pub(crate) fn image(&self, r: Resource) -> Option<&Image3d> {
+        match &self.items[r as usize] {
+            Allocation::Image(i) => Some(i),
+            Allocation::Buffer(_) => None,
+        }
+    }
+
+    pub(crate) fn buffer(&self, r: Resource) -> Option<&Buffer> {
+        match &self.items[r as usize] {
+            Allocation::Buffer(b) => Some(b),
+            Allocation::Image(_) => None,
+        }
+    }
+
+    /// The resource's size in 4-byte values.
+    pub(crate) fn len(&self, r: Resource) -> usize {
+        match &self.items[r as usize] {
+            Allocation::Image(i) => i.texel_count(),
+            Allocation::Buffer(b) => (b.size / 4) as usize,
+        }
+    }
+
+    /// Moves every image to GENERAL layout once; they stay there.
+    pub(crate) fn initialise_images(&self, device: &Device, commands: &mut Commands) -> Result<()> {
+        let cmd = commands.begin()?;
+        let barriers: Vec<_> = self
+            .items
+            .iter()
+            .filter_map(|item| match item {
+                Allocation::Image(img) => Some(img),
+                Allocation::Buffer(_) => None,
+            })
+            .map(|img| {
+                vk::ImageMemoryBarrier::default()
+                    .src_access_mask(vk::AccessFlags::empty())
+                    .dst_access_mask(vk::AccessFlags::MEMORY_READ | vk::AccessFlags::MEMORY_WRITE)
+                    .old_layout(vk::ImageLayout::UNDEFINED)
+                    .new_layout(vk::ImageLayout::GENERAL)
+                    .src_queue_family_index(vk::QUEUE_FAMILY_IGNORED)
+                    .dst_queue_family_index(vk::QUEUE_FAMILY_IGNORED)
+                    .image(img.raw)
+                    .subresource_range(Image3d::range())
+            })
+            .collect();
+        // SAFETY: `cmd` is recording; the images are live and unused.
+        unsafe {
+            device.raw.cmd_pipeline_barrier(
+                cmd,
+                vk::PipelineStageFlags::TOP_OF_PIPE,
+                vk::PipelineStageFlags::ALL_COMMANDS,
+                vk::DependencyFlags::empty(),
+                &[],
+                &[],
+                &barriers,
+            );
+        }
+        commands.submit_and_wait("image initialisation")
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_row_is_a_resource_in_binding_order() {
+        assert_eq!(Resource::ALL.len(), RESOURCES.len());
+        for (i, r) in Resource::ALL.iter().enumerate() {
+            assert_eq!(r.binding() as usize, i);
+            assert_eq!(format!("{r:?}"), r.row().name);
+        }
+    }
+
+    #[test]
+    fn host_data_is_buffers_and_images_follow_the_lattice_or_the_data() {
+        for row in RESOURCES {
+            match row.size {
+                Size::HostData | Size::PerSlot { .. } => {
+                    assert_ne!(row.kind, ResourceKind::StorageImage, "{}", row.name)
+                }
+                _ => assert_eq!(row.kind, ResourceKind::StorageImage, "{}", row.name),
+            }
+        }
+    }
+}

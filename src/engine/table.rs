@@ -1,0 +1,243 @@
+//! The one table of the engine's GPU resources and the workgroup shapes of
+//! its passes.
+//!
+//! This file is shared with `build.rs` (through `#[path]`, as vello's
+//! vello_shaders shares its types), so it holds plain data and depends on
+//! nothing. From [`RESOURCES`] the build generates:
+//! - the Rust enum [`Resource`](super::Resource), one variant per row, its
+//!   binding being the row's index;
+//! - `bindings.glsl`, the `BINDING_*` numbers every shader includes;
+//! - each variant's workgroup shape (`WORKGROUP_X`, `_Y`, `_Z`, from the
+//!   `*_GROUP` constants below, which the dispatch counts also use);
+//! - the check that every shader variant binds each resource as the row's
+//!   [`ResourceKind`] (a mismatch fails the build).
+//!
+//! At run time the descriptor-set layout, the allocation of every resource
+//! (by its [`Size`] rule) and the descriptor writes come from the same rows,
+//! so a new resource is one row here plus its use in a shader.
+
+/// How a resource is bound.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ResourceKind {
+    /// A uniform buffer (std140).
+    UniformBuffer,
+    /// A storage buffer (std430).
+    StorageBuffer,
+    /// A storage image of `r32f` texels (3D).
+    StorageImage,
+}
+
+/// What a resource's size follows.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Size {
+    /// Filled once from host data when the engine is built (its contents
+    /// decide the size); no pass may write it, so it needs no barrier.
+    HostData,
+    /// One texel per lattice point (storage order).
+    Lattice,
+    /// One texel per lattice point when the problem needs it, else a single
+    /// texel that keeps the descriptor set complete.
+    LatticeIf(Need),
+    /// Nu x Nv x M texels: one per projection value.
+    Projections,
+    /// `words` 4-byte words per `per`, for each statistics slot.
+    PerSlot { words: u32, per: Per },
+}
+
+/// What makes a [`Size::LatticeIf`] resource full size.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Need {
+    /// Figures of merit against a ground truth.
+    FiguresOfMerit,
+    /// An interpolation prefilter (cubic or quintic).
+    Prefilter,
+    /// The quintic box spline's Chebyshev prefilter.
+    ChebyshevPrefilter,
+}
+
+/// The unit of a [`Size::PerSlot`] resource.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Per {
+    /// Once per slot.
+    Slot,
+    /// Per workgroup of the correction pass.
+    CorrectionGroup,
+    /// Per workgroup of the metrics pass (one without figures of merit).
+    MetricsGroup,
+}
+
+/// One GPU resource of an engine.
+#[derive(Clone, Copy, Debug)]
+pub struct ResourceRow {
+    /// The Rust variant of [`Resource`](super::Resource); in GLSL,
+    /// `BINDING_` and the name in upper snake case.
+    pub name: &'static str,
+    pub kind: ResourceKind,
+    pub size: Size,
+    /// Named in allocation errors and transfer messages.
+    pub label: &'static str,
+    /// What it holds.
+    pub doc: &'static str,
+}
+
+const fn row(
+    name: &'static str,
+    kind: ResourceKind,
+    size: Size,
+    label: &'static str,
+    doc: &'static str,
+) -> ResourceRow {
+    ResourceRow {
+        name,
+        kind,
+        size,
+        label,
+        doc,
+    }
+}
+
+use ResourceKind::{StorageBuffer, StorageImage, UniformBuffer};
+
+/// Every resource, in binding order (binding = index).
+pub const RESOURCES: &[ResourceRow] = &[
+    row(
+        "SamplingConstants",
+        UniformBuffer,
+        Size::HostData,
+        "sampling constants",
+        "The problem's sampling constants (`geometry::SamplingConstants`).",
+    ),
+    row(
+        "AngleTable",
+        StorageBuffer,
+        Size::HostData,
+        "angle table",
+        "Per angle: cos, sin and the cell's half-extents along e_u and e_d.",
+    ),
+    row(
+        "Volume",
+        StorageImage,
+        Size::Lattice,
+        "volume",
+        "The current estimate l.",
+    ),
+    row(
+        "Backprojection",
+        StorageImage,
+        Size::Lattice,
+        "back-projection",
+        "b = A^T c.",
+    ),
+    row(
+        "Sensitivity",
+        StorageImage,
+        Size::Lattice,
+        "sensitivity",
+        "s = A^T 1.",
+    ),
+    row(
+        "Measured",
+        StorageImage,
+        Size::Projections,
+        "measured projections",
+        "The measured projections y (divided by the data scale).",
+    ),
+    row(
+        "Model",
+        StorageImage,
+        Size::Projections,
+        "model projections",
+        "The model projections p = A l.",
+    ),
+    row(
+        "Ratio",
+        StorageImage,
+        Size::Projections,
+        "correction ratios",
+        "The correction ratios c = y / p.",
+    ),
+    row(
+        "LogLikelihood",
+        StorageBuffer,
+        Size::PerSlot {
+            words: 1,
+            per: Per::CorrectionGroup,
+        },
+        "log-likelihood partials",
+        "Log-likelihood partial sums, one row per slot.",
+    ),
+    row(
+        "Counters",
+        StorageBuffer,
+        Size::PerSlot {
+            words: COUNTERS_PER_SLOT,
+            per: Per::Slot,
+        },
+        "safety counters",
+        "Safety-rule counters, one row per slot.",
+    ),
+    row(
+        "Truth",
+        StorageImage,
+        Size::LatticeIf(Need::FiguresOfMerit),
+        "ground truth",
+        "The ground truth on the reconstruction's lattice.",
+    ),
+    row(
+        "Region",
+        StorageImage,
+        Size::LatticeIf(Need::FiguresOfMerit),
+        "homogeneous region",
+        "The homogeneous region of the noise variance, 1 inside.",
+    ),
+    row(
+        "Metrics",
+        StorageBuffer,
+        Size::PerSlot {
+            words: 4,
+            per: Per::MetricsGroup,
+        },
+        "figure-of-merit partials",
+        "Figure-of-merit partial sums, one row per slot.",
+    ),
+    row(
+        "Coefficients",
+        StorageImage,
+        Size::LatticeIf(Need::Prefilter),
+        "prefilter coefficients",
+        "The volume's interpolation-prefilter coefficients c = P l.",
+    ),
+    row(
+        "PrefilterFactors",
+        StorageBuffer,
+        Size::HostData,
+        "prefilter factors",
+        "The prefilter's factors (Thomas) or step weights (Chebyshev).",
+    ),
+    row(
+        "IterateA",
+        StorageImage,
+        Size::LatticeIf(Need::ChebyshevPrefilter),
+        "prefilter iterate A",
+        "The first iterate the Chebyshev prefilter alternates between.",
+    ),
+    row(
+        "IterateB",
+        StorageImage,
+        Size::LatticeIf(Need::ChebyshevPrefilter),
+        "prefilter iterate B",
+        "The second iterate the Chebyshev prefilter alternates between.",
+    ),
+];
+
+/// Safety-rule counters per statistics slot (`COUNTER_*` in GLSL).
+pub const COUNTERS_PER_SLOT: u32 = 5;
+
+/// Workgroup shape of the passes with one invocation per ray (a, b, k).
+pub const RAY_GROUP: [u32; 3] = [8, 8, 1];
+/// Workgroup shape of the passes with one invocation per lattice point.
+pub const LATTICE_GROUP: [u32; 3] = [4, 4, 4];
+/// Workgroup shape of the separable prefilter (one invocation per line).
+pub const LINE_GROUP: [u32; 3] = [8, 8, 1];
+/// Workgroup shape of the correction (a fixed grid striding over the data).
+pub const CORRECTION_GROUP: [u32; 3] = [256, 1, 1];

@@ -1,0 +1,119 @@
+//! Uploads into and downloads from the engine's resources, through staging
+//! buffers, each in a submit of its own.
+
+use super::{Engine, Resource};
+use crate::vk::Buffer;
+use anyhow::{ensure, Result};
+use ash::vk;
+use gpu_allocator::MemoryLocation;
+
+impl Engine {
+    /// A full barrier between transfers and compute work in a helper submit.
+    pub(super) fn full_barrier(&self, cmd: vk::CommandBuffer) {
+        let b = [vk::MemoryBarrier::default()
+            .src_access_mask(vk::AccessFlags::MEMORY_WRITE)
+            .dst_access_mask(vk::AccessFlags::MEMORY_READ | vk::AccessFlags::MEMORY_WRITE)];
+        // SAFETY: `cmd` is recording.
+        unsafe {
+            self.device.raw.cmd_pipeline_barrier(
+                cmd,
+                vk::PipelineStageFlags::ALL_COMMANDS,
+                vk::PipelineStageFlags::ALL_COMMANDS,
+                vk::DependencyFlags::empty(),
+                &b,
+                &[],
+                &[],
+            )
+        };
+    }
+
+    /// Uploads f32 values into an image or buffer resource.
+    pub fn upload(&mut self, r: Resource, values: &[f32]) -> Result<()> {
+        let expected = self.resources.len(r);
+        ensure!(
+            values.len() == expected,
+            "{r:?}: {} values given, {expected} expected",
+            values.len()
+        );
+        let staging = Buffer::with_data(
+            &self.device,
+            "upload staging",
+            bytemuck::cast_slice(values),
+            vk::BufferUsageFlags::TRANSFER_SRC,
+        )?;
+        let cmd = self.commands.begin()?;
+        self.full_barrier(cmd);
+        // SAFETY: `cmd` is recording; source and destination are live and
+        // large enough; images are in GENERAL layout.
+        unsafe {
+            if let Some(img) = self.resources.image(r) {
+                self.device.raw.cmd_copy_buffer_to_image(
+                    cmd,
+                    staging.raw,
+                    img.raw,
+                    vk::ImageLayout::GENERAL,
+                    &[img.copy_region()],
+                );
+            } else if let Some(buf) = self.resources.buffer(r) {
+                let region = vk::BufferCopy {
+                    src_offset: 0,
+                    dst_offset: 0,
+                    size: (values.len() * 4) as u64,
+                };
+                self.device
+                    .raw
+                    .cmd_copy_buffer(cmd, staging.raw, buf.raw, &[region]);
+            }
+        }
+        self.full_barrier(cmd);
+        self.commands.submit_and_wait("upload")?;
+        if r == Resource::Sensitivity {
+            self.sensitivity_ready = true;
+        }
+        Ok(())
+    }
+
+    /// Downloads an image or buffer resource as f32 values.
+    pub fn download(&mut self, r: Resource) -> Result<Vec<f32>> {
+        self.download_as(r)
+    }
+
+    /// Downloads a resource as 4-byte values of type `T`.
+    pub(super) fn download_as<T: bytemuck::Pod>(&mut self, r: Resource) -> Result<Vec<T>> {
+        let n = self.resources.len(r);
+        let staging = Buffer::new(
+            &self.device,
+            "download staging",
+            (n * 4) as u64,
+            vk::BufferUsageFlags::TRANSFER_DST,
+            MemoryLocation::GpuToCpu,
+        )?;
+        let cmd = self.commands.begin()?;
+        self.full_barrier(cmd);
+        // SAFETY: as in `upload`, in the other direction.
+        unsafe {
+            if let Some(img) = self.resources.image(r) {
+                self.device.raw.cmd_copy_image_to_buffer(
+                    cmd,
+                    img.raw,
+                    vk::ImageLayout::GENERAL,
+                    staging.raw,
+                    &[img.copy_region()],
+                );
+            } else if let Some(buf) = self.resources.buffer(r) {
+                let region = vk::BufferCopy {
+                    src_offset: 0,
+                    dst_offset: 0,
+                    size: (n * 4) as u64,
+                };
+                self.device
+                    .raw
+                    .cmd_copy_buffer(cmd, buf.raw, staging.raw, &[region]);
+            }
+        }
+        self.full_barrier(cmd);
+        self.commands.submit_and_wait("download")?;
+        let bytes = staging.read()?;
+        Ok(bytemuck::pod_collect_to_vec(&bytes[..n * 4]))
+    }
+}

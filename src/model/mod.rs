@@ -1,0 +1,13 @@
+//! The problem's definitions, shared by the GPU engine and the CPU
+//! reference, with no Vulkan in them: the lattices and their
+//! nearest-neighbour function ([`lattice`], DESIGN section 2), the
+//! parallel-beam geometry and the ray-sample placement ([`geometry`],
+//! sections 1 and 3), the basis functions ([`kernel`], section 6), the
+//! phantoms and their exact projections ([`phantom`], section 7) and
+//! Poisson noise ([`simulate`]).
+
+pub mod geometry;
+pub mod kernel;
+pub mod lattice;
+pub mod phantom;
+pub mod simulate;
