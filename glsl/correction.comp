@@ -1,5 +1,5 @@
 #version 450
-// Division-based correction c = y / p with the safety rules of src/mlem.rs,
+// Division-based correction c = y / p with the safety rules of src/mlem/mod.rs,
 // and this slot's Poisson log-likelihood partial sums and rule counters.
 // A fixed grid strides over the data so the partials have a fixed count.
 #extension GL_GOOGLE_include_directive : require

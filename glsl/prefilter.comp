@@ -3,7 +3,7 @@
 // solves B c = v on every line, B = tridiag(1, 4, 1)/6 with zero outside the
 // lattice (so B, and P = B^-1 over the three axes, is symmetric: applying P
 // after the gather keeps the pair an exact transpose). Thomas algorithm with
-// the line's factors precomputed on the host (src/kernel.rs,
+// the line's factors precomputed on the host (src/model/kernel.rs,
 // prefilter_factors; the f64 twin is prefilter_axis). One invocation per line.
 // PREFILTER_TARGET 0: coefficients of the volume (the x pass reads the
 // volume); 1: the back-projection; 2: the sensitivity. PREFILTER_AXIS: 0, 1

@@ -4,7 +4,7 @@
 // points (2/5 at the point, 1/20 at its 8 nearest, 1/30 at its 6 second
 // nearest, zero outside the lattice). P = the resulting polynomial in B,
 // so it is symmetric and applying it after the gather keeps the pair an
-// exact transpose. f64 twin: quintic_prefilter in src/kernel.rs; the roles
+// exact transpose. f64 twin: quintic_prefilter in src/model/kernel.rs; the roles
 // of the steps and their images: ChebyshevStep in src/engine/recording.rs.
 // PREFILTER_TARGET 0: the volume's coefficients; 1: the back-projection;
 // 2: the sensitivity. CHEBYSHEV_STEP: 0 first, 1 second, 2 odd, 3 even,

@@ -1,5 +1,5 @@
 // Basis functions of the projector model (DESIGN section 6). Mirrors
-// src/kernel.rs: the same f32 operations in the same order, all `precise`,
+// src/model/kernel.rs: the same f32 operations in the same order, all `precise`,
 // so that the forward pass and the matched gather compute identical weights.
 // Exactly one KERNEL_* is defined by the variant table.
 #ifndef VKEM_KERNEL_GLSL
@@ -48,7 +48,7 @@ float kernel_weight(vec3 d) {
 // BCC quintic box spline, exactly: the line integral of the product of four
 // hats H(a_n + s), a_n the offset's projections on the cube diagonals, as
 // five quartic pieces each integrated by three-point Gauss-Legendre (the
-// derivation is at quintic_box in src/kernel.rs). Straight-line code: no
+// derivation is at quintic_box in src/model/kernel.rs). Straight-line code: no
 // loops, so lavapipe's per-invocation loop count is not spent here.
 float quintic_factor(bool falling, float an, float s) {
     precise float v = falling ? (2.0 - an - s) : (an + s);

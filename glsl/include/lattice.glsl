@@ -1,5 +1,5 @@
 // Lattice storage and the nearest-neighbour (Voronoi cell) lookup
-// (DESIGN section 2). Mirrors src/lattice.rs: same operations, same order.
+// (DESIGN section 2). Mirrors src/model/lattice.rs: same operations, same order.
 // Exactly one of LATTICE_CC / LATTICE_BCC is defined by the variant table.
 #ifndef VKEM_LATTICE_GLSL
 #define VKEM_LATTICE_GLSL

@@ -4,7 +4,7 @@
 #ifndef VKEM_PASS_CONSTANTS_GLSL
 #define VKEM_PASS_CONSTANTS_GLSL
 
-// Safety-rule counters of one slot (src/mlem.rs, SafetyCounts).
+// Safety-rule counters of one slot (src/mlem/mod.rs, SafetyCounts).
 #define COUNTER_EMPTY_RAYS 0
 #define COUNTER_UNEXPLAINED_RAYS 1
 #define COUNTER_CAPPED_RATIOS 2

@@ -1,5 +1,5 @@
 // Ray-sample placement shared by every pass (DESIGN section 3).
-// Mirrors src/geometry.rs (Sampling): the same f32 operations in the same
+// Mirrors src/model/geometry.rs (Sampling): the same f32 operations in the same
 // order, all `precise`, so that the forward and back-projection (and the CPU
 // reference) place every sample at the same bits.
 #ifndef VKEM_SAMPLING_GLSL

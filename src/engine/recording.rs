@@ -126,7 +126,7 @@ impl Pass {
     }
 }
 
-/// Push constants of every pass (`PassConstants` in glsl/include/bindings.glsl).
+/// Push constants of every pass (`PassConstants` in glsl/include/pass_constants.glsl).
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
 pub struct PassConstants {

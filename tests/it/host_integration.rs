@@ -3,7 +3,7 @@
 //! its own command buffer, submits it itself, and gets the same projections
 //! as vkem's own submission.
 
-mod common;
+use crate::common::RandomValues;
 use ash::vk;
 use std::ffi::c_void;
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -31,16 +31,16 @@ unsafe extern "system" fn count_errors(
 
 #[test]
 fn engine_records_into_a_host_command_buffer() {
-    let sampling = common::awkward_sampling(LatticeKind::Bcc);
-    let x = common::Rng::new(5).values(sampling.lattice.len(), 0.1, 1.0);
+    let sampling = crate::common::awkward_sampling(LatticeKind::Bcc);
+    let x = crate::common::Rng::new(5).values(sampling.lattice.len(), 0.1, 1.0);
 
     // vkem's own submission, the expected result.
-    let own = common::device();
+    let own = crate::common::device();
     let expected = Engine::new(&own, sampling.clone())
         .unwrap()
         .forward(&x)
         .unwrap();
-    common::assert_clean(&own);
+    crate::common::assert_clean(&own);
 
     // SAFETY (whole block): plain host-side Vulkan set-up and teardown in
     // the order the specification requires; every handle is used on the
@@ -128,6 +128,9 @@ fn engine_records_into_a_host_command_buffer() {
             device
                 .begin_command_buffer(cmd, &vk::CommandBufferBeginInfo::default())
                 .unwrap();
+            // Engine::record's contract: `cmd` is recording on the engine's
+            // device, the host orders its own work after it (below) and
+            // waits for it before the engine is dropped.
             engine.record(cmd, &[engine.op(Pass::Forward, 0)]);
             // The host makes vkem's writes visible to the transfer that follows.
             let barrier = [vk::MemoryBarrier::default()

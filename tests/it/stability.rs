@@ -2,8 +2,7 @@
 //! reconstructions are bit-identical; a thousand iterations stay finite with
 //! a non-decreasing log-likelihood.
 
-mod common;
-use common::*;
+use crate::common::*;
 use vkem::engine::{Engine, MlemSettings};
 use vkem::model::geometry::{ParallelBeam, Sampling};
 use vkem::model::lattice::{Lattice, LatticeKind};

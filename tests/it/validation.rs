@@ -1,11 +1,10 @@
 //! The validation layer is really listening: a deliberate misuse is caught.
 
-mod common;
 use ash::vk;
 
 #[test]
 fn validation_layer_reports_misuse() {
-    let device = common::device();
+    let device = crate::common::device();
     assert!(device.validation_errors().is_empty());
     // A buffer of size 0 violates VUID-VkBufferCreateInfo-size-00912.
     let info = vk::BufferCreateInfo::default()

@@ -1,8 +1,7 @@
 //! GPU forward and back-projection against the f64 CPU reference, and
 //! axis-aligned rays against exact column sums.
 
-mod common;
-use common::*;
+use crate::common::*;
 use vkem::engine::Engine;
 use vkem::model::geometry::{ParallelBeam, Sampling};
 use vkem::model::lattice::{Lattice, LatticeKind};

@@ -1,12 +1,11 @@
 //! The experiment end to end at a tiny size: every output is written, the
 //! CSV is complete and finite, and the report's verdicts follow from it.
 
-mod common;
 use vkem::experiments::paper::{run, ExperimentConfig};
 
 #[test]
 fn tiny_experiment_writes_a_consistent_report() {
-    let device = common::device();
+    let device = crate::common::device();
     let out = std::env::temp_dir().join(format!("vkem-test-experiment-{}", std::process::id()));
     let config = ExperimentConfig {
         size: 12,
@@ -19,7 +18,7 @@ fn tiny_experiment_writes_a_consistent_report() {
         out: out.clone(),
     };
     let report = run(&device, &config, |_, _, _| {}).unwrap();
-    common::assert_clean(&device);
+    crate::common::assert_clean(&device);
     let text = std::fs::read_to_string(&report).unwrap();
     let csv = std::fs::read_to_string(out.join("rmse.csv")).unwrap();
     let rows: Vec<Vec<&str>> = csv

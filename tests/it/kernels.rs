@@ -3,8 +3,7 @@
 //! reference; the voxel-driven back-projector agrees with its CPU twin and
 //! its mismatch with each forward kernel is measured and reported.
 
-mod common;
-use common::*;
+use crate::common::*;
 use vkem::engine::{Engine, EngineOptions, MlemSettings};
 use vkem::model::geometry::{ParallelBeam, Sampling};
 use vkem::model::kernel::{BackProjector, Kernel};

@@ -1,7 +1,6 @@
 //! BCC (and CC) storage and nearest-neighbour lookup against brute force.
 
-mod common;
-use common::Rng;
+use crate::rng::Rng;
 use vkem::model::lattice::{index_coords, Lattice, LatticeKind};
 
 #[test]

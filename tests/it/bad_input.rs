@@ -1,7 +1,6 @@
 //! Bad input gets a clear error naming the file, field, value or limit.
 
-mod common;
-use common::*;
+use crate::common::*;
 use std::path::{Path, PathBuf};
 use vkem::engine::Engine;
 use vkem::model::geometry::{ParallelBeam, Sampling};

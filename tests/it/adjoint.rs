@@ -1,8 +1,7 @@
 //! The dot-product test <A x, y> = <x, A^T y> for the GPU pair (gather
 //! back-projection) and for the f64 CPU pair.
 
-mod common;
-use common::*;
+use crate::common::*;
 use vkem::engine::Engine;
 use vkem::model::geometry::{ParallelBeam, Sampling};
 use vkem::model::lattice::{Lattice, LatticeKind};

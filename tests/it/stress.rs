@@ -4,8 +4,7 @@
 //! falls) and, where one exists, an independent truth: MLEM's count
 //! conservation, the f64 CPU reference, a symmetry of the problem.
 
-mod common;
-use common::*;
+use crate::common::*;
 use std::sync::Arc;
 use vkem::engine::{Engine, EngineOptions, MlemResult, MlemSettings};
 use vkem::mlem::CorrectionPolicy;

@@ -1,7 +1,6 @@
 //! Analytic projections against brute-force integration along the same rays.
 
-mod common;
-use common::Rng;
+use crate::rng::Rng;
 use vkem::model::geometry::ParallelBeam;
 use vkem::model::phantom::{Ellipsoid, Phantom};
 

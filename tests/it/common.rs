@@ -1,7 +1,8 @@
 //! Shared helpers of the integration tests: a validated Vulkan device, a
-//! seeded random generator, norms, the GPU dot-product test.
-#![allow(dead_code)]
+//! seeded random generator (`support/rng.rs`, shared with the GPU-free
+//! tests), norms, the GPU dot-product test.
 
+pub use crate::rng::Rng;
 use std::sync::Arc;
 use vkem::engine::Engine;
 use vkem::model::geometry::{ParallelBeam, Sampling};
@@ -44,35 +45,6 @@ pub fn assert_clean(device: &Device) {
         errors.len(),
         errors.join("\n")
     );
-}
-
-/// SplitMix64: small, seeded, good enough for test data.
-pub struct Rng(u64);
-
-impl Rng {
-    pub fn new(seed: u64) -> Self {
-        Rng(seed)
-    }
-
-    pub fn next_u64(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-
-    /// Uniform in [0, 1).
-    pub fn uniform(&mut self) -> f64 {
-        (self.next_u64() >> 11) as f64 / (1u64 << 53) as f64
-    }
-
-    /// `n` values uniform in [lo, hi), as f32.
-    pub fn values(&mut self, n: usize, lo: f64, hi: f64) -> Vec<f32> {
-        (0..n)
-            .map(|_| (lo + (hi - lo) * self.uniform()) as f32)
-            .collect()
-    }
 }
 
 /// The dot-product test of an engine's pair on seeded random positive x
@@ -155,5 +127,19 @@ pub fn awkward_geometry() -> ParallelBeam {
         nv: 9,
         pixel_size: [0.17, 0.21],
         center_offset: [0.031, -0.027],
+    }
+}
+
+/// Random f32 vectors for the GPU tests.
+pub trait RandomValues {
+    /// `n` values uniform in `[lo, hi)`.
+    fn values(&mut self, n: usize, lo: f64, hi: f64) -> Vec<f32>;
+}
+
+impl RandomValues for Rng {
+    fn values(&mut self, n: usize, lo: f64, hi: f64) -> Vec<f32> {
+        (0..n)
+            .map(|_| (lo + (hi - lo) * self.uniform()) as f32)
+            .collect()
     }
 }

@@ -1,7 +1,6 @@
 //! MLEM on a uniform ellipsoid from exact projections, GPU against CPU.
 
-mod common;
-use common::*;
+use crate::common::*;
 use vkem::engine::{Engine, MlemSettings};
 use vkem::mlem::CorrectionPolicy;
 use vkem::model::geometry::{ParallelBeam, Sampling};
@@ -170,7 +169,8 @@ fn safety_rules_fire_and_are_counted() {
 /// iteration; its figures equal the host's f64 ones on the downloaded volume.
 #[test]
 fn figures_of_merit_match_the_host() {
-    use vkem::engine::{host_figures, EngineOptions};
+    use vkem::engine::EngineOptions;
+    use vkem::mlem::host_figures;
     for kind in [LatticeKind::Cc, LatticeKind::Bcc] {
         let (sampling, phantom) = problem(kind);
         let truth: Vec<f32> = phantom

@@ -1,0 +1,21 @@
+//! The integration tests that need a Vulkan device: lavapipe by default
+//! (`VKEM_TEST_DEVICE` picks another), with the validation layer on; any
+//! error it reports fails the test, and a machine without a device fails
+//! every test here with a message saying so. One binary, one module per
+//! subject. The GPU-free tests are in `tests/model`.
+
+mod common;
+#[path = "../support/rng.rs"]
+mod rng;
+
+mod adjoint;
+mod bad_input;
+mod experiment;
+mod host_integration;
+mod kernels;
+mod mlem;
+mod processes;
+mod reference_agreement;
+mod stability;
+mod stress;
+mod validation;
