@@ -4,7 +4,7 @@
 //! the check that a variant binds only what its pass declares.
 
 use super::recording::{ChebyshevStep, Pass, PrefilterTarget};
-use super::shaders::{ShaderVariant, PASS_VARIANTS};
+use super::shaders::{PassVariant, ShaderVariant, PASS_VARIANTS};
 use crate::mlem::CorrectionPolicy;
 use crate::model::kernel::{BackProjector, Kernel, Prefilter};
 use crate::model::lattice::LatticeKind;
@@ -62,14 +62,17 @@ impl PairKey {
         passes
     }
 
+    /// Whether `row` runs `pass` for this pair.
+    fn runs(self, row: &PassVariant, pass: Pass) -> bool {
+        row.pass == pass
+            && row.lattice.is_none_or(|l| l == self.lattice)
+            && row.kernels.is_none_or(|k| k.contains(&self.kernel))
+            && row.back.is_none_or(|b| b == self.back)
+    }
+
     /// The variant that runs `pass` for this pair.
     pub fn variant(self, pass: Pass) -> Result<ShaderVariant> {
-        let mut rows = PASS_VARIANTS.iter().filter(|row| {
-            row.pass == pass
-                && row.lattice.is_none_or(|l| l == self.lattice)
-                && row.kernels.is_none_or(|k| k.contains(&self.kernel))
-                && row.back.is_none_or(|b| b == self.back)
-        });
+        let mut rows = PASS_VARIANTS.iter().filter(|row| self.runs(row, pass));
         let row = rows.next().ok_or_else(|| {
             anyhow!(
                 "no shader variant runs {pass:?} for the {} kernel on {:?} with the {} \
@@ -177,12 +180,7 @@ mod tests {
                 let variant = pair.variant(pass).unwrap();
                 let matching = PASS_VARIANTS
                     .iter()
-                    .filter(|row| {
-                        row.pass == pass
-                            && row.lattice.is_none_or(|l| l == pair.lattice)
-                            && row.kernels.is_none_or(|k| k.contains(&pair.kernel))
-                            && row.back.is_none_or(|b| b == pair.back)
-                    })
+                    .filter(|row| pair.runs(row, pass))
                     .count();
                 assert_eq!(matching, 1, "{pass:?} of {pair:?}");
                 let problems = undeclared_uses(pass, &variant);
@@ -198,6 +196,35 @@ mod tests {
         }
     }
 
+    /// `pass`'s variant for `pair` with one binding use added or changed:
+    /// what `undeclared_uses` says of it.
+    fn planted(
+        pair: PairKey,
+        pass: Pass,
+        resource: Resource,
+        read: bool,
+        written: bool,
+    ) -> Vec<String> {
+        let variant = pair.variant(pass).unwrap();
+        assert!(undeclared_uses(pass, &variant).is_empty());
+        let mut uses: Vec<BindingUse> = variant
+            .uses
+            .iter()
+            .copied()
+            .filter(|u| u.resource != resource)
+            .collect();
+        uses.push(BindingUse {
+            resource,
+            read,
+            written,
+        });
+        let planted = ShaderVariant {
+            uses: Box::leak(uses.into_boxed_slice()),
+            ..variant
+        };
+        undeclared_uses(pass, &planted)
+    }
+
     #[test]
     fn a_planted_undeclared_access_is_caught() {
         let pair = PairKey {
@@ -205,52 +232,19 @@ mod tests {
             kernel: Kernel::Nearest,
             back: BackProjector::Matched,
         };
-        let forward = pair.variant(Pass::Forward).unwrap();
-        assert!(undeclared_uses(Pass::Forward, &forward).is_empty());
-        // The forward pass starts reading the ratios, and writing the volume.
-        let mut uses = forward.uses.to_vec();
-        uses.push(BindingUse {
-            resource: Resource::Ratio,
-            read: true,
-            written: false,
-        });
-        let planted = ShaderVariant {
-            uses: Box::leak(uses.into_boxed_slice()),
-            ..forward
-        };
-        let problems = undeclared_uses(Pass::Forward, &planted);
+        // The forward pass starts reading the ratios.
+        let problems = planted(pair, Pass::Forward, Resource::Ratio, true, false);
         assert_eq!(problems.len(), 1, "{problems:?}");
         assert!(problems[0].contains("reads Ratio"), "{problems:?}");
-        let mut uses = forward.uses.to_vec();
-        for u in &mut uses {
-            if u.resource == Resource::Volume {
-                u.written = true;
-            }
-        }
-        let planted = ShaderVariant {
-            uses: Box::leak(uses.into_boxed_slice()),
-            ..forward
-        };
-        let problems = undeclared_uses(Pass::Forward, &planted);
-        assert!(
-            problems.iter().any(|p| p.contains("writes Volume")),
-            "{problems:?}"
-        );
-        // Host data may be read by anyone and written by no one.
-        let update = pair.variant(Pass::Update).unwrap();
-        let mut uses = update.uses.to_vec();
-        uses.push(BindingUse {
-            resource: Resource::AngleTable,
-            read: true,
-            written: true,
-        });
-        let planted = ShaderVariant {
-            uses: Box::leak(uses.into_boxed_slice()),
-            ..update
-        };
-        let problems = undeclared_uses(Pass::Update, &planted);
+        // It starts writing the volume it reads.
+        let problems = planted(pair, Pass::Forward, Resource::Volume, true, true);
         assert_eq!(problems.len(), 1, "{problems:?}");
-        assert!(problems[0].contains("writes AngleTable"));
+        assert!(problems[0].contains("writes Volume"), "{problems:?}");
+        // Host data may be read by anyone and written by no one.
+        let problems = planted(pair, Pass::Update, Resource::AngleTable, true, true);
+        assert_eq!(problems.len(), 1, "{problems:?}");
+        assert!(problems[0].contains("writes AngleTable"), "{problems:?}");
+        assert!(planted(pair, Pass::Update, Resource::AngleTable, true, false).is_empty());
     }
 
     #[test]

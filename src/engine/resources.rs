@@ -1,5 +1,5 @@
 //! The GPU resources of one problem, allocated, bound and initialised from
-//! the one table ([`table::RESOURCES`]): the [`Resource`] enum is generated
+//! the one table ([`super::table::RESOURCES`]): the [`Resource`] enum is generated
 //! from it, each row's [`Size`] rule gives its extent, its
 //! [`ResourceKind`] its descriptor type, and its index its binding.
 
