@@ -10,6 +10,7 @@ use crate::model::geometry::{ParallelBeam, Sampling};
 use crate::model::kernel::{BackProjector, Kernel};
 use crate::model::lattice::{Lattice, LatticeKind};
 use crate::model::phantom::Phantom;
+use crate::report::markdown::Table;
 use crate::report::plot::{self, Series, PALETTE};
 use crate::vk::Device;
 use anyhow::{ensure, Result};
@@ -226,7 +227,20 @@ fn write_outputs(config: &BenchConfig, rows: &[BenchRow]) -> Result<()> {
          (within its noise level).\n\n",
         config.size, config.angles, config.size, config.size, config.iterations
     );
-    md.push_str("| noise | lattice | kernel | back | step | s/iter | total s | RMSE final | RMSE best | mismatch | LL fell | Pareto |\n|---|---|---|---|---|---|---|---|---|---|---|---|\n");
+    let mut table = Table::new(&[
+        "noise",
+        "lattice",
+        "kernel",
+        "back",
+        "step",
+        "s/iter",
+        "total s",
+        "RMSE final",
+        "RMSE best",
+        "mismatch",
+        "LL fell",
+        "Pareto",
+    ]);
     let mut series = Vec::new();
     for (n_level, level) in config.noise.iter().enumerate() {
         let idx: Vec<usize> = (0..rows.len())
@@ -235,22 +249,20 @@ fn write_outputs(config: &BenchConfig, rows: &[BenchRow]) -> Result<()> {
         let subset: Vec<BenchRow> = idx.iter().map(|&i| rows[i].clone()).collect();
         let front = pareto_front(&subset);
         for (k, r) in subset.iter().enumerate() {
-            writeln!(
-                md,
-                "| {} | {} | {} | {} | {} | {:.4} | {:.3} | {:.5} | {:.5} | {:.2e} | {} | {} |",
+            table.row(&[
                 noise(r.noise),
-                r.lattice.name(),
-                r.kernel.name(),
-                r.back.name(),
-                r.step,
-                r.seconds_per_iteration,
-                r.total_seconds,
-                r.final_rmse,
-                r.best_rmse,
-                r.mismatch,
-                if r.likelihood_fell { "**yes**" } else { "no" },
-                if front.contains(&k) { "*" } else { "" }
-            )?;
+                r.lattice.name().to_string(),
+                r.kernel.name().to_string(),
+                r.back.name().to_string(),
+                r.step.to_string(),
+                format!("{:.4}", r.seconds_per_iteration),
+                format!("{:.3}", r.total_seconds),
+                format!("{:.5}", r.final_rmse),
+                format!("{:.5}", r.best_rmse),
+                format!("{:.2e}", r.mismatch),
+                (if r.likelihood_fell { "**yes**" } else { "no" }).to_string(),
+                (if front.contains(&k) { "*" } else { "" }).to_string(),
+            ]);
         }
         // One marker series per pair for this level, and the front as a line.
         for (k, r) in subset.iter().enumerate() {
@@ -273,6 +285,7 @@ fn write_outputs(config: &BenchConfig, rows: &[BenchRow]) -> Result<()> {
             markers: false,
         });
     }
+    md.push_str(&table.finish());
     md.push_str("\n![run time against RMSE](bench.png)\n");
     // The paper's Figure 5: RMSE after the last iteration by lattice and
     // kernel (matched pairs, the first step), grouped by noise level.

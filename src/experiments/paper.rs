@@ -10,6 +10,7 @@ use crate::mlem::{host_figures, Figures};
 use crate::model::geometry::{ParallelBeam, Sampling};
 use crate::model::lattice::{Lattice, LatticeKind};
 use crate::model::phantom::Phantom;
+use crate::report::markdown::Table;
 use crate::report::picture::{self, Plane};
 use crate::report::plot::{self, Series, PALETTE};
 use crate::vk::Device;
@@ -424,10 +425,11 @@ fn small_spheres(setup: &Setup, progress: &mut impl FnMut(&str, u32, u32)) -> Re
         .map(|&v| v as f32)
         .collect();
     let mut text = format!(
-        "{} spheres of radius 2 CC spacings, noiseless data, {} iterations:\n\n| lattice | RMSE | images |\n|---|---|---|\n",
+        "{} spheres of radius 2 CC spacings, noiseless data, {} iterations:\n\n",
         phantom.ellipsoids.len(),
         config.iterations
     );
+    let mut table = Table::new(&["lattice", "RMSE", "images"]);
     for case in &CASES[..2] {
         let lattice = Lattice::for_box(
             case.kind,
@@ -454,13 +456,13 @@ fn small_spheres(setup: &Setup, progress: &mut impl FnMut(&str, u32, u32)) -> Re
             picture::range(&render),
             zoom,
         )?;
-        writeln!(
-            text,
-            "| {} | {:.5} | ![MIP]({mip_name}) ![emission]({render_name}) |",
-            case.label,
-            run.final_rmse()
-        )?;
+        table.row(&[
+            case.label.to_string(),
+            format!("{:.5}", run.final_rmse()),
+            format!("![MIP]({mip_name}) ![emission]({render_name})"),
+        ]);
     }
+    text.push_str(&table.finish());
     Ok(text)
 }
 
@@ -498,33 +500,42 @@ fn write_report(
         config.iterations,
         config.seed
     )?;
-    writeln!(md, "| noise | realised PSNR | lattice | storage | points | RMSE final | RMSE best | region RMSE | region variance | s / iteration |")?;
-    writeln!(md, "|---|---|---|---|---|---|---|---|---|---|")?;
+    let mut table = Table::new(&[
+        "noise",
+        "realised PSNR",
+        "lattice",
+        "storage",
+        "points",
+        "RMSE final",
+        "RMSE best",
+        "region RMSE",
+        "region variance",
+        "s / iteration",
+    ]);
     for r in runs {
         let realised = noise_sets
             .iter()
             .find(|(p, _, _)| noise_name(*p) == r.noise)
             .map_or(f64::NAN, |s| s.2);
         let secs = r.records.iter().map(|x| x.seconds).sum::<f64>() / r.records.len() as f64;
-        writeln!(
-            md,
-            "| {} | {} | {} | {:?} | {} | {:.5} | {:.5} | {:.5} | {:.3e} | {:.3} |",
-            r.noise,
+        table.row(&[
+            r.noise.clone(),
             if realised.is_finite() {
                 format!("{realised:.2} dB")
             } else {
                 "-".into()
             },
-            r.case.label,
-            r.lattice.dims,
-            r.lattice.len(),
-            r.final_rmse(),
-            r.best_rmse(),
-            r.region_rmse(),
-            r.variance(),
-            secs
-        )?;
+            r.case.label.to_string(),
+            format!("{:?}", r.lattice.dims),
+            r.lattice.len().to_string(),
+            format!("{:.5}", r.final_rmse()),
+            format!("{:.5}", r.best_rmse()),
+            format!("{:.5}", r.region_rmse()),
+            format!("{:.3e}", r.variance()),
+            format!("{secs:.3}"),
+        ]);
     }
+    md.push_str(&table.finish());
     writeln!(md, "\n## The paper's claims\n")?;
     let by = |noise: &str, tag: &str| runs.iter().find(|r| r.noise == noise && r.case.tag == tag);
     let levels: Vec<String> = noise_sets.iter().map(|(p, _, _)| noise_name(*p)).collect();

@@ -1,14 +1,21 @@
-//! Line plots and bar charts as PNG: the RMSE curves of the experiments and
-//! the benchmark's run time against error.
+//! Line plots and bar charts as PNG (the RMSE curves of the experiments, the
+//! benchmark's run time against error and the paper's Figure 5), drawn with
+//! plotters' bitmap backend into an RGB buffer that `image` encodes.
+//! plotters draws text through a TrueType font: DejaVu Sans, embedded (the
+//! `dejavu` crate), so that no system font is needed.
 
 use super::picture::save_png;
-use anyhow::Result;
-use font8x8::UnicodeFonts;
-use image::{Rgb, RgbImage};
+use anyhow::{anyhow, Result};
+use image::RgbImage;
+use plotters::prelude::*;
+use plotters::style::text_anchor::{HPos, Pos, VPos};
+use std::ops::Range;
 use std::path::Path;
+use std::sync::Once;
 
 /// One curve of a plot.
 pub struct Series {
+    /// Shown in the legend; empty for none.
     pub label: String,
     pub points: Vec<(f64, f64)>,
     pub colour: [u8; 3],
@@ -28,93 +35,63 @@ pub const PALETTE: [[u8; 3]; 8] = [
     [127, 127, 127],
 ];
 
-const WHITE: Rgb<u8> = Rgb([255, 255, 255]);
-const BLACK: Rgb<u8> = Rgb([0, 0, 0]);
+/// The family every text is set in.
+const FONT: &str = "sans-serif";
 
-fn put(img: &mut RgbImage, x: i64, y: i64, c: Rgb<u8>) {
-    if x >= 0 && y >= 0 && (x as u32) < img.width() && (y as u32) < img.height() {
-        img.put_pixel(x as u32, y as u32, c);
+/// Registers the embedded font with plotters, once per process.
+fn register_font() -> Result<()> {
+    static ONCE: Once = Once::new();
+    let mut result = Ok(());
+    ONCE.call_once(|| {
+        result = plotters::style::register_font(
+            FONT,
+            FontStyle::Normal,
+            dejavu::sans_condensed::regular(),
+        )
+        .map_err(|_| anyhow!("the embedded DejaVu Sans font could not be parsed"));
+    });
+    result
+}
+
+/// Draws into a white `w x h` RGB canvas and writes it as PNG.
+fn render(
+    path: &Path,
+    (w, h): (u32, u32),
+    draw: impl FnOnce(&DrawingArea<BitMapBackend, plotters::coord::Shift>) -> Result<()>,
+) -> Result<()> {
+    register_font()?;
+    let mut buffer = vec![255u8; (w * h * 3) as usize];
+    {
+        let root = BitMapBackend::with_buffer(&mut buffer, (w, h)).into_drawing_area();
+        draw(&root).map_err(|e| anyhow!("plot {}: {e:#}", path.display()))?;
+        root.present()
+            .map_err(|e| anyhow!("plot {}: {e}", path.display()))?;
     }
+    let img = RgbImage::from_raw(w, h, buffer).expect("the buffer holds w x h RGB pixels");
+    save_png(path, &img)
 }
 
-fn line(img: &mut RgbImage, (x0, y0): (i64, i64), (x1, y1): (i64, i64), c: Rgb<u8>) {
-    let (dx, dy) = ((x1 - x0).abs(), -(y1 - y0).abs());
-    let (sx, sy) = (if x0 < x1 { 1 } else { -1 }, if y0 < y1 { 1 } else { -1 });
-    let (mut x, mut y, mut err) = (x0, y0, dx + dy);
-    loop {
-        put(img, x, y, c);
-        put(img, x, y + 1, c);
-        if x == x1 && y == y1 {
-            break;
-        }
-        let e2 = 2 * err;
-        if e2 >= dy {
-            err += dy;
-            x += sx;
-        }
-        if e2 <= dx {
-            err += dx;
-            y += sy;
-        }
+/// plotters' errors carry the backend's error type; anyhow wants one.
+fn plot_error<E: std::fmt::Display>(e: E) -> anyhow::Error {
+    anyhow!("{e}")
+}
+
+/// The range of the finite values, padded; `[0, 1]` when there are none.
+fn padded(values: impl Iterator<Item = f64>, pad: f64) -> Range<f64> {
+    let (lo, hi) = values
+        .filter(|v| v.is_finite())
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| {
+            (lo.min(v), hi.max(v))
+        });
+    if !lo.is_finite() {
+        return 0.0..1.0;
     }
+    let span = (hi - lo).max(1e-12 * hi.abs().max(1.0));
+    lo - pad * span..hi + pad * span
 }
 
-/// Draws ASCII text with the 8x8 font, top-left at (x, y).
-fn text(img: &mut RgbImage, x: i64, y: i64, s: &str, c: Rgb<u8>) {
-    for (n, ch) in s.chars().enumerate() {
-        if let Some(glyph) = font8x8::BASIC_FONTS.get(ch) {
-            for (row, bits) in glyph.iter().enumerate() {
-                for col in 0..8 {
-                    if bits >> col & 1 == 1 {
-                        put(img, x + 8 * n as i64 + col, y + row as i64, c);
-                    }
-                }
-            }
-        }
-    }
-}
-
-/// Round tick positions covering [lo, hi].
-fn ticks(lo: f64, hi: f64) -> Vec<f64> {
-    let span = (hi - lo).max(f64::MIN_POSITIVE);
-    let raw = span / 5.0;
-    let mag = 10f64.powf(raw.log10().floor());
-    let step = [1.0, 2.0, 5.0, 10.0]
-        .iter()
-        .map(|m| m * mag)
-        .find(|s| span / s <= 6.0)
-        .unwrap_or(10.0 * mag);
-    let first = (lo / step).ceil() as i64;
-    let last = (hi / step).floor() as i64;
-    (first..=last).map(|i| i as f64 * step).collect()
-}
-
-fn label(v: f64) -> String {
-    if v == 0.0 {
-        "0".into()
-    } else if v.abs() >= 1e4 || v.abs() < 1e-2 {
-        format!("{v:.1e}")
-    } else {
-        let s = format!("{v:.4}");
-        s.trim_end_matches('0').trim_end_matches('.').to_string()
-    }
-}
-
-/// Horizontal grid lines at the y ticks, labelled left of the plot area.
-fn y_grid(img: &mut RgbImage, left: i64, width: i64, ticks: Vec<f64>, py: impl Fn(f64) -> i64) {
-    for t in ticks {
-        line(
-            img,
-            (left, py(t)),
-            (left + width, py(t)),
-            Rgb([225, 225, 225]),
-        );
-        let l = label(t);
-        text(img, left - 8 - 8 * l.len() as i64, py(t) - 4, &l, BLACK);
-    }
-}
-
-/// A line plot with axes, ticks, a title, axis labels and a legend.
+/// A line plot with axes, ticks, a title, axis labels and a legend (the
+/// series with a label).
 pub fn write_plot(
     path: &Path,
     title: &str,
@@ -122,167 +99,223 @@ pub fn write_plot(
     y_label: &str,
     series: &[Series],
 ) -> Result<()> {
-    let (w, h) = (800u32, 520u32);
-    let (left, right, top, bottom) = (90i64, 20i64, 40i64, 60i64);
-    let mut img = RgbImage::from_pixel(w, h, WHITE);
-    let pts = series.iter().flat_map(|s| s.points.iter());
-    let (mut x0, mut x1, mut y0, mut y1) = (
-        f64::INFINITY,
-        f64::NEG_INFINITY,
-        f64::INFINITY,
-        f64::NEG_INFINITY,
-    );
-    for &(x, y) in pts.filter(|(x, y)| x.is_finite() && y.is_finite()) {
-        x0 = x0.min(x);
-        x1 = x1.max(x);
-        y0 = y0.min(y);
-        y1 = y1.max(y);
-    }
-    if !x0.is_finite() {
-        (x0, x1, y0, y1) = (0.0, 1.0, 0.0, 1.0);
-    }
-    if x1 <= x0 {
-        x1 = x0 + 1.0;
-    }
-    let pad = 0.05 * (y1 - y0).max(1e-12 * y1.abs().max(1.0));
-    (y0, y1) = (y0 - pad, y1 + pad);
-    let (pw, ph) = (w as i64 - left - right, h as i64 - top - bottom);
-    let px = |x: f64| left + ((x - x0) / (x1 - x0) * pw as f64).round() as i64;
-    let py = |y: f64| top + ph - ((y - y0) / (y1 - y0) * ph as f64).round() as i64;
-    let grey = Rgb([225, 225, 225]);
-    y_grid(&mut img, left, pw, ticks(y0, y1), py);
-    for t in ticks(x0, x1) {
-        line(&mut img, (px(t), top), (px(t), top + ph), grey);
-        let l = label(t);
-        text(
-            &mut img,
-            px(t) - 4 * l.len() as i64,
-            top + ph + 8,
-            &l,
-            BLACK,
-        );
-    }
-    line(&mut img, (left, top), (left, top + ph), BLACK);
-    line(&mut img, (left, top + ph), (left + pw, top + ph), BLACK);
-    for s in series {
-        let c = Rgb(s.colour);
-        let mut prev = None;
-        for &(x, y) in s
-            .points
-            .iter()
-            .filter(|(x, y)| x.is_finite() && y.is_finite())
-        {
-            let p = (px(x), py(y));
-            if let Some(q) = prev {
-                line(&mut img, q, p, c);
+    let points = || series.iter().flat_map(|s| s.points.iter());
+    let x_range = padded(points().map(|p| p.0), 0.0);
+    let y_range = padded(points().map(|p| p.1), 0.05);
+    render(path, (800, 520), |root| {
+        root.fill(&WHITE).map_err(plot_error)?;
+        let mut chart = ChartBuilder::on(root)
+            .caption(title, (FONT, 18))
+            .margin(14)
+            .x_label_area_size(40)
+            .y_label_area_size(70)
+            .build_cartesian_2d(x_range, y_range)
+            .map_err(plot_error)?;
+        chart
+            .configure_mesh()
+            .x_desc(x_label)
+            .y_desc(y_label)
+            .label_style((FONT, 13))
+            .light_line_style(RGBColor(238, 238, 238))
+            .draw()
+            .map_err(plot_error)?;
+        for s in series {
+            let colour = RGBColor(s.colour[0], s.colour[1], s.colour[2]);
+            let finite: Vec<(f64, f64)> = s
+                .points
+                .iter()
+                .copied()
+                .filter(|(x, y)| x.is_finite() && y.is_finite())
+                .collect();
+            let drawn = chart
+                .draw_series(LineSeries::new(finite.clone(), colour.stroke_width(2)))
+                .map_err(plot_error)?;
+            if !s.label.is_empty() {
+                drawn.label(s.label.as_str()).legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 18, y)], colour.stroke_width(2))
+                });
             }
             if s.markers {
-                for d in -2..=2 {
-                    put(&mut img, p.0 + d, p.1, c);
-                    put(&mut img, p.0, p.1 + d, c);
-                }
+                chart
+                    .draw_series(finite.iter().map(|&p| Cross::new(p, 3, colour)))
+                    .map_err(plot_error)?;
             }
-            prev = Some(p);
         }
-    }
-    text(&mut img, left, 14, title, BLACK);
-    text(
-        &mut img,
-        left + pw / 2 - 4 * x_label.len() as i64,
-        h as i64 - 24,
-        x_label,
-        BLACK,
-    );
-    text(&mut img, 8, 26, y_label, BLACK);
-    for (n, s) in series.iter().filter(|s| !s.label.is_empty()).enumerate() {
-        let y = top + 10 + 14 * n as i64;
-        let x = left + pw - 12 - 8 * s.label.len() as i64 - 24;
-        line(&mut img, (x, y + 4), (x + 16, y + 4), Rgb(s.colour));
-        text(&mut img, x + 22, y, &s.label, BLACK);
-    }
-    save_png(path, &img)
+        if series.iter().any(|s| !s.label.is_empty()) {
+            chart
+                .configure_series_labels()
+                .label_font((FONT, 13))
+                .background_style(WHITE.mix(0.85))
+                .border_style(BLACK)
+                .position(SeriesLabelPosition::UpperRight)
+                .draw()
+                .map_err(plot_error)?;
+        }
+        Ok(())
+    })
 }
 
 /// A grouped bar chart: one group per entry of `groups` (its label under
-/// it), one bar per (label, value) inside, bars coloured by their position.
+/// it), one bar per (label, value) inside, coloured by its label, with a
+/// legend of the labels.
 pub fn write_bar_chart(
     path: &Path,
     title: &str,
     y_label: &str,
     groups: &[(String, Vec<(String, f64)>)],
 ) -> Result<()> {
-    let (w, h) = (900u32, 520u32);
-    let (left, right, top, bottom) = (90i64, 20i64, 40i64, 70i64);
-    let mut img = RgbImage::from_pixel(w, h, WHITE);
+    let mut labels: Vec<&str> = Vec::new();
+    for (_, bars) in groups {
+        for (label, _) in bars {
+            if !labels.contains(&label.as_str()) {
+                labels.push(label);
+            }
+        }
+    }
+    let colour_of = |label: &str| {
+        let c = PALETTE[labels.iter().position(|l| *l == label).unwrap_or(0) % PALETTE.len()];
+        RGBColor(c[0], c[1], c[2])
+    };
     let max = groups
         .iter()
         .flat_map(|(_, bars)| bars.iter().map(|b| b.1))
         .filter(|v| v.is_finite())
         .fold(0.0f64, f64::max)
         .max(f64::MIN_POSITIVE);
-    let (pw, ph) = (w as i64 - left - right, h as i64 - top - bottom);
-    // Headroom above the tallest bar for the legend.
-    let py = |y: f64| top + ph - ((y / (1.45 * max)) * ph as f64).round() as i64;
-    y_grid(&mut img, left, pw, ticks(0.0, 1.45 * max), py);
-    let n_groups = groups.len().max(1) as i64;
-    let group_w = pw / n_groups;
-    let mut legend: Vec<String> = Vec::new();
-    for (g, (name, bars)) in groups.iter().enumerate() {
-        let x0 = left + g as i64 * group_w;
-        let bar_w = ((group_w - 20) / bars.len().max(1) as i64).max(2);
-        for (b, (bar_label, value)) in bars.iter().enumerate() {
-            if !legend.contains(bar_label) {
-                legend.push(bar_label.clone());
-            }
-            let colour =
-                Rgb(PALETTE
-                    [legend.iter().position(|l| l == bar_label).unwrap_or(0) % PALETTE.len()]);
-            let xa = x0 + 10 + b as i64 * bar_w;
-            if value.is_finite() {
-                for x in xa..xa + bar_w - 2 {
-                    line(&mut img, (x, py(*value)), (x, top + ph), colour);
-                }
-            }
+    let n = groups.len().max(1);
+    render(path, (900, 520), |root| {
+        root.fill(&WHITE).map_err(plot_error)?;
+        // Headroom above the tallest bar for the legend.
+        let mut chart = ChartBuilder::on(root)
+            .caption(title, (FONT, 18))
+            .margin(14)
+            .x_label_area_size(40)
+            .y_label_area_size(70)
+            .build_cartesian_2d(0.0..n as f64, 0.0..1.45 * max)
+            .map_err(plot_error)?;
+        chart
+            .configure_mesh()
+            .disable_x_mesh()
+            // The groups are named under their bars below, not by ticks.
+            .x_label_formatter(&|_| String::new())
+            .y_desc(y_label)
+            .label_style((FONT, 13))
+            .light_line_style(RGBColor(238, 238, 238))
+            .draw()
+            .map_err(plot_error)?;
+        for (g, (_, bars)) in groups.iter().enumerate() {
+            let width = 0.9 / bars.len().max(1) as f64;
+            let bars = bars.iter().enumerate().filter(|(_, b)| b.1.is_finite());
+            chart
+                .draw_series(bars.map(|(b, (label, value))| {
+                    let x0 = g as f64 + 0.05 + b as f64 * width;
+                    Rectangle::new(
+                        [(x0, 0.0), (x0 + 0.92 * width, *value)],
+                        colour_of(label).filled(),
+                    )
+                }))
+                .map_err(plot_error)?;
         }
-        text(
-            &mut img,
-            x0 + group_w / 2 - 4 * name.len() as i64,
-            top + ph + 10,
-            name,
-            BLACK,
-        );
-    }
-    line(&mut img, (left, top), (left, top + ph), BLACK);
-    line(&mut img, (left, top + ph), (left + pw, top + ph), BLACK);
-    text(&mut img, left, 14, title, BLACK);
-    text(&mut img, 8, 26, y_label, BLACK);
-    for (n, l) in legend.iter().enumerate() {
-        let y = top + 10 + 14 * n as i64;
-        let x = left + pw - 12 - 8 * l.len() as i64 - 24;
-        for dy in 0..8 {
-            line(
-                &mut img,
-                (x, y + dy),
-                (x + 16, y + dy),
-                Rgb(PALETTE[n % PALETTE.len()]),
-            );
+        for &label in &labels {
+            let colour = colour_of(label);
+            // An empty series carries each label into the legend.
+            chart
+                .draw_series(std::iter::empty::<Rectangle<(f64, f64)>>())
+                .map_err(plot_error)?
+                .label(label)
+                .legend(move |(x, y)| {
+                    Rectangle::new([(x, y - 5), (x + 16, y + 5)], colour.filled())
+                });
         }
-        text(&mut img, x + 22, y, l, BLACK);
-    }
-    save_png(path, &img)
+        chart
+            .configure_series_labels()
+            .label_font((FONT, 13))
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .position(SeriesLabelPosition::UpperRight)
+            .draw()
+            .map_err(plot_error)?;
+        let name_style = TextStyle::from((FONT, 14).into_font())
+            .color(&BLACK)
+            .pos(Pos::new(HPos::Center, VPos::Top));
+        for (g, (name, _)) in groups.iter().enumerate() {
+            let (x, y) = chart.backend_coord(&(g as f64 + 0.5, 0.0));
+            root.draw(&Text::new(name.as_str(), (x, y + 8), name_style.clone()))
+                .map_err(plot_error)?;
+        }
+        Ok(())
+    })
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
 
+    fn pixels_of(img: &image::RgbImage, colour: [u8; 3]) -> usize {
+        img.pixels().filter(|p| p.0 == colour).count()
+    }
+
+    fn temp(name: &str) -> std::path::PathBuf {
+        std::env::temp_dir().join(format!("vkem-plot-{}-{name}", std::process::id()))
+    }
+
     #[test]
-    fn ticks_are_round_and_cover_the_range() {
-        assert_eq!(
-            ticks(0.0, 1.0),
-            vec![0.0, 0.2, 0.4, 0.6000000000000001, 0.8, 1.0]
+    fn a_plot_draws_every_series_and_its_text() {
+        let path = temp("lines.png");
+        let series = [
+            Series {
+                label: "falling".into(),
+                points: (0..20)
+                    .map(|i| (i as f64, 1.0 / (1.0 + i as f64)))
+                    .collect(),
+                colour: PALETTE[0],
+                markers: false,
+            },
+            Series {
+                label: String::new(),
+                points: vec![(3.0, 0.5), (f64::NAN, 1.0), (12.0, 0.2)],
+                colour: PALETTE[1],
+                markers: true,
+            },
+        ];
+        write_plot(&path, "title", "iteration", "RMSE", &series).unwrap();
+        let img = image::open(&path).unwrap().to_rgb8();
+        std::fs::remove_file(&path).unwrap();
+        assert_eq!(img.dimensions(), (800, 520));
+        // Both curves are drawn, the first also in the legend.
+        assert!(
+            pixels_of(&img, PALETTE[0]) > 400,
+            "{}",
+            pixels_of(&img, PALETTE[0])
         );
-        let t = ticks(0.013, 0.087);
-        assert!(t.len() >= 3 && t[0] >= 0.013 && *t.last().unwrap() <= 0.087);
+        assert!(pixels_of(&img, PALETTE[1]) > 100);
+        // Text and axes are black (or anti-aliased grey), not just colour.
+        let dark = img.pixels().filter(|p| p.0.iter().all(|&c| c < 80)).count();
+        assert!(dark > 1000, "{dark}");
+    }
+
+    #[test]
+    fn a_bar_chart_draws_a_bar_per_value_and_survives_odd_input() {
+        let path = temp("bars.png");
+        let groups = vec![
+            (
+                "cc".to_string(),
+                vec![("nn".to_string(), 0.2), ("cubic".to_string(), 0.1)],
+            ),
+            ("bcc".to_string(), vec![("nn".to_string(), f64::NAN)]),
+        ];
+        write_bar_chart(&path, "title", "RMSE", &groups).unwrap();
+        let img = image::open(&path).unwrap().to_rgb8();
+        assert_eq!(img.dimensions(), (900, 520));
+        // The taller bar has about twice the area of the shorter one.
+        let (a, b) = (pixels_of(&img, PALETTE[0]), pixels_of(&img, PALETTE[1]));
+        assert!(
+            b > 1000 && (a as f64 / b as f64 - 2.0).abs() < 0.3,
+            "{a} {b}"
+        );
+        // No groups at all still gives a picture.
+        write_bar_chart(&path, "empty", "RMSE", &[]).unwrap();
+        write_plot(&path, "empty", "x", "y", &[]).unwrap();
+        std::fs::remove_file(&path).unwrap();
     }
 }
