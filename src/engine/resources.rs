@@ -10,7 +10,7 @@ use crate::model::kernel::Prefilter;
 use crate::vk::{
     BindingKind, Bound, Buffer, Commands, DescriptorSet, Device, Image3d, PipelineLayout,
 };
-use anyhow::Result;
+use anyhow::{anyhow, Result};
 use ash::vk;
 use gpu_allocator::MemoryLocation;
 use std::sync::Arc;
@@ -34,9 +34,10 @@ impl Resource {
     }
 }
 
-/// The contents of a [`Size::HostData`] resource for a problem.
-fn host_data(r: Resource, sampling: &Sampling) -> Vec<u8> {
-    match r {
+/// The contents of a [`Size::HostData`] resource for a problem (a new
+/// host-data row adds its case here; the table test checks there is one).
+fn host_data(r: Resource, sampling: &Sampling) -> Option<Vec<u8>> {
+    Some(match r {
         Resource::SamplingConstants => bytemuck::bytes_of(&sampling.constants).to_vec(),
         Resource::AngleTable => bytemuck::cast_slice(&sampling.angle_table).to_vec(),
         Resource::PrefilterFactors => {
@@ -54,8 +55,8 @@ fn host_data(r: Resource, sampling: &Sampling) -> Vec<u8> {
             };
             bytemuck::cast_slice(&factors).to_vec()
         }
-        other => unreachable!("{other:?} is not host data"),
-    }
+        _ => return None,
+    })
 }
 
 /// What a resource's size rule resolves to for one problem.
@@ -101,7 +102,9 @@ impl Problem<'_> {
         let c = &self.sampling.constants;
         let lattice = self.sampling.lattice.dims;
         match r.row().size {
-            Size::HostData => Extent::Buffer(host_data(r, self.sampling).len() as u64),
+            Size::HostData => {
+                Extent::Buffer(host_data(r, self.sampling).map_or(0, |d| d.len() as u64))
+            }
             Size::Lattice => Extent::Image(lattice),
             Size::LatticeIf(need) => {
                 Extent::Image(if self.needs(need) { lattice } else { [1, 1, 1] })
@@ -166,7 +169,9 @@ impl Resources {
                         ResourceKind::UniformBuffer => vk::BufferUsageFlags::UNIFORM_BUFFER,
                         _ => vk::BufferUsageFlags::STORAGE_BUFFER,
                     };
-                    let data = host_data(r, problem.sampling);
+                    let data = host_data(r, problem.sampling).ok_or_else(|| {
+                        anyhow!("table row {}: host data without contents", row.name)
+                    })?;
                     debug_assert_eq!(data.len() as u64, bytes);
                     Allocation::Buffer(Buffer::with_data(device, row.label, &data, usage)?)
                 }
@@ -272,6 +277,24 @@ mod tests {
         for (i, r) in Resource::ALL.iter().enumerate() {
             assert_eq!(r.binding() as usize, i);
             assert_eq!(format!("{r:?}"), r.row().name);
+        }
+    }
+
+    #[test]
+    fn every_host_data_row_has_contents_and_nothing_else_does() {
+        use crate::model::geometry::{ParallelBeam, Sampling};
+        use crate::model::lattice::{Lattice, LatticeKind};
+        let lattice = Lattice::centred(LatticeKind::Cc, [4, 4, 4], 0.5).unwrap();
+        let geometry = ParallelBeam {
+            angles: ParallelBeam::full_circle(3),
+            nu: 4,
+            nv: 4,
+            pixel_size: [0.5, 0.5],
+            center_offset: [0.0, 0.0],
+        };
+        let sampling = Sampling::new(geometry, lattice, 0.25).unwrap();
+        for r in Resource::ALL {
+            assert_eq!(host_data(r, &sampling).is_some(), r.is_host_data(), "{r:?}");
         }
     }
 
