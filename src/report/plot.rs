@@ -7,6 +7,7 @@
 use super::picture::save_png;
 use anyhow::{anyhow, Result};
 use image::RgbImage;
+use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
 use std::ops::Range;
@@ -90,6 +91,23 @@ fn padded(values: impl Iterator<Item = f64>, pad: f64) -> Range<f64> {
     lo - pad * span..hi + pad * span
 }
 
+/// The charts' coordinates: f64 on both axes.
+type Chart<'a, 'b> =
+    ChartContext<'a, BitMapBackend<'b>, Cartesian2d<RangedCoordf64, RangedCoordf64>>;
+
+/// The legend of the labelled series, upper right.
+fn draw_legend<'a, 'b: 'a>(chart: &mut Chart<'a, 'b>) -> Result<()> {
+    chart
+        .configure_series_labels()
+        .label_font((FONT, 13))
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .position(SeriesLabelPosition::UpperRight)
+        .draw()
+        .map_err(plot_error)?;
+    Ok(())
+}
+
 /// A line plot with axes, ticks, a title, axis labels and a legend (the
 /// series with a label).
 pub fn write_plot(
@@ -142,14 +160,7 @@ pub fn write_plot(
             }
         }
         if series.iter().any(|s| !s.label.is_empty()) {
-            chart
-                .configure_series_labels()
-                .label_font((FONT, 13))
-                .background_style(WHITE.mix(0.85))
-                .border_style(BLACK)
-                .position(SeriesLabelPosition::UpperRight)
-                .draw()
-                .map_err(plot_error)?;
+            draw_legend(&mut chart)?;
         }
         Ok(())
     })
@@ -227,14 +238,7 @@ pub fn write_bar_chart(
                     Rectangle::new([(x, y - 5), (x + 16, y + 5)], colour.filled())
                 });
         }
-        chart
-            .configure_series_labels()
-            .label_font((FONT, 13))
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .position(SeriesLabelPosition::UpperRight)
-            .draw()
-            .map_err(plot_error)?;
+        draw_legend(&mut chart)?;
         let name_style = TextStyle::from((FONT, 14).into_font())
             .color(&BLACK)
             .pos(Pos::new(HPos::Center, VPos::Top));
