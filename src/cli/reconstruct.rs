@@ -7,7 +7,7 @@ use super::{
     check_validation, choose_lattice, open_device, progress, step, DeviceArgs, LatticeArgs,
 };
 use crate::engine::{Engine, EngineOptions, MlemSettings};
-use crate::mlem::IterationRecord;
+use crate::mlem::{IterationRecord, PhaseSeconds};
 use crate::model::geometry::Sampling;
 use crate::model::phantom::Phantom;
 use anyhow::{bail, ensure, Result};
@@ -284,6 +284,13 @@ pub fn run(args: &ReconstructArgs) -> Result<()> {
         "{} iterations in {:.3} s on the device; log-likelihood {:.6e} -> {:.6e}",
         args.iterations, total, result.initial_log_likelihood, last.log_likelihood
     );
+    if let Some(p) = PhaseSeconds::total(&result.records) {
+        println!(
+            "device time by phase: forward {:.3} s, correction {:.3} s, gather {:.3} s, \
+             update {:.3} s, figures of merit {:.3} s",
+            p.forward, p.correction, p.gather, p.update, p.metrics
+        );
+    }
     if let Some(f) = last.figures {
         let variance = f.region_variance.map_or(String::new(), |v| {
             format!(", variance in the region {v:.4e}")

@@ -2,11 +2,13 @@
 //! lists them ([`mlem_ops`]), many iterations per submit, with the
 //! statistics and figures of merit read back after each submit.
 
-use super::recording::mlem_ops;
+use super::recording::{mlem_ops, Phase};
 use super::table::COUNTERS_PER_SLOT;
 use super::{Engine, Resource};
 use crate::mlem::figures::figures_from_sums;
-use crate::mlem::{data_scale, CorrectionPolicy, Figures, IterationRecord, SafetyCounts};
+use crate::mlem::{
+    data_scale, CorrectionPolicy, Figures, IterationRecord, PhaseSeconds, SafetyCounts,
+};
 use anyhow::{bail, ensure, Result};
 use std::time::Instant;
 
@@ -185,7 +187,7 @@ impl Engine {
             let started = Instant::now();
             self.run(&ops, "MLEM iterations")?;
             let wall = started.elapsed().as_secs_f64();
-            let seconds = self.iteration_seconds(n, wall)?;
+            let (seconds, phases) = self.phase_seconds(n, wall)?;
             let (ll, counts) = self.read_statistics(n + 1)?;
             let figures = self.read_figures(n)?;
             if done == 0 {
@@ -199,6 +201,7 @@ impl Engine {
                     log_likelihood: ll[i + 1],
                     counts: counts[i],
                     figures: figures.get(i).copied(),
+                    phases: phases.get(i).copied(),
                 });
             }
             done += n;
@@ -207,8 +210,32 @@ impl Engine {
         Ok((initial_log_likelihood, records))
     }
 
-    /// Seconds of each of the `n` iterations of the last submit: from
-    /// timestamps when the queue has them, else the wall time shared evenly.
+    /// Seconds of each of the `n` MLEM iterations of the last submit and,
+    /// from timestamps, of each of their phases ([`mlem_ops`] writes one
+    /// after every phase); without timestamps the wall time shared evenly
+    /// and no phases.
+    fn phase_seconds(&self, n: u32, wall: f64) -> Result<(Vec<f64>, Vec<PhaseSeconds>)> {
+        let (Some(ts), Some(period)) = (&self.timestamps, self.device.timestamp_period_ns) else {
+            return Ok((vec![wall / f64::from(n); n as usize], Vec::new()));
+        };
+        let per = Phase::ALL.len();
+        let ticks = ts.read(1 + n * per as u32)?;
+        let seconds = |a: u64, b: u64| b.wrapping_sub(a) as f64 * period * 1e-9;
+        let phases: Vec<PhaseSeconds> = (0..n as usize)
+            .map(|i| {
+                let t = &ticks[i * per..=(i + 1) * per];
+                PhaseSeconds::from_array(std::array::from_fn(|p| seconds(t[p], t[p + 1])))
+            })
+            .collect();
+        let total = (0..n as usize)
+            .map(|i| seconds(ticks[i * per], ticks[(i + 1) * per]))
+            .collect();
+        Ok((total, phases))
+    }
+
+    /// Seconds of each of the `n` repeats [`Engine::time_pass`] recorded:
+    /// from timestamps when the queue has them, else the wall time shared
+    /// evenly.
     pub(super) fn iteration_seconds(&self, n: u32, wall: f64) -> Result<Vec<f64>> {
         match (&self.timestamps, self.device.timestamp_period_ns) {
             (Some(ts), Some(period)) => {

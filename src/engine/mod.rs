@@ -126,8 +126,11 @@ impl Engine {
             std::mem::size_of::<PassConstants>() as u32,
         )?;
         let pipelines = Pipelines::new(device, &resources.layout, pair)?;
+        // One before the first iteration of a submit and one after every
+        // phase of each (recording::Phase); time_pass needs fewer.
+        let stamps = 1 + (slots - 1) * recording::Phase::ALL.len() as u32;
         let timestamps = match device.timestamp_period_ns {
-            Some(_) => Some(Timestamps::new(device, slots)?),
+            Some(_) => Some(Timestamps::new(device, stamps)?),
             None => None,
         };
         let mut commands = Commands::new(device)?;

@@ -416,31 +416,72 @@ impl Dispatches {
     }
 }
 
+/// The phases of an MLEM iteration, each followed by a timestamp so that
+/// the log shows where an iteration's device time goes.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Phase {
+    /// The forward projection (with the prefilter, if any).
+    Forward = 0,
+    /// The correction c = y / p and the log-likelihood.
+    Correction = 1,
+    /// The back-projection by gather (with the prefilter, if any).
+    Gather = 2,
+    /// The multiplicative update.
+    Update = 3,
+    /// The figures of merit (empty without a truth).
+    Metrics = 4,
+}
+
+impl Phase {
+    /// Every phase, in recording order.
+    pub const ALL: [Phase; 5] = [
+        Phase::Forward,
+        Phase::Correction,
+        Phase::Gather,
+        Phase::Update,
+        Phase::Metrics,
+    ];
+
+    /// The timestamp written after this phase of iteration `n` (0-based)
+    /// of a submit; timestamp 0 precedes the first iteration.
+    pub fn timestamp(self, n: u32) -> u32 {
+        1 + n * Phase::ALL.len() as u32 + self as u32
+    }
+}
+
 /// The operations of `iterations` MLEM iterations, followed by one forward
 /// projection and correction that give the log-likelihood of the final
 /// estimate. Statistics slot `n` holds the correction of iterate `n`
 /// (slot 0: the start), the update of iteration `n + 1` and, with
-/// `metrics`, the figures of merit of iterate `n + 1`. Timestamp `n` is
-/// written after iteration `n` (timestamp 0 before the first).
+/// `metrics`, the figures of merit of iterate `n + 1`. With `timestamps`,
+/// timestamp 0 precedes the first iteration and [`Phase::timestamp`]
+/// follows each phase of each iteration.
 pub fn mlem_ops(iterations: u32, d: &Dispatches, timestamps: bool, metrics: bool) -> Vec<Op> {
     let mut ops = vec![
         Op::Clear(Resource::Counters),
         Op::Clear(Resource::LogLikelihood),
     ];
+    let stamp = |ops: &mut Vec<Op>, phase: Phase, n: u32| {
+        if timestamps {
+            ops.push(Op::Timestamp(phase.timestamp(n)));
+        }
+    };
     if timestamps {
         ops.push(Op::Timestamp(0));
     }
     for n in 0..iterations {
         ops.extend(d.forward_ops(n));
+        stamp(&mut ops, Phase::Forward, n);
         ops.push(d.op(Pass::Correction, n));
+        stamp(&mut ops, Phase::Correction, n);
         ops.extend(d.back_ops(n));
+        stamp(&mut ops, Phase::Gather, n);
         ops.push(d.op(Pass::Update, n));
+        stamp(&mut ops, Phase::Update, n);
         if metrics {
             ops.push(d.op(Pass::Metrics, n));
         }
-        if timestamps {
-            ops.push(Op::Timestamp(n + 1));
-        }
+        stamp(&mut ops, Phase::Metrics, n);
     }
     ops.extend(d.forward_ops(iterations));
     ops.push(d.op(Pass::Correction, iterations));
@@ -590,6 +631,35 @@ mod tests {
         // The last step writes the back-projection; the update waits for it.
         let (_, writes) = ops[6].access();
         assert_eq!(writes, [Resource::Backprojection]);
+    }
+
+    #[test]
+    fn a_timestamp_follows_every_phase_of_every_iteration() {
+        let ops = mlem_ops(2, &dispatches(), true, false);
+        let stamps: Vec<u32> = ops
+            .iter()
+            .filter_map(|op| match op {
+                Op::Timestamp(n) => Some(*n),
+                _ => None,
+            })
+            .collect();
+        assert_eq!(stamps, (0..=10).collect::<Vec<u32>>());
+        assert_eq!(Phase::Metrics.timestamp(1), 10);
+        // The forward projection's stamp follows the forward pass at once.
+        let i = ops
+            .iter()
+            .position(|op| *op == Op::Timestamp(Phase::Forward.timestamp(0)))
+            .unwrap();
+        assert!(matches!(
+            ops[i - 1],
+            Op::Dispatch {
+                pass: Pass::Forward,
+                ..
+            }
+        ));
+        assert!(!mlem_ops(2, &dispatches(), false, false)
+            .iter()
+            .any(|op| matches!(op, Op::Timestamp(_))));
     }
 
     #[test]

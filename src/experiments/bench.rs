@@ -6,6 +6,7 @@
 //! log-likelihood ever fell.
 
 use crate::engine::{Engine, EngineOptions, MlemSettings};
+use crate::mlem::PhaseSeconds;
 use crate::model::geometry::{ParallelBeam, Sampling};
 use crate::model::kernel::{BackProjector, Kernel};
 use crate::model::lattice::{Lattice, LatticeKind};
@@ -43,6 +44,9 @@ pub struct BenchRow {
     pub step: f64,
     pub noise: Option<f64>,
     pub seconds_per_iteration: f64,
+    /// Mean device seconds per iteration of each phase (forward,
+    /// correction, gather, update, metrics), when the queue has timestamps.
+    pub phase_seconds: Option<PhaseSeconds>,
     pub total_seconds: f64,
     pub final_rmse: f64,
     pub best_rmse: f64,
@@ -168,6 +172,9 @@ fn measure(
         .map(|r| r.figures.map_or(f64::NAN, |f| f.rmse))
         .collect();
     let total: f64 = result.records.iter().map(|r| r.seconds).sum();
+    let n = f64::from(config.iterations);
+    let phase_seconds = PhaseSeconds::total(&result.records)
+        .map(|t| PhaseSeconds::from_array(t.to_array().map(|s| s / n)));
     Ok(BenchRow {
         lattice,
         kernel,
@@ -175,6 +182,7 @@ fn measure(
         step,
         noise,
         seconds_per_iteration: total / f64::from(config.iterations),
+        phase_seconds,
         total_seconds: total,
         final_rmse: *rmse.last().unwrap_or(&f64::NAN),
         best_rmse: rmse.iter().copied().fold(f64::INFINITY, f64::min),
@@ -201,11 +209,16 @@ pub fn pareto_front(rows: &[BenchRow]) -> Vec<usize> {
 
 fn write_outputs(config: &BenchConfig, rows: &[BenchRow]) -> Result<()> {
     let noise = |n: Option<f64>| n.map_or("noiseless".to_string(), |d| format!("PSNR {d}"));
-    let mut csv = String::from("lattice,kernel,back,step,noise,seconds_per_iteration,total_seconds,final_rmse,best_rmse,mismatch,likelihood_fell\n");
+    let mut csv = String::from("lattice,kernel,back,step,noise,seconds_per_iteration,total_seconds,final_rmse,best_rmse,mismatch,likelihood_fell,forward_seconds,correction_seconds,gather_seconds,update_seconds,metrics_seconds\n");
+    // Per iteration, of the phases; empty without timestamps.
+    let phases = |r: &BenchRow| match r.phase_seconds {
+        Some(p) => p.to_array().map(|s| format!("{s:.6}")).join(","),
+        None => ",,,,".to_string(),
+    };
     for r in rows {
         writeln!(
             csv,
-            "{},{},{},{},{},{:.6},{:.6},{:.8e},{:.8e},{:.3e},{}",
+            "{},{},{},{},{},{:.6},{:.6},{:.8e},{:.8e},{:.3e},{},{}",
             r.lattice.name(),
             r.kernel.name(),
             r.back.name(),
@@ -216,7 +229,8 @@ fn write_outputs(config: &BenchConfig, rows: &[BenchRow]) -> Result<()> {
             r.final_rmse,
             r.best_rmse,
             r.mismatch,
-            r.likelihood_fell
+            r.likelihood_fell,
+            phases(r)
         )?;
     }
     crate::io::write_atomic(&config.out.join("bench.csv"), csv.as_bytes())?;
@@ -234,6 +248,7 @@ fn write_outputs(config: &BenchConfig, rows: &[BenchRow]) -> Result<()> {
         "back",
         "step",
         "s/iter",
+        "forward / correction / gather / update s",
         "total s",
         "RMSE final",
         "RMSE best",
@@ -256,6 +271,12 @@ fn write_outputs(config: &BenchConfig, rows: &[BenchRow]) -> Result<()> {
                 r.back.name().to_string(),
                 r.step.to_string(),
                 format!("{:.4}", r.seconds_per_iteration),
+                r.phase_seconds.map_or("-".to_string(), |p| {
+                    format!(
+                        "{:.4} / {:.4} / {:.4} / {:.4}",
+                        p.forward, p.correction, p.gather, p.update
+                    )
+                }),
                 format!("{:.3}", r.total_seconds),
                 format!("{:.5}", r.final_rmse),
                 format!("{:.5}", r.best_rmse),
@@ -343,6 +364,7 @@ mod tests {
             step: 0.5,
             noise: None,
             seconds_per_iteration: t,
+            phase_seconds: None,
             total_seconds: t,
             final_rmse: e,
             best_rmse: e,

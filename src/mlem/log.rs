@@ -15,20 +15,79 @@ pub struct IterationRecord {
     pub counts: SafetyCounts,
     /// Against the ground truth, when one was given.
     pub figures: Option<Figures>,
+    /// Device seconds of each phase, when the queue has timestamps.
+    pub phases: Option<PhaseSeconds>,
+}
+
+/// Device seconds of the phases of one iteration; together they are the
+/// iteration's seconds.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct PhaseSeconds {
+    /// The forward projection (with the prefilter, if any).
+    pub forward: f64,
+    /// The correction and the log-likelihood.
+    pub correction: f64,
+    /// The back-projection by gather (with the prefilter, if any).
+    pub gather: f64,
+    /// The multiplicative update.
+    pub update: f64,
+    /// The figures of merit (0 without a truth).
+    pub metrics: f64,
+}
+
+impl PhaseSeconds {
+    /// From the seconds of the phases in recording order.
+    pub fn from_array(s: [f64; 5]) -> Self {
+        PhaseSeconds {
+            forward: s[0],
+            correction: s[1],
+            gather: s[2],
+            update: s[3],
+            metrics: s[4],
+        }
+    }
+
+    /// The phases summed over `records`; `None` unless every record has them.
+    pub fn total(records: &[IterationRecord]) -> Option<PhaseSeconds> {
+        let all = records
+            .iter()
+            .map(|r| r.phases.map(PhaseSeconds::to_array))
+            .collect::<Option<Vec<[f64; 5]>>>()?;
+        Some(PhaseSeconds::from_array(std::array::from_fn(|p| {
+            all.iter().map(|s| s[p]).sum()
+        })))
+    }
+
+    /// The seconds in recording order.
+    pub fn to_array(self) -> [f64; 5] {
+        [
+            self.forward,
+            self.correction,
+            self.gather,
+            self.update,
+            self.metrics,
+        ]
+    }
 }
 
 impl IterationRecord {
     /// Header of the CSV log.
     pub const CSV_HEADER: &'static str =
         "iteration,seconds,log_likelihood,rmse,psnr_db,region_variance,region_rmse,\
-         empty_rays,unexplained_rays,capped_ratios,unseen_lattice_points,negative_updates";
+         empty_rays,unexplained_rays,capped_ratios,unseen_lattice_points,negative_updates,\
+         forward_seconds,correction_seconds,gather_seconds,update_seconds,metrics_seconds";
 
-    /// One CSV row; figures of merit are empty when there is no truth.
+    /// One CSV row; figures of merit are empty when there is no truth, the
+    /// phases' seconds when the queue has no timestamps.
     pub fn csv_row(&self) -> String {
         let f = self.figures;
         let opt = |v: Option<f64>| v.map_or(String::new(), |x| format!("{x:.8e}"));
+        let phases = match self.phases {
+            Some(p) => p.to_array().map(|s| format!("{s:.6}")).join(","),
+            None => ",,,,".to_string(),
+        };
         format!(
-            "{},{:.6},{:.10e},{},{},{},{},{},{},{},{},{}",
+            "{},{:.6},{:.10e},{},{},{},{},{},{},{},{},{},{phases}",
             self.iteration,
             self.seconds,
             self.log_likelihood,
@@ -42,5 +101,31 @@ impl IterationRecord {
             self.counts.unseen_lattice_points,
             self.counts.negative_updates
         )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_row_has_a_field_per_header_column() {
+        let columns = IterationRecord::CSV_HEADER.split(',').count();
+        let mut r = IterationRecord {
+            iteration: 1,
+            seconds: 0.5,
+            log_likelihood: -3.0,
+            counts: SafetyCounts::default(),
+            figures: None,
+            phases: None,
+        };
+        assert_eq!(r.csv_row().split(',').count(), columns);
+        r.phases = Some(PhaseSeconds::from_array([0.1, 0.01, 0.3, 0.02, 0.0]));
+        let row = r.csv_row();
+        assert_eq!(row.split(',').count(), columns);
+        assert!(
+            row.ends_with(",0.100000,0.010000,0.300000,0.020000,0.000000"),
+            "{row}"
+        );
     }
 }

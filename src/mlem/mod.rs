@@ -26,7 +26,7 @@ pub mod figures;
 pub mod log;
 
 pub use figures::{data_scale, host_figures, Figures};
-pub use log::IterationRecord;
+pub use log::{IterationRecord, PhaseSeconds};
 
 /// The numbers behind the rules above, identical on CPU and GPU.
 #[derive(Clone, Copy, Debug, PartialEq)]

@@ -61,6 +61,17 @@ fn mlem_converges(kind: LatticeKind) {
             .collect();
         for r in &result.records {
             assert!(r.log_likelihood.is_finite() && r.seconds.is_finite() && r.seconds >= 0.0);
+            // lavapipe has timestamps: a phase each, adding up to the iteration.
+            let p = r.phases.expect("lavapipe has timestamps");
+            let phases = p.to_array();
+            assert!(phases.iter().all(|s| s.is_finite() && *s >= 0.0), "{p:?}");
+            let sum: f64 = phases.iter().sum();
+            assert!(
+                (sum - r.seconds).abs() <= 1e-9 * r.seconds.max(1e-3),
+                "{p:?} {}",
+                r.seconds
+            );
+            assert!(p.forward > 0.0 && p.gather > 0.0, "{p:?}");
             assert_eq!(r.counts.unexplained_rays, 0, "iteration {}", r.iteration);
             assert_eq!(r.counts.capped_ratios, 0, "iteration {}", r.iteration);
         }
