@@ -160,6 +160,33 @@ fn variants() -> Vec<Variant> {
             });
         }
     }
+    // The CC nearest-neighbour gather in two passes (rows binned into
+    // slices, then one invocation per column and block of slices).
+    for (name, file, pass, workgroup) in [
+        (
+            "BIN_ROWS_CC_NN",
+            "bin_rows.comp",
+            "BinRows",
+            table::RAY_GROUP,
+        ),
+        (
+            "GATHER_BINNED_CC_NN",
+            "gather_binned.comp",
+            "GatherBinned",
+            table::LATTICE_GROUP,
+        ),
+    ] {
+        v.push(Variant {
+            name: name.into(),
+            file,
+            defines: vec!["LATTICE_CC".into(), "KERNEL_NN".into()],
+            workgroup,
+            pass: format!("Pass::{pass}"),
+            lattice: Some("Cc"),
+            kernels: Some(vec!["Nearest"]),
+            back: Some("Matched"),
+        });
+    }
     for (name, file, workgroup) in [
         ("CORRECTION", "correction.comp", table::CORRECTION_GROUP),
         ("UPDATE", "update.comp", table::LATTICE_GROUP),
@@ -232,12 +259,13 @@ fn bindings_glsl() -> String {
     }
     writeln!(
         s,
-        "\n#define COUNTERS_PER_SLOT {}\n\n\
+        "\n#define COUNTERS_PER_SLOT {}\n#define SLICE_BLOCK {}\n\n\
          // The workgroup shape of this variant (table.rs), #defined by build.rs.\n\
          layout(local_size_x = WORKGROUP_X, local_size_y = WORKGROUP_Y, local_size_z = WORKGROUP_Z) in;\n\
          #define WORKGROUP_INVOCATIONS (WORKGROUP_X * WORKGROUP_Y * WORKGROUP_Z)\n\n\
          #include \"pass_constants.glsl\"\n\n#endif",
-        table::COUNTERS_PER_SLOT
+        table::COUNTERS_PER_SLOT,
+        table::SLICE_BLOCK
     )
     .unwrap();
     s

@@ -42,6 +42,11 @@ pub struct ReconstructArgs {
     /// Each datum is modelled as the mean of r x r rays through its pixel.
     #[arg(long, default_value_t = 1)]
     pub rays_per_pixel: u32,
+    /// Back-project CC nearest neighbour with one gather invocation per
+    /// lattice point instead of the slice-binned gather (the same matrix;
+    /// for comparing the two).
+    #[arg(long)]
+    pub per_point_gather: bool,
     /// Start: a positive number, `matched` for the constant whose
     /// projection has the data's total counts, or a volume file on the
     /// reconstruction's lattice (finite, non-negative, not all zero; its
@@ -214,6 +219,7 @@ pub fn run(args: &ReconstructArgs) -> Result<()> {
         iterations_per_submit: settings.iterations_per_submit,
         figures_of_merit: truth.is_some(),
         back_projector: back,
+        slice_binned_gather: !args.per_point_gather,
     };
     let mut engine = Engine::with_options(&device, sampling, options)?;
     if let Some(t) = &truth {

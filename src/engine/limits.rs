@@ -3,8 +3,9 @@
 //! limit, with the loop budget that splits a gather over angles.
 
 use super::resources::Problem;
+use super::table::SLICE_BLOCK;
 use crate::model::geometry::Sampling;
-use crate::model::kernel::BackProjector;
+use crate::model::kernel::{BackProjector, Kernel};
 use crate::model::lattice::LatticeKind;
 use crate::vk::Device;
 use anyhow::{ensure, Result};
@@ -31,6 +32,41 @@ fn gather_iterations_per_angle(sampling: &Sampling) -> u64 {
     let pixels = reach(widest(|e| e.cell_half_u), c.margin + sub_u, c.du);
     let samples = reach(widest(|e| e.cell_half_t), c.margin, c.dt);
     1 + rows * (1 + pixels * (1 + rays * (1 + rays * (1 + samples))))
+}
+
+/// Upper bound on the loop iterations of one slice-binned gather invocation
+/// per angle (gather_binned.comp: pixels, sub-rays, samples, then the block's
+/// slices), and of one bin_rows invocation (rows, sub-rays).
+fn binned_iterations_per_angle(sampling: &Sampling) -> (u64, u64) {
+    let c = &sampling.constants;
+    let rays = u64::from(c.rays);
+    let reach = |half: f32, margin: f32, pitch: f32| -> u64 {
+        (2.0 * (half + margin) / pitch).floor() as u64 + 2
+    };
+    let sub_u = if c.rays > 1 { 0.5 * c.du } else { 0.0 };
+    let sub_v = if c.rays > 1 { 0.5 * c.dv } else { 0.0 };
+    let widest = |f: fn(&crate::model::geometry::AngleEntry) -> f32| {
+        sampling.angle_table.iter().map(f).fold(0.0f32, f32::max)
+    };
+    let pixels = reach(widest(|e| e.cell_half_u), c.margin + sub_u, c.du);
+    let samples = reach(widest(|e| e.cell_half_t), c.margin, c.dt);
+    let rows = reach(c.cell_half_v, c.margin + sub_v, c.dv);
+    let gather = 1 + pixels * (1 + rays * (1 + samples) + u64::from(SLICE_BLOCK));
+    (gather, rows * (1 + rays))
+}
+
+/// Whether the slice-binned gather computes this problem's back-projection:
+/// CC, nearest neighbour, matched (the decision is separable only there).
+pub(crate) fn slice_binned_applies(sampling: &Sampling, back: BackProjector) -> bool {
+    sampling.lattice.kind == LatticeKind::Cc
+        && sampling.kernel == Kernel::Nearest
+        && back == BackProjector::Matched
+}
+
+/// Angles per slice-binned gather dispatch (as [`angles_per_gather`]).
+pub(crate) fn binned_angles_per_gather(sampling: &Sampling) -> u32 {
+    let per_angle = binned_iterations_per_angle(sampling).0;
+    ((LOOP_BUDGET / per_angle.max(1)) as u32).clamp(1, sampling.constants.n_angles)
 }
 
 /// Angles per gather dispatch: as many as keep one invocation within
@@ -106,7 +142,8 @@ pub(crate) fn check_limits(device: &Device, problem: &Problem) -> Result<()> {
     // A single gather angle or forward ray beyond lavapipe's loop limit
     // would come out silently short: refuse it there.
     if device.info.name.contains("llvmpipe") {
-        let gather = gather_iterations_per_angle(sampling);
+        let (binned, bins) = binned_iterations_per_angle(sampling);
+        let gather = gather_iterations_per_angle(sampling).max(binned).max(bins);
         let forward = forward_iterations(sampling);
         ensure!(
             gather <= 65_535 && forward <= 65_535,

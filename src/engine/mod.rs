@@ -50,6 +50,11 @@ pub struct EngineOptions {
     /// Allocate a ground truth and a region and track RMSE, PSNR and the
     /// region's variance every iteration (see [`Engine::set_truth`]).
     pub figures_of_merit: bool,
+    /// Back-project CC nearest neighbour with the slice-binned gather
+    /// (rows binned into slices, then one invocation per column and block
+    /// of slices) instead of one invocation per lattice point. The two are
+    /// the same matrix; only the f32 summation order differs.
+    pub slice_binned_gather: bool,
 }
 
 impl Default for EngineOptions {
@@ -58,6 +63,7 @@ impl Default for EngineOptions {
             back_projector: BackProjector::Matched,
             iterations_per_submit: MlemSettings::default().iterations_per_submit,
             figures_of_merit: false,
+            slice_binned_gather: true,
         }
     }
 }
@@ -112,7 +118,11 @@ impl Engine {
             kernel: sampling.kernel,
             back: options.back_projector,
         };
-        let dispatches = Dispatches::new(&sampling, options.back_projector);
+        let dispatches = Dispatches::new(
+            &sampling,
+            options.back_projector,
+            options.slice_binned_gather,
+        );
         let problem = Problem {
             sampling: &sampling,
             dispatches: &dispatches,

@@ -3,7 +3,7 @@
 //! barriers between them ([`plan_barriers`]).
 
 pub use super::resources::Resource;
-use super::table::{CORRECTION_GROUP, LATTICE_GROUP, LINE_GROUP, RAY_GROUP};
+use super::table::{CORRECTION_GROUP, LATTICE_GROUP, LINE_GROUP, RAY_GROUP, SLICE_BLOCK};
 use crate::model::geometry::Sampling;
 use crate::model::kernel::{BackProjector, Prefilter};
 use ash::vk;
@@ -35,6 +35,10 @@ pub enum Pass {
     Prefilter(PrefilterTarget, u8),
     /// One step of the quintic box spline's Chebyshev prefilter.
     Chebyshev(PrefilterTarget, ChebyshevStep),
+    /// CC nearest neighbour: the ratios summed over the rows of each slice.
+    BinRows,
+    /// CC nearest neighbour: the gather over the binned ratios, per column.
+    GatherBinned,
 }
 
 /// Where a step of the Chebyshev prefilter reads and writes (iterates x_k,
@@ -110,6 +114,9 @@ impl Pass {
                 &[Volume, Counters],
             ),
             Pass::Metrics => (&[Volume, Truth, Region], &[Metrics]),
+            Pass::BinRows => (&[Ratio], &[BinnedRatio]),
+            // Split over angles, it adds to what it stored before.
+            Pass::GatherBinned => (&[BinnedRatio, Backprojection], &[Backprojection]),
             // The x pass reads the volume and, in its back substitution,
             // the coefficients it wrote.
             Pass::Prefilter(PrefilterTarget::Coefficients, 0) => {
@@ -259,6 +266,17 @@ pub enum PrefilterDispatch {
     Chebyshev { steps: u32 },
 }
 
+/// The dispatches of the slice-binned gather.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct BinnedGather {
+    /// One invocation per (pixel column, lattice slice, angle).
+    pub bins: [u32; 3],
+    /// One invocation per lattice column and block of `SLICE_BLOCK` slices.
+    pub columns: [u32; 3],
+    /// Angles per gather dispatch (loop budget).
+    pub angles_per_gather: u32,
+}
+
 /// Workgroup counts and data sizes of the passes for one problem.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Dispatches {
@@ -279,6 +297,9 @@ pub struct Dispatches {
     pub angles: u32,
     /// Angles per gather dispatch (bounds the work of one invocation).
     pub angles_per_gather: u32,
+    /// The back-projection as the slice-binned gather (CC nearest
+    /// neighbour, matched), when chosen.
+    pub binned: Option<BinnedGather>,
     /// Number of projection values.
     pub n_data: u32,
 }
@@ -287,7 +308,11 @@ impl Dispatches {
     /// The dispatches of a problem, with the workgroup shapes of the table
     /// and the gather split so that one invocation stays within
     /// [`super::limits::LOOP_BUDGET`].
-    pub fn new(sampling: &Sampling, back: BackProjector) -> Dispatches {
+    ///
+    /// `slice_binned` chooses the two-pass gather ([`Pass::BinRows`],
+    /// [`Pass::GatherBinned`]) where it applies: CC, nearest neighbour,
+    /// matched.
+    pub fn new(sampling: &Sampling, back: BackProjector, slice_binned: bool) -> Dispatches {
         let c = &sampling.constants;
         let n_data = sampling.geometry.len() as u32;
         let groups = |n: [u32; 3], shape: [u32; 3]| [0, 1, 2].map(|i| n[i].div_ceil(shape[i]));
@@ -314,6 +339,16 @@ impl Dispatches {
             prefilter_back: sampling.kernel.prefiltered() && back == BackProjector::Matched,
             angles: c.n_angles,
             angles_per_gather: super::limits::angles_per_gather(sampling, back),
+            binned: (slice_binned && super::limits::slice_binned_applies(sampling, back)).then(
+                || {
+                    let blocks = c.nz.div_ceil(SLICE_BLOCK);
+                    BinnedGather {
+                        bins: groups([c.nu, c.nz, c.n_angles], RAY_GROUP),
+                        columns: groups([c.nx, c.ny, blocks], LATTICE_GROUP),
+                        angles_per_gather: super::limits::binned_angles_per_gather(sampling),
+                    }
+                },
+            ),
             n_data,
         }
     }
@@ -336,6 +371,16 @@ impl Dispatches {
             },
             Pass::Backproject | Pass::Sensitivity | Pass::Update | Pass::Chebyshev(..) => {
                 self.lattice
+            }
+            Pass::BinRows | Pass::GatherBinned => {
+                let b = self
+                    .binned
+                    .expect("a slice-binned pass without the slice-binned gather");
+                if pass == Pass::BinRows {
+                    b.bins
+                } else {
+                    b.columns
+                }
             }
         };
         let partials_per_slot = match pass {
@@ -363,7 +408,11 @@ impl Dispatches {
     /// The gather `pass` (back-projection or sensitivity) as dispatches of
     /// at most `angles_per_gather` angles each.
     fn gather_ops(&self, pass: Pass, slot: u32) -> Vec<Op> {
-        let step = self.angles_per_gather.max(1);
+        let step = match pass {
+            Pass::GatherBinned => self.binned.map_or(1, |b| b.angles_per_gather),
+            _ => self.angles_per_gather,
+        }
+        .max(1);
         (0..self.angles)
             .step_by(step as usize)
             .map(|begin| {
@@ -384,7 +433,14 @@ impl Dispatches {
 
     /// The back-projection of the ratios (then the prefilter, if any).
     pub fn back_ops(&self, slot: u32) -> Vec<Op> {
-        let mut ops = self.gather_ops(Pass::Backproject, slot);
+        let mut ops = match self.binned {
+            Some(_) => {
+                let mut ops = vec![self.op(Pass::BinRows, slot)];
+                ops.extend(self.gather_ops(Pass::GatherBinned, slot));
+                ops
+            }
+            None => self.gather_ops(Pass::Backproject, slot),
+        };
         if self.prefilter_back {
             ops.extend(self.prefilter_ops(PrefilterTarget::Backprojection));
         }
@@ -502,6 +558,7 @@ mod tests {
             prefilter_back: false,
             angles: 1,
             angles_per_gather: 1,
+            binned: None,
             n_data: 1,
         }
     }

@@ -94,6 +94,7 @@ impl Problem<'_> {
             Need::ChebyshevPrefilter => {
                 self.sampling.kernel.prefilter() == Some(Prefilter::QuinticBox)
             }
+            Need::SliceBinnedGather => self.dispatches.binned.is_some(),
         }
     }
 
@@ -111,6 +112,11 @@ impl Problem<'_> {
             }
             // Projection sets are images, so that no storage-buffer range limits them.
             Size::Projections => Extent::Image([c.nu, c.nv, c.n_angles]),
+            Size::SliceBinsIf(need) => Extent::Image(if self.needs(need) {
+                [c.nu, c.nz, c.n_angles]
+            } else {
+                [1, 1, 1]
+            }),
             Size::PerSlot { words, per } => {
                 let d = self.dispatches;
                 let units = match per {

@@ -40,6 +40,9 @@ pub enum Size {
     LatticeIf(Need),
     /// Nu x Nv x M texels: one per projection value.
     Projections,
+    /// Nu x Nz x M texels (one per pixel column, lattice slice and angle)
+    /// when the problem needs them, else a single texel.
+    SliceBinsIf(Need),
     /// `words` 4-byte words per `per`, for each statistics slot.
     PerSlot { words: u32, per: Per },
 }
@@ -53,6 +56,8 @@ pub enum Need {
     Prefilter,
     /// The quintic box spline's Chebyshev prefilter.
     ChebyshevPrefilter,
+    /// The slice-binned gather of the CC nearest-neighbour pair.
+    SliceBinnedGather,
 }
 
 /// The unit of a [`Size::PerSlot`] resource.
@@ -228,6 +233,13 @@ pub const RESOURCES: &[ResourceRow] = &[
         "prefilter iterate B",
         "The second iterate the Chebyshev prefilter alternates between.",
     ),
+    row(
+        "BinnedRatio",
+        StorageImage,
+        Size::SliceBinsIf(Need::SliceBinnedGather),
+        "slice-binned correction ratios",
+        "The correction ratios of each pixel column and angle summed over the rows that fall in each lattice slice (CC nearest neighbour).",
+    ),
 ];
 
 /// Safety-rule counters per statistics slot (`COUNTER_*` in GLSL).
@@ -239,5 +251,8 @@ pub const RAY_GROUP: [u32; 3] = [8, 8, 1];
 pub const LATTICE_GROUP: [u32; 3] = [4, 4, 4];
 /// Workgroup shape of the separable prefilter (one invocation per line).
 pub const LINE_GROUP: [u32; 3] = [8, 8, 1];
+/// Lattice slices one invocation of the slice-binned gather serves
+/// (`SLICE_BLOCK` in GLSL).
+pub const SLICE_BLOCK: u32 = 8;
 /// Workgroup shape of the correction (a fixed grid striding over the data).
 pub const CORRECTION_GROUP: [u32; 3] = [256, 1, 1];

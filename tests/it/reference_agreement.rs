@@ -161,3 +161,55 @@ fn sensitivity_matches_sample_counts_elementwise() {
     }
     assert_clean(&device);
 }
+
+/// The slice-binned gather (CC nearest neighbour: rows binned into slices,
+/// then one invocation per column and block of slices) against the
+/// per-point gather it replaces: the same matrix, so the same
+/// back-projection up to f32 summation order; on an awkward problem (odd
+/// sizes, an offset non-square detector, odd angles), with one ray per
+/// pixel and with 3 x 3, and with a lattice taller than one block of
+/// slices whose last block is partial.
+#[test]
+fn slice_binned_and_per_point_gathers_agree() {
+    let device = device();
+    let tall = {
+        let lattice = Lattice::centred(LatticeKind::Cc, [6, 5, 19], 0.2).unwrap();
+        let g = ParallelBeam {
+            angles: deg(&[0.0, 33.0, 90.0, 141.5, 270.0]),
+            nu: 9,
+            nv: 21,
+            pixel_size: [0.17, 0.19],
+            center_offset: [0.02, 0.05],
+        };
+        Sampling::new(g, lattice, 0.07).unwrap()
+    };
+    let cases = [
+        awkward_sampling(LatticeKind::Cc),
+        awkward_sampling(LatticeKind::Cc)
+            .with_rays_per_pixel(3)
+            .unwrap(),
+        tall,
+    ];
+    for (n, sampling) in cases.into_iter().enumerate() {
+        let y = Rng::new(7 + n as u64).values(sampling.geometry.len(), 0.0, 2.0);
+        let back = |binned: bool| {
+            let options = vkem::engine::EngineOptions {
+                slice_binned_gather: binned,
+                ..Default::default()
+            };
+            let mut engine = Engine::with_options(&device, sampling.clone(), options).unwrap();
+            to_f64(&engine.back(&y).unwrap())
+        };
+        let (binned, per_point) = (back(true), back(false));
+        let (r, m) = relative_l2(&binned, &per_point);
+        eprintln!(
+            "case {n}: slice-binned against per-point gather: relative L2 {r:.2e}, largest {m:.2e}"
+        );
+        assert!(r <= 1e-6, "case {n}: the gathers differ by {r:.3e}");
+        assert!(
+            per_point.iter().any(|&v| v > 0.0),
+            "case {n}: nothing gathered"
+        );
+    }
+    assert_clean(&device);
+}

@@ -1,0 +1,42 @@
+#version 450
+// The first half of the CC nearest-neighbour gather (gather_binned.comp):
+// the correction ratios of each angle and pixel column summed over the
+// detector rows whose sub-rays fall in each lattice slice,
+//   binned[k][a][angle] = sum_b m(b, k) c[angle][b][a],
+//   m(b, k) = #{sub-rays j of row b : round(qz) = k}.
+// On CC the nearest-neighbour decision is separable: a sample's slice
+// depends only on its row's height v, its column (i, j) only on (u, t, angle).
+// qz is computed by the same operations as sample_coords, so the decision
+// is the forward pass's own. One invocation per (pixel column a, slice k,
+// angle).
+#extension GL_GOOGLE_include_directive : require
+
+#include "bindings.glsl"
+#include "lattice.glsl"
+
+layout(set = 0, binding = BINDING_RATIO, r32f) uniform readonly image3D ratio;
+layout(set = 0, binding = BINDING_BINNED_RATIO, r32f) uniform writeonly image3D binned;
+
+void main() {
+    ivec3 id = ivec3(gl_GlobalInvocationID);
+    if (id.x >= int(g.nu) || id.y >= int(g.nz) || id.z >= int(g.n_angles)) return;
+    float z = g.origin_z + g.spacing * float(id.y);
+    // Sub-rays reach up to half a pixel from the pixel centre.
+    float reach_v = g.cell_half_v + g.margin + (g.rays > 1u ? 0.5 * g.dv : 0.0);
+    int b_lo = max(0, int(ceil((z - reach_v - g.v0) * g.inv_dv)));
+    int b_hi = min(int(g.nv) - 1, int(floor((z + reach_v - g.v0) * g.inv_dv)));
+    float acc = 0.0;
+    for (int b = b_lo; b <= b_hi; ++b) {
+        vec2 centre = pixel_uv(uint(id.x), uint(b));
+        float m = 0.0;
+        for (uint j = 0u; j < g.rays; ++j) {
+            // The row's height does not depend on the sub-ray's u.
+            vec2 uv = sub_ray(centre, 0u, j);
+            precise float qz = (uv.y - g.origin_z) * g.inv_spacing;
+            precise float r = floor(qz + 0.5);
+            if (int(r) == id.y) m += 1.0;
+        }
+        if (m > 0.0) acc += m * imageLoad(ratio, ivec3(id.x, b, id.z)).x;
+    }
+    imageStore(binned, id, vec4(acc));
+}

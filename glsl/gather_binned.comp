@@ -1,0 +1,64 @@
+#version 450
+// The CC nearest-neighbour back-projection b = A^T c over slice-binned
+// corrections (bin_rows.comp): one invocation per lattice column (i, j) and
+// block of SLICE_BLOCK slices (table.rs). Per angle it counts, for each pixel column
+// a of the column's footprint, the samples n_a whose (x, y) round to (i, j)
+// (sample_coords and the rounding of nearest_texel, so the forward pass's
+// own decisions), once for the whole block, then adds n_a binned[k][a] to
+// every slice k of the block. The matrix is the per-point gather's
+// (backproject.comp) entry for entry: a_ij = dt / r^2 n_a m(b, k).
+#extension GL_GOOGLE_include_directive : require
+
+#include "bindings.glsl"
+#include "lattice.glsl"
+
+layout(set = 0, binding = BINDING_BINNED_RATIO, r32f) uniform readonly image3D binned;
+layout(set = 0, binding = BINDING_BACKPROJECTION, r32f) uniform image3D gathered;
+
+void main() {
+    ivec3 id = ivec3(gl_GlobalInvocationID);
+    int k0 = id.z * SLICE_BLOCK;
+    if (id.x >= int(g.nx) || id.y >= int(g.ny) || k0 >= int(g.nz)) return;
+    vec3 x = texel_position(ivec3(id.xy, 0));
+    float reach_u = g.margin + (g.rays > 1u ? 0.5 * g.du : 0.0);
+    int slices = min(SLICE_BLOCK, int(g.nz) - k0);
+
+    float acc[SLICE_BLOCK];
+    for (int kk = 0; kk < SLICE_BLOCK; ++kk) acc[kk] = 0.0;
+    for (uint k = pc.angle_begin; k < pc.angle_end; ++k) {
+        vec4 e = angle_table[k];
+        float uj = x.x * e.x + x.y * e.y;
+        float tj = x.y * e.x - x.x * e.y;
+        int a_lo = max(0, int(ceil((uj - e.z - reach_u - g.u0) * g.inv_du)));
+        int a_hi = min(int(g.nu) - 1, int(floor((uj + e.z + reach_u - g.u0) * g.inv_du)));
+        int s_lo = max(0, int(ceil((tj - e.w - g.margin - g.t0) * g.inv_dt)));
+        int s_hi = min(int(g.n_samples) - 1, int(floor((tj + e.w + g.margin - g.t0) * g.inv_dt)));
+        for (int a = a_lo; a <= a_hi; ++a) {
+            // A pixel column's u does not depend on the row.
+            vec2 centre = pixel_uv(uint(a), 0u);
+            float n = 0.0;
+            for (uint i = 0u; i < g.rays; ++i) {
+                vec2 uv = sub_ray(centre, i, 0u);
+                for (int s = s_lo; s <= s_hi; ++s) {
+                    vec3 q = sample_coords(e, uv.x, uv.y, uint(s));
+                    precise vec2 r = floor(q.xy + 0.5);
+                    if (ivec2(r) == id.xy) n += 1.0;
+                }
+            }
+            if (n > 0.0) {
+                for (int kk = 0; kk < SLICE_BLOCK; ++kk) {
+                    if (kk < slices) acc[kk] += n * imageLoad(binned, ivec3(a, k0 + kk, int(k))).x;
+                }
+            }
+        }
+    }
+    // Each sub-ray carries 1 / r^2 of its pixel, as in forward.comp.
+    float share = g.dt / float(g.rays * g.rays);
+    for (int kk = 0; kk < slices; ++kk) {
+        ivec3 self = ivec3(id.xy, k0 + kk);
+        float value = share * acc[kk];
+        // Later angle chunks add to the earlier ones (the recording orders them).
+        if (pc.angle_begin > 0u) value += imageLoad(gathered, self).x;
+        imageStore(gathered, self, vec4(value));
+    }
+}
