@@ -160,6 +160,18 @@ fn variants() -> Vec<Variant> {
             });
         }
     }
+    // The CC nearest-neighbour forward projection in column form, for any
+    // back-projector.
+    v.push(Variant {
+        name: "FORWARD_COLUMNS_CC_NN".into(),
+        file: "forward_columns.comp",
+        defines: vec!["LATTICE_CC".into(), "KERNEL_NN".into()],
+        workgroup: table::RAY_GROUP,
+        pass: "Pass::ForwardColumns".into(),
+        lattice: Some("Cc"),
+        kernels: Some(vec!["Nearest"]),
+        back: None,
+    });
     // The CC nearest-neighbour gather in two passes (rows binned into
     // slices, then one invocation per column and block of slices).
     for (name, file, pass, workgroup) in [
@@ -259,13 +271,14 @@ fn bindings_glsl() -> String {
     }
     writeln!(
         s,
-        "\n#define COUNTERS_PER_SLOT {}\n#define SLICE_BLOCK {}\n\n\
+        "\n#define COUNTERS_PER_SLOT {}\n#define SLICE_BLOCK {}\n#define ROW_BLOCK {}\n\n\
          // The workgroup shape of this variant (table.rs), #defined by build.rs.\n\
          layout(local_size_x = WORKGROUP_X, local_size_y = WORKGROUP_Y, local_size_z = WORKGROUP_Z) in;\n\
          #define WORKGROUP_INVOCATIONS (WORKGROUP_X * WORKGROUP_Y * WORKGROUP_Z)\n\n\
          #include \"pass_constants.glsl\"\n\n#endif",
         table::COUNTERS_PER_SLOT,
-        table::SLICE_BLOCK
+        table::SLICE_BLOCK,
+        table::ROW_BLOCK
     )
     .unwrap();
     s

@@ -47,6 +47,10 @@ pub struct ReconstructArgs {
     /// for comparing the two).
     #[arg(long)]
     pub per_point_gather: bool,
+    /// Forward-project CC nearest neighbour with one invocation per ray
+    /// instead of the column form (the same matrix; for comparing the two).
+    #[arg(long)]
+    pub per_ray_forward: bool,
     /// Start: a positive number, `matched` for the constant whose
     /// projection has the data's total counts, or a volume file on the
     /// reconstruction's lattice (finite, non-negative, not all zero; its
@@ -220,6 +224,7 @@ pub fn run(args: &ReconstructArgs) -> Result<()> {
         figures_of_merit: truth.is_some(),
         back_projector: back,
         slice_binned_gather: !args.per_point_gather,
+        column_forward: !args.per_ray_forward,
     };
     let mut engine = Engine::with_options(&device, sampling, options)?;
     if let Some(t) = &truth {

@@ -3,7 +3,7 @@
 //! limit, with the loop budget that splits a gather over angles.
 
 use super::resources::Problem;
-use super::table::SLICE_BLOCK;
+use super::table::{ROW_BLOCK, SLICE_BLOCK};
 use crate::model::geometry::Sampling;
 use crate::model::kernel::{BackProjector, Kernel};
 use crate::model::lattice::LatticeKind;
@@ -53,6 +53,24 @@ fn binned_iterations_per_angle(sampling: &Sampling) -> (u64, u64) {
     let rows = reach(c.cell_half_v, c.margin + sub_v, c.dv);
     let gather = 1 + pixels * (1 + rays * (1 + samples) + u64::from(SLICE_BLOCK));
     (gather, rows * (1 + rays))
+}
+
+/// Upper bound on the loop iterations of one column-form forward invocation
+/// (forward_columns.comp: sub-rays, samples, and per new column the block's
+/// rows and their sub-rays).
+fn column_forward_iterations(sampling: &Sampling) -> u64 {
+    let c = &sampling.constants;
+    let rays = u64::from(c.rays);
+    rays * (1 + u64::from(c.n_samples) * (1 + u64::from(ROW_BLOCK) * (1 + rays))) + 1
+}
+
+/// Whether the column-form forward projection computes this problem's:
+/// CC, nearest neighbour (separable), and one invocation within the loop
+/// budget (otherwise the per-ray pass runs).
+pub(crate) fn column_forward_applies(sampling: &Sampling) -> bool {
+    sampling.lattice.kind == LatticeKind::Cc
+        && sampling.kernel == Kernel::Nearest
+        && column_forward_iterations(sampling) <= LOOP_BUDGET
 }
 
 /// Whether the slice-binned gather computes this problem's back-projection:

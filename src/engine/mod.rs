@@ -55,6 +55,11 @@ pub struct EngineOptions {
     /// of slices) instead of one invocation per lattice point. The two are
     /// the same matrix; only the f32 summation order differs.
     pub slice_binned_gather: bool,
+    /// Forward-project CC nearest neighbour in column form (the samples of
+    /// a pixel column placed once for a block of rows) instead of one
+    /// invocation per ray, where one invocation stays within the loop
+    /// budget. The same matrix; only the f32 summation order differs.
+    pub column_forward: bool,
 }
 
 impl Default for EngineOptions {
@@ -64,6 +69,7 @@ impl Default for EngineOptions {
             iterations_per_submit: MlemSettings::default().iterations_per_submit,
             figures_of_merit: false,
             slice_binned_gather: true,
+            column_forward: true,
         }
     }
 }
@@ -122,6 +128,7 @@ impl Engine {
             &sampling,
             options.back_projector,
             options.slice_binned_gather,
+            options.column_forward,
         );
         let problem = Problem {
             sampling: &sampling,

@@ -33,11 +33,12 @@ impl PairKey {
             Pass::Update,
             Pass::Metrics,
         ];
-        if self.lattice == LatticeKind::Cc
-            && self.kernel == Kernel::Nearest
-            && self.back == BackProjector::Matched
-        {
-            passes.extend([Pass::BinRows, Pass::GatherBinned]);
+        // CC nearest neighbour's separable forms (recording.rs chooses).
+        if self.lattice == LatticeKind::Cc && self.kernel == Kernel::Nearest {
+            passes.push(Pass::ForwardColumns);
+            if self.back == BackProjector::Matched {
+                passes.extend([Pass::BinRows, Pass::GatherBinned]);
+            }
         }
         // The matched transpose of a prefiltered pair filters its gathers too.
         let mut targets = vec![PrefilterTarget::Coefficients];

@@ -3,7 +3,9 @@
 //! barriers between them ([`plan_barriers`]).
 
 pub use super::resources::Resource;
-use super::table::{CORRECTION_GROUP, LATTICE_GROUP, LINE_GROUP, RAY_GROUP, SLICE_BLOCK};
+use super::table::{
+    CORRECTION_GROUP, LATTICE_GROUP, LINE_GROUP, RAY_GROUP, ROW_BLOCK, SLICE_BLOCK,
+};
 use crate::model::geometry::Sampling;
 use crate::model::kernel::{BackProjector, Prefilter};
 use ash::vk;
@@ -35,6 +37,8 @@ pub enum Pass {
     Prefilter(PrefilterTarget, u8),
     /// One step of the quintic box spline's Chebyshev prefilter.
     Chebyshev(PrefilterTarget, ChebyshevStep),
+    /// CC nearest neighbour: the forward projection in column form.
+    ForwardColumns,
     /// CC nearest neighbour: the ratios summed over the rows of each slice.
     BinRows,
     /// CC nearest neighbour: the gather over the binned ratios, per column.
@@ -114,6 +118,7 @@ impl Pass {
                 &[Volume, Counters],
             ),
             Pass::Metrics => (&[Volume, Truth, Region], &[Metrics]),
+            Pass::ForwardColumns => (&[Volume], &[Model]),
             Pass::BinRows => (&[Ratio], &[BinnedRatio]),
             // Split over angles, it adds to what it stored before.
             Pass::GatherBinned => (&[BinnedRatio, Backprojection], &[Backprojection]),
@@ -282,6 +287,10 @@ pub struct BinnedGather {
 pub struct Dispatches {
     /// One invocation per ray.
     pub forward: [u32; 3],
+    /// The forward projection in column form (CC nearest neighbour), when
+    /// chosen: one invocation per pixel column, block of `ROW_BLOCK` rows
+    /// and angle.
+    pub forward_columns: Option<[u32; 3]>,
     /// One invocation per lattice point (back-projection, sensitivity, update).
     pub lattice: [u32; 3],
     /// Fixed grid striding over the data.
@@ -312,7 +321,15 @@ impl Dispatches {
     /// `slice_binned` chooses the two-pass gather ([`Pass::BinRows`],
     /// [`Pass::GatherBinned`]) where it applies: CC, nearest neighbour,
     /// matched.
-    pub fn new(sampling: &Sampling, back: BackProjector, slice_binned: bool) -> Dispatches {
+    /// `columns` chooses the column-form forward projection
+    /// ([`Pass::ForwardColumns`]) where it applies: CC, nearest neighbour,
+    /// within the loop budget.
+    pub fn new(
+        sampling: &Sampling,
+        back: BackProjector,
+        slice_binned: bool,
+        columns: bool,
+    ) -> Dispatches {
         let c = &sampling.constants;
         let n_data = sampling.geometry.len() as u32;
         let groups = |n: [u32; 3], shape: [u32; 3]| [0, 1, 2].map(|i| n[i].div_ceil(shape[i]));
@@ -322,6 +339,8 @@ impl Dispatches {
         let [mx, my, _] = groups([c.nx, c.ny, 1], LATTICE_GROUP);
         Dispatches {
             forward: groups([c.nu, c.nv, c.n_angles], RAY_GROUP),
+            forward_columns: (columns && super::limits::column_forward_applies(sampling))
+                .then(|| groups([c.nu, c.nv.div_ceil(ROW_BLOCK), c.n_angles], RAY_GROUP)),
             lattice: groups([c.nx, c.ny, c.nz], LATTICE_GROUP),
             correction: [correction_groups, 1, 1],
             // Each invocation strides over z.
@@ -363,6 +382,9 @@ impl Dispatches {
     fn op_with(&self, pass: Pass, slot: u32, adjust: impl FnOnce(&mut PassConstants)) -> Op {
         let groups = match pass {
             Pass::Forward => self.forward,
+            Pass::ForwardColumns => self
+                .forward_columns
+                .expect("a column-form forward projection without its dispatch"),
             Pass::Correction => self.correction,
             Pass::Metrics => self.metrics,
             Pass::Prefilter(_, axis) => match self.prefilter {
@@ -427,7 +449,11 @@ impl Dispatches {
     /// The forward projection of the volume (after the prefilter, if any).
     pub fn forward_ops(&self, slot: u32) -> Vec<Op> {
         let mut ops = self.prefilter_ops(PrefilterTarget::Coefficients);
-        ops.push(self.op(Pass::Forward, slot));
+        let pass = match self.forward_columns {
+            Some(_) => Pass::ForwardColumns,
+            None => Pass::Forward,
+        };
+        ops.push(self.op(pass, slot));
         ops
     }
 
@@ -551,6 +577,7 @@ mod tests {
     fn dispatches() -> Dispatches {
         Dispatches {
             forward: [1, 1, 1],
+            forward_columns: None,
             lattice: [1, 1, 1],
             correction: [1, 1, 1],
             metrics: [1, 1, 1],

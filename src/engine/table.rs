@@ -254,5 +254,8 @@ pub const LINE_GROUP: [u32; 3] = [8, 8, 1];
 /// Lattice slices one invocation of the slice-binned gather serves
 /// (`SLICE_BLOCK` in GLSL).
 pub const SLICE_BLOCK: u32 = 8;
+/// Detector rows one invocation of the column-form forward projection
+/// serves (`ROW_BLOCK` in GLSL).
+pub const ROW_BLOCK: u32 = 8;
 /// Workgroup shape of the correction (a fixed grid striding over the data).
 pub const CORRECTION_GROUP: [u32; 3] = [256, 1, 1];

@@ -162,15 +162,18 @@ fn sensitivity_matches_sample_counts_elementwise() {
     assert_clean(&device);
 }
 
-/// The slice-binned gather (CC nearest neighbour: rows binned into slices,
-/// then one invocation per column and block of slices) against the
-/// per-point gather it replaces: the same matrix, so the same
+/// The separable forms of the CC nearest-neighbour pair against the per-ray
+/// forward projection and the per-point gather they replace: the
+/// column-form forward projection (one invocation per pixel column and
+/// block of rows) and the slice-binned gather (rows binned into slices,
+/// then one invocation per column and block of slices). Each is the same
+/// matrix as the form it replaces: the same matrix, so the same
 /// back-projection up to f32 summation order; on an awkward problem (odd
 /// sizes, an offset non-square detector, odd angles), with one ray per
 /// pixel and with 3 x 3, and with a lattice taller than one block of
 /// slices whose last block is partial.
 #[test]
-fn slice_binned_and_per_point_gathers_agree() {
+fn separable_and_per_sample_forms_agree() {
     let device = device();
     let tall = {
         let lattice = Lattice::centred(LatticeKind::Cc, [6, 5, 19], 0.2).unwrap();
@@ -191,6 +194,29 @@ fn slice_binned_and_per_point_gathers_agree() {
         tall,
     ];
     for (n, sampling) in cases.into_iter().enumerate() {
+        // The column-form forward projection against the per-ray one.
+        let x = Rng::new(17 + n as u64).values(sampling.lattice.len(), 0.0, 2.0);
+        let forward = |columns: bool| {
+            let options = vkem::engine::EngineOptions {
+                column_forward: columns,
+                ..Default::default()
+            };
+            let mut engine = Engine::with_options(&device, sampling.clone(), options).unwrap();
+            to_f64(&engine.forward(&x).unwrap())
+        };
+        let (columns, per_ray) = (forward(true), forward(false));
+        let (r, m) = relative_l2(&columns, &per_ray);
+        eprintln!(
+            "case {n}: column-form against per-ray forward: relative L2 {r:.2e}, largest {m:.2e}"
+        );
+        assert!(
+            r <= 1e-6,
+            "case {n}: the forward projections differ by {r:.3e}"
+        );
+        assert!(
+            per_ray.iter().any(|&v| v > 0.0),
+            "case {n}: nothing projected"
+        );
         let y = Rng::new(7 + n as u64).values(sampling.geometry.len(), 0.0, 2.0);
         let back = |binned: bool| {
             let options = vkem::engine::EngineOptions {

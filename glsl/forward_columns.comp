@@ -1,0 +1,84 @@
+#version 450
+// CC nearest-neighbour forward projection p = A l in column form: one
+// invocation per pixel column a, angle and block of ROW_BLOCK detector rows
+// (table.rs). On CC a sample's lattice column (i, j) depends only on
+// (u, t, angle) and its slice only on the row's height v, so the samples of
+// one pixel column are placed and rounded once for all the rows of the
+// block, and each row adds its slice's value. The placement, the clip and the
+// rounding are forward.comp's (sample_coords, ray_sample_range,
+// nearest_texel), so the matrix is the same, entry for entry; only the f32
+// summation order differs.
+#extension GL_GOOGLE_include_directive : require
+
+#include "bindings.glsl"
+#include "lattice.glsl"
+
+layout(set = 0, binding = BINDING_VOLUME, r32f) uniform readonly image3D volume;
+layout(set = 0, binding = BINDING_MODEL, r32f) uniform writeonly image3D model;
+
+float acc[ROW_BLOCK];
+// With one ray per pixel, the slice of each row of the block (-1: none).
+int slice_of_row[ROW_BLOCK];
+
+// The slice of the sub-ray of height v, as sample_coords and
+// nearest_texel decide it, and ray_sample_range's test of the height
+// (-1 when the sub-ray is clipped or its slice is not stored).
+int slice_of(float v) {
+    if (v < g.box_lo_z - g.margin || v > g.box_hi_z + g.margin) return -1;
+    precise float qz = (v - g.origin_z) * g.inv_spacing;
+    precise float r = floor(qz + 0.5);
+    int k = int(r);
+    return (k >= 0 && k < int(g.nz)) ? k : -1;
+}
+
+// Adds the samples in lattice column `cell` of every row of the block.
+void add_column(ivec2 cell, uint a, int b0) {
+    if (g.rays == 1u) {
+        for (int rr = 0; rr < ROW_BLOCK; ++rr) {
+            int k = slice_of_row[rr];
+            if (k >= 0) acc[rr] += imageLoad(volume, ivec3(cell, k)).x;
+        }
+        return;
+    }
+    for (int rr = 0; rr < ROW_BLOCK; ++rr) {
+        if (b0 + rr >= int(g.nv)) break;
+        vec2 centre = pixel_uv(a, uint(b0 + rr));
+        for (uint j = 0u; j < g.rays; ++j) {
+            int k = slice_of(sub_ray(centre, 0u, j).y);
+            if (k >= 0) acc[rr] += imageLoad(volume, ivec3(cell, k)).x;
+        }
+    }
+}
+
+void main() {
+    uint a = gl_GlobalInvocationID.x;
+    int b0 = int(gl_GlobalInvocationID.y) * ROW_BLOCK;
+    uint k = gl_GlobalInvocationID.z;
+    if (a >= g.nu || b0 >= int(g.nv)) return;
+    int rows = min(ROW_BLOCK, int(g.nv) - b0);
+    vec4 e = angle_table[k];
+    for (int rr = 0; rr < ROW_BLOCK; ++rr) {
+        acc[rr] = 0.0;
+        slice_of_row[rr] = rr < rows ? slice_of(sub_ray(pixel_uv(a, uint(b0 + rr)), 0u, 0u).y) : -1;
+    }
+    vec2 centre = pixel_uv(a, 0u);
+    for (uint i = 0u; i < g.rays; ++i) {
+        float u = sub_ray(centre, i, 0u).x;
+        uint lo, hi;
+        // The clip in t depends on u only; a height inside the box passes
+        // its z test, which slice_of makes per row.
+        if (!ray_sample_range(e, u, g.box_lo_z, lo, hi)) continue;
+        for (uint s = lo; s <= hi; ++s) {
+            vec3 q = sample_coords(e, u, 0.0, s);
+            precise vec2 r = floor(q.xy + 0.5);
+            ivec2 cell = ivec2(r);
+            if (all(greaterThanEqual(cell, ivec2(0))) && all(lessThan(cell, ivec2(g.nx, g.ny)))) {
+                add_column(cell, a, b0);
+            }
+        }
+    }
+    // The datum is the mean of its r x r rays.
+    for (int rr = 0; rr < rows; ++rr) {
+        imageStore(model, ivec3(a, b0 + rr, k), vec4(g.dt * acc[rr] / float(g.rays * g.rays)));
+    }
+}
