@@ -253,7 +253,7 @@ pub const LATTICE_GROUP: [u32; 3] = [4, 4, 4];
 pub const LINE_GROUP: [u32; 3] = [8, 8, 1];
 /// Lattice slices one invocation of the slice-binned gather serves
 /// (`SLICE_BLOCK` in GLSL).
-pub const SLICE_BLOCK: u32 = 8;
+pub const SLICE_BLOCK: u32 = 32;
 /// Detector rows one invocation of the column-form forward projection
 /// serves (`ROW_BLOCK` in GLSL).
 pub const ROW_BLOCK: u32 = 8;

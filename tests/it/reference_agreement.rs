@@ -171,16 +171,16 @@ fn sensitivity_matches_sample_counts_elementwise() {
 /// back-projection up to f32 summation order; on an awkward problem (odd
 /// sizes, an offset non-square detector, odd angles), with one ray per
 /// pixel and with 3 x 3, and with a lattice taller than one block of
-/// slices whose last block is partial.
+/// slices (37 of them, blocks of 32) whose last block is partial.
 #[test]
 fn separable_and_per_sample_forms_agree() {
     let device = device();
     let tall = {
-        let lattice = Lattice::centred(LatticeKind::Cc, [6, 5, 19], 0.2).unwrap();
+        let lattice = Lattice::centred(LatticeKind::Cc, [6, 5, 37], 0.2).unwrap();
         let g = ParallelBeam {
             angles: deg(&[0.0, 33.0, 90.0, 141.5, 270.0]),
             nu: 9,
-            nv: 21,
+            nv: 41,
             pixel_size: [0.17, 0.19],
             center_offset: [0.02, 0.05],
         };
