@@ -167,8 +167,8 @@ fn sensitivity_matches_sample_counts_elementwise() {
 /// column-form forward projection (one invocation per pixel column and
 /// block of rows) and the slice-binned gather (rows binned into slices,
 /// then one invocation per column and block of slices). Each is the same
-/// matrix as the form it replaces: the same matrix, so the same
-/// back-projection up to f32 summation order; on an awkward problem (odd
+/// matrix as the form it replaces, so the results agree up to f32
+/// summation order; on an awkward problem (odd
 /// sizes, an offset non-square detector, odd angles), with one ray per
 /// pixel and with 3 x 3, and with a lattice taller than one block of
 /// slices (37 of them, blocks of 32) whose last block is partial.
