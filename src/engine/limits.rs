@@ -16,43 +16,49 @@ use anyhow::{ensure, Result};
 /// bounded invocations also stay clear of their watchdogs.
 pub const LOOP_BUDGET: u64 = 60_000;
 
+/// Upper bounds on the detector rows, pixel columns and ray samples a
+/// basis function's support meets at one angle, and the sub-rays per axis.
+struct Footprint {
+    rows: u64,
+    pixels: u64,
+    samples: u64,
+    rays: u64,
+}
+
+impl Footprint {
+    fn of(sampling: &Sampling) -> Footprint {
+        let c = &sampling.constants;
+        let reach = |half: f32, margin: f32, pitch: f32| -> u64 {
+            (2.0 * (half + margin) / pitch).floor() as u64 + 2
+        };
+        // Sub-rays reach up to half a pixel from the pixel centre.
+        let sub_u = if c.rays > 1 { 0.5 * c.du } else { 0.0 };
+        let sub_v = if c.rays > 1 { 0.5 * c.dv } else { 0.0 };
+        let widest = |f: fn(&crate::model::geometry::AngleEntry) -> f32| {
+            sampling.angle_table.iter().map(f).fold(0.0f32, f32::max)
+        };
+        Footprint {
+            rows: reach(c.cell_half_v, c.margin + sub_v, c.dv),
+            pixels: reach(widest(|e| e.cell_half_u), c.margin + sub_u, c.du),
+            samples: reach(widest(|e| e.cell_half_t), c.margin, c.dt),
+            rays: u64::from(c.rays),
+        }
+    }
+}
+
 /// Upper bound on the loop iterations of one gather invocation per angle.
 fn gather_iterations_per_angle(sampling: &Sampling) -> u64 {
-    let c = &sampling.constants;
-    let rays = u64::from(c.rays);
-    let reach = |half: f32, margin: f32, pitch: f32| -> u64 {
-        (2.0 * (half + margin) / pitch).floor() as u64 + 2
-    };
-    let sub_u = if c.rays > 1 { 0.5 * c.du } else { 0.0 };
-    let sub_v = if c.rays > 1 { 0.5 * c.dv } else { 0.0 };
-    let rows = reach(c.cell_half_v, c.margin + sub_v, c.dv);
-    let widest = |f: fn(&crate::model::geometry::AngleEntry) -> f32| {
-        sampling.angle_table.iter().map(f).fold(0.0f32, f32::max)
-    };
-    let pixels = reach(widest(|e| e.cell_half_u), c.margin + sub_u, c.du);
-    let samples = reach(widest(|e| e.cell_half_t), c.margin, c.dt);
-    1 + rows * (1 + pixels * (1 + rays * (1 + rays * (1 + samples))))
+    let f = Footprint::of(sampling);
+    1 + f.rows * (1 + f.pixels * (1 + f.rays * (1 + f.rays * (1 + f.samples))))
 }
 
 /// Upper bound on the loop iterations of one slice-binned gather invocation
 /// per angle (gather_binned.comp: pixels, sub-rays, samples, then the block's
 /// slices), and of one bin_rows invocation (rows, sub-rays).
 fn binned_iterations_per_angle(sampling: &Sampling) -> (u64, u64) {
-    let c = &sampling.constants;
-    let rays = u64::from(c.rays);
-    let reach = |half: f32, margin: f32, pitch: f32| -> u64 {
-        (2.0 * (half + margin) / pitch).floor() as u64 + 2
-    };
-    let sub_u = if c.rays > 1 { 0.5 * c.du } else { 0.0 };
-    let sub_v = if c.rays > 1 { 0.5 * c.dv } else { 0.0 };
-    let widest = |f: fn(&crate::model::geometry::AngleEntry) -> f32| {
-        sampling.angle_table.iter().map(f).fold(0.0f32, f32::max)
-    };
-    let pixels = reach(widest(|e| e.cell_half_u), c.margin + sub_u, c.du);
-    let samples = reach(widest(|e| e.cell_half_t), c.margin, c.dt);
-    let rows = reach(c.cell_half_v, c.margin + sub_v, c.dv);
-    let gather = 1 + pixels * (1 + rays * (1 + samples) + u64::from(SLICE_BLOCK));
-    (gather, rows * (1 + rays))
+    let f = Footprint::of(sampling);
+    let gather = 1 + f.pixels * (1 + f.rays * (1 + f.samples) + u64::from(SLICE_BLOCK));
+    (gather, f.rows * (1 + f.rays))
 }
 
 /// Upper bound on the loop iterations of one column-form forward invocation

@@ -2,7 +2,7 @@
 //! axis-aligned rays against exact column sums.
 
 use crate::common::*;
-use vkem::engine::Engine;
+use vkem::engine::{Engine, EngineOptions};
 use vkem::model::geometry::{ParallelBeam, Sampling};
 use vkem::model::lattice::{Lattice, LatticeKind};
 use vkem::reference;
@@ -194,47 +194,39 @@ fn separable_and_per_sample_forms_agree() {
         tall,
     ];
     for (n, sampling) in cases.into_iter().enumerate() {
-        // The column-form forward projection against the per-ray one.
         let x = Rng::new(17 + n as u64).values(sampling.lattice.len(), 0.0, 2.0);
-        let forward = |columns: bool| {
-            let options = vkem::engine::EngineOptions {
-                column_forward: columns,
-                ..Default::default()
-            };
-            let mut engine = Engine::with_options(&device, sampling.clone(), options).unwrap();
-            to_f64(&engine.forward(&x).unwrap())
-        };
-        let (columns, per_ray) = (forward(true), forward(false));
-        let (r, m) = relative_l2(&columns, &per_ray);
-        eprintln!(
-            "case {n}: column-form against per-ray forward: relative L2 {r:.2e}, largest {m:.2e}"
-        );
-        assert!(
-            r <= 1e-6,
-            "case {n}: the forward projections differ by {r:.3e}"
-        );
-        assert!(
-            per_ray.iter().any(|&v| v > 0.0),
-            "case {n}: nothing projected"
-        );
         let y = Rng::new(7 + n as u64).values(sampling.geometry.len(), 0.0, 2.0);
-        let back = |binned: bool| {
-            let options = vkem::engine::EngineOptions {
-                slice_binned_gather: binned,
-                ..Default::default()
+        // (separable form, per-sample form) of an operation.
+        let both = |what: &str, separable: EngineOptions, per_sample: EngineOptions| {
+            let run = |options| {
+                let mut engine = Engine::with_options(&device, sampling.clone(), options).unwrap();
+                to_f64(&match what {
+                    "forward" => engine.forward(&x).unwrap(),
+                    _ => engine.back(&y).unwrap(),
+                })
             };
-            let mut engine = Engine::with_options(&device, sampling.clone(), options).unwrap();
-            to_f64(&engine.back(&y).unwrap())
+            let (a, b) = (run(separable), run(per_sample));
+            let (r, m) = relative_l2(&a, &b);
+            eprintln!("case {n}: {what}, separable against per-sample form: relative L2 {r:.2e}, largest {m:.2e}");
+            assert!(r <= 1e-6, "case {n}: the {what} forms differ by {r:.3e}");
+            assert!(b.iter().any(|&v| v > 0.0), "case {n}: {what} is all zero");
         };
-        let (binned, per_point) = (back(true), back(false));
-        let (r, m) = relative_l2(&binned, &per_point);
-        eprintln!(
-            "case {n}: slice-binned against per-point gather: relative L2 {r:.2e}, largest {m:.2e}"
+        let on = EngineOptions::default();
+        both(
+            "forward",
+            on,
+            EngineOptions {
+                column_forward: false,
+                ..on
+            },
         );
-        assert!(r <= 1e-6, "case {n}: the gathers differ by {r:.3e}");
-        assert!(
-            per_point.iter().any(|&v| v > 0.0),
-            "case {n}: nothing gathered"
+        both(
+            "back",
+            on,
+            EngineOptions {
+                slice_binned_gather: false,
+                ..on
+            },
         );
     }
     assert_clean(&device);
