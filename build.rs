@@ -174,24 +174,45 @@ fn variants() -> Vec<Variant> {
     });
     // The CC nearest-neighbour gather in two passes (rows binned into
     // slices, then one invocation per column and block of slices).
-    for (name, file, pass, workgroup) in [
+    // With SENSITIVITY, the same two passes over ones give s = A^T 1.
+    for (name, file, pass, workgroup, sensitivity) in [
         (
             "BIN_ROWS_CC_NN",
             "bin_rows.comp",
             "BinRows",
             table::RAY_GROUP,
+            false,
         ),
         (
             "GATHER_BINNED_CC_NN",
             "gather_binned.comp",
             "GatherBinned",
             table::LATTICE_GROUP,
+            false,
+        ),
+        (
+            "BIN_ONES_CC_NN",
+            "bin_rows.comp",
+            "BinOnes",
+            table::RAY_GROUP,
+            true,
+        ),
+        (
+            "GATHER_BINNED_SENSITIVITY_CC_NN",
+            "gather_binned.comp",
+            "GatherBinnedSensitivity",
+            table::LATTICE_GROUP,
+            true,
         ),
     ] {
+        let mut defines = vec!["LATTICE_CC".to_string(), "KERNEL_NN".to_string()];
+        if sensitivity {
+            defines.push("SENSITIVITY".into());
+        }
         v.push(Variant {
             name: name.into(),
             file,
-            defines: vec!["LATTICE_CC".into(), "KERNEL_NN".into()],
+            defines,
             workgroup,
             pass: format!("Pass::{pass}"),
             lattice: Some("Cc"),

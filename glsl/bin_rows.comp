@@ -14,7 +14,10 @@
 #include "bindings.glsl"
 #include "lattice.glsl"
 
+// With SENSITIVITY the ratio is 1 everywhere (for s = A^T 1).
+#ifndef SENSITIVITY
 layout(set = 0, binding = BINDING_RATIO, r32f) uniform readonly image3D ratio;
+#endif
 layout(set = 0, binding = BINDING_BINNED_RATIO, r32f) uniform writeonly image3D binned;
 
 void main() {
@@ -36,7 +39,11 @@ void main() {
             precise float r = floor(qz + 0.5);
             if (int(r) == id.y) m += 1.0;
         }
+#ifdef SENSITIVITY
+        acc += m;
+#else
         if (m > 0.0) acc += m * imageLoad(ratio, ivec3(id.x, b, id.z)).x;
+#endif
     }
     imageStore(binned, id, vec4(acc));
 }

@@ -13,7 +13,13 @@
 #include "lattice.glsl"
 
 layout(set = 0, binding = BINDING_BINNED_RATIO, r32f) uniform readonly image3D binned;
+// The gathered image: the sensitivity (from binned ones), or the
+// back-projection of the ratios.
+#ifdef SENSITIVITY
+layout(set = 0, binding = BINDING_SENSITIVITY, r32f) uniform image3D gathered;
+#else
 layout(set = 0, binding = BINDING_BACKPROJECTION, r32f) uniform image3D gathered;
+#endif
 
 void main() {
     ivec3 id = ivec3(gl_GlobalInvocationID);

@@ -37,7 +37,12 @@ impl PairKey {
         if self.lattice == LatticeKind::Cc && self.kernel == Kernel::Nearest {
             passes.push(Pass::ForwardColumns);
             if self.back == BackProjector::Matched {
-                passes.extend([Pass::BinRows, Pass::GatherBinned]);
+                passes.extend([
+                    Pass::BinRows,
+                    Pass::GatherBinned,
+                    Pass::BinOnes,
+                    Pass::GatherBinnedSensitivity,
+                ]);
             }
         }
         // The matched transpose of a prefiltered pair filters its gathers too.

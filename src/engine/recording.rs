@@ -43,6 +43,10 @@ pub enum Pass {
     BinRows,
     /// CC nearest neighbour: the gather over the binned ratios, per column.
     GatherBinned,
+    /// CC nearest neighbour: ones binned as [`Pass::BinRows`] bins ratios.
+    BinOnes,
+    /// CC nearest neighbour: the sensitivity from the binned ones.
+    GatherBinnedSensitivity,
 }
 
 /// Where a step of the Chebyshev prefilter reads and writes (iterates x_k,
@@ -122,6 +126,8 @@ impl Pass {
             Pass::BinRows => (&[Ratio], &[BinnedRatio]),
             // Split over angles, it adds to what it stored before.
             Pass::GatherBinned => (&[BinnedRatio, Backprojection], &[Backprojection]),
+            Pass::BinOnes => (&[], &[BinnedRatio]),
+            Pass::GatherBinnedSensitivity => (&[BinnedRatio, Sensitivity], &[Sensitivity]),
             // The x pass reads the volume and, in its back substitution,
             // the coefficients it wrote.
             Pass::Prefilter(PrefilterTarget::Coefficients, 0) => {
@@ -394,14 +400,13 @@ impl Dispatches {
             Pass::Backproject | Pass::Sensitivity | Pass::Update | Pass::Chebyshev(..) => {
                 self.lattice
             }
-            Pass::BinRows | Pass::GatherBinned => {
+            Pass::BinRows | Pass::GatherBinned | Pass::BinOnes | Pass::GatherBinnedSensitivity => {
                 let b = self
                     .binned
                     .expect("a slice-binned pass without the slice-binned gather");
-                if pass == Pass::BinRows {
-                    b.bins
-                } else {
-                    b.columns
+                match pass {
+                    Pass::BinRows | Pass::BinOnes => b.bins,
+                    _ => b.columns,
                 }
             }
         };
@@ -431,7 +436,9 @@ impl Dispatches {
     /// at most `angles_per_gather` angles each.
     fn gather_ops(&self, pass: Pass, slot: u32) -> Vec<Op> {
         let step = match pass {
-            Pass::GatherBinned => self.binned.map_or(1, |b| b.angles_per_gather),
+            Pass::GatherBinned | Pass::GatherBinnedSensitivity => {
+                self.binned.map_or(1, |b| b.angles_per_gather)
+            }
             _ => self.angles_per_gather,
         }
         .max(1);
@@ -475,7 +482,14 @@ impl Dispatches {
 
     /// The sensitivity `s = A^T 1` (then the prefilter, if any).
     pub fn sensitivity_ops(&self) -> Vec<Op> {
-        let mut ops = self.gather_ops(Pass::Sensitivity, 0);
+        let mut ops = match self.binned {
+            Some(_) => {
+                let mut ops = vec![self.op(Pass::BinOnes, 0)];
+                ops.extend(self.gather_ops(Pass::GatherBinnedSensitivity, 0));
+                ops
+            }
+            None => self.gather_ops(Pass::Sensitivity, 0),
+        };
         if self.prefilter_back {
             ops.extend(self.prefilter_ops(PrefilterTarget::Sensitivity));
         }

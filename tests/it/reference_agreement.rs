@@ -202,6 +202,7 @@ fn separable_and_per_sample_forms_agree() {
                 let mut engine = Engine::with_options(&device, sampling.clone(), options).unwrap();
                 to_f64(&match what {
                     "forward" => engine.forward(&x).unwrap(),
+                    "sensitivity" => engine.sensitivity().unwrap(),
                     _ => engine.back(&y).unwrap(),
                 })
             };
@@ -220,14 +221,16 @@ fn separable_and_per_sample_forms_agree() {
                 ..on
             },
         );
-        both(
-            "back",
-            on,
-            EngineOptions {
-                slice_binned_gather: false,
-                ..on
-            },
-        );
+        for what in ["back", "sensitivity"] {
+            both(
+                what,
+                on,
+                EngineOptions {
+                    slice_binned_gather: false,
+                    ..on
+                },
+            );
+        }
     }
     assert_clean(&device);
 }
