@@ -220,6 +220,30 @@ fn variants() -> Vec<Variant> {
             back: Some("Matched"),
         });
     }
+    // The BCC nearest-neighbour gather by column and block of slices.
+    for (name, pass, sensitivity) in [
+        ("GATHER_COLUMNS_BCC_NN", "GatherColumns", false),
+        (
+            "GATHER_COLUMNS_SENSITIVITY_BCC_NN",
+            "GatherColumnsSensitivity",
+            true,
+        ),
+    ] {
+        let mut defines = vec!["LATTICE_BCC".to_string(), "KERNEL_NN".to_string()];
+        if sensitivity {
+            defines.push("SENSITIVITY".into());
+        }
+        v.push(Variant {
+            name: name.into(),
+            file: "gather_columns_bcc.comp",
+            defines,
+            workgroup: table::LATTICE_GROUP,
+            pass: format!("Pass::{pass}"),
+            lattice: Some("Bcc"),
+            kernels: Some(vec!["Nearest"]),
+            back: Some("Matched"),
+        });
+    }
     for (name, file, workgroup) in [
         ("CORRECTION", "correction.comp", table::CORRECTION_GROUP),
         ("UPDATE", "update.comp", table::LATTICE_GROUP),

@@ -223,7 +223,7 @@ pub fn run(args: &ReconstructArgs) -> Result<()> {
         iterations_per_submit: settings.iterations_per_submit,
         figures_of_merit: truth.is_some(),
         back_projector: back,
-        slice_binned_gather: !args.per_point_gather,
+        column_gather: !args.per_point_gather,
         column_forward: !args.per_ray_forward,
     };
     let mut engine = Engine::with_options(&device, sampling, options)?;

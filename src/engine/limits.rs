@@ -80,11 +80,47 @@ pub(crate) fn column_forward_applies(sampling: &Sampling) -> bool {
 }
 
 /// Whether the slice-binned gather computes this problem's back-projection:
-/// CC, nearest neighbour, matched (the decision is separable only there).
+/// CC, nearest neighbour, matched (the decision is separable only there),
+/// and one invocation's angle within the loop budget.
 pub(crate) fn slice_binned_applies(sampling: &Sampling, back: BackProjector) -> bool {
     sampling.lattice.kind == LatticeKind::Cc
         && sampling.kernel == Kernel::Nearest
         && back == BackProjector::Matched
+        && {
+            let (gather, bins) = binned_iterations_per_angle(sampling);
+            gather.max(bins) <= LOOP_BUDGET
+        }
+}
+
+/// Upper bound on the loop iterations of one BCC column-gather invocation
+/// per angle (gather_columns_bcc.comp: the union of the even and the odd
+/// point's footprints, then the rows of the block and their sub-rays).
+fn bcc_column_iterations_per_angle(sampling: &Sampling) -> u64 {
+    let c = &sampling.constants;
+    let f = Footprint::of(sampling);
+    // The odd point sits (a/2, a/2) from the even one: less than a away
+    // along e_u and e_d.
+    let pixels = f.pixels + (c.spacing / c.du) as u64 + 1;
+    let samples = f.samples + (c.spacing / c.dt) as u64 + 1;
+    let span = 0.5 * c.spacing * (SLICE_BLOCK - 1) as f32;
+    let rows = f.rows + (span / c.dv) as u64 + 1;
+    1 + pixels * (1 + f.rays * (1 + samples * (1 + rows * (1 + f.rays))))
+}
+
+/// Whether the BCC column gather computes this problem's back-projection:
+/// BCC, nearest neighbour, matched, and one invocation's angle within the
+/// loop budget (otherwise the per-point gather runs).
+pub(crate) fn bcc_columns_apply(sampling: &Sampling, back: BackProjector) -> bool {
+    sampling.lattice.kind == LatticeKind::Bcc
+        && sampling.kernel == Kernel::Nearest
+        && back == BackProjector::Matched
+        && bcc_column_iterations_per_angle(sampling) <= LOOP_BUDGET
+}
+
+/// Angles per BCC column-gather dispatch (as [`angles_per_gather`]).
+pub(crate) fn bcc_columns_angles_per_gather(sampling: &Sampling) -> u32 {
+    let per_angle = bcc_column_iterations_per_angle(sampling);
+    ((LOOP_BUDGET / per_angle.max(1)) as u32).clamp(1, sampling.constants.n_angles)
 }
 
 /// Angles per slice-binned gather dispatch (as [`angles_per_gather`]).
@@ -166,8 +202,17 @@ pub(crate) fn check_limits(device: &Device, problem: &Problem) -> Result<()> {
     // A single gather angle or forward ray beyond lavapipe's loop limit
     // would come out silently short: refuse it there.
     if device.info.name.contains("llvmpipe") {
-        let (binned, bins) = binned_iterations_per_angle(sampling);
-        let gather = gather_iterations_per_angle(sampling).max(binned).max(bins);
+        // The bound of the gather this problem runs (the column forms are
+        // chosen only within the budget, so they never refuse).
+        let d = problem.dispatches;
+        let gather = if d.binned.is_some() {
+            let (binned, bins) = binned_iterations_per_angle(sampling);
+            binned.max(bins)
+        } else if d.bcc_columns.is_some() {
+            bcc_column_iterations_per_angle(sampling)
+        } else {
+            gather_iterations_per_angle(sampling)
+        };
         let forward = forward_iterations(sampling);
         ensure!(
             gather <= 65_535 && forward <= 65_535,

@@ -50,11 +50,11 @@ pub struct EngineOptions {
     /// Allocate a ground truth and a region and track RMSE, PSNR and the
     /// region's variance every iteration (see [`Engine::set_truth`]).
     pub figures_of_merit: bool,
-    /// Back-project CC nearest neighbour with the slice-binned gather
-    /// (rows binned into slices, then one invocation per column and block
-    /// of slices) instead of one invocation per lattice point. The two are
-    /// the same matrix; only the f32 summation order differs.
-    pub slice_binned_gather: bool,
+    /// Back-project nearest neighbour by lattice column and block of
+    /// slices (CC: the slice-binned gather; BCC: the column gather), the
+    /// sensitivity too, instead of one invocation per lattice point. The
+    /// same matrix; only the f32 summation order differs.
+    pub column_gather: bool,
     /// Forward-project CC nearest neighbour in column form (the samples of
     /// a pixel column placed once for a block of rows) instead of one
     /// invocation per ray, where one invocation stays within the loop
@@ -68,7 +68,7 @@ impl Default for EngineOptions {
             back_projector: BackProjector::Matched,
             iterations_per_submit: MlemSettings::default().iterations_per_submit,
             figures_of_merit: false,
-            slice_binned_gather: true,
+            column_gather: true,
             column_forward: true,
         }
     }
@@ -127,7 +127,7 @@ impl Engine {
         let dispatches = Dispatches::new(
             &sampling,
             options.back_projector,
-            options.slice_binned_gather,
+            options.column_gather,
             options.column_forward,
         );
         let problem = Problem {

@@ -45,6 +45,12 @@ impl PairKey {
                 ]);
             }
         }
+        if self.lattice == LatticeKind::Bcc
+            && self.kernel == Kernel::Nearest
+            && self.back == BackProjector::Matched
+        {
+            passes.extend([Pass::GatherColumns, Pass::GatherColumnsSensitivity]);
+        }
         // The matched transpose of a prefiltered pair filters its gathers too.
         let mut targets = vec![PrefilterTarget::Coefficients];
         if self.back == BackProjector::Matched {

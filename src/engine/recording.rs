@@ -47,6 +47,10 @@ pub enum Pass {
     BinOnes,
     /// CC nearest neighbour: the sensitivity from the binned ones.
     GatherBinnedSensitivity,
+    /// BCC nearest neighbour: the gather by column and block of slices.
+    GatherColumns,
+    /// BCC nearest neighbour: the sensitivity by column and block of slices.
+    GatherColumnsSensitivity,
 }
 
 /// Where a step of the Chebyshev prefilter reads and writes (iterates x_k,
@@ -128,6 +132,8 @@ impl Pass {
             Pass::GatherBinned => (&[BinnedRatio, Backprojection], &[Backprojection]),
             Pass::BinOnes => (&[], &[BinnedRatio]),
             Pass::GatherBinnedSensitivity => (&[BinnedRatio, Sensitivity], &[Sensitivity]),
+            Pass::GatherColumns => (&[Ratio, Backprojection], &[Backprojection]),
+            Pass::GatherColumnsSensitivity => (&[Sensitivity], &[Sensitivity]),
             // The x pass reads the volume and, in its back substitution,
             // the coefficients it wrote.
             Pass::Prefilter(PrefilterTarget::Coefficients, 0) => {
@@ -315,6 +321,10 @@ pub struct Dispatches {
     /// The back-projection as the slice-binned gather (CC nearest
     /// neighbour, matched), when chosen.
     pub binned: Option<BinnedGather>,
+    /// The back-projection by column and block of slices (BCC nearest
+    /// neighbour, matched), when chosen: the workgroups and the angles per
+    /// dispatch.
+    pub bcc_columns: Option<([u32; 3], u32)>,
     /// Number of projection values.
     pub n_data: u32,
 }
@@ -364,6 +374,15 @@ impl Dispatches {
             prefilter_back: sampling.kernel.prefiltered() && back == BackProjector::Matched,
             angles: c.n_angles,
             angles_per_gather: super::limits::angles_per_gather(sampling, back),
+            bcc_columns: (slice_binned && super::limits::bcc_columns_apply(sampling, back)).then(
+                || {
+                    let blocks = c.nz.div_ceil(SLICE_BLOCK);
+                    (
+                        groups([c.nx, c.ny, blocks], LATTICE_GROUP),
+                        super::limits::bcc_columns_angles_per_gather(sampling),
+                    )
+                },
+            ),
             binned: (slice_binned && super::limits::slice_binned_applies(sampling, back)).then(
                 || {
                     let blocks = c.nz.div_ceil(SLICE_BLOCK);
@@ -399,6 +418,11 @@ impl Dispatches {
             },
             Pass::Backproject | Pass::Sensitivity | Pass::Update | Pass::Chebyshev(..) => {
                 self.lattice
+            }
+            Pass::GatherColumns | Pass::GatherColumnsSensitivity => {
+                self.bcc_columns
+                    .expect("a column gather without its dispatch")
+                    .0
             }
             Pass::BinRows | Pass::GatherBinned | Pass::BinOnes | Pass::GatherBinnedSensitivity => {
                 let b = self
@@ -439,6 +463,9 @@ impl Dispatches {
             Pass::GatherBinned | Pass::GatherBinnedSensitivity => {
                 self.binned.map_or(1, |b| b.angles_per_gather)
             }
+            Pass::GatherColumns | Pass::GatherColumnsSensitivity => {
+                self.bcc_columns.map_or(1, |c| c.1)
+            }
             _ => self.angles_per_gather,
         }
         .max(1);
@@ -472,6 +499,7 @@ impl Dispatches {
                 ops.extend(self.gather_ops(Pass::GatherBinned, slot));
                 ops
             }
+            None if self.bcc_columns.is_some() => self.gather_ops(Pass::GatherColumns, slot),
             None => self.gather_ops(Pass::Backproject, slot),
         };
         if self.prefilter_back {
@@ -487,6 +515,9 @@ impl Dispatches {
                 let mut ops = vec![self.op(Pass::BinOnes, 0)];
                 ops.extend(self.gather_ops(Pass::GatherBinnedSensitivity, 0));
                 ops
+            }
+            None if self.bcc_columns.is_some() => {
+                self.gather_ops(Pass::GatherColumnsSensitivity, 0)
             }
             None => self.gather_ops(Pass::Sensitivity, 0),
         };
@@ -600,6 +631,7 @@ mod tests {
             angles: 1,
             angles_per_gather: 1,
             binned: None,
+            bcc_columns: None,
             n_data: 1,
         }
     }

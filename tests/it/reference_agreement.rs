@@ -171,7 +171,8 @@ fn sensitivity_matches_sample_counts_elementwise() {
 /// summation order; on an awkward problem (odd
 /// sizes, an offset non-square detector, odd angles), with one ray per
 /// pixel and with 3 x 3, and with a lattice taller than one block of
-/// slices (37 of them, blocks of 32) whose last block is partial.
+/// slices (37 of them, blocks of 32) whose last block is partial; and the
+/// BCC column gather against the per-point gather on three BCC problems.
 #[test]
 fn separable_and_per_sample_forms_agree() {
     let device = device();
@@ -192,6 +193,22 @@ fn separable_and_per_sample_forms_agree() {
             .with_rays_per_pixel(3)
             .unwrap(),
         tall,
+        awkward_sampling(LatticeKind::Bcc),
+        awkward_sampling(LatticeKind::Bcc)
+            .with_rays_per_pixel(2)
+            .unwrap(),
+        {
+            // 70 storage slices: three blocks of 32, the last partial.
+            let lattice = Lattice::centred(LatticeKind::Bcc, [5, 6, 70], 0.24).unwrap();
+            let g = ParallelBeam {
+                angles: deg(&[0.0, 45.0, 77.7, 200.0]),
+                nu: 9,
+                nv: 47,
+                pixel_size: [0.21, 0.19],
+                center_offset: [-0.03, 0.04],
+            };
+            Sampling::new(g, lattice, 0.09).unwrap()
+        },
     ];
     for (n, sampling) in cases.into_iter().enumerate() {
         let x = Rng::new(17 + n as u64).values(sampling.lattice.len(), 0.0, 2.0);
@@ -226,7 +243,7 @@ fn separable_and_per_sample_forms_agree() {
                 what,
                 on,
                 EngineOptions {
-                    slice_binned_gather: false,
+                    column_gather: false,
                     ..on
                 },
             );

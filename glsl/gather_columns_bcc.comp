@@ -1,0 +1,116 @@
+#version 450
+// The BCC nearest-neighbour back-projection b = A^T c by lattice column:
+// one invocation per storage column (i, j) and block of SLICE_BLOCK
+// storage slices (both sub-lattices: even slices hold the points
+// (i, j, k/2), odd ones (i + 1/2, j + 1/2, (k - 1)/2 + 1/2), in index units).
+// On BCC the nearest-neighbour decision is not separable, but its parts
+// are: a sample's (x, y) depends only on (u, t, angle) and its height only
+// on the row. So each sample's (x, y), its two candidate columns and their
+// squared distances in x and y are computed once for the whole block, and
+// each row then adds its z parts and decides, with the operations of
+// nearest_texel in the same order, which point holds the sample. The
+// matrix is the per-point gather's (backproject.comp), entry for entry.
+#extension GL_GOOGLE_include_directive : require
+
+#include "bindings.glsl"
+#include "lattice.glsl"
+
+// The gathered image: the sensitivity (the ratio 1 everywhere), or the
+// back-projection of the ratios.
+#ifdef SENSITIVITY
+layout(set = 0, binding = BINDING_SENSITIVITY, r32f) uniform image3D gathered;
+#else
+layout(set = 0, binding = BINDING_RATIO, r32f) uniform readonly image3D ratio;
+layout(set = 0, binding = BINDING_BACKPROJECTION, r32f) uniform image3D gathered;
+#endif
+
+float acc[SLICE_BLOCK];
+
+void main() {
+    ivec3 id = ivec3(gl_GlobalInvocationID);
+    int k0 = id.z * SLICE_BLOCK;
+    if (id.x >= int(g.nx) || id.y >= int(g.ny) || k0 >= int(g.nz)) return;
+    int slices = min(SLICE_BLOCK, int(g.nz) - k0);
+    // The even and the odd point of the column (their heights do not matter).
+    vec3 xe = texel_position(ivec3(id.xy, 0));
+    vec3 xo = texel_position(ivec3(id.xy, 1));
+    // Rows that can reach the block's slices; sub-rays reach up to half a
+    // pixel from the pixel centre.
+    float reach_v = g.cell_half_v + g.margin + (g.rays > 1u ? 0.5 * g.dv : 0.0);
+    float reach_u = g.margin + (g.rays > 1u ? 0.5 * g.du : 0.0);
+    float z_lo = texel_position(ivec3(id.xy, k0)).z;
+    float z_hi = texel_position(ivec3(id.xy, k0 + slices - 1)).z;
+    int b_lo = max(0, int(ceil((z_lo - reach_v - g.v0) * g.inv_dv)));
+    int b_hi = min(int(g.nv) - 1, int(floor((z_hi + reach_v - g.v0) * g.inv_dv)));
+
+    for (int kk = 0; kk < SLICE_BLOCK; ++kk) acc[kk] = 0.0;
+    for (uint k = pc.angle_begin; k < pc.angle_end; ++k) {
+        vec4 e = angle_table[k];
+        // The union of the two points' footprints.
+        float ue = xe.x * e.x + xe.y * e.y;
+        float te = xe.y * e.x - xe.x * e.y;
+        float uo = xo.x * e.x + xo.y * e.y;
+        float to = xo.y * e.x - xo.x * e.y;
+        int a_lo = max(0, int(ceil((min(ue, uo) - e.z - reach_u - g.u0) * g.inv_du)));
+        int a_hi = min(int(g.nu) - 1, int(floor((max(ue, uo) + e.z + reach_u - g.u0) * g.inv_du)));
+        int s_lo = max(0, int(ceil((min(te, to) - e.w - g.margin - g.t0) * g.inv_dt)));
+        int s_hi = min(int(g.n_samples) - 1, int(floor((max(te, to) + e.w + g.margin - g.t0) * g.inv_dt)));
+        for (int a = a_lo; a <= a_hi; ++a) {
+            vec2 column = pixel_uv(uint(a), 0u);
+            for (uint i = 0u; i < g.rays; ++i) {
+                float u = sub_ray(column, i, 0u).x;
+                for (int s = s_lo; s <= s_hi; ++s) {
+                    // nearest_texel's x and y parts.
+                    vec3 q = sample_coords(e, u, 0.0, uint(s));
+                    precise vec2 ev = floor(q.xy + 0.5);
+                    precise vec2 ov = floor(q.xy);
+                    bool even_here = ivec2(ev) == id.xy;
+                    bool odd_here = ivec2(ov) == id.xy;
+                    if (!even_here && !odd_here) continue;
+                    precise vec2 de = q.xy - ev;
+                    precise vec2 dd = (q.xy - ov) - 0.5;
+                    precise float d2e_xy = de.x * de.x + de.y * de.y;
+                    precise float d2o_xy = dd.x * dd.x + dd.y * dd.y;
+                    for (int b = b_lo; b <= b_hi; ++b) {
+                        vec2 centre = pixel_uv(uint(a), uint(b));
+                        for (uint j = 0u; j < g.rays; ++j) {
+                            vec2 uv = sub_ray(centre, i, j);
+                            // sample_coords' height and nearest_texel's z parts.
+                            precise float qz = (uv.y - g.origin_z) * g.inv_spacing;
+                            precise float ez = floor(qz + 0.5);
+                            precise float oz = floor(qz);
+                            precise float dez = qz - ez;
+                            precise float ddz = (qz - oz) - 0.5;
+                            precise float d2e = d2e_xy + dez * dez;
+                            precise float d2o = d2o_xy + ddz * ddz;
+                            int slice;
+                            if (d2e <= d2o) {
+                                if (!even_here) continue;
+                                slice = 2 * int(ez);
+                            } else {
+                                if (!odd_here) continue;
+                                slice = 2 * int(oz) + 1;
+                            }
+                            int kk = slice - k0;
+                            if (kk < 0 || kk >= slices) continue;
+#ifdef SENSITIVITY
+                            acc[kk] += 1.0;
+#else
+                            acc[kk] += imageLoad(ratio, ivec3(a, b, int(k))).x;
+#endif
+                        }
+                    }
+                }
+            }
+        }
+    }
+    // Each sub-ray carries 1 / r^2 of its pixel, as in forward.comp.
+    float share = g.dt / float(g.rays * g.rays);
+    for (int kk = 0; kk < slices; ++kk) {
+        ivec3 self = ivec3(id.xy, k0 + kk);
+        float value = share * acc[kk];
+        // Later angle chunks add to the earlier ones (the recording orders them).
+        if (pc.angle_begin > 0u) value += imageLoad(gathered, self).x;
+        imageStore(gathered, self, vec4(value));
+    }
+}
