@@ -172,14 +172,16 @@ fn variants() -> Vec<Variant> {
         kernels: Some(vec!["Nearest"]),
         back: None,
     });
-    // The CC nearest-neighbour gather in two passes (rows binned into
-    // slices, then one invocation per column and block of slices).
-    // With SENSITIVITY, the same two passes over ones give s = A^T 1.
-    for (name, file, pass, workgroup, sensitivity) in [
+    // Nearest neighbour by lattice column (matched pairs only): on CC the
+    // gather in two passes (rows binned into slices, then one invocation
+    // per column and block of slices), on BCC in one. With SENSITIVITY the
+    // same passes over ones give s = A^T 1.
+    for (name, file, pass, lattice, workgroup, sensitivity) in [
         (
             "BIN_ROWS_CC_NN",
             "bin_rows.comp",
             "BinRows",
+            "Cc",
             table::RAY_GROUP,
             false,
         ),
@@ -187,6 +189,7 @@ fn variants() -> Vec<Variant> {
             "GATHER_BINNED_CC_NN",
             "gather_binned.comp",
             "GatherBinned",
+            "Cc",
             table::LATTICE_GROUP,
             false,
         ),
@@ -194,6 +197,7 @@ fn variants() -> Vec<Variant> {
             "BIN_ONES_CC_NN",
             "bin_rows.comp",
             "BinOnes",
+            "Cc",
             table::RAY_GROUP,
             true,
         ),
@@ -201,11 +205,28 @@ fn variants() -> Vec<Variant> {
             "GATHER_BINNED_SENSITIVITY_CC_NN",
             "gather_binned.comp",
             "GatherBinnedSensitivity",
+            "Cc",
+            table::LATTICE_GROUP,
+            true,
+        ),
+        (
+            "GATHER_COLUMNS_BCC_NN",
+            "gather_columns_bcc.comp",
+            "GatherColumns",
+            "Bcc",
+            table::LATTICE_GROUP,
+            false,
+        ),
+        (
+            "GATHER_COLUMNS_SENSITIVITY_BCC_NN",
+            "gather_columns_bcc.comp",
+            "GatherColumnsSensitivity",
+            "Bcc",
             table::LATTICE_GROUP,
             true,
         ),
     ] {
-        let mut defines = vec!["LATTICE_CC".to_string(), "KERNEL_NN".to_string()];
+        let mut defines = vec![lattice_define(lattice).to_string(), "KERNEL_NN".to_string()];
         if sensitivity {
             defines.push("SENSITIVITY".into());
         }
@@ -215,45 +236,21 @@ fn variants() -> Vec<Variant> {
             defines,
             workgroup,
             pass: format!("Pass::{pass}"),
-            lattice: Some("Cc"),
+            lattice: Some(lattice),
             kernels: Some(vec!["Nearest"]),
             back: Some("Matched"),
         });
     }
-    // The BCC nearest-neighbour gather by column and block of slices.
-    for (name, pass, sensitivity) in [
-        ("GATHER_COLUMNS_BCC_NN", "GatherColumns", false),
+    for (name, file, pass, workgroup) in [
         (
-            "GATHER_COLUMNS_SENSITIVITY_BCC_NN",
-            "GatherColumnsSensitivity",
-            true,
+            "CORRECTION",
+            "correction.comp",
+            "Correction",
+            table::CORRECTION_GROUP,
         ),
+        ("UPDATE", "update.comp", "Update", table::LATTICE_GROUP),
+        ("METRICS", "metrics.comp", "Metrics", table::LATTICE_GROUP),
     ] {
-        let mut defines = vec!["LATTICE_BCC".to_string(), "KERNEL_NN".to_string()];
-        if sensitivity {
-            defines.push("SENSITIVITY".into());
-        }
-        v.push(Variant {
-            name: name.into(),
-            file: "gather_columns_bcc.comp",
-            defines,
-            workgroup: table::LATTICE_GROUP,
-            pass: format!("Pass::{pass}"),
-            lattice: Some("Bcc"),
-            kernels: Some(vec!["Nearest"]),
-            back: Some("Matched"),
-        });
-    }
-    for (name, file, workgroup) in [
-        ("CORRECTION", "correction.comp", table::CORRECTION_GROUP),
-        ("UPDATE", "update.comp", table::LATTICE_GROUP),
-        ("METRICS", "metrics.comp", table::LATTICE_GROUP),
-    ] {
-        let pass = match name {
-            "CORRECTION" => "Correction",
-            "UPDATE" => "Update",
-            _ => "Metrics",
-        };
         v.push(Variant {
             name: name.into(),
             file,

@@ -212,24 +212,18 @@ impl Engine {
 
     /// Seconds of each of the `n` MLEM iterations of the last submit and,
     /// from timestamps, of each of their phases ([`mlem_ops`] writes one
-    /// after every phase); without timestamps the wall time shared evenly
-    /// and no phases.
+    /// after every phase; an iteration's seconds are its phases' sum);
+    /// without timestamps the wall time shared evenly and no phases.
     fn phase_seconds(&self, n: u32, wall: f64) -> Result<(Vec<f64>, Vec<PhaseSeconds>)> {
-        let (Some(ts), Some(period)) = (&self.timestamps, self.device.timestamp_period_ns) else {
+        let per = Phase::ALL.len();
+        let Some(intervals) = self.stamp_intervals(n * per as u32)? else {
             return Ok((vec![wall / f64::from(n); n as usize], Vec::new()));
         };
-        let per = Phase::ALL.len();
-        let ticks = ts.read(1 + n * per as u32)?;
-        let seconds = |a: u64, b: u64| b.wrapping_sub(a) as f64 * period * 1e-9;
-        let phases: Vec<PhaseSeconds> = (0..n as usize)
-            .map(|i| {
-                let t = &ticks[i * per..=(i + 1) * per];
-                PhaseSeconds::from_array(std::array::from_fn(|p| seconds(t[p], t[p + 1])))
-            })
+        let phases: Vec<PhaseSeconds> = intervals
+            .chunks_exact(per)
+            .map(|c| PhaseSeconds::from_array(std::array::from_fn(|p| c[p])))
             .collect();
-        let total = (0..n as usize)
-            .map(|i| seconds(ticks[i * per], ticks[(i + 1) * per]))
-            .collect();
+        let total = phases.iter().map(|p| p.to_array().iter().sum()).collect();
         Ok((total, phases))
     }
 
@@ -237,16 +231,24 @@ impl Engine {
     /// from timestamps when the queue has them, else the wall time shared
     /// evenly.
     pub(super) fn iteration_seconds(&self, n: u32, wall: f64) -> Result<Vec<f64>> {
-        match (&self.timestamps, self.device.timestamp_period_ns) {
-            (Some(ts), Some(period)) => {
-                let ticks = ts.read(n + 1)?;
-                Ok(ticks
-                    .windows(2)
-                    .map(|w| w[1].wrapping_sub(w[0]) as f64 * period * 1e-9)
-                    .collect())
-            }
-            _ => Ok(vec![wall / f64::from(n); n as usize]),
-        }
+        Ok(self
+            .stamp_intervals(n)?
+            .unwrap_or_else(|| vec![wall / f64::from(n); n as usize]))
+    }
+
+    /// Seconds between timestamps 0, 1, ..., `count` of the last submit;
+    /// `None` when the queue has no timestamps.
+    fn stamp_intervals(&self, count: u32) -> Result<Option<Vec<f64>>> {
+        let (Some(ts), Some(period)) = (&self.timestamps, self.device.timestamp_period_ns) else {
+            return Ok(None);
+        };
+        let ticks = ts.read(count + 1)?;
+        Ok(Some(
+            ticks
+                .windows(2)
+                .map(|w| w[1].wrapping_sub(w[0]) as f64 * period * 1e-9)
+                .collect(),
+        ))
     }
 
     /// Figures of merit of the first `slots` slots (empty without a truth).

@@ -2,6 +2,7 @@
 //! the device's image and workgroup limits, its memory, and lavapipe's loop
 //! limit, with the loop budget that splits a gather over angles.
 
+use super::recording::GatherForm;
 use super::resources::Problem;
 use super::table::{ROW_BLOCK, SLICE_BLOCK};
 use crate::model::geometry::Sampling;
@@ -119,14 +120,12 @@ pub(crate) fn bcc_columns_apply(sampling: &Sampling, back: BackProjector) -> boo
 
 /// Angles per BCC column-gather dispatch (as [`angles_per_gather`]).
 pub(crate) fn bcc_columns_angles_per_gather(sampling: &Sampling) -> u32 {
-    let per_angle = bcc_column_iterations_per_angle(sampling);
-    ((LOOP_BUDGET / per_angle.max(1)) as u32).clamp(1, sampling.constants.n_angles)
+    angles_within_budget(sampling, bcc_column_iterations_per_angle(sampling))
 }
 
 /// Angles per slice-binned gather dispatch (as [`angles_per_gather`]).
 pub(crate) fn binned_angles_per_gather(sampling: &Sampling) -> u32 {
-    let per_angle = binned_iterations_per_angle(sampling).0;
-    ((LOOP_BUDGET / per_angle.max(1)) as u32).clamp(1, sampling.constants.n_angles)
+    angles_within_budget(sampling, binned_iterations_per_angle(sampling).0)
 }
 
 /// Angles per gather dispatch: as many as keep one invocation within
@@ -136,6 +135,12 @@ pub(crate) fn angles_per_gather(sampling: &Sampling, back: BackProjector) -> u32
         BackProjector::Matched => gather_iterations_per_angle(sampling),
         BackProjector::VoxelDriven => 1,
     };
+    angles_within_budget(sampling, per_angle)
+}
+
+/// As many angles, at `per_angle` loop iterations each, as keep one
+/// invocation within [`LOOP_BUDGET`]: at least one, at most all.
+fn angles_within_budget(sampling: &Sampling, per_angle: u64) -> u32 {
     ((LOOP_BUDGET / per_angle.max(1)) as u32).clamp(1, sampling.constants.n_angles)
 }
 
@@ -204,14 +209,13 @@ pub(crate) fn check_limits(device: &Device, problem: &Problem) -> Result<()> {
     if device.info.name.contains("llvmpipe") {
         // The bound of the gather this problem runs (the column forms are
         // chosen only within the budget, so they never refuse).
-        let d = problem.dispatches;
-        let gather = if d.binned.is_some() {
-            let (binned, bins) = binned_iterations_per_angle(sampling);
-            binned.max(bins)
-        } else if d.bcc_columns.is_some() {
-            bcc_column_iterations_per_angle(sampling)
-        } else {
-            gather_iterations_per_angle(sampling)
+        let gather = match problem.dispatches.gather {
+            GatherForm::SliceBinned { .. } => {
+                let (binned, bins) = binned_iterations_per_angle(sampling);
+                binned.max(bins)
+            }
+            GatherForm::BccColumns { .. } => bcc_column_iterations_per_angle(sampling),
+            GatherForm::PerPoint => gather_iterations_per_angle(sampling),
         };
         let forward = forward_iterations(sampling);
         ensure!(

@@ -283,15 +283,30 @@ pub enum PrefilterDispatch {
     Chebyshev { steps: u32 },
 }
 
-/// The dispatches of the slice-binned gather.
+/// How a problem's back-projection and sensitivity are gathered.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub struct BinnedGather {
-    /// One invocation per (pixel column, lattice slice, angle).
-    pub bins: [u32; 3],
-    /// One invocation per lattice column and block of `SLICE_BLOCK` slices.
-    pub columns: [u32; 3],
-    /// Angles per gather dispatch (loop budget).
-    pub angles_per_gather: u32,
+pub enum GatherForm {
+    /// One invocation per lattice point ([`Pass::Backproject`],
+    /// [`Pass::Sensitivity`]), [`Dispatches::angles_per_gather`] angles per
+    /// dispatch.
+    PerPoint,
+    /// CC nearest neighbour: rows binned into slices ([`Pass::BinRows`],
+    /// [`Pass::BinOnes`]), then one invocation per lattice column and block
+    /// of `SLICE_BLOCK` slices ([`Pass::GatherBinned`],
+    /// [`Pass::GatherBinnedSensitivity`]).
+    SliceBinned {
+        /// One invocation per (pixel column, lattice slice, angle).
+        bins: [u32; 3],
+        columns: [u32; 3],
+        angles_per_gather: u32,
+    },
+    /// BCC nearest neighbour: one invocation per storage column and block
+    /// of `SLICE_BLOCK` slices ([`Pass::GatherColumns`],
+    /// [`Pass::GatherColumnsSensitivity`]).
+    BccColumns {
+        columns: [u32; 3],
+        angles_per_gather: u32,
+    },
 }
 
 /// Workgroup counts and data sizes of the passes for one problem.
@@ -316,15 +331,11 @@ pub struct Dispatches {
     pub prefilter_back: bool,
     /// Number of angles.
     pub angles: u32,
-    /// Angles per gather dispatch (bounds the work of one invocation).
+    /// Angles per per-point gather dispatch (bounds the work of one
+    /// invocation; the column gathers carry their own).
     pub angles_per_gather: u32,
-    /// The back-projection as the slice-binned gather (CC nearest
-    /// neighbour, matched), when chosen.
-    pub binned: Option<BinnedGather>,
-    /// The back-projection by column and block of slices (BCC nearest
-    /// neighbour, matched), when chosen: the workgroups and the angles per
-    /// dispatch.
-    pub bcc_columns: Option<([u32; 3], u32)>,
+    /// How the back-projection and the sensitivity are gathered.
+    pub gather: GatherForm,
     /// Number of projection values.
     pub n_data: u32,
 }
@@ -334,16 +345,17 @@ impl Dispatches {
     /// and the gather split so that one invocation stays within
     /// [`super::limits::LOOP_BUDGET`].
     ///
-    /// `slice_binned` chooses the two-pass gather ([`Pass::BinRows`],
-    /// [`Pass::GatherBinned`]) where it applies: CC, nearest neighbour,
-    /// matched.
+    /// `column_gather` chooses a gather by lattice column
+    /// ([`GatherForm::SliceBinned`] on CC, [`GatherForm::BccColumns`] on
+    /// BCC) where it applies: nearest neighbour, matched, within the loop
+    /// budget.
     /// `columns` chooses the column-form forward projection
     /// ([`Pass::ForwardColumns`]) where it applies: CC, nearest neighbour,
     /// within the loop budget.
     pub fn new(
         sampling: &Sampling,
         back: BackProjector,
-        slice_binned: bool,
+        column_gather: bool,
         columns: bool,
     ) -> Dispatches {
         let c = &sampling.constants;
@@ -374,25 +386,24 @@ impl Dispatches {
             prefilter_back: sampling.kernel.prefiltered() && back == BackProjector::Matched,
             angles: c.n_angles,
             angles_per_gather: super::limits::angles_per_gather(sampling, back),
-            bcc_columns: (slice_binned && super::limits::bcc_columns_apply(sampling, back)).then(
-                || {
-                    let blocks = c.nz.div_ceil(SLICE_BLOCK);
-                    (
-                        groups([c.nx, c.ny, blocks], LATTICE_GROUP),
-                        super::limits::bcc_columns_angles_per_gather(sampling),
-                    )
-                },
-            ),
-            binned: (slice_binned && super::limits::slice_binned_applies(sampling, back)).then(
-                || {
-                    let blocks = c.nz.div_ceil(SLICE_BLOCK);
-                    BinnedGather {
+            gather: {
+                let blocks = c.nz.div_ceil(SLICE_BLOCK);
+                let columns = groups([c.nx, c.ny, blocks], LATTICE_GROUP);
+                if column_gather && super::limits::slice_binned_applies(sampling, back) {
+                    GatherForm::SliceBinned {
                         bins: groups([c.nu, c.nz, c.n_angles], RAY_GROUP),
-                        columns: groups([c.nx, c.ny, blocks], LATTICE_GROUP),
+                        columns,
                         angles_per_gather: super::limits::binned_angles_per_gather(sampling),
                     }
-                },
-            ),
+                } else if column_gather && super::limits::bcc_columns_apply(sampling, back) {
+                    GatherForm::BccColumns {
+                        columns,
+                        angles_per_gather: super::limits::bcc_columns_angles_per_gather(sampling),
+                    }
+                } else {
+                    GatherForm::PerPoint
+                }
+            },
             n_data,
         }
     }
@@ -419,20 +430,18 @@ impl Dispatches {
             Pass::Backproject | Pass::Sensitivity | Pass::Update | Pass::Chebyshev(..) => {
                 self.lattice
             }
-            Pass::GatherColumns | Pass::GatherColumnsSensitivity => {
-                self.bcc_columns
-                    .expect("a column gather without its dispatch")
-                    .0
-            }
-            Pass::BinRows | Pass::GatherBinned | Pass::BinOnes | Pass::GatherBinnedSensitivity => {
-                let b = self
-                    .binned
-                    .expect("a slice-binned pass without the slice-binned gather");
-                match pass {
-                    Pass::BinRows | Pass::BinOnes => b.bins,
-                    _ => b.columns,
-                }
-            }
+            Pass::BinRows | Pass::BinOnes => match self.gather {
+                GatherForm::SliceBinned { bins, .. } => bins,
+                other => panic!("{pass:?} without the slice-binned gather: {other:?}"),
+            },
+            Pass::GatherBinned
+            | Pass::GatherBinnedSensitivity
+            | Pass::GatherColumns
+            | Pass::GatherColumnsSensitivity => match self.gather {
+                GatherForm::SliceBinned { columns, .. }
+                | GatherForm::BccColumns { columns, .. } => columns,
+                GatherForm::PerPoint => panic!("{pass:?} without a column gather"),
+            },
         };
         let partials_per_slot = match pass {
             Pass::Metrics => self.metrics[0] * self.metrics[1],
@@ -456,28 +465,48 @@ impl Dispatches {
         }
     }
 
-    /// The gather `pass` (back-projection or sensitivity) as dispatches of
-    /// at most `angles_per_gather` angles each.
-    fn gather_ops(&self, pass: Pass, slot: u32) -> Vec<Op> {
-        let step = match pass {
-            Pass::GatherBinned | Pass::GatherBinnedSensitivity => {
-                self.binned.map_or(1, |b| b.angles_per_gather)
-            }
-            Pass::GatherColumns | Pass::GatherColumnsSensitivity => {
-                self.bcc_columns.map_or(1, |c| c.1)
-            }
-            _ => self.angles_per_gather,
+    /// The gather of the back-projection, or of the sensitivity: its
+    /// binning pass (if any), its gather pass, and the gather's angles per
+    /// dispatch.
+    fn gather_passes(&self, sensitivity: bool) -> (Option<Pass>, Pass, u32) {
+        let pick = |back: Pass, sens: Pass| if sensitivity { sens } else { back };
+        match self.gather {
+            GatherForm::PerPoint => (
+                None,
+                pick(Pass::Backproject, Pass::Sensitivity),
+                self.angles_per_gather,
+            ),
+            GatherForm::SliceBinned {
+                angles_per_gather, ..
+            } => (
+                Some(pick(Pass::BinRows, Pass::BinOnes)),
+                pick(Pass::GatherBinned, Pass::GatherBinnedSensitivity),
+                angles_per_gather,
+            ),
+            GatherForm::BccColumns {
+                angles_per_gather, ..
+            } => (
+                None,
+                pick(Pass::GatherColumns, Pass::GatherColumnsSensitivity),
+                angles_per_gather,
+            ),
         }
-        .max(1);
-        (0..self.angles)
-            .step_by(step as usize)
-            .map(|begin| {
-                self.op_with(pass, slot, |c| {
-                    c.angle_begin = begin;
-                    c.angle_end = (begin + step).min(self.angles);
-                })
+    }
+
+    /// The back-projection (or the sensitivity) writing slot `slot`: the
+    /// binning pass, then the gather as dispatches of at most its angles
+    /// per dispatch each (a dispatch after the first adds to the earlier).
+    fn gather_ops(&self, sensitivity: bool, slot: u32) -> Vec<Op> {
+        let (bin, pass, step) = self.gather_passes(sensitivity);
+        let step = step.max(1);
+        let mut ops: Vec<Op> = bin.map(|b| self.op(b, slot)).into_iter().collect();
+        ops.extend((0..self.angles).step_by(step as usize).map(|begin| {
+            self.op_with(pass, slot, |c| {
+                c.angle_begin = begin;
+                c.angle_end = (begin + step).min(self.angles);
             })
-            .collect()
+        }));
+        ops
     }
 
     /// The forward projection of the volume (after the prefilter, if any).
@@ -493,15 +522,7 @@ impl Dispatches {
 
     /// The back-projection of the ratios (then the prefilter, if any).
     pub fn back_ops(&self, slot: u32) -> Vec<Op> {
-        let mut ops = match self.binned {
-            Some(_) => {
-                let mut ops = vec![self.op(Pass::BinRows, slot)];
-                ops.extend(self.gather_ops(Pass::GatherBinned, slot));
-                ops
-            }
-            None if self.bcc_columns.is_some() => self.gather_ops(Pass::GatherColumns, slot),
-            None => self.gather_ops(Pass::Backproject, slot),
-        };
+        let mut ops = self.gather_ops(false, slot);
         if self.prefilter_back {
             ops.extend(self.prefilter_ops(PrefilterTarget::Backprojection));
         }
@@ -510,17 +531,7 @@ impl Dispatches {
 
     /// The sensitivity `s = A^T 1` (then the prefilter, if any).
     pub fn sensitivity_ops(&self) -> Vec<Op> {
-        let mut ops = match self.binned {
-            Some(_) => {
-                let mut ops = vec![self.op(Pass::BinOnes, 0)];
-                ops.extend(self.gather_ops(Pass::GatherBinnedSensitivity, 0));
-                ops
-            }
-            None if self.bcc_columns.is_some() => {
-                self.gather_ops(Pass::GatherColumnsSensitivity, 0)
-            }
-            None => self.gather_ops(Pass::Sensitivity, 0),
-        };
+        let mut ops = self.gather_ops(true, 0);
         if self.prefilter_back {
             ops.extend(self.prefilter_ops(PrefilterTarget::Sensitivity));
         }
@@ -630,8 +641,7 @@ mod tests {
             prefilter_back: false,
             angles: 1,
             angles_per_gather: 1,
-            binned: None,
-            bcc_columns: None,
+            gather: GatherForm::PerPoint,
             n_data: 1,
         }
     }

@@ -3,7 +3,7 @@
 //! from it, each row's [`Size`] rule gives its extent, its
 //! [`ResourceKind`] its descriptor type, and its index its binding.
 
-use super::recording::Dispatches;
+use super::recording::{Dispatches, GatherForm};
 use super::table::{Need, Per, ResourceKind, ResourceRow, Size, RESOURCES};
 use crate::model::geometry::Sampling;
 use crate::model::kernel::Prefilter;
@@ -94,7 +94,9 @@ impl Problem<'_> {
             Need::ChebyshevPrefilter => {
                 self.sampling.kernel.prefilter() == Some(Prefilter::QuinticBox)
             }
-            Need::SliceBinnedGather => self.dispatches.binned.is_some(),
+            Need::SliceBinnedGather => {
+                matches!(self.dispatches.gather, GatherForm::SliceBinned { .. })
+            }
         }
     }
 

@@ -54,7 +54,8 @@ fn register_font() -> Result<()> {
     result
 }
 
-/// Draws into a white `w x h` RGB canvas and writes it as PNG.
+/// Draws into a white `w x h` RGB canvas (the buffer starts white) and
+/// writes it as PNG.
 fn render(
     path: &Path,
     (w, h): (u32, u32),
@@ -95,6 +96,22 @@ fn padded(values: impl Iterator<Item = f64>, pad: f64) -> Range<f64> {
 type Chart<'a, 'b> =
     ChartContext<'a, BitMapBackend<'b>, Cartesian2d<RangedCoordf64, RangedCoordf64>>;
 
+/// A chart with its title over the white canvas: axes ready for the mesh.
+fn chart_on<'a, 'b>(
+    root: &'a DrawingArea<BitMapBackend<'b>, plotters::coord::Shift>,
+    title: &str,
+    x: Range<f64>,
+    y: Range<f64>,
+) -> Result<Chart<'a, 'b>> {
+    ChartBuilder::on(root)
+        .caption(title, (FONT, 18))
+        .margin(14)
+        .x_label_area_size(40)
+        .y_label_area_size(70)
+        .build_cartesian_2d(x, y)
+        .map_err(plot_error)
+}
+
 /// The legend of the labelled series, upper right.
 fn draw_legend<'a, 'b: 'a>(chart: &mut Chart<'a, 'b>) -> Result<()> {
     chart
@@ -121,14 +138,7 @@ pub fn write_plot(
     let x_range = padded(points().map(|p| p.0), 0.0);
     let y_range = padded(points().map(|p| p.1), 0.05);
     render(path, (800, 520), |root| {
-        root.fill(&WHITE).map_err(plot_error)?;
-        let mut chart = ChartBuilder::on(root)
-            .caption(title, (FONT, 18))
-            .margin(14)
-            .x_label_area_size(40)
-            .y_label_area_size(70)
-            .build_cartesian_2d(x_range, y_range)
-            .map_err(plot_error)?;
+        let mut chart = chart_on(root, title, x_range, y_range)?;
         chart
             .configure_mesh()
             .x_desc(x_label)
@@ -195,15 +205,8 @@ pub fn write_bar_chart(
         .max(f64::MIN_POSITIVE);
     let n = groups.len().max(1);
     render(path, (900, 520), |root| {
-        root.fill(&WHITE).map_err(plot_error)?;
         // Headroom above the tallest bar for the legend.
-        let mut chart = ChartBuilder::on(root)
-            .caption(title, (FONT, 18))
-            .margin(14)
-            .x_label_area_size(40)
-            .y_label_area_size(70)
-            .build_cartesian_2d(0.0..n as f64, 0.0..1.45 * max)
-            .map_err(plot_error)?;
+        let mut chart = chart_on(root, title, 0.0..n as f64, 0.0..1.45 * max)?;
         chart
             .configure_mesh()
             .disable_x_mesh()
