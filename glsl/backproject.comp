@@ -47,20 +47,17 @@ void main() {
 
     // Detector rows do not depend on the angle.
     // Sub-rays reach up to half a pixel from the pixel centre.
-    float reach_v = g.cell_half_v + g.margin + (g.rays > 1u ? 0.5 * g.dv : 0.0);
-    float reach_u = g.margin + (g.rays > 1u ? 0.5 * g.du : 0.0);
-    int b_lo = max(0, int(ceil((x.z - reach_v - g.v0) * g.inv_dv)));
-    int b_hi = min(int(g.nv) - 1, int(floor((x.z + reach_v - g.v0) * g.inv_dv)));
+    ivec2 rows = row_range(x.z, x.z);
+    int b_lo = rows.x;
+    int b_hi = rows.y;
 
     float acc = 0.0;
     for (uint k = pc.angle_begin; k < pc.angle_end; ++k) {
         vec4 e = angle_table[k];
         float uj = x.x * e.x + x.y * e.y;
         float tj = x.y * e.x - x.x * e.y;
-        int a_lo = max(0, int(ceil((uj - e.z - reach_u - g.u0) * g.inv_du)));
-        int a_hi = min(int(g.nu) - 1, int(floor((uj + e.z + reach_u - g.u0) * g.inv_du)));
-        int s_lo = max(0, int(ceil((tj - e.w - g.margin - g.t0) * g.inv_dt)));
-        int s_hi = min(int(g.n_samples) - 1, int(floor((tj + e.w + g.margin - g.t0) * g.inv_dt)));
+        ivec4 f = footprint(e, uj, uj, tj, tj);
+        int a_lo = f.x, a_hi = f.y, s_lo = f.z, s_hi = f.w;
         for (int b = b_lo; b <= b_hi; ++b) {
             for (int a = a_lo; a <= a_hi; ++a) {
                 vec2 centre = pixel_uv(uint(a), uint(b));

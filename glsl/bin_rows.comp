@@ -24,10 +24,9 @@ void main() {
     ivec3 id = ivec3(gl_GlobalInvocationID);
     if (id.x >= int(g.nu) || id.y >= int(g.nz) || id.z >= int(g.n_angles)) return;
     float z = g.origin_z + g.spacing * float(id.y);
-    // Sub-rays reach up to half a pixel from the pixel centre.
-    float reach_v = g.cell_half_v + g.margin + (g.rays > 1u ? 0.5 * g.dv : 0.0);
-    int b_lo = max(0, int(ceil((z - reach_v - g.v0) * g.inv_dv)));
-    int b_hi = min(int(g.nv) - 1, int(floor((z + reach_v - g.v0) * g.inv_dv)));
+    ivec2 rows = row_range(z, z);
+    int b_lo = rows.x;
+    int b_hi = rows.y;
     float acc = 0.0;
     for (int b = b_lo; b <= b_hi; ++b) {
         vec2 centre = pixel_uv(uint(id.x), uint(b));

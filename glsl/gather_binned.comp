@@ -26,7 +26,6 @@ void main() {
     int k0 = id.z * SLICE_BLOCK;
     if (id.x >= int(g.nx) || id.y >= int(g.ny) || k0 >= int(g.nz)) return;
     vec3 x = texel_position(ivec3(id.xy, 0));
-    float reach_u = g.margin + (g.rays > 1u ? 0.5 * g.du : 0.0);
     int slices = min(SLICE_BLOCK, int(g.nz) - k0);
 
     float acc[SLICE_BLOCK];
@@ -35,10 +34,8 @@ void main() {
         vec4 e = angle_table[k];
         float uj = x.x * e.x + x.y * e.y;
         float tj = x.y * e.x - x.x * e.y;
-        int a_lo = max(0, int(ceil((uj - e.z - reach_u - g.u0) * g.inv_du)));
-        int a_hi = min(int(g.nu) - 1, int(floor((uj + e.z + reach_u - g.u0) * g.inv_du)));
-        int s_lo = max(0, int(ceil((tj - e.w - g.margin - g.t0) * g.inv_dt)));
-        int s_hi = min(int(g.n_samples) - 1, int(floor((tj + e.w + g.margin - g.t0) * g.inv_dt)));
+        ivec4 f = footprint(e, uj, uj, tj, tj);
+        int a_lo = f.x, a_hi = f.y, s_lo = f.z, s_hi = f.w;
         for (int a = a_lo; a <= a_hi; ++a) {
             // A pixel column's u does not depend on the row.
             vec2 centre = pixel_uv(uint(a), 0u);

@@ -34,14 +34,11 @@ void main() {
     // The even and the odd point of the column (their heights do not matter).
     vec3 xe = texel_position(ivec3(id.xy, 0));
     vec3 xo = texel_position(ivec3(id.xy, 1));
-    // Rows that can reach the block's slices; sub-rays reach up to half a
-    // pixel from the pixel centre.
-    float reach_v = g.cell_half_v + g.margin + (g.rays > 1u ? 0.5 * g.dv : 0.0);
-    float reach_u = g.margin + (g.rays > 1u ? 0.5 * g.du : 0.0);
-    float z_lo = texel_position(ivec3(id.xy, k0)).z;
-    float z_hi = texel_position(ivec3(id.xy, k0 + slices - 1)).z;
-    int b_lo = max(0, int(ceil((z_lo - reach_v - g.v0) * g.inv_dv)));
-    int b_hi = min(int(g.nv) - 1, int(floor((z_hi + reach_v - g.v0) * g.inv_dv)));
+    // Rows that can reach the block's slices.
+    ivec2 rows = row_range(texel_position(ivec3(id.xy, k0)).z,
+                           texel_position(ivec3(id.xy, k0 + slices - 1)).z);
+    int b_lo = rows.x;
+    int b_hi = rows.y;
 
     for (int kk = 0; kk < SLICE_BLOCK; ++kk) acc[kk] = 0.0;
     for (uint k = pc.angle_begin; k < pc.angle_end; ++k) {
@@ -51,10 +48,8 @@ void main() {
         float te = xe.y * e.x - xe.x * e.y;
         float uo = xo.x * e.x + xo.y * e.y;
         float to = xo.y * e.x - xo.x * e.y;
-        int a_lo = max(0, int(ceil((min(ue, uo) - e.z - reach_u - g.u0) * g.inv_du)));
-        int a_hi = min(int(g.nu) - 1, int(floor((max(ue, uo) + e.z + reach_u - g.u0) * g.inv_du)));
-        int s_lo = max(0, int(ceil((min(te, to) - e.w - g.margin - g.t0) * g.inv_dt)));
-        int s_hi = min(int(g.n_samples) - 1, int(floor((max(te, to) + e.w + g.margin - g.t0) * g.inv_dt)));
+        ivec4 f = footprint(e, min(ue, uo), max(ue, uo), min(te, to), max(te, to));
+        int a_lo = f.x, a_hi = f.y, s_lo = f.z, s_hi = f.w;
         for (int a = a_lo; a <= a_hi; ++a) {
             vec2 column = pixel_uv(uint(a), 0u);
             for (uint i = 0u; i < g.rays; ++i) {

@@ -88,4 +88,25 @@ bool ray_sample_range(vec4 e, float u, float v, out uint lo, out uint hi) {
     return true;
 }
 
+// The detector rows [x, y] whose sub-rays can meet a cell (half-extent
+// cell_half_v along z, grown by the margin) centred at a height in
+// [z_lo, z_hi]; sub-rays reach half a pixel from the pixel centre.
+ivec2 row_range(float z_lo, float z_hi) {
+    float reach = g.cell_half_v + g.margin + (g.rays > 1u ? 0.5 * g.dv : 0.0);
+    return ivec2(max(0, int(ceil((z_lo - reach - g.v0) * g.inv_dv))),
+                 min(int(g.nv) - 1, int(floor((z_hi + reach - g.v0) * g.inv_dv))));
+}
+
+// The pixel columns [x, y] and ray samples [z, w] that can meet a cell
+// centred at u in [u_lo, u_hi] along e_u and t in [t_lo, t_hi] along e_d,
+// at the angle whose table entry is e (half-extents e.z and e.w, grown by
+// the margin; sub-rays reach half a pixel from the pixel centre).
+ivec4 footprint(vec4 e, float u_lo, float u_hi, float t_lo, float t_hi) {
+    float reach = g.margin + (g.rays > 1u ? 0.5 * g.du : 0.0);
+    return ivec4(max(0, int(ceil((u_lo - e.z - reach - g.u0) * g.inv_du))),
+                 min(int(g.nu) - 1, int(floor((u_hi + e.z + reach - g.u0) * g.inv_du))),
+                 max(0, int(ceil((t_lo - e.w - g.margin - g.t0) * g.inv_dt))),
+                 min(int(g.n_samples) - 1, int(floor((t_hi + e.w + g.margin - g.t0) * g.inv_dt))));
+}
+
 #endif
