@@ -5,7 +5,7 @@
 //! - `$OUT_DIR/resources.rs`: the `Resource` enum of the same table;
 //! - `$OUT_DIR/shaders.rs`: every variant with its SPIR-V, workgroup shape
 //!   and reflected binding uses, and the table that says which variant runs
-//!   which pass for which lattice, kernel and back-projector.
+//!   which pass for which lattice, kernel, back-projector and model.
 //!
 //! A GLSL error fails the build with the file and line of the error; so
 //! does a shader that binds a resource with another kind than its row's.
@@ -35,6 +35,8 @@ struct Variant {
     kernels: Option<Vec<&'static str>>,
     /// `BackProjector` variant, or any back-projector.
     back: Option<&'static str>,
+    /// `Model` variant (sampled or chord), or any model.
+    model: Option<&'static str>,
 }
 
 /// Per lattice: (variant suffix, #define).
@@ -125,6 +127,7 @@ fn variants() -> Vec<Variant> {
             lattice: Some(lattice),
             kernels: Some(vec![kernel]),
             back: None,
+            model: Some("Sampled"),
         });
     }
     for (pass, prefix, extra) in [
@@ -143,6 +146,7 @@ fn variants() -> Vec<Variant> {
                 lattice: Some(lattice),
                 kernels: Some(kernels.to_vec()),
                 back: Some("Matched"),
+                model: Some("Sampled"),
             });
         }
         for (suffix, define, lattice) in LATTICES {
@@ -157,6 +161,7 @@ fn variants() -> Vec<Variant> {
                 lattice: Some(lattice),
                 kernels: None,
                 back: Some("VoxelDriven"),
+                model: None,
             });
         }
     }
@@ -171,6 +176,7 @@ fn variants() -> Vec<Variant> {
         lattice: Some("Cc"),
         kernels: Some(vec!["Nearest"]),
         back: None,
+        model: Some("Sampled"),
     });
     // Nearest neighbour by lattice column (matched pairs only): on CC the
     // gather in two passes (rows binned into slices, then one invocation
@@ -230,6 +236,12 @@ fn variants() -> Vec<Variant> {
         if sensitivity {
             defines.push("SENSITIVITY".into());
         }
+        // Rows binned into slices are the same for both models.
+        let model = if file == "bin_rows.comp" {
+            None
+        } else {
+            Some("Sampled")
+        };
         v.push(Variant {
             name: name.into(),
             file,
@@ -239,7 +251,77 @@ fn variants() -> Vec<Variant> {
             lattice: Some(lattice),
             kernels: Some(vec!["Nearest"]),
             back: Some("Matched"),
+            model,
         });
+    }
+    // The chord model (nearest neighbour without a step): per ray and per
+    // point on both lattices, and CC's column forms.
+    let mut chord = |name: String, file, pass: &str, lattice, workgroup, extra: Option<&str>| {
+        let mut defines = vec![
+            lattice_define(lattice).to_string(),
+            "KERNEL_NN".to_string(),
+            "MODEL_CHORD".to_string(),
+        ];
+        defines.extend(extra.map(String::from));
+        v.push(Variant {
+            name,
+            file,
+            defines,
+            workgroup,
+            pass: format!("Pass::{pass}"),
+            lattice: Some(lattice),
+            kernels: Some(vec!["Nearest"]),
+            back: (pass != "Forward" && pass != "ForwardColumns").then_some("Matched"),
+            model: Some("Chord"),
+        });
+    };
+    for (suffix, _, lattice) in LATTICES {
+        chord(
+            format!("FORWARD_{suffix}_CHORD"),
+            "forward.comp",
+            "Forward",
+            lattice,
+            table::RAY_GROUP,
+            None,
+        );
+        for (pass, prefix, extra) in [
+            ("Backproject", "BACKPROJECT", None),
+            ("Sensitivity", "SENSITIVITY", Some("SENSITIVITY")),
+        ] {
+            chord(
+                format!("{prefix}_{suffix}_CHORD"),
+                "backproject.comp",
+                pass,
+                lattice,
+                table::LATTICE_GROUP,
+                extra,
+            );
+        }
+    }
+    chord(
+        "FORWARD_COLUMNS_CC_CHORD".into(),
+        "forward_columns.comp",
+        "ForwardColumns",
+        "Cc",
+        table::RAY_GROUP,
+        None,
+    );
+    for (name, pass, extra) in [
+        ("GATHER_BINNED_CC_CHORD", "GatherBinned", None),
+        (
+            "GATHER_BINNED_SENSITIVITY_CC_CHORD",
+            "GatherBinnedSensitivity",
+            Some("SENSITIVITY"),
+        ),
+    ] {
+        chord(
+            name.into(),
+            "gather_binned.comp",
+            pass,
+            "Cc",
+            table::LATTICE_GROUP,
+            extra,
+        );
     }
     for (name, file, pass, workgroup) in [
         (
@@ -260,6 +342,7 @@ fn variants() -> Vec<Variant> {
             lattice: None,
             kernels: None,
             back: None,
+            model: None,
         });
     }
     for (t, target) in TARGETS.iter().enumerate() {
@@ -280,6 +363,7 @@ fn variants() -> Vec<Variant> {
                 lattice: Some("Cc"),
                 kernels: Some(vec!["CubicPrefiltered"]),
                 back: None,
+                model: None,
             });
         }
         for (s, step) in STEPS.iter().enumerate() {
@@ -295,6 +379,7 @@ fn variants() -> Vec<Variant> {
                 lattice: Some("Bcc"),
                 kernels: Some(vec!["QuinticBoxPrefiltered"]),
                 back: None,
+                model: None,
             });
         }
     }
@@ -491,7 +576,7 @@ fn main() {
         writeln!(
             passes,
             "    PassVariant {{\n        pass: {},\n        lattice: {},\n        kernels: {},\n        \
-             back: {},\n        variant: {},\n    }},",
+             back: {},\n        model: {},\n        variant: {},\n    }},",
             v.pass,
             opt(v.lattice.map(|l| format!("LatticeKind::{l}"))),
             opt(v.kernels.as_ref().map(|k| {
@@ -499,6 +584,7 @@ fn main() {
                 format!("&[{}]", list.join(", "))
             })),
             opt(v.back.map(|b| format!("BackProjector::{b}"))),
+            opt(v.model.map(|m| format!("Model::{m}"))),
             v.name
         )
         .unwrap();

@@ -6,12 +6,18 @@
 // the same sample placement, lookup and kernel, so the pair is the exact
 // transpose.
 // With SENSITIVITY the ratio is taken as 1 everywhere: s = A^T 1.
+// With MODEL_CHORD (nearest neighbour) the weight of each pixel's sub-ray
+// is its chord through the cell (chord.glsl, as forward.comp's), with no
+// sample loop.
 #extension GL_GOOGLE_include_directive : require
 
 
 #include "bindings.glsl"
 #include "lattice.glsl"
 #include "kernel.glsl"
+#ifdef MODEL_CHORD
+#include "chord.glsl"
+#endif
 
 // Weight of this lattice point's basis function at sample q: 1 when the
 // sample lies in its Voronoi cell (KERNEL_NN), else the kernel weight.
@@ -29,6 +35,36 @@ float basis_weight(vec3 q, ivec3 self) {
 #endif
     precise vec3 d = q - p;
     return kernel_weight(d);
+#endif
+}
+
+// Adds this lattice point's weight for sub-ray uv at angle k (the point at
+// x, uj and tj along e_u and e_d; samples s_range of the footprint): the
+// chord through its cell (MODEL_CHORD), else its basis function at each of
+// the sub-ray's samples, one by one.
+void add_sub_ray_weight(vec4 e, uint k, vec3 x, float uj, float tj, ivec2 s_range, vec2 uv,
+                        ivec3 self, inout float weight) {
+#ifdef MODEL_CHORD
+    weight += cell_chord(e, k, x, uj, self.z, uv.x, uv.y);
+#else
+    int s_lo = s_range.x;
+    int s_hi = s_range.y;
+#ifdef KERNEL_QUINTIC_BOX
+    // The support lies in the ball of radius 2a: only the ray's chord
+    // through that ball can weigh, a fraction of the box. Grown by the
+    // margin, so the cut is conservative (weights outside are exactly 0).
+    float ball = 2.0 * g.spacing + g.margin;
+    float du = uv.x - uj;
+    float dv = uv.y - x.z;
+    float h2 = ball * ball - du * du - dv * dv;
+    if (h2 <= 0.0) return;
+    float h = sqrt(h2);
+    s_lo = max(s_lo, int(ceil((tj - h - g.t0) * g.inv_dt)));
+    s_hi = min(s_hi, int(floor((tj + h - g.t0) * g.inv_dt)));
+#endif
+    for (int s = s_lo; s <= s_hi; ++s) {
+        weight += basis_weight(sample_coords(e, uv.x, uv.y, uint(s)), self);
+    }
 #endif
 }
 
@@ -54,7 +90,11 @@ void main() {
     float acc = 0.0;
     for (uint k = pc.angle_begin; k < pc.angle_end; ++k) {
         vec4 e = angle_table[k];
+#ifdef MODEL_CHORD
+        float uj = point_u(e, x);
+#else
         float uj = x.x * e.x + x.y * e.y;
+#endif
         float tj = x.y * e.x - x.x * e.y;
         ivec4 f = footprint(e, uj, uj, tj, tj);
         int a_lo = f.x, a_hi = f.y, s_lo = f.z, s_hi = f.w;
@@ -65,25 +105,7 @@ void main() {
                 for (uint j = 0u; j < g.rays; ++j) {
                     for (uint i = 0u; i < g.rays; ++i) {
                         vec2 uv = sub_ray(centre, i, j);
-#ifdef KERNEL_QUINTIC_BOX
-                        // The support lies in the ball of radius 2a: only the
-                        // ray's chord through that ball can weigh, a fraction
-                        // of the box. Grown by the margin, so the cut is
-                        // conservative (weights outside are exactly 0).
-                        float ball = 2.0 * g.spacing + g.margin;
-                        float du = uv.x - uj;
-                        float dv = uv.y - x.z;
-                        float h2 = ball * ball - du * du - dv * dv;
-                        if (h2 <= 0.0) continue;
-                        float h = sqrt(h2);
-                        int c_lo = max(s_lo, int(ceil((tj - h - g.t0) * g.inv_dt)));
-                        int c_hi = min(s_hi, int(floor((tj + h - g.t0) * g.inv_dt)));
-                        for (int s = c_lo; s <= c_hi; ++s) {
-#else
-                        for (int s = s_lo; s <= s_hi; ++s) {
-#endif
-                            weight += basis_weight(sample_coords(e, uv.x, uv.y, uint(s)), self);
-                        }
+                        add_sub_ray_weight(e, k, x, uj, tj, ivec2(s_lo, s_hi), uv, self, weight);
                     }
                 }
                 if (weight > 0.0) {
@@ -98,7 +120,11 @@ void main() {
         }
     }
     // Each sub-ray carries 1 / r^2 of its pixel, as in forward.comp.
+#ifdef MODEL_CHORD
+    float share = 1.0 / float(g.rays * g.rays);
+#else
     float share = g.dt / float(g.rays * g.rays);
+#endif
     float value = share * acc;
     // Later angle chunks add to the earlier ones (the recording orders them).
     if (pc.angle_begin > 0u) value += imageLoad(gathered, self).x;

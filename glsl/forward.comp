@@ -2,11 +2,16 @@
 // Forward projection p = A l: one invocation per ray (a, b, k), marching the
 // ray's clipped sample range and summing the basis functions' values there:
 // the nearest texel's value (KERNEL_NN) or the kernel-weighted neighbours.
+// With MODEL_CHORD (nearest neighbour) it walks the cells the ray crosses
+// instead and sums each value times the ray's chord through the cell.
 #extension GL_GOOGLE_include_directive : require
 
 #include "bindings.glsl"
 #include "lattice.glsl"
 #include "kernel.glsl"
+#ifdef MODEL_CHORD
+#include "chord.glsl"
+#endif
 
 // With an interpolation prefilter the forward pass reads the coefficients.
 #ifdef FORWARD_FROM_COEFFICIENTS
@@ -71,6 +76,47 @@ float interpolate(vec3 q) {
 #endif
 }
 
+#ifdef MODEL_CHORD
+// Sum of l_j |ray ∩ cell_j| over the cells the sub-ray (u, v) crosses: per
+// storage slice its height can meet, the cells along the ray's major axis
+// and, for each, the 1 to 3 minor neighbours it can cross; cell_chord
+// decides (0 for a candidate the ray misses).
+float ray_chord_sum(vec4 e, uint k, float u, float v) {
+#ifdef LATTICE_CC
+    int k_lo = cc_slice(v);
+    if (k_lo < 0) return 0.0;
+    int k_hi = k_lo;
+#else
+    // Slices kz a/2 apart; a cell reaches a/2 from its point along z.
+    float q2 = 2.0 * (v - g.origin_z) * g.inv_spacing;
+    int k_lo = int(clamp(ceil(q2 - 1.001), 0.0, float(g.nz)));
+    int k_hi = int(clamp(floor(q2 + 1.001), -1.0, float(g.nz) - 1.0));
+#endif
+    bool y_major = chord_y_major(e);
+    int n_major = int(y_major ? g.ny : g.nx);
+    int n_minor = int(y_major ? g.nx : g.ny);
+    float sum = 0.0;
+    for (int kz = k_lo; kz <= k_hi; ++kz) {
+#ifdef LATTICE_CC
+        float shift = 0.0;
+#else
+        float shift = 0.5 * float(kz & 1);
+#endif
+        vec3 line = chord_line(e, u, shift);
+        for (int m = 0; m < n_major; ++m) {
+            ivec2 range = chord_minor_range(line, m, n_minor);
+            for (int n = range.x; n <= range.y; ++n) {
+                ivec3 t = y_major ? ivec3(n, m, kz) : ivec3(m, n, kz);
+                vec3 x = texel_position(t);
+                float w = cell_chord(e, k, x, point_u(e, x), kz, u, v);
+                if (w > 0.0) sum += w * imageLoad(volume, t).x;
+            }
+        }
+    }
+    return sum;
+}
+#endif
+
 void main() {
     uint a = gl_GlobalInvocationID.x;
     uint b = gl_GlobalInvocationID.y;
@@ -82,14 +128,22 @@ void main() {
     for (uint j = 0u; j < g.rays; ++j) {
         for (uint i = 0u; i < g.rays; ++i) {
             vec2 uv = sub_ray(centre, i, j);
+#ifdef MODEL_CHORD
+            sum += ray_chord_sum(e, k, uv.x, uv.y);
+#else
             uint lo, hi;
             if (ray_sample_range(e, uv.x, uv.y, lo, hi)) {
                 for (uint s = lo; s <= hi; ++s) {
                     sum += interpolate(sample_coords(e, uv.x, uv.y, s));
                 }
             }
+#endif
         }
     }
     // The datum is the mean of its r x r rays.
+#ifdef MODEL_CHORD
+    imageStore(model, ivec3(a, b, k), vec4(sum / float(g.rays * g.rays)));
+#else
     imageStore(model, ivec3(a, b, k), vec4(g.dt * sum / float(g.rays * g.rays)));
+#endif
 }

@@ -8,10 +8,19 @@
 // rounding are forward.comp's (sample_coords, ray_sample_range,
 // nearest_texel), so the matrix is the same, entry for entry; only the f32
 // summation order differs.
+// With MODEL_CHORD the in-plane pattern is the cells the pixel column's ray
+// crosses in a slice, each weighed by its chord (chord.glsl, as
+// forward.comp's), and a row's slice is cc_slice's.
 #extension GL_GOOGLE_include_directive : require
 
 #include "bindings.glsl"
 #include "lattice.glsl"
+#ifdef MODEL_CHORD
+#include "chord.glsl"
+#define ROW_SLICE cc_slice
+#else
+#define ROW_SLICE slice_of
+#endif
 
 layout(set = 0, binding = BINDING_VOLUME, r32f) uniform readonly image3D volume;
 layout(set = 0, binding = BINDING_MODEL, r32f) uniform writeonly image3D model;
@@ -31,12 +40,13 @@ int slice_of(float v) {
     return (k >= 0 && k < int(g.nz)) ? k : -1;
 }
 
-// Adds the samples in lattice column `cell` of every row of the block.
-void add_column(ivec2 cell, uint a, int b0) {
+// Adds lattice column `cell`, weighed by w (1 per sample; a chord), to
+// every row of the block.
+void add_column(ivec2 cell, uint a, int b0, float w) {
     if (g.rays == 1u) {
         for (int rr = 0; rr < ROW_BLOCK; ++rr) {
             int k = slice_of_row[rr];
-            if (k >= 0) acc[rr] += imageLoad(volume, ivec3(cell, k)).x;
+            if (k >= 0) acc[rr] += w * imageLoad(volume, ivec3(cell, k)).x;
         }
         return;
     }
@@ -44,8 +54,8 @@ void add_column(ivec2 cell, uint a, int b0) {
         if (b0 + rr >= int(g.nv)) break;
         vec2 centre = pixel_uv(a, uint(b0 + rr));
         for (uint j = 0u; j < g.rays; ++j) {
-            int k = slice_of(sub_ray(centre, 0u, j).y);
-            if (k >= 0) acc[rr] += imageLoad(volume, ivec3(cell, k)).x;
+            int k = ROW_SLICE(sub_ray(centre, 0u, j).y);
+            if (k >= 0) acc[rr] += w * imageLoad(volume, ivec3(cell, k)).x;
         }
     }
 }
@@ -59,11 +69,26 @@ void main() {
     vec4 e = angle_table[k];
     for (int rr = 0; rr < ROW_BLOCK; ++rr) {
         acc[rr] = 0.0;
-        slice_of_row[rr] = rr < rows ? slice_of(sub_ray(pixel_uv(a, uint(b0 + rr)), 0u, 0u).y) : -1;
+        slice_of_row[rr] = rr < rows ? ROW_SLICE(sub_ray(pixel_uv(a, uint(b0 + rr)), 0u, 0u).y) : -1;
     }
     vec2 centre = pixel_uv(a, 0u);
     for (uint i = 0u; i < g.rays; ++i) {
         float u = sub_ray(centre, i, 0u).x;
+#ifdef MODEL_CHORD
+        bool y_major = chord_y_major(e);
+        int n_major = int(y_major ? g.ny : g.nx);
+        int n_minor = int(y_major ? g.nx : g.ny);
+        vec3 line = chord_line(e, u, 0.0);
+        for (int m = 0; m < n_major; ++m) {
+            ivec2 range = chord_minor_range(line, m, n_minor);
+            for (int n = range.x; n <= range.y; ++n) {
+                ivec2 cell = y_major ? ivec2(n, m) : ivec2(m, n);
+                precise float du = u - point_u(e, texel_position(ivec3(cell, 0)));
+                float w = chord_cc(e, k, du);
+                if (w > 0.0) add_column(cell, a, b0, w);
+            }
+        }
+#else
         uint lo, hi;
         // The clip in t depends on u only; a height inside the box passes
         // its z test, which slice_of makes per row.
@@ -73,12 +98,18 @@ void main() {
             precise vec2 r = floor(q.xy + 0.5);
             ivec2 cell = ivec2(r);
             if (all(greaterThanEqual(cell, ivec2(0))) && all(lessThan(cell, ivec2(g.nx, g.ny)))) {
-                add_column(cell, a, b0);
+                add_column(cell, a, b0, 1.0);
             }
         }
+#endif
     }
     // The datum is the mean of its r x r rays.
+#ifdef MODEL_CHORD
+    float scale = 1.0;
+#else
+    float scale = g.dt;
+#endif
     for (int rr = 0; rr < rows; ++rr) {
-        imageStore(model, ivec3(a, b0 + rr, k), vec4(g.dt * acc[rr] / float(g.rays * g.rays)));
+        imageStore(model, ivec3(a, b0 + rr, k), vec4(scale * acc[rr] / float(g.rays * g.rays)));
     }
 }

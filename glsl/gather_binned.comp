@@ -7,10 +7,16 @@
 // own decisions), once for the whole block, then adds n_a binned[k][a] to
 // every slice k of the block. The matrix is the per-point gather's
 // (backproject.comp) entry for entry: a_ij = dt / r^2 n_a m(b, k).
+// With MODEL_CHORD, dt n_a is instead the sum of the chords of pixel column
+// a's sub-rays through the column's in-plane square (chord.glsl, as the
+// forward pass's): a_ij = 1 / r^2 chords_a m(b, k).
 #extension GL_GOOGLE_include_directive : require
 
 #include "bindings.glsl"
 #include "lattice.glsl"
+#ifdef MODEL_CHORD
+#include "chord.glsl"
+#endif
 
 layout(set = 0, binding = BINDING_BINNED_RATIO, r32f) uniform readonly image3D binned;
 // The gathered image: the sensitivity (from binned ones), or the
@@ -32,7 +38,11 @@ void main() {
     for (int kk = 0; kk < SLICE_BLOCK; ++kk) acc[kk] = 0.0;
     for (uint k = pc.angle_begin; k < pc.angle_end; ++k) {
         vec4 e = angle_table[k];
+#ifdef MODEL_CHORD
+        float uj = point_u(e, x);
+#else
         float uj = x.x * e.x + x.y * e.y;
+#endif
         float tj = x.y * e.x - x.x * e.y;
         ivec4 f = footprint(e, uj, uj, tj, tj);
         int a_lo = f.x, a_hi = f.y, s_lo = f.z, s_hi = f.w;
@@ -42,11 +52,16 @@ void main() {
             float n = 0.0;
             for (uint i = 0u; i < g.rays; ++i) {
                 vec2 uv = sub_ray(centre, i, 0u);
+#ifdef MODEL_CHORD
+                precise float du = uv.x - uj;
+                n += chord_cc(e, k, du);
+#else
                 for (int s = s_lo; s <= s_hi; ++s) {
                     vec3 q = sample_coords(e, uv.x, uv.y, uint(s));
                     precise vec2 r = floor(q.xy + 0.5);
                     if (ivec2(r) == id.xy) n += 1.0;
                 }
+#endif
             }
             if (n > 0.0) {
                 for (int kk = 0; kk < SLICE_BLOCK; ++kk) {
@@ -56,7 +71,11 @@ void main() {
         }
     }
     // Each sub-ray carries 1 / r^2 of its pixel, as in forward.comp.
+#ifdef MODEL_CHORD
+    float share = 1.0 / float(g.rays * g.rays);
+#else
     float share = g.dt / float(g.rays * g.rays);
+#endif
     for (int kk = 0; kk < slices; ++kk) {
         ivec3 self = ivec3(id.xy, k0 + kk);
         float value = share * acc[kk];

@@ -9,7 +9,8 @@
 use crate::mlem::{CorrectionPolicy, SafetyCounts};
 use crate::model::geometry::Sampling;
 
-/// `p = A l`: `p_i = dt * sum over samples of l(nearest texel)`.
+/// `p = A l`: for the sampled model `p_i = dt * sum over samples of the
+/// basis' value`, for the chord model the sum of the chords' `l_j |ray ∩ cell_j|`.
 pub fn forward(sampling: &Sampling, volume: &[f64]) -> Vec<f64> {
     assert_eq!(volume.len(), sampling.lattice.len(), "volume size");
     let coefficients;
@@ -27,8 +28,8 @@ pub fn forward(sampling: &Sampling, volume: &[f64]) -> Vec<f64> {
         for b in 0..g.nv {
             for a in 0..g.nu {
                 let mut sum = 0.0;
-                sampling.for_each_sample_weight(k, a, b, |j, w| sum += volume[j] * f64::from(w));
-                out.push(sampling.dt * sum);
+                sampling.for_each_matrix_entry(k, a, b, |j, w| sum += volume[j] * w);
+                out.push(sum);
             }
         }
     }
@@ -44,8 +45,8 @@ pub fn back(sampling: &Sampling, projections: &[f64]) -> Vec<f64> {
     for k in 0..g.angles.len() {
         for b in 0..g.nv {
             for a in 0..g.nu {
-                let c = projections[i] * sampling.dt;
-                sampling.for_each_sample_weight(k, a, b, |j, w| out[j] += c * f64::from(w));
+                let c = projections[i];
+                sampling.for_each_matrix_entry(k, a, b, |j, w| out[j] += c * w);
                 i += 1;
             }
         }

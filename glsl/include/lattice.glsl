@@ -34,15 +34,17 @@ bool nearest_texel(vec3 q, out ivec3 t) {
     return all(greaterThanEqual(t, ivec3(0))) && all(lessThan(t, ivec3(g.nx, g.ny, g.nz)));
 }
 
-// World position of a stored texel (used only for conservative footprints).
+// World position of a stored texel: conservative footprints, and the
+// chord model's cell centres (chord::texel_position_f32 on the CPU).
 vec3 texel_position(ivec3 t) {
 #ifdef LATTICE_CC
-    vec3 d = vec3(t);
+    precise vec3 d = vec3(t);
 #else
-    float odd = float(t.z & 1) * 0.5;
-    vec3 d = vec3(float(t.x) + odd, float(t.y) + odd, float(t.z) * 0.5);
+    precise float odd = float(t.z & 1) * 0.5;
+    precise vec3 d = vec3(float(t.x) + odd, float(t.y) + odd, float(t.z) * 0.5);
 #endif
-    return vec3(g.origin_x, g.origin_y, g.origin_z) + g.spacing * d;
+    precise vec3 x = vec3(g.origin_x, g.origin_y, g.origin_z) + g.spacing * d;
+    return x;
 }
 
 #endif

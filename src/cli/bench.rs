@@ -28,6 +28,10 @@ pub struct BenchArgs {
     /// Lattices.
     #[arg(long, value_delimiter = ',', default_values_t = ["cc".to_string(), "bcc".to_string()])]
     pub lattices: Vec<String>,
+    /// Forward models: sampled (every kernel at every step) and chord
+    /// (nearest neighbour's exact chords, no step).
+    #[arg(long, value_delimiter = ',', default_values_t = ["sampled".to_string(), "chord".to_string()])]
+    pub models: Vec<String>,
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
     #[command(flatten)]
@@ -40,6 +44,12 @@ pub fn run(args: &BenchArgs) -> Result<()> {
         .iter()
         .map(|l| LatticeKind::parse(l))
         .collect::<Result<Vec<_>>>()?;
+    let models = args
+        .models
+        .iter()
+        .map(|m| crate::model::chord::Model::parse(m))
+        .collect::<Result<Vec<_>>>()
+        .map_err(|e| anyhow::anyhow!("--models: {e}"))?;
     let mut noise = vec![None];
     noise.extend(args.psnr.iter().map(|&d| Some(d)));
     let config = crate::experiments::bench::BenchConfig {
@@ -49,6 +59,7 @@ pub fn run(args: &BenchArgs) -> Result<()> {
         steps: args.steps.clone(),
         noise,
         lattices,
+        models,
         seed: args.seed,
         out: args.out.clone(),
     };
@@ -66,16 +77,16 @@ pub fn run(args: &BenchArgs) -> Result<()> {
     }
     check_validation(&device)?;
     println!(
-        "{:<5} {:<11} {:<8} {:>5} {:>10} {:>9} {:>9} {:>10} {:>10} {:>9}",
-        "lat", "kernel", "back", "step", "noise", "s/iter", "total s", "RMSE", "best", "mismatch"
+        "{:<5} {:<11} {:<8} {:>9} {:>10} {:>9} {:>9} {:>10} {:>10} {:>9}",
+        "lat", "kernel", "back", "model", "noise", "s/iter", "total s", "RMSE", "best", "mismatch"
     );
     for r in &rows {
         println!(
-            "{:<5} {:<11} {:<8} {:>5} {:>10} {:>9.4} {:>9.3} {:>10.5} {:>10.5} {:>9.2e}{}",
+            "{:<5} {:<11} {:<8} {:>9} {:>10} {:>9.4} {:>9.3} {:>10.5} {:>10.5} {:>9.2e}{}",
             r.lattice.name(),
             r.kernel.name(),
             r.back.name(),
-            r.step,
+            crate::experiments::bench::step_label(r.model, r.step),
             r.noise
                 .map_or("noiseless".to_string(), |d| format!("{d} dB")),
             r.seconds_per_iteration,

@@ -27,7 +27,12 @@ pub struct ReconstructArgs {
     pub clamp_negative: bool,
     #[command(flatten)]
     pub lattice: LatticeArgs,
-    /// Step along each ray (world units). Default: half the pixel pitch.
+    /// Forward model: sampled (the ray march with --step, every kernel) or
+    /// chord (nearest neighbour's exact chord through each cell, no step).
+    #[arg(long, default_value = "sampled")]
+    pub model: String,
+    /// Step along each ray (world units), for the sampled model. Default:
+    /// half the pixel pitch.
     #[arg(long)]
     pub step: Option<f64>,
     /// Forward projector's kernel: nn (the discrete EM model); on CC
@@ -131,6 +136,7 @@ pub struct RunRecord<'a> {
     /// The start: its value, or the path of the start volume.
     pub initial: serde_json::Value,
     pub kernel: crate::model::kernel::Kernel,
+    pub model: crate::model::chord::Model,
     pub rays_per_pixel: u32,
     pub back: crate::model::kernel::BackProjector,
     pub negative_values_clamped: u64,
@@ -142,9 +148,11 @@ pub struct RunRecord<'a> {
 pub fn run_record(r: &RunRecord) -> serde_json::Value {
     serde_json::json!({
         "iterations": r.iterations,
-        "step": r.step,
+        // The chord model has no step.
+        "step": (r.model == crate::model::chord::Model::Sampled).then_some(r.step),
         "initial": r.initial,
         "forward": r.kernel.name(),
+        "model": r.model.name(),
         "rays_per_pixel": r.rays_per_pixel,
         "back": r.back.name(),
         "negative_values_clamped": r.negative_values_clamped,
@@ -179,17 +187,25 @@ pub fn run(args: &ReconstructArgs) -> Result<()> {
     crate::io::refuse_overwrite(&[&inputs.0, &inputs.1], &[&outputs.0, &outputs.1])?;
     let start_spec = StartSpec::parse(&args.initial)?;
     let lattice = choose_lattice(&args.lattice, &geometry)?;
+    let model = crate::model::chord::Model::parse(&args.model)
+        .map_err(|e| anyhow::anyhow!("--model: {e}"))?;
+    ensure!(
+        model == crate::model::chord::Model::Sampled || args.step.is_none(),
+        "--step: the chord model has no step (it integrates each cell's chord exactly)"
+    );
     let dt = step(args.step, &geometry)?;
     let kernel = crate::model::kernel::Kernel::parse(&args.forward, lattice.kind)
         .map_err(|e| anyhow::anyhow!("--forward: {e}"))?;
     let back = crate::model::kernel::BackProjector::parse(&args.back)
         .map_err(|e| anyhow::anyhow!("--back: {e}"))?;
     let sampling = Sampling::with_kernel(geometry, lattice.clone(), dt, kernel)?
+        .with_model(model)
+        .map_err(|e| anyhow::anyhow!("--model: {e}"))?
         .with_rays_per_pixel(args.rays_per_pixel)
         .map_err(|e| anyhow::anyhow!("--rays-per-pixel: {e}"))?;
     let device = open_device(&args.device)?;
     println!(
-        "device: {}; lattice {} {:?} (spacing {:.6}), {} angles of {} x {}, step {:.6}",
+        "device: {}; lattice {} {:?} (spacing {:.6}), {} angles of {} x {}, {}",
         device.info.name,
         lattice.kind.name(),
         lattice.dims,
@@ -197,7 +213,10 @@ pub fn run(args: &ReconstructArgs) -> Result<()> {
         sampling.geometry.angles.len(),
         sampling.geometry.nu,
         sampling.geometry.nv,
-        dt
+        match model {
+            crate::model::chord::Model::Sampled => format!("step {dt:.6}"),
+            crate::model::chord::Model::Chord => "chord model".to_string(),
+        }
     );
     let settings = MlemSettings {
         iterations: args.iterations,
@@ -271,6 +290,7 @@ pub fn run(args: &ReconstructArgs) -> Result<()> {
         step: dt,
         initial,
         kernel,
+        model,
         rays_per_pixel: args.rays_per_pixel,
         back,
         negative_values_clamped: clamped,
@@ -359,6 +379,7 @@ mod tests {
             step: 0.5,
             initial: serde_json::json!(1.0),
             kernel: crate::model::kernel::Kernel::Nearest,
+            model: crate::model::chord::Model::Chord,
             rays_per_pixel: 2,
             back: crate::model::kernel::BackProjector::VoxelDriven,
             negative_values_clamped: 7,
@@ -366,6 +387,8 @@ mod tests {
             device: "gpu",
         });
         assert_eq!(r["forward"], "nn");
+        assert_eq!(r["model"], "chord");
+        assert!(r["step"].is_null(), "the chord model has no step");
         assert_eq!(r["back"], "voxel");
         assert_eq!(r["negative_values_clamped"], 7);
         assert_eq!(r["projections"], "in/proj");

@@ -5,6 +5,7 @@
 use super::recording::GatherForm;
 use super::resources::Problem;
 use super::table::{ROW_BLOCK, SLICE_BLOCK};
+use crate::model::chord::Model;
 use crate::model::geometry::Sampling;
 use crate::model::kernel::{BackProjector, Kernel};
 use crate::model::lattice::LatticeKind;
@@ -47,10 +48,21 @@ impl Footprint {
     }
 }
 
+/// The loop iterations one sub-ray's sample loop takes at one angle in a
+/// gather: the samples of the footprint, or (chord model) none beyond the
+/// one chord.
+fn samples_per_sub_ray(sampling: &Sampling, f: &Footprint) -> u64 {
+    match sampling.model {
+        Model::Sampled => f.samples,
+        Model::Chord => 0,
+    }
+}
+
 /// Upper bound on the loop iterations of one gather invocation per angle.
 fn gather_iterations_per_angle(sampling: &Sampling) -> u64 {
     let f = Footprint::of(sampling);
-    1 + f.rows * (1 + f.pixels * (1 + f.rays * (1 + f.rays * (1 + f.samples))))
+    let samples = samples_per_sub_ray(sampling, &f);
+    1 + f.rows * (1 + f.pixels * (1 + f.rays * (1 + f.rays * (1 + samples))))
 }
 
 /// Upper bound on the loop iterations of one slice-binned gather invocation
@@ -58,17 +70,30 @@ fn gather_iterations_per_angle(sampling: &Sampling) -> u64 {
 /// slices), and of one bin_rows invocation (rows, sub-rays).
 fn binned_iterations_per_angle(sampling: &Sampling) -> (u64, u64) {
     let f = Footprint::of(sampling);
-    let gather = 1 + f.pixels * (1 + f.rays * (1 + f.samples) + u64::from(SLICE_BLOCK));
+    let samples = samples_per_sub_ray(sampling, &f);
+    let gather = 1 + f.pixels * (1 + f.rays * (1 + samples) + u64::from(SLICE_BLOCK));
     (gather, f.rows * (1 + f.rays))
 }
 
+/// Upper bound on the loop iterations of one ray's walk in one slice in the
+/// chord model (chord.glsl): each major index, and at most 3 minor ones.
+fn chord_walk_iterations(sampling: &Sampling) -> u64 {
+    let [nx, ny, _] = sampling.lattice.dims.map(u64::from);
+    1 + nx.max(ny) * (1 + 3)
+}
+
 /// Upper bound on the loop iterations of one column-form forward invocation
-/// (forward_columns.comp: sub-rays, samples, and per new column the block's
-/// rows and their sub-rays).
+/// (forward_columns.comp: sub-rays, then the samples or the chord walk, and
+/// per new column the block's rows and their sub-rays).
 fn column_forward_iterations(sampling: &Sampling) -> u64 {
     let c = &sampling.constants;
     let rays = u64::from(c.rays);
-    rays * (1 + u64::from(c.n_samples) * (1 + u64::from(ROW_BLOCK) * (1 + rays))) + 1
+    let per_column = 1 + u64::from(ROW_BLOCK) * (1 + rays);
+    let walk = match sampling.model {
+        Model::Sampled => u64::from(c.n_samples) * per_column,
+        Model::Chord => chord_walk_iterations(sampling) * per_column,
+    };
+    rays * (1 + walk) + 1
 }
 
 /// Whether the column-form forward projection computes this problem's:
@@ -114,6 +139,7 @@ fn bcc_column_iterations_per_angle(sampling: &Sampling) -> u64 {
 pub(crate) fn bcc_columns_apply(sampling: &Sampling, back: BackProjector) -> bool {
     sampling.lattice.kind == LatticeKind::Bcc
         && sampling.kernel == Kernel::Nearest
+        && sampling.model == Model::Sampled
         && back == BackProjector::Matched
         && bcc_column_iterations_per_angle(sampling) <= LOOP_BUDGET
 }
@@ -160,7 +186,12 @@ pub fn forward_iterations(sampling: &Sampling) -> u64 {
         sublattices * (1 + 2 * r + 4 * r * r + 8 * r * r * r)
     };
     let rays = u64::from(c.rays * c.rays);
-    rays * (1 + u64::from(c.n_samples) * (1 + per_sample)) + u64::from(c.rays)
+    let per_ray = match sampling.model {
+        Model::Sampled => u64::from(c.n_samples) * (1 + per_sample),
+        // The walks of the 1 (CC) or up to 3 (BCC) slices the ray meets.
+        Model::Chord => sublattices.pow(2).min(3) * chord_walk_iterations(sampling),
+    };
+    rays * (1 + per_ray) + u64::from(c.rays)
 }
 
 /// Checks a problem against the device's limits before anything is allocated.

@@ -123,6 +123,7 @@ impl Engine {
             lattice: sampling.lattice.kind,
             kernel: sampling.kernel,
             back: options.back_projector,
+            model: sampling.model,
         };
         let dispatches = Dispatches::new(
             &sampling,

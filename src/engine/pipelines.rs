@@ -6,6 +6,7 @@
 use super::recording::{ChebyshevStep, Pass, PrefilterTarget};
 use super::shaders::{PassVariant, ShaderVariant, PASS_VARIANTS};
 use crate::mlem::CorrectionPolicy;
+use crate::model::chord::Model;
 use crate::model::kernel::{BackProjector, Kernel, Prefilter};
 use crate::model::lattice::LatticeKind;
 use crate::vk::{ComputePipeline, Device, PipelineLayout};
@@ -13,13 +14,14 @@ use anyhow::{anyhow, Result};
 use std::collections::HashMap;
 use std::sync::Arc;
 
-/// What decides the pipelines: the lattice, the forward kernel and the
-/// back-projector.
+/// What decides the pipelines: the lattice, the forward kernel, the
+/// back-projector and the forward model.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct PairKey {
     pub lattice: LatticeKind,
     pub kernel: Kernel,
     pub back: BackProjector,
+    pub model: Model,
 }
 
 impl PairKey {
@@ -48,6 +50,7 @@ impl PairKey {
         if self.lattice == LatticeKind::Bcc
             && self.kernel == Kernel::Nearest
             && self.back == BackProjector::Matched
+            && self.model == Model::Sampled
         {
             passes.extend([Pass::GatherColumns, Pass::GatherColumnsSensitivity]);
         }
@@ -86,6 +89,7 @@ impl PairKey {
             && row.lattice.is_none_or(|l| l == self.lattice)
             && row.kernels.is_none_or(|k| k.contains(&self.kernel))
             && row.back.is_none_or(|b| b == self.back)
+            && row.model.is_none_or(|m| m == self.model)
     }
 
     /// The variant that runs `pass` for this pair.
@@ -94,10 +98,11 @@ impl PairKey {
         let row = rows.next().ok_or_else(|| {
             anyhow!(
                 "no shader variant runs {pass:?} for the {} kernel on {:?} with the {} \
-                 back-projector",
+                 back-projector and the {} model",
                 self.kernel.name(),
                 self.lattice,
-                self.back.name()
+                self.back.name(),
+                self.model.name()
             )
         })?;
         debug_assert!(
@@ -179,11 +184,18 @@ mod tests {
         for lattice in [LatticeKind::Cc, LatticeKind::Bcc] {
             for &kernel in Kernel::available(lattice) {
                 for back in [BackProjector::Matched, BackProjector::VoxelDriven] {
-                    v.push(PairKey {
-                        lattice,
-                        kernel,
-                        back,
-                    });
+                    for model in [Model::Sampled, Model::Chord] {
+                        // The chord model is nearest neighbour's only.
+                        if model == Model::Chord && kernel != Kernel::Nearest {
+                            continue;
+                        }
+                        v.push(PairKey {
+                            lattice,
+                            kernel,
+                            back,
+                            model,
+                        });
+                    }
                 }
             }
         }
@@ -249,6 +261,7 @@ mod tests {
             lattice: LatticeKind::Cc,
             kernel: Kernel::Nearest,
             back: BackProjector::Matched,
+            model: Model::Sampled,
         };
         // The forward pass starts reading the ratios.
         let problems = planted(pair, Pass::Forward, Resource::Ratio, true, false);
@@ -271,6 +284,7 @@ mod tests {
             lattice: LatticeKind::Bcc,
             kernel: Kernel::Nearest,
             back: BackProjector::Matched,
+            model: Model::Sampled,
         };
         let forward = pair.variant(Pass::Forward).unwrap();
         let uses: Vec<_> = forward
@@ -292,6 +306,23 @@ mod tests {
             .uses
             .iter()
             .all(|u| u.resource != Resource::Ratio && u.resource != Resource::Backprojection));
+        // The chord model's passes read the chord table; the sampled ones do not.
+        let chord = PairKey {
+            model: Model::Chord,
+            ..pair
+        };
+        for pass in [Pass::Forward, Pass::Backproject, Pass::Sensitivity] {
+            let v = chord.variant(pass).unwrap();
+            assert!(v.name.ends_with("_CHORD"), "{}", v.name);
+            assert!(
+                v.uses
+                    .iter()
+                    .any(|u| u.resource == Resource::ChordTable && u.read && !u.written),
+                "{}",
+                v.name
+            );
+        }
+        assert!(!uses.iter().any(|u| u.0 == Resource::ChordTable));
     }
 
     #[test]
@@ -300,6 +331,7 @@ mod tests {
             lattice: LatticeKind::Bcc,
             kernel: Kernel::CubicBspline,
             back: BackProjector::Matched,
+            model: Model::Sampled,
         };
         let e = pair.variant(Pass::Forward).unwrap_err().to_string();
         assert!(e.contains("cubic") && e.contains("Bcc"), "{e}");

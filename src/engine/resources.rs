@@ -40,6 +40,7 @@ fn host_data(r: Resource, sampling: &Sampling) -> Option<Vec<u8>> {
     Some(match r {
         Resource::SamplingConstants => bytemuck::bytes_of(&sampling.constants).to_vec(),
         Resource::AngleTable => bytemuck::cast_slice(&sampling.angle_table).to_vec(),
+        Resource::ChordTable => bytemuck::cast_slice(&sampling.chord_table).to_vec(),
         Resource::PrefilterFactors => {
             let dims = sampling.lattice.dims;
             let factors: Vec<[f32; 2]> = match sampling.kernel.prefilter() {

@@ -4,6 +4,7 @@
 
 use super::recording::{ChebyshevStep, Pass, PrefilterTarget};
 use super::Resource;
+use crate::model::chord::Model;
 use crate::model::kernel::{BackProjector, Kernel};
 use crate::model::lattice::LatticeKind;
 
@@ -34,13 +35,14 @@ pub struct BindingUse {
 }
 
 /// One row of [`PASS_VARIANTS`]: `variant` runs `pass` for the problems it
-/// matches (`None`: any lattice, kernel or back-projector).
+/// matches (`None`: any lattice, kernel, back-projector or model).
 #[derive(Clone, Copy, Debug)]
 pub struct PassVariant {
     pub pass: Pass,
     pub lattice: Option<LatticeKind>,
     pub kernels: Option<&'static [Kernel]>,
     pub back: Option<BackProjector>,
+    pub model: Option<Model>,
     pub variant: ShaderVariant,
 }
 

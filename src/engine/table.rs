@@ -120,6 +120,13 @@ pub const RESOURCES: &[ResourceRow] = &[
         "Per angle: cos, sin and the cell's half-extents along e_u and e_d.",
     ),
     row(
+        "ChordTable",
+        StorageBuffer,
+        Size::HostData,
+        "chord table",
+        "Per angle: the chord model's slab constants (`chord::ChordEntry`).",
+    ),
+    row(
         "Volume",
         StorageImage,
         Size::Lattice,

@@ -1,12 +1,14 @@
 //! `vkem bench`: run time against error for every projector pair. For each
 //! lattice, forward kernel, back-projector (matched or voxel-driven), step
-//! and noise level it reconstructs simulated Shepp-Logan data and records
+//! and noise level, and for nearest neighbour also the chord model (no
+//! step), it reconstructs simulated Shepp-Logan data and records
 //! seconds per iteration, total seconds, RMSE after the last iteration and
 //! the best RMSE reached, the pair's dot-product mismatch, and whether the
 //! log-likelihood ever fell.
 
 use crate::engine::{Engine, EngineOptions, MlemSettings};
 use crate::mlem::PhaseSeconds;
+use crate::model::chord::Model;
 use crate::model::geometry::{ParallelBeam, Sampling};
 use crate::model::kernel::{BackProjector, Kernel};
 use crate::model::lattice::{Lattice, LatticeKind};
@@ -31,6 +33,9 @@ pub struct BenchConfig {
     /// Target PSNRs; `None` is noiseless.
     pub noise: Vec<Option<f64>>,
     pub lattices: Vec<LatticeKind>,
+    /// Forward models: the sampled one runs every kernel at every step, the
+    /// chord model nearest neighbour once (it has no step).
+    pub models: Vec<Model>,
     pub seed: u64,
     pub out: PathBuf,
 }
@@ -41,6 +46,8 @@ pub struct BenchRow {
     pub lattice: LatticeKind,
     pub kernel: Kernel,
     pub back: BackProjector,
+    pub model: Model,
+    /// The step as a fraction of the pitch (NaN for the chord model).
     pub step: f64,
     pub noise: Option<f64>,
     pub seconds_per_iteration: f64,
@@ -89,18 +96,31 @@ pub fn run(
             let truth: Vec<f32> = phantom.sample(&lattice).iter().map(|&v| v as f32).collect();
             for &kernel in Kernel::available(kind) {
                 for back in [BackProjector::Matched, BackProjector::VoxelDriven] {
-                    for &step in &config.steps {
-                        let sampling = Sampling::with_kernel(
-                            geometry.clone(),
-                            lattice.clone(),
-                            step * pitch,
-                            kernel,
-                        )?;
+                    // (model, step): every step of the sampled model, and
+                    // the chord model once for nearest neighbour.
+                    let mut runs: Vec<(Model, f64)> = Vec::new();
+                    for &model in &config.models {
+                        match model {
+                            Model::Sampled => runs.extend(config.steps.iter().map(|&s| (model, s))),
+                            Model::Chord if kernel == Kernel::Nearest => {
+                                runs.push((model, f64::NAN))
+                            }
+                            Model::Chord => {}
+                        }
+                    }
+                    for (model, step) in runs {
+                        // The chord model's step only bounds the sample grid
+                        // nothing of it uses.
+                        let dt = if step.is_nan() { 0.5 } else { step } * pitch;
+                        let sampling =
+                            Sampling::with_kernel(geometry.clone(), lattice.clone(), dt, kernel)?
+                                .with_model(model)?;
                         let label = format!(
-                            "{} {} / {} step {step} {}",
+                            "{} {} / {} {} {}",
                             kind.name(),
                             kernel.name(),
                             back.name(),
+                            step_label(model, step),
                             noise.map_or("noiseless".into(), |d| format!("{d} dB"))
                         );
                         progress(&label);
@@ -110,7 +130,7 @@ pub fn run(
                             sampling,
                             &data,
                             &truth,
-                            (kind, kernel, back, step, noise),
+                            (kind, kernel, back, model, step, noise),
                         )?);
                     }
                 }
@@ -121,7 +141,15 @@ pub fn run(
     Ok(rows)
 }
 
-type Key = (LatticeKind, Kernel, BackProjector, f64, Option<f64>);
+type Key = (LatticeKind, Kernel, BackProjector, Model, f64, Option<f64>);
+
+/// `step 0.5` for the sampled model, `chord` for the chord model.
+pub fn step_label(model: Model, step: f64) -> String {
+    match model {
+        Model::Sampled => format!("step {step}"),
+        Model::Chord => "chord".to_string(),
+    }
+}
 
 fn measure(
     device: &Arc<Device>,
@@ -131,7 +159,7 @@ fn measure(
     truth: &[f32],
     key: Key,
 ) -> Result<BenchRow> {
-    let (lattice, kernel, back, step, noise) = key;
+    let (lattice, kernel, back, model, step, noise) = key;
     let options = EngineOptions {
         back_projector: back,
         figures_of_merit: true,
@@ -179,6 +207,7 @@ fn measure(
         lattice,
         kernel,
         back,
+        model,
         step,
         noise,
         seconds_per_iteration: total / f64::from(config.iterations),
@@ -209,7 +238,7 @@ pub fn pareto_front(rows: &[BenchRow]) -> Vec<usize> {
 
 fn write_outputs(config: &BenchConfig, rows: &[BenchRow]) -> Result<()> {
     let noise = |n: Option<f64>| n.map_or("noiseless".to_string(), |d| format!("PSNR {d}"));
-    let mut csv = String::from("lattice,kernel,back,step,noise,seconds_per_iteration,total_seconds,final_rmse,best_rmse,mismatch,likelihood_fell,forward_seconds,correction_seconds,gather_seconds,update_seconds,metrics_seconds\n");
+    let mut csv = String::from("lattice,kernel,back,model,step,noise,seconds_per_iteration,total_seconds,final_rmse,best_rmse,mismatch,likelihood_fell,forward_seconds,correction_seconds,gather_seconds,update_seconds,metrics_seconds\n");
     // Per iteration, of the phases; empty without timestamps.
     let phases = |r: &BenchRow| match r.phase_seconds {
         Some(p) => p.to_array().map(|s| format!("{s:.6}")).join(","),
@@ -218,11 +247,16 @@ fn write_outputs(config: &BenchConfig, rows: &[BenchRow]) -> Result<()> {
     for r in rows {
         writeln!(
             csv,
-            "{},{},{},{},{},{:.6},{:.6},{:.8e},{:.8e},{:.3e},{},{}",
+            "{},{},{},{},{},{},{:.6},{:.6},{:.8e},{:.8e},{:.3e},{},{}",
             r.lattice.name(),
             r.kernel.name(),
             r.back.name(),
-            r.step,
+            r.model.name(),
+            if r.step.is_nan() {
+                String::new()
+            } else {
+                r.step.to_string()
+            },
             noise(r.noise),
             r.seconds_per_iteration,
             r.total_seconds,
@@ -236,7 +270,7 @@ fn write_outputs(config: &BenchConfig, rows: &[BenchRow]) -> Result<()> {
     crate::io::write_atomic(&config.out.join("bench.csv"), csv.as_bytes())?;
     let mut md = format!(
         "# vkem bench\n\nShepp-Logan, CC {}^3 (BCC at equal density), {} angles of {} x {}, {} iterations. \
-         Step is a fraction of the pixel pitch; mismatch is |<Ax,y> - <x,B^T y>| / <Ax,y> on random \
+         Step is a fraction of the pixel pitch (the chord model has none); mismatch is |<Ax,y> - <x,B^T y>| / <Ax,y> on random \
          positive vectors; a Pareto row is one no other row beats in both total seconds and final RMSE \
          (within its noise level).\n\n",
         config.size, config.angles, config.size, config.size, config.iterations
@@ -246,7 +280,7 @@ fn write_outputs(config: &BenchConfig, rows: &[BenchRow]) -> Result<()> {
         "lattice",
         "kernel",
         "back",
-        "step",
+        "model",
         "s/iter",
         "forward / correction / gather / update s",
         "total s",
@@ -269,7 +303,7 @@ fn write_outputs(config: &BenchConfig, rows: &[BenchRow]) -> Result<()> {
                 r.lattice.name().to_string(),
                 r.kernel.name().to_string(),
                 r.back.name().to_string(),
-                r.step.to_string(),
+                step_label(r.model, r.step),
                 format!("{:.4}", r.seconds_per_iteration),
                 r.phase_seconds.map_or("-".to_string(), |p| {
                     format!(
@@ -319,6 +353,7 @@ fn write_outputs(config: &BenchConfig, rows: &[BenchRow]) -> Result<()> {
                 .filter(|r| {
                     r.noise == *level
                         && r.back == BackProjector::Matched
+                        && r.model == Model::Sampled
                         && r.step == config.steps[0]
                 })
                 .map(|r| {
@@ -361,6 +396,7 @@ mod tests {
             lattice: LatticeKind::Cc,
             kernel: Kernel::Nearest,
             back: BackProjector::Matched,
+            model: Model::Sampled,
             step: 0.5,
             noise: None,
             seconds_per_iteration: t,

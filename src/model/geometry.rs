@@ -9,6 +9,7 @@
 //! the per-angle table [`AngleEntry`]; the f32 arithmetic of
 //! [`Sampling::sample_coords`] is the one of `glsl/include/sampling.glsl`.
 
+use crate::model::chord::{self, ChordEntry, Model};
 use crate::model::kernel::Kernel;
 use crate::model::lattice::{Lattice, LatticeF32, LatticeKind};
 use anyhow::{ensure, Result};
@@ -199,8 +200,14 @@ pub struct Sampling {
     pub dt: f64,
     /// The forward projector's basis function.
     pub kernel: Kernel,
+    /// How the basis becomes a matrix: sampled with step `dt`, or the
+    /// exact chords of the nearest-neighbour cells ([`Sampling::with_model`]).
+    pub model: Model,
     pub constants: SamplingConstants,
     pub angle_table: Vec<AngleEntry>,
+    /// Per angle, the chord model's slab constants (uploaded for every
+    /// model; only the chord passes read them).
+    pub chord_table: Vec<ChordEntry>,
     lookup: LatticeF32,
 }
 
@@ -260,7 +267,8 @@ impl Sampling {
                     cell_half_t: half_extent([-s, c, 0.0]) as f32,
                 }
             })
-            .collect();
+            .collect::<Vec<AngleEntry>>();
+        let chord_table = angle_table.iter().map(ChordEntry::new).collect();
         let f = |v: f64| v as f32;
         let [du, dv] = geometry.pixel_size;
         let lookup = lattice.f32_constants();
@@ -303,10 +311,25 @@ impl Sampling {
             lattice,
             dt,
             kernel,
+            model: Model::Sampled,
             constants,
             angle_table,
+            chord_table,
             lookup,
         })
+    }
+
+    /// The same problem under another forward model. The chord model is
+    /// nearest neighbour's exact limit, so it needs that kernel; its
+    /// matrix does not depend on `dt`.
+    pub fn with_model(mut self, model: Model) -> Result<Self> {
+        ensure!(
+            model == Model::Sampled || self.kernel == Kernel::Nearest,
+            "the chord model exists for the nearest-neighbour kernel (nn) only, not {}",
+            self.kernel.name()
+        );
+        self.model = model;
+        Ok(self)
     }
 
     /// Each datum becomes the mean of `r x r` rays through its pixel.
@@ -384,6 +407,68 @@ impl Sampling {
             .ceil()
             .min(c.n_samples as f32 - 1.0);
         (lo <= hi).then_some((lo as u32, hi as u32))
+    }
+
+    /// Calls `visit(texel_index, a_ij)` for the matrix entries of row
+    /// `(k, a, b)`: for the sampled model `dt` times each sample's weight
+    /// (a cell met by n samples is visited n times), for the chord model
+    /// each cell's chord; both shared among the r x r sub-rays.
+    pub fn for_each_matrix_entry(
+        &self,
+        k: usize,
+        a: u32,
+        b: u32,
+        mut visit: impl FnMut(usize, f64),
+    ) {
+        match self.model {
+            Model::Sampled => {
+                self.for_each_sample_weight(k, a, b, |j, w| visit(j, self.dt * f64::from(w)))
+            }
+            Model::Chord => {
+                let share = 1.0 / f64::from(self.constants.rays * self.constants.rays);
+                for (u, v) in self.sub_rays(a, b) {
+                    self.for_each_chord(k, u, v, |j, w| visit(j, share * f64::from(w)));
+                }
+            }
+        }
+    }
+
+    /// Every non-zero chord of the ray through `(u, v)` at angle `k`, by
+    /// brute force over the slices the ray's height can meet (an oracle
+    /// independent of the shaders' cell traversal).
+    fn for_each_chord(&self, k: usize, u: f32, v: f32, mut visit: impl FnMut(usize, f32)) {
+        let c = &self.constants;
+        let (e, ce) = (&self.angle_table[k], &self.chord_table[k]);
+        let origin = [c.origin_x, c.origin_y, c.origin_z];
+        let [nx, ny, nz] = self.lattice.dims;
+        let slices: Vec<u32> = match self.lattice.kind {
+            LatticeKind::Cc => chord::cc_slice(c.origin_z, c.inv_spacing, nz, v)
+                .into_iter()
+                .collect(),
+            LatticeKind::Bcc => (0..nz)
+                .filter(|&kz| {
+                    let z =
+                        chord::texel_position_f32(&self.lattice, origin, c.spacing, [0, 0, kz])[2];
+                    (v - z).abs() <= 0.51 * c.spacing
+                })
+                .collect(),
+        };
+        for kz in slices {
+            for j in 0..ny {
+                for i in 0..nx {
+                    let t = [i, j, kz];
+                    let x = chord::texel_position_f32(&self.lattice, origin, c.spacing, t);
+                    let du = u - chord::point_u(e, x);
+                    let w = match self.lattice.kind {
+                        LatticeKind::Cc => chord::chord_cc(e, ce, c.spacing, du),
+                        LatticeKind::Bcc => chord::chord_bcc(e, ce, c.spacing, du, v - x[2]),
+                    };
+                    if w > 0.0 {
+                        visit(self.lattice.index(t), w);
+                    }
+                }
+            }
+        }
     }
 
     /// Calls `visit(texel_index, weight)` for every sample of every sub-ray

@@ -4,8 +4,10 @@
 //! parallel-beam geometry and the ray-sample placement ([`geometry`],
 //! sections 1 and 3), the basis functions ([`kernel`], section 6), the
 //! phantoms and their exact projections ([`phantom`], section 7) and
-//! Poisson noise ([`simulate`]).
+//! Poisson noise ([`simulate`]); the chord model, nearest neighbour without
+//! a step ([`chord`], section 11).
 
+pub mod chord;
 pub mod geometry;
 pub mod kernel;
 pub mod lattice;

@@ -5,6 +5,7 @@
 
 use crate::common::*;
 use vkem::engine::{Engine, EngineOptions, MlemSettings};
+use vkem::model::chord::Model;
 use vkem::model::geometry::{ParallelBeam, Sampling};
 use vkem::model::kernel::{BackProjector, Kernel};
 use vkem::model::lattice::{Lattice, LatticeKind};
@@ -171,13 +172,17 @@ fn bench_measures_every_pair() {
         steps: vec![0.5],
         noise: vec![None],
         lattices: vec![LatticeKind::Cc, LatticeKind::Bcc],
+        models: vec![Model::Sampled, Model::Chord],
         seed: 2,
         out: out.clone(),
     };
     let rows = vkem::experiments::bench::run(&device, &config, |_| {}).unwrap();
     let pairs =
         Kernel::available(LatticeKind::Cc).len() + Kernel::available(LatticeKind::Bcc).len();
-    assert_eq!(rows.len(), 2 * pairs);
+    // Every kernel sampled, and nearest neighbour's chords, on both
+    // lattices, each with both back-projectors.
+    assert_eq!(rows.len(), 2 * pairs + 2 * 2);
+    assert_eq!(rows.iter().filter(|r| r.model == Model::Chord).count(), 4);
     for r in &rows {
         assert!(r.final_rmse.is_finite() && r.total_seconds >= 0.0, "{r:?}");
         match r.back {

@@ -10,6 +10,7 @@ mod rng;
 
 mod adjoint;
 mod bad_input;
+mod chord;
 mod experiment;
 mod host_integration;
 mod kernels;

@@ -1,11 +1,12 @@
 //! The GPU-free tests of the problem's definitions (lattices and their
-//! nearest-neighbour function, phantoms and their exact projections): no
-//! Vulkan device is needed, so they run first and anywhere
+//! nearest-neighbour function, the chord model, phantoms and their exact
+//! projections): no Vulkan device is needed, so they run first and anywhere
 //! (`cargo test --test model`). The kernels' and the geometry's own unit
 //! tests are in the library (`cargo test --lib`).
 
 #[path = "../support/rng.rs"]
 mod rng;
 
+mod chord;
 mod lattice;
 mod phantom;

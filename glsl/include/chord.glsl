@@ -1,0 +1,128 @@
+// The chord model (DESIGN section 11): the length of a ray's chord through a
+// Voronoi cell, the cell an intersection of slabs (CC: 3; BCC: 7). Mirrors
+// src/model/chord.rs: the same f32 operations in the same order, all
+// `precise`, on the same per-angle constants, so that the forward pass, the
+// gather and the CPU reference weigh every (ray, cell) pair alike.
+#ifndef VKEM_CHORD_GLSL
+#define VKEM_CHORD_GLSL
+
+#include "lattice.glsl"
+
+// Per angle (chord::ChordEntry): x (inv_x, inv_y, along_u_a, along_u_b),
+// y (inv_a, inv_b, -, -); a reciprocal of 0 marks a slab the rays run
+// parallel to.
+struct ChordEntry {
+    vec4 x;
+    vec4 y;
+};
+layout(std430, set = 0, binding = BINDING_CHORD_TABLE) readonly buffer ChordTable {
+    ChordEntry chord_table[];
+};
+
+// A point's coordinate along e_u.
+float point_u(vec4 e, vec3 x) {
+    precise float u = x.x * e.x + x.y * e.y;
+    return u;
+}
+
+// The slice of a CC ray at height v (nearest-neighbour rounding), -1 when
+// it is not stored.
+int cc_slice(float v) {
+    precise float q = (v - g.origin_z) * g.inv_spacing;
+    precise float r = floor(q + 0.5);
+    int k = int(r);
+    return (k >= 0 && k < int(g.nz)) ? k : -1;
+}
+
+// Narrows [t.x, t.y] to where -w <= p + r t < w (inv_r = 1 / r; 0: the
+// ray is parallel to the slab); false when a parallel slab excludes it.
+bool clip_slab(float p, float inv_r, float w, inout vec2 t) {
+    if (inv_r == 0.0) return p >= -w && p < w;
+    precise float t1 = (-w - p) * inv_r;
+    precise float t2 = (w - p) * inv_r;
+    t.x = max(t.x, min(t1, t2));
+    t.y = min(t.y, max(t1, t2));
+    return true;
+}
+
+// The chord through the in-plane square of a CC cell, du = the ray's u
+// minus the cell centre's.
+float chord_cc(vec4 e, uint k, float du) {
+    precise float half_side = 0.5 * g.spacing;
+    vec4 c = chord_table[k].x;
+    vec2 t = vec2(-3.0e38, 3.0e38);
+    precise float px = du * e.x;
+    precise float py = du * e.y;
+    if (!clip_slab(px, c.x, half_side, t) || !clip_slab(py, c.y, half_side, t)) return 0.0;
+    precise float len = max(t.y - t.x, 0.0);
+    return len;
+}
+
+// The chord through a BCC cell (truncated octahedron) offset (du, dv) from
+// the ray on the detector.
+float chord_bcc(vec4 e, uint k, float du, float dv) {
+    precise float half_side = 0.5 * g.spacing;
+    precise float diagonal = 0.75 * g.spacing;
+    if (!(dv >= -half_side && dv < half_side)) return 0.0;
+    vec4 c = chord_table[k].x;
+    vec4 d = chord_table[k].y;
+    vec2 t = vec2(-3.0e38, 3.0e38);
+    precise float px = du * e.x;
+    precise float py = du * e.y;
+    precise float pa = du * c.z;
+    precise float pb = du * c.w;
+    precise float pa_plus = pa + dv;
+    precise float pa_minus = pa - dv;
+    precise float pb_plus = pb + dv;
+    precise float pb_minus = pb - dv;
+    if (!clip_slab(px, c.x, half_side, t) || !clip_slab(py, c.y, half_side, t)
+        || !clip_slab(pa_plus, d.x, diagonal, t) || !clip_slab(pa_minus, d.x, diagonal, t)
+        || !clip_slab(pb_plus, d.y, diagonal, t) || !clip_slab(pb_minus, d.y, diagonal, t)) {
+        return 0.0;
+    }
+    precise float len = max(t.y - t.x, 0.0);
+    return len;
+}
+
+// The chord of the sub-ray (u, v) through the cell of the point at x
+// (stored in slice `slice`, coordinate u_x along e_u) at angle k.
+float cell_chord(vec4 e, uint k, vec3 x, float u_x, int slice, float u, float v) {
+    precise float du = u - u_x;
+#ifdef LATTICE_CC
+    return cc_slice(v) == slice ? chord_cc(e, k, du) : 0.0;
+#else
+    precise float dv = v - x.z;
+    return chord_bcc(e, k, du, dv);
+#endif
+}
+
+// The cell traversal of a ray in one storage slice whose points sit at
+// integer index coordinates + shift in x and y: the ray runs mostly along
+// its major axis (y when |cos| >= |sin|), and for each major index m the
+// minor indices it can cross. The line is minor = x + (major - y) * z.
+bool chord_y_major(vec4 e) {
+    return abs(e.x) >= abs(e.y);
+}
+
+vec3 chord_line(vec4 e, float u, float shift) {
+    float qx = (u * e.x - g.origin_x) * g.inv_spacing - shift;
+    float qy = (u * e.y - g.origin_y) * g.inv_spacing - shift;
+    // Direction (-sin, cos).
+    return chord_y_major(e) ? vec3(qx, qy, -e.y / e.x) : vec3(qy, qx, -e.x / e.y);
+}
+
+// The minor indices [x, y] (clamped to [0, n_minor - 1]) whose cells the
+// line can cross while its major coordinate is in [m - 1/2, m + 1/2]; the
+// slack covers the f32 rounding of the line (its cells outside get a zero
+// chord).
+ivec2 chord_minor_range(vec3 line, int m, int n_minor) {
+    float a = line.x + (float(m) - 0.5 - line.y) * line.z;
+    float b = line.x + (float(m) + 0.5 - line.y) * line.z;
+    const float slack = 4e-3;
+    // Clamped as floats first: a line far outside must not overflow int().
+    float lo = clamp(floor(min(a, b) + 0.5 - slack), 0.0, float(n_minor));
+    float hi = clamp(floor(max(a, b) + 0.5 + slack), -1.0, float(n_minor - 1));
+    return ivec2(int(lo), int(hi));
+}
+
+#endif

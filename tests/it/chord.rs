@@ -1,0 +1,153 @@
+//! The chord model on the GPU (DESIGN section 11): every form of its pair
+//! (the per-ray walk and CC's column form forward; the per-point gather and
+//! CC's slice-binned gather back) is the exact transpose and agrees with
+//! the CPU twin's brute-force enumeration, element by element for the
+//! sensitivity, also where rays run along cell faces; and its forward
+//! projection of ones is the analytic length of each ray in the CC box.
+
+use crate::common::*;
+use vkem::engine::{Engine, EngineOptions};
+use vkem::model::chord::Model;
+use vkem::model::geometry::{ParallelBeam, Sampling};
+use vkem::model::lattice::{Lattice, LatticeKind};
+use vkem::reference;
+
+fn chord(s: Sampling) -> Sampling {
+    s.with_model(Model::Chord).unwrap()
+}
+
+/// The problems: the awkward ones (one ray per pixel, and 2 x 2), and a
+/// face-aligned one on each lattice (pixel centres on cell faces at 0 and
+/// 90 degrees, rays parallel to the BCC hexagons at 45 degrees).
+fn problems() -> Vec<Sampling> {
+    let mut v = Vec::new();
+    for kind in [LatticeKind::Cc, LatticeKind::Bcc] {
+        v.push(chord(awkward_sampling(kind)));
+        v.push(
+            chord(awkward_sampling(kind))
+                .with_rays_per_pixel(2)
+                .unwrap(),
+        );
+        let h = 0.125;
+        let lattice = Lattice::centred(kind, [9, 9, 10], h).unwrap();
+        let geometry = ParallelBeam {
+            angles: deg(&[0.0, 45.0, 90.0, 135.0, 180.0, 270.0]),
+            nu: 12,
+            nv: 12,
+            pixel_size: [h / 2.0, h / 2.0],
+            center_offset: [h / 4.0, h / 4.0],
+        };
+        v.push(chord(Sampling::new(geometry, lattice, h / 2.0).unwrap()));
+    }
+    v
+}
+
+/// The default forms and the per-ray forward with the per-point gather.
+fn forms() -> [(&'static str, EngineOptions); 2] {
+    let on = EngineOptions::default();
+    [
+        ("column forms", on),
+        (
+            "per-ray and per-point forms",
+            EngineOptions {
+                column_forward: false,
+                column_gather: false,
+                ..on
+            },
+        ),
+    ]
+}
+
+#[test]
+fn chord_pairs_are_exact_transposes_and_match_the_cpu() {
+    let device = device();
+    for (n, s) in problems().into_iter().enumerate() {
+        let cpu_sensitivity = reference::back(&s, &vec![1.0; s.geometry.len()]);
+        for (form, options) in forms() {
+            let mut engine = Engine::with_options(&device, s.clone(), options).unwrap();
+            let a = adjoint_check(&mut engine, 40 + n as u64);
+            let (rf, _) = relative_l2(&a.ax, &reference::forward(&s, &a.x));
+            let (rb, _) = relative_l2(&a.aty, &reference::back(&s, &a.y));
+            eprintln!(
+                "case {n} ({:?}, {} x {} rays), {form}: adjoint {:.2e}, forward vs CPU {rf:.2e}, \
+                 back {rb:.2e}",
+                s.lattice.kind, s.constants.rays, s.constants.rays, a.mismatch
+            );
+            assert!(
+                a.mismatch <= 1e-6,
+                "case {n}, {form}: adjoint {:.3e}",
+                a.mismatch
+            );
+            assert!(
+                rf <= 1e-6 && rb <= 1e-6,
+                "case {n}, {form}: {rf:.3e} {rb:.3e}"
+            );
+            // Every element of the sensitivity: a cell the GPU's walk or
+            // footprint missed would be short by a whole chord.
+            let gpu = to_f64(&engine.sensitivity().unwrap());
+            let mut seen = 0;
+            for (j, (g, c)) in gpu.iter().zip(&cpu_sensitivity).enumerate() {
+                assert!(
+                    (g - c).abs() <= 1e-5 * c.max(1e-3),
+                    "case {n}, {form}: point {j}: GPU {g} vs CPU {c}"
+                );
+                seen += usize::from(*c > 0.0);
+            }
+            assert!(seen > 0, "case {n}: nothing seen");
+        }
+    }
+    assert_clean(&device);
+}
+
+/// The forward projection of ones on CC is the length of each ray inside
+/// the lattice's support box (its cells tile it), in closed form.
+#[test]
+fn chord_projection_of_ones_is_the_box_line_integral() {
+    let device = device();
+    let lattice = Lattice::centred(LatticeKind::Cc, [13, 10, 6], 0.15).unwrap();
+    let geometry = ParallelBeam {
+        angles: deg(&[0.0, 10.0, 45.0, 71.3, 90.0, 200.0]),
+        nu: 31,
+        nv: 8,
+        pixel_size: [0.08, 0.13],
+        center_offset: [0.011, 0.007],
+    };
+    let s = chord(Sampling::new(geometry.clone(), lattice.clone(), 0.05).unwrap());
+    let (lo, hi) = lattice.support_box();
+    for (form, options) in forms() {
+        let mut engine = Engine::with_options(&device, s.clone(), options).unwrap();
+        let p = engine.forward(&vec![1.0; lattice.len()]).unwrap();
+        let mut i = 0;
+        for &theta in &geometry.angles {
+            let (sn, cs) = theta.sin_cos();
+            for b in 0..geometry.nv {
+                for a in 0..geometry.nu {
+                    let (u, v) = (geometry.u(a), geometry.v(b));
+                    // Liang-Barsky along e_d = (-sin, cos) from u e_u.
+                    let (px, py) = (u * cs, u * sn);
+                    let mut t = (f64::NEG_INFINITY, f64::INFINITY);
+                    for (p0, d, l, h) in [(px, -sn, lo[0], hi[0]), (py, cs, lo[1], hi[1])] {
+                        if d.abs() < 1e-12 {
+                            if p0 < l || p0 > h {
+                                t = (0.0, 0.0);
+                            }
+                            continue;
+                        }
+                        let (a1, a2) = ((l - p0) / d, (h - p0) / d);
+                        t = (t.0.max(a1.min(a2)), t.1.min(a1.max(a2)));
+                    }
+                    let inside_z = v > lo[2] && v < hi[2];
+                    let expected = if inside_z { (t.1 - t.0).max(0.0) } else { 0.0 };
+                    let got = f64::from(p[i]);
+                    assert!(
+                        (got - expected).abs() <= 1e-5,
+                        "{form}: angle {:.1}, pixel ({a}, {b}): {got} against {expected}",
+                        theta.to_degrees()
+                    );
+                    i += 1;
+                }
+            }
+        }
+    }
+    assert_clean(&device);
+}
