@@ -306,19 +306,41 @@ fn variants() -> Vec<Variant> {
         table::RAY_GROUP,
         None,
     );
-    for (name, pass, extra) in [
-        ("GATHER_BINNED_CC_CHORD", "GatherBinned", None),
+    for (name, file, pass, lattice, extra) in [
+        (
+            "GATHER_BINNED_CC_CHORD",
+            "gather_binned.comp",
+            "GatherBinned",
+            "Cc",
+            None,
+        ),
         (
             "GATHER_BINNED_SENSITIVITY_CC_CHORD",
+            "gather_binned.comp",
             "GatherBinnedSensitivity",
+            "Cc",
+            Some("SENSITIVITY"),
+        ),
+        (
+            "GATHER_COLUMNS_BCC_CHORD",
+            "gather_columns_bcc.comp",
+            "GatherColumns",
+            "Bcc",
+            None,
+        ),
+        (
+            "GATHER_COLUMNS_SENSITIVITY_BCC_CHORD",
+            "gather_columns_bcc.comp",
+            "GatherColumnsSensitivity",
+            "Bcc",
             Some("SENSITIVITY"),
         ),
     ] {
         chord(
             name.into(),
-            "gather_binned.comp",
+            file,
             pass,
-            "Cc",
+            lattice,
             table::LATTICE_GROUP,
             extra,
         );

@@ -3,8 +3,9 @@
 #   benches/side_by_side.sh SIZE ANGLES ITERATIONS [OUT]
 # Simulates 3D Shepp-Logan (SIZE^3 CC, ANGLES angles of SIZE x SIZE, exact
 # line integrals, Poisson noise at PSNR 32.9 dB, seed 1) with its truth,
-# reconstructs it with vkem (CC and BCC at equal density, NN matched) and
-# with benches/astra_mlem.py (2 processes), and prints seconds per iteration,
+# reconstructs it with vkem (CC and BCC at equal density, NN matched, each
+# forward model in MODELS, default "sampled chord") and with
+# benches/astra_mlem.py (2 processes), and prints seconds per iteration,
 # RMSE and the per-phase split of vkem's device time.
 # Needs: a release build of vkem, and python3 with astra-toolbox and numpy
 # (PYTHON=/path/to/venv/bin/python to choose the interpreter).
@@ -14,6 +15,7 @@ angles=${2:?angles}
 iterations=${3:?iterations}
 out=${4:-vkem-side-by-side-$size}
 python=${PYTHON:-python3}
+models=${MODELS:-sampled chord}
 here="$(cd "$(dirname "$0")/.." && pwd)"
 vkem="${CARGO_TARGET_DIR:-$here/target}/release/vkem"
 [ -x "$vkem" ] || { echo "build vkem first: cargo build --release" >&2; exit 1; }
@@ -22,13 +24,16 @@ mkdir -p "$out"
   --psnr 32.9 --seed 1 --truth "$out/truth-cc" >/dev/null
 "$vkem" simulate -o "$out/unused" --angles 1 --detector "$size,$size" \
   --lattice bcc --truth "$out/truth-bcc" >/dev/null
-for lattice in cc bcc; do
-  "$vkem" reconstruct "$out/proj" -o "$out/vkem-$lattice" --lattice "$lattice" \
-    --iterations "$iterations" --truth "$out/truth-$lattice" >"$out/vkem-$lattice.txt"
+for model in $models; do
+  for lattice in cc bcc; do
+    "$vkem" reconstruct "$out/proj" -o "$out/vkem-$lattice-$model" --lattice "$lattice" \
+      --model "$model" --iterations "$iterations" --truth "$out/truth-$lattice" \
+      >"$out/vkem-$lattice-$model.txt"
+  done
 done
 "$python" "$here/benches/astra_mlem.py" "$out/proj" --truth "$out/truth-cc" \
   --iterations "$iterations" --log "$out/astra.log.csv" --processes 2 >"$out/astra.txt"
-"$python" - "$out" <<'EOF'
+"$python" - "$out" $models <<'EOF'
 import csv, sys
 out = sys.argv[1]
 def log(name):
@@ -41,9 +46,10 @@ a = astra_mean("seconds")
 print("| run | s/iter | ratio to ASTRA | RMSE last | RMSE best | forward | correction | gather | update |")
 print("|---|---|---|---|---|---|---|---|---|")
 print(f"| ASTRA 2D CPU 'linear', 2 processes | {a:.4f} | 1 | {astra_rmse[-1]:.4f} | {min(astra_rmse):.4f} | | | | |")
-for lattice in ("cc", "bcc"):
-    _, mean, rmse = log(f"vkem-{lattice}.log.csv")
-    s = mean("seconds")
-    phases = " | ".join(f"{mean(k + '_seconds'):.4f}" for k in ("forward", "correction", "gather", "update"))
-    print(f"| vkem {lattice.upper()} NN matched | {s:.4f} | {s / a:.2f} | {rmse[-1]:.4f} | {min(rmse):.4f} | {phases} |")
+for model in sys.argv[2:]:
+    for lattice in ("cc", "bcc"):
+        _, mean, rmse = log(f"vkem-{lattice}-{model}.log.csv")
+        s = mean("seconds")
+        phases = " | ".join(f"{mean(k + '_seconds'):.4f}" for k in ("forward", "correction", "gather", "update"))
+        print(f"| vkem {lattice.upper()} NN {model} | {s:.4f} | {s / a:.2f} | {rmse[-1]:.4f} | {min(rmse):.4f} | {phases} |")
 EOF

@@ -17,6 +17,9 @@
 #include "kernel.glsl"
 #ifdef MODEL_CHORD
 #include "chord.glsl"
+#else
+// The sampled variants carry no chord constants (a placeholder argument).
+#define ChordEntry int
 #endif
 
 // Weight of this lattice point's basis function at sample q: 1 when the
@@ -42,10 +45,10 @@ float basis_weight(vec3 q, ivec3 self) {
 // x, uj and tj along e_u and e_d; samples s_range of the footprint): the
 // chord through its cell (MODEL_CHORD), else its basis function at each of
 // the sub-ray's samples, one by one.
-void add_sub_ray_weight(vec4 e, uint k, vec3 x, float uj, float tj, ivec2 s_range, vec2 uv,
+void add_sub_ray_weight(vec4 e, ChordEntry ce, vec3 x, float uj, float tj, ivec2 s_range, vec2 uv,
                         ivec3 self, inout float weight) {
 #ifdef MODEL_CHORD
-    weight += cell_chord(e, k, x, uj, self.z, uv.x, uv.y);
+    weight += cell_chord(e, ce, x, uj, self.z, uv.x, uv.y);
 #else
     int s_lo = s_range.x;
     int s_hi = s_range.y;
@@ -91,8 +94,10 @@ void main() {
     for (uint k = pc.angle_begin; k < pc.angle_end; ++k) {
         vec4 e = angle_table[k];
 #ifdef MODEL_CHORD
+        ChordEntry ce = chord_table[k];
         float uj = point_u(e, x);
 #else
+        ChordEntry ce = 0;
         float uj = x.x * e.x + x.y * e.y;
 #endif
         float tj = x.y * e.x - x.x * e.y;
@@ -105,7 +110,7 @@ void main() {
                 for (uint j = 0u; j < g.rays; ++j) {
                     for (uint i = 0u; i < g.rays; ++i) {
                         vec2 uv = sub_ray(centre, i, j);
-                        add_sub_ray_weight(e, k, x, uj, tj, ivec2(s_lo, s_hi), uv, self, weight);
+                        add_sub_ray_weight(e, ce, x, uj, tj, ivec2(s_lo, s_hi), uv, self, weight);
                     }
                 }
                 if (weight > 0.0) {

@@ -81,7 +81,7 @@ float interpolate(vec3 q) {
 // storage slice its height can meet, the cells along the ray's major axis
 // and, for each, the 1 to 3 minor neighbours it can cross; cell_chord
 // decides (0 for a candidate the ray misses).
-float ray_chord_sum(vec4 e, uint k, float u, float v) {
+float ray_chord_sum(vec4 e, ChordEntry ce, float u, float v) {
 #ifdef LATTICE_CC
     int k_lo = cc_slice(v);
     if (k_lo < 0) return 0.0;
@@ -108,7 +108,7 @@ float ray_chord_sum(vec4 e, uint k, float u, float v) {
             for (int n = range.x; n <= range.y; ++n) {
                 ivec3 t = y_major ? ivec3(n, m, kz) : ivec3(m, n, kz);
                 vec3 x = texel_position(t);
-                float w = cell_chord(e, k, x, point_u(e, x), kz, u, v);
+                float w = cell_chord(e, ce, x, point_u(e, x), kz, u, v);
                 if (w > 0.0) sum += w * imageLoad(volume, t).x;
             }
         }
@@ -123,13 +123,16 @@ void main() {
     uint k = gl_GlobalInvocationID.z;
     if (a >= g.nu || b >= g.nv) return;
     vec4 e = angle_table[k];
+#ifdef MODEL_CHORD
+    ChordEntry ce = chord_table[k];
+#endif
     vec2 centre = pixel_uv(a, b);
     float sum = 0.0;
     for (uint j = 0u; j < g.rays; ++j) {
         for (uint i = 0u; i < g.rays; ++i) {
             vec2 uv = sub_ray(centre, i, j);
 #ifdef MODEL_CHORD
-            sum += ray_chord_sum(e, k, uv.x, uv.y);
+            sum += ray_chord_sum(e, ce, uv.x, uv.y);
 #else
             uint lo, hi;
             if (ray_sample_range(e, uv.x, uv.y, lo, hi)) {

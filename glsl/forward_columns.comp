@@ -75,6 +75,7 @@ void main() {
     for (uint i = 0u; i < g.rays; ++i) {
         float u = sub_ray(centre, i, 0u).x;
 #ifdef MODEL_CHORD
+        ChordEntry ce = chord_table[k];
         bool y_major = chord_y_major(e);
         int n_major = int(y_major ? g.ny : g.nx);
         int n_minor = int(y_major ? g.nx : g.ny);
@@ -84,7 +85,7 @@ void main() {
             for (int n = range.x; n <= range.y; ++n) {
                 ivec2 cell = y_major ? ivec2(n, m) : ivec2(m, n);
                 precise float du = u - point_u(e, texel_position(ivec3(cell, 0)));
-                float w = chord_cc(e, k, du);
+                float w = chord_cc(e, ce, du);
                 if (w > 0.0) add_column(cell, a, b0, w);
             }
         }

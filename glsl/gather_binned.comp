@@ -39,6 +39,7 @@ void main() {
     for (uint k = pc.angle_begin; k < pc.angle_end; ++k) {
         vec4 e = angle_table[k];
 #ifdef MODEL_CHORD
+        ChordEntry ce = chord_table[k];
         float uj = point_u(e, x);
 #else
         float uj = x.x * e.x + x.y * e.y;
@@ -54,7 +55,7 @@ void main() {
                 vec2 uv = sub_ray(centre, i, 0u);
 #ifdef MODEL_CHORD
                 precise float du = uv.x - uj;
-                n += chord_cc(e, k, du);
+                n += chord_cc(e, ce, du);
 #else
                 for (int s = s_lo; s <= s_hi; ++s) {
                     vec3 q = sample_coords(e, uv.x, uv.y, uint(s));

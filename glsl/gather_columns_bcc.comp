@@ -10,10 +10,19 @@
 // each row then adds its z parts and decides, with the operations of
 // nearest_texel in the same order, which point holds the sample. The
 // matrix is the per-point gather's (backproject.comp), entry for entry.
+// With MODEL_CHORD the parts are the chord's: each sub-ray's interval in
+// the x and y slabs and the diagonal slabs' in-plane terms, for the even
+// and the odd point, once for the block (chord_plane_bcc); each row then
+// clips by the z and diagonal slabs of the slices its height meets
+// (chord_bcc_at), the same operations as the forward pass's chord_bcc.
+// The ratio of a pixel is read once for all the slices of the block.
 #extension GL_GOOGLE_include_directive : require
 
 #include "bindings.glsl"
 #include "lattice.glsl"
+#ifdef MODEL_CHORD
+#include "chord.glsl"
+#endif
 
 // The gathered image: the sensitivity (the ratio 1 everywhere), or the
 // back-projection of the ratios.
@@ -44,9 +53,15 @@ void main() {
     for (uint k = pc.angle_begin; k < pc.angle_end; ++k) {
         vec4 e = angle_table[k];
         // The union of the two points' footprints.
+#ifdef MODEL_CHORD
+        ChordEntry ce = chord_table[k];
+        float ue = point_u(e, xe);
+        float uo = point_u(e, xo);
+#else
         float ue = xe.x * e.x + xe.y * e.y;
-        float te = xe.y * e.x - xe.x * e.y;
         float uo = xo.x * e.x + xo.y * e.y;
+#endif
+        float te = xe.y * e.x - xe.x * e.y;
         float to = xo.y * e.x - xo.x * e.y;
         ivec4 f = footprint(e, min(ue, uo), max(ue, uo), min(te, to), max(te, to));
         int a_lo = f.x, a_hi = f.y, s_lo = f.z, s_hi = f.w;
@@ -54,6 +69,33 @@ void main() {
             vec2 column = pixel_uv(uint(a), 0u);
             for (uint i = 0u; i < g.rays; ++i) {
                 float u = sub_ray(column, i, 0u).x;
+#ifdef MODEL_CHORD
+                precise float due = u - ue;
+                precise float duo = u - uo;
+                ChordPlane pe = chord_plane_bcc(e, ce, due);
+                ChordPlane po = chord_plane_bcc(e, ce, duo);
+                if (!(pe.hit && pe.t.x < pe.t.y) && !(po.hit && po.t.x < po.t.y)) continue;
+                for (int b = b_lo; b <= b_hi; ++b) {
+#ifdef SENSITIVITY
+                    float c = 1.0;
+#else
+                    float c = imageLoad(ratio, ivec3(a, b, int(k))).x;
+#endif
+                    vec2 centre = pixel_uv(uint(a), uint(b));
+                    for (uint j = 0u; j < g.rays; ++j) {
+                        float v = sub_ray(centre, i, j).y;
+                        // The block's slices within a/2 of the height.
+                        float q2 = 2.0 * (v - g.origin_z) * g.inv_spacing;
+                        int kz_lo = max(k0, int(clamp(ceil(q2 - 1.001), -1.0, float(g.nz))));
+                        int kz_hi = min(k0 + slices - 1, int(clamp(floor(q2 + 1.001), -1.0, float(g.nz))));
+                        for (int kz = kz_lo; kz <= kz_hi; ++kz) {
+                            precise float dv = v - texel_position(ivec3(id.xy, kz)).z;
+                            float w = chord_bcc_at((kz & 1) == 1 ? po : pe, ce, dv);
+                            acc[kz - k0] += w * c;
+                        }
+                    }
+                }
+#else
                 for (int s = s_lo; s <= s_hi; ++s) {
                     // nearest_texel's x and y parts.
                     vec3 q = sample_coords(e, u, 0.0, uint(s));
@@ -96,11 +138,16 @@ void main() {
                         }
                     }
                 }
+#endif
             }
         }
     }
     // Each sub-ray carries 1 / r^2 of its pixel, as in forward.comp.
+#ifdef MODEL_CHORD
+    float share = 1.0 / float(g.rays * g.rays);
+#else
     float share = g.dt / float(g.rays * g.rays);
+#endif
     for (int kk = 0; kk < slices; ++kk) {
         ivec3 self = ivec3(id.xy, k0 + kk);
         float value = share * acc[kk];

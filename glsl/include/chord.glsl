@@ -46,10 +46,10 @@ bool clip_slab(float p, float inv_r, float w, inout vec2 t) {
 }
 
 // The chord through the in-plane square of a CC cell, du = the ray's u
-// minus the cell centre's.
-float chord_cc(vec4 e, uint k, float du) {
+// minus the cell centre's, at the angle of table entries e and ce.
+float chord_cc(vec4 e, ChordEntry ce, float du) {
     precise float half_side = 0.5 * g.spacing;
-    vec4 c = chord_table[k].x;
+    vec4 c = ce.x;
     vec2 t = vec2(-3.0e38, 3.0e38);
     precise float px = du * e.x;
     precise float py = du * e.y;
@@ -58,41 +58,68 @@ float chord_cc(vec4 e, uint k, float du) {
     return len;
 }
 
-// The chord through a BCC cell (truncated octahedron) offset (du, dv) from
-// the ray on the detector.
-float chord_bcc(vec4 e, uint k, float du, float dv) {
+// The in-plane part of a BCC chord: the ray's interval t in the x and y
+// slabs, and the diagonal slabs' in-plane terms (du times their normals'
+// components along e_u), for the offset du along e_u; hit is false when a
+// parallel slab already excludes the ray. With chord_bcc_at it is
+// chord_bcc: the interval only narrows by min and max, which are exact,
+// so splitting the slabs changes no bit.
+struct ChordPlane {
+    vec2 t;
+    float pa;
+    float pb;
+    bool hit;
+};
+
+ChordPlane chord_plane_bcc(vec4 e, ChordEntry ce, float du) {
     precise float half_side = 0.5 * g.spacing;
-    precise float diagonal = 0.75 * g.spacing;
-    if (!(dv >= -half_side && dv < half_side)) return 0.0;
-    vec4 c = chord_table[k].x;
-    vec4 d = chord_table[k].y;
-    vec2 t = vec2(-3.0e38, 3.0e38);
+    ChordPlane p;
+    p.t = vec2(-3.0e38, 3.0e38);
     precise float px = du * e.x;
     precise float py = du * e.y;
-    precise float pa = du * c.z;
-    precise float pb = du * c.w;
-    precise float pa_plus = pa + dv;
-    precise float pa_minus = pa - dv;
-    precise float pb_plus = pb + dv;
-    precise float pb_minus = pb - dv;
-    if (!clip_slab(px, c.x, half_side, t) || !clip_slab(py, c.y, half_side, t)
-        || !clip_slab(pa_plus, d.x, diagonal, t) || !clip_slab(pa_minus, d.x, diagonal, t)
-        || !clip_slab(pb_plus, d.y, diagonal, t) || !clip_slab(pb_minus, d.y, diagonal, t)) {
+    precise float pa = du * ce.x.z;
+    precise float pb = du * ce.x.w;
+    p.pa = pa;
+    p.pb = pb;
+    p.hit = clip_slab(px, ce.x.x, half_side, p.t) && clip_slab(py, ce.x.y, half_side, p.t);
+    return p;
+}
+
+// The chord of a BCC cell from its in-plane part, for the height offset dv
+// of the ray above the cell's point: the z slab and the four diagonal ones.
+float chord_bcc_at(ChordPlane p, ChordEntry ce, float dv) {
+    precise float half_side = 0.5 * g.spacing;
+    precise float diagonal = 0.75 * g.spacing;
+    if (!p.hit || !(dv >= -half_side && dv < half_side)) return 0.0;
+    vec2 t = p.t;
+    precise float pa_plus = p.pa + dv;
+    precise float pa_minus = p.pa - dv;
+    precise float pb_plus = p.pb + dv;
+    precise float pb_minus = p.pb - dv;
+    if (!clip_slab(pa_plus, ce.y.x, diagonal, t) || !clip_slab(pa_minus, ce.y.x, diagonal, t)
+        || !clip_slab(pb_plus, ce.y.y, diagonal, t) || !clip_slab(pb_minus, ce.y.y, diagonal, t)) {
         return 0.0;
     }
     precise float len = max(t.y - t.x, 0.0);
     return len;
 }
 
+// The chord through a BCC cell (truncated octahedron) offset (du, dv) from
+// the ray on the detector.
+float chord_bcc(vec4 e, ChordEntry ce, float du, float dv) {
+    return chord_bcc_at(chord_plane_bcc(e, ce, du), ce, dv);
+}
+
 // The chord of the sub-ray (u, v) through the cell of the point at x
-// (stored in slice `slice`, coordinate u_x along e_u) at angle k.
-float cell_chord(vec4 e, uint k, vec3 x, float u_x, int slice, float u, float v) {
+// (stored in slice `slice`, coordinate u_x along e_u) at the angle of
+// table entries e and ce (chord_table[k], loaded once per angle).
+float cell_chord(vec4 e, ChordEntry ce, vec3 x, float u_x, int slice, float u, float v) {
     precise float du = u - u_x;
 #ifdef LATTICE_CC
-    return cc_slice(v) == slice ? chord_cc(e, k, du) : 0.0;
+    return cc_slice(v) == slice ? chord_cc(e, ce, du) : 0.0;
 #else
     precise float dv = v - x.z;
-    return chord_bcc(e, k, du, dv);
+    return chord_bcc(e, ce, du, dv);
 #endif
 }
 

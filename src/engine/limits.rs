@@ -130,7 +130,11 @@ fn bcc_column_iterations_per_angle(sampling: &Sampling) -> u64 {
     let samples = f.samples + (c.spacing / c.dt) as u64 + 1;
     let span = 0.5 * c.spacing * (SLICE_BLOCK - 1) as f32;
     let rows = f.rows + (span / c.dv) as u64 + 1;
-    1 + pixels * (1 + f.rays * (1 + samples * (1 + rows * (1 + f.rays))))
+    match sampling.model {
+        Model::Sampled => 1 + pixels * (1 + f.rays * (1 + samples * (1 + rows * (1 + f.rays)))),
+        // Per row and sub-ray, the up to 3 slices its height meets.
+        Model::Chord => 1 + pixels * (1 + f.rays * (1 + rows * (1 + f.rays * (1 + 3)))),
+    }
 }
 
 /// Whether the BCC column gather computes this problem's back-projection:
@@ -139,7 +143,6 @@ fn bcc_column_iterations_per_angle(sampling: &Sampling) -> u64 {
 pub(crate) fn bcc_columns_apply(sampling: &Sampling, back: BackProjector) -> bool {
     sampling.lattice.kind == LatticeKind::Bcc
         && sampling.kernel == Kernel::Nearest
-        && sampling.model == Model::Sampled
         && back == BackProjector::Matched
         && bcc_column_iterations_per_angle(sampling) <= LOOP_BUDGET
 }

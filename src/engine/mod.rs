@@ -185,6 +185,12 @@ impl Engine {
         &self.device
     }
 
+    /// The workgroup counts of its passes and the forms its forward
+    /// projection and gathers take.
+    pub fn dispatches(&self) -> &Dispatches {
+        &self.dispatches
+    }
+
     /// The dispatch of `pass` on this problem, writing statistics slot `slot`
     /// (for hosts that record vkem's passes themselves).
     pub fn op(&self, pass: Pass, slot: u32) -> Op {

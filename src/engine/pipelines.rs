@@ -50,7 +50,6 @@ impl PairKey {
         if self.lattice == LatticeKind::Bcc
             && self.kernel == Kernel::Nearest
             && self.back == BackProjector::Matched
-            && self.model == Model::Sampled
         {
             passes.extend([Pass::GatherColumns, Pass::GatherColumnsSensitivity]);
         }

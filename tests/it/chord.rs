@@ -1,11 +1,13 @@
 //! The chord model on the GPU (DESIGN section 11): every form of its pair
-//! (the per-ray walk and CC's column form forward; the per-point gather and
-//! CC's slice-binned gather back) is the exact transpose and agrees with
+//! (forward: the per-ray walk and CC's column form; back: the per-point
+//! gather, CC's slice-binned gather and BCC's column gather) is the exact
+//! transpose and agrees with
 //! the CPU twin's brute-force enumeration, element by element for the
 //! sensitivity, also where rays run along cell faces; and its forward
 //! projection of ones is the analytic length of each ray in the CC box.
 
 use crate::common::*;
+use vkem::engine::recording::GatherForm;
 use vkem::engine::{Engine, EngineOptions};
 use vkem::model::chord::Model;
 use vkem::model::geometry::{ParallelBeam, Sampling};
@@ -65,6 +67,23 @@ fn chord_pairs_are_exact_transposes_and_match_the_cpu() {
         let cpu_sensitivity = reference::back(&s, &vec![1.0; s.geometry.len()]);
         for (form, options) in forms() {
             let mut engine = Engine::with_options(&device, s.clone(), options).unwrap();
+            // The forms are the ones named.
+            let d = engine.dispatches();
+            let cc = s.lattice.kind == LatticeKind::Cc;
+            if options.column_gather {
+                assert_eq!(d.forward_columns.is_some(), cc, "case {n}");
+                assert!(
+                    matches!(
+                        (cc, d.gather),
+                        (true, GatherForm::SliceBinned { .. })
+                            | (false, GatherForm::BccColumns { .. })
+                    ),
+                    "case {n}: {:?}",
+                    d.gather
+                );
+            } else {
+                assert!(d.forward_columns.is_none() && d.gather == GatherForm::PerPoint);
+            }
             let a = adjoint_check(&mut engine, 40 + n as u64);
             let (rf, _) = relative_l2(&a.ax, &reference::forward(&s, &a.x));
             let (rb, _) = relative_l2(&a.aty, &reference::back(&s, &a.y));
