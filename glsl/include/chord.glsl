@@ -53,7 +53,11 @@ float chord_cc(vec4 e, ChordEntry ce, float du) {
     vec2 t = vec2(-3.0e38, 3.0e38);
     precise float px = du * e.x;
     precise float py = du * e.y;
-    if (!clip_slab(px, c.x, half_side, t) || !clip_slab(py, c.y, half_side, t)) return 0.0;
+    // Every slab is applied (no short circuit: fewer branches, the same
+    // interval, since min and max are exact).
+    bool in_x = clip_slab(px, c.x, half_side, t);
+    bool in_y = clip_slab(py, c.y, half_side, t);
+    if (!(in_x && in_y)) return 0.0;
     precise float len = max(t.y - t.x, 0.0);
     return len;
 }
@@ -81,7 +85,9 @@ ChordPlane chord_plane_bcc(vec4 e, ChordEntry ce, float du) {
     precise float pb = du * ce.x.w;
     p.pa = pa;
     p.pb = pb;
-    p.hit = clip_slab(px, ce.x.x, half_side, p.t) && clip_slab(py, ce.x.y, half_side, p.t);
+    bool in_x = clip_slab(px, ce.x.x, half_side, p.t);
+    bool in_y = clip_slab(py, ce.x.y, half_side, p.t);
+    p.hit = in_x && in_y;
     return p;
 }
 
@@ -90,18 +96,18 @@ ChordPlane chord_plane_bcc(vec4 e, ChordEntry ce, float du) {
 float chord_bcc_at(ChordPlane p, ChordEntry ce, float dv) {
     precise float half_side = 0.5 * g.spacing;
     precise float diagonal = 0.75 * g.spacing;
-    if (!p.hit || !(dv >= -half_side && dv < half_side)) return 0.0;
+    bool in_z = dv >= -half_side && dv < half_side;
     vec2 t = p.t;
     precise float pa_plus = p.pa + dv;
     precise float pa_minus = p.pa - dv;
     precise float pb_plus = p.pb + dv;
     precise float pb_minus = p.pb - dv;
-    if (!clip_slab(pa_plus, ce.y.x, diagonal, t) || !clip_slab(pa_minus, ce.y.x, diagonal, t)
-        || !clip_slab(pb_plus, ce.y.y, diagonal, t) || !clip_slab(pb_minus, ce.y.y, diagonal, t)) {
-        return 0.0;
-    }
+    bool in_a = clip_slab(pa_plus, ce.y.x, diagonal, t);
+    in_a = clip_slab(pa_minus, ce.y.x, diagonal, t) && in_a;
+    bool in_b = clip_slab(pb_plus, ce.y.y, diagonal, t);
+    in_b = clip_slab(pb_minus, ce.y.y, diagonal, t) && in_b;
     precise float len = max(t.y - t.x, 0.0);
-    return len;
+    return (p.hit && in_z && in_a && in_b) ? len : 0.0;
 }
 
 // The chord through a BCC cell (truncated octahedron) offset (du, dv) from

@@ -32,6 +32,9 @@ pub struct BenchArgs {
     /// (nearest neighbour's exact chords, no step).
     #[arg(long, value_delimiter = ',', default_values_t = ["sampled".to_string(), "chord".to_string()])]
     pub models: Vec<String>,
+    /// Kernels by name (each lattice runs those it has; default: all).
+    #[arg(long, value_delimiter = ',')]
+    pub kernels: Vec<String>,
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
     #[command(flatten)]
@@ -60,6 +63,7 @@ pub fn run(args: &BenchArgs) -> Result<()> {
         noise,
         lattices,
         models,
+        kernels: args.kernels.clone(),
         seed: args.seed,
         out: args.out.clone(),
     };

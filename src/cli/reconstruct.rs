@@ -27,10 +27,11 @@ pub struct ReconstructArgs {
     pub clamp_negative: bool,
     #[command(flatten)]
     pub lattice: LatticeArgs,
-    /// Forward model: sampled (the ray march with --step, every kernel) or
-    /// chord (nearest neighbour's exact chord through each cell, no step).
-    #[arg(long, default_value = "sampled")]
-    pub model: String,
+    /// Forward model: chord (nearest neighbour's exact chord through each
+    /// cell, no step) or sampled (the ray march with --step, every kernel).
+    /// Default: chord for --forward nn without --step, else sampled.
+    #[arg(long)]
+    pub model: Option<String>,
     /// Step along each ray (world units), for the sampled model. Default:
     /// half the pixel pitch.
     #[arg(long)]
@@ -161,6 +162,34 @@ pub fn run_record(r: &RunRecord) -> serde_json::Value {
     })
 }
 
+/// The forward model of a run: `--model` if given, else the chord model
+/// for nearest neighbour without a step (exact, and in `vkem bench` both
+/// more accurate and faster than the ray march at du / 2), else the
+/// sampled one.
+pub fn choose_model(
+    name: Option<&str>,
+    kernel: crate::model::kernel::Kernel,
+    step_given: bool,
+) -> Result<crate::model::chord::Model> {
+    use crate::model::chord::Model;
+    let model = match name {
+        Some(n) => Model::parse(n).map_err(|e| anyhow::anyhow!("--model: {e}"))?,
+        None if kernel == crate::model::kernel::Kernel::Nearest && !step_given => Model::Chord,
+        None => Model::Sampled,
+    };
+    ensure!(
+        model == Model::Sampled || !step_given,
+        "--step: the chord model has no step (it integrates each cell's chord exactly); \
+         use --model sampled to march with a step"
+    );
+    ensure!(
+        model == Model::Sampled || kernel == crate::model::kernel::Kernel::Nearest,
+        "--model chord: the chord model exists for --forward nn only, not {}",
+        kernel.name()
+    );
+    Ok(model)
+}
+
 /// The start as the run uses it.
 enum Start {
     Constant(f32),
@@ -187,15 +216,10 @@ pub fn run(args: &ReconstructArgs) -> Result<()> {
     crate::io::refuse_overwrite(&[&inputs.0, &inputs.1], &[&outputs.0, &outputs.1])?;
     let start_spec = StartSpec::parse(&args.initial)?;
     let lattice = choose_lattice(&args.lattice, &geometry)?;
-    let model = crate::model::chord::Model::parse(&args.model)
-        .map_err(|e| anyhow::anyhow!("--model: {e}"))?;
-    ensure!(
-        model == crate::model::chord::Model::Sampled || args.step.is_none(),
-        "--step: the chord model has no step (it integrates each cell's chord exactly)"
-    );
     let dt = step(args.step, &geometry)?;
     let kernel = crate::model::kernel::Kernel::parse(&args.forward, lattice.kind)
         .map_err(|e| anyhow::anyhow!("--forward: {e}"))?;
+    let model = choose_model(args.model.as_deref(), kernel, args.step.is_some())?;
     let back = crate::model::kernel::BackProjector::parse(&args.back)
         .map_err(|e| anyhow::anyhow!("--back: {e}"))?;
     let sampling = Sampling::with_kernel(geometry, lattice.clone(), dt, kernel)?
@@ -370,6 +394,20 @@ mod tests {
             StartSpec::Volume(name.clone())
         );
         std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn nearest_neighbour_without_a_step_defaults_to_the_chord_model() {
+        use crate::model::chord::Model;
+        use crate::model::kernel::Kernel;
+        assert_eq!(choose_model(None, Kernel::Nearest, false).unwrap(), Model::Chord);
+        assert_eq!(choose_model(None, Kernel::Nearest, true).unwrap(), Model::Sampled);
+        assert_eq!(choose_model(None, Kernel::Trilinear, false).unwrap(), Model::Sampled);
+        let e = choose_model(Some("chord"), Kernel::Nearest, true).unwrap_err().to_string();
+        assert!(e.contains("--step"), "{e}");
+        let e = choose_model(Some("chord"), Kernel::LinearBox, false).unwrap_err().to_string();
+        assert!(e.contains("linear-box"), "{e}");
+        assert!(choose_model(Some("exact"), Kernel::Nearest, false).is_err());
     }
 
     #[test]

@@ -36,6 +36,9 @@ pub struct BenchConfig {
     /// Forward models: the sampled one runs every kernel at every step, the
     /// chord model nearest neighbour once (it has no step).
     pub models: Vec<Model>,
+    /// Kernels to run, by name (each lattice runs those it has); empty:
+    /// every kernel.
+    pub kernels: Vec<String>,
     pub seed: u64,
     pub out: PathBuf,
 }
@@ -75,6 +78,16 @@ pub fn run(
         "steps must be positive fractions of the pitch, got {:?}",
         config.steps
     );
+    for name in &config.kernels {
+        ensure!(
+            config
+                .lattices
+                .iter()
+                .any(|&l| Kernel::parse(name, l).is_ok()),
+            "kernel {name:?} exists on none of the lattices {:?}",
+            config.lattices.iter().map(|l| l.name()).collect::<Vec<_>>()
+        );
+    }
     std::fs::create_dir_all(&config.out)?;
     let geometry = ParallelBeam::unit_square(config.angles, config.size);
     let pitch = geometry.pixel_size[0];
@@ -94,7 +107,14 @@ pub fn run(
         for &kind in &config.lattices {
             let lattice = Lattice::for_box(kind, 2.0, 2.0, kind.comparable_spacing(pitch, false))?;
             let truth: Vec<f32> = phantom.sample(&lattice).iter().map(|&v| v as f32).collect();
-            for &kernel in Kernel::available(kind) {
+            let chosen = |k: &Kernel| {
+                config.kernels.is_empty()
+                    || config
+                        .kernels
+                        .iter()
+                        .any(|n| Kernel::parse(n, kind).ok() == Some(*k))
+            };
+            for &kernel in Kernel::available(kind).iter().filter(|k| chosen(k)) {
                 for back in [BackProjector::Matched, BackProjector::VoxelDriven] {
                     // (model, step): every step of the sampled model, and
                     // the chord model once for nearest neighbour.

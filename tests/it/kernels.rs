@@ -173,6 +173,7 @@ fn bench_measures_every_pair() {
         noise: vec![None],
         lattices: vec![LatticeKind::Cc, LatticeKind::Bcc],
         models: vec![Model::Sampled, Model::Chord],
+        kernels: vec![],
         seed: 2,
         out: out.clone(),
     };
