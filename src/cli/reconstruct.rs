@@ -400,12 +400,25 @@ mod tests {
     fn nearest_neighbour_without_a_step_defaults_to_the_chord_model() {
         use crate::model::chord::Model;
         use crate::model::kernel::Kernel;
-        assert_eq!(choose_model(None, Kernel::Nearest, false).unwrap(), Model::Chord);
-        assert_eq!(choose_model(None, Kernel::Nearest, true).unwrap(), Model::Sampled);
-        assert_eq!(choose_model(None, Kernel::Trilinear, false).unwrap(), Model::Sampled);
-        let e = choose_model(Some("chord"), Kernel::Nearest, true).unwrap_err().to_string();
+        assert_eq!(
+            choose_model(None, Kernel::Nearest, false).unwrap(),
+            Model::Chord
+        );
+        assert_eq!(
+            choose_model(None, Kernel::Nearest, true).unwrap(),
+            Model::Sampled
+        );
+        assert_eq!(
+            choose_model(None, Kernel::Trilinear, false).unwrap(),
+            Model::Sampled
+        );
+        let e = choose_model(Some("chord"), Kernel::Nearest, true)
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("--step"), "{e}");
-        let e = choose_model(Some("chord"), Kernel::LinearBox, false).unwrap_err().to_string();
+        let e = choose_model(Some("chord"), Kernel::LinearBox, false)
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("linear-box"), "{e}");
         assert!(choose_model(Some("exact"), Kernel::Nearest, false).is_err());
     }

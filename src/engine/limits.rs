@@ -18,6 +18,22 @@ use anyhow::{ensure, Result};
 /// bounded invocations also stay clear of their watchdogs.
 pub const LOOP_BUDGET: u64 = 60_000;
 
+/// The loop budget on other devices. They have no loop limit: the budget
+/// only bounds one invocation's work (watchdogs), so it is far larger and
+/// the column forms and unsplit gathers apply to problems lavapipe must
+/// split or hand to the per-ray and per-point forms.
+pub const GPU_LOOP_BUDGET: u64 = 1 << 22;
+
+/// The loop budget of a device: [`LOOP_BUDGET`] on lavapipe (llvmpipe),
+/// [`GPU_LOOP_BUDGET`] elsewhere.
+pub fn loop_budget(device_name: &str) -> u64 {
+    if device_name.contains("llvmpipe") {
+        LOOP_BUDGET
+    } else {
+        GPU_LOOP_BUDGET
+    }
+}
+
 /// Upper bounds on the detector rows, pixel columns and ray samples a
 /// basis function's support meets at one angle, and the sub-rays per axis.
 struct Footprint {
@@ -99,22 +115,22 @@ fn column_forward_iterations(sampling: &Sampling) -> u64 {
 /// Whether the column-form forward projection computes this problem's:
 /// CC, nearest neighbour (separable), and one invocation within the loop
 /// budget (otherwise the per-ray pass runs).
-pub(crate) fn column_forward_applies(sampling: &Sampling) -> bool {
+pub(crate) fn column_forward_applies(sampling: &Sampling, budget: u64) -> bool {
     sampling.lattice.kind == LatticeKind::Cc
         && sampling.kernel == Kernel::Nearest
-        && column_forward_iterations(sampling) <= LOOP_BUDGET
+        && column_forward_iterations(sampling) <= budget
 }
 
 /// Whether the slice-binned gather computes this problem's back-projection:
 /// CC, nearest neighbour, matched (the decision is separable only there),
 /// and one invocation's angle within the loop budget.
-pub(crate) fn slice_binned_applies(sampling: &Sampling, back: BackProjector) -> bool {
+pub(crate) fn slice_binned_applies(sampling: &Sampling, back: BackProjector, budget: u64) -> bool {
     sampling.lattice.kind == LatticeKind::Cc
         && sampling.kernel == Kernel::Nearest
         && back == BackProjector::Matched
         && {
             let (gather, bins) = binned_iterations_per_angle(sampling);
-            gather.max(bins) <= LOOP_BUDGET
+            gather.max(bins) <= budget
         }
 }
 
@@ -140,37 +156,38 @@ fn bcc_column_iterations_per_angle(sampling: &Sampling) -> u64 {
 /// Whether the BCC column gather computes this problem's back-projection:
 /// BCC, nearest neighbour, matched, and one invocation's angle within the
 /// loop budget (otherwise the per-point gather runs).
-pub(crate) fn bcc_columns_apply(sampling: &Sampling, back: BackProjector) -> bool {
+pub(crate) fn bcc_columns_apply(sampling: &Sampling, back: BackProjector, budget: u64) -> bool {
     sampling.lattice.kind == LatticeKind::Bcc
         && sampling.kernel == Kernel::Nearest
         && back == BackProjector::Matched
-        && bcc_column_iterations_per_angle(sampling) <= LOOP_BUDGET
+        && bcc_column_iterations_per_angle(sampling) <= budget
 }
 
 /// Angles per BCC column-gather dispatch (as [`angles_per_gather`]).
-pub(crate) fn bcc_columns_angles_per_gather(sampling: &Sampling) -> u32 {
-    angles_within_budget(sampling, bcc_column_iterations_per_angle(sampling))
+pub(crate) fn bcc_columns_angles_per_gather(sampling: &Sampling, budget: u64) -> u32 {
+    angles_within_budget(sampling, bcc_column_iterations_per_angle(sampling), budget)
 }
 
 /// Angles per slice-binned gather dispatch (as [`angles_per_gather`]).
-pub(crate) fn binned_angles_per_gather(sampling: &Sampling) -> u32 {
-    angles_within_budget(sampling, binned_iterations_per_angle(sampling).0)
+pub(crate) fn binned_angles_per_gather(sampling: &Sampling, budget: u64) -> u32 {
+    angles_within_budget(sampling, binned_iterations_per_angle(sampling).0, budget)
 }
 
 /// Angles per gather dispatch: as many as keep one invocation within
-/// [`LOOP_BUDGET`] (the voxel-driven back-projector runs one iteration per angle).
-pub(crate) fn angles_per_gather(sampling: &Sampling, back: BackProjector) -> u32 {
+/// the loop budget (the voxel-driven back-projector runs one iteration per angle).
+pub(crate) fn angles_per_gather(sampling: &Sampling, back: BackProjector, budget: u64) -> u32 {
     let per_angle = match back {
         BackProjector::Matched => gather_iterations_per_angle(sampling),
         BackProjector::VoxelDriven => 1,
     };
-    angles_within_budget(sampling, per_angle)
+    angles_within_budget(sampling, per_angle, budget)
 }
 
 /// As many angles, at `per_angle` loop iterations each, as keep one
-/// invocation within [`LOOP_BUDGET`]: at least one, at most all.
-fn angles_within_budget(sampling: &Sampling, per_angle: u64) -> u32 {
-    ((LOOP_BUDGET / per_angle.max(1)) as u32).clamp(1, sampling.constants.n_angles)
+/// invocation within `budget` loop iterations: at least one, at most all.
+fn angles_within_budget(sampling: &Sampling, per_angle: u64, budget: u64) -> u32 {
+    ((budget / per_angle.max(1)).min(u64::from(u32::MAX)) as u32)
+        .clamp(1, sampling.constants.n_angles)
 }
 
 /// Upper bound on the loop iterations of one forward invocation (one pixel).
@@ -270,4 +287,52 @@ pub(crate) fn check_limits(device: &Device, problem: &Problem) -> Result<()> {
         sampling.lattice.len() as u64 * 4
     );
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::engine::recording::{Dispatches, GatherForm};
+    use crate::model::geometry::ParallelBeam;
+    use crate::model::lattice::Lattice;
+
+    /// A problem beyond lavapipe's budget keeps the fast forms on a GPU.
+    #[test]
+    fn the_lavapipe_budget_does_not_slow_a_gpu() {
+        assert_eq!(loop_budget("llvmpipe (LLVM 15.0.6, 256 bits)"), LOOP_BUDGET);
+        assert_eq!(loop_budget("NVIDIA H100 80GB HBM3"), GPU_LOOP_BUDGET);
+        // CC 1500 x 1500 x 8 seen by 1500 x 8 pixels at 2000 angles: one
+        // column invocation marches about 4200 samples for 8 rows, beyond
+        // 60000 iterations, and the gather's 2000 angles too.
+        let n = 1500;
+        let pitch = 2.0 / f64::from(n);
+        let geometry = ParallelBeam {
+            angles: ParallelBeam::full_circle(2000),
+            nu: n,
+            nv: 8,
+            pixel_size: [pitch, pitch],
+            center_offset: [0.0, 0.0],
+        };
+        let lattice = Lattice::centred(LatticeKind::Cc, [n, n, 8], pitch).unwrap();
+        let sampling = Sampling::new(geometry, lattice, pitch / 2.0).unwrap();
+        let back = BackProjector::Matched;
+        let lavapipe = Dispatches::new(&sampling, back, true, true, LOOP_BUDGET);
+        let gpu = Dispatches::new(&sampling, back, true, true, GPU_LOOP_BUDGET);
+        assert!(lavapipe.forward_columns.is_none());
+        assert!(gpu.forward_columns.is_some());
+        // The gather's angles go in fewer dispatches on the GPU.
+        let angles = |d: &Dispatches| match d.gather {
+            GatherForm::SliceBinned {
+                angles_per_gather, ..
+            } => angles_per_gather,
+            other => panic!("{other:?}"),
+        };
+        assert!(
+            angles(&gpu) > angles(&lavapipe),
+            "{} {}",
+            angles(&gpu),
+            angles(&lavapipe)
+        );
+        assert_eq!(angles(&gpu), 2000);
+    }
 }

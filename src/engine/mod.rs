@@ -130,6 +130,7 @@ impl Engine {
             options.back_projector,
             options.column_gather,
             options.column_forward,
+            limits::loop_budget(&device.info.name),
         );
         let problem = Problem {
             sampling: &sampling,

@@ -343,7 +343,8 @@ pub struct Dispatches {
 impl Dispatches {
     /// The dispatches of a problem, with the workgroup shapes of the table
     /// and the gather split so that one invocation stays within
-    /// [`super::limits::LOOP_BUDGET`].
+    /// `budget` loop iterations ([`super::limits::loop_budget`] of the
+    /// device).
     ///
     /// `column_gather` chooses a gather by lattice column
     /// ([`GatherForm::SliceBinned`] on CC, [`GatherForm::BccColumns`] on
@@ -357,6 +358,7 @@ impl Dispatches {
         back: BackProjector,
         column_gather: bool,
         columns: bool,
+        budget: u64,
     ) -> Dispatches {
         let c = &sampling.constants;
         let n_data = sampling.geometry.len() as u32;
@@ -367,7 +369,7 @@ impl Dispatches {
         let [mx, my, _] = groups([c.nx, c.ny, 1], LATTICE_GROUP);
         Dispatches {
             forward: groups([c.nu, c.nv, c.n_angles], RAY_GROUP),
-            forward_columns: (columns && super::limits::column_forward_applies(sampling))
+            forward_columns: (columns && super::limits::column_forward_applies(sampling, budget))
                 .then(|| groups([c.nu, c.nv.div_ceil(ROW_BLOCK), c.n_angles], RAY_GROUP)),
             lattice: groups([c.nx, c.ny, c.nz], LATTICE_GROUP),
             correction: [correction_groups, 1, 1],
@@ -385,20 +387,25 @@ impl Dispatches {
             }),
             prefilter_back: sampling.kernel.prefiltered() && back == BackProjector::Matched,
             angles: c.n_angles,
-            angles_per_gather: super::limits::angles_per_gather(sampling, back),
+            angles_per_gather: super::limits::angles_per_gather(sampling, back, budget),
             gather: {
                 let blocks = c.nz.div_ceil(SLICE_BLOCK);
                 let columns = groups([c.nx, c.ny, blocks], LATTICE_GROUP);
-                if column_gather && super::limits::slice_binned_applies(sampling, back) {
+                if column_gather && super::limits::slice_binned_applies(sampling, back, budget) {
                     GatherForm::SliceBinned {
                         bins: groups([c.nu, c.nz, c.n_angles], RAY_GROUP),
                         columns,
-                        angles_per_gather: super::limits::binned_angles_per_gather(sampling),
+                        angles_per_gather: super::limits::binned_angles_per_gather(
+                            sampling, budget,
+                        ),
                     }
-                } else if column_gather && super::limits::bcc_columns_apply(sampling, back) {
+                } else if column_gather && super::limits::bcc_columns_apply(sampling, back, budget)
+                {
                     GatherForm::BccColumns {
                         columns,
-                        angles_per_gather: super::limits::bcc_columns_angles_per_gather(sampling),
+                        angles_per_gather: super::limits::bcc_columns_angles_per_gather(
+                            sampling, budget,
+                        ),
                     }
                 } else {
                     GatherForm::PerPoint
