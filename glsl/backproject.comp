@@ -132,6 +132,6 @@ void main() {
 #endif
     float value = share * acc;
     // Later angle chunks add to the earlier ones (the recording orders them).
-    if (pc.angle_begin > 0u) value += imageLoad(gathered, self).x;
+    if (pc.accumulate != 0u) value += imageLoad(gathered, self).x;
     imageStore(gathered, self, vec4(value));
 }

@@ -53,6 +53,6 @@ void main() {
     }
     float value = weight * acc;
     // Later angle chunks add to the earlier ones (the recording orders them).
-    if (pc.angle_begin > 0u) value += imageLoad(gathered, self).x;
+    if (pc.accumulate != 0u) value += imageLoad(gathered, self).x;
     imageStore(gathered, self, vec4(value));
 }

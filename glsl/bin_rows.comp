@@ -21,8 +21,9 @@ layout(set = 0, binding = BINDING_RATIO, r32f) uniform readonly image3D ratio;
 layout(set = 0, binding = BINDING_BINNED_RATIO, r32f) uniform writeonly image3D binned;
 
 void main() {
-    ivec3 id = ivec3(gl_GlobalInvocationID);
-    if (id.x >= int(g.nu) || id.y >= int(g.nz) || id.z >= int(g.n_angles)) return;
+    // The dispatch covers the angles [angle_begin, angle_end).
+    ivec3 id = ivec3(gl_GlobalInvocationID) + ivec3(0, 0, int(pc.angle_begin));
+    if (id.x >= int(g.nu) || id.y >= int(g.nz) || id.z >= int(pc.angle_end)) return;
     float z = g.origin_z + g.spacing * float(id.y);
     ivec2 rows = row_range(z, z);
     int b_lo = rows.x;

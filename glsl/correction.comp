@@ -33,7 +33,10 @@ void main() {
     float ll = 0.0;
     uint empty = 0u, unexplained = 0u, capped = 0u;
     uint stride = gl_NumWorkGroups.x * WORKGROUP_X;
-    for (uint i = gl_GlobalInvocationID.x; i < pc.n_data; i += stride) {
+    // The data of the angles [angle_begin, angle_end) (all of them for MLEM).
+    uint view = g.nu * g.nv;
+    uint end = pc.angle_end * view;
+    for (uint i = pc.angle_begin * view + gl_GlobalInvocationID.x; i < end; i += stride) {
         ivec3 t = ivec3(i % g.nu, (i / g.nu) % g.nv, i / (g.nu * g.nv));
         float y = imageLoad(measured, t).x;
         float p = imageLoad(model, t).x;

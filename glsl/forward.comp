@@ -120,8 +120,9 @@ float ray_chord_sum(vec4 e, ChordEntry ce, float u, float v) {
 void main() {
     uint a = gl_GlobalInvocationID.x;
     uint b = gl_GlobalInvocationID.y;
-    uint k = gl_GlobalInvocationID.z;
-    if (a >= g.nu || b >= g.nv) return;
+    // The dispatch covers the angles [angle_begin, angle_end).
+    uint k = pc.angle_begin + gl_GlobalInvocationID.z;
+    if (a >= g.nu || b >= g.nv || k >= pc.angle_end) return;
     vec4 e = angle_table[k];
 #ifdef MODEL_CHORD
     ChordEntry ce = chord_table[k];

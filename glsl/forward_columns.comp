@@ -63,8 +63,9 @@ void add_column(ivec2 cell, uint a, int b0, float w) {
 void main() {
     uint a = gl_GlobalInvocationID.x;
     int b0 = int(gl_GlobalInvocationID.y) * ROW_BLOCK;
-    uint k = gl_GlobalInvocationID.z;
-    if (a >= g.nu || b0 >= int(g.nv)) return;
+    // The dispatch covers the angles [angle_begin, angle_end).
+    uint k = pc.angle_begin + gl_GlobalInvocationID.z;
+    if (a >= g.nu || b0 >= int(g.nv) || k >= pc.angle_end) return;
     int rows = min(ROW_BLOCK, int(g.nv) - b0);
     vec4 e = angle_table[k];
     for (int rr = 0; rr < ROW_BLOCK; ++rr) {

@@ -81,7 +81,7 @@ void main() {
         ivec3 self = ivec3(id.xy, k0 + kk);
         float value = share * acc[kk];
         // Later angle chunks add to the earlier ones (the recording orders them).
-        if (pc.angle_begin > 0u) value += imageLoad(gathered, self).x;
+        if (pc.accumulate != 0u) value += imageLoad(gathered, self).x;
         imageStore(gathered, self, vec4(value));
     }
 }

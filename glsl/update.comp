@@ -1,6 +1,7 @@
 #version 450
 // Multiplicative MLEM update l <- l * b / s; lattice points no ray sees
-// (s <= 0) are held at 0 and counted. A negative quotient (only with a
+// (s <= 0) are held at 0 and counted (with ordered subsets, keep_unseen:
+// points the subset does not see keep their value, and are counted). A negative quotient (only with a
 // prefiltered pair, whose b and s can be negative) is set to 0 and counted.
 #extension GL_GOOGLE_include_directive : require
 
@@ -27,7 +28,9 @@ void main() {
     ivec3 t = ivec3(gl_GlobalInvocationID);
     if (all(lessThan(t, ivec3(g.nx, g.ny, g.nz)))) {
         float s = imageLoad(sensitivity, t).x;
-        float l = 0.0;
+        // A point this subset does not see keeps its value (OSEM); one no
+        // ray sees is held at 0 (MLEM, and the start of OSEM).
+        float l = pc.keep_unseen != 0u ? imageLoad(volume, t).x : 0.0;
         if (s > 0.0) {
             l = imageLoad(volume, t).x * imageLoad(backprojection, t).x / s;
             if (l < 0.0) {

@@ -12,6 +12,12 @@ use crate::model::geometry::Sampling;
 /// `p = A l`: for the sampled model `p_i = dt * sum over samples of the
 /// basis' value`, for the chord model the sum of the chords' `l_j |ray ∩ cell_j|`.
 pub fn forward(sampling: &Sampling, volume: &[f64]) -> Vec<f64> {
+    let all: Vec<usize> = (0..sampling.geometry.angles.len()).collect();
+    forward_angles(sampling, volume, &all)
+}
+
+/// `A_q l` for the rows of the angles `angles` (the other rows are 0).
+pub fn forward_angles(sampling: &Sampling, volume: &[f64], angles: &[usize]) -> Vec<f64> {
     assert_eq!(volume.len(), sampling.lattice.len(), "volume size");
     let coefficients;
     let volume = if sampling.kernel.prefiltered() {
@@ -23,13 +29,13 @@ pub fn forward(sampling: &Sampling, volume: &[f64]) -> Vec<f64> {
         volume
     };
     let g = &sampling.geometry;
-    let mut out = Vec::with_capacity(g.len());
-    for k in 0..g.angles.len() {
+    let mut out = vec![0.0; g.len()];
+    for &k in angles {
         for b in 0..g.nv {
             for a in 0..g.nu {
                 let mut sum = 0.0;
                 sampling.for_each_matrix_entry(k, a, b, |j, w| sum += volume[j] * w);
-                out.push(sum);
+                out[(k * g.nv as usize + b as usize) * g.nu as usize + a as usize] = sum;
             }
         }
     }
@@ -38,16 +44,20 @@ pub fn forward(sampling: &Sampling, volume: &[f64]) -> Vec<f64> {
 
 /// `b = A^T c` by scatter.
 pub fn back(sampling: &Sampling, projections: &[f64]) -> Vec<f64> {
+    let all: Vec<usize> = (0..sampling.geometry.angles.len()).collect();
+    back_angles(sampling, projections, &all)
+}
+
+/// `A_q^T c` over the rows of the angles `angles`, by scatter.
+pub fn back_angles(sampling: &Sampling, projections: &[f64], angles: &[usize]) -> Vec<f64> {
     let g = &sampling.geometry;
     assert_eq!(projections.len(), g.len(), "projection size");
     let mut out = vec![0.0; sampling.lattice.len()];
-    let mut i = 0;
-    for k in 0..g.angles.len() {
+    for &k in angles {
         for b in 0..g.nv {
             for a in 0..g.nu {
-                let c = projections[i];
+                let c = projections[(k * g.nv as usize + b as usize) * g.nu as usize + a as usize];
                 sampling.for_each_matrix_entry(k, a, b, |j, w| out[j] += c * w);
-                i += 1;
             }
         }
     }
@@ -108,6 +118,65 @@ pub fn mlem(
         }
     }
     ll.push(log_likelihood(measured, &forward(sampling, &l), policy));
+    MlemTrace {
+        volume: l,
+        log_likelihood: ll,
+        counts,
+    }
+}
+
+/// OSEM with the engine's subsets ([`crate::mlem::subsets`]) and rules:
+/// points no ray sees (full sensitivity 0) start and stay at 0; a point
+/// that subset q does not see (`s_q = 0`) keeps its value in that
+/// sub-iteration. `iterations` full iterations of S sub-iterations; the
+/// trace's log-likelihood holds that of the start and of every full
+/// iterate. S = 1 is [`mlem`].
+pub fn osem(
+    sampling: &Sampling,
+    measured: &[f64],
+    initial: f64,
+    iterations: u32,
+    subsets: u32,
+    policy: &CorrectionPolicy,
+) -> MlemTrace {
+    let order =
+        crate::mlem::subsets::ordered_subsets(sampling.geometry.angles.len() as u32, subsets)
+            .expect("subsets");
+    let ones = vec![1.0; measured.len()];
+    let sens = back(sampling, &ones);
+    let sens_q: Vec<Vec<f64>> = order
+        .iter()
+        .map(|q| back_angles(sampling, &ones, q))
+        .collect();
+    let mut counts = SafetyCounts::default();
+    let mut l: Vec<f64> = sens
+        .iter()
+        .map(|&s| if s > 0.0 { initial } else { 0.0 })
+        .collect();
+    let mut ll = vec![log_likelihood(measured, &forward(sampling, &l), policy)];
+    let (nu, nv) = (sampling.geometry.nu as usize, sampling.geometry.nv as usize);
+    for _ in 0..iterations {
+        for (q, angles) in order.iter().enumerate() {
+            let p = forward_angles(sampling, &l, angles);
+            let mut c = vec![0.0; measured.len()];
+            for &k in angles {
+                for i in k * nu * nv..(k + 1) * nu * nv {
+                    c[i] = policy.correction(measured[i], p[i], &mut counts);
+                }
+            }
+            let b = back_angles(sampling, &c, angles);
+            for ((lj, bj), sj) in l.iter_mut().zip(&b).zip(&sens_q[q]) {
+                if *sj > 0.0 {
+                    *lj = *lj * bj / sj;
+                    if *lj < 0.0 {
+                        *lj = 0.0;
+                        counts.negative_updates += 1;
+                    }
+                }
+            }
+        }
+        ll.push(log_likelihood(measured, &forward(sampling, &l), policy));
+    }
     MlemTrace {
         volume: l,
         log_likelihood: ll,

@@ -20,14 +20,21 @@ layout(push_constant) uniform PassConstants {
     uint partials_per_slot;
     // Chebyshev prefilter: the step's index into its weights.
     uint step;
-    // Gather: the angles [angle_begin, angle_end) of this dispatch; a
-    // dispatch after the first adds to what the earlier ones stored.
+    // Forward projection, correction and gather: the angles
+    // [angle_begin, angle_end) of this dispatch (ordered subsets: those of
+    // the subset, which the engine stores contiguously).
     uint angle_begin;
     uint angle_end;
     // MLEM: the power of two the measured data were divided by, and its
     // natural logarithm (the log-likelihood is reported in the data's units).
     float data_scale;
     float log_data_scale;
+    // Gather: 1 when this dispatch adds to what an earlier one of the same
+    // gather stored (a gather split over angles), 0 when it overwrites.
+    uint accumulate;
+    // Update (ordered subsets): 1 when a point this subset does not see
+    // keeps its value (it is not unseen by the whole acquisition).
+    uint keep_unseen;
 } pc;
 
 #endif

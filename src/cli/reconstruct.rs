@@ -63,9 +63,13 @@ pub struct ReconstructArgs {
     /// zeros stay zero).
     #[arg(long, default_value = "1", allow_hyphen_values = true)]
     pub initial: String,
-    /// MLEM iterations.
+    /// MLEM iterations (with --subsets, full iterations of S sub-iterations).
     #[arg(long, default_value_t = 20)]
     pub iterations: u32,
+    /// Ordered subsets (OSEM): S interleaved subsets of the angles, each
+    /// sub-iteration updating from one; 1 is MLEM.
+    #[arg(long, default_value_t = 1)]
+    pub subsets: u32,
     /// Iterations recorded into one command buffer per submit.
     #[arg(long, default_value_t = 8)]
     pub iterations_per_submit: u32,
@@ -139,6 +143,7 @@ pub struct RunRecord<'a> {
     pub kernel: crate::model::kernel::Kernel,
     pub model: crate::model::chord::Model,
     pub rays_per_pixel: u32,
+    pub subsets: u32,
     pub back: crate::model::kernel::BackProjector,
     pub negative_values_clamped: u64,
     pub projections: &'a Path,
@@ -155,6 +160,7 @@ pub fn run_record(r: &RunRecord) -> serde_json::Value {
         "forward": r.kernel.name(),
         "model": r.model.name(),
         "rays_per_pixel": r.rays_per_pixel,
+        "subsets": r.subsets,
         "back": r.back.name(),
         "negative_values_clamped": r.negative_values_clamped,
         "projections": r.projections.display().to_string(),
@@ -268,6 +274,8 @@ pub fn run(args: &ReconstructArgs) -> Result<()> {
         back_projector: back,
         column_gather: !args.per_point_gather,
         column_forward: !args.per_ray_forward,
+        subsets: args.subsets,
+        ..Default::default()
     };
     let mut engine = Engine::with_options(&device, sampling, options)?;
     if let Some(t) = &truth {
@@ -316,6 +324,7 @@ pub fn run(args: &ReconstructArgs) -> Result<()> {
         kernel,
         model,
         rays_per_pixel: args.rays_per_pixel,
+        subsets: args.subsets,
         back,
         negative_values_clamped: clamped,
         projections: &args.projections,
@@ -432,6 +441,7 @@ mod tests {
             kernel: crate::model::kernel::Kernel::Nearest,
             model: crate::model::chord::Model::Chord,
             rays_per_pixel: 2,
+            subsets: 4,
             back: crate::model::kernel::BackProjector::VoxelDriven,
             negative_values_clamped: 7,
             projections: Path::new("in/proj"),

@@ -2,7 +2,7 @@
 //! lists them ([`mlem_ops`]), many iterations per submit, with the
 //! statistics and figures of merit read back after each submit.
 
-use super::recording::{mlem_ops, Phase};
+use super::recording::{osem_ops, Phase};
 use super::table::COUNTERS_PER_SLOT;
 use super::{Engine, Resource};
 use crate::mlem::figures::figures_from_sums;
@@ -141,9 +141,28 @@ impl Engine {
         );
         let scaled: Vec<f32> = measured.iter().map(|&v| v / scale).collect();
         self.upload(Resource::Measured, &scaled)?;
-        let start: Vec<f32> = start.iter().map(|&v| v / scale).collect();
+        let mut start: Vec<f32> = start.iter().map(|&v| v / scale).collect();
         self.upload(Resource::Volume, &start)?;
         self.compute_sensitivity()?;
+        let subsets = self.dispatches.subsets.len();
+        if subsets > 1 {
+            // Points no ray of any subset sees start at 0 (and stay there);
+            // a point only one subset misses keeps its value in that
+            // subset's update.
+            let sensitivity = self.download(Resource::Sensitivity)?;
+            for (l, s) in start.iter_mut().zip(&sensitivity) {
+                if *s <= 0.0 {
+                    *l = 0.0;
+                }
+            }
+            self.upload(Resource::Volume, &start)?;
+            let ops = self.dispatches.subset_sensitivity_ops();
+            if !ops.is_empty() {
+                self.run(&ops, "subset sensitivities")?;
+            }
+            // From here on the sensitivity image holds one subset's.
+            self.sensitivity_ready = false;
+        }
         self.data_scale = scale;
         let result = self.iterate(settings, per_submit, &mut progress);
         self.data_scale = 1.0;
@@ -161,24 +180,29 @@ impl Engine {
     }
 
     /// The submits of [`Engine::reconstruct`]: the start's log-likelihood
-    /// and one record per iteration, in the data's units.
+    /// and one record per sub-iteration (per iteration for MLEM), in the
+    /// data's units. `progress` counts sub-iterations.
     fn iterate(
         &mut self,
         settings: &MlemSettings,
         per_submit: u32,
         progress: &mut impl FnMut(u32, u32),
     ) -> Result<(f64, Vec<IterationRecord>)> {
-        let mut records = Vec::with_capacity(settings.iterations as usize);
+        let subsets = self.dispatches.subsets.len() as u32;
+        let total = settings.iterations * subsets;
+        let mut records = Vec::with_capacity(total as usize);
         let mut initial_log_likelihood = f64::NAN;
         let mut done = 0;
-        while done < settings.iterations {
+        while done < total {
             ensure!(
                 !crate::interrupt::requested(),
-                "interrupted (Ctrl-C) after iteration {done} of {}; nothing was written",
+                "interrupted (Ctrl-C) after iteration {} of {}; nothing was written",
+                done / subsets,
                 settings.iterations
             );
-            let n = per_submit.min(settings.iterations - done);
-            let ops = mlem_ops(
+            let n = per_submit.min(total - done);
+            let ops = osem_ops(
+                done,
                 n,
                 &self.dispatches,
                 self.timestamps.is_some(),
@@ -191,21 +215,32 @@ impl Engine {
             let (ll, counts) = self.read_statistics(n + 1)?;
             let figures = self.read_figures(n)?;
             if done == 0 {
-                initial_log_likelihood = ll[0];
+                // With subsets, slot 0 sees only the first subset's rays.
+                initial_log_likelihood = if subsets == 1 { ll[0] } else { f64::NAN };
             }
-            // Slot i holds the correction and update of iteration i + 1.
+            // Slot i holds the correction and update of sub-iteration i + 1.
             for i in 0..n as usize {
+                let g = done + i as u32;
                 records.push(IterationRecord {
-                    iteration: done + i as u32 + 1,
+                    iteration: g / subsets + 1,
+                    subset: g % subsets + 1,
+                    subsets,
                     seconds: seconds[i],
-                    log_likelihood: ll[i + 1],
+                    // With subsets a slot's correction sees one subset's
+                    // rays; only the tail's, after the submit's last
+                    // sub-iteration, sees every ray.
+                    log_likelihood: if subsets == 1 || i + 1 == n as usize {
+                        ll[i + 1]
+                    } else {
+                        f64::NAN
+                    },
                     counts: counts[i],
                     figures: figures.get(i).copied(),
                     phases: phases.get(i).copied(),
                 });
             }
             done += n;
-            progress(done, settings.iterations);
+            progress(done, total);
         }
         Ok((initial_log_likelihood, records))
     }

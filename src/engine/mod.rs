@@ -35,7 +35,7 @@ use crate::vk::{Commands, Device, Timestamps};
 use anyhow::{bail, ensure, Context as _, Result};
 use ash::vk;
 use pipelines::Pipelines;
-use recording::{plan_barriers, Dispatches, PassConstants};
+use recording::{plan_barriers, Dispatches, PassConstants, SubsetSensitivity};
 use resources::{Problem, Resources};
 use std::sync::Arc;
 use std::time::Instant;
@@ -60,6 +60,16 @@ pub struct EngineOptions {
     /// invocation per ray, where one invocation stays within the loop
     /// budget. The same matrix; only the f32 summation order differs.
     pub column_forward: bool,
+    /// Ordered subsets of the angles for [`Engine::reconstruct`] (OSEM,
+    /// [`crate::mlem::subsets`]); 1 is MLEM. The engine stores each subset's
+    /// angles contiguously; projections go in and come out in the
+    /// acquisition's order.
+    pub subsets: u32,
+    /// With subsets, store each subset's sensitivity (S lattices of
+    /// memory) where the device has room, instead of gathering it again
+    /// before each update (one more gather per sub-iteration). The same
+    /// numbers either way.
+    pub store_subset_sensitivities: bool,
 }
 
 impl Default for EngineOptions {
@@ -70,6 +80,8 @@ impl Default for EngineOptions {
             figures_of_merit: false,
             column_gather: true,
             column_forward: true,
+            subsets: 1,
+            store_subset_sensitivities: true,
         }
     }
 }
@@ -77,6 +89,9 @@ impl Default for EngineOptions {
 /// The GPU state of one problem.
 pub struct Engine {
     sampling: Sampling,
+    /// With ordered subsets, the acquisition's angle held at each of the
+    /// engine's angle positions (subsets contiguous, in visiting order).
+    angle_order: Option<Vec<usize>>,
     pair: PairKey,
     dispatches: Dispatches,
     slots: u32,
@@ -119,6 +134,25 @@ impl Engine {
         options: EngineOptions,
     ) -> Result<Engine> {
         let slots = options.iterations_per_submit.max(1) + 1;
+        let m = sampling.geometry.angles.len() as u32;
+        let order = crate::mlem::subsets::ordered_subsets(m, options.subsets)?;
+        let ranges: Vec<recording::Angles> = order
+            .iter()
+            .scan(0u32, |start, q| {
+                let range = *start..*start + q.len() as u32;
+                *start = range.end;
+                Some(range)
+            })
+            .collect();
+        let angle_order: Option<Vec<usize>> = (options.subsets > 1).then(|| order.concat());
+        // The engine's own copy of the problem, its angles in subset order.
+        let mut device_sampling = sampling.clone();
+        if let Some(order) = &angle_order {
+            device_sampling.geometry.angles =
+                order.iter().map(|&k| sampling.geometry.angles[k]).collect();
+            device_sampling.angle_table = order.iter().map(|&k| sampling.angle_table[k]).collect();
+            device_sampling.chord_table = order.iter().map(|&k| sampling.chord_table[k]).collect();
+        }
         let pair = PairKey {
             lattice: sampling.lattice.kind,
             kernel: sampling.kernel,
@@ -126,14 +160,39 @@ impl Engine {
             model: sampling.model,
         };
         let dispatches = Dispatches::new(
-            &sampling,
+            &device_sampling,
             options.back_projector,
             options.column_gather,
             options.column_forward,
             limits::loop_budget(&device.info.name),
         );
+        // Each subset's sensitivity is stored where the stack fits the
+        // device's image depth and memory, else gathered before each update.
+        let dispatches = if options.subsets > 1 {
+            let stored = dispatches
+                .clone()
+                .with_subsets(ranges.clone(), SubsetSensitivity::Stored);
+            let fits = {
+                let problem = Problem {
+                    sampling: &device_sampling,
+                    dispatches: &stored,
+                    slots,
+                    figures_of_merit: options.figures_of_merit,
+                };
+                u64::from(sampling.lattice.dims[2]) * u64::from(options.subsets)
+                    <= u64::from(device.info.limits.max_image_dimension3_d)
+                    && problem.total_bytes() <= device.info.heap_bytes
+            };
+            if fits && options.store_subset_sensitivities {
+                stored
+            } else {
+                dispatches.with_subsets(ranges, SubsetSensitivity::Recomputed)
+            }
+        } else {
+            dispatches
+        };
         let problem = Problem {
-            sampling: &sampling,
+            sampling: &device_sampling,
             dispatches: &dispatches,
             slots,
             figures_of_merit: options.figures_of_merit,
@@ -156,6 +215,7 @@ impl Engine {
         resources.initialise_images(device, &mut commands)?;
         Ok(Engine {
             sampling,
+            angle_order,
             pair,
             dispatches,
             slots,
@@ -267,6 +327,50 @@ impl Engine {
                     Op::Clear(r) => {
                         let buf = self.resources.buffer(r).expect("only buffers are cleared");
                         d.cmd_fill_buffer(cmd, buf.raw, 0, vk::WHOLE_SIZE, 0);
+                    }
+                    Op::Copy {
+                        src,
+                        src_z,
+                        dst,
+                        dst_z,
+                        depth,
+                    } => {
+                        let image =
+                            |r: Resource| self.resources.image(r).expect("copies are of images");
+                        let [nx, ny, _] = self.sampling.lattice.dims;
+                        let layers = vk::ImageSubresourceLayers {
+                            aspect_mask: vk::ImageAspectFlags::COLOR,
+                            mip_level: 0,
+                            base_array_layer: 0,
+                            layer_count: 1,
+                        };
+                        let region = vk::ImageCopy {
+                            src_subresource: layers,
+                            src_offset: vk::Offset3D {
+                                x: 0,
+                                y: 0,
+                                z: src_z as i32,
+                            },
+                            dst_subresource: layers,
+                            dst_offset: vk::Offset3D {
+                                x: 0,
+                                y: 0,
+                                z: dst_z as i32,
+                            },
+                            extent: vk::Extent3D {
+                                width: nx,
+                                height: ny,
+                                depth,
+                            },
+                        };
+                        d.cmd_copy_image(
+                            cmd,
+                            image(src).raw,
+                            vk::ImageLayout::GENERAL,
+                            image(dst).raw,
+                            vk::ImageLayout::GENERAL,
+                            &[region],
+                        );
                     }
                     Op::Timestamp(n) => {
                         if let Some(ts) = &self.timestamps {

@@ -159,7 +159,8 @@ pub struct PassConstants {
     pub partials_per_slot: u32,
     /// Chebyshev prefilter: the step's index into the weights (k - 1).
     pub step: u32,
-    /// Gather: the angles of this dispatch.
+    /// Forward projection, correction, binning and gather: the angles of
+    /// this dispatch.
     pub angle_begin: u32,
     pub angle_end: u32,
     /// MLEM: the power of two the measured data were divided by (the
@@ -167,6 +168,10 @@ pub struct PassConstants {
     /// natural logarithm.
     pub data_scale: f32,
     pub log_data_scale: f32,
+    /// Gather: add to what an earlier dispatch of the same gather stored.
+    pub accumulate: u32,
+    /// Update (ordered subsets): a point the subset does not see keeps its value.
+    pub keep_unseen: u32,
 }
 
 /// One recorded operation.
@@ -179,6 +184,16 @@ pub enum Op {
     },
     /// Fill a buffer with zeros (transfer).
     Clear(Resource),
+    /// Copy `depth` z-slices of image `src` from `src_z` into image `dst`
+    /// at `dst_z` (transfer): the subsets' sensitivities to and from their
+    /// stack.
+    Copy {
+        src: Resource,
+        src_z: u32,
+        dst: Resource,
+        dst_z: u32,
+        depth: u32,
+    },
     /// Write timestamp query `n` once all earlier work is done.
     Timestamp(u32),
 }
@@ -189,6 +204,7 @@ impl Op {
             Op::Dispatch { pass, .. } => pass.access(),
             Op::Clear(r @ (Resource::Counters | Resource::LogLikelihood)) => (vec![], vec![*r]),
             Op::Clear(r) => panic!("only buffers of statistics are cleared, not {r:?}"),
+            Op::Copy { src, dst, .. } => (vec![*src], vec![*dst]),
             Op::Timestamp(_) => (vec![], vec![]),
         }
     }
@@ -196,7 +212,7 @@ impl Op {
     fn stage(&self) -> vk::PipelineStageFlags {
         match self {
             Op::Dispatch { .. } => vk::PipelineStageFlags::COMPUTE_SHADER,
-            Op::Clear(_) => vk::PipelineStageFlags::TRANSFER,
+            Op::Clear(_) | Op::Copy { .. } => vk::PipelineStageFlags::TRANSFER,
             Op::Timestamp(_) => vk::PipelineStageFlags::empty(),
         }
     }
@@ -204,7 +220,7 @@ impl Op {
     fn write_access(&self) -> vk::AccessFlags {
         match self {
             Op::Dispatch { .. } => vk::AccessFlags::SHADER_WRITE,
-            Op::Clear(_) => vk::AccessFlags::TRANSFER_WRITE,
+            Op::Clear(_) | Op::Copy { .. } => vk::AccessFlags::TRANSFER_WRITE,
             Op::Timestamp(_) => vk::AccessFlags::empty(),
         }
     }
@@ -213,6 +229,7 @@ impl Op {
         match self {
             Op::Dispatch { .. } => vk::AccessFlags::SHADER_READ | vk::AccessFlags::SHADER_WRITE,
             Op::Clear(_) => vk::AccessFlags::TRANSFER_WRITE,
+            Op::Copy { .. } => vk::AccessFlags::TRANSFER_READ | vk::AccessFlags::TRANSFER_WRITE,
             Op::Timestamp(_) => vk::AccessFlags::empty(),
         }
     }
@@ -310,7 +327,7 @@ pub enum GatherForm {
 }
 
 /// Workgroup counts and data sizes of the passes for one problem.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Debug, PartialEq, Eq)]
 pub struct Dispatches {
     /// One invocation per ray.
     pub forward: [u32; 3],
@@ -338,6 +355,30 @@ pub struct Dispatches {
     pub gather: GatherForm,
     /// Number of projection values.
     pub n_data: u32,
+    /// The angles of each subset in visiting order, contiguous in the
+    /// engine's angle order (one range of every angle for MLEM).
+    pub subsets: Vec<Angles>,
+    /// Where each subset's sensitivity comes from.
+    pub subset_sensitivity: SubsetSensitivity,
+    /// Storage slices of the lattice (a sensitivity's depth in the stack).
+    pub nz: u32,
+}
+
+/// The angles a pass covers, in the engine's order: all of them for MLEM,
+/// a subset's for OSEM.
+pub type Angles = std::ops::Range<u32>;
+
+/// Where the update of a sub-iteration finds its subset's sensitivity.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum SubsetSensitivity {
+    /// One subset (MLEM): the sensitivity of every angle, computed once.
+    Whole,
+    /// Computed once per subset into a stack (`S` lattices) and copied
+    /// into place before each update.
+    Stored,
+    /// Gathered again before each update, where the stack does not fit:
+    /// one more gather of ones per sub-iteration.
+    Recomputed,
 }
 
 impl Dispatches {
@@ -412,7 +453,26 @@ impl Dispatches {
                 }
             },
             n_data,
+            // One subset of every angle: MLEM.
+            subsets: std::iter::once(0..c.n_angles).collect(),
+            subset_sensitivity: SubsetSensitivity::Whole,
+            nz: c.nz,
         }
+    }
+
+    /// The same dispatches for ordered subsets: `subsets` are the angle
+    /// ranges of the subsets in visiting order (contiguous in the engine's
+    /// angle order, together every angle once), `sensitivity` where each
+    /// one's sensitivity comes from (`Whole` for a single subset only).
+    pub fn with_subsets(mut self, subsets: Vec<Angles>, sensitivity: SubsetSensitivity) -> Self {
+        debug_assert_eq!(subsets.len() == 1, sensitivity == SubsetSensitivity::Whole);
+        debug_assert_eq!(
+            subsets.iter().map(|r| r.len() as u32).sum::<u32>(),
+            self.angles
+        );
+        self.subsets = subsets;
+        self.subset_sensitivity = sensitivity;
+        self
     }
 
     /// The dispatch of `pass` writing statistics slot `slot`.
@@ -463,6 +523,8 @@ impl Dispatches {
             angle_end: self.angles,
             data_scale: 1.0,
             log_data_scale: 0.0,
+            accumulate: 0,
+            keep_unseen: 0,
         };
         adjust(&mut constants);
         Op::Dispatch {
@@ -500,17 +562,47 @@ impl Dispatches {
         }
     }
 
-    /// The back-projection (or the sensitivity) writing slot `slot`: the
-    /// binning pass, then the gather as dispatches of at most its angles
-    /// per dispatch each (a dispatch after the first adds to the earlier).
-    fn gather_ops(&self, sensitivity: bool, slot: u32) -> Vec<Op> {
+    /// Every angle: what MLEM's passes cover.
+    pub fn all_angles(&self) -> Angles {
+        0..self.angles
+    }
+
+    /// The dispatch of `pass` over the angles `angles` only: the forward
+    /// passes and the binning get one layer of workgroups per angle of the
+    /// range, the correction the range's data; their push constants carry
+    /// it.
+    fn op_for(&self, pass: Pass, slot: u32, angles: &Angles) -> Op {
+        let mut op = self.op_with(pass, slot, |c| {
+            c.angle_begin = angles.start;
+            c.angle_end = angles.end;
+        });
+        if let Op::Dispatch { groups, .. } = &mut op {
+            if matches!(
+                pass,
+                Pass::Forward | Pass::ForwardColumns | Pass::BinRows | Pass::BinOnes
+            ) {
+                groups[2] = (angles.end - angles.start).div_ceil(RAY_GROUP[2]);
+            }
+        }
+        op
+    }
+
+    /// The back-projection (or the sensitivity) over `angles` writing slot
+    /// `slot`: the binning pass, then the gather as dispatches of at most
+    /// its angles per dispatch each (a dispatch after the first adds to
+    /// the earlier).
+    fn gather_ops(&self, sensitivity: bool, slot: u32, angles: &Angles) -> Vec<Op> {
         let (bin, pass, step) = self.gather_passes(sensitivity);
         let step = step.max(1);
-        let mut ops: Vec<Op> = bin.map(|b| self.op(b, slot)).into_iter().collect();
-        ops.extend((0..self.angles).step_by(step as usize).map(|begin| {
+        let mut ops: Vec<Op> = bin
+            .map(|b| self.op_for(b, slot, angles))
+            .into_iter()
+            .collect();
+        ops.extend(angles.clone().step_by(step as usize).map(|begin| {
             self.op_with(pass, slot, |c| {
                 c.angle_begin = begin;
-                c.angle_end = (begin + step).min(self.angles);
+                c.angle_end = (begin + step).min(angles.end);
+                c.accumulate = u32::from(begin > angles.start);
             })
         }));
         ops
@@ -518,18 +610,28 @@ impl Dispatches {
 
     /// The forward projection of the volume (after the prefilter, if any).
     pub fn forward_ops(&self, slot: u32) -> Vec<Op> {
+        self.forward_ops_for(slot, &self.all_angles())
+    }
+
+    /// The forward projection of the volume at the angles `angles`.
+    pub fn forward_ops_for(&self, slot: u32, angles: &Angles) -> Vec<Op> {
         let mut ops = self.prefilter_ops(PrefilterTarget::Coefficients);
         let pass = match self.forward_columns {
             Some(_) => Pass::ForwardColumns,
             None => Pass::Forward,
         };
-        ops.push(self.op(pass, slot));
+        ops.push(self.op_for(pass, slot, angles));
         ops
     }
 
     /// The back-projection of the ratios (then the prefilter, if any).
     pub fn back_ops(&self, slot: u32) -> Vec<Op> {
-        let mut ops = self.gather_ops(false, slot);
+        self.back_ops_for(slot, &self.all_angles())
+    }
+
+    /// The back-projection of the ratios of the angles `angles`.
+    pub fn back_ops_for(&self, slot: u32, angles: &Angles) -> Vec<Op> {
+        let mut ops = self.gather_ops(false, slot, angles);
         if self.prefilter_back {
             ops.extend(self.prefilter_ops(PrefilterTarget::Backprojection));
         }
@@ -538,9 +640,33 @@ impl Dispatches {
 
     /// The sensitivity `s = A^T 1` (then the prefilter, if any).
     pub fn sensitivity_ops(&self) -> Vec<Op> {
-        let mut ops = self.gather_ops(true, 0);
+        self.sensitivity_ops_for(&self.all_angles())
+    }
+
+    /// The sensitivity of the angles `angles`, `s_q = A_q^T 1`.
+    pub fn sensitivity_ops_for(&self, angles: &Angles) -> Vec<Op> {
+        let mut ops = self.gather_ops(true, 0, angles);
         if self.prefilter_back {
             ops.extend(self.prefilter_ops(PrefilterTarget::Sensitivity));
+        }
+        ops
+    }
+
+    /// The subsets' sensitivities into the stack, one after the other
+    /// (only where they are stored).
+    pub fn subset_sensitivity_ops(&self) -> Vec<Op> {
+        let mut ops = Vec::new();
+        if self.subset_sensitivity == SubsetSensitivity::Stored {
+            for (q, angles) in self.subsets.iter().enumerate() {
+                ops.extend(self.sensitivity_ops_for(angles));
+                ops.push(Op::Copy {
+                    src: Resource::Sensitivity,
+                    src_z: 0,
+                    dst: Resource::SubsetSensitivities,
+                    dst_z: q as u32 * self.nz,
+                    depth: self.nz,
+                });
+            }
         }
         ops
     }
@@ -596,12 +722,23 @@ impl Phase {
 
 /// The operations of `iterations` MLEM iterations, followed by one forward
 /// projection and correction that give the log-likelihood of the final
-/// estimate. Statistics slot `n` holds the correction of iterate `n`
-/// (slot 0: the start), the update of iteration `n + 1` and, with
-/// `metrics`, the figures of merit of iterate `n + 1`. With `timestamps`,
-/// timestamp 0 precedes the first iteration and [`Phase::timestamp`]
-/// follows each phase of each iteration.
+/// estimate: [`osem_ops`] with one subset.
 pub fn mlem_ops(iterations: u32, d: &Dispatches, timestamps: bool, metrics: bool) -> Vec<Op> {
+    osem_ops(0, iterations, d, timestamps, metrics)
+}
+
+/// The operations of `n` sub-iterations, the first being sub-iteration
+/// `first` of the run (it visits subset `first mod S`), followed by one
+/// forward projection and correction of every angle that give the
+/// log-likelihood of the final estimate. A sub-iteration projects,
+/// corrects and gathers its subset's angles, brings its subset's
+/// sensitivity into place (for S > 1), and updates; with one subset that is
+/// an MLEM iteration. Statistics slot `n` holds the correction of the
+/// estimate sub-iteration `n` starts from (the tail's in the last slot),
+/// the update of sub-iteration `n` and, with `metrics`, the figures of
+/// merit of its result. With `timestamps`, timestamp 0 precedes the first
+/// sub-iteration and [`Phase::timestamp`] follows each phase of each.
+pub fn osem_ops(first: u32, n: u32, d: &Dispatches, timestamps: bool, metrics: bool) -> Vec<Op> {
     let mut ops = vec![
         Op::Clear(Resource::Counters),
         Op::Clear(Resource::LogLikelihood),
@@ -614,22 +751,38 @@ pub fn mlem_ops(iterations: u32, d: &Dispatches, timestamps: bool, metrics: bool
     if timestamps {
         ops.push(Op::Timestamp(0));
     }
-    for n in 0..iterations {
-        ops.extend(d.forward_ops(n));
-        stamp(&mut ops, Phase::Forward, n);
-        ops.push(d.op(Pass::Correction, n));
-        stamp(&mut ops, Phase::Correction, n);
-        ops.extend(d.back_ops(n));
-        stamp(&mut ops, Phase::Gather, n);
-        ops.push(d.op(Pass::Update, n));
-        stamp(&mut ops, Phase::Update, n);
-        if metrics {
-            ops.push(d.op(Pass::Metrics, n));
+    let s = d.subsets.len() as u32;
+    for i in 0..n {
+        let q = ((first + i) % s) as usize;
+        let angles = &d.subsets[q];
+        ops.extend(d.forward_ops_for(i, angles));
+        stamp(&mut ops, Phase::Forward, i);
+        ops.push(d.op_for(Pass::Correction, i, angles));
+        stamp(&mut ops, Phase::Correction, i);
+        ops.extend(d.back_ops_for(i, angles));
+        match d.subset_sensitivity {
+            SubsetSensitivity::Whole => {}
+            SubsetSensitivity::Stored => ops.push(Op::Copy {
+                src: Resource::SubsetSensitivities,
+                src_z: q as u32 * d.nz,
+                dst: Resource::Sensitivity,
+                dst_z: 0,
+                depth: d.nz,
+            }),
+            SubsetSensitivity::Recomputed => ops.extend(d.sensitivity_ops_for(angles)),
         }
-        stamp(&mut ops, Phase::Metrics, n);
+        stamp(&mut ops, Phase::Gather, i);
+        ops.push(d.op_with(Pass::Update, i, |c| {
+            c.keep_unseen = u32::from(d.subset_sensitivity != SubsetSensitivity::Whole)
+        }));
+        stamp(&mut ops, Phase::Update, i);
+        if metrics {
+            ops.push(d.op(Pass::Metrics, i));
+        }
+        stamp(&mut ops, Phase::Metrics, i);
     }
-    ops.extend(d.forward_ops(iterations));
-    ops.push(d.op(Pass::Correction, iterations));
+    ops.extend(d.forward_ops(n));
+    ops.push(d.op(Pass::Correction, n));
     ops
 }
 
@@ -650,6 +803,9 @@ mod tests {
             angles_per_gather: 1,
             gather: GatherForm::PerPoint,
             n_data: 1,
+            subsets: std::iter::once(0..1).collect(),
+            subset_sensitivity: SubsetSensitivity::Whole,
+            nz: 1,
         }
     }
 
@@ -807,6 +963,84 @@ mod tests {
         assert!(!mlem_ops(2, &dispatches(), false, false)
             .iter()
             .any(|op| matches!(op, Op::Timestamp(_))));
+    }
+
+    #[test]
+    fn one_subset_is_mlem_and_more_bring_each_subsets_sensitivity() {
+        let d = Dispatches {
+            angles: 6,
+            angles_per_gather: 6,
+            subsets: std::iter::once(0..6).collect(),
+            ..dispatches()
+        };
+        // MLEM: every pass covers every angle, nothing is copied, points
+        // no ray sees are held at 0.
+        for op in mlem_ops(2, &d, false, false) {
+            match op {
+                Op::Dispatch { constants, .. } => {
+                    assert_eq!((constants.angle_begin, constants.angle_end), (0, 6));
+                    assert_eq!(constants.keep_unseen, 0);
+                }
+                Op::Copy { .. } => panic!("MLEM copies nothing"),
+                _ => {}
+            }
+        }
+        let d = d.with_subsets(vec![0..3, 3..6], SubsetSensitivity::Stored);
+        let ops = osem_ops(1, 2, &d, false, false);
+        // Sub-iterations 1 and 2 visit subsets 1 and 0.
+        let forwards: Vec<(u32, u32, [u32; 3])> = ops
+            .iter()
+            .filter_map(|op| match op {
+                Op::Dispatch {
+                    pass: Pass::Forward,
+                    constants,
+                    groups,
+                } => Some((constants.angle_begin, constants.angle_end, *groups)),
+                _ => None,
+            })
+            .collect();
+        assert_eq!(forwards[0].0..forwards[0].1, 3..6);
+        assert_eq!(forwards[0].2[2], 3, "one layer of workgroups per angle");
+        assert_eq!(forwards[1].0..forwards[1].1, 0..3);
+        // The tail projects every angle.
+        assert_eq!(forwards[2].0..forwards[2].1, 0..6);
+        let copies = ops
+            .iter()
+            .filter(|op| matches!(op, Op::Copy { .. }))
+            .count();
+        assert_eq!(copies, 2);
+        // The update waits for its subset's sensitivity to be copied in.
+        let plan = plan_barriers(&ops);
+        let u = ops
+            .iter()
+            .position(|op| {
+                matches!(
+                    op,
+                    Op::Dispatch {
+                        pass: Pass::Update,
+                        ..
+                    }
+                )
+            })
+            .unwrap();
+        assert!(matches!(
+            ops[u - 1],
+            Op::Copy {
+                dst: Resource::Sensitivity,
+                ..
+            }
+        ));
+        let b = plan[u].expect("the update reads what the copy wrote");
+        assert!(b.src_stage.contains(vk::PipelineStageFlags::TRANSFER));
+        // The stack is filled subset by subset, each copy after its gather.
+        let fill = d.subset_sensitivity_ops();
+        assert_eq!(
+            fill.iter()
+                .filter(|op| matches!(op, Op::Copy { .. }))
+                .count(),
+            2
+        );
+        assert!(plan_barriers(&fill).iter().skip(1).any(Option::is_some));
     }
 
     #[test]

@@ -3,7 +3,7 @@
 //! from it, each row's [`Size`] rule gives its extent, its
 //! [`ResourceKind`] its descriptor type, and its index its binding.
 
-use super::recording::{Dispatches, GatherForm};
+use super::recording::{Dispatches, GatherForm, SubsetSensitivity};
 use super::table::{Need, Per, ResourceKind, ResourceRow, Size, RESOURCES};
 use crate::model::geometry::Sampling;
 use crate::model::kernel::Prefilter;
@@ -120,6 +120,14 @@ impl Problem<'_> {
             } else {
                 [1, 1, 1]
             }),
+            Size::SubsetStack => Extent::Image(
+                if self.dispatches.subset_sensitivity == SubsetSensitivity::Stored {
+                    let s = self.dispatches.subsets.len() as u32;
+                    [lattice[0], lattice[1], lattice[2] * s]
+                } else {
+                    [1, 1, 1]
+                },
+            ),
             Size::PerSlot { words, per } => {
                 let d = self.dispatches;
                 let units = match per {

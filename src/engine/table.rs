@@ -45,6 +45,9 @@ pub enum Size {
     SliceBinsIf(Need),
     /// `words` 4-byte words per `per`, for each statistics slot.
     PerSlot { words: u32, per: Per },
+    /// One lattice per ordered subset, stacked along z, when the subsets'
+    /// sensitivities are stored; else a single texel.
+    SubsetStack,
 }
 
 /// What makes a [`Size::LatticeIf`] resource full size.
@@ -146,6 +149,13 @@ pub const RESOURCES: &[ResourceRow] = &[
         Size::Lattice,
         "sensitivity",
         "s = A^T 1.",
+    ),
+    row(
+        "SubsetSensitivities",
+        StorageImage,
+        Size::SubsetStack,
+        "subset sensitivities",
+        "OSEM: each subset's sensitivity s_q = A_q^T 1, stacked along z (no shader binds it; copies move a subset's into Sensitivity).",
     ),
     row(
         "Measured",

@@ -1,6 +1,7 @@
 //! Uploads into and downloads from the engine's resources, through staging
 //! buffers, each in a submit of its own.
 
+use super::table::Size;
 use super::{Engine, Resource};
 use crate::vk::Buffer;
 use anyhow::{ensure, Result};
@@ -27,7 +28,30 @@ impl Engine {
         };
     }
 
-    /// Uploads f32 values into an image or buffer resource.
+    /// With ordered subsets, a projection-sized resource's angle blocks in
+    /// the engine's order (`to_engine`) or back in the acquisition's;
+    /// `None` where nothing moves (any other resource, or MLEM).
+    fn reorder(&self, r: Resource, values: &[f32], to_engine: bool) -> Option<Vec<f32>> {
+        let order = self.angle_order.as_ref()?;
+        if r.row().size != Size::Projections {
+            return None;
+        }
+        let view = self.sampling.geometry.pixels_per_view();
+        let mut out = vec![0.0; values.len()];
+        for (position, &angle) in order.iter().enumerate() {
+            let (from, to) = if to_engine {
+                (angle, position)
+            } else {
+                (position, angle)
+            };
+            out[to * view..(to + 1) * view]
+                .copy_from_slice(&values[from * view..(from + 1) * view]);
+        }
+        Some(out)
+    }
+
+    /// Uploads f32 values into an image or buffer resource (projections
+    /// in the acquisition's angle order).
     pub fn upload(&mut self, r: Resource, values: &[f32]) -> Result<()> {
         let expected = self.resources.len(r);
         ensure!(
@@ -35,6 +59,8 @@ impl Engine {
             "{r:?}: {} values given, {expected} expected",
             values.len()
         );
+        let reordered = self.reorder(r, values, true);
+        let values = reordered.as_deref().unwrap_or(values);
         let staging = Buffer::with_data(
             &self.device,
             "upload staging",
@@ -73,9 +99,11 @@ impl Engine {
         Ok(())
     }
 
-    /// Downloads an image or buffer resource as f32 values.
+    /// Downloads an image or buffer resource as f32 values (projections in
+    /// the acquisition's angle order).
     pub fn download(&mut self, r: Resource) -> Result<Vec<f32>> {
-        self.download_as(r)
+        let values = self.download_as(r)?;
+        Ok(self.reorder(r, &values, false).unwrap_or(values))
     }
 
     /// Downloads a resource as 4-byte values of type `T`.

@@ -5,11 +5,20 @@ use super::{Figures, SafetyCounts};
 /// One line of the iteration log.
 #[derive(Clone, Debug, PartialEq)]
 pub struct IterationRecord {
-    /// 1-based iteration number.
+    /// 1-based iteration number (with ordered subsets, of the full
+    /// iteration this sub-iteration belongs to).
     pub iteration: u32,
+    /// 1-based position of this sub-iteration's subset in its iteration
+    /// (`subset == subsets` ends a full iteration; always 1 for MLEM).
+    pub subset: u32,
+    /// Subsets per iteration (1 for MLEM).
+    pub subsets: u32,
     /// Device seconds spent on this iteration.
     pub seconds: f64,
-    /// Poisson log-likelihood of the estimate after this iteration.
+    /// Poisson log-likelihood of the estimate after this iteration. With
+    /// ordered subsets only the last sub-iteration of each submit has it
+    /// (the submit ends with a projection of every angle); NaN, written
+    /// empty, elsewhere.
     pub log_likelihood: f64,
     /// Rules fired while computing this iteration's correction.
     pub counts: SafetyCounts,
@@ -73,7 +82,7 @@ impl PhaseSeconds {
 impl IterationRecord {
     /// Header of the CSV log.
     pub const CSV_HEADER: &'static str =
-        "iteration,seconds,log_likelihood,rmse,psnr_db,region_variance,region_rmse,\
+        "iteration,subset,subsets,seconds,log_likelihood,rmse,psnr_db,region_variance,region_rmse,\
          empty_rays,unexplained_rays,capped_ratios,unseen_lattice_points,negative_updates,\
          forward_seconds,correction_seconds,gather_seconds,update_seconds,metrics_seconds";
 
@@ -87,10 +96,16 @@ impl IterationRecord {
             None => ",,,,".to_string(),
         };
         format!(
-            "{},{:.6},{:.10e},{},{},{},{},{},{},{},{},{},{phases}",
+            "{},{},{},{:.6},{},{},{},{},{},{},{},{},{},{},{phases}",
             self.iteration,
+            self.subset,
+            self.subsets,
             self.seconds,
-            self.log_likelihood,
+            if self.log_likelihood.is_nan() {
+                String::new()
+            } else {
+                format!("{:.10e}", self.log_likelihood)
+            },
             opt(f.map(|f| f.rmse)),
             opt(f.map(|f| f.psnr_db)),
             opt(f.and_then(|f| f.region_variance)),
@@ -113,6 +128,8 @@ mod tests {
         let columns = IterationRecord::CSV_HEADER.split(',').count();
         let mut r = IterationRecord {
             iteration: 1,
+            subset: 1,
+            subsets: 1,
             seconds: 0.5,
             log_likelihood: -3.0,
             counts: SafetyCounts::default(),

@@ -1,7 +1,7 @@
 //! MLEM (DESIGN section 4) as host math, below the engine: the safety rules
 //! of the correction and update, shared by the GPU engine and the CPU
 //! reference; the figures of merit and the data scale ([`figures`]); the
-//! per-iteration log ([`log`]).
+//! per-iteration log ([`log`]); the ordered subsets of OSEM ([`subsets`]).
 //!
 //! Rules (documented in the README, counted in the log):
 //! - **Model below the floor** (`p_i <= 1e-30`): the ray sees no activity in
@@ -24,6 +24,7 @@
 
 pub mod figures;
 pub mod log;
+pub mod subsets;
 
 pub use figures::{data_scale, host_figures, Figures};
 pub use log::{IterationRecord, PhaseSeconds};

@@ -15,6 +15,7 @@ mod experiment;
 mod host_integration;
 mod kernels;
 mod mlem;
+mod osem;
 mod processes;
 mod reference_agreement;
 mod stability;
