@@ -156,11 +156,11 @@ pub(crate) fn step(step: Option<f64>, geometry: &ParallelBeam) -> Result<f64> {
 }
 
 /// A progress line on stderr, only when it is a terminal.
-pub(crate) fn progress(label: &str) -> impl FnMut(u32, u32) + '_ {
+pub(crate) fn progress<'a>(label: &'a str, unit: &'a str) -> impl FnMut(u32, u32) + 'a {
     let tty = std::io::stderr().is_terminal();
     move |done, total| {
         if tty {
-            eprint!("\r{label}: iteration {done}/{total}");
+            eprint!("\r{label}: {unit} {done}/{total}");
             if done == total {
                 eprintln!();
             }

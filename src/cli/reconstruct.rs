@@ -278,6 +278,11 @@ pub fn run(args: &ReconstructArgs) -> Result<()> {
         ..Default::default()
     };
     let mut engine = Engine::with_options(&device, sampling, options)?;
+    let unit = if args.subsets > 1 {
+        "sub-iteration"
+    } else {
+        "iteration"
+    };
     if let Some(t) = &truth {
         engine.set_truth(t, region.as_deref())?;
     }
@@ -294,7 +299,7 @@ pub fn run(args: &ReconstructArgs) -> Result<()> {
                 initial: *initial,
                 ..settings
             };
-            engine.reconstruct(&data, &settings, progress("reconstruct"))?
+            engine.reconstruct(&data, &settings, progress("reconstruct", unit))?
         }
         Start::Volume(v) => {
             let zeros = v.iter().filter(|&&x| x == 0.0).count();
@@ -304,7 +309,7 @@ pub fn run(args: &ReconstructArgs) -> Result<()> {
                     args.initial
                 );
             }
-            engine.reconstruct_from(&data, v, &settings, progress("reconstruct"))?
+            engine.reconstruct_from(&data, v, &settings, progress("reconstruct", unit))?
         }
     };
     let initial = match start {
