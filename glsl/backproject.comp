@@ -15,6 +15,7 @@
 #include "bindings.glsl"
 #include "lattice.glsl"
 #include "kernel.glsl"
+#include "skip.glsl"
 #ifdef MODEL_CHORD
 #include "chord.glsl"
 #else
@@ -82,6 +83,12 @@ layout(set = 0, binding = BINDING_BACKPROJECTION, r32f) uniform image3D gathered
 void main() {
     ivec3 self = ivec3(gl_GlobalInvocationID);
     if (any(greaterThanEqual(self, ivec3(g.nx, g.ny, g.nz)))) return;
+#ifndef SENSITIVITY
+    if (zero_column(self.xy, self.z, 1)) {
+        if (pc.accumulate == 0u) imageStore(gathered, self, vec4(0.0));
+        return;
+    }
+#endif
     vec3 x = texel_position(self);
 
     // Detector rows do not depend on the angle.

@@ -11,6 +11,7 @@
 
 #include "bindings.glsl"
 #include "lattice.glsl"
+#include "skip.glsl"
 
 // The gathered image: the sensitivity, or the back-projection of the ratios.
 #ifdef SENSITIVITY
@@ -32,6 +33,12 @@ float pixel(uint k, int a, int b) {
 void main() {
     ivec3 self = ivec3(gl_GlobalInvocationID);
     if (any(greaterThanEqual(self, ivec3(g.nx, g.ny, g.nz)))) return;
+#ifndef SENSITIVITY
+    if (zero_column(self.xy, self.z, 1)) {
+        if (pc.accumulate == 0u) imageStore(gathered, self, vec4(0.0));
+        return;
+    }
+#endif
     vec3 x = texel_position(self);
 #ifdef LATTICE_CC
     float cell = g.spacing * g.spacing * g.spacing;

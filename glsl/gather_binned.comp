@@ -14,6 +14,7 @@
 
 #include "bindings.glsl"
 #include "lattice.glsl"
+#include "skip.glsl"
 #ifdef MODEL_CHORD
 #include "chord.glsl"
 #endif
@@ -31,6 +32,21 @@ void main() {
     ivec3 id = ivec3(gl_GlobalInvocationID);
     int k0 = id.z * SLICE_BLOCK;
     if (id.x >= int(g.nx) || id.y >= int(g.ny) || k0 >= int(g.nz)) return;
+#ifndef SENSITIVITY
+    // Only the block's slices from its first to its last non-zero point
+    // need a back-projection (the others get 0); a column of zeros none.
+    ivec2 live = live_slices(id.xy, k0, min(SLICE_BLOCK, int(g.nz) - k0));
+    if (live.x > live.y) {
+        if (pc.accumulate == 0u) {
+            for (int kk = k0; kk < min(k0 + SLICE_BLOCK, int(g.nz)); ++kk) {
+                imageStore(gathered, ivec3(id.xy, kk), vec4(0.0));
+            }
+        }
+        return;
+    }
+#else
+    ivec2 live = ivec2(k0, min(k0 + SLICE_BLOCK, int(g.nz)) - 1);
+#endif
     vec3 x = texel_position(ivec3(id.xy, 0));
     int slices = min(SLICE_BLOCK, int(g.nz) - k0);
 
@@ -66,7 +82,9 @@ void main() {
             }
             if (n > 0.0) {
                 for (int kk = 0; kk < SLICE_BLOCK; ++kk) {
-                    if (kk < slices) acc[kk] += n * imageLoad(binned, ivec3(a, k0 + kk, int(k))).x;
+                    if (k0 + kk >= live.x && k0 + kk <= live.y) {
+                        acc[kk] += n * imageLoad(binned, ivec3(a, k0 + kk, int(k))).x;
+                    }
                 }
             }
         }

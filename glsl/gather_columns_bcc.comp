@@ -20,6 +20,7 @@
 
 #include "bindings.glsl"
 #include "lattice.glsl"
+#include "skip.glsl"
 #ifdef MODEL_CHORD
 #include "chord.glsl"
 #endif
@@ -39,13 +40,28 @@ void main() {
     ivec3 id = ivec3(gl_GlobalInvocationID);
     int k0 = id.z * SLICE_BLOCK;
     if (id.x >= int(g.nx) || id.y >= int(g.ny) || k0 >= int(g.nz)) return;
+#ifndef SENSITIVITY
+    // Only the block's slices from its first to its last non-zero point
+    // need a back-projection (the others get 0); a column of zeros none.
+    ivec2 live = live_slices(id.xy, k0, min(SLICE_BLOCK, int(g.nz) - k0));
+    if (live.x > live.y) {
+        if (pc.accumulate == 0u) {
+            for (int kk = k0; kk < min(k0 + SLICE_BLOCK, int(g.nz)); ++kk) {
+                imageStore(gathered, ivec3(id.xy, kk), vec4(0.0));
+            }
+        }
+        return;
+    }
+#else
+    ivec2 live = ivec2(k0, min(k0 + SLICE_BLOCK, int(g.nz)) - 1);
+#endif
     int slices = min(SLICE_BLOCK, int(g.nz) - k0);
     // The even and the odd point of the column (their heights do not matter).
     vec3 xe = texel_position(ivec3(id.xy, 0));
     vec3 xo = texel_position(ivec3(id.xy, 1));
-    // Rows that can reach the block's slices.
-    ivec2 rows = row_range(texel_position(ivec3(id.xy, k0)).z,
-                           texel_position(ivec3(id.xy, k0 + slices - 1)).z);
+    // Rows that can reach the block's live slices.
+    ivec2 rows = row_range(texel_position(ivec3(id.xy, live.x)).z,
+                           texel_position(ivec3(id.xy, live.y)).z);
     int b_lo = rows.x;
     int b_hi = rows.y;
 
@@ -86,8 +102,8 @@ void main() {
                         float v = sub_ray(centre, i, j).y;
                         // The block's slices within a/2 of the height.
                         float q2 = 2.0 * (v - g.origin_z) * g.inv_spacing;
-                        int kz_lo = max(k0, int(clamp(ceil(q2 - 1.001), -1.0, float(g.nz))));
-                        int kz_hi = min(k0 + slices - 1, int(clamp(floor(q2 + 1.001), -1.0, float(g.nz))));
+                        int kz_lo = max(live.x, int(clamp(ceil(q2 - 1.001), -1.0, float(g.nz))));
+                        int kz_hi = min(live.y, int(clamp(floor(q2 + 1.001), -1.0, float(g.nz))));
                         for (int kz = kz_lo; kz <= kz_hi; ++kz) {
                             precise float dv = v - texel_position(ivec3(id.xy, kz)).z;
                             float w = chord_bcc_at((kz & 1) == 1 ? po : pe, ce, dv);
@@ -128,8 +144,8 @@ void main() {
                                 if (!odd_here) continue;
                                 slice = 2 * int(oz) + 1;
                             }
+                            if (slice < live.x || slice > live.y) continue;
                             int kk = slice - k0;
-                            if (kk < 0 || kk >= slices) continue;
 #ifdef SENSITIVITY
                             acc[kk] += 1.0;
 #else

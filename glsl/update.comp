@@ -18,11 +18,13 @@ layout(std430, set = 0, binding = BINDING_COUNTERS) buffer Counters {
 
 shared uint unseen;
 shared uint negative;
+shared uint zeros;
 
 void main() {
     if (gl_LocalInvocationIndex == 0u) {
         unseen = 0u;
         negative = 0u;
+        zeros = 0u;
     }
     barrier();
     ivec3 t = ivec3(gl_GlobalInvocationID);
@@ -40,11 +42,15 @@ void main() {
         } else {
             atomicAdd(unseen, 1u);
         }
+        if (l == 0.0) atomicAdd(zeros, 1u);
         imageStore(volume, t, vec4(l));
     }
     barrier();
     if (gl_LocalInvocationIndex == 0u && unseen > 0u) {
         atomicAdd(counters[pc.slot * COUNTERS_PER_SLOT + COUNTER_UNSEEN_POINTS], unseen);
+    }
+    if (gl_LocalInvocationIndex == 0u && zeros > 0u) {
+        atomicAdd(counters[pc.slot * COUNTERS_PER_SLOT + COUNTER_ZERO_POINTS], zeros);
     }
     if (gl_LocalInvocationIndex == 0u && negative > 0u) {
         atomicAdd(counters[pc.slot * COUNTERS_PER_SLOT + COUNTER_NEGATIVE_UPDATES], negative);

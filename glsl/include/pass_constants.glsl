@@ -10,6 +10,9 @@
 #define COUNTER_CAPPED_RATIOS 2
 #define COUNTER_UNSEEN_POINTS 3
 #define COUNTER_NEGATIVE_UPDATES 4
+// Not a safety rule: points whose value the update left at 0 (the next
+// gather skips them).
+#define COUNTER_ZERO_POINTS 5
 
 // Per-dispatch values.
 layout(push_constant) uniform PassConstants {
@@ -35,6 +38,10 @@ layout(push_constant) uniform PassConstants {
     // Update (ordered subsets): 1 when a point this subset does not see
     // keeps its value (it is not unseen by the whole acquisition).
     uint keep_unseen;
+    // Gather of the back-projection: 1 when points whose value is 0 are
+    // skipped (glsl/include/skip.glsl).
+    uint skip_zero;
+    uint pad;
 } pc;
 
 #endif

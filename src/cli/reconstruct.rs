@@ -53,6 +53,11 @@ pub struct ReconstructArgs {
     /// for comparing the two).
     #[arg(long)]
     pub per_point_gather: bool,
+    /// Back-project every lattice point, also those whose value is 0
+    /// (which stay 0 under the update, so the skip changes no bit; for
+    /// comparing the two).
+    #[arg(long)]
+    pub no_skip_zero: bool,
     /// Forward-project CC nearest neighbour with one invocation per ray
     /// instead of the column form (the same matrix; for comparing the two).
     #[arg(long)]
@@ -275,6 +280,7 @@ pub fn run(args: &ReconstructArgs) -> Result<()> {
         column_gather: !args.per_point_gather,
         column_forward: !args.per_ray_forward,
         subsets: args.subsets,
+        skip_zero_points: !args.no_skip_zero,
         ..Default::default()
     };
     let mut engine = Engine::with_options(&device, sampling, options)?;

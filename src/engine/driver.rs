@@ -212,7 +212,7 @@ impl Engine {
             self.run(&ops, "MLEM iterations")?;
             let wall = started.elapsed().as_secs_f64();
             let (seconds, phases) = self.phase_seconds(n, wall)?;
-            let (ll, counts) = self.read_statistics(n + 1)?;
+            let (ll, counts, zeros) = self.read_statistics(n + 1)?;
             let figures = self.read_figures(n)?;
             if done == 0 {
                 // With subsets, slot 0 sees only the first subset's rays.
@@ -235,6 +235,7 @@ impl Engine {
                         f64::NAN
                     },
                     counts: counts[i],
+                    zero_points: zeros[i],
                     figures: figures.get(i).copied(),
                     phases: phases.get(i).copied(),
                 });
@@ -318,8 +319,10 @@ impl Engine {
             .collect())
     }
 
-    /// Log-likelihood and safety counts of the first `slots` slots.
-    fn read_statistics(&mut self, slots: u32) -> Result<(Vec<f64>, Vec<SafetyCounts>)> {
+    /// Log-likelihood, safety counts and zero points (after the update) of
+    /// the first `slots` slots.
+    #[allow(clippy::type_complexity)]
+    fn read_statistics(&mut self, slots: u32) -> Result<(Vec<f64>, Vec<SafetyCounts>, Vec<u64>)> {
         let partials = self.download(Resource::LogLikelihood)?;
         let counters: Vec<u32> = self.download_as(Resource::Counters)?;
         let g = self.dispatches.correction[0] as usize;
@@ -346,6 +349,9 @@ impl Engine {
                 }
             })
             .collect();
-        Ok((ll, counts))
+        let zeros = (0..slots as usize)
+            .map(|s| u64::from(counters[s * COUNTERS_PER_SLOT as usize + 5]))
+            .collect();
+        Ok((ll, counts, zeros))
     }
 }

@@ -70,6 +70,10 @@ pub struct EngineOptions {
     /// before each update (one more gather per sub-iteration). The same
     /// numbers either way.
     pub store_subset_sensitivities: bool,
+    /// Skip the back-projection of lattice points whose value is 0: they
+    /// stay 0 under the multiplicative update, so the result is the same
+    /// bit for bit (not with a prefiltered pair, where it is never done).
+    pub skip_zero_points: bool,
 }
 
 impl Default for EngineOptions {
@@ -82,6 +86,7 @@ impl Default for EngineOptions {
             column_forward: true,
             subsets: 1,
             store_subset_sensitivities: true,
+            skip_zero_points: true,
         }
     }
 }
@@ -159,13 +164,14 @@ impl Engine {
             back: options.back_projector,
             model: sampling.model,
         };
-        let dispatches = Dispatches::new(
+        let mut dispatches = Dispatches::new(
             &device_sampling,
             options.back_projector,
             options.column_gather,
             options.column_forward,
             limits::loop_budget(&device.info.name),
         );
+        dispatches.skip_zero_points = options.skip_zero_points && !sampling.kernel.prefiltered();
         // Each subset's sensitivity is stored where the stack fits the
         // device's image depth and memory, else gathered before each update.
         let dispatches = if options.subsets > 1 {

@@ -115,7 +115,8 @@ impl Pass {
         let (reads, writes): (&[Resource], &[Resource]) = match self {
             Pass::Forward => (&[Volume, Coefficients], &[Model]),
             // A gather split over angles adds to what it stored before.
-            Pass::Backproject => (&[Ratio, Backprojection], &[Backprojection]),
+            // A gather reads the volume for the zero-point skip.
+            Pass::Backproject => (&[Ratio, Backprojection, Volume], &[Backprojection]),
             Pass::Sensitivity => (&[Sensitivity], &[Sensitivity]),
             Pass::Correction => (
                 &[Measured, Model, Counters],
@@ -129,10 +130,10 @@ impl Pass {
             Pass::ForwardColumns => (&[Volume], &[Model]),
             Pass::BinRows => (&[Ratio], &[BinnedRatio]),
             // Split over angles, it adds to what it stored before.
-            Pass::GatherBinned => (&[BinnedRatio, Backprojection], &[Backprojection]),
+            Pass::GatherBinned => (&[BinnedRatio, Backprojection, Volume], &[Backprojection]),
             Pass::BinOnes => (&[], &[BinnedRatio]),
             Pass::GatherBinnedSensitivity => (&[BinnedRatio, Sensitivity], &[Sensitivity]),
-            Pass::GatherColumns => (&[Ratio, Backprojection], &[Backprojection]),
+            Pass::GatherColumns => (&[Ratio, Backprojection, Volume], &[Backprojection]),
             Pass::GatherColumnsSensitivity => (&[Sensitivity], &[Sensitivity]),
             // The x pass reads the volume and, in its back substitution,
             // the coefficients it wrote.
@@ -172,6 +173,9 @@ pub struct PassConstants {
     pub accumulate: u32,
     /// Update (ordered subsets): a point the subset does not see keeps its value.
     pub keep_unseen: u32,
+    /// Gather of the back-projection: skip points whose value is 0.
+    pub skip_zero: u32,
+    pub pad: u32,
 }
 
 /// One recorded operation.
@@ -362,6 +366,10 @@ pub struct Dispatches {
     pub subset_sensitivity: SubsetSensitivity,
     /// Storage slices of the lattice (a sensitivity's depth in the stack).
     pub nz: u32,
+    /// The back-projection's gathers skip points whose value is 0 (never
+    /// with a prefiltered pair, whose filter mixes them into their
+    /// neighbours').
+    pub skip_zero_points: bool,
 }
 
 /// The angles a pass covers, in the engine's order: all of them for MLEM,
@@ -457,6 +465,7 @@ impl Dispatches {
             subsets: std::iter::once(0..c.n_angles).collect(),
             subset_sensitivity: SubsetSensitivity::Whole,
             nz: c.nz,
+            skip_zero_points: false,
         }
     }
 
@@ -525,6 +534,8 @@ impl Dispatches {
             log_data_scale: 0.0,
             accumulate: 0,
             keep_unseen: 0,
+            skip_zero: 0,
+            pad: 0,
         };
         adjust(&mut constants);
         Op::Dispatch {
@@ -603,6 +614,7 @@ impl Dispatches {
                 c.angle_begin = begin;
                 c.angle_end = (begin + step).min(angles.end);
                 c.accumulate = u32::from(begin > angles.start);
+                c.skip_zero = u32::from(self.skip_zero_points && !sensitivity);
             })
         }));
         ops
@@ -806,6 +818,7 @@ mod tests {
             subsets: std::iter::once(0..1).collect(),
             subset_sensitivity: SubsetSensitivity::Whole,
             nz: 1,
+            skip_zero_points: false,
         }
     }
 

@@ -260,7 +260,7 @@ pub const RESOURCES: &[ResourceRow] = &[
 ];
 
 /// Safety-rule counters per statistics slot (`COUNTER_*` in GLSL).
-pub const COUNTERS_PER_SLOT: u32 = 5;
+pub const COUNTERS_PER_SLOT: u32 = 6;
 
 /// Workgroup shape of the passes with one invocation per ray (a, b, k).
 pub const RAY_GROUP: [u32; 3] = [8, 8, 1];

@@ -22,6 +22,9 @@ pub struct IterationRecord {
     pub log_likelihood: f64,
     /// Rules fired while computing this iteration's correction.
     pub counts: SafetyCounts,
+    /// Lattice points the update left at 0: the next gather skips them
+    /// (with the zero-point skip on).
+    pub zero_points: u64,
     /// Against the ground truth, when one was given.
     pub figures: Option<Figures>,
     /// Device seconds of each phase, when the queue has timestamps.
@@ -83,7 +86,7 @@ impl IterationRecord {
     /// Header of the CSV log.
     pub const CSV_HEADER: &'static str =
         "iteration,subset,subsets,seconds,log_likelihood,rmse,psnr_db,region_variance,region_rmse,\
-         empty_rays,unexplained_rays,capped_ratios,unseen_lattice_points,negative_updates,\
+         empty_rays,unexplained_rays,capped_ratios,unseen_lattice_points,negative_updates,zero_points,\
          forward_seconds,correction_seconds,gather_seconds,update_seconds,metrics_seconds";
 
     /// One CSV row; figures of merit are empty when there is no truth, the
@@ -96,7 +99,7 @@ impl IterationRecord {
             None => ",,,,".to_string(),
         };
         format!(
-            "{},{},{},{:.6},{},{},{},{},{},{},{},{},{},{},{phases}",
+            "{},{},{},{:.6},{},{},{},{},{},{},{},{},{},{},{},{phases}",
             self.iteration,
             self.subset,
             self.subsets,
@@ -114,7 +117,8 @@ impl IterationRecord {
             self.counts.unexplained_rays,
             self.counts.capped_ratios,
             self.counts.unseen_lattice_points,
-            self.counts.negative_updates
+            self.counts.negative_updates,
+            self.zero_points
         )
     }
 }
@@ -133,6 +137,7 @@ mod tests {
             seconds: 0.5,
             log_likelihood: -3.0,
             counts: SafetyCounts::default(),
+            zero_points: 0,
             figures: None,
             phases: None,
         };

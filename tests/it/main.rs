@@ -18,6 +18,7 @@ mod mlem;
 mod osem;
 mod processes;
 mod reference_agreement;
+mod skips;
 mod stability;
 mod stress;
 mod validation;
