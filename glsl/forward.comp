@@ -9,6 +9,9 @@
 #include "bindings.glsl"
 #include "lattice.glsl"
 #include "kernel.glsl"
+#if KERNEL_RADIUS == 0
+#include "occupancy.glsl"
+#endif
 #ifdef MODEL_CHORD
 #include "chord.glsl"
 #endif
@@ -132,6 +135,10 @@ void main() {
     for (uint j = 0u; j < g.rays; ++j) {
         for (uint i = 0u; i < g.rays; ++i) {
             vec2 uv = sub_ray(centre, i, j);
+#if KERNEL_RADIUS == 0
+            // Nothing but zeros on its way: it adds 0.
+            if (ray_slices_empty(uv.y)) continue;
+#endif
 #ifdef MODEL_CHORD
             sum += ray_chord_sum(e, ce, uv.x, uv.y);
 #else

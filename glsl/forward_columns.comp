@@ -15,6 +15,7 @@
 
 #include "bindings.glsl"
 #include "lattice.glsl"
+#include "occupancy.glsl"
 #ifdef MODEL_CHORD
 #include "chord.glsl"
 #define ROW_SLICE cc_slice
@@ -55,7 +56,7 @@ void add_column(ivec2 cell, uint a, int b0, float w) {
         vec2 centre = pixel_uv(a, uint(b0 + rr));
         for (uint j = 0u; j < g.rays; ++j) {
             int k = ROW_SLICE(sub_ray(centre, 0u, j).y);
-            if (k >= 0) acc[rr] += w * imageLoad(volume, ivec3(cell, k)).x;
+            if (k >= 0 && !empty_slices(k, k)) acc[rr] += w * imageLoad(volume, ivec3(cell, k)).x;
         }
     }
 }
@@ -71,6 +72,17 @@ void main() {
     for (int rr = 0; rr < ROW_BLOCK; ++rr) {
         acc[rr] = 0.0;
         slice_of_row[rr] = rr < rows ? ROW_SLICE(sub_ray(pixel_uv(a, uint(b0 + rr)), 0u, 0u).y) : -1;
+        // A row whose slice holds only zeros adds nothing.
+        if (slice_of_row[rr] >= 0 && empty_slices(slice_of_row[rr], slice_of_row[rr])) {
+            slice_of_row[rr] = -1;
+        }
+    }
+    // With one ray per pixel, a block of such rows projects to 0.
+    bool any_row = false;
+    for (int rr = 0; rr < ROW_BLOCK; ++rr) any_row = any_row || slice_of_row[rr] >= 0;
+    if (g.rays == 1u && !any_row) {
+        for (int rr = 0; rr < rows; ++rr) imageStore(model, ivec3(a, b0 + rr, k), vec4(0.0));
+        return;
     }
     vec2 centre = pixel_uv(a, 0u);
     for (uint i = 0u; i < g.rays; ++i) {

@@ -15,6 +15,11 @@ layout(set = 0, binding = BINDING_SENSITIVITY, r32f) uniform readonly image3D se
 layout(std430, set = 0, binding = BINDING_COUNTERS) buffer Counters {
     uint counters[];
 };
+layout(std430, set = 0, binding = BINDING_SLICE_OCCUPANCY) buffer SliceOccupancy {
+    uint occupied[];
+};
+// Which of this workgroup's slices keep a non-zero point.
+shared uint live[WORKGROUP_Z];
 
 shared uint unseen;
 shared uint negative;
@@ -26,6 +31,7 @@ void main() {
         negative = 0u;
         zeros = 0u;
     }
+    if (gl_LocalInvocationIndex < WORKGROUP_Z) live[gl_LocalInvocationIndex] = 0u;
     barrier();
     ivec3 t = ivec3(gl_GlobalInvocationID);
     if (all(lessThan(t, ivec3(g.nx, g.ny, g.nz)))) {
@@ -42,10 +48,14 @@ void main() {
         } else {
             atomicAdd(unseen, 1u);
         }
-        if (l == 0.0) atomicAdd(zeros, 1u);
+        if (l == 0.0) atomicAdd(zeros, 1u); else live[gl_LocalInvocationID.z] = 1u;
         imageStore(volume, t, vec4(l));
     }
     barrier();
+    uint slice = gl_WorkGroupID.z * WORKGROUP_Z + gl_LocalInvocationIndex;
+    if (gl_LocalInvocationIndex < WORKGROUP_Z && slice < g.nz && live[gl_LocalInvocationIndex] != 0u) {
+        atomicOr(occupied[slice], 1u);
+    }
     if (gl_LocalInvocationIndex == 0u && unseen > 0u) {
         atomicAdd(counters[pc.slot * COUNTERS_PER_SLOT + COUNTER_UNSEEN_POINTS], unseen);
     }

@@ -219,7 +219,8 @@ impl Engine {
         };
         let mut commands = Commands::new(device)?;
         resources.initialise_images(device, &mut commands)?;
-        Ok(Engine {
+        let nz = sampling.lattice.dims[2] as usize;
+        let mut engine = Engine {
             sampling,
             angle_order,
             pair,
@@ -234,7 +235,11 @@ impl Engine {
             truth_info: None,
             figures_of_merit: options.figures_of_merit,
             device: device.clone(),
-        })
+        };
+        // Until a volume is uploaded, every slice counts as occupied (so
+        // that a forward projection of the images' contents skips nothing).
+        engine.upload(Resource::SliceOccupancy, &vec![1.0; nz])?;
+        Ok(engine)
     }
 
     /// The problem this engine solves.

@@ -297,6 +297,7 @@ mod tests {
                 (Resource::SamplingConstants, true, false),
                 (Resource::AngleTable, true, false),
                 (Resource::Volume, true, false),
+                (Resource::SliceOccupancy, true, false),
                 (Resource::Model, false, true),
             ]
         );

@@ -113,7 +113,7 @@ impl Pass {
             };
         }
         let (reads, writes): (&[Resource], &[Resource]) = match self {
-            Pass::Forward => (&[Volume, Coefficients], &[Model]),
+            Pass::Forward => (&[Volume, Coefficients, SliceOccupancy], &[Model]),
             // A gather split over angles adds to what it stored before.
             // A gather reads the volume for the zero-point skip.
             Pass::Backproject => (&[Ratio, Backprojection, Volume], &[Backprojection]),
@@ -122,12 +122,19 @@ impl Pass {
                 &[Measured, Model, Counters],
                 &[Ratio, LogLikelihood, Counters],
             ),
+            // It marks the slices that keep a non-zero point (cleared before).
             Pass::Update => (
-                &[Volume, Backprojection, Sensitivity, Counters],
-                &[Volume, Counters],
+                &[
+                    Volume,
+                    Backprojection,
+                    Sensitivity,
+                    Counters,
+                    SliceOccupancy,
+                ],
+                &[Volume, Counters, SliceOccupancy],
             ),
             Pass::Metrics => (&[Volume, Truth, Region], &[Metrics]),
-            Pass::ForwardColumns => (&[Volume], &[Model]),
+            Pass::ForwardColumns => (&[Volume, SliceOccupancy], &[Model]),
             Pass::BinRows => (&[Ratio], &[BinnedRatio]),
             // Split over angles, it adds to what it stored before.
             Pass::GatherBinned => (&[BinnedRatio, Backprojection, Volume], &[Backprojection]),
@@ -206,7 +213,9 @@ impl Op {
     fn access(&self) -> (Vec<Resource>, Vec<Resource>) {
         match self {
             Op::Dispatch { pass, .. } => pass.access(),
-            Op::Clear(r @ (Resource::Counters | Resource::LogLikelihood)) => (vec![], vec![*r]),
+            Op::Clear(
+                r @ (Resource::Counters | Resource::LogLikelihood | Resource::SliceOccupancy),
+            ) => (vec![], vec![*r]),
             Op::Clear(r) => panic!("only buffers of statistics are cleared, not {r:?}"),
             Op::Copy { src, dst, .. } => (vec![*src], vec![*dst]),
             Op::Timestamp(_) => (vec![], vec![]),
@@ -228,15 +237,6 @@ impl Op {
             Op::Timestamp(_) => vk::AccessFlags::empty(),
         }
     }
-
-    fn read_write_access(&self) -> vk::AccessFlags {
-        match self {
-            Op::Dispatch { .. } => vk::AccessFlags::SHADER_READ | vk::AccessFlags::SHADER_WRITE,
-            Op::Clear(_) => vk::AccessFlags::TRANSFER_WRITE,
-            Op::Copy { .. } => vk::AccessFlags::TRANSFER_READ | vk::AccessFlags::TRANSFER_WRITE,
-            Op::Timestamp(_) => vk::AccessFlags::empty(),
-        }
-    }
 }
 
 /// A global memory barrier before an operation.
@@ -254,7 +254,10 @@ pub struct Barrier {
 /// written since the last barrier (read-after-write, write-after-write), or
 /// writes one read since then (write-after-read, an execution dependency).
 /// It waits for every stage that ran since the last barrier and makes their
-/// writes visible to the operation's stage.
+/// writes visible to both stages vkem records, compute and transfer: a
+/// barrier forgets the accesses it covers, so it must order them before
+/// every later operation, also a transfer that writes what a dispatch read
+/// (the slice occupancy's clear after the forward projection that read it).
 pub fn plan_barriers(ops: &[Op]) -> Vec<Option<Barrier>> {
     let mut written: Vec<Resource> = Vec::new();
     let mut read: Vec<Resource> = Vec::new();
@@ -270,9 +273,13 @@ pub fn plan_barriers(ops: &[Op]) -> Vec<Option<Barrier>> {
         if hazard {
             plan.push(Some(Barrier {
                 src_stage: stages,
-                dst_stage: op.stage(),
+                dst_stage: vk::PipelineStageFlags::COMPUTE_SHADER
+                    | vk::PipelineStageFlags::TRANSFER,
                 src_access: writes,
-                dst_access: op.read_write_access(),
+                dst_access: vk::AccessFlags::SHADER_READ
+                    | vk::AccessFlags::SHADER_WRITE
+                    | vk::AccessFlags::TRANSFER_READ
+                    | vk::AccessFlags::TRANSFER_WRITE,
             }));
             written.clear();
             read.clear();
@@ -632,7 +639,11 @@ impl Dispatches {
             Some(_) => Pass::ForwardColumns,
             None => Pass::Forward,
         };
-        ops.push(self.op_for(pass, slot, angles));
+        let mut op = self.op_for(pass, slot, angles);
+        if let Op::Dispatch { constants, .. } = &mut op {
+            constants.skip_zero = u32::from(self.skip_zero_points);
+        }
+        ops.push(op);
         ops
     }
 
@@ -784,6 +795,7 @@ pub fn osem_ops(first: u32, n: u32, d: &Dispatches, timestamps: bool, metrics: b
             SubsetSensitivity::Recomputed => ops.extend(d.sensitivity_ops_for(angles)),
         }
         stamp(&mut ops, Phase::Gather, i);
+        ops.push(Op::Clear(Resource::SliceOccupancy));
         ops.push(d.op_with(Pass::Update, i, |c| {
             c.keep_unseen = u32::from(d.subset_sensitivity != SubsetSensitivity::Whole)
         }));
@@ -905,8 +917,10 @@ mod tests {
                 )
             })
             .unwrap();
+        // The slice occupancy is cleared for the update to mark.
+        assert_eq!(ops[u - 1], Op::Clear(Resource::SliceOccupancy));
         assert!(matches!(
-            ops[u - 1],
+            ops[u - 2],
             Op::Dispatch {
                 pass: Pass::Prefilter(PrefilterTarget::Backprojection, 2),
                 ..
@@ -1036,8 +1050,10 @@ mod tests {
                 )
             })
             .unwrap();
+        // The slice occupancy is cleared for the update to mark.
+        assert_eq!(ops[u - 1], Op::Clear(Resource::SliceOccupancy));
         assert!(matches!(
-            ops[u - 1],
+            ops[u - 2],
             Op::Copy {
                 dst: Resource::Sensitivity,
                 ..
@@ -1081,6 +1097,6 @@ mod tests {
         let b = plan_barriers(&ops)[1].expect("counters were cleared");
         assert_eq!(b.src_stage, vk::PipelineStageFlags::TRANSFER);
         assert_eq!(b.src_access, vk::AccessFlags::TRANSFER_WRITE);
-        assert_eq!(b.dst_stage, vk::PipelineStageFlags::COMPUTE_SHADER);
+        assert!(b.dst_stage.contains(vk::PipelineStageFlags::COMPUTE_SHADER));
     }
 }

@@ -128,6 +128,7 @@ impl Problem<'_> {
                     [1, 1, 1]
                 },
             ),
+            Size::Slices => Extent::Buffer(4 * u64::from(lattice[2])),
             Size::PerSlot { words, per } => {
                 let d = self.dispatches;
                 let units = match per {
@@ -319,7 +320,7 @@ mod tests {
     fn host_data_is_buffers_and_images_follow_the_lattice_or_the_data() {
         for row in RESOURCES {
             match row.size {
-                Size::HostData | Size::PerSlot { .. } => {
+                Size::HostData | Size::PerSlot { .. } | Size::Slices => {
                     assert_ne!(row.kind, ResourceKind::StorageImage, "{}", row.name)
                 }
                 _ => assert_eq!(row.kind, ResourceKind::StorageImage, "{}", row.name),

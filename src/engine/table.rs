@@ -48,6 +48,8 @@ pub enum Size {
     /// One lattice per ordered subset, stacked along z, when the subsets'
     /// sensitivities are stored; else a single texel.
     SubsetStack,
+    /// One 4-byte word per storage slice of the lattice.
+    Slices,
 }
 
 /// What makes a [`Size::LatticeIf`] resource full size.
@@ -149,6 +151,13 @@ pub const RESOURCES: &[ResourceRow] = &[
         Size::Lattice,
         "sensitivity",
         "s = A^T 1.",
+    ),
+    row(
+        "SliceOccupancy",
+        StorageBuffer,
+        Size::Slices,
+        "slice occupancy",
+        "Per storage slice, non-zero when some point of it holds a non-zero value (the update sets it; a forward ray whose slices are all empty is 0).",
     ),
     row(
         "SubsetSensitivities",

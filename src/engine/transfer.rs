@@ -96,6 +96,16 @@ impl Engine {
         if r == Resource::Sensitivity {
             self.sensitivity_ready = true;
         }
+        if r == Resource::Volume {
+            // Which slices hold a non-zero point (the update keeps this up
+            // to date on the device).
+            let [nx, ny, _] = self.sampling.lattice.dims.map(|n| n as usize);
+            let occupied: Vec<f32> = values
+                .chunks(nx * ny)
+                .map(|slice| f32::from(u8::from(slice.iter().any(|&v| v != 0.0))))
+                .collect();
+            self.upload(Resource::SliceOccupancy, &occupied)?;
+        }
         Ok(())
     }
 
