@@ -68,6 +68,13 @@ pub struct ReconstructArgs {
     /// zeros stay zero).
     #[arg(long, default_value = "1", allow_hyphen_values = true)]
     pub initial: String,
+    /// Field of view: box (every lattice point) or cylinder (only the
+    /// points within the detector's reach at every angle, the cylinder of
+    /// radius min(|u| of the detector's two edges) about the rotation axis;
+    /// the others start, and stay, at 0). The cylinder changes the
+    /// estimate, so it is not the default.
+    #[arg(long, default_value = "box")]
+    pub fov: String,
     /// MLEM iterations (with --subsets, full iterations of S sub-iterations).
     #[arg(long, default_value_t = 20)]
     pub iterations: u32,
@@ -149,6 +156,8 @@ pub struct RunRecord<'a> {
     pub model: crate::model::chord::Model,
     pub rays_per_pixel: u32,
     pub subsets: u32,
+    /// `box` or `cylinder`.
+    pub fov: &'a str,
     pub back: crate::model::kernel::BackProjector,
     pub negative_values_clamped: u64,
     pub projections: &'a Path,
@@ -166,6 +175,7 @@ pub fn run_record(r: &RunRecord) -> serde_json::Value {
         "model": r.model.name(),
         "rays_per_pixel": r.rays_per_pixel,
         "subsets": r.subsets,
+        "fov": r.fov,
         "back": r.back.name(),
         "negative_values_clamped": r.negative_values_clamped,
         "projections": r.projections.display().to_string(),
@@ -201,6 +211,25 @@ pub fn choose_model(
     Ok(model)
 }
 
+/// Which lattice points lie in the cylindrical field of view: within the
+/// detector's reach at every angle, x^2 + y^2 <= R^2 with R the smaller
+/// distance of the detector's two edges from the rotation axis.
+pub fn cylinder_mask(
+    lattice: &crate::model::lattice::Lattice,
+    geometry: &crate::model::geometry::ParallelBeam,
+) -> Vec<bool> {
+    let half = geometry.pixel_size[0] / 2.0;
+    let reach = (geometry.u(0) - half)
+        .abs()
+        .min((geometry.u(geometry.nu - 1) + half).abs());
+    (0..lattice.len())
+        .map(|j| {
+            let x = lattice.position(lattice.texel(j));
+            x[0].hypot(x[1]) <= reach
+        })
+        .collect()
+}
+
 /// The start as the run uses it.
 enum Start {
     Constant(f32),
@@ -210,6 +239,11 @@ enum Start {
 /// Runs `vkem reconstruct`.
 pub fn run(args: &ReconstructArgs) -> Result<()> {
     ensure!(args.iterations > 0, "--iterations must be at least 1");
+    ensure!(
+        matches!(args.fov.as_str(), "box" | "cylinder"),
+        "--fov {:?}: expected \"box\" or \"cylinder\"",
+        args.fov
+    );
     let negatives = if args.clamp_negative {
         crate::io::NegativeData::Clamp
     } else {
@@ -299,6 +333,26 @@ pub fn run(args: &ReconstructArgs) -> Result<()> {
             Start::Volume(crate::io::read_volume_on(&path, &lattice, "--initial")?)
         }
     };
+    // The cylindrical field of view: a start of zeros outside it.
+    let start = match (args.fov.as_str(), start) {
+        ("box", start) => start,
+        ("cylinder", start) => {
+            let inside = cylinder_mask(&lattice, &engine.sampling().geometry);
+            let outside = inside.iter().filter(|&&m| !m).count();
+            println!("--fov cylinder: {outside} lattice points outside start and stay at 0");
+            let mut v = match start {
+                Start::Constant(x) => vec![x; lattice.len()],
+                Start::Volume(v) => v,
+            };
+            for (value, inside) in v.iter_mut().zip(inside) {
+                if !inside {
+                    *value = 0.0;
+                }
+            }
+            Start::Volume(v)
+        }
+        (other, _) => bail!("--fov {other:?}: expected \"box\" or \"cylinder\""),
+    };
     let result = match &start {
         Start::Constant(initial) => {
             let settings = MlemSettings {
@@ -309,7 +363,7 @@ pub fn run(args: &ReconstructArgs) -> Result<()> {
         }
         Start::Volume(v) => {
             let zeros = v.iter().filter(|&&x| x == 0.0).count();
-            if zeros > 0 {
+            if zeros > 0 && args.fov == "box" {
                 println!(
                     "--initial {}: {zeros} start values are 0 and stay 0",
                     args.initial
@@ -336,6 +390,7 @@ pub fn run(args: &ReconstructArgs) -> Result<()> {
         model,
         rays_per_pixel: args.rays_per_pixel,
         subsets: args.subsets,
+        fov: &args.fov,
         back,
         negative_values_clamped: clamped,
         projections: &args.projections,
@@ -444,6 +499,29 @@ mod tests {
     }
 
     #[test]
+    fn the_cylinder_keeps_what_every_angle_sees() {
+        use crate::model::lattice::{Lattice, LatticeKind};
+        let lattice = Lattice::centred(LatticeKind::Cc, [20, 20, 3], 0.1).unwrap();
+        // 20 pixels of 0.1 with the centre of rotation 0.2 off: the edges
+        // are at -0.8 and 1.2, so the radius is 0.8.
+        let geometry = crate::model::geometry::ParallelBeam {
+            center_offset: [0.2, 0.0],
+            ..crate::model::geometry::ParallelBeam::unit_square(4, 20)
+        };
+        let geometry = crate::model::geometry::ParallelBeam {
+            pixel_size: [0.1, 0.1],
+            ..geometry
+        };
+        let mask = cylinder_mask(&lattice, &geometry);
+        for (j, inside) in mask.iter().enumerate() {
+            let x = lattice.position(lattice.texel(j));
+            assert_eq!(*inside, x[0].hypot(x[1]) <= 0.8 + 1e-12, "{x:?}");
+        }
+        let outside = mask.iter().filter(|m| !**m).count();
+        assert!(outside > 0 && outside < mask.len());
+    }
+
+    #[test]
     fn the_run_record_names_the_pair_and_the_input() {
         let r = run_record(&RunRecord {
             iterations: 3,
@@ -453,6 +531,7 @@ mod tests {
             model: crate::model::chord::Model::Chord,
             rays_per_pixel: 2,
             subsets: 4,
+            fov: "cylinder",
             back: crate::model::kernel::BackProjector::VoxelDriven,
             negative_values_clamped: 7,
             projections: Path::new("in/proj"),
@@ -460,6 +539,7 @@ mod tests {
         });
         assert_eq!(r["forward"], "nn");
         assert_eq!(r["model"], "chord");
+        assert_eq!(r["fov"], "cylinder");
         assert!(r["step"].is_null(), "the chord model has no step");
         assert_eq!(r["back"], "voxel");
         assert_eq!(r["negative_values_clamped"], 7);
