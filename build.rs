@@ -345,6 +345,25 @@ fn variants() -> Vec<Variant> {
             extra,
         );
     }
+    // Opposite angles of the chord model: the partners' projections
+    // mirrored from the firsts', the partners' corrections folded into
+    // the firsts'.
+    for (name, file, pass) in [
+        ("MIRROR_MODEL", "mirror_model.comp", "MirrorModel"),
+        ("FOLD_RATIOS", "fold_ratios.comp", "FoldRatios"),
+    ] {
+        v.push(Variant {
+            name: name.into(),
+            file,
+            defines: vec![],
+            workgroup: table::RAY_GROUP,
+            pass: format!("Pass::{pass}"),
+            lattice: None,
+            kernels: Some(vec!["Nearest"]),
+            back: Some("Matched"),
+            model: Some("Chord"),
+        });
+    }
     for (name, file, pass, workgroup) in [
         (
             "CORRECTION",

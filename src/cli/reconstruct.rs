@@ -58,6 +58,11 @@ pub struct ReconstructArgs {
     /// comparing the two).
     #[arg(long)]
     pub no_skip_zero: bool,
+    /// Project and gather both angles of each opposite pair (theta and
+    /// theta + pi) instead of mirroring one (chord model; the same matrix,
+    /// for comparing the two).
+    #[arg(long)]
+    pub no_opposite_pairs: bool,
     /// Forward-project CC nearest neighbour with one invocation per ray
     /// instead of the column form (the same matrix; for comparing the two).
     #[arg(long)]
@@ -315,6 +320,7 @@ pub fn run(args: &ReconstructArgs) -> Result<()> {
         column_forward: !args.per_ray_forward,
         subsets: args.subsets,
         skip_zero_points: !args.no_skip_zero,
+        pair_opposite_angles: !args.no_opposite_pairs,
         ..Default::default()
     };
     let mut engine = Engine::with_options(&device, sampling, options)?;

@@ -74,6 +74,11 @@ pub struct EngineOptions {
     /// stay 0 under the multiplicative update, so the result is the same
     /// bit for bit (not with a prefiltered pair, where it is never done).
     pub skip_zero_points: bool,
+    /// Chord model, matched, MLEM: project and gather each pair of
+    /// opposite angles once ([`crate::model::chord::opposite_angle_pairs`];
+    /// none where the detector is not mirrored). The same matrix; the f32
+    /// sums of a gather run in another order (within 1e-6).
+    pub pair_opposite_angles: bool,
 }
 
 impl Default for EngineOptions {
@@ -87,6 +92,7 @@ impl Default for EngineOptions {
             subsets: 1,
             store_subset_sensitivities: true,
             skip_zero_points: true,
+            pair_opposite_angles: true,
         }
     }
 }
@@ -149,7 +155,31 @@ impl Engine {
                 Some(range)
             })
             .collect();
-        let angle_order: Option<Vec<usize>> = (options.subsets > 1).then(|| order.concat());
+        // Opposite angles: firsts, then their partners, then the rest.
+        let pairs = if options.subsets == 1
+            && options.pair_opposite_angles
+            && sampling.model == crate::model::chord::Model::Chord
+            && options.back_projector == BackProjector::Matched
+        {
+            crate::model::chord::opposite_angle_pairs(&sampling)
+        } else {
+            Vec::new()
+        };
+        let angle_order: Option<Vec<usize>> = if options.subsets > 1 {
+            Some(order.concat())
+        } else if !pairs.is_empty() {
+            let mut paired = vec![false; m as usize];
+            for &(k, j) in &pairs {
+                paired[k] = true;
+                paired[j] = true;
+            }
+            let mut order: Vec<usize> = pairs.iter().map(|p| p.0).collect();
+            order.extend(pairs.iter().map(|p| p.1));
+            order.extend((0..m as usize).filter(|&k| !paired[k]));
+            Some(order)
+        } else {
+            None
+        };
         // The engine's own copy of the problem, its angles in subset order.
         let mut device_sampling = sampling.clone();
         if let Some(order) = &angle_order {
@@ -172,6 +202,7 @@ impl Engine {
             limits::loop_budget(&device.info.name),
         );
         dispatches.skip_zero_points = options.skip_zero_points && !sampling.kernel.prefiltered();
+        dispatches.pairs = pairs.len() as u32;
         // Each subset's sensitivity is stored where the stack fits the
         // device's image depth and memory, else gathered before each update.
         let dispatches = if options.subsets > 1 {

@@ -53,6 +53,13 @@ impl PairKey {
         {
             passes.extend([Pass::GatherColumns, Pass::GatherColumnsSensitivity]);
         }
+        // Opposite angles share a projection and a gather (chord model).
+        if self.kernel == Kernel::Nearest
+            && self.back == BackProjector::Matched
+            && self.model == Model::Chord
+        {
+            passes.extend([Pass::MirrorModel, Pass::FoldRatios]);
+        }
         // The matched transpose of a prefiltered pair filters its gathers too.
         let mut targets = vec![PrefilterTarget::Coefficients];
         if self.back == BackProjector::Matched {

@@ -51,6 +51,11 @@ pub enum Pass {
     GatherColumns,
     /// BCC nearest neighbour: the sensitivity by column and block of slices.
     GatherColumnsSensitivity,
+    /// Opposite angles (chord model): the partners' projections mirrored
+    /// from the firsts'.
+    MirrorModel,
+    /// Opposite angles: the partners' corrections folded into the firsts'.
+    FoldRatios,
 }
 
 /// Where a step of the Chebyshev prefilter reads and writes (iterates x_k,
@@ -142,6 +147,8 @@ impl Pass {
             Pass::GatherBinnedSensitivity => (&[BinnedRatio, Sensitivity], &[Sensitivity]),
             Pass::GatherColumns => (&[Ratio, Backprojection, Volume], &[Backprojection]),
             Pass::GatherColumnsSensitivity => (&[Sensitivity], &[Sensitivity]),
+            Pass::MirrorModel => (&[Model], &[Model]),
+            Pass::FoldRatios => (&[Ratio], &[Ratio]),
             // The x pass reads the volume and, in its back substitution,
             // the coefficients it wrote.
             Pass::Prefilter(PrefilterTarget::Coefficients, 0) => {
@@ -377,6 +384,12 @@ pub struct Dispatches {
     /// with a prefiltered pair, whose filter mixes them into their
     /// neighbours').
     pub skip_zero_points: bool,
+    /// Opposite angles paired (chord model, MLEM): the engine's angles
+    /// [0, P) are the pairs' firsts, [P, 2P) their partners (theta + pi),
+    /// the rest unpaired; the forward projection computes the firsts and
+    /// mirrors them, the gather folds the partners' corrections into the
+    /// firsts' and gathers those. 0: no pairing.
+    pub pairs: u32,
 }
 
 /// The angles a pass covers, in the engine's order: all of them for MLEM,
@@ -473,6 +486,7 @@ impl Dispatches {
             subset_sensitivity: SubsetSensitivity::Whole,
             nz: c.nz,
             skip_zero_points: false,
+            pairs: 0,
         }
     }
 
@@ -501,6 +515,7 @@ impl Dispatches {
     fn op_with(&self, pass: Pass, slot: u32, adjust: impl FnOnce(&mut PassConstants)) -> Op {
         let groups = match pass {
             Pass::Forward => self.forward,
+            Pass::MirrorModel | Pass::FoldRatios => [self.forward[0], self.forward[1], self.pairs],
             Pass::ForwardColumns => self
                 .forward_columns
                 .expect("a column-form forward projection without its dispatch"),
@@ -605,26 +620,38 @@ impl Dispatches {
         op
     }
 
-    /// The back-projection (or the sensitivity) over `angles` writing slot
-    /// `slot`: the binning pass, then the gather as dispatches of at most
-    /// its angles per dispatch each (a dispatch after the first adds to
-    /// the earlier).
-    fn gather_ops(&self, sensitivity: bool, slot: u32, angles: &Angles) -> Vec<Op> {
+    /// The back-projection (or the sensitivity) over the angle ranges
+    /// `ranges` writing slot `slot`: per range the binning pass, then the
+    /// gather as dispatches of at most its angles per dispatch each (a
+    /// dispatch after the first adds to the earlier).
+    fn gather_ops(&self, sensitivity: bool, slot: u32, ranges: &[Angles]) -> Vec<Op> {
         let (bin, pass, step) = self.gather_passes(sensitivity);
         let step = step.max(1);
-        let mut ops: Vec<Op> = bin
-            .map(|b| self.op_for(b, slot, angles))
-            .into_iter()
-            .collect();
-        ops.extend(angles.clone().step_by(step as usize).map(|begin| {
-            self.op_with(pass, slot, |c| {
-                c.angle_begin = begin;
-                c.angle_end = (begin + step).min(angles.end);
-                c.accumulate = u32::from(begin > angles.start);
-                c.skip_zero = u32::from(self.skip_zero_points && !sensitivity);
-            })
-        }));
+        let mut ops: Vec<Op> = Vec::new();
+        let mut first = true;
+        for angles in ranges.iter().filter(|r| !r.is_empty()) {
+            ops.extend(bin.map(|b| self.op_for(b, slot, angles)));
+            for begin in angles.clone().step_by(step as usize) {
+                ops.push(self.op_with(pass, slot, |c| {
+                    c.angle_begin = begin;
+                    c.angle_end = (begin + step).min(angles.end);
+                    c.accumulate = u32::from(!first);
+                    c.skip_zero = u32::from(self.skip_zero_points && !sensitivity);
+                }));
+                first = false;
+            }
+        }
         ops
+    }
+
+    /// The angle ranges a projection or gather computes directly: with
+    /// paired opposite angles the firsts and the unpaired ones.
+    fn computed_ranges(&self, angles: &Angles) -> Vec<Angles> {
+        if self.pairs == 0 {
+            return vec![angles.clone()];
+        }
+        debug_assert_eq!(*angles, self.all_angles(), "pairing is for MLEM only");
+        vec![0..self.pairs, 2 * self.pairs..self.angles]
     }
 
     /// The forward projection of the volume (after the prefilter, if any).
@@ -639,11 +666,20 @@ impl Dispatches {
             Some(_) => Pass::ForwardColumns,
             None => Pass::Forward,
         };
-        let mut op = self.op_for(pass, slot, angles);
-        if let Op::Dispatch { constants, .. } = &mut op {
-            constants.skip_zero = u32::from(self.skip_zero_points);
+        for range in self
+            .computed_ranges(angles)
+            .iter()
+            .filter(|r| !r.is_empty())
+        {
+            let mut op = self.op_for(pass, slot, range);
+            if let Op::Dispatch { constants, .. } = &mut op {
+                constants.skip_zero = u32::from(self.skip_zero_points);
+            }
+            ops.push(op);
         }
-        ops.push(op);
+        if self.pairs > 0 {
+            ops.push(self.op_with(Pass::MirrorModel, slot, |c| c.angle_end = self.pairs));
+        }
         ops
     }
 
@@ -654,7 +690,11 @@ impl Dispatches {
 
     /// The back-projection of the ratios of the angles `angles`.
     pub fn back_ops_for(&self, slot: u32, angles: &Angles) -> Vec<Op> {
-        let mut ops = self.gather_ops(false, slot, angles);
+        let mut ops = Vec::new();
+        if self.pairs > 0 {
+            ops.push(self.op_with(Pass::FoldRatios, slot, |c| c.angle_end = self.pairs));
+        }
+        ops.extend(self.gather_ops(false, slot, &self.computed_ranges(angles)));
         if self.prefilter_back {
             ops.extend(self.prefilter_ops(PrefilterTarget::Backprojection));
         }
@@ -668,7 +708,8 @@ impl Dispatches {
 
     /// The sensitivity of the angles `angles`, `s_q = A_q^T 1`.
     pub fn sensitivity_ops_for(&self, angles: &Angles) -> Vec<Op> {
-        let mut ops = self.gather_ops(true, 0, angles);
+        // Every angle: the ones are not folded.
+        let mut ops = self.gather_ops(true, 0, std::slice::from_ref(angles));
         if self.prefilter_back {
             ops.extend(self.prefilter_ops(PrefilterTarget::Sensitivity));
         }
@@ -831,6 +872,7 @@ mod tests {
             subset_sensitivity: SubsetSensitivity::Whole,
             nz: 1,
             skip_zero_points: false,
+            pairs: 0,
         }
     }
 

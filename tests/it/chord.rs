@@ -7,6 +7,7 @@
 //! projection of ones is the analytic length of each ray in the CC box.
 
 use crate::common::*;
+use crate::rng::Rng;
 use vkem::engine::recording::GatherForm;
 use vkem::engine::{Engine, EngineOptions};
 use vkem::model::chord::Model;
@@ -166,6 +167,82 @@ fn chord_projection_of_ones_is_the_box_line_integral() {
                     i += 1;
                 }
             }
+        }
+    }
+    assert_clean(&device);
+}
+
+/// Opposite angles share one projection and one gather where the detector
+/// is mirrored and the angle table's opposite entries are exact negatives
+/// (a full circle of an even count on a centred detector): the same
+/// matrix, so forward, back-projection and MLEM agree with the unpaired
+/// engine within f32 summation order; an offset detector pairs nothing.
+#[test]
+fn opposite_angles_share_a_projection_and_a_gather() {
+    let device = device();
+    for kind in [LatticeKind::Cc, LatticeKind::Bcc] {
+        let spacing = kind.comparable_spacing(2.0 / 16.0, false);
+        let lattice = Lattice::for_box(kind, 2.0, 2.0, spacing).unwrap();
+        for (geometry, rays, expect_pairs) in [
+            (ParallelBeam::unit_square(12, 16), 1, 6),
+            (ParallelBeam::unit_square(12, 16), 2, 6),
+            (
+                ParallelBeam {
+                    center_offset: [0.03, 0.0],
+                    ..ParallelBeam::unit_square(12, 16)
+                },
+                1,
+                0,
+            ),
+        ] {
+            let s = chord(Sampling::new(geometry, lattice.clone(), spacing / 2.0).unwrap())
+                .with_rays_per_pixel(rays)
+                .unwrap();
+            let run = |pair: bool| {
+                let options = EngineOptions {
+                    pair_opposite_angles: pair,
+                    ..Default::default()
+                };
+                Engine::with_options(&device, s.clone(), options).unwrap()
+            };
+            let (mut on, mut off) = (run(true), run(false));
+            // The f32 cos and sin of theta + pi are not always exactly
+            // those of theta negated: only those pairs are taken.
+            let pairs = on.dispatches().pairs;
+            assert!(
+                if expect_pairs > 0 {
+                    pairs > 0 && pairs <= expect_pairs
+                } else {
+                    pairs == 0
+                },
+                "{kind:?}, {rays} rays: {pairs} pairs"
+            );
+            assert_eq!(off.dispatches().pairs, 0);
+            let x = Rng::new(3).values(s.lattice.len(), 0.1, 1.0);
+            let y = Rng::new(4).values(s.geometry.len(), 0.1, 1.0);
+            let (f_on, f_off) = (
+                to_f64(&on.forward(&x).unwrap()),
+                to_f64(&off.forward(&x).unwrap()),
+            );
+            let (b_on, b_off) = (
+                to_f64(&on.back(&y).unwrap()),
+                to_f64(&off.back(&y).unwrap()),
+            );
+            let (rf, _) = relative_l2(&f_on, &f_off);
+            let (rb, _) = relative_l2(&b_on, &b_off);
+            let data: Vec<f32> = f_off.iter().map(|&v| v as f32).collect();
+            let settings = vkem::engine::MlemSettings {
+                iterations: 3,
+                ..Default::default()
+            };
+            let l_on = to_f64(&on.reconstruct(&data, &settings, |_, _| {}).unwrap().volume);
+            let l_off = to_f64(&off.reconstruct(&data, &settings, |_, _| {}).unwrap().volume);
+            let (rl, _) = relative_l2(&l_on, &l_off);
+            eprintln!("{kind:?}, {rays} x {rays} rays, {pairs} of {expect_pairs} pairs: forward {rf:.1e}, back {rb:.1e}, MLEM {rl:.1e}");
+            assert!(
+                rf <= 1e-6 && rb <= 1e-6 && rl <= 1e-6,
+                "{kind:?}: {rf:.2e} {rb:.2e} {rl:.2e}"
+            );
         }
     }
     assert_clean(&device);
