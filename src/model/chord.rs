@@ -235,9 +235,8 @@ pub fn opposite_angle_pairs(sampling: &crate::model::geometry::Sampling) -> Vec<
             continue;
         }
         let partner = (k + 1..table.len()).find(|&j| {
-            !taken[j]
-                && table[j].cos.to_bits() == (-table[k].cos).to_bits()
-                && table[j].sin.to_bits() == (-table[k].sin).to_bits()
+            // Exact equality: +0 and -0 give the same chords.
+            !taken[j] && table[j].cos == -table[k].cos && table[j].sin == -table[k].sin
         });
         if let Some(j) = partner {
             taken[k] = true;

@@ -259,7 +259,13 @@ impl Sampling {
             .angles
             .iter()
             .map(|&theta| {
+                // The f64 sine of pi and cosine of pi/2 are 1e-16, not 0:
+                // snapping such values makes the axis directions exact, and
+                // opposite angles' entries exact negatives of each other
+                // (chord::opposite_angle_pairs).
+                let snap = |v: f64| if v.abs() < 1e-12 { 0.0 } else { v };
                 let (s, c) = theta.sin_cos();
+                let (s, c) = (snap(s), snap(c));
                 AngleEntry {
                     cos: c as f32,
                     sin: s as f32,

@@ -206,17 +206,10 @@ fn opposite_angles_share_a_projection_and_a_gather() {
                 Engine::with_options(&device, s.clone(), options).unwrap()
             };
             let (mut on, mut off) = (run(true), run(false));
-            // The f32 cos and sin of theta + pi are not always exactly
-            // those of theta negated: only those pairs are taken.
+            // Every pair of the full circle (the axis angles' cos and sin
+            // are exact, so theirs too).
             let pairs = on.dispatches().pairs;
-            assert!(
-                if expect_pairs > 0 {
-                    pairs > 0 && pairs <= expect_pairs
-                } else {
-                    pairs == 0
-                },
-                "{kind:?}, {rays} rays: {pairs} pairs"
-            );
+            assert_eq!(pairs, expect_pairs, "{kind:?}, {rays} rays");
             assert_eq!(off.dispatches().pairs, 0);
             let x = Rng::new(3).values(s.lattice.len(), 0.1, 1.0);
             let y = Rng::new(4).values(s.geometry.len(), 0.1, 1.0);
