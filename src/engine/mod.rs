@@ -74,8 +74,8 @@ pub struct EngineOptions {
     /// stay 0 under the multiplicative update, so the result is the same
     /// bit for bit (not with a prefiltered pair, where it is never done).
     pub skip_zero_points: bool,
-    /// Chord model, matched, MLEM: project and gather each pair of
-    /// opposite angles once ([`crate::model::chord::opposite_angle_pairs`];
+    /// Chord model, matched: project and gather each pair of opposite
+    /// angles (of one subset) once ([`crate::model::chord::opposite_angle_pairs`];
     /// none where the detector is not mirrored). The same matrix; the f32
     /// sums of a gather run in another order (within 1e-6).
     pub pair_opposite_angles: bool,
@@ -155,9 +155,10 @@ impl Engine {
                 Some(range)
             })
             .collect();
-        // Opposite angles: firsts, then their partners, then the rest.
-        let pairs = if options.subsets == 1
-            && options.pair_opposite_angles
+        // Opposite angles: within each subset (all of them for MLEM) its
+        // pairs' firsts, then their partners, then the rest. Only pairs
+        // whose two angles fall in one subset are taken.
+        let pairs = if options.pair_opposite_angles
             && sampling.model == crate::model::chord::Model::Chord
             && options.back_projector == BackProjector::Matched
         {
@@ -165,21 +166,40 @@ impl Engine {
         } else {
             Vec::new()
         };
-        let angle_order: Option<Vec<usize>> = if options.subsets > 1 {
-            Some(order.concat())
-        } else if !pairs.is_empty() {
-            let mut paired = vec![false; m as usize];
-            for &(k, j) in &pairs {
-                paired[k] = true;
-                paired[j] = true;
+        let mut subset_of = vec![0; m as usize];
+        for (q, angles) in order.iter().enumerate() {
+            for &k in angles {
+                subset_of[k] = q;
             }
-            let mut order: Vec<usize> = pairs.iter().map(|p| p.0).collect();
-            order.extend(pairs.iter().map(|p| p.1));
-            order.extend((0..m as usize).filter(|&k| !paired[k]));
-            Some(order)
-        } else {
-            None
-        };
+        }
+        let pairs: Vec<(usize, usize)> = pairs
+            .into_iter()
+            .filter(|&(k, j)| subset_of[k] == subset_of[j])
+            .collect();
+        let mut paired = vec![false; m as usize];
+        for &(k, j) in &pairs {
+            paired[k] = true;
+            paired[j] = true;
+        }
+        let mut pairs_per_subset = Vec::with_capacity(order.len());
+        let device_order: Vec<usize> = order
+            .iter()
+            .enumerate()
+            .flat_map(|(q, angles)| {
+                let mine: Vec<(usize, usize)> = pairs
+                    .iter()
+                    .copied()
+                    .filter(|&(k, _)| subset_of[k] == q)
+                    .collect();
+                pairs_per_subset.push(mine.len() as u32);
+                let mut o: Vec<usize> = mine.iter().map(|p| p.0).collect();
+                o.extend(mine.iter().map(|p| p.1));
+                o.extend(angles.iter().copied().filter(|&k| !paired[k]));
+                o
+            })
+            .collect();
+        let angle_order: Option<Vec<usize>> =
+            (options.subsets > 1 || !pairs.is_empty()).then_some(device_order);
         // The engine's own copy of the problem, its angles in subset order.
         let mut device_sampling = sampling.clone();
         if let Some(order) = &angle_order {
@@ -202,7 +222,7 @@ impl Engine {
             limits::loop_budget(&device.info.name),
         );
         dispatches.skip_zero_points = options.skip_zero_points && !sampling.kernel.prefiltered();
-        dispatches.pairs = pairs.len() as u32;
+
         // Each subset's sensitivity is stored where the stack fits the
         // device's image depth and memory, else gathered before each update.
         let dispatches = if options.subsets > 1 {
@@ -228,6 +248,8 @@ impl Engine {
         } else {
             dispatches
         };
+        let mut dispatches = dispatches;
+        dispatches.pairs = pairs_per_subset;
         let problem = Problem {
             sampling: &device_sampling,
             dispatches: &dispatches,

@@ -384,12 +384,12 @@ pub struct Dispatches {
     /// with a prefiltered pair, whose filter mixes them into their
     /// neighbours').
     pub skip_zero_points: bool,
-    /// Opposite angles paired (chord model, MLEM): the engine's angles
-    /// [0, P) are the pairs' firsts, [P, 2P) their partners (theta + pi),
-    /// the rest unpaired; the forward projection computes the firsts and
-    /// mirrors them, the gather folds the partners' corrections into the
-    /// firsts' and gathers those. 0: no pairing.
-    pub pairs: u32,
+    /// Opposite angles paired (chord model), per subset: the subset's
+    /// angles [b, b + P) are its pairs' firsts, [b + P, b + 2P) their
+    /// partners (theta + pi), the rest unpaired; its forward projection
+    /// computes the firsts and mirrors them, its gather folds the partners'
+    /// corrections into the firsts' and gathers those. 0: no pairing.
+    pub pairs: Vec<u32>,
 }
 
 /// The angles a pass covers, in the engine's order: all of them for MLEM,
@@ -486,7 +486,7 @@ impl Dispatches {
             subset_sensitivity: SubsetSensitivity::Whole,
             nz: c.nz,
             skip_zero_points: false,
-            pairs: 0,
+            pairs: vec![0],
         }
     }
 
@@ -500,6 +500,7 @@ impl Dispatches {
             subsets.iter().map(|r| r.len() as u32).sum::<u32>(),
             self.angles
         );
+        self.pairs = vec![0; subsets.len()];
         self.subsets = subsets;
         self.subset_sensitivity = sensitivity;
         self
@@ -515,7 +516,8 @@ impl Dispatches {
     fn op_with(&self, pass: Pass, slot: u32, adjust: impl FnOnce(&mut PassConstants)) -> Op {
         let groups = match pass {
             Pass::Forward => self.forward,
-            Pass::MirrorModel | Pass::FoldRatios => [self.forward[0], self.forward[1], self.pairs],
+            // One layer per pair (`pair_op` sets it).
+            Pass::MirrorModel | Pass::FoldRatios => [self.forward[0], self.forward[1], 1],
             Pass::ForwardColumns => self
                 .forward_columns
                 .expect("a column-form forward projection without its dispatch"),
@@ -644,14 +646,41 @@ impl Dispatches {
         ops
     }
 
+    /// The opposite pairs of the subset whose angles are `angles` (0 for
+    /// any other range: it is computed whole).
+    fn pairs_of(&self, angles: &Angles) -> u32 {
+        self.subsets
+            .iter()
+            .position(|r| r == angles)
+            .map_or(0, |q| self.pairs[q])
+    }
+
     /// The angle ranges a projection or gather computes directly: with
     /// paired opposite angles the firsts and the unpaired ones.
     fn computed_ranges(&self, angles: &Angles) -> Vec<Angles> {
-        if self.pairs == 0 {
+        let p = self.pairs_of(angles);
+        if p == 0 {
             return vec![angles.clone()];
         }
-        debug_assert_eq!(*angles, self.all_angles(), "pairing is for MLEM only");
-        vec![0..self.pairs, 2 * self.pairs..self.angles]
+        vec![
+            angles.start..angles.start + p,
+            angles.start + 2 * p..angles.end,
+        ]
+    }
+
+    /// The mirror or fold pass of the pairs of `angles`, if it has any.
+    fn pair_op(&self, pass: Pass, slot: u32, angles: &Angles) -> Option<Op> {
+        let p = self.pairs_of(angles);
+        (p > 0).then(|| {
+            let mut op = self.op_with(pass, slot, |c| {
+                c.angle_begin = angles.start;
+                c.angle_end = angles.start + p;
+            });
+            if let Op::Dispatch { groups, .. } = &mut op {
+                groups[2] = p.div_ceil(RAY_GROUP[2]);
+            }
+            op
+        })
     }
 
     /// The forward projection of the volume (after the prefilter, if any).
@@ -677,9 +706,7 @@ impl Dispatches {
             }
             ops.push(op);
         }
-        if self.pairs > 0 {
-            ops.push(self.op_with(Pass::MirrorModel, slot, |c| c.angle_end = self.pairs));
-        }
+        ops.extend(self.pair_op(Pass::MirrorModel, slot, angles));
         ops
     }
 
@@ -690,10 +717,10 @@ impl Dispatches {
 
     /// The back-projection of the ratios of the angles `angles`.
     pub fn back_ops_for(&self, slot: u32, angles: &Angles) -> Vec<Op> {
-        let mut ops = Vec::new();
-        if self.pairs > 0 {
-            ops.push(self.op_with(Pass::FoldRatios, slot, |c| c.angle_end = self.pairs));
-        }
+        let mut ops: Vec<Op> = self
+            .pair_op(Pass::FoldRatios, slot, angles)
+            .into_iter()
+            .collect();
         ops.extend(self.gather_ops(false, slot, &self.computed_ranges(angles)));
         if self.prefilter_back {
             ops.extend(self.prefilter_ops(PrefilterTarget::Backprojection));
@@ -872,7 +899,7 @@ mod tests {
             subset_sensitivity: SubsetSensitivity::Whole,
             nz: 1,
             skip_zero_points: false,
-            pairs: 0,
+            pairs: vec![0],
         }
     }
 

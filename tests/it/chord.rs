@@ -208,9 +208,9 @@ fn opposite_angles_share_a_projection_and_a_gather() {
             let (mut on, mut off) = (run(true), run(false));
             // Every pair of the full circle (the axis angles' cos and sin
             // are exact, so theirs too).
-            let pairs = on.dispatches().pairs;
+            let pairs: u32 = on.dispatches().pairs.iter().sum();
             assert_eq!(pairs, expect_pairs, "{kind:?}, {rays} rays");
-            assert_eq!(off.dispatches().pairs, 0);
+            assert!(off.dispatches().pairs.iter().all(|&p| p == 0));
             let x = Rng::new(3).values(s.lattice.len(), 0.1, 1.0);
             let y = Rng::new(4).values(s.geometry.len(), 0.1, 1.0);
             let (f_on, f_off) = (
@@ -238,5 +238,45 @@ fn opposite_angles_share_a_projection_and_a_gather() {
             );
         }
     }
+    assert_clean(&device);
+}
+
+/// With ordered subsets, each subset pairs the opposite angles it holds
+/// (12 angles in 3 interleaved subsets: both angles of every pair fall in
+/// one), and OSEM agrees with the unpaired engine within f32 summation
+/// order.
+#[test]
+fn subsets_pair_the_opposite_angles_they_hold() {
+    let device = device();
+    let spacing = 2.0 / 16.0;
+    let lattice = Lattice::for_box(LatticeKind::Cc, 2.0, 2.0, spacing).unwrap();
+    let s =
+        chord(Sampling::new(ParallelBeam::unit_square(12, 16), lattice, spacing / 2.0).unwrap());
+    let data: Vec<f32> = vkem::reference::forward(&s, &vec![1.0; s.lattice.len()])
+        .iter()
+        .map(|&v| v as f32)
+        .collect();
+    let settings = vkem::engine::MlemSettings {
+        iterations: 2,
+        ..Default::default()
+    };
+    let run = |pair: bool| {
+        let options = EngineOptions {
+            subsets: 3,
+            pair_opposite_angles: pair,
+            ..Default::default()
+        };
+        let mut e = Engine::with_options(&device, s.clone(), options).unwrap();
+        let pairs = e.dispatches().pairs.clone();
+        (
+            pairs,
+            to_f64(&e.reconstruct(&data, &settings, |_, _| {}).unwrap().volume),
+        )
+    };
+    let ((pairs, on), (none, off)) = (run(true), run(false));
+    assert_eq!(pairs, vec![2, 2, 2]);
+    assert_eq!(none, vec![0, 0, 0]);
+    let (r, _) = relative_l2(&on, &off);
+    assert!(r <= 1e-6, "{r:.2e}");
     assert_clean(&device);
 }
