@@ -84,6 +84,23 @@ pub struct MlemTrace {
     pub counts: SafetyCounts,
 }
 
+/// The multiplicative update `l <- l b / s` with the engine's rules
+/// (`glsl/update.comp`): a negative quotient is 0 and counted; a point with
+/// `s <= 0` is 0, or with `keep_unseen` (ordered subsets) keeps its value.
+fn update(l: &mut [f64], b: &[f64], s: &[f64], keep_unseen: bool, counts: &mut SafetyCounts) {
+    for ((lj, bj), sj) in l.iter_mut().zip(b).zip(s) {
+        if *sj > 0.0 {
+            *lj = *lj * bj / sj;
+            if *lj < 0.0 {
+                *lj = 0.0;
+                counts.negative_updates += 1;
+            }
+        } else if !keep_unseen {
+            *lj = 0.0;
+        }
+    }
+}
+
 /// MLEM with the same safety rules as the GPU engine.
 pub fn mlem(
     sampling: &Sampling,
@@ -109,13 +126,7 @@ pub fn mlem(
             .map(|(&y, &p)| policy.correction(y, p, &mut counts))
             .collect();
         let b = back(sampling, &c);
-        for ((lj, bj), sj) in l.iter_mut().zip(&b).zip(&sens) {
-            *lj = if *sj > 0.0 { *lj * bj / sj } else { 0.0 };
-            if *lj < 0.0 {
-                *lj = 0.0;
-                counts.negative_updates += 1;
-            }
-        }
+        update(&mut l, &b, &sens, false, &mut counts);
     }
     ll.push(log_likelihood(measured, &forward(sampling, &l), policy));
     MlemTrace {
@@ -165,15 +176,7 @@ pub fn osem(
                 }
             }
             let b = back_angles(sampling, &c, angles);
-            for ((lj, bj), sj) in l.iter_mut().zip(&b).zip(&sens_q[q]) {
-                if *sj > 0.0 {
-                    *lj = *lj * bj / sj;
-                    if *lj < 0.0 {
-                        *lj = 0.0;
-                        counts.negative_updates += 1;
-                    }
-                }
-            }
+            update(&mut l, &b, &sens_q[q], true, &mut counts);
         }
         ll.push(log_likelihood(measured, &forward(sampling, &l), policy));
     }

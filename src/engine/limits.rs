@@ -209,7 +209,13 @@ pub fn forward_iterations(sampling: &Sampling) -> u64 {
     let per_ray = match sampling.model {
         Model::Sampled => u64::from(c.n_samples) * (1 + per_sample),
         // The walks of the 1 (CC) or up to 3 (BCC) slices the ray meets.
-        Model::Chord => sublattices.pow(2).min(3) * chord_walk_iterations(sampling),
+        Model::Chord => {
+            let slices = match sampling.lattice.kind {
+                LatticeKind::Cc => 1,
+                LatticeKind::Bcc => 3,
+            };
+            slices * chord_walk_iterations(sampling)
+        }
     };
     rays * (1 + per_ray) + u64::from(c.rays)
 }

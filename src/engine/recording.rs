@@ -516,7 +516,7 @@ impl Dispatches {
     fn op_with(&self, pass: Pass, slot: u32, adjust: impl FnOnce(&mut PassConstants)) -> Op {
         let groups = match pass {
             Pass::Forward => self.forward,
-            // One layer per pair (`pair_op` sets it).
+            // One layer per pair (`op_for` sets it).
             Pass::MirrorModel | Pass::FoldRatios => [self.forward[0], self.forward[1], 1],
             Pass::ForwardColumns => self
                 .forward_columns
@@ -603,9 +603,9 @@ impl Dispatches {
     }
 
     /// The dispatch of `pass` over the angles `angles` only: the forward
-    /// passes and the binning get one layer of workgroups per angle of the
-    /// range, the correction the range's data; their push constants carry
-    /// it.
+    /// passes, the binning and the pairs' mirror and fold get one layer of
+    /// workgroups per angle of the range, the correction the range's data;
+    /// their push constants carry it.
     fn op_for(&self, pass: Pass, slot: u32, angles: &Angles) -> Op {
         let mut op = self.op_with(pass, slot, |c| {
             c.angle_begin = angles.start;
@@ -614,7 +614,12 @@ impl Dispatches {
         if let Op::Dispatch { groups, .. } = &mut op {
             if matches!(
                 pass,
-                Pass::Forward | Pass::ForwardColumns | Pass::BinRows | Pass::BinOnes
+                Pass::Forward
+                    | Pass::ForwardColumns
+                    | Pass::BinRows
+                    | Pass::BinOnes
+                    | Pass::MirrorModel
+                    | Pass::FoldRatios
             ) {
                 groups[2] = (angles.end - angles.start).div_ceil(RAY_GROUP[2]);
             }
@@ -668,19 +673,11 @@ impl Dispatches {
         ]
     }
 
-    /// The mirror or fold pass of the pairs of `angles`, if it has any.
+    /// The mirror or fold pass of the pairs of `angles`, if it has any: over
+    /// the pairs' firsts (their partners follow them).
     fn pair_op(&self, pass: Pass, slot: u32, angles: &Angles) -> Option<Op> {
         let p = self.pairs_of(angles);
-        (p > 0).then(|| {
-            let mut op = self.op_with(pass, slot, |c| {
-                c.angle_begin = angles.start;
-                c.angle_end = angles.start + p;
-            });
-            if let Op::Dispatch { groups, .. } = &mut op {
-                groups[2] = p.div_ceil(RAY_GROUP[2]);
-            }
-            op
-        })
+        (p > 0).then(|| self.op_for(pass, slot, &(angles.start..angles.start + p)))
     }
 
     /// The forward projection of the volume (after the prefilter, if any).
@@ -903,6 +900,13 @@ mod tests {
         }
     }
 
+    /// The index of the first dispatch of `pass` in `ops`.
+    fn position_of(ops: &[Op], pass: Pass) -> usize {
+        ops.iter()
+            .position(|op| matches!(op, Op::Dispatch { pass: p, .. } if *p == pass))
+            .unwrap_or_else(|| panic!("no {pass:?} among the ops"))
+    }
+
     #[test]
     fn every_pass_waits_for_its_producer() {
         let ops = mlem_ops(2, &dispatches(), true, false);
@@ -974,18 +978,7 @@ mod tests {
             assert!(barrier.is_some(), "op {i} reads what op {} wrote", i - 1);
         }
         // The update waits for the last prefilter pass of the back-projection.
-        let u = ops
-            .iter()
-            .position(|o| {
-                matches!(
-                    o,
-                    Op::Dispatch {
-                        pass: Pass::Update,
-                        ..
-                    }
-                )
-            })
-            .unwrap();
+        let u = position_of(&ops, Pass::Update);
         // The slice occupancy is cleared for the update to mark.
         assert_eq!(ops[u - 1], Op::Clear(Resource::SliceOccupancy));
         assert!(matches!(
@@ -1107,18 +1100,7 @@ mod tests {
         assert_eq!(copies, 2);
         // The update waits for its subset's sensitivity to be copied in.
         let plan = plan_barriers(&ops);
-        let u = ops
-            .iter()
-            .position(|op| {
-                matches!(
-                    op,
-                    Op::Dispatch {
-                        pass: Pass::Update,
-                        ..
-                    }
-                )
-            })
-            .unwrap();
+        let u = position_of(&ops, Pass::Update);
         // The slice occupancy is cleared for the update to mark.
         assert_eq!(ops[u - 1], Op::Clear(Resource::SliceOccupancy));
         assert!(matches!(

@@ -7,6 +7,7 @@
 //! projection of ones is the analytic length of each ray in the CC box.
 
 use crate::common::*;
+use crate::line::line_in_square;
 use crate::rng::Rng;
 use vkem::engine::recording::GatherForm;
 use vkem::engine::{Engine, EngineOptions};
@@ -31,16 +32,7 @@ fn problems() -> Vec<Sampling> {
                 .with_rays_per_pixel(2)
                 .unwrap(),
         );
-        let h = 0.125;
-        let lattice = Lattice::centred(kind, [9, 9, 10], h).unwrap();
-        let geometry = ParallelBeam {
-            angles: deg(&[0.0, 45.0, 90.0, 135.0, 180.0, 270.0]),
-            nu: 12,
-            nv: 12,
-            pixel_size: [h / 2.0, h / 2.0],
-            center_offset: [h / 4.0, h / 4.0],
-        };
-        v.push(chord(Sampling::new(geometry, lattice, h / 2.0).unwrap()));
+        v.push(chord(face_aligned_sampling(kind)));
     }
     v
 }
@@ -139,25 +131,15 @@ fn chord_projection_of_ones_is_the_box_line_integral() {
         let p = engine.forward(&vec![1.0; lattice.len()]).unwrap();
         let mut i = 0;
         for &theta in &geometry.angles {
-            let (sn, cs) = theta.sin_cos();
             for b in 0..geometry.nv {
                 for a in 0..geometry.nu {
                     let (u, v) = (geometry.u(a), geometry.v(b));
-                    // Liang-Barsky along e_d = (-sin, cos) from u e_u.
-                    let (px, py) = (u * cs, u * sn);
-                    let mut t = (f64::NEG_INFINITY, f64::INFINITY);
-                    for (p0, d, l, h) in [(px, -sn, lo[0], hi[0]), (py, cs, lo[1], hi[1])] {
-                        if d.abs() < 1e-12 {
-                            if p0 < l || p0 > h {
-                                t = (0.0, 0.0);
-                            }
-                            continue;
-                        }
-                        let (a1, a2) = ((l - p0) / d, (h - p0) / d);
-                        t = (t.0.max(a1.min(a2)), t.1.min(a1.max(a2)));
-                    }
                     let inside_z = v > lo[2] && v < hi[2];
-                    let expected = if inside_z { (t.1 - t.0).max(0.0) } else { 0.0 };
+                    let expected = if inside_z {
+                        line_in_square(theta, u, [lo[0], lo[1]], [hi[0], hi[1]])
+                    } else {
+                        0.0
+                    };
                     let got = f64::from(p[i]);
                     assert!(
                         (got - expected).abs() <= 1e-5,

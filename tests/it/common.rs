@@ -119,6 +119,21 @@ pub fn awkward_sampling(kind: LatticeKind) -> Sampling {
     Sampling::new(awkward_geometry(), lattice, dt).unwrap()
 }
 
+/// A problem whose rays run exactly along cell faces: pixel centres on
+/// faces at 0 and 90 degrees, rays parallel to the BCC hexagons at 45.
+pub fn face_aligned_sampling(kind: LatticeKind) -> Sampling {
+    let h = 0.125;
+    let lattice = Lattice::centred(kind, [9, 9, 10], h).unwrap();
+    let geometry = ParallelBeam {
+        angles: deg(&[0.0, 45.0, 90.0, 135.0, 180.0, 270.0]),
+        nu: 12,
+        nv: 12,
+        pixel_size: [h / 2.0, h / 2.0],
+        center_offset: [h / 4.0, h / 4.0],
+    };
+    Sampling::new(geometry, lattice, h / 2.0).unwrap()
+}
+
 /// The detector and angles of [`awkward_sampling`].
 pub fn awkward_geometry() -> ParallelBeam {
     ParallelBeam {

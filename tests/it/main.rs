@@ -5,6 +5,8 @@
 //! subject. The GPU-free tests are in `tests/model`.
 
 mod common;
+#[path = "../support/line.rs"]
+mod line;
 #[path = "../support/rng.rs"]
 mod rng;
 

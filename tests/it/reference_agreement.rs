@@ -131,16 +131,7 @@ fn sensitivity_matches_sample_counts_elementwise() {
         awkward_sampling(LatticeKind::Bcc),
     ];
     for kind in [LatticeKind::Cc, LatticeKind::Bcc] {
-        let h = 0.125;
-        let lattice = Lattice::centred(kind, [9, 9, 10], h).unwrap();
-        let geometry = ParallelBeam {
-            angles: deg(&[0.0, 45.0, 90.0, 135.0, 180.0, 270.0]),
-            nu: 12,
-            nv: 12,
-            pixel_size: [h / 2.0, h / 2.0],
-            center_offset: [h / 4.0, h / 4.0],
-        };
-        problems.push(Sampling::new(geometry, lattice, h / 2.0).unwrap());
+        problems.push(face_aligned_sampling(kind));
     }
     for sampling in problems {
         let kind = sampling.lattice.kind;

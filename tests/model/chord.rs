@@ -4,6 +4,7 @@
 //! is defined as: the sampled nearest-neighbour model, whose cells are
 //! decided by the nearest-neighbour function itself, as the step tends to 0.
 
+use crate::line::line_in_square;
 use crate::rng::Rng;
 use std::collections::HashMap;
 use vkem::model::chord::Model;
@@ -15,28 +16,6 @@ fn row(s: &Sampling, k: usize, a: u32, b: u32) -> HashMap<usize, f64> {
     let mut m = HashMap::new();
     s.for_each_matrix_entry(k, a, b, |j, w| *m.entry(j).or_insert(0.0) += w);
     m
-}
-
-/// Length of the line `u e_u + t e_d` (all t) inside the square
-/// `[lo, hi]^2` of the xy-plane, in f64 (Liang-Barsky).
-fn line_in_square(theta: f64, u: f64, lo: [f64; 2], hi: [f64; 2]) -> f64 {
-    let (s, c) = theta.sin_cos();
-    let p = [u * c, u * s];
-    let d = [-s, c];
-    let (mut t0, mut t1) = (f64::NEG_INFINITY, f64::INFINITY);
-    for axis in 0..2 {
-        if d[axis].abs() < 1e-12 {
-            if p[axis] < lo[axis] || p[axis] > hi[axis] {
-                return 0.0;
-            }
-            continue;
-        }
-        let a = (lo[axis] - p[axis]) / d[axis];
-        let b = (hi[axis] - p[axis]) / d[axis];
-        t0 = t0.max(a.min(b));
-        t1 = t1.min(a.max(b));
-    }
-    (t1 - t0).max(0.0)
 }
 
 #[test]

@@ -4,6 +4,8 @@
 //! (`cargo test --test model`). The kernels' and the geometry's own unit
 //! tests are in the library (`cargo test --lib`).
 
+#[path = "../support/line.rs"]
+mod line;
 #[path = "../support/rng.rs"]
 mod rng;
 
