@@ -97,6 +97,72 @@ impl Default for EngineOptions {
     }
 }
 
+/// Where each of the acquisition's angles sits in an engine: the subsets
+/// contiguous in visiting order, and within each its opposite pairs' first
+/// angles, their partners, then the rest.
+struct AngleLayout {
+    /// The acquisition's angle at each engine position; `None` when that is
+    /// the acquisition's own order (MLEM without pairs).
+    order: Option<Vec<usize>>,
+    /// Each subset's engine positions.
+    subsets: Vec<recording::Angles>,
+    /// Each subset's opposite pairs.
+    pairs: Vec<u32>,
+}
+
+impl AngleLayout {
+    fn of(sampling: &Sampling, options: &EngineOptions) -> Result<Self> {
+        let m = sampling.geometry.angles.len();
+        let order = crate::mlem::subsets::ordered_subsets(m as u32, options.subsets)?;
+        // Opposite angles (chord model, matched): only pairs whose two
+        // angles fall in one subset are taken.
+        let pairs = if options.pair_opposite_angles
+            && sampling.model == crate::model::chord::Model::Chord
+            && options.back_projector == BackProjector::Matched
+        {
+            crate::model::chord::opposite_angle_pairs(sampling)
+        } else {
+            Vec::new()
+        };
+        let mut subset_of = vec![0; m];
+        for (q, angles) in order.iter().enumerate() {
+            for &k in angles {
+                subset_of[k] = q;
+            }
+        }
+        let pairs: Vec<(usize, usize)> = pairs
+            .into_iter()
+            .filter(|&(k, j)| subset_of[k] == subset_of[j])
+            .collect();
+        let mut paired = vec![false; m];
+        for &(k, j) in &pairs {
+            paired[k] = true;
+            paired[j] = true;
+        }
+        let mut positions = Vec::with_capacity(m);
+        let mut subsets = Vec::with_capacity(order.len());
+        let mut pairs_per_subset = Vec::with_capacity(order.len());
+        for (q, angles) in order.iter().enumerate() {
+            let start = positions.len() as u32;
+            let mine: Vec<(usize, usize)> = pairs
+                .iter()
+                .copied()
+                .filter(|&(k, _)| subset_of[k] == q)
+                .collect();
+            positions.extend(mine.iter().map(|p| p.0));
+            positions.extend(mine.iter().map(|p| p.1));
+            positions.extend(angles.iter().copied().filter(|&k| !paired[k]));
+            subsets.push(start..positions.len() as u32);
+            pairs_per_subset.push(mine.len() as u32);
+        }
+        Ok(AngleLayout {
+            order: (options.subsets > 1 || !pairs.is_empty()).then_some(positions),
+            subsets,
+            pairs: pairs_per_subset,
+        })
+    }
+}
+
 /// The GPU state of one problem.
 pub struct Engine {
     sampling: Sampling,
@@ -145,64 +211,10 @@ impl Engine {
         options: EngineOptions,
     ) -> Result<Engine> {
         let slots = options.iterations_per_submit.max(1) + 1;
-        let m = sampling.geometry.angles.len() as u32;
-        let order = crate::mlem::subsets::ordered_subsets(m, options.subsets)?;
-        let ranges: Vec<recording::Angles> = order
-            .iter()
-            .scan(0u32, |start, q| {
-                let range = *start..*start + q.len() as u32;
-                *start = range.end;
-                Some(range)
-            })
-            .collect();
-        // Opposite angles: within each subset (all of them for MLEM) its
-        // pairs' firsts, then their partners, then the rest. Only pairs
-        // whose two angles fall in one subset are taken.
-        let pairs = if options.pair_opposite_angles
-            && sampling.model == crate::model::chord::Model::Chord
-            && options.back_projector == BackProjector::Matched
-        {
-            crate::model::chord::opposite_angle_pairs(&sampling)
-        } else {
-            Vec::new()
-        };
-        let mut subset_of = vec![0; m as usize];
-        for (q, angles) in order.iter().enumerate() {
-            for &k in angles {
-                subset_of[k] = q;
-            }
-        }
-        let pairs: Vec<(usize, usize)> = pairs
-            .into_iter()
-            .filter(|&(k, j)| subset_of[k] == subset_of[j])
-            .collect();
-        let mut paired = vec![false; m as usize];
-        for &(k, j) in &pairs {
-            paired[k] = true;
-            paired[j] = true;
-        }
-        let mut pairs_per_subset = Vec::with_capacity(order.len());
-        let device_order: Vec<usize> = order
-            .iter()
-            .enumerate()
-            .flat_map(|(q, angles)| {
-                let mine: Vec<(usize, usize)> = pairs
-                    .iter()
-                    .copied()
-                    .filter(|&(k, _)| subset_of[k] == q)
-                    .collect();
-                pairs_per_subset.push(mine.len() as u32);
-                let mut o: Vec<usize> = mine.iter().map(|p| p.0).collect();
-                o.extend(mine.iter().map(|p| p.1));
-                o.extend(angles.iter().copied().filter(|&k| !paired[k]));
-                o
-            })
-            .collect();
-        let angle_order: Option<Vec<usize>> =
-            (options.subsets > 1 || !pairs.is_empty()).then_some(device_order);
-        // The engine's own copy of the problem, its angles in subset order.
+        let layout = AngleLayout::of(&sampling, &options)?;
+        // The engine's own copy of the problem, its angles in its order.
         let mut device_sampling = sampling.clone();
-        if let Some(order) = &angle_order {
+        if let Some(order) = &layout.order {
             device_sampling.geometry.angles =
                 order.iter().map(|&k| sampling.geometry.angles[k]).collect();
             device_sampling.angle_table = order.iter().map(|&k| sampling.angle_table[k]).collect();
@@ -225,10 +237,10 @@ impl Engine {
 
         // Each subset's sensitivity is stored where the stack fits the
         // device's image depth and memory, else gathered before each update.
-        let dispatches = if options.subsets > 1 {
+        let mut dispatches = if options.subsets > 1 {
             let stored = dispatches
                 .clone()
-                .with_subsets(ranges.clone(), SubsetSensitivity::Stored);
+                .with_subsets(layout.subsets.clone(), SubsetSensitivity::Stored);
             let fits = {
                 let problem = Problem {
                     sampling: &device_sampling,
@@ -243,13 +255,12 @@ impl Engine {
             if fits && options.store_subset_sensitivities {
                 stored
             } else {
-                dispatches.with_subsets(ranges, SubsetSensitivity::Recomputed)
+                dispatches.with_subsets(layout.subsets, SubsetSensitivity::Recomputed)
             }
         } else {
             dispatches
         };
-        let mut dispatches = dispatches;
-        dispatches.pairs = pairs_per_subset;
+        dispatches.pairs = layout.pairs;
         let problem = Problem {
             sampling: &device_sampling,
             dispatches: &dispatches,
@@ -275,7 +286,7 @@ impl Engine {
         let nz = sampling.lattice.dims[2] as usize;
         let mut engine = Engine {
             sampling,
-            angle_order,
+            angle_order: layout.order,
             pair,
             dispatches,
             slots,
