@@ -373,6 +373,12 @@ fn variants() -> Vec<Variant> {
         ),
         ("UPDATE", "update.comp", "Update", table::LATTICE_GROUP),
         ("METRICS", "metrics.comp", "Metrics", table::LATTICE_GROUP),
+        (
+            "PROJECTION_TOTAL",
+            "projection_total.comp",
+            "ProjectionTotal",
+            table::CORRECTION_GROUP,
+        ),
     ] {
         v.push(Variant {
             name: name.into(),

@@ -4,13 +4,16 @@
 # Simulates two scenes on a 360-degree orbit (ANGLES angles of SIZE x SIZE,
 # Poisson noise at PSNR 32.9 dB, seed 1): 3D Shepp-Logan, and the small head
 # of benches/phantoms/small-head.txt (7% of the box). Reconstructs each on
-# CC and BCC (NN, the default chord model) four ways: with every skip (the
-# default), without the zero-point and empty-slice skips (--no-skip-zero),
-# without the opposite-angle pairs (--no-opposite-pairs), and without both;
-# prints the device seconds per iteration, each skip's speed-up alone and
-# both together, the lattice points at 0 after the last update, whether the
-# zero skips left the volumes byte for byte the same, and the relative L2
-# difference the pairs made (f32 summation order).
+# CC and BCC (NN, the default chord model) six ways: with every skip (the
+# default), with none, and with each one alone: the zero-point gathers
+# (--no-skip-zero off), the ray clip to the slice occupancy (--no-ray-clip
+# off), the zero-ray skip (--no-skip-zero-rays off) and the opposite-angle
+# pairs (--no-opposite-pairs off). Prints the device seconds per
+# iteration, each skip's speed-up alone (seconds with none / seconds with
+# it alone) and all together, the lattice points at 0 and the rays skipped
+# for measuring 0 in the last iteration, whether the exact skips left the
+# volume byte for byte the same, and the relative L2 difference the pairs
+# made (f32 summation order).
 # Needs: a release build of vkem and python3 with numpy.
 set -euo pipefail
 size=${1:?size}
@@ -22,21 +25,25 @@ here="$(cd "$(dirname "$0")/.." && pwd)"
 vkem="${CARGO_TARGET_DIR:-$here/target}/release/vkem"
 [ -x "$vkem" ] || { echo "build vkem first: cargo build --release" >&2; exit 1; }
 mkdir -p "$out"
-echo "| scene | lattice | s/iter all skips | s/iter none | zero skips alone | pairs alone | together | points at 0 | zero skips: same bytes | pairs: relative L2 |"
-echo "|---|---|---|---|---|---|---|---|---|---|"
+echo "| scene | lattice | s/iter all | s/iter none | zero points alone | ray clip alone | zero rays alone | pairs alone | together | points at 0 | rays skipped | exact skips: same bytes | pairs: relative L2 |"
+echo "|---|---|---|---|---|---|---|---|---|---|---|---|---|"
+every="--no-skip-zero --no-ray-clip --no-skip-zero-rays --no-opposite-pairs"
 for scene in shepp-logan small-head; do
   phantom=$scene
   [ "$scene" = small-head ] && phantom="$here/benches/phantoms/small-head.txt"
   "$vkem" simulate -o "$out/$scene" --phantom "$phantom" --angles "$angles" \
     --detector "$size,$size" --psnr 32.9 --seed 1 >/dev/null
   for lattice in cc bcc; do
-    for config in all nozero nopairs none; do
+    for config in all none zero clip rays pairs; do
       case $config in
         all) flags="" ;;
-        nozero) flags="--no-skip-zero" ;;
-        nopairs) flags="--no-opposite-pairs" ;;
-        none) flags="--no-skip-zero --no-opposite-pairs" ;;
+        none) flags="$every" ;;
+        zero) flags="${every/--no-skip-zero /}" ;;
+        clip) flags="${every/--no-ray-clip /}" ;;
+        rays) flags="${every/--no-skip-zero-rays /}" ;;
+        pairs) flags="${every/ --no-opposite-pairs/}" ;;
       esac
+      # shellcheck disable=SC2086
       "$vkem" reconstruct "$out/$scene" -o "$out/$scene-$lattice-$config" --lattice "$lattice" \
         --iterations "$iterations" $flags >/dev/null
     done
@@ -47,13 +54,16 @@ base, scene, lattice = sys.argv[1:]
 def run(config):
     rows = list(csv.DictReader(open(f"{base}-{config}.log.csv")))
     volume = np.fromfile(f"{base}-{config}.raw", dtype="<f4")
-    return sum(float(r["seconds"]) for r in rows) / len(rows), rows[-1]["zero_points"], volume
-(all_, zeros, v_all), (nozero, _, v_nozero), (nopairs, _, v_nopairs), (none, _, v_none) = (
-    run(c) for c in ("all", "nozero", "nopairs", "none"))
-exact = "yes" if np.array_equal(v_all, v_nozero) and np.array_equal(v_nopairs, v_none) else "NO"
-pairs = np.linalg.norm(v_all.astype(np.float64) - v_nopairs) / np.linalg.norm(v_nopairs.astype(np.float64))
-print(f"| {scene} | {lattice} | {all_:.4f} | {none:.4f} | {none / nopairs:.2f} | {none / nozero:.2f} | "
-      f"{none / all_:.2f} | {zeros} | {exact} | {pairs:.1e} |")
+    return sum(float(r["seconds"]) for r in rows) / len(rows), rows[-1], volume
+runs = {c: run(c) for c in ("all", "none", "zero", "clip", "rays", "pairs")}
+none = runs["none"][0]
+exact = "yes" if all(np.array_equal(runs[c][2], runs["none"][2]) for c in ("zero", "clip", "rays")) else "NO"
+v_none = runs["none"][2].astype(np.float64)
+pairs = np.linalg.norm(runs["pairs"][2] - v_none) / np.linalg.norm(v_none)
+alone = " | ".join(f"{none / runs[c][0]:.2f}" for c in ("zero", "clip", "rays", "pairs"))
+last = runs["all"][1]
+print(f"| {scene} | {lattice} | {runs['all'][0]:.4f} | {none:.4f} | {alone} | {none / runs['all'][0]:.2f} | "
+      f"{last['zero_points']} | {last['skipped_rays']} | {exact} | {pairs:.1e} |")
 PY
   done
 done

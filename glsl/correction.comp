@@ -1,6 +1,8 @@
 #version 450
 // Division-based correction c = y / p with the safety rules of src/mlem/mod.rs,
 // and this slot's Poisson log-likelihood partial sums and rule counters.
+// Its partials are the first half of the slot's (projection_total.comp
+// writes the second).
 // A fixed grid strides over the data so the partials have a fixed count.
 #extension GL_GOOGLE_include_directive : require
 
@@ -23,15 +25,15 @@ layout(std430, set = 0, binding = BINDING_COUNTERS) buffer Counters {
 };
 
 shared float partial[WORKGROUP_INVOCATIONS];
-shared uint group_counts[3];
+shared uint group_counts[4];
 
 void main() {
     uint lid = gl_LocalInvocationID.x;
-    if (lid < 3u) group_counts[lid] = 0u;
+    if (lid < 4u) group_counts[lid] = 0u;
     barrier();
 
     float ll = 0.0;
-    uint empty = 0u, unexplained = 0u, capped = 0u;
+    uint empty = 0u, unexplained = 0u, capped = 0u, skipped = 0u;
     uint stride = gl_NumWorkGroups.x * WORKGROUP_X;
     // The data of the angles [angle_begin, angle_end) (all of them for MLEM).
     uint view = g.nu * g.nv;
@@ -41,7 +43,12 @@ void main() {
         float y = imageLoad(measured, t).x;
         float p = imageLoad(model, t).x;
         float c;
-        if (p <= MODEL_FLOOR) {
+        if (pc.skip_zero_rays != 0u && y == 0.0) {
+            // Not projected (or not needed): 0 whatever p is; the -p of
+            // every ray comes from projection_total.comp.
+            c = 0.0;
+            skipped += 1u;
+        } else if (p <= MODEL_FLOOR) {
             c = 0.0;
             if (y > 0.0) unexplained += 1u; else empty += 1u;
         } else {
@@ -51,7 +58,8 @@ void main() {
                 capped += 1u;
             }
             // In the data's units, divided by the scale: y (log p + log scale) - p.
-            ll += (y > 0.0 ? y * (log(p) + pc.log_data_scale) : 0.0) - p;
+            ll += (y > 0.0 ? y * (log(p) + pc.log_data_scale) : 0.0);
+            if (pc.skip_zero_rays == 0u) ll -= p;
         }
         imageStore(ratio, t, vec4(c));
     }
@@ -59,6 +67,7 @@ void main() {
     if (empty > 0u) atomicAdd(group_counts[0], empty);
     if (unexplained > 0u) atomicAdd(group_counts[1], unexplained);
     if (capped > 0u) atomicAdd(group_counts[2], capped);
+    if (skipped > 0u) atomicAdd(group_counts[3], skipped);
     partial[lid] = ll;
     barrier();
     for (uint w = WORKGROUP_INVOCATIONS / 2u; w > 0u; w >>= 1u) {
@@ -71,5 +80,6 @@ void main() {
         if (group_counts[0] > 0u) atomicAdd(counters[base + COUNTER_EMPTY_RAYS], group_counts[0]);
         if (group_counts[1] > 0u) atomicAdd(counters[base + COUNTER_UNEXPLAINED_RAYS], group_counts[1]);
         if (group_counts[2] > 0u) atomicAdd(counters[base + COUNTER_CAPPED_RATIOS], group_counts[2]);
+        if (group_counts[3] > 0u) atomicAdd(counters[base + COUNTER_SKIPPED_RAYS], group_counts[3]);
     }
 }

@@ -23,6 +23,8 @@ layout(set = 0, binding = BINDING_COEFFICIENTS, r32f) uniform readonly image3D v
 layout(set = 0, binding = BINDING_VOLUME, r32f) uniform readonly image3D volume;
 #endif
 layout(set = 0, binding = BINDING_MODEL, r32f) uniform writeonly image3D model;
+layout(set = 0, binding = BINDING_MEASURED, r32f) uniform readonly image3D measured;
+#include "zero_rays.glsl"
 
 // Value of sum_j l_j phi(q - t_j) at index coordinates q.
 float interpolate(vec3 q) {
@@ -83,7 +85,8 @@ float interpolate(vec3 q) {
 // Sum of l_j |ray ∩ cell_j| over the cells the sub-ray (u, v) crosses: per
 // storage slice its height can meet, the cells along the ray's major axis
 // and, for each, the 1 to 3 minor neighbours it can cross; cell_chord
-// decides (0 for a candidate the ray misses).
+// decides (0 for a candidate the ray misses). Only the cells within the
+// slice's occupancy bound are visited: the others hold 0.
 float ray_chord_sum(vec4 e, ChordEntry ce, float u, float v) {
 #ifdef LATTICE_CC
     int k_lo = cc_slice(v);
@@ -96,19 +99,21 @@ float ray_chord_sum(vec4 e, ChordEntry ce, float u, float v) {
     int k_hi = int(clamp(floor(q2 + 1.001), -1.0, float(g.nz) - 1.0));
 #endif
     bool y_major = chord_y_major(e);
-    int n_major = int(y_major ? g.ny : g.nx);
     int n_minor = int(y_major ? g.nx : g.ny);
     float sum = 0.0;
     for (int kz = k_lo; kz <= k_hi; ++kz) {
+        ivec4 occupied;
+        if (!slice_bounds(kz, kz, occupied)) continue;
 #ifdef LATTICE_CC
         float shift = 0.0;
 #else
         float shift = 0.5 * float(kz & 1);
 #endif
         vec3 line = chord_line(e, u, shift);
-        for (int m = 0; m < n_major; ++m) {
+        ivec4 walk = chord_walk_bounds(line, y_major, occupied);
+        for (int m = walk.x; m <= walk.y; ++m) {
             ivec2 range = chord_minor_range(line, m, n_minor);
-            for (int n = range.x; n <= range.y; ++n) {
+            for (int n = max(range.x, walk.z); n <= min(range.y, walk.w); ++n) {
                 ivec3 t = y_major ? ivec3(n, m, kz) : ivec3(m, n, kz);
                 vec3 x = texel_position(t);
                 float w = cell_chord(e, ce, x, point_u(e, x), kz, u, v);
@@ -126,6 +131,10 @@ void main() {
     // The dispatch covers the angles [angle_begin, angle_end).
     uint k = pc.angle_begin + gl_GlobalInvocationID.z;
     if (a >= g.nu || b >= g.nv || k >= pc.angle_end) return;
+    if (measured_zero(a, b, k)) {
+        imageStore(model, ivec3(a, b, k), vec4(0.0));
+        return;
+    }
     vec4 e = angle_table[k];
 #ifdef MODEL_CHORD
     ChordEntry ce = chord_table[k];
@@ -137,13 +146,20 @@ void main() {
             vec2 uv = sub_ray(centre, i, j);
 #if KERNEL_RADIUS == 0
             // Nothing but zeros on its way: it adds 0.
-            if (ray_slices_empty(uv.y)) continue;
+            ivec2 slices = ray_slices(uv.y);
+            ivec4 occupied;
+            if (!slice_bounds(slices.x, slices.y, occupied)) continue;
 #endif
 #ifdef MODEL_CHORD
             sum += ray_chord_sum(e, ce, uv.x, uv.y);
 #else
             uint lo, hi;
-            if (ray_sample_range(e, uv.x, uv.y, lo, hi)) {
+            bool hit = ray_sample_range(e, uv.x, uv.y, lo, hi);
+#if KERNEL_RADIUS == 0
+            // Its samples outside the occupied rectangles add 0 too.
+            hit = hit && clip_samples_to(e, uv.x, occupied, lo, hi);
+#endif
+            if (hit) {
                 for (uint s = lo; s <= hi; ++s) {
                     sum += interpolate(sample_coords(e, uv.x, uv.y, s));
                 }

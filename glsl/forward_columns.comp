@@ -25,6 +25,8 @@
 
 layout(set = 0, binding = BINDING_VOLUME, r32f) uniform readonly image3D volume;
 layout(set = 0, binding = BINDING_MODEL, r32f) uniform writeonly image3D model;
+layout(set = 0, binding = BINDING_MEASURED, r32f) uniform readonly image3D measured;
+#include "zero_rays.glsl"
 
 float acc[ROW_BLOCK];
 // With one ray per pixel, the slice of each row of the block (-1: none).
@@ -77,10 +79,25 @@ void main() {
             slice_of_row[rr] = -1;
         }
     }
-    // With one ray per pixel, a block of such rows projects to 0.
-    bool any_row = false;
-    for (int rr = 0; rr < ROW_BLOCK; ++rr) any_row = any_row || slice_of_row[rr] >= 0;
-    if (g.rays == 1u && !any_row) {
+    // The slices the block's sub-rays can meet, and the rectangle that
+    // holds their non-zero points: the walk stays inside it, and a block
+    // whose slices are all empty projects to 0 (in the model image; rows
+    // skipped for their 0 measurement hold 0 too, as forward.comp's).
+    vec2 first = sub_ray(pixel_uv(a, uint(b0)), 0u, 0u);
+    vec2 last = sub_ray(pixel_uv(a, uint(b0 + rows - 1)), 0u, g.rays - 1u);
+    int k_first = int(floor((first.y - g.origin_z) * g.inv_spacing + 0.5));
+    int k_last = int(floor((last.y - g.origin_z) * g.inv_spacing + 0.5));
+    // Rows that measured 0 need no projection: a block of them is skipped.
+    bool measured_row = false;
+    for (int rr = 0; rr < rows; ++rr) measured_row = measured_row || !measured_zero(a, uint(b0 + rr), k);
+    ivec4 occupied;
+    bool any_row = measured_row && slice_bounds(min(k_first, k_last) - 1, max(k_first, k_last) + 1, occupied);
+    if (g.rays == 1u) {
+        bool row = false;
+        for (int rr = 0; rr < ROW_BLOCK; ++rr) row = row || slice_of_row[rr] >= 0;
+        any_row = any_row && row;
+    }
+    if (!any_row) {
         for (int rr = 0; rr < rows; ++rr) imageStore(model, ivec3(a, b0 + rr, k), vec4(0.0));
         return;
     }
@@ -90,12 +107,12 @@ void main() {
 #ifdef MODEL_CHORD
         ChordEntry ce = chord_table[k];
         bool y_major = chord_y_major(e);
-        int n_major = int(y_major ? g.ny : g.nx);
         int n_minor = int(y_major ? g.nx : g.ny);
         vec3 line = chord_line(e, u, 0.0);
-        for (int m = 0; m < n_major; ++m) {
+        ivec4 walk = chord_walk_bounds(line, y_major, occupied);
+        for (int m = walk.x; m <= walk.y; ++m) {
             ivec2 range = chord_minor_range(line, m, n_minor);
-            for (int n = range.x; n <= range.y; ++n) {
+            for (int n = max(range.x, walk.z); n <= min(range.y, walk.w); ++n) {
                 ivec2 cell = y_major ? ivec2(n, m) : ivec2(m, n);
                 precise float du = u - point_u(e, texel_position(ivec3(cell, 0)));
                 float w = chord_cc(e, ce, du);
@@ -107,6 +124,8 @@ void main() {
         // The clip in t depends on u only; a height inside the box passes
         // its z test, which slice_of makes per row.
         if (!ray_sample_range(e, u, g.box_lo_z, lo, hi)) continue;
+        // Samples outside the block's occupied rectangle add 0.
+        if (!clip_samples_to(e, u, occupied, lo, hi)) continue;
         for (uint s = lo; s <= hi; ++s) {
             vec3 q = sample_coords(e, u, 0.0, s);
             precise vec2 r = floor(q.xy + 0.5);

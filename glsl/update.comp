@@ -15,11 +15,13 @@ layout(set = 0, binding = BINDING_SENSITIVITY, r32f) uniform readonly image3D se
 layout(std430, set = 0, binding = BINDING_COUNTERS) buffer Counters {
     uint counters[];
 };
+// The bounding rectangle of each slice's non-zero points, in
+// occupancy.glsl's encoding (cleared before the update).
 layout(std430, set = 0, binding = BINDING_SLICE_OCCUPANCY) buffer SliceOccupancy {
-    uint occupied[];
+    uint bounds[];
 };
-// Which of this workgroup's slices keep a non-zero point.
-shared uint live[WORKGROUP_Z];
+// The same for this workgroup's part of each of its slices.
+shared uint live[WORKGROUP_Z][4];
 
 shared uint unseen;
 shared uint negative;
@@ -31,7 +33,9 @@ void main() {
         negative = 0u;
         zeros = 0u;
     }
-    if (gl_LocalInvocationIndex < WORKGROUP_Z) live[gl_LocalInvocationIndex] = 0u;
+    if (gl_LocalInvocationIndex < WORKGROUP_Z) {
+        for (int w = 0; w < 4; ++w) live[gl_LocalInvocationIndex][w] = 0u;
+    }
     barrier();
     ivec3 t = ivec3(gl_GlobalInvocationID);
     if (all(lessThan(t, ivec3(g.nx, g.ny, g.nz)))) {
@@ -48,13 +52,25 @@ void main() {
         } else {
             atomicAdd(unseen, 1u);
         }
-        if (l == 0.0) atomicAdd(zeros, 1u); else live[gl_LocalInvocationID.z] = 1u;
+        if (l == 0.0) {
+            atomicAdd(zeros, 1u);
+        } else {
+            uint z = gl_LocalInvocationID.z;
+            atomicMax(live[z][0], g.nx - uint(t.x));
+            atomicMax(live[z][1], uint(t.x) + 1u);
+            atomicMax(live[z][2], g.ny - uint(t.y));
+            atomicMax(live[z][3], uint(t.y) + 1u);
+        }
         imageStore(volume, t, vec4(l));
     }
     barrier();
     uint slice = gl_WorkGroupID.z * WORKGROUP_Z + gl_LocalInvocationIndex;
-    if (gl_LocalInvocationIndex < WORKGROUP_Z && slice < g.nz && live[gl_LocalInvocationIndex] != 0u) {
-        atomicOr(occupied[slice], 1u);
+    if (gl_LocalInvocationIndex < WORKGROUP_Z && slice < g.nz && live[gl_LocalInvocationIndex][1] != 0u) {
+        for (uint w = 0u; w < 4u; ++w) {
+            // Read first: most workgroups of a slice do not widen it.
+            uint v = live[gl_LocalInvocationIndex][w];
+            if (bounds[4u * slice + w] < v) atomicMax(bounds[4u * slice + w], v);
+        }
     }
     if (gl_LocalInvocationIndex == 0u && unseen > 0u) {
         atomicAdd(counters[pc.slot * COUNTERS_PER_SLOT + COUNTER_UNSEEN_POINTS], unseen);

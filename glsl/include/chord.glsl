@@ -158,4 +158,27 @@ ivec2 chord_minor_range(vec3 line, int m, int n_minor) {
     return ivec2(int(lo), int(hi));
 }
 
+// The walk of the line clipped to the storage-index rectangle r (x_lo,
+// x_hi, y_lo, y_hi) outside which every cell holds 0 (occupancy.glsl):
+// the major indices [x, y] whose cells within r it can cross (empty when
+// x > y), and r's minor range [z, w]. Two cells of slack along the minor
+// axis (the slope is at most 1) keep the cut conservative; cell_chord
+// decides the candidates.
+ivec4 chord_walk_bounds(vec3 line, bool y_major, ivec4 r) {
+    ivec2 major = y_major ? r.zw : r.xy;
+    ivec2 minor = y_major ? r.xy : r.zw;
+    float lo_minor = float(minor.x) - 2.0;
+    float hi_minor = float(minor.y) + 2.0;
+    if (abs(line.z) > 1e-6) {
+        float a = line.y + (lo_minor - line.x) / line.z;
+        float b = line.y + (hi_minor - line.x) / line.z;
+        float lo = clamp(floor(min(a, b)), float(major.x), float(major.y) + 1.0);
+        float hi = clamp(ceil(max(a, b)), float(major.x) - 1.0, float(major.y));
+        major = ivec2(int(lo), int(hi));
+    } else if (line.x < lo_minor || line.x > hi_minor) {
+        major = ivec2(0, -1);
+    }
+    return ivec4(major, minor);
+}
+
 #endif

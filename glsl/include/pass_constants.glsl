@@ -13,6 +13,9 @@
 // Not a safety rule: points whose value the update left at 0 (the next
 // gather skips them).
 #define COUNTER_ZERO_POINTS 5
+// Not a safety rule: rays that measured 0, whose correction (and, with
+// their opposite partner's 0, projection) was skipped.
+#define COUNTER_SKIPPED_RAYS 6
 
 // Per-dispatch values.
 layout(push_constant) uniform PassConstants {
@@ -41,7 +44,14 @@ layout(push_constant) uniform PassConstants {
     // Gather of the back-projection: 1 when points whose value is 0 are
     // skipped (glsl/include/skip.glsl).
     uint skip_zero;
-    uint pad;
+    // Forward projection and correction of MLEM: 1 when rays that measured
+    // 0 are skipped (their correction is 0 whatever they project; the
+    // log-likelihood takes the sum of every projection from
+    // projection_total.comp instead).
+    uint skip_zero_rays;
+    // Forward projection of opposite pairs' firsts: how many angles after
+    // each its partner is stored (0: no partner).
+    uint partner_offset;
 } pc;
 
 #endif

@@ -58,6 +58,16 @@ pub struct ReconstructArgs {
     /// comparing the two).
     #[arg(long)]
     pub no_skip_zero: bool,
+    /// Walk every cell of every slice a nearest-neighbour ray crosses,
+    /// also the slices and the parts of slices where the estimate is 0
+    /// (they add 0, so the clip changes no bit; for comparing the two).
+    #[arg(long)]
+    pub no_ray_clip: bool,
+    /// Project and correct every ray, also those that measured 0 (whose
+    /// correction is 0 whatever they project, so the skip changes no bit
+    /// of the estimate; for comparing the two).
+    #[arg(long)]
+    pub no_skip_zero_rays: bool,
     /// Project and gather both angles of each opposite pair (theta and
     /// theta + pi) instead of mirroring one (chord model; the same matrix,
     /// for comparing the two).
@@ -320,6 +330,8 @@ pub fn run(args: &ReconstructArgs) -> Result<()> {
         column_forward: !args.per_ray_forward,
         subsets: args.subsets,
         skip_zero_points: !args.no_skip_zero,
+        clip_rays_to_occupancy: !args.no_ray_clip,
+        skip_zero_rays: !args.no_skip_zero_rays,
         pair_opposite_angles: !args.no_opposite_pairs,
         ..Default::default()
     };

@@ -212,7 +212,12 @@ impl Engine {
             self.run(&ops, "MLEM iterations")?;
             let wall = started.elapsed().as_secs_f64();
             let (seconds, phases) = self.phase_seconds(n, wall)?;
-            let (ll, counts, zeros) = self.read_statistics(n + 1)?;
+            let SlotStatistics {
+                log_likelihood: ll,
+                counts,
+                zero_points,
+                skipped_rays,
+            } = self.read_statistics(n + 1)?;
             let figures = self.read_figures(n)?;
             if done == 0 {
                 // With subsets, slot 0 sees only the first subset's rays.
@@ -235,7 +240,8 @@ impl Engine {
                         f64::NAN
                     },
                     counts: counts[i],
-                    zero_points: zeros[i],
+                    zero_points: zero_points[i],
+                    skipped_rays: skipped_rays[i],
                     figures: figures.get(i).copied(),
                     phases: phases.get(i).copied(),
                 });
@@ -319,16 +325,16 @@ impl Engine {
             .collect())
     }
 
-    /// Log-likelihood, safety counts and zero points (after the update) of
-    /// the first `slots` slots.
-    #[allow(clippy::type_complexity)]
-    fn read_statistics(&mut self, slots: u32) -> Result<(Vec<f64>, Vec<SafetyCounts>, Vec<u64>)> {
+    /// Log-likelihood, safety counts, zero points (after the update) and
+    /// skipped rays of the first `slots` slots.
+    fn read_statistics(&mut self, slots: u32) -> Result<SlotStatistics> {
         let partials = self.download(Resource::LogLikelihood)?;
         let counters: Vec<u32> = self.download_as(Resource::Counters)?;
-        let g = self.dispatches.correction[0] as usize;
+        // The correction's partials, then the projection total's.
+        let g = 2 * self.dispatches.correction[0] as usize;
         // The partials are the log-likelihood divided by the data scale.
         let scale = f64::from(self.data_scale);
-        let ll = (0..slots as usize)
+        let log_likelihood = (0..slots as usize)
             .map(|s| {
                 scale
                     * partials[s * g..(s + 1) * g]
@@ -337,9 +343,10 @@ impl Engine {
                         .sum::<f64>()
             })
             .collect();
+        let slot = |s: usize| &counters[s * COUNTERS_PER_SLOT as usize..];
         let counts = (0..slots as usize)
             .map(|s| {
-                let c = &counters[s * COUNTERS_PER_SLOT as usize..];
+                let c = slot(s);
                 SafetyCounts {
                     empty_rays: u64::from(c[0]),
                     unexplained_rays: u64::from(c[1]),
@@ -349,9 +356,24 @@ impl Engine {
                 }
             })
             .collect();
-        let zeros = (0..slots as usize)
-            .map(|s| u64::from(counters[s * COUNTERS_PER_SLOT as usize + 5]))
-            .collect();
-        Ok((ll, counts, zeros))
+        let word = |w: usize| (0..slots as usize).map(|s| u64::from(slot(s)[w])).collect();
+        Ok(SlotStatistics {
+            log_likelihood,
+            counts,
+            zero_points: word(5),
+            skipped_rays: word(6),
+        })
     }
+}
+
+/// What the statistics slots of a submit hold, one entry per slot
+/// (glsl/include/pass_constants.glsl's counters).
+struct SlotStatistics {
+    log_likelihood: Vec<f64>,
+    counts: Vec<SafetyCounts>,
+    /// Lattice points the update left at 0.
+    zero_points: Vec<u64>,
+    /// Rays that measured 0, neither corrected nor (unless their
+    /// opposite partner measured more) projected.
+    skipped_rays: Vec<u64>,
 }

@@ -28,6 +28,7 @@ pub use driver::{MlemResult, MlemSettings};
 pub use pipelines::PairKey;
 pub use recording::{Op, Pass};
 pub use resources::Resource;
+pub use transfer::slice_bounds;
 
 use crate::model::geometry::Sampling;
 use crate::model::kernel::BackProjector;
@@ -74,6 +75,18 @@ pub struct EngineOptions {
     /// stay 0 under the multiplicative update, so the result is the same
     /// bit for bit (not with a prefiltered pair, where it is never done).
     pub skip_zero_points: bool,
+    /// Nearest neighbour: skip the storage slices whose points are all 0
+    /// in the forward projection, and clip each ray to the rectangle that
+    /// holds a slice's non-zero points (the update keeps both up to date).
+    /// The cells left out add 0, so the result is the same bit for bit.
+    pub clip_rays_to_occupancy: bool,
+    /// Matched pairs: neither project nor correct the rays that measured 0
+    /// (their correction is 0 whatever they project); the log-likelihood
+    /// takes the sum of every ray's projection from `sum_j l_j s_j`. The
+    /// estimate is the same bit for bit, the log-likelihood within f32
+    /// summation (1e-6). With subsets the final projection of each submit
+    /// is computed whole (the sensitivity held is one subset's).
+    pub skip_zero_rays: bool,
     /// Chord model, matched: project and gather each pair of opposite
     /// angles (of one subset) once ([`crate::model::chord::opposite_angle_pairs`];
     /// none where the detector is not mirrored). The same matrix; the f32
@@ -92,6 +105,8 @@ impl Default for EngineOptions {
             subsets: 1,
             store_subset_sensitivities: true,
             skip_zero_points: true,
+            clip_rays_to_occupancy: true,
+            skip_zero_rays: true,
             pair_opposite_angles: true,
         }
     }
@@ -234,6 +249,9 @@ impl Engine {
             limits::loop_budget(&device.info.name),
         );
         dispatches.skip_zero_points = options.skip_zero_points && !sampling.kernel.prefiltered();
+        dispatches.clip_rays = options.clip_rays_to_occupancy;
+        dispatches.skip_zero_rays =
+            options.skip_zero_rays && options.back_projector == BackProjector::Matched;
 
         // Each subset's sensitivity is stored where the stack fits the
         // device's image depth and memory, else gathered before each update.
@@ -283,7 +301,6 @@ impl Engine {
         };
         let mut commands = Commands::new(device)?;
         resources.initialise_images(device, &mut commands)?;
-        let nz = sampling.lattice.dims[2] as usize;
         let mut engine = Engine {
             sampling,
             angle_order: layout.order,
@@ -302,7 +319,11 @@ impl Engine {
         };
         // Until a volume is uploaded, every slice counts as occupied (so
         // that a forward projection of the images' contents skips nothing).
-        engine.upload(Resource::SliceOccupancy, &vec![1.0; nz])?;
+        let dims = engine.sampling.lattice.dims;
+        engine.write_words(
+            Resource::SliceOccupancy,
+            &transfer::every_slice_occupied(dims),
+        )?;
         Ok(engine)
     }
 

@@ -35,6 +35,10 @@ impl PairKey {
             Pass::Update,
             Pass::Metrics,
         ];
+        // The zero-ray skip's log-likelihood needs s = A^T 1.
+        if self.back == BackProjector::Matched {
+            passes.push(Pass::ProjectionTotal);
+        }
         // CC nearest neighbour's separable forms (recording.rs chooses).
         if self.lattice == LatticeKind::Cc && self.kernel == Kernel::Nearest {
             passes.push(Pass::ForwardColumns);
@@ -305,6 +309,7 @@ mod tests {
                 (Resource::AngleTable, true, false),
                 (Resource::Volume, true, false),
                 (Resource::SliceOccupancy, true, false),
+                (Resource::Measured, true, false),
                 (Resource::Model, false, true),
             ]
         );

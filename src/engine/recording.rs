@@ -56,6 +56,9 @@ pub enum Pass {
     MirrorModel,
     /// Opposite angles: the partners' corrections folded into the firsts'.
     FoldRatios,
+    /// The zero-ray skip: the sum of every ray's projection, from the
+    /// lattice (`sum_j l_j s_j`), into the log-likelihood.
+    ProjectionTotal,
 }
 
 /// Where a step of the Chebyshev prefilter reads and writes (iterates x_k,
@@ -118,7 +121,8 @@ impl Pass {
             };
         }
         let (reads, writes): (&[Resource], &[Resource]) = match self {
-            Pass::Forward => (&[Volume, Coefficients, SliceOccupancy], &[Model]),
+            // The measurements for the zero-ray skip.
+            Pass::Forward => (&[Volume, Coefficients, SliceOccupancy, Measured], &[Model]),
             // A gather split over angles adds to what it stored before.
             // A gather reads the volume for the zero-point skip.
             Pass::Backproject => (&[Ratio, Backprojection, Volume], &[Backprojection]),
@@ -139,7 +143,7 @@ impl Pass {
                 &[Volume, Counters, SliceOccupancy],
             ),
             Pass::Metrics => (&[Volume, Truth, Region], &[Metrics]),
-            Pass::ForwardColumns => (&[Volume, SliceOccupancy], &[Model]),
+            Pass::ForwardColumns => (&[Volume, SliceOccupancy, Measured], &[Model]),
             Pass::BinRows => (&[Ratio], &[BinnedRatio]),
             // Split over angles, it adds to what it stored before.
             Pass::GatherBinned => (&[BinnedRatio, Backprojection, Volume], &[Backprojection]),
@@ -149,6 +153,7 @@ impl Pass {
             Pass::GatherColumnsSensitivity => (&[Sensitivity], &[Sensitivity]),
             Pass::MirrorModel => (&[Model], &[Model]),
             Pass::FoldRatios => (&[Ratio], &[Ratio]),
+            Pass::ProjectionTotal => (&[Volume, Sensitivity], &[LogLikelihood]),
             // The x pass reads the volume and, in its back substitution,
             // the coefficients it wrote.
             Pass::Prefilter(PrefilterTarget::Coefficients, 0) => {
@@ -188,8 +193,14 @@ pub struct PassConstants {
     /// Update (ordered subsets): a point the subset does not see keeps its value.
     pub keep_unseen: u32,
     /// Gather of the back-projection: skip points whose value is 0.
+    /// Forward projection: clip rays to the slice occupancy.
     pub skip_zero: u32,
-    pub pad: u32,
+    /// Forward projection and correction of MLEM: skip the rays that
+    /// measured 0.
+    pub skip_zero_rays: u32,
+    /// Forward projection of opposite pairs' firsts: the angles from each
+    /// to its partner (0: none).
+    pub partner_offset: u32,
 }
 
 /// One recorded operation.
@@ -384,6 +395,14 @@ pub struct Dispatches {
     /// with a prefiltered pair, whose filter mixes them into their
     /// neighbours').
     pub skip_zero_points: bool,
+    /// The nearest-neighbour forward projections skip the storage slices
+    /// that hold only zeros and clip their rays to each slice's occupied
+    /// rectangle (glsl/include/occupancy.glsl).
+    pub clip_rays: bool,
+    /// The rays that measured 0 are neither projected nor corrected
+    /// (matched pairs only: the log-likelihood then takes the sum of all
+    /// projections from `sum_j l_j s_j`, which needs `s = A^T 1`).
+    pub skip_zero_rays: bool,
     /// Opposite angles paired (chord model), per subset: the subset's
     /// angles [b, b + P) are its pairs' firsts, [b + P, b + 2P) their
     /// partners (theta + pi), the rest unpaired; its forward projection
@@ -486,6 +505,8 @@ impl Dispatches {
             subset_sensitivity: SubsetSensitivity::Whole,
             nz: c.nz,
             skip_zero_points: false,
+            clip_rays: false,
+            skip_zero_rays: false,
             pairs: vec![0],
         }
     }
@@ -521,7 +542,7 @@ impl Dispatches {
             Pass::ForwardColumns => self
                 .forward_columns
                 .expect("a column-form forward projection without its dispatch"),
-            Pass::Correction => self.correction,
+            Pass::Correction | Pass::ProjectionTotal => self.correction,
             Pass::Metrics => self.metrics,
             Pass::Prefilter(_, axis) => match self.prefilter {
                 Some(PrefilterDispatch::Lines(groups)) => groups[axis as usize],
@@ -545,7 +566,8 @@ impl Dispatches {
         };
         let partials_per_slot = match pass {
             Pass::Metrics => self.metrics[0] * self.metrics[1],
-            _ => self.correction[0],
+            // The correction's partials, then the projection total's.
+            _ => 2 * self.correction[0],
         };
         let mut constants = PassConstants {
             slot,
@@ -559,7 +581,8 @@ impl Dispatches {
             accumulate: 0,
             keep_unseen: 0,
             skip_zero: 0,
-            pad: 0,
+            skip_zero_rays: 0,
+            partner_offset: 0,
         };
         adjust(&mut constants);
         Op::Dispatch {
@@ -687,6 +710,13 @@ impl Dispatches {
 
     /// The forward projection of the volume at the angles `angles`.
     pub fn forward_ops_for(&self, slot: u32, angles: &Angles) -> Vec<Op> {
+        self.forward_ops_skipping(slot, angles, false)
+    }
+
+    /// As [`Dispatches::forward_ops_for`]; with `skip_zero_rays` the rays
+    /// that measured 0 (both of a pair) are left at 0, not projected.
+    fn forward_ops_skipping(&self, slot: u32, angles: &Angles, skip_zero_rays: bool) -> Vec<Op> {
+        let pairs = self.pairs_of(angles);
         let mut ops = self.prefilter_ops(PrefilterTarget::Coefficients);
         let pass = match self.forward_columns {
             Some(_) => Pass::ForwardColumns,
@@ -699,11 +729,34 @@ impl Dispatches {
         {
             let mut op = self.op_for(pass, slot, range);
             if let Op::Dispatch { constants, .. } = &mut op {
-                constants.skip_zero = u32::from(self.skip_zero_points);
+                constants.skip_zero = u32::from(self.clip_rays);
+                constants.skip_zero_rays = u32::from(skip_zero_rays);
+                // The firsts of the pairs come first.
+                if pairs > 0 && range.start == angles.start {
+                    constants.partner_offset = pairs;
+                }
             }
             ops.push(op);
         }
         ops.extend(self.pair_op(Pass::MirrorModel, slot, angles));
+        ops
+    }
+
+    /// The correction of the angles `angles` into slot `slot`; with
+    /// `skip_zero_rays`, preceded by the projection total that stands in
+    /// for the skipped rays' projections in the log-likelihood (with
+    /// subsets, where the subset's log-likelihood is not reported and the
+    /// sensitivity held is not the subset's yet, without it).
+    fn correction_ops(&self, slot: u32, angles: &Angles, skip_zero_rays: bool) -> Vec<Op> {
+        let mut ops = Vec::new();
+        if skip_zero_rays && self.subset_sensitivity == SubsetSensitivity::Whole {
+            ops.push(self.op(Pass::ProjectionTotal, slot));
+        }
+        let mut op = self.op_for(Pass::Correction, slot, angles);
+        if let Op::Dispatch { constants, .. } = &mut op {
+            constants.skip_zero_rays = u32::from(skip_zero_rays);
+        }
+        ops.push(op);
         ops
     }
 
@@ -843,9 +896,9 @@ pub fn osem_ops(first: u32, n: u32, d: &Dispatches, timestamps: bool, metrics: b
     for i in 0..n {
         let q = ((first + i) % s) as usize;
         let angles = &d.subsets[q];
-        ops.extend(d.forward_ops_for(i, angles));
+        ops.extend(d.forward_ops_skipping(i, angles, d.skip_zero_rays));
         stamp(&mut ops, Phase::Forward, i);
-        ops.push(d.op_for(Pass::Correction, i, angles));
+        ops.extend(d.correction_ops(i, angles, d.skip_zero_rays));
         stamp(&mut ops, Phase::Correction, i);
         ops.extend(d.back_ops_for(i, angles));
         match d.subset_sensitivity {
@@ -870,8 +923,11 @@ pub fn osem_ops(first: u32, n: u32, d: &Dispatches, timestamps: bool, metrics: b
         }
         stamp(&mut ops, Phase::Metrics, i);
     }
-    ops.extend(d.forward_ops(n));
-    ops.push(d.op(Pass::Correction, n));
+    // With subsets the sensitivity now held is one subset's, not the
+    // whole acquisition's that the projection total needs.
+    let skip = d.skip_zero_rays && d.subset_sensitivity == SubsetSensitivity::Whole;
+    ops.extend(d.forward_ops_skipping(n, &d.all_angles(), skip));
+    ops.extend(d.correction_ops(n, &d.all_angles(), skip));
     ops
 }
 
@@ -896,6 +952,8 @@ mod tests {
             subset_sensitivity: SubsetSensitivity::Whole,
             nz: 1,
             skip_zero_points: false,
+            clip_rays: false,
+            skip_zero_rays: false,
             pairs: vec![0],
         }
     }

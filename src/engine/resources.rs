@@ -128,7 +128,8 @@ impl Problem<'_> {
                     [1, 1, 1]
                 },
             ),
-            Size::Slices => Extent::Buffer(4 * u64::from(lattice[2])),
+            // Four words per slice (its occupied rectangle).
+            Size::Slices => Extent::Buffer(16 * u64::from(lattice[2])),
             Size::PerSlot { words, per } => {
                 let d = self.dispatches;
                 let units = match per {

@@ -157,7 +157,7 @@ pub const RESOURCES: &[ResourceRow] = &[
         StorageBuffer,
         Size::Slices,
         "slice occupancy",
-        "Per storage slice, non-zero when some point of it holds a non-zero value (the update sets it; a forward ray whose slices are all empty is 0).",
+        "Per storage slice, the bounding rectangle of its points that hold a non-zero value (the update sets it; the forward passes skip empty slices and clip rays to the rectangles).",
     ),
     row(
         "SubsetSensitivities",
@@ -191,11 +191,11 @@ pub const RESOURCES: &[ResourceRow] = &[
         "LogLikelihood",
         StorageBuffer,
         Size::PerSlot {
-            words: 1,
+            words: 2,
             per: Per::CorrectionGroup,
         },
         "log-likelihood partials",
-        "Log-likelihood partial sums, one row per slot.",
+        "Log-likelihood partial sums, one row per slot: the correction's, then the projection total's (zero-ray skip).",
     ),
     row(
         "Counters",
@@ -269,7 +269,7 @@ pub const RESOURCES: &[ResourceRow] = &[
 ];
 
 /// Safety-rule counters per statistics slot (`COUNTER_*` in GLSL).
-pub const COUNTERS_PER_SLOT: u32 = 6;
+pub const COUNTERS_PER_SLOT: u32 = 7;
 
 /// Workgroup shape of the passes with one invocation per ray (a, b, k).
 pub const RAY_GROUP: [u32; 3] = [8, 8, 1];

@@ -61,10 +61,26 @@ impl Engine {
         );
         let reordered = self.reorder(r, values, true);
         let values = reordered.as_deref().unwrap_or(values);
+        self.write_words(r, bytemuck::cast_slice(values))?;
+        if r == Resource::Sensitivity {
+            self.sensitivity_ready = true;
+        }
+        if r == Resource::Volume {
+            // Where the volume is non-zero (the update keeps this up to
+            // date on the device).
+            let bounds = slice_bounds(values, self.sampling.lattice.dims);
+            self.write_words(Resource::SliceOccupancy, &bounds)?;
+        }
+        Ok(())
+    }
+
+    /// Copies 4-byte words into an image or buffer resource, as they are.
+    pub(super) fn write_words(&mut self, r: Resource, words: &[u32]) -> Result<()> {
+        debug_assert_eq!(words.len(), self.resources.len(r));
         let staging = Buffer::with_data(
             &self.device,
             "upload staging",
-            bytemuck::cast_slice(values),
+            bytemuck::cast_slice(words),
             vk::BufferUsageFlags::TRANSFER_SRC,
         )?;
         let cmd = self.commands.begin()?;
@@ -84,7 +100,7 @@ impl Engine {
                 let region = vk::BufferCopy {
                     src_offset: 0,
                     dst_offset: 0,
-                    size: (values.len() * 4) as u64,
+                    size: (words.len() * 4) as u64,
                 };
                 self.device
                     .raw
@@ -93,19 +109,6 @@ impl Engine {
         }
         self.full_barrier(cmd);
         self.commands.submit_and_wait("upload")?;
-        if r == Resource::Sensitivity {
-            self.sensitivity_ready = true;
-        }
-        if r == Resource::Volume {
-            // Which slices hold a non-zero point (the update keeps this up
-            // to date on the device).
-            let [nx, ny, _] = self.sampling.lattice.dims.map(|n| n as usize);
-            let occupied: Vec<f32> = values
-                .chunks(nx * ny)
-                .map(|slice| f32::from(u8::from(slice.iter().any(|&v| v != 0.0))))
-                .collect();
-            self.upload(Resource::SliceOccupancy, &occupied)?;
-        }
         Ok(())
     }
 
@@ -154,4 +157,34 @@ impl Engine {
         let bytes = staging.read()?;
         Ok(bytemuck::pod_collect_to_vec(&bytes[..n * 4]))
     }
+}
+
+/// The slice occupancy of `values` (a lattice of `dims`, x fastest):
+/// per storage slice, the bounding rectangle of its non-zero points
+/// encoded as glsl/include/occupancy.glsl reads it (nx - x_min, x_max + 1,
+/// ny - y_min, y_max + 1; all 0 for a slice of zeros).
+pub fn slice_bounds(values: &[f32], dims: [u32; 3]) -> Vec<u32> {
+    let [nx, ny, _] = dims;
+    let mut bounds = Vec::with_capacity(4 * dims[2] as usize);
+    for slice in values.chunks((nx * ny) as usize) {
+        let mut b = [0u32; 4];
+        for (i, _) in slice.iter().enumerate().filter(|(_, &v)| v != 0.0) {
+            let (x, y) = ((i as u32) % nx, (i as u32) / nx);
+            b = [
+                b[0].max(nx - x),
+                b[1].max(x + 1),
+                b[2].max(ny - y),
+                b[3].max(y + 1),
+            ];
+        }
+        bounds.extend_from_slice(&b);
+    }
+    bounds
+}
+
+/// Every slice occupied, whole: what a forward projection of whatever the
+/// volume image holds may assume.
+pub fn every_slice_occupied(dims: [u32; 3]) -> Vec<u32> {
+    let [nx, ny, nz] = dims;
+    [1, nx, 1, ny].repeat(nz as usize)
 }

@@ -25,6 +25,10 @@ pub struct IterationRecord {
     /// Lattice points the update left at 0: the next gather skips them
     /// (with the zero-point skip on).
     pub zero_points: u64,
+    /// Rays that measured 0 and were skipped (with the zero-ray skip on):
+    /// not corrected and, unless their opposite partner measured more, not
+    /// projected.
+    pub skipped_rays: u64,
     /// Against the ground truth, when one was given.
     pub figures: Option<Figures>,
     /// Device seconds of each phase, when the queue has timestamps.
@@ -87,6 +91,7 @@ impl IterationRecord {
     pub const CSV_HEADER: &'static str =
         "iteration,subset,subsets,seconds,log_likelihood,rmse,psnr_db,region_variance,region_rmse,\
          empty_rays,unexplained_rays,capped_ratios,unseen_lattice_points,negative_updates,zero_points,\
+         skipped_rays,\
          forward_seconds,correction_seconds,gather_seconds,update_seconds,metrics_seconds";
 
     /// One CSV row; figures of merit are empty when there is no truth, the
@@ -99,7 +104,7 @@ impl IterationRecord {
             None => ",,,,".to_string(),
         };
         format!(
-            "{},{},{},{:.6},{},{},{},{},{},{},{},{},{},{},{},{phases}",
+            "{},{},{},{:.6},{},{},{},{},{},{},{},{},{},{},{},{},{phases}",
             self.iteration,
             self.subset,
             self.subsets,
@@ -118,7 +123,8 @@ impl IterationRecord {
             self.counts.capped_ratios,
             self.counts.unseen_lattice_points,
             self.counts.negative_updates,
-            self.zero_points
+            self.zero_points,
+            self.skipped_rays
         )
     }
 }
@@ -138,6 +144,7 @@ mod tests {
             log_likelihood: -3.0,
             counts: SafetyCounts::default(),
             zero_points: 0,
+            skipped_rays: 0,
             figures: None,
             phases: None,
         };

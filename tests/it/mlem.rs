@@ -1,7 +1,7 @@
 //! MLEM on a uniform ellipsoid from exact projections, GPU against CPU.
 
 use crate::common::*;
-use vkem::engine::{Engine, MlemSettings};
+use vkem::engine::{Engine, EngineOptions, MlemSettings};
 use vkem::mlem::CorrectionPolicy;
 use vkem::model::geometry::{ParallelBeam, Sampling};
 use vkem::model::lattice::{Lattice, LatticeKind};
@@ -155,7 +155,13 @@ fn safety_rules_fire_and_are_counted() {
     let mut y = vec![1.0f32; sampling.geometry.len()];
     y[0] = 0.0;
     let device = device();
-    let mut engine = Engine::new(&device, sampling.clone()).unwrap();
+    // The rule for a ray that measured 0 fires only where such rays are
+    // corrected, not skipped.
+    let options = EngineOptions {
+        skip_zero_rays: false,
+        ..Default::default()
+    };
+    let mut engine = Engine::with_options(&device, sampling.clone(), options).unwrap();
     let settings = MlemSettings {
         iterations: 3,
         ..Default::default()
@@ -172,6 +178,15 @@ fn safety_rules_fire_and_are_counted() {
     // is then empty, counted from the second iteration's correction on.
     assert_eq!(result.records[0].counts.empty_rays, 0);
     assert_eq!(result.records[1].counts.empty_rays, 1);
+    assert!(result.records.iter().all(|r| r.skipped_rays == 0));
+    // With the skip the zero datum is skipped in every iteration instead,
+    // and the estimate is the same.
+    let mut engine = Engine::new(&device, sampling.clone()).unwrap();
+    let skipping = engine.reconstruct(&y, &settings, |_, _| {}).unwrap();
+    assert_eq!(skipping.volume, result.volume);
+    for r in &skipping.records {
+        assert_eq!((r.skipped_rays, r.counts.empty_rays), (1, 0));
+    }
     drop(engine);
     assert_clean(&device);
 }

@@ -139,12 +139,31 @@ fn all_zero_projections_give_a_zero_volume_and_count_empty_rays() {
     let r = mlem(&device, &s, &y, &settings(4));
     assert_sound("all zero", &r, &y);
     assert!(r.volume.iter().all(|&v| v == 0.0));
-    // Iterate 1 is zero, so from iteration 2 on every ray is empty.
+    // Every ray measured 0: with the zero-ray skip (the default) none is
+    // projected or corrected, so no rule fires.
+    for rec in &r.records {
+        assert_eq!(rec.skipped_rays, s.geometry.len() as u64);
+        assert_eq!(rec.counts.empty_rays, 0);
+    }
+    for rec in &r.records[1..] {
+        assert_eq!(rec.log_likelihood, 0.0);
+    }
+    // Without it, iterate 1 is zero, so from iteration 2 on every ray is
+    // empty (y = 0 and p = 0: its correction set to 0).
+    let options = EngineOptions {
+        skip_zero_rays: false,
+        ..Default::default()
+    };
+    let mut e = Engine::with_options(&device, s.clone(), options).unwrap();
+    let r = e.reconstruct(&y, &settings(4), |_, _| {}).unwrap();
+    assert!(r.volume.iter().all(|&v| v == 0.0));
     for rec in &r.records[1..] {
         assert_eq!(rec.counts.empty_rays, s.geometry.len() as u64);
         assert_eq!(rec.counts.unexplained_rays, 0);
+        assert_eq!(rec.skipped_rays, 0);
         assert_eq!(rec.log_likelihood, 0.0);
     }
+    drop(e);
     assert_clean(&device);
 }
 
@@ -292,7 +311,8 @@ fn detectors_narrower_and_wider_than_the_volume() {
         assert_eq!(c.unseen_lattice_points, cpu.counts.unseen_lattice_points);
         match what {
             "narrower" => assert!(c.unseen_lattice_points > 0),
-            _ => assert!(c.empty_rays > 0),
+            // Rays that miss the lattice measure 0: skipped by default.
+            _ => assert!(c.empty_rays + r.records[0].skipped_rays > 0),
         }
     }
     assert_clean(&device);
