@@ -377,7 +377,7 @@ fn variants() -> Vec<Variant> {
             "PROJECTION_TOTAL",
             "projection_total.comp",
             "ProjectionTotal",
-            table::CORRECTION_GROUP,
+            table::LATTICE_GROUP,
         ),
     ] {
         v.push(Variant {

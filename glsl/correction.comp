@@ -1,8 +1,6 @@
 #version 450
 // Division-based correction c = y / p with the safety rules of src/mlem/mod.rs,
 // and this slot's Poisson log-likelihood partial sums and rule counters.
-// Its partials are the first half of the slot's (projection_total.comp
-// writes the second).
 // A fixed grid strides over the data so the partials have a fixed count.
 #extension GL_GOOGLE_include_directive : require
 
@@ -45,7 +43,8 @@ void main() {
         float c;
         if (pc.skip_zero_rays != 0u && y == 0.0) {
             // Not projected (or not needed): 0 whatever p is; the -p of
-            // every ray comes from projection_total.comp.
+            // every ray comes from the slot's projection total
+            // (include/projection_total.glsl).
             c = 0.0;
             skipped += 1u;
         } else if (p <= MODEL_FLOOR) {

@@ -3,11 +3,14 @@
 // (s <= 0) are held at 0 and counted (with ordered subsets, keep_unseen:
 // points the subset does not see keep their value, and are counted). A negative quotient (only with a
 // prefiltered pair, whose b and s can be negative) is set to 0 and counted.
+// It keeps the slice occupancy and, for the zero-ray skip, the projection
+// total of what it leaves.
 #extension GL_GOOGLE_include_directive : require
 
 
 #include "bindings.glsl"
 #include "sampling.glsl"
+#include "projection_total.glsl"
 
 layout(set = 0, binding = BINDING_VOLUME, r32f) uniform image3D volume;
 layout(set = 0, binding = BINDING_BACKPROJECTION, r32f) uniform readonly image3D backprojection;
@@ -38,6 +41,8 @@ void main() {
     }
     barrier();
     ivec3 t = ivec3(gl_GlobalInvocationID);
+    // The projection of what it leaves: l s.
+    float projected = 0.0;
     if (all(lessThan(t, ivec3(g.nx, g.ny, g.nz)))) {
         float s = imageLoad(sensitivity, t).x;
         // A point this subset does not see keeps its value (OSEM); one no
@@ -62,7 +67,11 @@ void main() {
             atomicMax(live[z][3], uint(t.y) + 1u);
         }
         imageStore(volume, t, vec4(l));
+        projected = l * s;
     }
+    // The zero-ray skip (MLEM): the next slot's correction, of the
+    // estimate left here, takes its rays' projections from this total.
+    if (pc.skip_zero_rays != 0u) store_projection_total(pc.slot + 1u, projected);
     barrier();
     uint slice = gl_WorkGroupID.z * WORKGROUP_Z + gl_LocalInvocationIndex;
     if (gl_LocalInvocationIndex < WORKGROUP_Z && slice < g.nz && live[gl_LocalInvocationIndex][1] != 0u) {

@@ -46,8 +46,9 @@ layout(push_constant) uniform PassConstants {
     uint skip_zero;
     // Forward projection and correction of MLEM: 1 when rays that measured
     // 0 are skipped (their correction is 0 whatever they project; the
-    // log-likelihood takes the sum of every projection from
-    // projection_total.comp instead).
+    // log-likelihood takes the sum of every projection from the slot's
+    // projection total instead). Update: 1 when it stores the projection
+    // total of what it leaves into slot + 1.
     uint skip_zero_rays;
     // Forward projection of opposite pairs' firsts: how many angles after
     // each its partner is stored (0: no partner).

@@ -1,7 +1,7 @@
 // Rays that measured 0 (DESIGN section 10): their correction is 0 whatever
 // they project, so with pc.skip_zero_rays an MLEM forward pass leaves them
 // at 0 instead of projecting them (the log-likelihood gets their sum from
-// projection_total.comp). With opposite pairs a first angle's projection
+// the slot's projection total, include/projection_total.glsl). With opposite pairs a first angle's projection
 // is also its partner's, so it is skipped only when both measured 0.
 // Needs the `measured` image declared.
 #ifndef VKEM_ZERO_RAYS_GLSL

@@ -329,18 +329,18 @@ impl Engine {
     /// skipped rays of the first `slots` slots.
     fn read_statistics(&mut self, slots: u32) -> Result<SlotStatistics> {
         let partials = self.download(Resource::LogLikelihood)?;
+        let totals = self.download(Resource::ProjectionTotals)?;
         let counters: Vec<u32> = self.download_as(Resource::Counters)?;
-        // The correction's partials, then the projection total's.
-        let g = 2 * self.dispatches.correction[0] as usize;
-        // The partials are the log-likelihood divided by the data scale.
+        let sum = |v: &[f32]| v.iter().map(|&v| f64::from(v)).sum::<f64>();
+        let g = self.dispatches.correction[0] as usize;
+        let t = self.dispatches.lattice.iter().product::<u32>() as usize;
+        // The partials are the log-likelihood divided by the data scale;
+        // with the zero-ray skip the correction leaves out every ray's -p,
+        // whose sum is the slot's projection total (0 without the skip).
         let scale = f64::from(self.data_scale);
         let log_likelihood = (0..slots as usize)
             .map(|s| {
-                scale
-                    * partials[s * g..(s + 1) * g]
-                        .iter()
-                        .map(|&v| f64::from(v))
-                        .sum::<f64>()
+                scale * (sum(&partials[s * g..(s + 1) * g]) - sum(&totals[s * t..(s + 1) * t]))
             })
             .collect();
         let slot = |s: usize| &counters[s * COUNTERS_PER_SLOT as usize..];

@@ -56,8 +56,9 @@ pub enum Pass {
     MirrorModel,
     /// Opposite angles: the partners' corrections folded into the firsts'.
     FoldRatios,
-    /// The zero-ray skip: the sum of every ray's projection, from the
-    /// lattice (`sum_j l_j s_j`), into the log-likelihood.
+    /// The zero-ray skip: the sum of every ray's projection of the start
+    /// of a submit, from the lattice (`sum_j l_j s_j`); the updates give
+    /// it for the estimates they leave.
     ProjectionTotal,
 }
 
@@ -131,7 +132,9 @@ impl Pass {
                 &[Measured, Model, Counters],
                 &[Ratio, LogLikelihood, Counters],
             ),
-            // It marks the slices that keep a non-zero point (cleared before).
+            // It marks the slices that keep a non-zero point (cleared before)
+            // and, for the zero-ray skip, sums the projection of what it
+            // leaves.
             Pass::Update => (
                 &[
                     Volume,
@@ -140,7 +143,7 @@ impl Pass {
                     Counters,
                     SliceOccupancy,
                 ],
-                &[Volume, Counters, SliceOccupancy],
+                &[Volume, Counters, SliceOccupancy, ProjectionTotals],
             ),
             Pass::Metrics => (&[Volume, Truth, Region], &[Metrics]),
             Pass::ForwardColumns => (&[Volume, SliceOccupancy, Measured], &[Model]),
@@ -153,7 +156,7 @@ impl Pass {
             Pass::GatherColumnsSensitivity => (&[Sensitivity], &[Sensitivity]),
             Pass::MirrorModel => (&[Model], &[Model]),
             Pass::FoldRatios => (&[Ratio], &[Ratio]),
-            Pass::ProjectionTotal => (&[Volume, Sensitivity], &[LogLikelihood]),
+            Pass::ProjectionTotal => (&[Volume, Sensitivity], &[ProjectionTotals]),
             // The x pass reads the volume and, in its back substitution,
             // the coefficients it wrote.
             Pass::Prefilter(PrefilterTarget::Coefficients, 0) => {
@@ -232,7 +235,10 @@ impl Op {
         match self {
             Op::Dispatch { pass, .. } => pass.access(),
             Op::Clear(
-                r @ (Resource::Counters | Resource::LogLikelihood | Resource::SliceOccupancy),
+                r @ (Resource::Counters
+                | Resource::LogLikelihood
+                | Resource::SliceOccupancy
+                | Resource::ProjectionTotals),
             ) => (vec![], vec![*r]),
             Op::Clear(r) => panic!("only buffers of statistics are cleared, not {r:?}"),
             Op::Copy { src, dst, .. } => (vec![*src], vec![*dst]),
@@ -542,15 +548,17 @@ impl Dispatches {
             Pass::ForwardColumns => self
                 .forward_columns
                 .expect("a column-form forward projection without its dispatch"),
-            Pass::Correction | Pass::ProjectionTotal => self.correction,
+            Pass::Correction => self.correction,
             Pass::Metrics => self.metrics,
             Pass::Prefilter(_, axis) => match self.prefilter {
                 Some(PrefilterDispatch::Lines(groups)) => groups[axis as usize],
                 other => panic!("a separable prefilter pass without one: {other:?}"),
             },
-            Pass::Backproject | Pass::Sensitivity | Pass::Update | Pass::Chebyshev(..) => {
-                self.lattice
-            }
+            Pass::Backproject
+            | Pass::Sensitivity
+            | Pass::Update
+            | Pass::ProjectionTotal
+            | Pass::Chebyshev(..) => self.lattice,
             Pass::BinRows | Pass::BinOnes => match self.gather {
                 GatherForm::SliceBinned { bins, .. } => bins,
                 other => panic!("{pass:?} without the slice-binned gather: {other:?}"),
@@ -566,8 +574,7 @@ impl Dispatches {
         };
         let partials_per_slot = match pass {
             Pass::Metrics => self.metrics[0] * self.metrics[1],
-            // The correction's partials, then the projection total's.
-            _ => 2 * self.correction[0],
+            _ => self.correction[0],
         };
         let mut constants = PassConstants {
             slot,
@@ -742,14 +749,21 @@ impl Dispatches {
         ops
     }
 
-    /// The correction of the angles `angles` into slot `slot`; with
-    /// `skip_zero_rays`, preceded by the projection total that stands in
-    /// for the skipped rays' projections in the log-likelihood (with
-    /// subsets, where the subset's log-likelihood is not reported and the
-    /// sensitivity held is not the subset's yet, without it).
-    fn correction_ops(&self, slot: u32, angles: &Angles, skip_zero_rays: bool) -> Vec<Op> {
+    /// The correction of the angles `angles` into slot `slot`. With
+    /// `skip_zero_rays` the log-likelihood takes the skipped rays'
+    /// projections from the slot's projection total (MLEM): the update
+    /// before wrote it, and the `first` slot of a submit gets it from
+    /// [`Pass::ProjectionTotal`]. With subsets, whose sub-iterations'
+    /// log-likelihood is not reported, there is none.
+    fn correction_ops(
+        &self,
+        slot: u32,
+        angles: &Angles,
+        skip_zero_rays: bool,
+        first: bool,
+    ) -> Vec<Op> {
         let mut ops = Vec::new();
-        if skip_zero_rays && self.subset_sensitivity == SubsetSensitivity::Whole {
+        if skip_zero_rays && first && self.subset_sensitivity == SubsetSensitivity::Whole {
             ops.push(self.op(Pass::ProjectionTotal, slot));
         }
         let mut op = self.op_for(Pass::Correction, slot, angles);
@@ -883,6 +897,7 @@ pub fn osem_ops(first: u32, n: u32, d: &Dispatches, timestamps: bool, metrics: b
     let mut ops = vec![
         Op::Clear(Resource::Counters),
         Op::Clear(Resource::LogLikelihood),
+        Op::Clear(Resource::ProjectionTotals),
     ];
     let stamp = |ops: &mut Vec<Op>, phase: Phase, n: u32| {
         if timestamps {
@@ -898,7 +913,7 @@ pub fn osem_ops(first: u32, n: u32, d: &Dispatches, timestamps: bool, metrics: b
         let angles = &d.subsets[q];
         ops.extend(d.forward_ops_skipping(i, angles, d.skip_zero_rays));
         stamp(&mut ops, Phase::Forward, i);
-        ops.extend(d.correction_ops(i, angles, d.skip_zero_rays));
+        ops.extend(d.correction_ops(i, angles, d.skip_zero_rays, i == 0));
         stamp(&mut ops, Phase::Correction, i);
         ops.extend(d.back_ops_for(i, angles));
         match d.subset_sensitivity {
@@ -915,7 +930,10 @@ pub fn osem_ops(first: u32, n: u32, d: &Dispatches, timestamps: bool, metrics: b
         stamp(&mut ops, Phase::Gather, i);
         ops.push(Op::Clear(Resource::SliceOccupancy));
         ops.push(d.op_with(Pass::Update, i, |c| {
-            c.keep_unseen = u32::from(d.subset_sensitivity != SubsetSensitivity::Whole)
+            c.keep_unseen = u32::from(d.subset_sensitivity != SubsetSensitivity::Whole);
+            // The projection total of the estimate it leaves, for the
+            // correction of the next slot.
+            c.skip_zero_rays = u32::from(d.skip_zero_rays && c.keep_unseen == 0);
         }));
         stamp(&mut ops, Phase::Update, i);
         if metrics {
@@ -927,7 +945,7 @@ pub fn osem_ops(first: u32, n: u32, d: &Dispatches, timestamps: bool, metrics: b
     // whole acquisition's that the projection total needs.
     let skip = d.skip_zero_rays && d.subset_sensitivity == SubsetSensitivity::Whole;
     ops.extend(d.forward_ops_skipping(n, &d.all_angles(), skip));
-    ops.extend(d.correction_ops(n, &d.all_angles(), skip));
+    ops.extend(d.correction_ops(n, &d.all_angles(), skip, n == 0));
     ops
 }
 
@@ -970,18 +988,17 @@ mod tests {
         let ops = mlem_ops(2, &dispatches(), true, false);
         let plan = plan_barriers(&ops);
         // Skip the clears, the first timestamp and the first forward.
-        for (i, (op, barrier)) in ops.iter().zip(&plan).enumerate().skip(4) {
+        for (i, (op, barrier)) in ops.iter().zip(&plan).enumerate().skip(5) {
             if let Op::Dispatch { pass, .. } = op {
                 // Each pass of an iteration consumes the previous one's output.
                 assert!(barrier.is_some(), "op {i} ({pass:?}) has no barrier");
             }
         }
-        // The two clears touch different buffers: no barrier between them,
-        // and none before the first.
-        assert_eq!(plan[0], None);
-        assert_eq!(plan[1], None);
+        // The three clears touch different buffers: no barrier between
+        // them, and none before the first.
+        assert_eq!(&plan[..3], [None; 3]);
         // The first forward only reads the volume, which nothing wrote.
-        assert_eq!(plan[3], None);
+        assert_eq!(plan[4], None);
         assert!(plan.iter().flatten().all(|b| !b.src_stage.is_empty()));
     }
 
@@ -1023,16 +1040,16 @@ mod tests {
         };
         let ops = mlem_ops(1, &d, false, false);
         let plan = plan_barriers(&ops);
-        // Clear, clear, then x, y, z prefilter of the coefficients, forward.
+        // Three clears, then x, y, z prefilter of the coefficients, forward.
         assert!(matches!(
-            ops[2],
+            ops[3],
             Op::Dispatch {
                 pass: Pass::Prefilter(PrefilterTarget::Coefficients, 0),
                 ..
             }
         ));
-        assert_eq!(plan[2], None, "the x pass reads the volume nothing wrote");
-        for (i, barrier) in plan.iter().enumerate().take(6).skip(3) {
+        assert_eq!(plan[3], None, "the x pass reads the volume nothing wrote");
+        for (i, barrier) in plan.iter().enumerate().take(7).skip(4) {
             assert!(barrier.is_some(), "op {i} reads what op {} wrote", i - 1);
         }
         // The update waits for the last prefilter pass of the back-projection.
@@ -1179,6 +1196,76 @@ mod tests {
             2
         );
         assert!(plan_barriers(&fill).iter().skip(1).any(Option::is_some));
+    }
+
+    #[test]
+    fn the_zero_ray_skip_takes_each_slots_projection_total_from_the_update_before() {
+        let d = Dispatches {
+            skip_zero_rays: true,
+            ..dispatches()
+        };
+        let ops = mlem_ops(3, &d, false, false);
+        let dispatched = |pass: Pass| -> Vec<PassConstants> {
+            ops.iter()
+                .filter_map(|op| match op {
+                    Op::Dispatch {
+                        pass: p, constants, ..
+                    } if *p == pass => Some(*constants),
+                    _ => None,
+                })
+                .collect()
+        };
+        // Only the first slot of the submit has its total computed whole.
+        let totals = dispatched(Pass::ProjectionTotal);
+        assert_eq!(totals.len(), 1);
+        assert_eq!(totals[0].slot, 0);
+        // Every update stores the total of what it leaves (for slot + 1),
+        // every forward and correction skips, the tail's too.
+        assert!(dispatched(Pass::Update)
+            .iter()
+            .all(|c| c.skip_zero_rays == 1));
+        for pass in [Pass::Forward, Pass::Correction] {
+            let c = dispatched(pass);
+            assert_eq!(c.len(), 4);
+            assert!(c.iter().all(|c| c.skip_zero_rays == 1), "{pass:?}");
+        }
+        // The totals are cleared before anything stores one.
+        let clear = ops
+            .iter()
+            .position(|op| *op == Op::Clear(Resource::ProjectionTotals))
+            .unwrap();
+        assert!(clear < position_of(&ops, Pass::ProjectionTotal));
+        // With subsets: no totals, updates store none, the tail projects
+        // every ray.
+        let d = Dispatches {
+            angles: 4,
+            angles_per_gather: 4,
+            ..d
+        }
+        .with_subsets(vec![0..2, 2..4], SubsetSensitivity::Stored);
+        let ops = osem_ops(0, 2, &d, false, false);
+        assert!(!ops.iter().any(|op| matches!(
+            op,
+            Op::Dispatch {
+                pass: Pass::ProjectionTotal,
+                ..
+            }
+        )));
+        let flags: Vec<(Pass, u32)> = ops
+            .iter()
+            .filter_map(|op| match op {
+                Op::Dispatch {
+                    pass, constants, ..
+                } => Some((*pass, constants.skip_zero_rays)),
+                _ => None,
+            })
+            .collect();
+        let tail_correction = flags.iter().rev().find(|(p, _)| *p == Pass::Correction);
+        assert_eq!(tail_correction, Some(&(Pass::Correction, 0)));
+        assert!(flags
+            .iter()
+            .filter(|(p, _)| *p == Pass::Update)
+            .all(|(_, f)| *f == 0));
     }
 
     #[test]

@@ -137,6 +137,7 @@ impl Problem<'_> {
                     Per::CorrectionGroup => d.correction[0],
                     Per::MetricsGroup if self.figures_of_merit => d.metrics[0] * d.metrics[1],
                     Per::MetricsGroup => 1,
+                    Per::LatticeGroup => d.lattice.iter().product(),
                 };
                 Extent::Buffer(4 * u64::from(self.slots) * u64::from(units * words))
             }

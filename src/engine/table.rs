@@ -74,6 +74,8 @@ pub enum Per {
     CorrectionGroup,
     /// Per workgroup of the metrics pass (one without figures of merit).
     MetricsGroup,
+    /// Per workgroup of the lattice passes (the update).
+    LatticeGroup,
 }
 
 /// One GPU resource of an engine.
@@ -191,11 +193,21 @@ pub const RESOURCES: &[ResourceRow] = &[
         "LogLikelihood",
         StorageBuffer,
         Size::PerSlot {
-            words: 2,
+            words: 1,
             per: Per::CorrectionGroup,
         },
         "log-likelihood partials",
-        "Log-likelihood partial sums, one row per slot: the correction's, then the projection total's (zero-ray skip).",
+        "Log-likelihood partial sums, one row per slot.",
+    ),
+    row(
+        "ProjectionTotals",
+        StorageBuffer,
+        Size::PerSlot {
+            words: 1,
+            per: Per::LatticeGroup,
+        },
+        "projection totals",
+        "Zero-ray skip: partial sums of sum_j l_j s_j (the sum of every ray's projection) of each slot's estimate, one per lattice workgroup, for its log-likelihood.",
     ),
     row(
         "Counters",
