@@ -39,9 +39,11 @@ void main() {
     for (uint i = pc.angle_begin * view + gl_GlobalInvocationID.x; i < end; i += stride) {
         ivec3 t = ivec3(i % g.nu, (i / g.nu) % g.nv, i / (g.nu * g.nv));
         float y = imageLoad(measured, t).x;
-        float p = imageLoad(model, t).x;
         float c;
-        if (pc.skip_zero_rays != 0u && y == 0.0) {
+        bool skip = pc.skip_zero_rays != 0u && y == 0.0;
+        // Not read where it was not projected.
+        float p = skip ? 0.0 : imageLoad(model, t).x;
+        if (skip) {
             // Not projected (or not needed): 0 whatever p is; the -p of
             // every ray comes from the slot's projection total
             // (include/projection_total.glsl).

@@ -23,24 +23,22 @@ layout(std430, set = 0, binding = BINDING_COUNTERS) buffer Counters {
 layout(std430, set = 0, binding = BINDING_SLICE_OCCUPANCY) buffer SliceOccupancy {
     uint bounds[];
 };
-// The same for this workgroup's part of each of its slices.
-shared uint live[WORKGROUP_Z][4];
-
-shared uint unseen;
-shared uint negative;
-shared uint zeros;
+// What each invocation's point came to (the bits below), then, per layer
+// of the workgroup, that layer's counts and rectangle: scanned by one
+// invocation per layer after a barrier instead of shared atomics per point
+// (which a CPU driver serialises).
+#define POINT_LIVE 1u
+#define POINT_ZERO 2u
+#define POINT_UNSEEN 4u
+#define POINT_NEGATIVE 8u
+shared uint point_state[WORKGROUP_INVOCATIONS];
+// Per layer: unseen, negative, zero counts.
+shared uint layer_counts[WORKGROUP_Z][3];
 
 void main() {
-    if (gl_LocalInvocationIndex == 0u) {
-        unseen = 0u;
-        negative = 0u;
-        zeros = 0u;
-    }
-    if (gl_LocalInvocationIndex < WORKGROUP_Z) {
-        for (int w = 0; w < 4; ++w) live[gl_LocalInvocationIndex][w] = 0u;
-    }
-    barrier();
+    uint lid = gl_LocalInvocationIndex;
     ivec3 t = ivec3(gl_GlobalInvocationID);
+    uint state = 0u;
     // The projection of what it leaves: l s.
     float projected = 0.0;
     if (all(lessThan(t, ivec3(g.nx, g.ny, g.nz)))) {
@@ -49,45 +47,60 @@ void main() {
         // ray sees is held at 0 (MLEM, and the start of OSEM).
         float l = pc.keep_unseen != 0u ? imageLoad(volume, t).x : 0.0;
         if (s > 0.0) {
-            l = imageLoad(volume, t).x * imageLoad(backprojection, t).x / s;
+            // A point at 0 stays 0 (its b, 0 under the zero-point skip, is
+            // not needed).
+            float l0 = imageLoad(volume, t).x;
+            l = l0 == 0.0 ? 0.0 : l0 * imageLoad(backprojection, t).x / s;
             if (l < 0.0) {
                 l = 0.0;
-                atomicAdd(negative, 1u);
+                state |= POINT_NEGATIVE;
             }
         } else {
-            atomicAdd(unseen, 1u);
+            state |= POINT_UNSEEN;
         }
-        if (l == 0.0) {
-            atomicAdd(zeros, 1u);
-        } else {
-            uint z = gl_LocalInvocationID.z;
-            atomicMax(live[z][0], g.nx - uint(t.x));
-            atomicMax(live[z][1], uint(t.x) + 1u);
-            atomicMax(live[z][2], g.ny - uint(t.y));
-            atomicMax(live[z][3], uint(t.y) + 1u);
-        }
+        state |= l == 0.0 ? POINT_ZERO : POINT_LIVE;
         imageStore(volume, t, vec4(l));
         projected = l * s;
     }
+    point_state[lid] = state;
     // The zero-ray skip (MLEM): the next slot's correction, of the
     // estimate left here, takes its rays' projections from this total.
     if (pc.skip_zero_rays != 0u) store_projection_total(pc.slot + 1u, projected);
     barrier();
-    uint slice = gl_WorkGroupID.z * WORKGROUP_Z + gl_LocalInvocationIndex;
-    if (gl_LocalInvocationIndex < WORKGROUP_Z && slice < g.nz && live[gl_LocalInvocationIndex][1] != 0u) {
-        for (uint w = 0u; w < 4u; ++w) {
-            // Read first: most workgroups of a slice do not widen it.
-            uint v = live[gl_LocalInvocationIndex][w];
-            if (bounds[4u * slice + w] < v) atomicMax(bounds[4u * slice + w], v);
+    const uint layer = WORKGROUP_X * WORKGROUP_Y;
+    uint slice = gl_WorkGroupID.z * WORKGROUP_Z + lid;
+    if (lid < WORKGROUP_Z) {
+        uint counts[3] = uint[3](0u, 0u, 0u);
+        // nx - x_min, x_max + 1, ny - y_min, y_max + 1 (occupancy.glsl).
+        uvec4 box = uvec4(0u);
+        for (uint i = 0u; i < layer; ++i) {
+            uint st = point_state[lid * layer + i];
+            counts[0] += (st & POINT_UNSEEN) != 0u ? 1u : 0u;
+            counts[1] += (st & POINT_NEGATIVE) != 0u ? 1u : 0u;
+            counts[2] += (st & POINT_ZERO) != 0u ? 1u : 0u;
+            if ((st & POINT_LIVE) != 0u) {
+                uint x = gl_WorkGroupID.x * WORKGROUP_X + i % WORKGROUP_X;
+                uint y = gl_WorkGroupID.y * WORKGROUP_Y + i / WORKGROUP_X;
+                box = max(box, uvec4(g.nx - x, x + 1u, g.ny - y, y + 1u));
+            }
+        }
+        for (int c = 0; c < 3; ++c) layer_counts[lid][c] = counts[c];
+        if (slice < g.nz && box.y != 0u) {
+            for (uint w = 0u; w < 4u; ++w) {
+                // Read first: most workgroups of a slice do not widen it.
+                if (bounds[4u * slice + w] < box[w]) atomicMax(bounds[4u * slice + w], box[w]);
+            }
         }
     }
-    if (gl_LocalInvocationIndex == 0u && unseen > 0u) {
-        atomicAdd(counters[pc.slot * COUNTERS_PER_SLOT + COUNTER_UNSEEN_POINTS], unseen);
-    }
-    if (gl_LocalInvocationIndex == 0u && zeros > 0u) {
-        atomicAdd(counters[pc.slot * COUNTERS_PER_SLOT + COUNTER_ZERO_POINTS], zeros);
-    }
-    if (gl_LocalInvocationIndex == 0u && negative > 0u) {
-        atomicAdd(counters[pc.slot * COUNTERS_PER_SLOT + COUNTER_NEGATIVE_UPDATES], negative);
+    barrier();
+    if (lid == 0u) {
+        uint counts[3] = uint[3](0u, 0u, 0u);
+        for (uint z = 0u; z < WORKGROUP_Z; ++z) {
+            for (int c = 0; c < 3; ++c) counts[c] += layer_counts[z][c];
+        }
+        uint base = pc.slot * COUNTERS_PER_SLOT;
+        if (counts[0] > 0u) atomicAdd(counters[base + COUNTER_UNSEEN_POINTS], counts[0]);
+        if (counts[1] > 0u) atomicAdd(counters[base + COUNTER_NEGATIVE_UPDATES], counts[1]);
+        if (counts[2] > 0u) atomicAdd(counters[base + COUNTER_ZERO_POINTS], counts[2]);
     }
 }
