@@ -19,6 +19,7 @@
 //!   library;
 //! - [`interrupt`]: Ctrl-C stops a long run between submits.
 
+pub mod batch;
 pub mod cli;
 pub mod engine;
 pub mod experiments;

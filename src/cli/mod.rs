@@ -2,6 +2,7 @@
 //! over library functions (`info`, `reconstruct`, `simulate`, `render`,
 //! `experiment` and `demo`, `bench`). `src/main.rs` only calls [`main`].
 
+mod batch;
 mod bench;
 mod experiment;
 mod info;
@@ -34,6 +35,11 @@ pub enum Command {
     Info(DeviceArgs),
     /// Reconstruct a volume from a projection stack (NAME.raw + NAME.json).
     Reconstruct(reconstruct::ReconstructArgs),
+    /// Reconstruct many scans (a manifest or a list of inputs) in one
+    /// process: scans of the same problem share pipelines and
+    /// sensitivities, cached on disk; resumable, shardable (Slurm arrays,
+    /// Kubernetes Indexed Jobs), with a summary.
+    Batch(batch::BatchArgs),
     /// The built-in default job: a small version of `experiment` (about two
     /// minutes on lavapipe), report and pictures in one folder.
     Demo(experiment::DemoArgs),
@@ -90,6 +96,7 @@ pub fn main() {
     let result = match cli.command {
         Command::Info(a) => info::run(&a),
         Command::Reconstruct(a) => reconstruct::run(&a),
+        Command::Batch(a) => batch::run(&a),
         Command::Demo(a) => experiment::demo(&a),
         Command::Experiment(a) => experiment::run(&a),
         Command::Simulate(a) => simulate::run(&a),

@@ -10,9 +10,11 @@ use crate::engine::{Engine, EngineOptions, MlemSettings};
 use crate::mlem::{IterationRecord, PhaseSeconds};
 use crate::model::geometry::Sampling;
 use crate::model::phantom::Phantom;
+use crate::vk::Device;
 use anyhow::{bail, ensure, Result};
 use clap::Args;
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
 #[derive(Args)]
 pub struct ReconstructArgs {
@@ -253,208 +255,348 @@ enum Start {
 
 /// Runs `vkem reconstruct`.
 pub fn run(args: &ReconstructArgs) -> Result<()> {
-    ensure!(args.iterations > 0, "--iterations must be at least 1");
-    ensure!(
-        matches!(args.fov.as_str(), "box" | "cylinder"),
-        "--fov {:?}: expected \"box\" or \"cylinder\"",
-        args.fov
-    );
-    let negatives = if args.clamp_negative {
-        crate::io::NegativeData::Clamp
-    } else {
-        crate::io::NegativeData::Reject
-    };
-    let (geometry, data, clamped) = crate::io::read_projections_with(&args.projections, negatives)?;
-    if clamped > 0 {
-        println!(
-            "{}: {clamped} negative values set to 0 (--clamp-negative)",
-            args.projections.display()
-        );
+    let mut r = Reconstructor::new(open_device(&args.device)?, None, false);
+    r.run(args, None)?;
+    r.finish()
+}
+
+/// Where an engine's set-up came from, for one reconstruction.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Setup {
+    /// A new engine: pipelines built, sensitivities computed.
+    Built,
+    /// A new engine whose sensitivities came from the disk cache.
+    Cached,
+    /// The previous reconstruction's engine (same problem and options).
+    Reused,
+}
+
+impl Setup {
+    pub fn name(self) -> &'static str {
+        match self {
+            Setup::Built => "built",
+            Setup::Cached => "cached",
+            Setup::Reused => "reused",
+        }
     }
-    let inputs = crate::io::input_paths(&args.projections)?;
-    let outputs = crate::io::output_paths(&args.output);
-    crate::io::refuse_overwrite(&[&inputs.0, &inputs.1], &[&outputs.0, &outputs.1])?;
-    let start_spec = StartSpec::parse(&args.initial)?;
-    let lattice = choose_lattice(&args.lattice, &geometry)?;
-    let dt = step(args.step, &geometry)?;
-    let kernel = crate::model::kernel::Kernel::parse(&args.forward, lattice.kind)
-        .map_err(|e| anyhow::anyhow!("--forward: {e}"))?;
-    let model = choose_model(args.model.as_deref(), kernel, args.step.is_some())?;
-    let back = crate::model::kernel::BackProjector::parse(&args.back)
-        .map_err(|e| anyhow::anyhow!("--back: {e}"))?;
-    let sampling = Sampling::with_kernel(geometry, lattice.clone(), dt, kernel)?
-        .with_model(model)
-        .map_err(|e| anyhow::anyhow!("--model: {e}"))?
-        .with_rays_per_pixel(args.rays_per_pixel)
-        .map_err(|e| anyhow::anyhow!("--rays-per-pixel: {e}"))?;
-    let device = open_device(&args.device)?;
-    println!(
-        "device: {}; lattice {} {:?} (spacing {:.6}), {} angles of {} x {}, {}",
-        device.info.name,
-        lattice.kind.name(),
-        lattice.dims,
-        lattice.spacing,
-        sampling.geometry.angles.len(),
-        sampling.geometry.nu,
-        sampling.geometry.nv,
-        match model {
-            crate::model::chord::Model::Sampled => format!("step {dt:.6}"),
-            crate::model::chord::Model::Chord => "chord model".to_string(),
+}
+
+/// What one reconstruction gave.
+#[derive(Clone, Debug)]
+pub struct Outcome {
+    /// Full iterations.
+    pub iterations: u32,
+    /// Device seconds of the iterations.
+    pub device_seconds: f64,
+    /// Of the final estimate.
+    pub log_likelihood: f64,
+    pub setup: Setup,
+}
+
+/// What reconstructions in one process share: the device, the engine of
+/// the last problem (its pipelines, resources and sensitivities, reused
+/// when the next has the same problem and options) and, for a batch, the
+/// on-disk sensitivity cache. `vkem reconstruct` runs one reconstruction,
+/// `vkem batch` many.
+pub struct Reconstructor {
+    device: Arc<Device>,
+    engine: Option<(String, Engine)>,
+    cache: Option<crate::batch::cache::SensitivityCache>,
+    /// Only errors and the progress on a terminal (a batch's scans).
+    quiet: bool,
+}
+
+impl Reconstructor {
+    pub fn new(
+        device: Arc<Device>,
+        cache: Option<crate::batch::cache::SensitivityCache>,
+        quiet: bool,
+    ) -> Self {
+        Reconstructor {
+            device,
+            engine: None,
+            cache,
+            quiet,
         }
-    );
-    let settings = MlemSettings {
-        iterations: args.iterations,
-        iterations_per_submit: args.iterations_per_submit.max(1),
-        ..Default::default()
-    };
-    let truth = match &args.truth {
-        Some(path) => Some(crate::io::read_volume_on(path, &lattice, "--truth")?),
-        None => None,
-    };
-    let region = match args.region.as_deref() {
-        Some("shepp-logan-brain") => {
-            Some(Phantom::shepp_logan_brain(&lattice, 3.0 * lattice.spacing))
-        }
-        Some(path) => Some(crate::io::read_volume_on(
-            Path::new(path),
-            &lattice,
-            "--region",
-        )?),
-        None => None,
-    };
-    let options = EngineOptions {
-        iterations_per_submit: settings.iterations_per_submit,
-        figures_of_merit: truth.is_some(),
-        back_projector: back,
-        column_gather: !args.per_point_gather,
-        column_forward: !args.per_ray_forward,
-        subsets: args.subsets,
-        skip_zero_points: !args.no_skip_zero,
-        clip_rays_to_occupancy: !args.no_ray_clip,
-        skip_zero_rays: !args.no_skip_zero_rays,
-        pair_opposite_angles: !args.no_opposite_pairs,
-        ..Default::default()
-    };
-    let mut engine = Engine::with_options(&device, sampling, options)?;
-    let unit = if args.subsets > 1 {
-        "sub-iteration"
-    } else {
-        "iteration"
-    };
-    if let Some(t) = &truth {
-        engine.set_truth(t, region.as_deref())?;
     }
-    let start = match start_spec {
-        StartSpec::Constant(x) => Start::Constant(x),
-        StartSpec::CountMatched => Start::Constant(engine.count_matched_start(&data)?),
-        StartSpec::Volume(path) => {
-            Start::Volume(crate::io::read_volume_on(&path, &lattice, "--initial")?)
-        }
-    };
-    // The cylindrical field of view: a start of zeros outside it.
-    let start = match (args.fov.as_str(), start) {
-        ("box", start) => start,
-        ("cylinder", start) => {
-            let inside = cylinder_mask(&lattice, &engine.sampling().geometry);
-            let outside = inside.iter().filter(|&&m| !m).count();
-            println!("--fov cylinder: {outside} lattice points outside start and stay at 0");
-            let mut v = match start {
-                Start::Constant(x) => vec![x; lattice.len()],
-                Start::Volume(v) => v,
-            };
-            for (value, inside) in v.iter_mut().zip(inside) {
-                if !inside {
-                    *value = 0.0;
+
+    pub fn device(&self) -> &Arc<Device> {
+        &self.device
+    }
+
+    /// Drops the engine and fails if the validation layer reported an error.
+    pub fn finish(mut self) -> Result<()> {
+        self.engine = None;
+        check_validation(&self.device)
+    }
+
+    /// The engine for `sampling` and `options`: the last one if it was
+    /// built for the same, else a new one with its sensitivities from the
+    /// cache where it has them (and stored there where it did not).
+    fn engine(
+        &mut self,
+        sampling: Sampling,
+        options: EngineOptions,
+    ) -> Result<(&mut Engine, Setup)> {
+        let key = format!("{sampling:?}\n{options:?}");
+        let reuse = matches!(&self.engine, Some((k, _)) if *k == key);
+        let setup = if reuse {
+            Setup::Reused
+        } else {
+            // The old engine's memory goes back before the new one's is taken.
+            self.engine = None;
+            let mut engine = Engine::with_options(&self.device, sampling.clone(), options)?;
+            let setup = match &self.cache {
+                Some(cache) => {
+                    let cache_key =
+                        crate::batch::cache::sensitivity_key(&self.device, &sampling, &options);
+                    if cache.load(&cache_key, &mut engine)? {
+                        Setup::Cached
+                    } else {
+                        let s = engine.sensitivities()?;
+                        cache.store(&cache_key, &s)?;
+                        Setup::Built
+                    }
                 }
-            }
-            Start::Volume(v)
-        }
-        (other, _) => bail!("--fov {other:?}: expected \"box\" or \"cylinder\""),
-    };
-    let result = match &start {
-        Start::Constant(initial) => {
-            let settings = MlemSettings {
-                initial: *initial,
-                ..settings
+                None => Setup::Built,
             };
-            engine.reconstruct(&data, &settings, progress("reconstruct", unit))?
-        }
-        Start::Volume(v) => {
-            let zeros = v.iter().filter(|&&x| x == 0.0).count();
-            if zeros > 0 && args.fov == "box" {
-                println!(
-                    "--initial {}: {zeros} start values are 0 and stay 0",
-                    args.initial
-                );
+            self.engine = Some((key, engine));
+            setup
+        };
+        let engine = &mut self.engine.as_mut().expect("set above").1;
+        Ok((engine, setup))
+    }
+
+    /// One reconstruction as `vkem reconstruct` does it; `request`, when
+    /// given, is recorded in the sidecar (a batch's scan, for resuming).
+    pub fn run(
+        &mut self,
+        args: &ReconstructArgs,
+        request: Option<serde_json::Value>,
+    ) -> Result<Outcome> {
+        let quiet = self.quiet;
+        let say = |text: String| {
+            if !quiet {
+                println!("{text}");
             }
-            engine.reconstruct_from(&data, v, &settings, progress("reconstruct", unit))?
+        };
+        ensure!(args.iterations > 0, "--iterations must be at least 1");
+        ensure!(
+            matches!(args.fov.as_str(), "box" | "cylinder"),
+            "--fov {:?}: expected \"box\" or \"cylinder\"",
+            args.fov
+        );
+        let negatives = if args.clamp_negative {
+            crate::io::NegativeData::Clamp
+        } else {
+            crate::io::NegativeData::Reject
+        };
+        let (geometry, data, clamped) =
+            crate::io::read_projections_with(&args.projections, negatives)?;
+        if clamped > 0 {
+            say(format!(
+                "{}: {clamped} negative values set to 0 (--clamp-negative)",
+                args.projections.display()
+            ));
         }
-    };
-    let initial = match start {
-        Start::Constant(x) => serde_json::json!(x),
-        Start::Volume(_) => serde_json::json!(args.initial),
-    };
-    drop(engine);
-    check_validation(&device)?;
-    let log = args
-        .log
-        .clone()
-        .unwrap_or_else(|| crate::io::sibling(&args.output, ".log.csv"));
-    let extra = run_record(&RunRecord {
-        iterations: args.iterations,
-        step: dt,
-        initial,
-        kernel,
-        model,
-        rays_per_pixel: args.rays_per_pixel,
-        subsets: args.subsets,
-        fov: &args.fov,
-        back,
-        negative_values_clamped: clamped,
-        projections: &args.projections,
-        device: &device.info.name,
-    });
-    let (raw, json) = crate::io::write_volume(
-        &args.output,
-        &lattice,
-        &result.volume,
-        &format!(
-            "MLEM reconstruction ({} forward, {} back-projection)",
-            kernel.name(),
-            back.name()
-        ),
-        Some(extra),
-    )?;
-    write_log(&log, &result.records)?;
-    let last = result.records.last().expect("at least one iteration");
-    let total: f64 = result.records.iter().map(|r| r.seconds).sum();
-    println!(
-        "{} iterations in {:.3} s on the device; log-likelihood {:.6e} -> {:.6e}",
-        args.iterations, total, result.initial_log_likelihood, last.log_likelihood
-    );
-    if let Some(p) = PhaseSeconds::total(&result.records) {
-        println!(
-            "device time by phase: forward {:.3} s, correction {:.3} s, gather {:.3} s, \
-             update {:.3} s, figures of merit {:.3} s",
-            p.forward, p.correction, p.gather, p.update, p.metrics
-        );
-    }
-    if let Some(f) = last.figures {
-        let variance = f.region_variance.map_or(String::new(), |v| {
-            format!(", variance in the region {v:.4e}")
+        let inputs = crate::io::input_paths(&args.projections)?;
+        let outputs = crate::io::output_paths(&args.output);
+        crate::io::refuse_overwrite(&[&inputs.0, &inputs.1], &[&outputs.0, &outputs.1])?;
+        let start_spec = StartSpec::parse(&args.initial)?;
+        let lattice = choose_lattice(&args.lattice, &geometry)?;
+        let dt = step(args.step, &geometry)?;
+        let kernel = crate::model::kernel::Kernel::parse(&args.forward, lattice.kind)
+            .map_err(|e| anyhow::anyhow!("--forward: {e}"))?;
+        let model = choose_model(args.model.as_deref(), kernel, args.step.is_some())?;
+        let back = crate::model::kernel::BackProjector::parse(&args.back)
+            .map_err(|e| anyhow::anyhow!("--back: {e}"))?;
+        let sampling = Sampling::with_kernel(geometry, lattice.clone(), dt, kernel)?
+            .with_model(model)
+            .map_err(|e| anyhow::anyhow!("--model: {e}"))?
+            .with_rays_per_pixel(args.rays_per_pixel)
+            .map_err(|e| anyhow::anyhow!("--rays-per-pixel: {e}"))?;
+        let device = self.device.clone();
+        say(format!(
+            "device: {}; lattice {} {:?} (spacing {:.6}), {} angles of {} x {}, {}",
+            device.info.name,
+            lattice.kind.name(),
+            lattice.dims,
+            lattice.spacing,
+            sampling.geometry.angles.len(),
+            sampling.geometry.nu,
+            sampling.geometry.nv,
+            match model {
+                crate::model::chord::Model::Sampled => format!("step {dt:.6}"),
+                crate::model::chord::Model::Chord => "chord model".to_string(),
+            }
+        ));
+        let settings = MlemSettings {
+            iterations: args.iterations,
+            iterations_per_submit: args.iterations_per_submit.max(1),
+            ..Default::default()
+        };
+        let truth = match &args.truth {
+            Some(path) => Some(crate::io::read_volume_on(path, &lattice, "--truth")?),
+            None => None,
+        };
+        let region = match args.region.as_deref() {
+            Some("shepp-logan-brain") => {
+                Some(Phantom::shepp_logan_brain(&lattice, 3.0 * lattice.spacing))
+            }
+            Some(path) => Some(crate::io::read_volume_on(
+                Path::new(path),
+                &lattice,
+                "--region",
+            )?),
+            None => None,
+        };
+        let options = EngineOptions {
+            iterations_per_submit: settings.iterations_per_submit,
+            figures_of_merit: truth.is_some(),
+            back_projector: back,
+            column_gather: !args.per_point_gather,
+            column_forward: !args.per_ray_forward,
+            subsets: args.subsets,
+            skip_zero_points: !args.no_skip_zero,
+            clip_rays_to_occupancy: !args.no_ray_clip,
+            skip_zero_rays: !args.no_skip_zero_rays,
+            pair_opposite_angles: !args.no_opposite_pairs,
+            ..Default::default()
+        };
+        let (engine, setup) = self.engine(sampling, options)?;
+        let unit = if args.subsets > 1 {
+            "sub-iteration"
+        } else {
+            "iteration"
+        };
+        if let Some(t) = &truth {
+            engine.set_truth(t, region.as_deref())?;
+        }
+        let start = match start_spec {
+            StartSpec::Constant(x) => Start::Constant(x),
+            StartSpec::CountMatched => Start::Constant(engine.count_matched_start(&data)?),
+            StartSpec::Volume(path) => {
+                Start::Volume(crate::io::read_volume_on(&path, &lattice, "--initial")?)
+            }
+        };
+        // The cylindrical field of view: a start of zeros outside it.
+        let start = match (args.fov.as_str(), start) {
+            ("box", start) => start,
+            ("cylinder", start) => {
+                let inside = cylinder_mask(&lattice, &engine.sampling().geometry);
+                let outside = inside.iter().filter(|&&m| !m).count();
+                say(format!(
+                    "--fov cylinder: {outside} lattice points outside start and stay at 0"
+                ));
+                let mut v = match start {
+                    Start::Constant(x) => vec![x; lattice.len()],
+                    Start::Volume(v) => v,
+                };
+                for (value, inside) in v.iter_mut().zip(inside) {
+                    if !inside {
+                        *value = 0.0;
+                    }
+                }
+                Start::Volume(v)
+            }
+            (other, _) => bail!("--fov {other:?}: expected \"box\" or \"cylinder\""),
+        };
+        let result = match &start {
+            Start::Constant(initial) => {
+                let settings = MlemSettings {
+                    initial: *initial,
+                    ..settings
+                };
+                engine.reconstruct(&data, &settings, progress("reconstruct", unit))?
+            }
+            Start::Volume(v) => {
+                let zeros = v.iter().filter(|&&x| x == 0.0).count();
+                if zeros > 0 && args.fov == "box" {
+                    say(format!(
+                        "--initial {}: {zeros} start values are 0 and stay 0",
+                        args.initial
+                    ));
+                }
+                engine.reconstruct_from(&data, v, &settings, progress("reconstruct", unit))?
+            }
+        };
+        let initial = match start {
+            Start::Constant(x) => serde_json::json!(x),
+            Start::Volume(_) => serde_json::json!(args.initial),
+        };
+        check_validation(&device)?;
+        let log = args
+            .log
+            .clone()
+            .unwrap_or_else(|| crate::io::sibling(&args.output, ".log.csv"));
+        let mut extra = run_record(&RunRecord {
+            iterations: args.iterations,
+            step: dt,
+            initial,
+            kernel,
+            model,
+            rays_per_pixel: args.rays_per_pixel,
+            subsets: args.subsets,
+            fov: &args.fov,
+            back,
+            negative_values_clamped: clamped,
+            projections: &args.projections,
+            device: &device.info.name,
         });
-        println!(
-            "against the truth: RMSE {:.5e}, PSNR {:.2} dB{variance}",
-            f.rmse, f.psnr_db
-        );
+        // What a resumed batch checks: the request it was made for and the
+        // values it holds.
+        extra["values_fnv1a64"] = serde_json::json!(crate::io::values_checksum(&result.volume));
+        if let Some(request) = request {
+            extra["request"] = request;
+        }
+        // The log first: a volume with its sidecar is then a complete run.
+        write_log(&log, &result.records)?;
+        let (raw, json) = crate::io::write_volume(
+            &args.output,
+            &lattice,
+            &result.volume,
+            &format!(
+                "MLEM reconstruction ({} forward, {} back-projection)",
+                kernel.name(),
+                back.name()
+            ),
+            Some(extra),
+        )?;
+        let last = result.records.last().expect("at least one iteration");
+        let total: f64 = result.records.iter().map(|r| r.seconds).sum();
+        say(format!(
+            "{} iterations in {:.3} s on the device; log-likelihood {:.6e} -> {:.6e}",
+            args.iterations, total, result.initial_log_likelihood, last.log_likelihood
+        ));
+        if let Some(p) = PhaseSeconds::total(&result.records) {
+            say(format!(
+                "device time by phase: forward {:.3} s, correction {:.3} s, gather {:.3} s, \
+             update {:.3} s, figures of merit {:.3} s",
+                p.forward, p.correction, p.gather, p.update, p.metrics
+            ));
+        }
+        if let Some(f) = last.figures {
+            let variance = f.region_variance.map_or(String::new(), |v| {
+                format!(", variance in the region {v:.4e}")
+            });
+            say(format!(
+                "against the truth: RMSE {:.5e}, PSNR {:.2} dB{variance}",
+                f.rmse, f.psnr_db
+            ));
+        }
+        say(format!(
+            "wrote {}, {} and {}",
+            raw.display(),
+            json.display(),
+            log.display()
+        ));
+        Ok(Outcome {
+            iterations: args.iterations,
+            device_seconds: total,
+            log_likelihood: last.log_likelihood,
+            setup,
+        })
     }
-    println!(
-        "wrote {}, {} and {}",
-        raw.display(),
-        json.display(),
-        log.display()
-    );
-    Ok(())
 }
 
 #[cfg(test)]

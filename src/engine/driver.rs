@@ -142,27 +142,27 @@ impl Engine {
         let scaled: Vec<f32> = measured.iter().map(|&v| v / scale).collect();
         self.upload(Resource::Measured, &scaled)?;
         let mut start: Vec<f32> = start.iter().map(|&v| v / scale).collect();
-        self.upload(Resource::Volume, &start)?;
-        self.compute_sensitivity()?;
         let subsets = self.dispatches.subsets.len();
         if subsets > 1 {
             // Points no ray of any subset sees start at 0 (and stay there);
             // a point only one subset misses keeps its value in that
-            // subset's update.
-            let sensitivity = self.download(Resource::Sensitivity)?;
+            // subset's update. The whole sensitivity is kept on the host,
+            // the subsets' in their stack, for the next reconstruction.
+            let sensitivity = self.sensitivity()?;
             for (l, s) in start.iter_mut().zip(&sensitivity) {
                 if *s <= 0.0 {
                     *l = 0.0;
                 }
             }
-            self.upload(Resource::Volume, &start)?;
-            let ops = self.dispatches.subset_sensitivity_ops();
-            if !ops.is_empty() {
-                self.run(&ops, "subset sensitivities")?;
-            }
-            // From here on the sensitivity image holds one subset's.
+            self.whole_sensitivity = Some(sensitivity);
+            self.prepare_subset_stack()?;
+            // From here on the image holds one subset's (copied in or
+            // gathered before each update).
             self.sensitivity_ready = false;
+        } else {
+            self.compute_sensitivity()?;
         }
+        self.upload(Resource::Volume, &start)?;
         self.data_scale = scale;
         let result = self.iterate(settings, per_submit, &mut progress);
         self.data_scale = 1.0;

@@ -41,6 +41,16 @@ use resources::{Problem, Resources};
 use std::sync::Arc;
 use std::time::Instant;
 
+/// The sensitivities of an engine's problem ([`Engine::sensitivities`]).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Sensitivities {
+    /// `s = A^T 1` of every angle, in storage order.
+    pub whole: Vec<f32>,
+    /// With stored subset sensitivities, `s_q = A_q^T 1` of each subset,
+    /// stacked along z in the engine's subset order.
+    pub subsets: Option<Vec<f32>>,
+}
+
 /// How to build an [`Engine`].
 #[derive(Clone, Copy, Debug)]
 pub struct EngineOptions {
@@ -187,7 +197,13 @@ pub struct Engine {
     pair: PairKey,
     dispatches: Dispatches,
     slots: u32,
+    /// The sensitivity image holds every angle's `s = A^T 1`.
     sensitivity_ready: bool,
+    /// With subsets: the stack holds every subset's sensitivity (it does
+    /// not change between reconstructions), and the host keeps the whole
+    /// one (which the start needs, and the image no longer holds).
+    subset_stack_ready: bool,
+    whole_sensitivity: Option<Vec<f32>>,
     // Dropped in this order: the commands and pipelines before the
     // resources and their layout, all before the device.
     commands: Commands,
@@ -308,6 +324,8 @@ impl Engine {
             dispatches,
             slots,
             sensitivity_ready: false,
+            subset_stack_ready: false,
+            whole_sensitivity: None,
             commands,
             timestamps,
             pipelines,
@@ -560,8 +578,66 @@ impl Engine {
 
     /// `s = A^T 1`, downloaded.
     pub fn sensitivity(&mut self) -> Result<Vec<f32>> {
+        if let Some(whole) = &self.whole_sensitivity {
+            return Ok(whole.clone());
+        }
         self.compute_sensitivity()?;
         self.download(Resource::Sensitivity)
+    }
+
+    /// Every sensitivity a reconstruction of this engine uses, computed
+    /// where it is not yet: the whole acquisition's and, with stored
+    /// subset sensitivities, the stack of the subsets' (in the engine's
+    /// subset order). For a cache: [`Engine::set_sensitivities`] gives
+    /// them back to an engine of the same problem and options.
+    pub fn sensitivities(&mut self) -> Result<Sensitivities> {
+        let whole = self.sensitivity()?;
+        let subsets = if self.dispatches.subset_sensitivity == SubsetSensitivity::Stored {
+            self.prepare_subset_stack()?;
+            Some(self.download(Resource::SubsetSensitivities)?)
+        } else {
+            None
+        };
+        Ok(Sensitivities { whole, subsets })
+    }
+
+    /// Takes the sensitivities [`Engine::sensitivities`] gave for the same
+    /// problem and options (checked by size only: the caller keys them).
+    pub fn set_sensitivities(&mut self, s: &Sensitivities) -> Result<()> {
+        let stored = self.dispatches.subset_sensitivity == SubsetSensitivity::Stored;
+        ensure!(
+            s.subsets.is_some() == stored,
+            "sensitivities {} a subset stack, this engine {} one",
+            if s.subsets.is_some() {
+                "with"
+            } else {
+                "without"
+            },
+            if stored { "stores" } else { "does not store" }
+        );
+        self.upload(Resource::Sensitivity, &s.whole)?;
+        if self.dispatches.subsets.len() > 1 {
+            self.whole_sensitivity = Some(s.whole.clone());
+        }
+        if let Some(stack) = &s.subsets {
+            self.upload(Resource::SubsetSensitivities, stack)?;
+            self.subset_stack_ready = true;
+        }
+        Ok(())
+    }
+
+    /// Fills the stack of subset sensitivities (once per engine).
+    fn prepare_subset_stack(&mut self) -> Result<()> {
+        if !self.subset_stack_ready {
+            let ops = self.dispatches.subset_sensitivity_ops();
+            if !ops.is_empty() {
+                self.run(&ops, "subset sensitivities")?;
+            }
+            self.subset_stack_ready = true;
+            // The image now holds the last subset's.
+            self.sensitivity_ready = false;
+        }
+        Ok(())
     }
 
     /// Sets the ground truth (storage order, on this engine's lattice) and

@@ -577,3 +577,19 @@ pub fn write_volume(
     merge_extra(&mut header, extra);
     write_pair(path, header, data, lattice.dims)
 }
+
+/// FNV-1a, 64 bits: a stable checksum for vkem's own files (the caches,
+/// the values a sidecar vouches for). Not cryptographic; it detects
+/// truncation and corruption, not tampering.
+pub fn fnv1a64(bytes: &[u8]) -> u64 {
+    bytes.iter().fold(0xcbf2_9ce4_8422_2325, |h, &b| {
+        (h ^ u64::from(b)).wrapping_mul(0x0000_0100_0000_01b3)
+    })
+}
+
+/// The checksum a sidecar records of a volume's values (their
+/// little-endian f32 bytes in storage order), as 16 hex digits.
+pub fn values_checksum(values: &[f32]) -> String {
+    let bytes: Vec<u8> = values.iter().flat_map(|v| v.to_le_bytes()).collect();
+    format!("{:016x}", fnv1a64(&bytes))
+}

@@ -31,6 +31,12 @@ pub struct AdapterInfo {
     pub api_version: u32,
     pub limits: vk::PhysicalDeviceLimits,
     pub heap_bytes: u64,
+    /// What a pipeline cache's header must match (and what identifies the
+    /// driver build for vkem's on-disk caches).
+    pub vendor_id: u32,
+    pub device_id: u32,
+    pub driver_version: u32,
+    pub pipeline_cache_uuid: [u8; vk::UUID_SIZE],
 }
 
 impl AdapterInfo {
@@ -112,6 +118,9 @@ pub struct Device {
     pub(crate) queue: vk::Queue,
     pub(crate) queue_family: u32,
     allocator: ManuallyDrop<Mutex<Allocator>>,
+    /// Every pipeline vkem builds goes through it; a batch saves it to disk
+    /// and merges it back ([`Device::merge_pipeline_cache`]).
+    pub(crate) pipeline_cache: vk::PipelineCache,
     pub info: AdapterInfo,
     /// Nanoseconds per timestamp tick; `None` when the queue has no timestamps.
     pub timestamp_period_ns: Option<f64>,
@@ -202,7 +211,31 @@ fn adapter_info(instance: &ash::Instance, index: usize, pd: vk::PhysicalDevice) 
         api_version: props.api_version,
         limits: props.limits,
         heap_bytes,
+        vendor_id: props.vendor_id,
+        device_id: props.device_id,
+        driver_version: props.driver_version,
+        pipeline_cache_uuid: props.pipeline_cache_uuid,
     }
+}
+
+fn empty_pipeline_cache(device: &ash::Device) -> Result<vk::PipelineCache> {
+    let info = vk::PipelineCacheCreateInfo::default();
+    // SAFETY: valid create info on a live device.
+    unsafe { device.create_pipeline_cache(&info, None) }.context("vkCreatePipelineCache failed")
+}
+
+/// True when `data` starts with the version-one pipeline cache header
+/// (Vulkan spec, "Pipeline Cache"; little-endian words: header length 32,
+/// version 1, vendor ID, device ID, then the 16-byte cache UUID) of the
+/// device `info` describes.
+pub fn pipeline_cache_header_matches(data: &[u8], info: &AdapterInfo) -> bool {
+    let word = |i: usize| u32::from_le_bytes([data[i], data[i + 1], data[i + 2], data[i + 3]]);
+    data.len() >= 32
+        && word(0) >= 32
+        && word(4) == vk::PipelineCacheHeaderVersion::ONE.as_raw() as u32
+        && word(8) == info.vendor_id
+        && word(12) == info.device_id
+        && data[16..32] == info.pipeline_cache_uuid
 }
 
 fn timestamp_period(
@@ -356,6 +389,7 @@ impl Device {
         // SAFETY: the family and index were requested at device creation.
         let queue = unsafe { raw.get_device_queue(queue_family, 0) };
         let allocator = create_allocator(&instance, &raw, physical)?;
+        let pipeline_cache = empty_pipeline_cache(&raw)?;
         let debug = guard.debug.take();
         guard.device = None;
         guard.instance = None;
@@ -369,6 +403,7 @@ impl Device {
             queue,
             queue_family,
             allocator: ManuallyDrop::new(Mutex::new(allocator)),
+            pipeline_cache,
             info,
             timestamp_period_ns,
             owned: true,
@@ -389,6 +424,7 @@ impl Device {
         let timestamp_period_ns =
             timestamp_period(&host.instance, host.physical, host.queue_family, &info);
         let allocator = create_allocator(&host.instance, &host.device, host.physical)?;
+        let pipeline_cache = empty_pipeline_cache(&host.device)?;
         Ok(Arc::new(Device {
             _entry: host.entry,
             instance: host.instance,
@@ -399,6 +435,7 @@ impl Device {
             queue: host.queue,
             queue_family: host.queue_family,
             allocator: ManuallyDrop::new(Mutex::new(allocator)),
+            pipeline_cache,
             info,
             timestamp_period_ns,
             owned: false,
@@ -435,6 +472,38 @@ impl Device {
         &self.raw
     }
 
+    /// The pipeline cache's contents, to store and give back to
+    /// [`Device::merge_pipeline_cache`] in a later run.
+    pub fn pipeline_cache_data(&self) -> Result<Vec<u8>> {
+        // SAFETY: the cache is this device's and lives as long as it.
+        unsafe { self.raw.get_pipeline_cache_data(self.pipeline_cache) }
+            .context("vkGetPipelineCacheData failed")
+    }
+
+    /// Merges pipeline cache data an earlier run stored into this
+    /// device's cache. Data whose header does not name this device and
+    /// driver (vendor, device, cache UUID) is not handed to the driver:
+    /// false. The caller checks the data's integrity (the driver trusts
+    /// what follows the header).
+    pub fn merge_pipeline_cache(&self, data: &[u8]) -> Result<bool> {
+        if !pipeline_cache_header_matches(data, &self.info) {
+            return Ok(false);
+        }
+        let info = vk::PipelineCacheCreateInfo::default().initial_data(data);
+        // SAFETY: valid create info; `data` outlives the call.
+        let loaded = unsafe { self.raw.create_pipeline_cache(&info, None) }
+            .context("vkCreatePipelineCache failed")?;
+        // SAFETY: both caches are this device's; the source is not in use.
+        let merged = unsafe {
+            self.raw
+                .merge_pipeline_caches(self.pipeline_cache, &[loaded])
+        };
+        // SAFETY: merged (or failed); nothing else uses it.
+        unsafe { self.raw.destroy_pipeline_cache(loaded, None) };
+        merged.context("vkMergePipelineCaches failed")?;
+        Ok(true)
+    }
+
     /// Waits until the device is idle.
     pub fn wait_idle(&self) -> Result<()> {
         // SAFETY: the device is valid; no other thread submits to our queue.
@@ -450,6 +519,7 @@ impl Drop for Device {
         unsafe {
             let _ = self.raw.device_wait_idle();
             ManuallyDrop::drop(&mut self.allocator);
+            self.raw.destroy_pipeline_cache(self.pipeline_cache, None);
             if !self.owned {
                 // The host's device and instance are the host's to destroy.
                 return;

@@ -136,7 +136,7 @@ impl ComputePipeline {
         let result = unsafe {
             device
                 .raw
-                .create_compute_pipelines(vk::PipelineCache::null(), &info, None)
+                .create_compute_pipelines(device.pipeline_cache, &info, None)
         };
         // SAFETY: a module may be destroyed once its pipelines exist.
         unsafe { device.raw.destroy_shader_module(module, None) };

@@ -12,6 +12,7 @@ mod rng;
 
 mod adjoint;
 mod bad_input;
+mod batch;
 mod chord;
 mod experiment;
 mod host_integration;

@@ -1,0 +1,230 @@
+//! `vkem batch`: the scans of a manifest (or a list of inputs), one after
+//! the other through one `Reconstructor`, so that scans of the same problem
+//! and options share an engine (pipelines, resources, sensitivities); the
+//! caches on disk, the shard, the resume check and the summary come from
+//! [`crate::batch`].
+
+use super::reconstruct::{ReconstructArgs, Reconstructor};
+use super::{open_device, DeviceArgs};
+use crate::batch::{self, cache, Row, Scan, Shard, Status};
+use anyhow::{anyhow, bail, ensure, Result};
+use clap::{Args, Parser};
+use std::io::{IsTerminal, Write as _};
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+#[derive(Args)]
+pub struct BatchArgs {
+    /// The manifest (JSON; see the README): shared options, and per scan
+    /// an input, an output and its own options. Or leave it out and give
+    /// --out-dir and the inputs after `--inputs`.
+    pub manifest: Option<PathBuf>,
+    /// Projection files to reconstruct, each into --out-dir under its own
+    /// name (a shell glob gives them: --inputs scans/*.json).
+    #[arg(long, num_args = 1.., requires = "out_dir")]
+    pub inputs: Vec<PathBuf>,
+    /// Where --inputs' outputs go.
+    #[arg(long)]
+    pub out_dir: Option<PathBuf>,
+    /// `vkem reconstruct` options for every scan of --inputs, after `--`:
+    /// `vkem batch --out-dir out --inputs a b -- --lattice bcc`.
+    #[arg(last = true, value_name = "RECONSTRUCT_OPTIONS")]
+    pub options: Vec<String>,
+    /// Take every n-th scan from the i-th (0-based): `--shard 2/8`.
+    /// Default: from a Slurm job array's or a Kubernetes Indexed Job's
+    /// environment (SLURM_ARRAY_TASK_ID and _COUNT; JOB_COMPLETION_INDEX
+    /// with --shards), else every scan.
+    #[arg(long)]
+    pub shard: Option<String>,
+    /// The number of shards when JOB_COMPLETION_INDEX names this one (the
+    /// Indexed Job's completions; or set VKEM_SHARDS).
+    #[arg(long)]
+    pub shards: Option<usize>,
+    /// The summary, SUMMARY.csv and SUMMARY.json. Default: next to the
+    /// manifest (or in --out-dir), batch-summary, with -shard-i-of-n for
+    /// a shard.
+    #[arg(long)]
+    pub summary: Option<PathBuf>,
+    /// The sensitivity and pipeline caches. Default: $VKEM_CACHE_DIR, else
+    /// $XDG_CACHE_HOME/vkem, else ~/.cache/vkem.
+    #[arg(long)]
+    pub cache_dir: Option<PathBuf>,
+    /// Neither read nor write the caches.
+    #[arg(long)]
+    pub no_cache: bool,
+    /// Reconstruct every scan, also those whose output is complete.
+    #[arg(long)]
+    pub redo: bool,
+    #[command(flatten)]
+    pub device: DeviceArgs,
+}
+
+/// `vkem reconstruct`'s arguments for one scan.
+fn reconstruct_args(scan: &Scan) -> Result<ReconstructArgs> {
+    #[derive(Parser)]
+    #[command(name = "vkem reconstruct", no_binary_name = false)]
+    struct One {
+        #[command(flatten)]
+        args: ReconstructArgs,
+    }
+    let mut words: Vec<String> = vec!["reconstruct".into()];
+    words.push(scan.input.display().to_string());
+    words.push("--output".into());
+    words.push(scan.output.display().to_string());
+    words.extend(scan.flags.iter().cloned());
+    let one = One::try_parse_from(&words).map_err(|e| {
+        anyhow!(
+            "options {:?}: {}",
+            scan.flags.join(" "),
+            e.render().to_string().lines().next().unwrap_or("")
+        )
+    })?;
+    Ok(one.args)
+}
+
+/// Runs `vkem batch`.
+pub fn run(args: &BatchArgs) -> Result<()> {
+    let (scans, summary_base) = match (&args.manifest, args.inputs.is_empty()) {
+        (Some(m), true) => {
+            ensure!(
+                args.options.is_empty(),
+                "options after `--` go with --inputs; a manifest gives them in \"options\""
+            );
+            let dir = m.parent().unwrap_or(Path::new("")).to_path_buf();
+            (batch::read_manifest(m)?, dir.join("batch-summary"))
+        }
+        (None, false) => {
+            let out = args.out_dir.as_ref().expect("clap requires --out-dir");
+            (
+                batch::scans_of_inputs(&args.inputs, out, &args.options)?,
+                out.join("batch-summary"),
+            )
+        }
+        (Some(_), false) => bail!("give a manifest or --inputs, not both"),
+        (None, true) => bail!("give a manifest, or --out-dir and --inputs"),
+    };
+    let shard = match &args.shard {
+        Some(s) => Shard::parse(s)?,
+        None => Shard::from_env(|k| std::env::var(k).ok(), args.shards)?.unwrap_or(Shard::WHOLE),
+    };
+    let mine = shard.select(&scans);
+    let summary = args.summary.clone().unwrap_or_else(|| {
+        if shard == Shard::WHOLE {
+            summary_base
+        } else {
+            let mut s = summary_base.into_os_string();
+            s.push(format!("-shard-{}-of-{}", shard.index, shard.count));
+            PathBuf::from(s)
+        }
+    });
+    println!(
+        "batch: {} of {} scans (shard {}/{})",
+        mine.len(),
+        scans.len(),
+        shard.index,
+        shard.count
+    );
+    let device = open_device(&args.device)?;
+    let cache_dir = if args.no_cache {
+        None
+    } else {
+        args.cache_dir.clone().or_else(cache::default_dir)
+    };
+    if let Some(dir) = &cache_dir {
+        cache::load_pipeline_cache(dir, &device)?;
+    }
+    let sensitivities = cache_dir.as_ref().map(cache::SensitivityCache::new);
+    let mut reconstructor = Reconstructor::new(device.clone(), sensitivities, true);
+    // Scans with the same options next to each other, so that they share
+    // an engine; the summary keeps the manifest's order.
+    let mut order: Vec<usize> = (0..mine.len()).collect();
+    order.sort_by(|&a, &b| mine[a].flags.cmp(&mine[b].flags).then(a.cmp(&b)));
+    let tty = std::io::stderr().is_terminal();
+    let mut rows: Vec<Option<Row>> = vec![None; mine.len()];
+    for (done, &k) in order.iter().enumerate() {
+        if crate::interrupt::requested() {
+            break;
+        }
+        let scan = &mine[k];
+        if tty {
+            eprint!(
+                "\rbatch: scan {}/{} {}",
+                done + 1,
+                mine.len(),
+                scan.input.display()
+            );
+            let _ = std::io::stderr().flush();
+        }
+        let started = Instant::now();
+        let request = scan.request();
+        let row = |status, outcome: Option<&super::reconstruct::Outcome>| Row {
+            scan: scan.clone(),
+            status,
+            iterations: outcome.map(|o| o.iterations),
+            device_seconds: outcome.map(|o| o.device_seconds),
+            wall_seconds: started.elapsed().as_secs_f64(),
+            log_likelihood: outcome.map(|o| o.log_likelihood),
+            setup: outcome.map(|o| o.setup.name()),
+        };
+        if !args.redo && batch::incomplete(&scan.output, &request).is_none() {
+            rows[k] = Some(row(Status::Complete, None));
+            continue;
+        }
+        let result = reconstruct_args(scan).and_then(|a| reconstructor.run(&a, Some(request)));
+        rows[k] = Some(match result {
+            Ok(outcome) => row(Status::Done, Some(&outcome)),
+            Err(e) => {
+                if tty {
+                    eprintln!();
+                }
+                eprintln!(
+                    "batch: scan {} ({}) failed: {e:#}",
+                    scan.index,
+                    scan.input.display()
+                );
+                row(Status::Failed(format!("{e:#}")), None)
+            }
+        });
+    }
+    if tty {
+        eprintln!();
+    }
+    drop(reconstructor);
+    if let Some(dir) = &cache_dir {
+        if let Err(e) = cache::store_pipeline_cache(dir, &device) {
+            eprintln!("batch: warning: {e:#}");
+        }
+    }
+    let interrupted = rows.iter().any(Option::is_none);
+    let rows: Vec<Row> = rows.into_iter().flatten().collect();
+    let csv = crate::io::sibling(&summary, ".csv");
+    let json = crate::io::sibling(&summary, ".json");
+    crate::io::write_atomic(&csv, batch::summary_csv(&rows).as_bytes())?;
+    let text = serde_json::to_string_pretty(&batch::summary_json(&rows, shard))?;
+    crate::io::write_atomic(&json, text.as_bytes())?;
+    let failed = rows
+        .iter()
+        .filter(|r| matches!(r.status, Status::Failed(_)))
+        .count();
+    let complete = rows.iter().filter(|r| r.status == Status::Complete).count();
+    println!(
+        "batch: {} reconstructed, {complete} already complete, {failed} failed; summary {} and {}",
+        rows.len() - failed - complete,
+        csv.display(),
+        json.display()
+    );
+    super::check_validation(&device)?;
+    ensure!(
+        !interrupted,
+        "interrupted (Ctrl-C) after {} of {} scans; the summary lists those done",
+        rows.len(),
+        mine.len()
+    );
+    ensure!(
+        failed == 0,
+        "{failed} of {} scans failed; see {}",
+        rows.len(),
+        csv.display()
+    );
+    Ok(())
+}

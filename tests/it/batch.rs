@@ -1,0 +1,244 @@
+//! `vkem batch` as a user runs it, in child processes with the validation
+//! layer on: the same volumes as `vkem reconstruct` bit for bit whether a
+//! scan's engine is built, reused or fed from the sensitivity cache (MLEM
+//! and OSEM); two shards running at once cover the manifest exactly once;
+//! a complete output is skipped and a damaged one redone; a stale cache
+//! entry is rebuilt; a bad scan fails alone and the exit status says so.
+
+use serde_json::Value;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output, Stdio};
+
+fn vkem() -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_vkem"));
+    c.env("LP_NUM_THREADS", "1");
+    c
+}
+
+fn scratch(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("vkem-test-batch-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+fn check(what: &str, out: &Output) {
+    assert!(
+        out.status.success(),
+        "{what} failed: {}\n{}\n{}",
+        out.status,
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+/// `n` small scans of different noise (same geometry) in `dir`.
+fn scans(dir: &Path, n: usize) -> Vec<PathBuf> {
+    (0..n)
+        .map(|i| {
+            let p = dir.join(format!("scan{i}"));
+            let out = vkem()
+                .args(["simulate", "-o"])
+                .arg(&p)
+                .args(["--detector", "12,12", "--angles", "8", "--psnr", "30"])
+                .args(["--seed", &i.to_string()])
+                .output()
+                .unwrap();
+            check("simulate", &out);
+            p
+        })
+        .collect()
+}
+
+fn batch(args: &[&str], dir: &Path) -> Output {
+    vkem()
+        .args(["batch", "--validate", "--cache-dir"])
+        .arg(dir.join("cache"))
+        .args(args)
+        .output()
+        .unwrap()
+}
+
+fn summary(path: &Path) -> Value {
+    serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
+}
+
+fn field<'a>(rows: &'a Value, key: &str) -> Vec<&'a Value> {
+    rows["rows"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|r| &r[key])
+        .collect()
+}
+
+fn bytes(path: &Path) -> Vec<u8> {
+    std::fs::read(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+}
+
+#[test]
+fn batch_volumes_equal_reconstructs_whether_built_reused_or_cached() {
+    let dir = scratch("equal");
+    let inputs = scans(&dir, 3);
+    for (name, options) in [
+        ("mlem", vec!["--iterations", "3"]),
+        ("osem", vec!["--iterations", "2", "--subsets", "2"]),
+    ] {
+        let out_dir = dir.join(name);
+        let mut args: Vec<String> = vec!["--out-dir".into(), out_dir.display().to_string()];
+        args.push("--inputs".into());
+        args.extend(inputs.iter().map(|p| p.display().to_string()));
+        args.push("--".into());
+        args.extend(options.iter().map(|s| s.to_string()));
+        let args: Vec<&str> = args.iter().map(String::as_str).collect();
+        check("batch", &batch(&args, &dir));
+        let first = summary(&out_dir.join("batch-summary.json"));
+        assert_eq!(
+            field(&first, "setup"),
+            [&Value::from("built"), &"reused".into(), &"reused".into()],
+            "{name}"
+        );
+        // Again, from the cache (--redo: the outputs are complete).
+        let redo_dir = dir.join(format!("{name}-redo"));
+        let mut redo: Vec<&str> = args.clone();
+        redo[1] = redo_dir.to_str().unwrap();
+        redo.insert(0, "--redo");
+        check("batch from the cache", &batch(&redo, &dir));
+        let again = summary(&redo_dir.join("batch-summary.json"));
+        assert_eq!(field(&again, "setup")[0], "cached", "{name}");
+        for input in &inputs {
+            let stem = input.file_name().unwrap();
+            let single = dir.join(format!("{name}-single-{}", stem.to_str().unwrap()));
+            let out = vkem()
+                .arg("reconstruct")
+                .arg(input)
+                .arg("-o")
+                .arg(&single)
+                .args(&options)
+                .arg("--validate")
+                .output()
+                .unwrap();
+            check("reconstruct", &out);
+            let single = bytes(&single.with_extension("raw"));
+            for d in [&out_dir, &redo_dir] {
+                let batched = bytes(&d.join(stem).with_extension("raw"));
+                assert!(batched == single, "{name} {}: batch differs", d.display());
+            }
+        }
+    }
+}
+
+#[test]
+fn two_shards_at_once_cover_the_manifest_exactly_once() {
+    let dir = scratch("shards");
+    let inputs = scans(&dir, 5);
+    let manifest = serde_json::json!({
+        "options": {"iterations": 2},
+        "scans": inputs.iter().map(|p| serde_json::json!({
+            "input": p.file_name().unwrap().to_str().unwrap(),
+            "output": format!("out/{}", p.file_name().unwrap().to_str().unwrap()),
+        })).collect::<Vec<_>>(),
+    });
+    let path = dir.join("manifest.json");
+    std::fs::write(&path, manifest.to_string()).unwrap();
+    let m = path.to_str().unwrap();
+    // Started together; one of them by Slurm's environment.
+    let zero = vkem()
+        .args(["batch", m, "--shard", "0/2", "--validate", "--no-cache"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let one = vkem()
+        .args(["batch", m, "--validate", "--no-cache"])
+        .env("SLURM_ARRAY_TASK_ID", "1")
+        .env("SLURM_ARRAY_TASK_COUNT", "2")
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    check("shard 0", &zero.wait_with_output().unwrap());
+    check("shard 1", &one.wait_with_output().unwrap());
+    let mut covered: Vec<u64> = Vec::new();
+    for i in 0..2 {
+        let s = summary(&dir.join(format!("batch-summary-shard-{i}-of-2.json")));
+        assert_eq!(s["failed"], 0);
+        covered.extend(field(&s, "index").iter().map(|v| v.as_u64().unwrap()));
+    }
+    covered.sort();
+    assert_eq!(covered, [0, 1, 2, 3, 4]);
+    for p in &inputs {
+        assert!(dir
+            .join("out")
+            .join(p.file_name().unwrap())
+            .with_extension("json")
+            .exists());
+    }
+}
+
+#[test]
+fn complete_outputs_are_skipped_damaged_ones_redone_and_bad_scans_fail_alone() {
+    let dir = scratch("resume");
+    let mut inputs = scans(&dir, 3);
+    let out_dir = dir.join("out");
+    let run = |inputs: &[PathBuf]| {
+        let mut args: Vec<String> = vec!["--out-dir".into(), out_dir.display().to_string()];
+        args.push("--inputs".into());
+        args.extend(inputs.iter().map(|p| p.display().to_string()));
+        args.extend(["--".into(), "--iterations".into(), "2".into()]);
+        let args: Vec<&str> = args.iter().map(String::as_str).collect();
+        let out = batch(&args, &dir);
+        (out, summary(&out_dir.join("batch-summary.json")))
+    };
+    let (out, _) = run(&inputs);
+    check("batch", &out);
+    let good = bytes(&out_dir.join("scan0.raw"));
+    // scan0: its values damaged (same size); scan1: its sidecar made for
+    // other options; scan2 untouched. A stale cache entry too.
+    let mut damaged = good.clone();
+    damaged[0] ^= 0x40;
+    std::fs::write(out_dir.join("scan0.raw"), &damaged).unwrap();
+    let sidecar = out_dir.join("scan1.json");
+    let text = std::fs::read_to_string(&sidecar).unwrap();
+    std::fs::write(&sidecar, text.replace("\"--iterations\"", "\"--iter\"")).unwrap();
+    for entry in std::fs::read_dir(dir.join("cache")).unwrap() {
+        let p = entry.unwrap().path();
+        if p.file_name()
+            .unwrap()
+            .to_str()
+            .unwrap()
+            .starts_with("sensitivity-")
+        {
+            let mut b = bytes(&p);
+            let n = b.len();
+            b[n - 1] ^= 1;
+            std::fs::write(&p, b).unwrap();
+        }
+    }
+    // And a bad scan among them.
+    std::fs::write(dir.join("bad.json"), "{\"kind\": \"projections\"}").unwrap();
+    inputs.push(dir.join("bad"));
+    let (out, s) = run(&inputs);
+    assert!(!out.status.success(), "a failed scan must fail the batch");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("stale or corrupt"), "{stderr}");
+    assert_eq!(
+        field(&s, "status"),
+        [
+            &Value::from("done"),
+            &"done".into(),
+            &"complete".into(),
+            &"failed".into()
+        ]
+    );
+    // The stale entry was rebuilt, not used.
+    assert_eq!(field(&s, "setup")[0], "built");
+    let error = field(&s, "error")[3].as_str().unwrap();
+    assert!(
+        error.contains("bad.json") && error.contains("shape"),
+        "{error}"
+    );
+    assert_eq!(bytes(&out_dir.join("scan0.raw")), good);
+    let csv = std::fs::read_to_string(out_dir.join("batch-summary.csv")).unwrap();
+    assert_eq!(csv.lines().count(), 5, "{csv}");
+}
