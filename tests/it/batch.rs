@@ -242,3 +242,58 @@ fn complete_outputs_are_skipped_damaged_ones_redone_and_bad_scans_fail_alone() {
     let csv = std::fs::read_to_string(out_dir.join("batch-summary.csv")).unwrap();
     assert_eq!(csv.lines().count(), 5, "{csv}");
 }
+
+/// docs/slurm-array.sh as Slurm runs it (its environment for task 3 of
+/// 8), with vkem on the PATH; and docs/indexed-job.yaml's shard count is
+/// its completions.
+#[test]
+fn the_slurm_array_script_runs_its_tasks_shard_and_the_indexed_job_agrees() {
+    let dir = scratch("slurm");
+    let inputs = scans(&dir, 5);
+    let manifest = serde_json::json!({
+        "options": {"iterations": 1},
+        "inputs": ["scan*.json"],
+        "out_dir": "out",
+    });
+    let path = dir.join("manifest.json");
+    std::fs::write(&path, manifest.to_string()).unwrap();
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let bin = Path::new(env!("CARGO_BIN_EXE_vkem")).parent().unwrap();
+    let path_var = format!(
+        "{}:{}",
+        bin.display(),
+        std::env::var("PATH").unwrap_or_default()
+    );
+    let out = Command::new("bash")
+        .arg(root.join("docs/slurm-array.sh"))
+        .arg(&path)
+        .arg("--validate")
+        .env("PATH", path_var)
+        .env("LP_NUM_THREADS", "1")
+        .env("SLURM_ARRAY_TASK_ID", "3")
+        .env("SLURM_ARRAY_TASK_COUNT", "8")
+        .env("SLURM_ARRAY_TASK_MIN", "0")
+        .env_remove("VKEM_CACHE_DIR")
+        .output()
+        .unwrap();
+    check("docs/slurm-array.sh", &out);
+    let s = summary(&dir.join("batch-summary-shard-3-of-8.json"));
+    assert_eq!(field(&s, "index"), [&Value::from(3)]);
+    let expected = dir.join("out").join(inputs[3].file_name().unwrap());
+    assert!(expected.with_extension("json").exists());
+    assert!(
+        dir.join("vkem-cache").is_dir(),
+        "the script's cache beside the manifest"
+    );
+    let job = std::fs::read_to_string(root.join("docs/indexed-job.yaml")).unwrap();
+    let completions = job
+        .lines()
+        .find_map(|l| l.trim().strip_prefix("completions:"))
+        .unwrap()
+        .trim();
+    assert!(
+        job.contains(&format!("\"--shards\", \"{completions}\"")),
+        "the Job's --shards must be its completions ({completions})"
+    );
+    assert!(job.contains("completionMode: Indexed"));
+}
