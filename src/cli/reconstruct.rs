@@ -114,6 +114,12 @@ pub struct ReconstructArgs {
     /// on the reconstruction's lattice. Needs --truth.
     #[arg(long, requires = "truth")]
     pub region: Option<String>,
+    /// Also write the volume for medical viewers, beside the output:
+    /// `nii`, `nii.gz`, `mha`, `mhd` (comma-separated). A BCC volume goes
+    /// out as its nearest-neighbour resampling on the CC grid of spacing
+    /// a/2 (the native file stays).
+    #[arg(long, value_delimiter = ',')]
+    pub export: Vec<String>,
     #[command(flatten)]
     pub device: DeviceArgs,
 }
@@ -381,6 +387,14 @@ impl Reconstructor {
             }
         };
         ensure!(args.iterations > 0, "--iterations must be at least 1");
+        let exports: Vec<crate::io::medical::MedicalFormat> = args
+            .export
+            .iter()
+            .map(|f| {
+                crate::io::medical::MedicalFormat::parse(f)
+                    .map_err(|e| anyhow::anyhow!("--export: {e}"))
+            })
+            .collect::<Result<_>>()?;
         ensure!(
             matches!(args.fov.as_str(), "box" | "cylinder"),
             "--fov {:?}: expected \"box\" or \"cylinder\"",
@@ -562,6 +576,17 @@ impl Reconstructor {
             ),
             Some(extra),
         )?;
+        let mut exported = Vec::new();
+        for format in &exports {
+            let path = crate::io::sibling(&args.output, format.extension());
+            crate::io::refuse_overwrite(&[&inputs.0, &inputs.1], &[&path])?;
+            exported.extend(crate::io::medical::write_viewer_volume(
+                &path,
+                &lattice,
+                &result.volume,
+                "MLEM reconstruction",
+            )?);
+        }
         let last = result.records.last().expect("at least one iteration");
         let total: f64 = result.records.iter().map(|r| r.seconds).sum();
         say(format!(
@@ -590,6 +615,9 @@ impl Reconstructor {
             json.display(),
             log.display()
         ));
+        for path in &exported {
+            say(format!("wrote {}", path.display()));
+        }
         Ok(Outcome {
             iterations: args.iterations,
             device_seconds: total,

@@ -16,10 +16,15 @@
 //! `"data": {"format": "raw" | "tiff" | "tiff-slices" | "exr", "file": ...}`.
 //! Readers start from the sidecar; without `"data"` the data are `NAME.raw`.
 //!
+//! Volumes also go out to, and come in from, the formats medical viewers
+//! open: NIfTI-1 and MetaImage ([`medical`]), which carry their own
+//! geometry.
+//!
 //! Every file is written under a temporary name and renamed into place, so
 //! an interrupted run never leaves a half-written file under the final name.
 
 pub mod exr;
+pub mod medical;
 pub mod tiff;
 
 pub use tiff::slice_file;
@@ -513,6 +518,10 @@ fn merge_extra(header: &mut Value, extra: Option<Value>) {
 
 /// Reads a volume and its lattice.
 pub fn read_volume(path: &Path) -> Result<(Lattice, Vec<f32>)> {
+    // A viewer's file carries its own geometry (a CC lattice).
+    if medical::MedicalFormat::of_path(path).is_some() {
+        return medical::read_viewer_volume(path);
+    }
     let json_path = sibling(path, ".json");
     let map = read_header(&json_path, "volume")?;
     let f = Fields {
@@ -549,7 +558,13 @@ pub fn read_volume(path: &Path) -> Result<(Lattice, Vec<f32>)> {
 /// spacing and origin, to 1e-9 relative); `what` names it in the error.
 pub fn read_volume_on(path: &Path, lattice: &Lattice, what: &str) -> Result<Vec<f32>> {
     let (l, data) = read_volume(path)?;
-    let close = |a: f64, b: f64| (a - b).abs() <= 1e-9 * a.abs().max(b.abs()).max(1.0);
+    // A viewer's header holds its geometry in f32.
+    let tolerance = if medical::MedicalFormat::of_path(path).is_some() {
+        1e-6
+    } else {
+        1e-9
+    };
+    let close = |a: f64, b: f64| (a - b).abs() <= tolerance * a.abs().max(b.abs()).max(1.0);
     ensure!(
         l.kind == lattice.kind
             && l.dims == lattice.dims

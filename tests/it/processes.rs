@@ -114,3 +114,50 @@ fn ctrl_c_leaves_no_output() {
     assert!(left.is_empty(), "left behind: {left:?}");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// `--export` writes the volume for viewers beside the native one: a CC
+/// volume's NIfTI and MetaImage files read back to the same lattice and
+/// values, and a NIfTI file serves as a start (`--initial`).
+#[test]
+fn reconstruct_exports_nifti_and_metaimage_that_read_back_and_start_again() {
+    let dir = scratch("export");
+    let proj = simulate(&dir, "12,12", "8");
+    let out_path = dir.join("rec");
+    let out = vkem()
+        .arg("reconstruct")
+        .arg(&proj)
+        .arg("-o")
+        .arg(&out_path)
+        .args([
+            "--iterations",
+            "2",
+            "--export",
+            "nii.gz,mha,mhd",
+            "--validate",
+        ])
+        .output()
+        .unwrap();
+    check("reconstruct --export", &out);
+    let (lattice, native) = vkem::io::read_volume(&out_path).unwrap();
+    for ext in ["nii.gz", "mha", "mhd"] {
+        let (l, values) = vkem::io::read_volume(&dir.join(format!("rec.{ext}"))).unwrap();
+        assert_eq!(values, native, "{ext}");
+        assert_eq!(l.dims, lattice.dims, "{ext}");
+        assert!((l.spacing - lattice.spacing).abs() < 1e-6 * lattice.spacing);
+        for k in 0..3 {
+            assert!((l.origin[k] - lattice.origin[k]).abs() < 1e-6, "{ext}");
+        }
+    }
+    let again = dir.join("again");
+    let out = vkem()
+        .arg("reconstruct")
+        .arg(&proj)
+        .arg("-o")
+        .arg(&again)
+        .arg("--initial")
+        .arg(dir.join("rec.nii.gz"))
+        .args(["--iterations", "1", "--validate"])
+        .output()
+        .unwrap();
+    check("reconstruct --initial rec.nii.gz", &out);
+}
