@@ -2,7 +2,7 @@
 //! lists them ([`mlem_ops`]), many iterations per submit, with the
 //! statistics and figures of merit read back after each submit.
 
-use super::recording::{osem_ops, Phase};
+use super::recording::{osem_ops, Op, Phase};
 use super::table::COUNTERS_PER_SLOT;
 use super::{Engine, Resource};
 use crate::mlem::figures::figures_from_sums;
@@ -89,6 +89,84 @@ impl Engine {
         mut progress: impl FnMut(u32, u32),
     ) -> Result<MlemResult> {
         ensure!(settings.iterations > 0, "iterations must be at least 1");
+        let per_submit = settings.iterations_per_submit.clamp(1, self.slots - 1);
+        let scale = self.prepare(measured, start, settings, true)?;
+        self.data_scale = scale;
+        let result = self.iterate(settings, per_submit, &mut progress);
+        self.data_scale = 1.0;
+        let (initial_log_likelihood, records) = result?;
+        let volume = self
+            .download(Resource::Volume)?
+            .iter()
+            .map(|&v| v * scale)
+            .collect();
+        Ok(MlemResult {
+            volume,
+            initial_log_likelihood,
+            records,
+        })
+    }
+
+    /// A reconstruction's set-up, for a host application that records the
+    /// iterations into its own command buffers ([`Engine::iteration_ops`],
+    /// [`Engine::record`]): checks and uploads the data and the start, and
+    /// brings the sensitivities into place. The data are not scaled (the
+    /// volume image holds the estimate in the data's units, for the host
+    /// to use as it is), so the data's and the start's values must stay
+    /// well inside f32 (counts from about 1e-30 to 1e30).
+    pub fn prepare_reconstruction(
+        &mut self,
+        measured: &[f32],
+        start: &[f32],
+        settings: &MlemSettings,
+    ) -> Result<()> {
+        self.prepare(measured, start, settings, false)?;
+        self.data_scale = 1.0;
+        Ok(())
+    }
+
+    /// The operations of `n` sub-iterations (iterations for MLEM) from
+    /// sub-iteration `first`, then a projection and correction of every
+    /// angle (for the log-likelihood of the result), for
+    /// [`Engine::record`] after [`Engine::prepare_reconstruction`]. At most
+    /// `iterations_per_submit` of the engine's options per recording
+    /// (each uses a statistics slot); [`Engine::host_records`] reads them.
+    pub fn iteration_ops(&self, first: u32, n: u32) -> Result<Vec<Op>> {
+        ensure!(
+            (1..self.slots).contains(&n),
+            "{n} iterations in one recording: the engine has room for 1 to {}              (EngineOptions::iterations_per_submit)",
+            self.slots - 1
+        );
+        Ok(osem_ops(first, n, &self.dispatches, false, false))
+    }
+
+    /// After the host's execution of [`Engine::iteration_ops`]`(first, n)`
+    /// has completed: one record per sub-iteration (log-likelihood of each
+    /// result for MLEM, of the last with subsets; the safety counts; no
+    /// seconds, which the host's queue knows).
+    pub fn host_records(&mut self, first: u32, n: u32) -> Result<Vec<IterationRecord>> {
+        let stats = self.read_statistics(n + 1)?;
+        Ok(records_of(
+            first,
+            n,
+            self.dispatches.subsets.len() as u32,
+            &stats,
+            &[],
+            &[],
+            &[],
+        ))
+    }
+
+    /// Checks the inputs and brings the data, the start and the
+    /// sensitivities into place; with `scale_data`, divided by the data's
+    /// power-of-two scale (returned; 1 without).
+    fn prepare(
+        &mut self,
+        measured: &[f32],
+        start: &[f32],
+        settings: &MlemSettings,
+        scale_data: bool,
+    ) -> Result<f32> {
         let lattice = &self.sampling.lattice;
         ensure!(
             start.len() == lattice.len(),
@@ -125,12 +203,15 @@ impl Engine {
         {
             bail!("measured projections: value {v} at index {i} is negative or not finite");
         }
-        let per_submit = settings.iterations_per_submit.clamp(1, self.slots - 1);
         // The data and the estimate are held divided by a power of two near
         // the data's mean: every f32 operation commutes with it exactly, so
         // the iterates are those of the data as given, but the model floor
         // and the f32 range are relative to the data's own scale.
-        let scale = data_scale(measured);
+        let scale = if scale_data {
+            data_scale(measured)
+        } else {
+            1.0
+        };
         let ratio = largest / scale;
         ensure!(
             (2f32.powi(-60)..=2f32.powi(60)).contains(&ratio),
@@ -163,20 +244,7 @@ impl Engine {
             self.compute_sensitivity()?;
         }
         self.upload(Resource::Volume, &start)?;
-        self.data_scale = scale;
-        let result = self.iterate(settings, per_submit, &mut progress);
-        self.data_scale = 1.0;
-        let (initial_log_likelihood, records) = result?;
-        let volume = self
-            .download(Resource::Volume)?
-            .iter()
-            .map(|&v| v * scale)
-            .collect();
-        Ok(MlemResult {
-            volume,
-            initial_log_likelihood,
-            records,
-        })
+        Ok(scale)
     }
 
     /// The submits of [`Engine::reconstruct`]: the start's log-likelihood
@@ -212,40 +280,19 @@ impl Engine {
             self.run(&ops, "MLEM iterations")?;
             let wall = started.elapsed().as_secs_f64();
             let (seconds, phases) = self.phase_seconds(n, wall)?;
-            let SlotStatistics {
-                log_likelihood: ll,
-                counts,
-                zero_points,
-                skipped_rays,
-            } = self.read_statistics(n + 1)?;
+            let stats = self.read_statistics(n + 1)?;
             let figures = self.read_figures(n)?;
             if done == 0 {
                 // With subsets, slot 0 sees only the first subset's rays.
-                initial_log_likelihood = if subsets == 1 { ll[0] } else { f64::NAN };
+                initial_log_likelihood = if subsets == 1 {
+                    stats.log_likelihood[0]
+                } else {
+                    f64::NAN
+                };
             }
-            // Slot i holds the correction and update of sub-iteration i + 1.
-            for i in 0..n as usize {
-                let g = done + i as u32;
-                records.push(IterationRecord {
-                    iteration: g / subsets + 1,
-                    subset: g % subsets + 1,
-                    subsets,
-                    seconds: seconds[i],
-                    // With subsets a slot's correction sees one subset's
-                    // rays; only the tail's, after the submit's last
-                    // sub-iteration, sees every ray.
-                    log_likelihood: if subsets == 1 || i + 1 == n as usize {
-                        ll[i + 1]
-                    } else {
-                        f64::NAN
-                    },
-                    counts: counts[i],
-                    zero_points: zero_points[i],
-                    skipped_rays: skipped_rays[i],
-                    figures: figures.get(i).copied(),
-                    phases: phases.get(i).copied(),
-                });
-            }
+            records.extend(records_of(
+                done, n, subsets, &stats, &seconds, &figures, &phases,
+            ));
             done += n;
             progress(done, total);
         }
@@ -376,4 +423,44 @@ struct SlotStatistics {
     /// Rays that measured 0, neither corrected nor (unless their
     /// opposite partner measured more) projected.
     skipped_rays: Vec<u64>,
+}
+
+/// The records of the `n` sub-iterations from `first` of one submit, from
+/// its statistics slots (slot i holds the correction of the estimate
+/// sub-iteration i starts from and its update; the tail's correction, of
+/// the last result, is slot n) and, where measured, its seconds, figures
+/// and phases.
+fn records_of(
+    first: u32,
+    n: u32,
+    subsets: u32,
+    stats: &SlotStatistics,
+    seconds: &[f64],
+    figures: &[Figures],
+    phases: &[PhaseSeconds],
+) -> Vec<IterationRecord> {
+    (0..n as usize)
+        .map(|i| {
+            let g = first + i as u32;
+            IterationRecord {
+                iteration: g / subsets + 1,
+                subset: g % subsets + 1,
+                subsets,
+                seconds: seconds.get(i).copied().unwrap_or(0.0),
+                // With subsets a slot's correction sees one subset's rays;
+                // only the tail's, after the submit's last sub-iteration,
+                // sees every ray.
+                log_likelihood: if subsets == 1 || i + 1 == n as usize {
+                    stats.log_likelihood[i + 1]
+                } else {
+                    f64::NAN
+                },
+                counts: stats.counts[i],
+                zero_points: stats.zero_points[i],
+                skipped_rays: stats.skipped_rays[i],
+                figures: figures.get(i).copied(),
+                phases: phases.get(i).copied(),
+            }
+        })
+        .collect()
 }

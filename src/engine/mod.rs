@@ -241,6 +241,49 @@ impl Engine {
         sampling: Sampling,
         options: EngineOptions,
     ) -> Result<Engine> {
+        // SAFETY: no host image.
+        unsafe { Self::build(device, sampling, options, None) }
+    }
+
+    /// As [`Engine::with_options`], with the host application's own image
+    /// as the volume: vkem reads and writes the estimate in it, so the host
+    /// uses the result where it is, with nothing copied (the append model:
+    /// [`Engine::prepare_reconstruction`], [`Engine::iteration_ops`],
+    /// [`Engine::record`]). The projections stay in vkem's images: the
+    /// engine stores the angles in its own order (subsets, opposite pairs),
+    /// so a host's projection image could not be used as it is.
+    ///
+    /// # Safety
+    /// `volume` is a live image of `device` (the one the host lent with
+    /// [`Device::from_raw`]) that outlives the engine: `VK_IMAGE_TYPE_3D`,
+    /// `VK_FORMAT_R32_SFLOAT`, extent the lattice's storage dimensions
+    /// (`sampling.lattice.dims`), one mip level, one array layer, one
+    /// sample, optimal tiling, usage including `STORAGE`, `TRANSFER_SRC`
+    /// and `TRANSFER_DST`, exclusive sharing on the device's queue family,
+    /// bound to device memory, and in layout `VK_IMAGE_LAYOUT_GENERAL`
+    /// before the engine is built and whenever vkem's work on it runs
+    /// (vkem never transitions it). The host orders its own accesses to it
+    /// against vkem's with barriers (vkem's cover only its own work), and
+    /// Vulkan gives no way to check these properties of a handle: a wrong
+    /// one is undefined behaviour (the validation layer reports most).
+    pub unsafe fn with_host_volume(
+        device: &Arc<Device>,
+        sampling: Sampling,
+        options: EngineOptions,
+        volume: vk::Image,
+    ) -> Result<Engine> {
+        // SAFETY: the caller's contract above.
+        unsafe { Self::build(device, sampling, options, Some(volume)) }
+    }
+
+    /// # Safety
+    /// `host_volume`: [`Engine::with_host_volume`]'s contract.
+    unsafe fn build(
+        device: &Arc<Device>,
+        sampling: Sampling,
+        options: EngineOptions,
+        host_volume: Option<vk::Image>,
+    ) -> Result<Engine> {
         let slots = options.iterations_per_submit.max(1) + 1;
         let layout = AngleLayout::of(&sampling, &options)?;
         // The engine's own copy of the problem, its angles in its order.
@@ -306,6 +349,7 @@ impl Engine {
             device,
             &problem,
             std::mem::size_of::<PassConstants>() as u32,
+            host_volume,
         )?;
         let pipelines = Pipelines::new(device, &resources.layout, pair)?;
         // One before the first iteration of a submit and one after every
@@ -378,12 +422,27 @@ impl Engine {
     /// # Safety
     ///
     /// - `cmd` is a primary command buffer in the recording state, allocated
-    ///   on this engine's device from a pool of a queue family with compute;
-    /// - the caller orders its own work on vkem's resources around the
-    ///   recorded work (vkem's barriers cover only its own operations) and
-    ///   does not submit `cmd` while another submission of this engine runs;
-    /// - the engine (its images, buffers, pipelines and set) outlives every
-    ///   execution of `cmd`: wait for it before dropping the engine.
+    ///   on this engine's device from a pool of the queue family the device
+    ///   was lent with ([`Device::from_raw`]);
+    /// - **entry**: vkem's first operation waits for nothing recorded before
+    ///   it. Where the host wrote a resource vkem reads (its own volume
+    ///   image, [`Engine::with_host_volume`]), it records a barrier from
+    ///   that write to `COMPUTE_SHADER | TRANSFER` with `SHADER_READ |
+    ///   SHADER_WRITE | TRANSFER_READ | TRANSFER_WRITE` first;
+    /// - **exit**: nothing after the recorded work waits for it. Before the
+    ///   host reads or writes a resource vkem wrote, it records a barrier
+    ///   from `COMPUTE_SHADER | TRANSFER` with `SHADER_WRITE |
+    ///   TRANSFER_WRITE` to its own use (vkem clears and copies with
+    ///   transfer commands, so both stages);
+    /// - **layouts**: every vkem image, and a host volume image, is in
+    ///   `GENERAL` and stays there; the host changes no layout of them;
+    /// - the caller does not submit `cmd` while another submission of this
+    ///   engine runs, and does not call the engine's own submitting
+    ///   methods (`reconstruct`, `upload`, ...) until it has completed;
+    /// - **lifetime**: the engine (its images, buffers, pipelines and set)
+    ///   outlives every execution of `cmd`: wait for it (a fence) before
+    ///   dropping the engine; drop the engine before the lent device's
+    ///   handles are destroyed.
     pub unsafe fn record(&self, cmd: vk::CommandBuffer, ops: &[Op]) {
         let d = &self.device.raw;
         let plan = plan_barriers(ops);

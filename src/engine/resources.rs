@@ -176,11 +176,26 @@ impl Resources {
     /// Allocates every row's resource for `problem`, fills the host data,
     /// builds the descriptor-set and pipeline layouts (with `push_bytes` of
     /// push constants) and binds everything.
-    pub(crate) fn new(device: &Arc<Device>, problem: &Problem, push_bytes: u32) -> Result<Self> {
+    ///
+    /// `host_volume`, when given, is the host application's image for the
+    /// volume (see [`super::Engine::with_host_volume`] for what it must be).
+    pub(crate) fn new(
+        device: &Arc<Device>,
+        problem: &Problem,
+        push_bytes: u32,
+        host_volume: Option<vk::Image>,
+    ) -> Result<Self> {
         let mut items = Vec::with_capacity(RESOURCES.len());
         for r in Resource::ALL {
             let row = r.row();
             let item = match (row.kind, problem.extent(r)) {
+                (ResourceKind::StorageImage, Extent::Image(dims))
+                    if r == Resource::Volume && host_volume.is_some() =>
+                {
+                    let raw = host_volume.expect("checked");
+                    // SAFETY: Engine::with_host_volume's contract.
+                    Allocation::Image(unsafe { Image3d::borrowed(device, row.label, raw, dims)? })
+                }
                 (ResourceKind::StorageImage, Extent::Image(dims)) => {
                     Allocation::Image(Image3d::new(device, row.label, dims)?)
                 }
@@ -256,8 +271,9 @@ impl Resources {
             .items
             .iter()
             .filter_map(|item| match item {
-                Allocation::Image(img) => Some(img),
-                Allocation::Buffer(_) => None,
+                // A host's image is in GENERAL already, holding its data.
+                Allocation::Image(img) if !img.borrowed => Some(img),
+                _ => None,
             })
             .map(|img| {
                 vk::ImageMemoryBarrier::default()

@@ -137,6 +137,9 @@ pub struct Image3d {
     pub(crate) view: vk::ImageView,
     allocation: Option<Allocation>,
     pub extent: [u32; 3],
+    /// A host application's image ([`Image3d::borrowed`]): vkem destroys
+    /// only its view, and never changes its layout.
+    pub(crate) borrowed: bool,
 }
 
 impl Image3d {
@@ -181,6 +184,7 @@ impl Image3d {
             view: vk::ImageView::null(),
             allocation: Some(allocation),
             extent,
+            borrowed: false,
         };
         let a = image.allocation.as_ref().expect("just set");
         // SAFETY: fresh memory of a type the image accepts.
@@ -195,6 +199,39 @@ impl Image3d {
         image.view = unsafe { device.raw.create_image_view(&view_info, None) }
             .with_context(|| format!("vkCreateImageView failed for {name}"))?;
         Ok(image)
+    }
+
+    /// Wraps an image the host application created, with a view of its
+    /// own; vkem destroys the view only.
+    ///
+    /// # Safety
+    /// `raw` is a live image of `device`: 3D, `R32_SFLOAT`, of `extent`,
+    /// one mip level and layer, one sample, usage including `STORAGE`,
+    /// `TRANSFER_SRC` and `TRANSFER_DST`, exclusive to vkem's queue family,
+    /// bound to memory, in layout `GENERAL` whenever vkem's work on it
+    /// runs, and it outlives the returned value.
+    pub unsafe fn borrowed(
+        device: &Arc<Device>,
+        name: &str,
+        raw: vk::Image,
+        extent: [u32; 3],
+    ) -> Result<Image3d> {
+        let view_info = vk::ImageViewCreateInfo::default()
+            .image(raw)
+            .view_type(vk::ImageViewType::TYPE_3D)
+            .format(vk::Format::R32_SFLOAT)
+            .subresource_range(Self::range());
+        // SAFETY: the caller's contract: a bound 3D R32_SFLOAT image.
+        let view = unsafe { device.raw.create_image_view(&view_info, None) }
+            .with_context(|| format!("vkCreateImageView failed for the host's {name}"))?;
+        Ok(Image3d {
+            device: device.clone(),
+            raw,
+            view,
+            allocation: None,
+            extent,
+            borrowed: true,
+        })
     }
 
     /// The whole image.
@@ -243,7 +280,9 @@ impl Drop for Image3d {
             if self.view != vk::ImageView::null() {
                 self.device.raw.destroy_image_view(self.view, None);
             }
-            self.device.raw.destroy_image(self.raw, None);
+            if !self.borrowed {
+                self.device.raw.destroy_image(self.raw, None);
+            }
         }
         if let Some(a) = self.allocation.take() {
             let _ = self.device.allocator().free(a);

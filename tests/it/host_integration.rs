@@ -174,3 +174,15 @@ fn engine_records_into_a_host_command_buffer() {
         "validation errors on the host device"
     );
 }
+
+#[path = "../../examples/host_pipeline.rs"]
+mod host_pipeline_example;
+
+/// examples/host_pipeline.rs runs: the host's own device, command buffer,
+/// fence and volume image; vkem's iterations recorded between the host's
+/// work; the host's buffer then holds vkem's own result bit for bit, with
+/// the validation layer clean.
+#[test]
+fn the_host_pipeline_example_gets_vkems_own_result() {
+    host_pipeline_example::run(true).unwrap();
+}
