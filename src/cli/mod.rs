@@ -8,6 +8,7 @@ mod experiment;
 mod info;
 pub mod reconstruct;
 mod render;
+pub mod scan;
 mod simulate;
 
 use crate::model::geometry::ParallelBeam;

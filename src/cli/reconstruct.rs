@@ -18,8 +18,12 @@ use std::sync::Arc;
 
 #[derive(Args)]
 pub struct ReconstructArgs {
-    /// Projection stack: NAME, NAME.raw or NAME.json.
+    /// Projections: NAME, NAME.raw or NAME.json (vkem's files), or a
+    /// scanner's multi-page TIFF or folder of one TIFF per angle (sorted by
+    /// name, numbers as numbers) with the geometry given below.
     pub projections: PathBuf,
+    #[command(flatten)]
+    pub geometry: super::scan::GeometryArgs,
     /// Output volume (NAME.raw + NAME.json are written).
     #[arg(short, long)]
     pub output: PathBuf,
@@ -405,17 +409,31 @@ impl Reconstructor {
         } else {
             crate::io::NegativeData::Reject
         };
-        let (geometry, data, clamped) =
-            crate::io::read_projections_with(&args.projections, negatives)?;
+        let scan = super::scan::read_scan(&args.projections, negatives, &args.geometry)?;
+        let (geometry, data, clamped) = (scan.geometry, scan.data, scan.clamped);
+        // The geometry as the run used it (the command line may have set it).
+        let geometry_record = serde_json::json!({
+            "angles": geometry.angles.len(),
+            "pixel_size": geometry.pixel_size,
+            "center_offset": geometry.center_offset,
+            "center_offset_estimated": scan.axis.is_some(),
+        });
+        if let Some(axis) = scan.axis {
+            say(format!(
+                "--center-offset auto: the rotation axis is {:.3} pixels ({:.6} units) from the \
+                 detector's centre ({} opposite pairs)",
+                axis.offset_pixels, axis.offset_u, axis.pairs
+            ));
+        }
         if clamped > 0 {
             say(format!(
                 "{}: {clamped} negative values set to 0 (--clamp-negative)",
                 args.projections.display()
             ));
         }
-        let inputs = crate::io::input_paths(&args.projections)?;
+        let inputs: Vec<&Path> = scan.files.iter().map(PathBuf::as_path).collect();
         let outputs = crate::io::output_paths(&args.output);
-        crate::io::refuse_overwrite(&[&inputs.0, &inputs.1], &[&outputs.0, &outputs.1])?;
+        crate::io::refuse_overwrite(&inputs, &[&outputs.0, &outputs.1])?;
         let start_spec = StartSpec::parse(&args.initial)?;
         let lattice = choose_lattice(&args.lattice, &geometry)?;
         let dt = step(args.step, &geometry)?;
@@ -560,6 +578,7 @@ impl Reconstructor {
         // What a resumed batch checks: the request it was made for and the
         // values it holds.
         extra["values_fnv1a64"] = serde_json::json!(crate::io::values_checksum(&result.volume));
+        extra["geometry"] = geometry_record;
         if let Some(request) = request {
             extra["request"] = request;
         }
@@ -579,7 +598,7 @@ impl Reconstructor {
         let mut exported = Vec::new();
         for format in &exports {
             let path = crate::io::sibling(&args.output, format.extension());
-            crate::io::refuse_overwrite(&[&inputs.0, &inputs.1], &[&path])?;
+            crate::io::refuse_overwrite(&inputs, &[&path])?;
             exported.extend(crate::io::medical::write_viewer_volume(
                 &path,
                 &lattice,

@@ -78,14 +78,28 @@ fn read_pages(path: &Path, shape: StackShape, pages_expected: u32) -> Result<Vec
             shape[0],
             shape[1]
         );
+        // Grey of any common depth (a scanner's 8- or 16-bit projections);
+        // integers up to 2^24 are exact in f32.
         match dec.read_image().map_err(bad)? {
             DecodingResult::F32(v) => out.extend_from_slice(&v),
+            DecodingResult::F64(v) => out.extend(v.iter().map(|&x| x as f32)),
+            DecodingResult::U8(v) => out.extend(v.iter().map(|&x| f32::from(x))),
+            DecodingResult::U16(v) => out.extend(v.iter().map(|&x| f32::from(x))),
+            DecodingResult::I16(v) => out.extend(v.iter().map(|&x| f32::from(x))),
+            DecodingResult::U32(v) => out.extend(v.iter().map(|&x| x as f32)),
+            DecodingResult::I32(v) => out.extend(v.iter().map(|&x| x as f32)),
             _ => bail!(
-                "{}: page {page} is not 32-bit float grey ({:?}); vkem reads f32 TIFFs only",
+                "{}: page {page} is not grey of 8, 16 or 32 bits or float ({:?})",
                 path.display(),
                 dec.colortype().map_err(bad)?
             ),
         }
+        ensure!(
+            out.len() == page_len(shape) * (page as usize + 1),
+            "{}: page {page} is not one grey channel ({:?})",
+            path.display(),
+            dec.colortype().map_err(bad)?
+        );
     }
     ensure!(
         !dec.more_images(),
@@ -135,4 +149,104 @@ pub fn read_tiff_slices(dir: &Path, shape: StackShape) -> Result<Vec<f32>> {
         shape[2]
     );
     Ok(out)
+}
+
+/// The width and height of a TIFF's first page and its page count.
+pub fn stack_shape(path: &Path) -> Result<StackShape> {
+    let file =
+        std::fs::File::open(path).with_context(|| format!("cannot read {}", path.display()))?;
+    let bad = |e: tiff::TiffError| anyhow!("{}: not a readable TIFF: {e}", path.display());
+    let mut dec = Decoder::new(BufReader::new(file)).map_err(bad)?;
+    let (w, h) = dec.dimensions().map_err(bad)?;
+    let mut pages = 1;
+    while dec.more_images() {
+        dec.next_image().map_err(bad)?;
+        pages += 1;
+    }
+    Ok([w, h, pages])
+}
+
+/// A scanner's projections without a vkem sidecar: a multi-page TIFF
+/// (one page per angle) or a folder of one TIFF per angle, in the natural
+/// order of their names (`p2` before `p10`). Returns `[Nu, Nv, M]` and the
+/// values, angle after angle.
+pub fn read_projection_images(path: &Path) -> Result<(StackShape, Vec<f32>)> {
+    if path.is_dir() {
+        let mut files: Vec<PathBuf> = std::fs::read_dir(path)
+            .with_context(|| format!("cannot list {}", path.display()))?
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .filter(|p| {
+                matches!(
+                    p.extension()
+                        .and_then(|e| e.to_str())
+                        .map(str::to_ascii_lowercase)
+                        .as_deref(),
+                    Some("tif" | "tiff")
+                )
+            })
+            .collect();
+        ensure!(
+            !files.is_empty(),
+            "{}: holds no .tif or .tiff file",
+            path.display()
+        );
+        files.sort_by(|a, b| natural_order(&a.to_string_lossy(), &b.to_string_lossy()));
+        let [w, h, _] = stack_shape(&files[0])?;
+        let mut out = Vec::with_capacity(page_len([w, h, 1]) * files.len());
+        for f in &files {
+            out.extend(read_pages(f, [w, h, 1], 1).with_context(|| {
+                format!(
+                    "{}: every image must be {w} x {h}, as {} is",
+                    path.display(),
+                    files[0].display()
+                )
+            })?);
+        }
+        Ok(([w, h, files.len() as u32], out))
+    } else {
+        let shape = stack_shape(path)?;
+        Ok((shape, read_pages(path, shape, shape[2])?))
+    }
+}
+
+/// Names compared with runs of digits as numbers.
+pub fn natural_order(a: &str, b: &str) -> std::cmp::Ordering {
+    fn parts(s: &str) -> Vec<(bool, &str)> {
+        let mut out = Vec::new();
+        let mut start = 0;
+        let bytes = s.as_bytes();
+        for i in 1..=bytes.len() {
+            if i == bytes.len() || bytes[i].is_ascii_digit() != bytes[start].is_ascii_digit() {
+                out.push((bytes[start].is_ascii_digit(), &s[start..i]));
+                start = i;
+            }
+        }
+        out
+    }
+    let (pa, pb) = (parts(a), parts(b));
+    for (x, y) in pa.iter().zip(&pb) {
+        let o = match (x.0, y.0) {
+            (true, true) => {
+                let (tx, ty) = (x.1.trim_start_matches('0'), y.1.trim_start_matches('0'));
+                tx.len().cmp(&ty.len()).then(tx.cmp(ty))
+            }
+            _ => x.1.cmp(y.1),
+        };
+        if o != std::cmp::Ordering::Equal {
+            return o;
+        }
+    }
+    pa.len().cmp(&pb.len()).then(a.cmp(b))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn names_sort_with_their_numbers_as_numbers() {
+        let mut names = vec!["p10.tif", "p2.tif", "p1.tif", "p02b.tif", "q.tif"];
+        names.sort_by(|a, b| natural_order(a, b));
+        assert_eq!(names, ["p1.tif", "p2.tif", "p02b.tif", "p10.tif", "q.tif"]);
+    }
 }

@@ -7,6 +7,7 @@
 //! Poisson noise ([`simulate`]); the chord model, nearest neighbour without
 //! a step ([`chord`], section 11).
 
+pub mod axis;
 pub mod chord;
 pub mod geometry;
 pub mod kernel;

@@ -161,3 +161,87 @@ fn reconstruct_exports_nifti_and_metaimage_that_read_back_and_start_again() {
         .unwrap();
     check("reconstruct --initial rec.nii.gz", &out);
 }
+
+/// A scanner's folder of one TIFF per angle, without a sidecar, with the
+/// geometry on the command line: the same volume, byte for byte, as the
+/// vkem file with that geometry in its sidecar; and `--center-offset auto`
+/// finds the simulated axis offset to a twentieth of a pixel.
+#[test]
+fn a_folder_of_per_angle_tiffs_reconstructs_with_the_geometry_on_the_command_line() {
+    let dir = scratch("scan-folder");
+    let proj = dir.join("scan.slices");
+    let offset = 0.1;
+    let out = vkem()
+        .args(["simulate", "-o"])
+        .arg(&proj)
+        .args(["--detector", "16,16", "--angles", "12", "--psnr", "30"])
+        .args(["--center-offset", &format!("{offset},0")])
+        .output()
+        .unwrap();
+    check("simulate", &out);
+    let folder = dir.join("scanner");
+    std::fs::rename(&proj, &folder).unwrap();
+    std::fs::rename(dir.join("scan.json"), dir.join("elsewhere.json")).unwrap();
+    let sidecar: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("elsewhere.json")).unwrap())
+            .unwrap();
+    let pitch = sidecar["pixel_size"][0].as_f64().unwrap();
+    let run = |input: &Path, output: &str, extra: &[String]| {
+        let out = vkem()
+            .arg("reconstruct")
+            .arg(input)
+            .arg("-o")
+            .arg(dir.join(output))
+            .args(["--iterations", "2", "--validate"])
+            .args(extra)
+            .output()
+            .unwrap();
+        check(output, &out);
+        String::from_utf8_lossy(&out.stdout).into_owned()
+    };
+    // The original, from its sidecar (its data moved with the folder).
+    std::fs::write(dir.join("orig.json"), {
+        let mut s = sidecar.clone();
+        s["data"] = serde_json::json!({"format": "tiff-slices", "file": "scanner"});
+        s.to_string()
+    })
+    .unwrap();
+    run(&dir.join("orig"), "from-sidecar", &[]);
+    let geometry = [
+        "--angles".to_string(),
+        "12".into(),
+        "--pixel-size".into(),
+        pitch.to_string(),
+    ];
+    let mut given = geometry.to_vec();
+    given.extend(["--center-offset".into(), format!("{offset},0")]);
+    run(&folder, "from-folder", &given);
+    assert_eq!(
+        std::fs::read(dir.join("from-sidecar.raw")).unwrap(),
+        std::fs::read(dir.join("from-folder.raw")).unwrap()
+    );
+    let mut auto = geometry.to_vec();
+    auto.extend(["--center-offset".into(), "auto".into()]);
+    let said = run(&folder, "auto", &auto);
+    assert!(said.contains("--center-offset auto"), "{said}");
+    let record: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("auto.json")).unwrap()).unwrap();
+    let found = record["vkem"]["geometry"]["center_offset"][0]
+        .as_f64()
+        .unwrap();
+    assert!(
+        ((found - offset) / pitch).abs() < 0.05,
+        "estimated {found}, simulated {offset} (pitch {pitch})"
+    );
+    assert_eq!(record["vkem"]["geometry"]["center_offset_estimated"], true);
+    // Without --angles a folder is refused, saying what is missing.
+    let out = vkem()
+        .arg("reconstruct")
+        .arg(&folder)
+        .arg("-o")
+        .arg(dir.join("none"))
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--angles"));
+}

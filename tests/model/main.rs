@@ -9,6 +9,7 @@ mod line;
 #[path = "../support/rng.rs"]
 mod rng;
 
+mod axis;
 mod chord;
 mod lattice;
 mod phantom;

@@ -1,0 +1,248 @@
+//! A scanner's projections as they come: a vkem projection file, whose
+//! geometry the command line may override, or a multi-page TIFF or a
+//! folder of one TIFF per angle, whose geometry the command line gives
+//! (`--angles`, `--pixel-size`, `--center-offset`, with `auto` estimating
+//! the rotation axis from opposite projections).
+
+use crate::io::NegativeData;
+use crate::model::axis::{estimate_center_offset, AxisEstimate};
+use crate::model::geometry::ParallelBeam;
+use anyhow::{anyhow, bail, ensure, Context as _, Result};
+use clap::Args;
+use std::path::{Path, PathBuf};
+
+#[derive(Args, Clone, Debug, Default)]
+pub struct GeometryArgs {
+    /// The projections' angles, overriding the sidecar's (needed for a
+    /// TIFF stack or folder): a count over 360 degrees (`400`), a
+    /// comma-separated list of degrees (`0,0.9,1.8`), or a file of
+    /// degrees (whitespace, comma or line separated).
+    #[arg(long)]
+    pub angles: Option<String>,
+    /// Detector pixel size `du[,dv]` (world units), overriding the
+    /// sidecar's. Default for TIFF input: 1 (world units are pixels).
+    #[arg(long, value_delimiter = ',')]
+    pub pixel_size: Option<Vec<f64>>,
+    /// Detector offset `u[,v]` of the rotation axis (world units),
+    /// overriding the sidecar's; `auto` (or `auto,v`) estimates u from
+    /// projections 180 degrees apart.
+    #[arg(long, allow_hyphen_values = true)]
+    pub center_offset: Option<String>,
+}
+
+/// The angles `--angles` gives, in radians.
+pub fn parse_angles(text: &str) -> Result<Vec<f64>> {
+    let path = Path::new(text);
+    let (words, what): (Vec<String>, String) = if !text.contains(',') && path.is_file() {
+        let content = std::fs::read_to_string(path)
+            .with_context(|| format!("--angles {text}: cannot read"))?;
+        (
+            content
+                .split(|c: char| c == ',' || c.is_whitespace())
+                .filter(|w| !w.is_empty())
+                .map(str::to_owned)
+                .collect(),
+            format!("--angles file {text}"),
+        )
+    } else if !text.contains(',') {
+        let n: u32 = text.trim().parse().map_err(|_| {
+            anyhow!(
+                "--angles {text:?}: expected a count, a comma-separated list of degrees or a file"
+            )
+        })?;
+        ensure!(n > 0, "--angles 0: at least one angle is needed");
+        return Ok(ParallelBeam::full_circle(n));
+    } else {
+        (
+            text.split(',').map(|w| w.trim().to_owned()).collect(),
+            format!("--angles {text:?}"),
+        )
+    };
+    let degrees: Vec<f64> = words
+        .iter()
+        .enumerate()
+        .map(|(i, w)| {
+            w.parse::<f64>()
+                .ok()
+                .filter(|v| v.is_finite())
+                .ok_or_else(|| anyhow!("{what}: entry {i}, {w:?}, is not a number of degrees"))
+        })
+        .collect::<Result<_>>()?;
+    ensure!(!degrees.is_empty(), "{what}: no angles");
+    Ok(degrees.iter().map(|d| d.to_radians()).collect())
+}
+
+/// What `--center-offset` asks for: offsets, with u to be estimated.
+fn parse_offset(text: &str) -> Result<(Option<f64>, Option<f64>)> {
+    let parts: Vec<&str> = text.split(',').map(str::trim).collect();
+    ensure!(
+        (1..=2).contains(&parts.len()),
+        "--center-offset {text:?}: expected u, u,v, auto or auto,v"
+    );
+    let number = |w: &str| -> Result<f64> {
+        w.parse::<f64>()
+            .ok()
+            .filter(|v| v.is_finite())
+            .ok_or_else(|| anyhow!("--center-offset {text:?}: {w:?} is not a number"))
+    };
+    let u = if parts[0] == "auto" {
+        None
+    } else {
+        Some(number(parts[0])?)
+    };
+    let v = parts.get(1).map(|w| number(w)).transpose()?;
+    Ok((u, v))
+}
+
+/// Projections read for a reconstruction: geometry, values, how many
+/// negative values were clamped, the files read, and the axis estimate
+/// when `--center-offset auto` made one.
+pub struct ScanInput {
+    pub geometry: ParallelBeam,
+    pub data: Vec<f32>,
+    pub clamped: u64,
+    pub files: Vec<PathBuf>,
+    pub axis: Option<AxisEstimate>,
+}
+
+/// Reads `path` with `geometry`'s overrides.
+pub fn read_scan(path: &Path, negatives: NegativeData, g: &GeometryArgs) -> Result<ScanInput> {
+    let sidecar = crate::io::sibling(path, ".json");
+    let images = !sidecar.exists()
+        && (path.is_dir()
+            || matches!(
+                path.extension()
+                    .and_then(|e| e.to_str())
+                    .map(str::to_ascii_lowercase)
+                    .as_deref(),
+                Some("tif" | "tiff")
+            ));
+    let (mut geometry, mut data, mut clamped, files) = if images {
+        let ([nu, nv, m], data) = crate::io::tiff::read_projection_images(path)?;
+        let angles = g.angles.as_deref().ok_or_else(|| {
+            anyhow!(
+                "{}: TIFF projections carry no geometry: give --angles (and --pixel-size, \
+                 --center-offset)",
+                path.display()
+            )
+        })?;
+        let angles = parse_angles(angles)?;
+        ensure!(
+            angles.len() == m as usize,
+            "--angles gives {} angles but {} holds {m} projections",
+            angles.len(),
+            path.display()
+        );
+        let geometry = ParallelBeam {
+            angles,
+            nu,
+            nv,
+            pixel_size: [1.0, 1.0],
+            center_offset: [0.0, 0.0],
+        };
+        (geometry, data, 0, vec![path.to_path_buf()])
+    } else {
+        let (geometry, data, clamped) = crate::io::read_projections_with(path, negatives)?;
+        let (raw, json) = crate::io::input_paths(path)?;
+        if let Some(text) = &g.angles {
+            let angles = parse_angles(text)?;
+            ensure!(
+                angles.len() == geometry.angles.len(),
+                "--angles gives {} angles but {} holds {} projections",
+                angles.len(),
+                path.display(),
+                geometry.angles.len()
+            );
+        }
+        (geometry, data, clamped, vec![raw, json])
+    };
+    if let (true, Some(text)) = (!images, &g.angles) {
+        geometry.angles = parse_angles(text)?;
+    }
+    if let Some(p) = &g.pixel_size {
+        ensure!(
+            (1..=2).contains(&p.len()) && p.iter().all(|&v| v.is_finite() && v > 0.0),
+            "--pixel-size {p:?}: one or two positive numbers (du or du,dv)"
+        );
+        geometry.pixel_size = [p[0], *p.get(1).unwrap_or(&p[0])];
+    }
+    let mut axis = None;
+    if let Some(text) = &g.center_offset {
+        let (u, v) = parse_offset(text)?;
+        if let Some(v) = v {
+            geometry.center_offset[1] = v;
+        }
+        match u {
+            Some(u) => geometry.center_offset[0] = u,
+            None => {
+                let estimate = estimate_center_offset(&geometry, &data)?;
+                geometry.center_offset[0] = estimate.offset_u;
+                axis = Some(estimate);
+            }
+        }
+    }
+    geometry
+        .validate()
+        .with_context(|| format!("{}: the geometry", path.display()))?;
+    if images {
+        if let Some(i) = data.iter().position(|&v| !v.is_finite()) {
+            bail!(
+                "{}: value {} at index {i} is not finite",
+                path.display(),
+                data[i]
+            );
+        }
+        let negative = data.iter().filter(|&&v| v < 0.0).count() as u64;
+        if negative > 0 {
+            ensure!(
+                negatives == NegativeData::Clamp,
+                "{}: {negative} values are negative (emission data are counts); \
+                 --clamp-negative sets them to 0",
+                path.display()
+            );
+            for v in data.iter_mut().filter(|v| **v < 0.0) {
+                *v = 0.0;
+            }
+            clamped = negative;
+        }
+    }
+    Ok(ScanInput {
+        geometry,
+        data,
+        clamped,
+        files,
+        axis,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn angles_are_a_count_a_list_or_a_file_of_degrees() {
+        assert_eq!(parse_angles("4").unwrap(), ParallelBeam::full_circle(4));
+        let list = parse_angles("0, 90,180").unwrap();
+        assert_eq!(list, [0.0, 90f64.to_radians(), 180f64.to_radians()]);
+        let dir = std::env::temp_dir().join(format!("vkem-angles-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let file = dir.join("angles.txt");
+        std::fs::write(&file, "0\n45.5\n  91 \n").unwrap();
+        assert_eq!(
+            parse_angles(file.to_str().unwrap()).unwrap(),
+            [0.0, 45.5f64.to_radians(), 91f64.to_radians()]
+        );
+        std::fs::write(&file, "0\nforty\n").unwrap();
+        let e = parse_angles(file.to_str().unwrap())
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("entry 1") && e.contains("forty"), "{e}");
+        std::fs::remove_dir_all(&dir).unwrap();
+        assert!(parse_angles("0").is_err());
+        assert!(parse_angles("x").is_err());
+        assert_eq!(parse_offset("auto").unwrap(), (None, None));
+        assert_eq!(parse_offset("auto,0.5").unwrap(), (None, Some(0.5)));
+        assert_eq!(parse_offset("-1.5").unwrap(), (Some(-1.5), None));
+        assert!(parse_offset("a,b").is_err());
+    }
+}
