@@ -9,8 +9,11 @@ use super::{open_device, DeviceArgs};
 use crate::batch::{self, cache, Row, Scan, Shard, Status};
 use anyhow::{anyhow, bail, ensure, Result};
 use clap::{Args, Parser};
+use std::collections::VecDeque;
 use std::io::{IsTerminal, Write as _};
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::Mutex;
 use std::time::Instant;
 
 #[derive(Args)]
@@ -55,8 +58,48 @@ pub struct BatchArgs {
     /// Reconstruct every scan, also those whose output is complete.
     #[arg(long)]
     pub redo: bool,
+    /// One worker per device, each with its own engines, taking scans
+    /// from one queue: `all` (every Vulkan device but CPU ones, or the
+    /// CPU one where there is no other), or a comma-separated list of
+    /// device indices or names (`vkem info`; a device may be named twice
+    /// for two workers on it).
+    #[arg(long, conflicts_with = "device")]
+    pub devices: Option<String>,
     #[command(flatten)]
     pub device: DeviceArgs,
+}
+
+/// The selectors of `--devices`.
+fn device_selectors(list: &str) -> Result<Vec<String>> {
+    if list == "all" {
+        let adapters = crate::vk::list_adapters()?;
+        let gpus: Vec<String> = adapters
+            .iter()
+            .filter(|a| a.device_type != ash::vk::PhysicalDeviceType::CPU)
+            .map(|a| a.index.to_string())
+            .collect();
+        return Ok(if gpus.is_empty() {
+            adapters
+                .iter()
+                .take(1)
+                .map(|a| a.index.to_string())
+                .collect()
+        } else {
+            gpus
+        });
+    }
+    let names: Vec<String> = list
+        .split(',')
+        .map(str::trim)
+        .filter(|n| !n.is_empty())
+        .map(str::to_owned)
+        .collect();
+    ensure!(!names.is_empty(), "--devices {list:?}: no device named");
+    Ok(names)
+}
+
+fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
+    m.lock().unwrap_or_else(|e| e.into_inner())
 }
 
 /// `vkem reconstruct`'s arguments for one scan.
@@ -124,77 +167,105 @@ pub fn run(args: &BatchArgs) -> Result<()> {
         shard.index,
         shard.count
     );
-    let device = open_device(&args.device)?;
     let cache_dir = if args.no_cache {
         None
     } else {
         args.cache_dir.clone().or_else(cache::default_dir)
     };
-    if let Some(dir) = &cache_dir {
-        cache::load_pipeline_cache(dir, &device)?;
-    }
-    let sensitivities = cache_dir.as_ref().map(cache::SensitivityCache::new);
-    let mut reconstructor = Reconstructor::new(device.clone(), sensitivities, true);
+    let devices: Vec<DeviceArgs> = match &args.devices {
+        None => vec![args.device.clone()],
+        Some(list) => device_selectors(list)?
+            .into_iter()
+            .map(|device| DeviceArgs {
+                device: Some(device),
+                validate: args.device.validate,
+            })
+            .collect(),
+    };
     // Scans with the same options next to each other, so that they share
-    // an engine; the summary keeps the manifest's order.
+    // an engine; the workers take them from one queue in that order; the
+    // summary keeps the manifest's order.
     let mut order: Vec<usize> = (0..mine.len()).collect();
     order.sort_by(|&a, &b| mine[a].flags.cmp(&mine[b].flags).then(a.cmp(&b)));
+    let queue = Mutex::new(order.into_iter().collect::<VecDeque<usize>>());
+    let rows: Mutex<Vec<Option<Row>>> = Mutex::new(vec![None; mine.len()]);
+    let done = AtomicUsize::new(0);
     let tty = std::io::stderr().is_terminal();
-    let mut rows: Vec<Option<Row>> = vec![None; mine.len()];
-    for (done, &k) in order.iter().enumerate() {
-        if crate::interrupt::requested() {
-            break;
+    let work = |device_args: &DeviceArgs| -> Result<()> {
+        let device = open_device(device_args)?;
+        if let Some(dir) = &cache_dir {
+            cache::load_pipeline_cache(dir, &device)?;
         }
-        let scan = &mine[k];
-        if tty {
-            eprint!(
-                "\rbatch: scan {}/{} {}",
-                done + 1,
-                mine.len(),
-                scan.input.display()
-            );
-            let _ = std::io::stderr().flush();
-        }
-        let started = Instant::now();
-        let request = scan.request();
-        let row = |status, outcome: Option<&super::reconstruct::Outcome>| Row {
-            scan: scan.clone(),
-            status,
-            iterations: outcome.map(|o| o.iterations),
-            device_seconds: outcome.map(|o| o.device_seconds),
-            wall_seconds: started.elapsed().as_secs_f64(),
-            log_likelihood: outcome.map(|o| o.log_likelihood),
-            setup: outcome.map(|o| o.setup.name()),
-        };
-        if !args.redo && batch::incomplete(&scan.output, &request).is_none() {
-            rows[k] = Some(row(Status::Complete, None));
-            continue;
-        }
-        let result = reconstruct_args(scan).and_then(|a| reconstructor.run(&a, Some(request)));
-        rows[k] = Some(match result {
-            Ok(outcome) => row(Status::Done, Some(&outcome)),
-            Err(e) => {
-                if tty {
-                    eprintln!();
-                }
-                eprintln!(
-                    "batch: scan {} ({}) failed: {e:#}",
-                    scan.index,
-                    scan.input.display()
-                );
-                row(Status::Failed(format!("{e:#}")), None)
+        let sensitivities = cache_dir.as_ref().map(cache::SensitivityCache::new);
+        let mut reconstructor = Reconstructor::new(device.clone(), sensitivities, true);
+        loop {
+            if crate::interrupt::requested() {
+                break;
             }
-        });
-    }
+            let Some(k) = lock(&queue).pop_front() else {
+                break;
+            };
+            let scan = &mine[k];
+            let started = Instant::now();
+            let request = scan.request();
+            let row = |status, outcome: Option<&super::reconstruct::Outcome>| Row {
+                scan: scan.clone(),
+                status,
+                iterations: outcome.map(|o| o.iterations),
+                device_seconds: outcome.map(|o| o.device_seconds),
+                wall_seconds: started.elapsed().as_secs_f64(),
+                log_likelihood: outcome.map(|o| o.log_likelihood),
+                setup: outcome.map(|o| o.setup.name()),
+            };
+            let result = if !args.redo && batch::incomplete(&scan.output, &request).is_none() {
+                row(Status::Complete, None)
+            } else {
+                match reconstruct_args(scan).and_then(|a| reconstructor.run(&a, Some(request))) {
+                    Ok(outcome) => row(Status::Done, Some(&outcome)),
+                    Err(e) => {
+                        if tty {
+                            eprintln!();
+                        }
+                        eprintln!(
+                            "batch: scan {} ({}) failed: {e:#}",
+                            scan.index,
+                            scan.input.display()
+                        );
+                        row(Status::Failed(format!("{e:#}")), None)
+                    }
+                }
+            };
+            lock(&rows)[k] = Some(result);
+            let n = done.fetch_add(1, Ordering::SeqCst) + 1;
+            if tty {
+                eprint!("\rbatch: {n}/{} scans done", mine.len());
+                let _ = std::io::stderr().flush();
+            }
+        }
+        reconstructor.finish()?;
+        if let Some(dir) = &cache_dir {
+            if let Err(e) = cache::store_pipeline_cache(dir, &device) {
+                eprintln!("batch: warning: {e:#}");
+            }
+        }
+        Ok(())
+    };
+    // One worker per device, each with its own engines; a worker whose
+    // device fails leaves the queue to the others.
+    let outcomes: Vec<Result<()>> = std::thread::scope(|s| {
+        let handles: Vec<_> = devices.iter().map(|d| s.spawn(|| work(d))).collect();
+        handles
+            .into_iter()
+            .map(|h| {
+                h.join()
+                    .unwrap_or_else(|_| Err(anyhow!("a batch worker panicked")))
+            })
+            .collect()
+    });
     if tty {
         eprintln!();
     }
-    drop(reconstructor);
-    if let Some(dir) = &cache_dir {
-        if let Err(e) = cache::store_pipeline_cache(dir, &device) {
-            eprintln!("batch: warning: {e:#}");
-        }
-    }
+    let rows = rows.into_inner().unwrap_or_else(|e| e.into_inner());
     let interrupted = rows.iter().any(Option::is_none);
     let rows: Vec<Row> = rows.into_iter().flatten().collect();
     let csv = crate::io::sibling(&summary, ".csv");
@@ -213,7 +284,14 @@ pub fn run(args: &BatchArgs) -> Result<()> {
         csv.display(),
         json.display()
     );
-    super::check_validation(&device)?;
+    for (d, outcome) in devices.iter().zip(outcomes) {
+        outcome.map_err(|e| {
+            anyhow!(
+                "the worker on device {}: {e:#}",
+                d.device.as_deref().unwrap_or("(default)")
+            )
+        })?;
+    }
     ensure!(
         !interrupted,
         "interrupted (Ctrl-C) after {} of {} scans; the summary lists those done",

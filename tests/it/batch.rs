@@ -297,3 +297,43 @@ fn the_slurm_array_script_runs_its_tasks_shard_and_the_indexed_job_agrees() {
     );
     assert!(job.contains("completionMode: Indexed"));
 }
+
+/// `--devices` with the test device named twice: two workers, each with
+/// its own device and engines, take the scans from one queue; every scan
+/// is done once, and the volumes equal a single worker's byte for byte.
+#[test]
+fn two_workers_share_the_queue_and_give_the_same_volumes() {
+    let dir = scratch("workers");
+    let inputs = scans(&dir, 4);
+    let device = std::env::var("VKEM_TEST_DEVICE").unwrap_or_else(|_| "llvmpipe".into());
+    let run = |out: &str, extra: &[&str]| {
+        let out_dir = dir.join(out);
+        let mut args: Vec<String> = extra.iter().map(|s| s.to_string()).collect();
+        args.extend([
+            "--out-dir".into(),
+            out_dir.display().to_string(),
+            "--inputs".into(),
+        ]);
+        args.extend(inputs.iter().map(|p| p.display().to_string()));
+        args.extend(["--".into(), "--iterations".into(), "2".into()]);
+        let args: Vec<&str> = args.iter().map(String::as_str).collect();
+        check(out, &batch(&args, &dir));
+        (
+            out_dir.clone(),
+            summary(&out_dir.join("batch-summary.json")),
+        )
+    };
+    let devices = format!("{device},{device}");
+    let (two, s) = run("two", &["--devices", &devices, "--no-cache"]);
+    assert_eq!(s["done"], 4);
+    let built = field(&s, "setup").iter().filter(|v| **v == "built").count();
+    assert!((1..=2).contains(&built), "one engine per worker: {built}");
+    let (one, _) = run("one", &["--no-cache", "--device", &device]);
+    for p in &inputs {
+        let name = p.file_name().unwrap();
+        assert_eq!(
+            bytes(&two.join(name).with_extension("raw")),
+            bytes(&one.join(name).with_extension("raw"))
+        );
+    }
+}
