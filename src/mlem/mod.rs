@@ -23,6 +23,7 @@
 //!   non-negativity is no longer automatic.
 
 pub mod figures;
+pub mod function_space;
 pub mod log;
 pub mod subsets;
 

@@ -251,6 +251,23 @@ impl Phantom {
             .sum()
     }
 
+    /// [`Phantom::density`] with each ellipsoid's frame computed once, for
+    /// evaluating many points (the same arithmetic, so the same values).
+    pub fn density_fn(&self) -> impl Fn([f64; 3]) -> f64 + '_ {
+        let frames: Vec<(DMat3, DVec3, f64)> = self
+            .ellipsoids
+            .iter()
+            .map(|e| (e.unit_frame(), DVec3::from(e.centre), e.density))
+            .collect();
+        move |p: [f64; 3]| {
+            frames
+                .iter()
+                .filter(|(m, c, _)| (*m * (DVec3::from(p) - *c)).length_squared() <= 1.0)
+                .map(|(_, _, d)| d)
+                .sum()
+        }
+    }
+
     /// Line integral along `p + t d`, `|d| = 1`.
     pub fn line_integral(&self, p: [f64; 3], d: [f64; 3]) -> f64 {
         self.ellipsoids
