@@ -5,11 +5,14 @@
 //! which of the paper's claims these runs support.
 
 use crate::engine::{Engine, EngineOptions, MlemSettings};
+use crate::mlem::function_space::{
+    contrast_noise, function_space_errors, ContrastNoise, Estimate, WorldBox,
+};
 use crate::mlem::IterationRecord;
 use crate::mlem::{host_figures, Figures};
 use crate::model::geometry::{ParallelBeam, Sampling};
 use crate::model::lattice::{Lattice, LatticeKind};
-use crate::model::phantom::Phantom;
+use crate::model::phantom::{Ellipsoid, Phantom};
 use crate::report::markdown::Table;
 use crate::report::picture::{self, Plane};
 use crate::report::plot::{self, Series, PALETTE};
@@ -92,6 +95,10 @@ struct Run {
     /// Figures of iterate 0..=iterations.
     figures: Vec<Figures>,
     records: Vec<IterationRecord>,
+    /// Contrast recovery and background noise of iterate 1..=iterations.
+    contrast: Vec<ContrastNoise>,
+    /// Function-space RMSE of the final iterate, plain and smoothed.
+    function: (Estimate, Estimate),
 }
 
 impl Run {
@@ -238,19 +245,72 @@ fn reconstruct(
     };
     let mut engine = Engine::with_options(device, sampling, options)?;
     engine.set_truth(&truth, Some(&region))?;
-    let result = engine.reconstruct(data, &settings, progress)?;
     let start = vec![settings.initial; lattice.len()];
     let mut figures = vec![host_figures(&start, &truth, Some(&region))];
-    figures.extend(result.records.iter().map(|r| r.figures.unwrap_or_default()));
+    // One iteration per call, each from the last one's volume (the start
+    // and the data go in divided by a power of two and come out
+    // multiplied by it, exactly, so the iterates are those of one call of
+    // all the iterations): the contrast recovery needs every iterate.
+    let mut progress = progress;
+    let one = MlemSettings {
+        iterations: 1,
+        ..settings
+    };
+    let mut volume = start;
+    let mut records = Vec::new();
+    let mut contrast = Vec::new();
+    let hot = contrast_region();
+    for i in 0..config.iterations {
+        let mut r = engine.reconstruct_from(data, &volume, &one, |_, _| {})?;
+        let mut record = r.records.remove(0);
+        record.iteration = i + 1;
+        figures.push(record.figures.unwrap_or_default());
+        records.push(record);
+        volume = r.volume;
+        contrast.extend(contrast_noise(&lattice, &volume, phantom, &hot, &region));
+        progress(i + 1, config.iterations);
+    }
+    // The function-space errors of the final iterate, on one grid for
+    // every lattice: from half the lattice spacing, halved while under
+    // FUNCTION_GRID_CUBES cubes, to 1% where that is reached; smoothed by
+    // a Gaussian of the CC spacing.
+    let b: WorldBox = ([-1.0; 3], [1.0; 3]);
+    let sigma = 2.0 / f64::from(config.size);
+    let function = function_space_errors(
+        &lattice,
+        &volume,
+        phantom,
+        &b,
+        sigma,
+        0.01,
+        FUNCTION_GRID_CUBES,
+    );
     Ok(Run {
         case: CASES[0],
         noise: String::new(),
         lattice,
-        volume: result.volume,
+        volume,
         truth,
         figures,
-        records: result.records,
+        records,
+        contrast,
+        function,
     })
+}
+
+/// The finest grid of the function-space errors (cubes over [-1, 1]^3).
+const FUNCTION_GRID_CUBES: usize = 1 << 24;
+
+/// The contrast-recovery region: ellipsoid 5 of the Shepp-Logan table
+/// (0.21 x 0.25 x 0.5, +0.02 over the brain), shrunk to 70% to stay off
+/// its edges and off ellipsoid 6 beside it. The background is the region
+/// of the variance: the brain matter three CC spacings from every edge.
+fn contrast_region() -> Ellipsoid {
+    let e = Phantom::shepp_logan().ellipsoids[4];
+    Ellipsoid {
+        semi_axes: e.semi_axes.map(|a| a * 0.7),
+        ..e
+    }
 }
 
 /// The central axial slice, and the profile line y = 0.35 across it, which
@@ -293,6 +353,68 @@ fn write_outputs(
         }
     }
     crate::io::write_atomic(&out.join("rmse.csv"), csv.as_bytes())?;
+
+    // Function-space errors of the final iterates, and contrast recovery
+    // against noise per iteration.
+    let mut fs = String::from(
+        "noise,lattice,points,function_rmse,function_rmse_change,function_grid,smoothed_rmse,smoothed_rmse_change,smoothed_grid\n",
+    );
+    let mut crc =
+        String::from("noise,lattice,iteration,contrast_recovery,background_relative_sd\n");
+    for r in runs {
+        let (plain, smooth) = r.function;
+        writeln!(
+            fs,
+            "{},{},{},{:.8e},{:.3e},{:.6},{:.8e},{:.3e},{:.6}",
+            r.noise,
+            r.case.tag,
+            r.lattice.len(),
+            plain.value,
+            plain.change,
+            plain.grid_spacing,
+            smooth.value,
+            smooth.change,
+            smooth.grid_spacing
+        )?;
+        for (i, c) in r.contrast.iter().enumerate() {
+            writeln!(
+                crc,
+                "{},{},{},{:.6e},{:.6e}",
+                r.noise,
+                r.case.tag,
+                i + 1,
+                c.contrast_recovery,
+                c.background_relative_sd
+            )?;
+        }
+    }
+    crate::io::write_atomic(&out.join("function_space.csv"), fs.as_bytes())?;
+    crate::io::write_atomic(&out.join("contrast_noise.csv"), crc.as_bytes())?;
+    for (psnr, _, _) in noise_sets {
+        let name = noise_name(*psnr);
+        let series: Vec<Series> = runs
+            .iter()
+            .filter(|r| r.noise == name)
+            .enumerate()
+            .map(|(k, r)| Series {
+                label: r.case.label.to_string(),
+                points: r
+                    .contrast
+                    .iter()
+                    .map(|c| (c.background_relative_sd, c.contrast_recovery))
+                    .collect(),
+                colour: PALETTE[k],
+                markers: true,
+            })
+            .collect();
+        plot::write_plot(
+            &out.join(format!("contrast-noise-{}.png", file_tag(&name))),
+            &format!("contrast recovery against background noise, {name}"),
+            "background relative SD",
+            "contrast recovery",
+            &series,
+        )?;
+    }
 
     // Figure 6: RMSE curves, one plot per noise level.
     for (psnr, _, _) in noise_sets {
@@ -592,6 +714,7 @@ fn write_report(
     for (l, r) in &ratios {
         writeln!(md, "- {l}: variance BCC equal / CC = {r:.3}")?;
     }
+    md.push_str(&metric_claims(runs, &levels)?);
     writeln!(
         md,
         "\nThese verdicts are what this run measured, at this size; nothing was tuned to agree. \
@@ -629,8 +752,132 @@ fn write_report(
     if let Some(s) = spheres {
         writeln!(md, "\n\n## Small spheres\n\n{s}")?;
     }
-    writeln!(md, "\nAll numbers per iteration are in `rmse.csv`.")?;
+    writeln!(
+        md,
+        "\nAll numbers per iteration are in `rmse.csv`; the function-space errors in \
+         `function_space.csv`, the contrast recovery and noise per iteration in \
+         `contrast_noise.csv` (plots `contrast-noise-*.png`)."
+    )?;
     let path = config.out.join("report.md");
     crate::io::write_atomic(&path, md.as_bytes())?;
     Ok(path)
+}
+
+/// The background noise of a run's curve where it last passes contrast
+/// recovery `c`, by linear interpolation between its iterates (early
+/// MLEM iterates overshoot the contrast of a small region while they are
+/// still blurred, so the last passage is the one at the resolution the
+/// run ends at); `None` where it does not reach `c`.
+fn noise_at_contrast(curve: &[ContrastNoise], c: f64) -> Option<f64> {
+    if let Some(last) = curve.last().filter(|l| l.contrast_recovery == c) {
+        return Some(last.background_relative_sd);
+    }
+    curve.windows(2).rev().find_map(|w| {
+        let (a, b) = (w[0], w[1]);
+        let (lo, hi) = (
+            a.contrast_recovery.min(b.contrast_recovery),
+            a.contrast_recovery.max(b.contrast_recovery),
+        );
+        (lo <= c && c <= hi && hi > lo).then(|| {
+            let t = (c - a.contrast_recovery) / (b.contrast_recovery - a.contrast_recovery);
+            a.background_relative_sd + t * (b.background_relative_sd - a.background_relative_sd)
+        })
+    })
+}
+
+/// The table of which claim each metric supports: per noise level, BCC
+/// (equal density, and 29% fewer) against CC by whole-volume RMSE,
+/// function-space RMSE, smoothed function-space RMSE and background noise
+/// at equal contrast recovery; computed, never written by hand.
+fn metric_claims(runs: &[Run], levels: &[String]) -> Result<String> {
+    let mut md = String::new();
+    writeln!(md, "\n### Each metric's verdict\n")?;
+    writeln!(
+        md,
+        "The function-space RMSE judges each reconstruction as the function it stands for \
+         (each point's value over its Voronoi cell) against the continuous phantom on one grid \
+         of [-1, 1]^3 for every lattice (± its last refinement's change); the smoothed one \
+         after both are convolved with a Gaussian of the CC spacing. Noise at equal contrast: \
+         the background's relative SD where each curve of contrast recovery (ellipsoid 5, \
+         +2% over the brain, shrunk to 70%) against background noise (the brain matter of \
+         the variance) last passes the lowest final contrast recovery of the three (early \
+         iterates overshoot a small region's contrast while still blurred).\n"
+    )?;
+    let mut table = Table::new(&[
+        "noise",
+        "lattice",
+        "RMSE (points)",
+        "function RMSE",
+        "smoothed RMSE",
+        "final CRC",
+        "noise at equal CRC",
+    ]);
+    let mut verdicts = Table::new(&[
+        "noise",
+        "metric",
+        "BCC equal better than CC",
+        "BCC -29% at least as good as CC",
+    ]);
+    for l in levels {
+        let of = |tag: &str| runs.iter().find(|r| &r.noise == l && r.case.tag == tag);
+        let (Some(cc), Some(be), Some(bf)) = (of("cc"), of("bcc-equal"), of("bcc-fewer")) else {
+            continue;
+        };
+        // The lowest final contrast recovery of the three: each curve
+        // passes it on its way there.
+        let reach = |r: &Run| r.contrast.last().map_or(f64::NAN, |c| c.contrast_recovery);
+        let common = reach(cc).min(reach(be)).min(reach(bf));
+        let noise = |r: &Run| noise_at_contrast(&r.contrast, common);
+        for r in [cc, be, bf] {
+            let last = r.contrast.last();
+            table.row(&[
+                l.clone(),
+                r.case.label.to_string(),
+                format!("{:.5}", r.final_rmse()),
+                format!(
+                    "{:.5} ± {:.1}%",
+                    r.function.0.value,
+                    100.0 * r.function.0.change
+                ),
+                format!(
+                    "{:.5} ± {:.1}%",
+                    r.function.1.value,
+                    100.0 * r.function.1.change
+                ),
+                last.map_or("-".into(), |c| format!("{:.3}", c.contrast_recovery)),
+                noise(r).map_or("-".into(), |v| format!("{v:.4} at CRC {common:.3}")),
+            ]);
+        }
+        let says = |better: Option<bool>| match better {
+            Some(true) => "yes",
+            Some(false) => "no",
+            None => "-",
+        };
+        let compare = |a: Option<f64>, b: Option<f64>, strict: bool| match (a, b) {
+            (Some(a), Some(b)) if a.is_finite() && b.is_finite() => {
+                Some(if strict { a < b } else { a <= b })
+            }
+            _ => None,
+        };
+        for (metric, value) in [
+            (
+                "RMSE (points)",
+                &(|r: &Run| Some(r.final_rmse())) as &dyn Fn(&Run) -> Option<f64>,
+            ),
+            ("function RMSE", &|r: &Run| Some(r.function.0.value)),
+            ("smoothed RMSE", &|r: &Run| Some(r.function.1.value)),
+            ("noise at equal CRC", &|r: &Run| noise(r)),
+        ] {
+            verdicts.row(&[
+                l.clone(),
+                metric.to_string(),
+                says(compare(value(be), value(cc), true)).to_string(),
+                says(compare(value(bf), value(cc), false)).to_string(),
+            ]);
+        }
+    }
+    md.push_str(&table.finish());
+    md.push('\n');
+    md.push_str(&verdicts.finish());
+    Ok(md)
 }

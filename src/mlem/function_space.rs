@@ -188,8 +188,9 @@ pub fn function_space_errors(
 
 /// Contrast recovery and background noise of one reconstruction on its
 /// lattice points: the mean over the points inside `hot`, the mean and
-/// the standard deviation over the points inside `background` (and not
-/// in `hot`), against the phantom's own values there.
+/// the standard deviation over the points of the `background` mask
+/// (non-zero inside; a homogeneous region, so that its spread is noise),
+/// against the phantom's own values there.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct ContrastNoise {
     /// `(hot / background - 1) / (true hot / true background - 1)`: 1 when
@@ -206,7 +207,7 @@ pub fn contrast_noise(
     volume: &[f32],
     phantom: &Phantom,
     hot: &Ellipsoid,
-    background: &Ellipsoid,
+    background: &[f32],
 ) -> Option<ContrastNoise> {
     let density = phantom.density_fn();
     let (mut hot_sum, mut hot_true, mut hot_n) = (0.0, 0.0, 0usize);
@@ -218,7 +219,7 @@ pub fn contrast_noise(
             hot_sum += f64::from(v);
             hot_true += density(x);
             hot_n += 1;
-        } else if background.contains(x) {
+        } else if background[j] != 0.0 {
             bg.push(f64::from(v));
             bg_true += density(x);
         }
@@ -327,7 +328,13 @@ mod tests {
         for kind in [LatticeKind::Cc, LatticeKind::Bcc] {
             let l = lattice(kind);
             let truth: Vec<f32> = phantom.sample(&l).iter().map(|&v| v as f32).collect();
-            let c = contrast_noise(&l, &truth, &phantom, &hot, &background).unwrap();
+            let mask: Vec<f32> = (0..l.len())
+                .map(|j| {
+                    let x = l.position(l.texel(j));
+                    f32::from(u8::from(background.contains(x) && !hot.contains(x)))
+                })
+                .collect();
+            let c = contrast_noise(&l, &truth, &phantom, &hot, &mask).unwrap();
             assert!((c.contrast_recovery - 1.0).abs() < 1e-12, "{kind:?}: {c:?}");
             assert_eq!(c.background_relative_sd, 0.0, "{kind:?}");
             // Half the contrast: CRC 1/2.
@@ -335,7 +342,7 @@ mod tests {
                 .iter()
                 .map(|&v| if v > 2.0 { 2.5 } else { v })
                 .collect();
-            let c = contrast_noise(&l, &half, &phantom, &hot, &background).unwrap();
+            let c = contrast_noise(&l, &half, &phantom, &hot, &mask).unwrap();
             assert!((c.contrast_recovery - 0.5).abs() < 1e-6, "{kind:?}: {c:?}");
         }
     }
