@@ -18,9 +18,18 @@ pub struct ExperimentArgs {
     /// Angles over 360 degrees.
     #[arg(long, default_value_t = 256)]
     pub angles: u32,
-    /// Detector rows (default: N, the paper's square detector).
+    /// Detector rows (default: N, the paper's square detector; 2N puts
+    /// rows at half the pitch).
     #[arg(long)]
     pub detector_rows: Option<u32>,
+    /// Detector pixels that integrate over their area: each datum is
+    /// simulated as the mean of r x r exact line integrals over its pixel.
+    #[arg(long, default_value_t = 1)]
+    pub data_rays: u32,
+    /// Each datum modelled as the mean of r' x r' rays through its pixel
+    /// (the reconstruction's `--rays-per-pixel`).
+    #[arg(long, default_value_t = 1)]
+    pub model_rays: u32,
     #[arg(long, default_value_t = 30)]
     pub iterations: u32,
     /// Target PSNRs (dB) of the noisy sets; the noiseless set always runs.
@@ -65,6 +74,9 @@ pub fn run(args: &ExperimentArgs) -> Result<()> {
         size: args.size,
         angles: args.angles,
         detector_rows: args.detector_rows,
+        data_rays: args.data_rays,
+        model_rays: args.model_rays,
+        function_grid_cubes: 1 << 24,
         iterations: args.iterations,
         noise_psnr: args.psnr.clone(),
         seed: args.seed,

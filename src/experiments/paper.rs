@@ -30,6 +30,14 @@ pub struct ExperimentConfig {
     pub angles: u32,
     /// Detector rows (v), default N: the paper's square detector.
     pub detector_rows: Option<u32>,
+    /// Each datum simulated as the mean of r x r exact line integrals over
+    /// its pixel (1: the pixel's centre line).
+    pub data_rays: u32,
+    /// Each datum modelled as the mean of r' x r' rays through its pixel.
+    pub model_rays: u32,
+    /// The finest grid of the function-space errors, in cubes over
+    /// [-1, 1]^3 (their cost: about 1 s per 10^7 cubes and run).
+    pub function_grid_cubes: usize,
     pub iterations: u32,
     /// Target PSNRs of the noisy sets (dB); the noiseless set always runs.
     pub noise_psnr: Vec<f64>,
@@ -46,6 +54,9 @@ impl ExperimentConfig {
             size: 128,
             angles: 256,
             detector_rows: None,
+            data_rays: 1,
+            model_rays: 1,
+            function_grid_cubes: 1 << 24,
             iterations: 30,
             noise_psnr: vec![32.9, 22.9],
             seed: 1,
@@ -158,7 +169,17 @@ pub fn run(
     let dt = pitch / 2.0;
     geometry.validate()?;
     let phantom = Phantom::shepp_logan();
-    let clean = phantom.project(&geometry);
+    ensure!(
+        (1..=8).contains(&config.data_rays) && (1..=8).contains(&config.model_rays),
+        "rays per pixel {} (data) and {} (model) must be 1 to 8",
+        config.data_rays,
+        config.model_rays
+    );
+    let clean = if config.data_rays > 1 {
+        phantom.project_supersampled(&geometry, config.data_rays)
+    } else {
+        phantom.project(&geometry)
+    };
     let setup = Setup {
         device,
         config,
@@ -233,7 +254,8 @@ fn reconstruct(
     // The same physical region on every lattice: three CC spacings from every edge.
     let clearance = 3.0 * 2.0 / f64::from(config.size);
     let region = phantom.region_mask(&lattice, &[0, 1], clearance);
-    let sampling = Sampling::new(geometry.clone(), lattice.clone(), *dt)?;
+    let sampling = Sampling::new(geometry.clone(), lattice.clone(), *dt)?
+        .with_rays_per_pixel(config.model_rays)?;
     let settings = MlemSettings {
         iterations: config.iterations,
         ..Default::default()
@@ -272,7 +294,7 @@ fn reconstruct(
     }
     // The function-space errors of the final iterate, on one grid for
     // every lattice: from half the lattice spacing, halved while under
-    // FUNCTION_GRID_CUBES cubes, to 1% where that is reached; smoothed by
+    // function_grid_cubes cubes, to 1% where that is reached; smoothed by
     // a Gaussian of the CC spacing.
     let b: WorldBox = ([-1.0; 3], [1.0; 3]);
     let sigma = 2.0 / f64::from(config.size);
@@ -283,7 +305,7 @@ fn reconstruct(
         &b,
         sigma,
         0.01,
-        FUNCTION_GRID_CUBES,
+        config.function_grid_cubes,
     );
     Ok(Run {
         case: CASES[0],
@@ -297,9 +319,6 @@ fn reconstruct(
         function,
     })
 }
-
-/// The finest grid of the function-space errors (cubes over [-1, 1]^3).
-const FUNCTION_GRID_CUBES: usize = 1 << 24;
 
 /// The contrast-recovery region: ellipsoid 5 of the Shepp-Logan table
 /// (0.21 x 0.25 x 0.5, +0.02 over the brain), shrunk to 70% to stay off
@@ -621,6 +640,13 @@ fn write_report(
         dt,
         config.iterations,
         config.seed
+    )?;
+    writeln!(
+        md,
+        "Detector model: each datum simulated as the mean of {r} x {r} exact line integrals \
+         over its pixel and modelled as the mean of {m} x {m} rays.\n",
+        r = config.data_rays,
+        m = config.model_rays
     )?;
     let mut table = Table::new(&[
         "noise",

@@ -8,9 +8,13 @@ fn tiny_experiment_writes_a_consistent_report() {
     let device = crate::common::device();
     let out = std::env::temp_dir().join(format!("vkem-test-experiment-{}", std::process::id()));
     let config = ExperimentConfig {
-        size: 12,
+        size: 16,
         angles: 10,
         detector_rows: None,
+        // Pixels that integrate over their area, modelled by 2 x 2 rays.
+        data_rays: 3,
+        model_rays: 2,
+        function_grid_cubes: 1 << 18,
         iterations: 3,
         noise_psnr: vec![30.0],
         seed: 4,
@@ -57,5 +61,31 @@ fn tiny_experiment_writes_a_consistent_report() {
         assert!(img.width() > 0);
     }
     assert!(text.contains("## Small spheres"));
+    assert!(text.contains("mean of 3 x 3 exact line integrals"));
+    // The function-space errors: finite, and the verdict table follows them.
+    let fs = std::fs::read_to_string(out.join("function_space.csv")).unwrap();
+    let fs: Vec<Vec<&str>> = fs.lines().skip(1).map(|l| l.split(',').collect()).collect();
+    assert_eq!(fs.len(), 2 * 3);
+    let function = |noise: &str, lattice: &str| -> f64 {
+        let row = fs
+            .iter()
+            .find(|r| r[0] == noise && r[1] == lattice)
+            .unwrap();
+        let (plain, smoothed): (f64, f64) = (row[3].parse().unwrap(), row[6].parse().unwrap());
+        assert!(plain.is_finite() && plain > 0.0 && smoothed.is_finite() && smoothed > 0.0);
+        plain
+    };
+    for noise in ["noiseless", "PSNR 30"] {
+        let better = function(noise, "bcc-equal") < function(noise, "cc");
+        let line = text
+            .lines()
+            .find(|l| l.starts_with(&format!("| {noise} | function RMSE |")))
+            .expect("the function RMSE's verdict");
+        let says = line.split('|').nth(3).unwrap().trim();
+        assert_eq!(says, if better { "yes" } else { "no" }, "{line}");
+    }
+    let crc = std::fs::read_to_string(out.join("contrast_noise.csv")).unwrap();
+    assert!(crc.lines().count() > 1, "{crc}");
+    assert!(image::open(out.join("contrast-noise-psnr-30.png")).is_ok());
     let _ = std::fs::remove_dir_all(&out);
 }
