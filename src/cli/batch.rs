@@ -206,6 +206,12 @@ pub fn run(args: &BatchArgs) -> Result<()> {
                 break;
             };
             let scan = &mine[k];
+            reconstructor.label = format!(
+                "batch: scan {}/{} {}",
+                done.load(Ordering::SeqCst) + 1,
+                mine.len(),
+                scan.input.display()
+            );
             let started = Instant::now();
             let request = scan.request();
             let row = |status, outcome: Option<&super::reconstruct::Outcome>| Row {

@@ -314,6 +314,8 @@ pub struct Reconstructor {
     cache: Option<crate::batch::cache::SensitivityCache>,
     /// Only errors and the progress on a terminal (a batch's scans).
     quiet: bool,
+    /// What the progress line on a terminal names (a batch: the scan).
+    pub label: String,
 }
 
 impl Reconstructor {
@@ -327,6 +329,7 @@ impl Reconstructor {
             engine: None,
             cache,
             quiet,
+            label: "reconstruct".into(),
         }
     }
 
@@ -385,6 +388,7 @@ impl Reconstructor {
         request: Option<serde_json::Value>,
     ) -> Result<Outcome> {
         let quiet = self.quiet;
+        let label = self.label.clone();
         let say = |text: String| {
             if !quiet {
                 println!("{text}");
@@ -539,7 +543,7 @@ impl Reconstructor {
                     initial: *initial,
                     ..settings
                 };
-                engine.reconstruct(&data, &settings, progress("reconstruct", unit))?
+                engine.reconstruct(&data, &settings, progress(&label, unit))?
             }
             Start::Volume(v) => {
                 let zeros = v.iter().filter(|&&x| x == 0.0).count();
@@ -549,7 +553,7 @@ impl Reconstructor {
                         args.initial
                     ));
                 }
-                engine.reconstruct_from(&data, v, &settings, progress("reconstruct", unit))?
+                engine.reconstruct_from(&data, v, &settings, progress(&label, unit))?
             }
         };
         let initial = match start {
