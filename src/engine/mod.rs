@@ -651,6 +651,10 @@ impl Engine {
     /// them back to an engine of the same problem and options.
     pub fn sensitivities(&mut self) -> Result<Sensitivities> {
         let whole = self.sensitivity()?;
+        if self.dispatches.subsets.len() > 1 {
+            // The stack below overwrites the image; keep the whole one.
+            self.whole_sensitivity = Some(whole.clone());
+        }
         let subsets = if self.dispatches.subset_sensitivity == SubsetSensitivity::Stored {
             self.prepare_subset_stack()?;
             Some(self.download(Resource::SubsetSensitivities)?)
