@@ -7,7 +7,8 @@
 //! represent). Plus the contrast recovery and background noise of
 //! emission tomography's standard figure.
 //!
-//! The integrals are midpoint sums over a grid of cubes; the grid is
+//! The integrals are sums over a grid of cubes, one stratified point per
+//! cube (the smoothed one at the cubes' centres); the grid is
 //! refined (its spacing halved) until the figure changes by less than the
 //! asked tolerance, and the last change is reported with it, as the bound
 //! on its estimation error.
@@ -47,39 +48,60 @@ fn tiling(b: &WorldBox, h: f64) -> ([usize; 3], [f64; 3]) {
     (n, side)
 }
 
-/// `f - g` at the centres of the cubes of side about `h` tiling `b`, x
-/// fastest.
+/// `f - g` at one point in each cube of side about `h` tiling `b`, x
+/// fastest. `jittered`: a point drawn uniformly in the cube from a hash
+/// of its index (stratified sampling; the same points for every lattice),
+/// which unlike the cubes' centres does not line up with one lattice's
+/// cell faces, so no lattice's edges are resolved better than another's.
+/// Otherwise the centres: a regular grid, for the convolution.
 fn difference_field(
     b: &WorldBox,
     h: f64,
+    jittered: bool,
     f: &impl Fn([f64; 3]) -> f64,
     g: &impl Fn([f64; 3]) -> f64,
 ) -> ([usize; 3], [f64; 3], Vec<f64>) {
     let (n, side) = tiling(b, h);
     let mut out = Vec::with_capacity(n[0] * n[1] * n[2]);
     for k in 0..n[2] {
-        let z = b.0[2] + (k as f64 + 0.5) * side[2];
         for j in 0..n[1] {
-            let y = b.0[1] + (j as f64 + 0.5) * side[1];
             for i in 0..n[0] {
-                let x = b.0[0] + (i as f64 + 0.5) * side[0];
-                out.push(f([x, y, z]) - g([x, y, z]));
+                let cube = (i + n[0] * (j + n[1] * k)) as u64;
+                let u = if jittered { jitter(cube) } else { [0.5; 3] };
+                let x = [
+                    b.0[0] + (i as f64 + u[0]) * side[0],
+                    b.0[1] + (j as f64 + u[1]) * side[1],
+                    b.0[2] + (k as f64 + u[2]) * side[2],
+                ];
+                out.push(f(x) - g(x));
             }
         }
     }
     (n, side, out)
 }
 
+/// Three numbers in [0, 1) from a cube's index (SplitMix64).
+fn jitter(cube: u64) -> [f64; 3] {
+    let mut state = cube.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ 0x5DEE_CE66_D1CE_4E5B;
+    [0, 1, 2].map(|_| {
+        state = state.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = state;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        ((z ^ (z >> 31)) >> 11) as f64 / (1u64 << 53) as f64
+    })
+}
+
 /// The L2 distance of `f` and `g` over `b`, divided by the square root
-/// of `b`'s volume (a root mean square), by the midpoint rule on cubes
-/// of side about `h`.
+/// of `b`'s volume (a root mean square), by stratified sampling of the
+/// cubes of side about `h`.
 pub fn rms_difference(
     b: &WorldBox,
     h: f64,
     f: &impl Fn([f64; 3]) -> f64,
     g: &impl Fn([f64; 3]) -> f64,
 ) -> f64 {
-    let (_, _, d) = difference_field(b, h, f, g);
+    let (_, _, d) = difference_field(b, h, true, f, g);
     (d.iter().map(|v| v * v).sum::<f64>() / d.len() as f64).sqrt()
 }
 
@@ -94,7 +116,9 @@ pub fn smoothed_rms_difference(
     f: &impl Fn([f64; 3]) -> f64,
     g: &impl Fn([f64; 3]) -> f64,
 ) -> f64 {
-    let (n, side, mut d) = difference_field(b, h, f, g);
+    // The cubes' centres: the smoothing needs a regular grid, and the
+    // smoothed functions have no edges to alias.
+    let (n, side, mut d) = difference_field(b, h, false, f, g);
     let mut line = Vec::new();
     for axis in 0..3 {
         let reach = (4.0 * sigma / side[axis]).ceil() as i64;
