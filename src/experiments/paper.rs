@@ -409,59 +409,38 @@ fn write_outputs(
     }
     crate::io::write_atomic(&out.join("function_space.csv"), fs.as_bytes())?;
     crate::io::write_atomic(&out.join("contrast_noise.csv"), crc.as_bytes())?;
-    for (psnr, _, _) in noise_sets {
-        let name = noise_name(*psnr);
-        let series: Vec<Series> = runs
-            .iter()
-            .filter(|r| r.noise == name)
-            .enumerate()
-            .map(|(k, r)| Series {
-                label: r.case.label.to_string(),
-                points: r
-                    .contrast
-                    .iter()
-                    .map(|c| (c.background_relative_sd, c.contrast_recovery))
-                    .collect(),
-                colour: PALETTE[k],
-                markers: true,
-            })
-            .collect();
-        plot::write_plot(
-            &out.join(format!("contrast-noise-{}.png", file_tag(&name))),
-            &format!("contrast recovery against background noise, {name}"),
-            "background relative SD",
-            "contrast recovery",
-            &series,
-        )?;
-    }
+    plot_per_noise(
+        out,
+        runs,
+        noise_sets,
+        (
+            "contrast-noise",
+            "contrast recovery against background noise",
+        ),
+        ("background relative SD", "contrast recovery"),
+        |r| {
+            r.contrast
+                .iter()
+                .map(|c| (c.background_relative_sd, c.contrast_recovery))
+                .collect()
+        },
+    )?;
 
     // Figure 6: RMSE curves, one plot per noise level.
-    for (psnr, _, _) in noise_sets {
-        let name = noise_name(*psnr);
-        let series: Vec<Series> = runs
-            .iter()
-            .filter(|r| r.noise == name)
-            .enumerate()
-            .map(|(k, r)| Series {
-                label: r.case.label.to_string(),
-                points: r
-                    .figures
-                    .iter()
-                    .enumerate()
-                    .map(|(i, f)| (i as f64, f.rmse))
-                    .collect(),
-                colour: PALETTE[k],
-                markers: true,
-            })
-            .collect();
-        plot::write_plot(
-            &out.join(format!("rmse-{}.png", file_tag(&name))),
-            &format!("RMSE per iteration, {name}"),
-            "iteration",
-            "RMSE",
-            &series,
-        )?;
-    }
+    plot_per_noise(
+        out,
+        runs,
+        noise_sets,
+        ("rmse", "RMSE per iteration"),
+        ("iteration", "RMSE"),
+        |r| {
+            r.figures
+                .iter()
+                .enumerate()
+                .map(|(i, f)| (i as f64, f.rmse))
+                .collect()
+        },
+    )?;
 
     // Figure 8: slices and profiles of every run, and of the truths.
     let n = config.size;
@@ -510,6 +489,40 @@ fn write_outputs(
             &format!("profile at y = {PROFILE_Y}, z = {SLICE_Z}, {name}"),
             "x",
             "activity",
+            &series,
+        )?;
+    }
+    Ok(())
+}
+
+/// One plot per noise level, `FILE-NOISE.png` titled `TITLE, NOISE`, of
+/// one series per lattice: `points` of each run of that noise level.
+fn plot_per_noise(
+    out: &std::path::Path,
+    runs: &[Run],
+    noise_sets: &[(Option<f64>, Vec<f64>, f64)],
+    (file, title): (&str, &str),
+    (x, y): (&str, &str),
+    points: impl Fn(&Run) -> Vec<(f64, f64)>,
+) -> Result<()> {
+    for (psnr, _, _) in noise_sets {
+        let name = noise_name(*psnr);
+        let series: Vec<Series> = runs
+            .iter()
+            .filter(|r| r.noise == name)
+            .enumerate()
+            .map(|(k, r)| Series {
+                label: r.case.label.to_string(),
+                points: points(r),
+                colour: PALETTE[k],
+                markers: true,
+            })
+            .collect();
+        plot::write_plot(
+            &out.join(format!("{file}-{}.png", file_tag(&name))),
+            &format!("{title}, {name}"),
+            x,
+            y,
             &series,
         )?;
     }
