@@ -63,22 +63,32 @@ fn problem() -> Result<(Sampling, Vec<f32>, MlemSettings)> {
     Ok((sampling, data, settings))
 }
 
-fn memory_type(
+/// Memory for `needs` of a type with `flags`.
+///
+/// # Safety
+/// `device` was created from `instance` on `physical`.
+unsafe fn allocate(
     instance: &ash::Instance,
     physical: vk::PhysicalDevice,
-    bits: u32,
+    device: &ash::Device,
+    needs: vk::MemoryRequirements,
     flags: vk::MemoryPropertyFlags,
-) -> Result<u32> {
+) -> Result<vk::DeviceMemory> {
     // SAFETY: `physical` came from this instance.
     let props = unsafe { instance.get_physical_device_memory_properties(physical) };
-    (0..props.memory_type_count)
+    let index = (0..props.memory_type_count)
         .find(|&i| {
-            bits & (1 << i) != 0
+            needs.memory_type_bits & (1 << i) != 0
                 && props.memory_types[i as usize]
                     .property_flags
                     .contains(flags)
         })
-        .ok_or_else(|| anyhow!("no memory type with {flags:?}"))
+        .ok_or_else(|| anyhow!("no memory type with {flags:?}"))?;
+    let info = vk::MemoryAllocateInfo::default()
+        .allocation_size(needs.size)
+        .memory_type_index(index);
+    // SAFETY: a valid allocate info on a live device.
+    Ok(unsafe { device.allocate_memory(&info, None) }?)
 }
 
 // Also run by tests/it/host_integration.rs, which includes this file.
@@ -212,17 +222,12 @@ pub fn run(require_validation: bool) -> Result<()> {
                 .initial_layout(vk::ImageLayout::UNDEFINED),
             None,
         )?;
-        let needs = device.get_image_memory_requirements(image);
-        let image_memory = device.allocate_memory(
-            &vk::MemoryAllocateInfo::default()
-                .allocation_size(needs.size)
-                .memory_type_index(memory_type(
-                    &instance,
-                    physical,
-                    needs.memory_type_bits,
-                    vk::MemoryPropertyFlags::DEVICE_LOCAL,
-                )?),
-            None,
+        let image_memory = allocate(
+            &instance,
+            physical,
+            &device,
+            device.get_image_memory_requirements(image),
+            vk::MemoryPropertyFlags::DEVICE_LOCAL,
         )?;
         device.bind_image_memory(image, image_memory, 0)?;
         // The host's buffer for the result, which it reads on the CPU.
@@ -233,17 +238,12 @@ pub fn run(require_validation: bool) -> Result<()> {
                 .usage(vk::BufferUsageFlags::TRANSFER_DST | vk::BufferUsageFlags::TRANSFER_SRC),
             None,
         )?;
-        let needs = device.get_buffer_memory_requirements(buffer);
-        let buffer_memory = device.allocate_memory(
-            &vk::MemoryAllocateInfo::default()
-                .allocation_size(needs.size)
-                .memory_type_index(memory_type(
-                    &instance,
-                    physical,
-                    needs.memory_type_bits,
-                    vk::MemoryPropertyFlags::HOST_VISIBLE | vk::MemoryPropertyFlags::HOST_COHERENT,
-                )?),
-            None,
+        let buffer_memory = allocate(
+            &instance,
+            physical,
+            &device,
+            device.get_buffer_memory_requirements(buffer),
+            vk::MemoryPropertyFlags::HOST_VISIBLE | vk::MemoryPropertyFlags::HOST_COHERENT,
         )?;
         device.bind_buffer_memory(buffer, buffer_memory, 0)?;
 
