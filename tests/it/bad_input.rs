@@ -1,16 +1,10 @@
 //! Bad input gets a clear error naming the file, field, value or limit.
 
 use crate::common::*;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use vkem::engine::Engine;
 use vkem::model::geometry::{ParallelBeam, Sampling};
 use vkem::model::lattice::{Lattice, LatticeKind};
-
-fn scratch(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("vkem-test-{}-{name}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
-}
 
 fn write(path: &Path, json: &str, values: &[f32]) {
     std::fs::write(path.with_extension("json"), json).unwrap();

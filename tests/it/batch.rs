@@ -9,27 +9,12 @@ use serde_json::Value;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
 
+use crate::common::{check_run as check, scratch};
+
 fn vkem() -> Command {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_vkem"));
+    let mut c = crate::common::vkem_command();
     c.env("LP_NUM_THREADS", "1");
     c
-}
-
-fn scratch(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("vkem-test-batch-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
-}
-
-fn check(what: &str, out: &Output) {
-    assert!(
-        out.status.success(),
-        "{what} failed: {}\n{}\n{}",
-        out.status,
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
-    );
 }
 
 /// `n` small scans of different noise (same geometry) in `dir`.
@@ -59,6 +44,17 @@ fn batch(args: &[&str], dir: &Path) -> Output {
         .unwrap()
 }
 
+/// `vkem batch`'s words for `inputs` into `out_dir` with `options` for
+/// every scan.
+fn inputs_args(out_dir: &Path, inputs: &[PathBuf], options: &[&str]) -> Vec<String> {
+    let mut args: Vec<String> = vec!["--out-dir".into(), out_dir.display().to_string()];
+    args.push("--inputs".into());
+    args.extend(inputs.iter().map(|p| p.display().to_string()));
+    args.push("--".into());
+    args.extend(options.iter().map(|s| s.to_string()));
+    args
+}
+
 fn summary(path: &Path) -> Value {
     serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
 }
@@ -78,18 +74,14 @@ fn bytes(path: &Path) -> Vec<u8> {
 
 #[test]
 fn batch_volumes_equal_reconstructs_whether_built_reused_or_cached() {
-    let dir = scratch("equal");
+    let dir = scratch("batch-equal");
     let inputs = scans(&dir, 3);
     for (name, options) in [
         ("mlem", vec!["--iterations", "3"]),
         ("osem", vec!["--iterations", "2", "--subsets", "2"]),
     ] {
         let out_dir = dir.join(name);
-        let mut args: Vec<String> = vec!["--out-dir".into(), out_dir.display().to_string()];
-        args.push("--inputs".into());
-        args.extend(inputs.iter().map(|p| p.display().to_string()));
-        args.push("--".into());
-        args.extend(options.iter().map(|s| s.to_string()));
+        let args = inputs_args(&out_dir, &inputs, &options);
         let args: Vec<&str> = args.iter().map(String::as_str).collect();
         check("batch", &batch(&args, &dir));
         let first = summary(&out_dir.join("batch-summary.json"));
@@ -100,9 +92,9 @@ fn batch_volumes_equal_reconstructs_whether_built_reused_or_cached() {
         );
         // Again, from the cache (--redo: the outputs are complete).
         let redo_dir = dir.join(format!("{name}-redo"));
-        let mut redo: Vec<&str> = args.clone();
-        redo[1] = redo_dir.to_str().unwrap();
-        redo.insert(0, "--redo");
+        let mut redo = vec!["--redo".to_string()];
+        redo.extend(inputs_args(&redo_dir, &inputs, &options));
+        let redo: Vec<&str> = redo.iter().map(String::as_str).collect();
         check("batch from the cache", &batch(&redo, &dir));
         let again = summary(&redo_dir.join("batch-summary.json"));
         assert_eq!(field(&again, "setup")[0], "cached", "{name}");
@@ -130,7 +122,7 @@ fn batch_volumes_equal_reconstructs_whether_built_reused_or_cached() {
 
 #[test]
 fn two_shards_at_once_cover_the_manifest_exactly_once() {
-    let dir = scratch("shards");
+    let dir = scratch("batch-shards");
     let inputs = scans(&dir, 5);
     let manifest = serde_json::json!({
         "options": {"iterations": 2},
@@ -178,14 +170,11 @@ fn two_shards_at_once_cover_the_manifest_exactly_once() {
 
 #[test]
 fn complete_outputs_are_skipped_damaged_ones_redone_and_bad_scans_fail_alone() {
-    let dir = scratch("resume");
+    let dir = scratch("batch-resume");
     let mut inputs = scans(&dir, 3);
     let out_dir = dir.join("out");
     let run = |inputs: &[PathBuf]| {
-        let mut args: Vec<String> = vec!["--out-dir".into(), out_dir.display().to_string()];
-        args.push("--inputs".into());
-        args.extend(inputs.iter().map(|p| p.display().to_string()));
-        args.extend(["--".into(), "--iterations".into(), "2".into()]);
+        let args = inputs_args(&out_dir, inputs, &["--iterations", "2"]);
         let args: Vec<&str> = args.iter().map(String::as_str).collect();
         let out = batch(&args, &dir);
         (out, summary(&out_dir.join("batch-summary.json")))
@@ -248,7 +237,7 @@ fn complete_outputs_are_skipped_damaged_ones_redone_and_bad_scans_fail_alone() {
 /// its completions.
 #[test]
 fn the_slurm_array_script_runs_its_tasks_shard_and_the_indexed_job_agrees() {
-    let dir = scratch("slurm");
+    let dir = scratch("batch-slurm");
     let inputs = scans(&dir, 5);
     let manifest = serde_json::json!({
         "options": {"iterations": 1},
@@ -303,19 +292,13 @@ fn the_slurm_array_script_runs_its_tasks_shard_and_the_indexed_job_agrees() {
 /// is done once, and the volumes equal a single worker's byte for byte.
 #[test]
 fn two_workers_share_the_queue_and_give_the_same_volumes() {
-    let dir = scratch("workers");
+    let dir = scratch("batch-workers");
     let inputs = scans(&dir, 4);
     let device = std::env::var("VKEM_TEST_DEVICE").unwrap_or_else(|_| "llvmpipe".into());
     let run = |out: &str, extra: &[&str]| {
         let out_dir = dir.join(out);
         let mut args: Vec<String> = extra.iter().map(|s| s.to_string()).collect();
-        args.extend([
-            "--out-dir".into(),
-            out_dir.display().to_string(),
-            "--inputs".into(),
-        ]);
-        args.extend(inputs.iter().map(|p| p.display().to_string()));
-        args.extend(["--".into(), "--iterations".into(), "2".into()]);
+        args.extend(inputs_args(&out_dir, &inputs, &["--iterations", "2"]));
         let args: Vec<&str> = args.iter().map(String::as_str).collect();
         check(out, &batch(&args, &dir));
         (

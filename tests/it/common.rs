@@ -158,3 +158,27 @@ impl RandomValues for Rng {
             .collect()
     }
 }
+
+/// The `vkem` binary, to run as a user does.
+pub fn vkem_command() -> std::process::Command {
+    std::process::Command::new(env!("CARGO_BIN_EXE_vkem"))
+}
+
+/// A fresh folder for test `name` of this process.
+pub fn scratch(name: &str) -> std::path::PathBuf {
+    let dir = std::env::temp_dir().join(format!("vkem-test-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+/// Fails the test, with what the process printed, unless it succeeded.
+pub fn check_run(what: &str, out: &std::process::Output) {
+    assert!(
+        out.status.success(),
+        "{what} failed: {}\n{}\n{}",
+        out.status,
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+}

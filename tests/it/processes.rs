@@ -2,26 +2,12 @@
 //! any number of lavapipe threads, and Ctrl-C.
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::Command;
+
+use crate::common::{check_run as check, scratch};
 
 fn vkem() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_vkem"))
-}
-
-fn scratch(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("vkem-test-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
-}
-
-fn check(what: &str, out: &Output) {
-    assert!(
-        out.status.success(),
-        "{what} failed: {}\n{}",
-        out.status,
-        String::from_utf8_lossy(&out.stderr)
-    );
+    crate::common::vkem_command()
 }
 
 fn simulate(dir: &Path, detector: &str, angles: &str) -> PathBuf {
