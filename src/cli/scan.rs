@@ -108,33 +108,19 @@ pub struct ScanInput {
 /// Reads `path` with `geometry`'s overrides.
 pub fn read_scan(path: &Path, negatives: NegativeData, g: &GeometryArgs) -> Result<ScanInput> {
     let sidecar = crate::io::sibling(path, ".json");
-    let images = !sidecar.exists()
-        && (path.is_dir()
-            || matches!(
-                path.extension()
-                    .and_then(|e| e.to_str())
-                    .map(str::to_ascii_lowercase)
-                    .as_deref(),
-                Some("tif" | "tiff")
-            ));
+    let images = !sidecar.exists() && (path.is_dir() || crate::io::tiff::is_tiff_path(path));
+    let angles = g.angles.as_deref().map(parse_angles).transpose()?;
     let (mut geometry, mut data, mut clamped, files) = if images {
         let ([nu, nv, m], data) = crate::io::tiff::read_projection_images(path)?;
-        let angles = g.angles.as_deref().ok_or_else(|| {
-            anyhow!(
-                "{}: TIFF projections carry no geometry: give --angles (and --pixel-size, \
-                 --center-offset)",
-                path.display()
-            )
-        })?;
-        let angles = parse_angles(angles)?;
         ensure!(
-            angles.len() == m as usize,
-            "--angles gives {} angles but {} holds {m} projections",
-            angles.len(),
+            angles.is_some(),
+            "{}: TIFF projections carry no geometry: give --angles (and --pixel-size, \
+             --center-offset)",
             path.display()
         );
+        // The angles are set below; until then one per projection.
         let geometry = ParallelBeam {
-            angles,
+            angles: vec![0.0; m as usize],
             nu,
             nv,
             pixel_size: [1.0, 1.0],
@@ -144,20 +130,17 @@ pub fn read_scan(path: &Path, negatives: NegativeData, g: &GeometryArgs) -> Resu
     } else {
         let (geometry, data, clamped) = crate::io::read_projections_with(path, negatives)?;
         let (raw, json) = crate::io::input_paths(path)?;
-        if let Some(text) = &g.angles {
-            let angles = parse_angles(text)?;
-            ensure!(
-                angles.len() == geometry.angles.len(),
-                "--angles gives {} angles but {} holds {} projections",
-                angles.len(),
-                path.display(),
-                geometry.angles.len()
-            );
-        }
         (geometry, data, clamped, vec![raw, json])
     };
-    if let (true, Some(text)) = (!images, &g.angles) {
-        geometry.angles = parse_angles(text)?;
+    if let Some(angles) = angles {
+        ensure!(
+            angles.len() == geometry.angles.len(),
+            "--angles gives {} angles but {} holds {} projections",
+            angles.len(),
+            path.display(),
+            geometry.angles.len()
+        );
+        geometry.angles = angles;
     }
     if let Some(p) = &g.pixel_size {
         ensure!(

@@ -175,15 +175,7 @@ pub fn read_projection_images(path: &Path) -> Result<(StackShape, Vec<f32>)> {
         let mut files: Vec<PathBuf> = std::fs::read_dir(path)
             .with_context(|| format!("cannot list {}", path.display()))?
             .filter_map(|e| e.ok().map(|e| e.path()))
-            .filter(|p| {
-                matches!(
-                    p.extension()
-                        .and_then(|e| e.to_str())
-                        .map(str::to_ascii_lowercase)
-                        .as_deref(),
-                    Some("tif" | "tiff")
-                )
-            })
+            .filter(|p| is_tiff_path(p))
             .collect();
         ensure!(
             !files.is_empty(),
@@ -207,6 +199,17 @@ pub fn read_projection_images(path: &Path) -> Result<(StackShape, Vec<f32>)> {
         let shape = stack_shape(path)?;
         Ok((shape, read_pages(path, shape, shape[2])?))
     }
+}
+
+/// True for a path ending in `.tif` or `.tiff`, in any case.
+pub fn is_tiff_path(path: &Path) -> bool {
+    matches!(
+        path.extension()
+            .and_then(|e| e.to_str())
+            .map(str::to_ascii_lowercase)
+            .as_deref(),
+        Some("tif" | "tiff")
+    )
 }
 
 /// Names compared with runs of digits as numbers.
