@@ -518,23 +518,13 @@ fn read_metaimage(bytes: &[u8], path: &Path) -> Result<Stated> {
         Some(_) => numbers("ElementSpacing", 3)?,
         None => vec![1.0; 3],
     };
-    let offset = match get("Offset").or(get("Origin")).or(get("Position")) {
-        Some(_) => numbers(
-            if get("Offset").is_some() {
-                "Offset"
-            } else if get("Origin").is_some() {
-                "Origin"
-            } else {
-                "Position"
-            },
-            3,
-        )?,
+    // MetaImage's synonyms, first found wins.
+    let first_of = |keys: [&'static str; 3]| keys.into_iter().find(|k| get(k).is_some());
+    let offset = match first_of(["Offset", "Origin", "Position"]) {
+        Some(k) => numbers(k, 3)?,
         None => vec![0.0; 3],
     };
-    let matrix_key = ["TransformMatrix", "Rotation", "Orientation"]
-        .into_iter()
-        .find(|k| get(k).is_some());
-    let m = match matrix_key {
+    let m = match first_of(["TransformMatrix", "Rotation", "Orientation"]) {
         Some(k) => numbers(k, 9)?,
         None => vec![1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
     };
