@@ -39,17 +39,20 @@ for i in $(seq 1 "$scans"); do
     "${options[@]}" >/dev/null
 done
 t1=$(now)
-"$vkem" batch --cache-dir "$out/cache" --out-dir "$out/cold" --inputs "${inputs[@]}" -- \
-  --iterations "$iterations" "${options[@]}" >/dev/null
+# batch CACHE OUT [BATCH_OPTIONS]: a batch into $out/OUT with $out/CACHE.
+batch() {
+  local cache=$1 dest=$2
+  shift 2
+  "$vkem" batch --cache-dir "$out/$cache" --out-dir "$out/$dest" "$@" -- \
+    --iterations "$iterations" "${options[@]}" >/dev/null
+}
+batch cache cold --inputs "${inputs[@]}"
 t2=$(now)
-"$vkem" batch --cache-dir "$out/cache" --out-dir "$out/warm" --redo --inputs "${inputs[@]}" -- \
-  --iterations "$iterations" "${options[@]}" >/dev/null
+batch cache warm --redo --inputs "${inputs[@]}"
 t3=$(now)
-"$vkem" batch --cache-dir "$out/cache1" --out-dir "$out/one-cold" --inputs "${inputs[0]}" -- \
-  --iterations "$iterations" "${options[@]}" >/dev/null
+batch cache1 one-cold --inputs "${inputs[0]}"
 t4=$(now)
-"$vkem" batch --cache-dir "$out/cache1" --out-dir "$out/one-warm" --redo --inputs "${inputs[0]}" -- \
-  --iterations "$iterations" "${options[@]}" >/dev/null
+batch cache1 one-warm --redo --inputs "${inputs[0]}"
 t5=$(now)
 same=yes
 for i in $(seq 1 "$scans"); do
