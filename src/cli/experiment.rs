@@ -32,9 +32,18 @@ pub struct ExperimentArgs {
     pub model_rays: u32,
     #[arg(long, default_value_t = 30)]
     pub iterations: u32,
-    /// Target PSNRs (dB) of the noisy sets; the noiseless set always runs.
-    #[arg(long, value_delimiter = ',', default_values_t = [32.9, 22.9])]
+    /// Target PSNRs (dB) of the noisy sets (`--psnr` with no value: none).
+    #[arg(long, value_delimiter = ',', num_args = 0.., default_values_t = [32.9, 22.9])]
     pub psnr: Vec<f64>,
+    /// Leave out the noiseless set. Each set's data and noise do not depend
+    /// on the others, so a long experiment can run one level per call.
+    #[arg(long)]
+    pub no_noiseless: bool,
+    /// The finest grid of the function-space errors, in cubes over
+    /// [-1, 1]^3 (default: (4N)^3, at least 2^24; about 1 s per 10^7 cubes
+    /// and run, and 8 bytes per cube while it runs).
+    #[arg(long)]
+    pub function_grid_cubes: Option<usize>,
     /// Seed of the noise.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
@@ -76,9 +85,12 @@ pub fn run(args: &ExperimentArgs) -> Result<()> {
         detector_rows: args.detector_rows,
         data_rays: args.data_rays,
         model_rays: args.model_rays,
-        function_grid_cubes: 1 << 24,
+        function_grid_cubes: args
+            .function_grid_cubes
+            .unwrap_or_else(|| (4 * args.size as usize).saturating_pow(3).max(1 << 24)),
         iterations: args.iterations,
         noise_psnr: args.psnr.clone(),
+        noiseless: !args.no_noiseless,
         seed: args.seed,
         small_spheres: !args.no_spheres,
         out: args.out.clone(),

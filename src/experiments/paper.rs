@@ -39,8 +39,12 @@ pub struct ExperimentConfig {
     /// [-1, 1]^3 (their cost: about 1 s per 10^7 cubes and run).
     pub function_grid_cubes: usize,
     pub iterations: u32,
-    /// Target PSNRs of the noisy sets (dB); the noiseless set always runs.
+    /// Target PSNRs of the noisy sets (dB).
     pub noise_psnr: Vec<f64>,
+    /// Also run the noiseless set (each set's data and noise do not
+    /// depend on the others, so an experiment can be run one noise level
+    /// per call and the results are those of one call).
+    pub noiseless: bool,
     pub seed: u64,
     /// Also reconstruct and render the small-spheres test.
     pub small_spheres: bool,
@@ -59,6 +63,7 @@ impl ExperimentConfig {
             function_grid_cubes: 1 << 24,
             iterations: 30,
             noise_psnr: vec![32.9, 22.9],
+            noiseless: true,
             seed: 1,
             small_spheres: true,
             out,
@@ -155,6 +160,15 @@ pub fn run(
         config.angles >= 1 && config.iterations >= 1,
         "angles and iterations must be at least 1"
     );
+    ensure!(
+        config.function_grid_cubes <= 1 << 30,
+        "function grid of {} cubes is above the limit of 2^30 (8 bytes per cube while it runs)",
+        config.function_grid_cubes
+    );
+    ensure!(
+        config.noiseless || !config.noise_psnr.is_empty(),
+        "nothing to run: no noiseless set and no PSNR given"
+    );
     std::fs::create_dir_all(&config.out)?;
     let n = config.size;
     let rows = config.detector_rows.unwrap_or(n);
@@ -188,7 +202,10 @@ pub fn run(
     };
 
     let mut runs = Vec::new();
-    let mut noise_sets = vec![(None, clean.clone(), f64::INFINITY)];
+    let mut noise_sets = Vec::new();
+    if config.noiseless {
+        noise_sets.push((None, clean.clone(), f64::INFINITY));
+    }
     for &db in &config.noise_psnr {
         let (_, noisy, realised) = crate::model::simulate::noise_for_psnr(&clean, db, config.seed)?;
         noise_sets.push((Some(db), noisy, realised));
@@ -458,7 +475,8 @@ fn write_outputs(
                 zoom,
             )?;
         }
-        if r.noise == "noiseless" {
+        // The truths once, with the first noise level's runs.
+        if noise_sets.first().map(|s| noise_name(s.0)).as_ref() == Some(&r.noise) {
             let t = picture::axial_slice(&r.lattice, &r.truth, SLICE_Z, n);
             picture::write_grey_png(
                 &out.join(format!("slice-truth-{}.png", r.case.tag)),

@@ -17,6 +17,7 @@ fn tiny_experiment_writes_a_consistent_report() {
         function_grid_cubes: 1 << 18,
         iterations: 3,
         noise_psnr: vec![30.0],
+        noiseless: true,
         seed: 4,
         small_spheres: true,
         out: out.clone(),
@@ -87,5 +88,37 @@ fn tiny_experiment_writes_a_consistent_report() {
     let crc = std::fs::read_to_string(out.join("contrast_noise.csv")).unwrap();
     assert!(crc.lines().count() > 1, "{crc}");
     assert!(image::open(out.join("contrast-noise-psnr-30.png")).is_ok());
+
+    // One noise level per call: the same figures as in the call of all
+    // (but the seconds each iteration took).
+    let alone = out.with_extension("alone");
+    let level_only = ExperimentConfig {
+        noiseless: false,
+        small_spheres: false,
+        out: alone.clone(),
+        ..config
+    };
+    run(&device, &level_only, |_, _, _| {}).unwrap();
+    crate::common::assert_clean(&device);
+    for table in ["rmse.csv", "function_space.csv", "contrast_noise.csv"] {
+        let level_rows = |dir: &std::path::Path| -> Vec<String> {
+            let text = std::fs::read_to_string(dir.join(table)).unwrap();
+            let header: Vec<&str> = text.lines().next().unwrap().split(',').collect();
+            text.lines()
+                .filter(|l| l.starts_with("PSNR 30,"))
+                .map(|l| {
+                    let fields = l.split(',').zip(&header);
+                    let kept = fields.filter(|(_, h)| **h != "seconds").map(|(f, _)| f);
+                    kept.collect::<Vec<_>>().join(",")
+                })
+                .collect()
+        };
+        let (all, one) = (level_rows(&out), level_rows(&alone));
+        assert!(!all.is_empty(), "{table}");
+        assert_eq!(all, one, "{table}: PSNR 30 alone differs from PSNR 30 with noiseless");
+        let text = std::fs::read_to_string(alone.join(table)).unwrap();
+        assert!(!text.contains("noiseless"), "{table} of the level alone: {text}");
+    }
     let _ = std::fs::remove_dir_all(&out);
+    let _ = std::fs::remove_dir_all(&alone);
 }
