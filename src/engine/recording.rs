@@ -660,8 +660,15 @@ impl Dispatches {
     /// The back-projection (or the sensitivity) over the angle ranges
     /// `ranges` writing slot `slot`: per range the binning pass, then the
     /// gather as dispatches of at most its angles per dispatch each (a
-    /// dispatch after the first adds to the earlier).
-    fn gather_ops(&self, sensitivity: bool, slot: u32, ranges: &[Angles]) -> Vec<Op> {
+    /// dispatch after the first adds to the earlier); with `skip_zero`
+    /// not at the points whose estimate is 0.
+    fn gather_ops(
+        &self,
+        sensitivity: bool,
+        skip_zero: bool,
+        slot: u32,
+        ranges: &[Angles],
+    ) -> Vec<Op> {
         let (bin, pass, step) = self.gather_passes(sensitivity);
         let step = step.max(1);
         let mut ops: Vec<Op> = Vec::new();
@@ -673,7 +680,7 @@ impl Dispatches {
                     c.angle_begin = begin;
                     c.angle_end = (begin + step).min(angles.end);
                     c.accumulate = u32::from(!first);
-                    c.skip_zero = u32::from(self.skip_zero_points && !sensitivity);
+                    c.skip_zero = u32::from(skip_zero && !sensitivity);
                 }));
                 first = false;
             }
@@ -774,18 +781,22 @@ impl Dispatches {
         ops
     }
 
-    /// The back-projection of the ratios (then the prefilter, if any).
+    /// The back-projection of the ratios (then the prefilter, if any) at
+    /// every lattice point: the whole transpose, whatever the volume holds.
     pub fn back_ops(&self, slot: u32) -> Vec<Op> {
-        self.back_ops_for(slot, &self.all_angles())
+        self.back_ops_for(slot, &self.all_angles(), false)
     }
 
-    /// The back-projection of the ratios of the angles `angles`.
-    pub fn back_ops_for(&self, slot: u32, angles: &Angles) -> Vec<Op> {
+    /// The back-projection of the ratios of the angles `angles`; with
+    /// `skip_zero_points` (MLEM's, where the option is on) not at the
+    /// points whose estimate is 0, which the update keeps at 0.
+    pub fn back_ops_for(&self, slot: u32, angles: &Angles, skip_zero_points: bool) -> Vec<Op> {
         let mut ops: Vec<Op> = self
             .pair_op(Pass::FoldRatios, slot, angles)
             .into_iter()
             .collect();
-        ops.extend(self.gather_ops(false, slot, &self.computed_ranges(angles)));
+        let skip = skip_zero_points && self.skip_zero_points;
+        ops.extend(self.gather_ops(false, skip, slot, &self.computed_ranges(angles)));
         if self.prefilter_back {
             ops.extend(self.prefilter_ops(PrefilterTarget::Backprojection));
         }
@@ -800,7 +811,7 @@ impl Dispatches {
     /// The sensitivity of the angles `angles`, `s_q = A_q^T 1`.
     pub fn sensitivity_ops_for(&self, angles: &Angles) -> Vec<Op> {
         // Every angle: the ones are not folded.
-        let mut ops = self.gather_ops(true, 0, std::slice::from_ref(angles));
+        let mut ops = self.gather_ops(true, false, 0, std::slice::from_ref(angles));
         if self.prefilter_back {
             ops.extend(self.prefilter_ops(PrefilterTarget::Sensitivity));
         }
@@ -915,7 +926,7 @@ pub fn osem_ops(first: u32, n: u32, d: &Dispatches, timestamps: bool, metrics: b
         stamp(&mut ops, Phase::Forward, i);
         ops.extend(d.correction_ops(i, angles, d.skip_zero_rays, i == 0));
         stamp(&mut ops, Phase::Correction, i);
-        ops.extend(d.back_ops_for(i, angles));
+        ops.extend(d.back_ops_for(i, angles, true));
         match d.subset_sensitivity {
             SubsetSensitivity::Whole => {}
             SubsetSensitivity::Stored => ops.push(Op::Copy {

@@ -72,3 +72,29 @@ fn cpu_pair_is_the_exact_transpose() {
         }
     }
 }
+
+/// `back` is the whole transpose whatever the engine last projected: the
+/// zero-point skip (points whose estimate is 0 are not gathered) belongs
+/// to MLEM's iterations only. A forward projection of a volume that is 0
+/// almost everywhere must not make the next back-projection 0 there.
+#[test]
+fn back_projection_after_a_sparse_forward_projection_is_the_whole_transpose() {
+    let device = device();
+    for kind in [LatticeKind::Cc, LatticeKind::Bcc] {
+        let sampling = awkward_sampling(kind);
+        let mut engine = Engine::new(&device, sampling.clone()).unwrap();
+        let mut rng = Rng::new(31);
+        let y = rng.values(sampling.geometry.len(), 0.1, 1.0);
+        let mut sparse = vec![0.0f32; sampling.lattice.len()];
+        sparse[sampling.lattice.len() / 2] = 1.0;
+        engine.forward(&sparse).unwrap();
+        let after = to_f64(&engine.back(&y).unwrap());
+        let truth = reference::back(&sampling, &to_f64(&y));
+        let (rel, _) = relative_l2(&after, &truth);
+        assert!(
+            rel < 1e-5,
+            "{kind:?}: back after a sparse forward is {rel:.2e} off A^T y"
+        );
+    }
+    assert_clean(&device);
+}
