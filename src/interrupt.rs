@@ -12,6 +12,13 @@ pub fn request() {
     REQUESTED.store(true, Ordering::SeqCst);
 }
 
+/// Withdraws a stop request once it has been acted on, so that the next
+/// run goes ahead (a library host, such as the Python bindings, stops
+/// one reconstruction and keeps the process).
+pub fn clear() {
+    REQUESTED.store(false, Ordering::SeqCst);
+}
+
 /// True once a stop was asked for.
 pub fn requested() -> bool {
     REQUESTED.load(Ordering::SeqCst)

@@ -42,6 +42,36 @@ pub struct MlemResult {
     pub records: Vec<IterationRecord>,
 }
 
+/// Refuses a start volume MLEM cannot start from: of another size than
+/// `lattice`, with a negative or non-finite value, or zero everywhere.
+pub fn check_start(lattice: &crate::model::lattice::Lattice, start: &[f32]) -> Result<()> {
+    ensure!(
+        start.len() == lattice.len(),
+        "the start volume has {} values but the lattice {:?} has {}",
+        start.len(),
+        lattice.dims,
+        lattice.len()
+    );
+    if let Some(i) = start.iter().position(|v| !(v.is_finite() && *v >= 0.0)) {
+        let n = start
+            .iter()
+            .filter(|v| !(v.is_finite() && **v >= 0.0))
+            .count();
+        bail!(
+            "the start volume has {n} negative or non-finite values; the first is {} at \
+             texel {:?} (index {i})",
+            start[i],
+            lattice.texel(i)
+        );
+    }
+    let largest = start.iter().fold(0.0f32, |m, &v| m.max(v));
+    ensure!(
+        largest > 0.0,
+        "the start volume is zero everywhere, and MLEM's multiplicative update keeps it zero"
+    );
+    Ok(())
+}
+
 impl Engine {
     /// The constant start whose forward projection has the data's total
     /// counts: `sum(y) / sum(A 1)` (one extra forward projection).
@@ -167,31 +197,8 @@ impl Engine {
         settings: &MlemSettings,
         scale_data: bool,
     ) -> Result<f32> {
-        let lattice = &self.sampling.lattice;
-        ensure!(
-            start.len() == lattice.len(),
-            "the start volume has {} values but the lattice {:?} has {}",
-            start.len(),
-            lattice.dims,
-            lattice.len()
-        );
-        if let Some(i) = start.iter().position(|v| !(v.is_finite() && *v >= 0.0)) {
-            let n = start
-                .iter()
-                .filter(|v| !(v.is_finite() && **v >= 0.0))
-                .count();
-            bail!(
-                "the start volume has {n} negative or non-finite values; the first is {} at \
-                 texel {:?} (index {i})",
-                start[i],
-                lattice.texel(i)
-            );
-        }
+        check_start(&self.sampling.lattice, start)?;
         let largest = start.iter().fold(0.0f32, |m, &v| m.max(v));
-        ensure!(
-            largest > 0.0,
-            "the start volume is zero everywhere, and MLEM's multiplicative update keeps it zero"
-        );
         ensure!(
             settings.policy == CorrectionPolicy::default(),
             "the correction policy is built into the pipelines; only the default is supported"

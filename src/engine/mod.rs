@@ -24,7 +24,7 @@ pub mod shaders;
 pub mod table;
 mod transfer;
 
-pub use driver::{MlemResult, MlemSettings};
+pub use driver::{check_start, MlemResult, MlemSettings};
 pub use pipelines::PairKey;
 pub use recording::{Op, Pass};
 pub use resources::Resource;

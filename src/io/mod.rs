@@ -286,13 +286,36 @@ fn read_raw(raw_path: &Path, count: usize) -> Result<Vec<f32>> {
 }
 
 fn check_finite(path: &Path, data: &[f32]) -> Result<()> {
+    check_finite_values(&path.display().to_string(), data)
+}
+
+/// Refuses NaN and infinities, naming `what`, how many and the first.
+pub fn check_finite_values(what: &str, data: &[f32]) -> Result<()> {
     let bad = data.iter().filter(|v| !v.is_finite()).count();
     if bad > 0 {
         let first = data.iter().position(|v| !v.is_finite()).unwrap_or(0);
         bail!(
-            "{}: {bad} values are NaN or infinite; the first is {} at index {first}",
-            path.display(),
+            "{what}: {bad} values are NaN or infinite; the first is {} at index {first}",
             data[first]
+        );
+    }
+    Ok(())
+}
+
+/// Refuses negative projection values (emission data are counts), naming
+/// `what`, how many, and the first with its pixel, row and angle.
+pub fn check_no_negative_counts(what: &str, data: &[f32], nu: u32, nv: u32) -> Result<()> {
+    if let Some(i) = data.iter().position(|&v| v < 0.0) {
+        let n = data.iter().filter(|&&v| v < 0.0).count();
+        let (a, b, k) = (
+            i % nu as usize,
+            (i / nu as usize) % nv as usize,
+            i / (nu * nv) as usize,
+        );
+        bail!(
+            "{what}: {n} values are negative (emission data are counts); the first is {} at \
+             index {i} (pixel {a}, row {b}, angle {k})",
+            data[i]
         );
     }
     Ok(())
@@ -464,25 +487,15 @@ pub fn read_projections_with(
         .with_context(|| format!("{}", json_path.display()))?;
     let mut data = read_data(&json_path, &map, [nu, nv, m])?;
     let mut clamped = 0;
-    if let Some(i) = data.iter().position(|&v| v < 0.0) {
-        let n = data.iter().filter(|&&v| v < 0.0).count();
-        if negatives == NegativeData::Reject {
-            let (a, b, k) = (
-                i % nu as usize,
-                (i / nu as usize) % nv as usize,
-                i / (nu * nv) as usize,
-            );
-            bail!(
-                "{}: {n} values are negative (emission data are counts); the first is {} at \
-                 index {i} (pixel {a}, row {b}, angle {k}); --clamp-negative sets them to 0",
-                data_location(&json_path, &map)?.0.display(),
-                data[i]
-            );
-        }
+    if negatives == NegativeData::Reject {
+        let file = data_location(&json_path, &map)?.0.display().to_string();
+        check_no_negative_counts(&file, &data, nu, nv)
+            .map_err(|e| anyhow!("{e}; --clamp-negative sets them to 0"))?;
+    } else {
         for v in data.iter_mut().filter(|v| **v < 0.0) {
             *v = 0.0;
+            clamped += 1;
         }
-        clamped = n as u64;
     }
     Ok((geometry, data, clamped))
 }
@@ -513,6 +526,34 @@ pub fn write_projections(
 fn merge_extra(header: &mut Value, extra: Option<Value>) {
     if let (Some(Value::Object(extra)), Value::Object(h)) = (extra, header) {
         h.insert("vkem".into(), Value::Object(extra));
+    }
+}
+
+/// What a data file holds: a volume on its lattice, or projections with
+/// their geometry.
+pub enum DataFile {
+    Volume(Lattice, Vec<f32>),
+    Projections(ParallelBeam, Vec<f32>),
+}
+
+/// Reads a volume or a projection stack, as its sidecar's `"kind"` says (a
+/// viewer's file is a volume); negative projection values are refused.
+pub fn read_any(path: &Path) -> Result<DataFile> {
+    if medical::MedicalFormat::of_path(path).is_some() {
+        let (lattice, data) = medical::read_viewer_volume(path)?;
+        return Ok(DataFile::Volume(lattice, data));
+    }
+    let json_path = sibling(path, ".json");
+    let map = read_sidecar(&json_path)?;
+    match map.get("kind").and_then(Value::as_str) {
+        Some("projections") => {
+            let (geometry, data) = read_projections(path)?;
+            Ok(DataFile::Projections(geometry, data))
+        }
+        _ => {
+            let (lattice, data) = read_volume(path)?;
+            Ok(DataFile::Volume(lattice, data))
+        }
     }
 }
 

@@ -82,16 +82,19 @@ impl Commands {
         let buffers = [self.buffer];
         let submit = [vk::SubmitInfo::default().command_buffers(&buffers)];
         // SAFETY: the buffer is in the recording state and records only
-        // objects that outlive this call; the fence is unsignalled.
+        // objects that outlive this call; the fence is unsignalled; the
+        // queue's lock is held for the submit.
         unsafe {
             self.device
                 .raw
                 .end_command_buffer(self.buffer)
                 .with_context(|| format!("recording {what} failed"))?;
+            let queue = self.device.lock_queue();
             self.device
                 .raw
                 .queue_submit(self.device.queue, &submit, self.fence)
                 .map_err(|e| anyhow!("submitting {what} failed: {e}; {}", fault_hint(e)))?;
+            drop(queue);
             let waited = self
                 .device
                 .raw

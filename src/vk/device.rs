@@ -117,6 +117,10 @@ pub struct Device {
     pub(crate) raw: ash::Device,
     pub(crate) queue: vk::Queue,
     pub(crate) queue_family: u32,
+    /// Held while submitting to `queue` or waiting for the device: Vulkan
+    /// wants both externally synchronised, and engines on one device may
+    /// run on several threads (a Python program's, for one).
+    queue_lock: Mutex<()>,
     allocator: ManuallyDrop<Mutex<Allocator>>,
     /// Every pipeline vkem builds goes through it; a batch saves it to disk
     /// and merges it back ([`Device::merge_pipeline_cache`]).
@@ -402,6 +406,7 @@ impl Device {
             raw,
             queue,
             queue_family,
+            queue_lock: Mutex::new(()),
             allocator: ManuallyDrop::new(Mutex::new(allocator)),
             pipeline_cache,
             info,
@@ -434,6 +439,7 @@ impl Device {
             raw: host.device,
             queue: host.queue,
             queue_family: host.queue_family,
+            queue_lock: Mutex::new(()),
             allocator: ManuallyDrop::new(Mutex::new(allocator)),
             pipeline_cache,
             info,
@@ -506,8 +512,17 @@ impl Device {
 
     /// Waits until the device is idle.
     pub fn wait_idle(&self) -> Result<()> {
-        // SAFETY: the device is valid; no other thread submits to our queue.
+        let _queue = self.lock_queue();
+        // SAFETY: the device is valid; the queue lock keeps our submits out.
         unsafe { self.raw.device_wait_idle() }.context("vkDeviceWaitIdle failed (device lost?)")
+    }
+
+    /// The queue's lock, for a submit (a poisoned lock guards nothing
+    /// broken: it holds no data).
+    pub(crate) fn lock_queue(&self) -> MutexGuard<'_, ()> {
+        self.queue_lock
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
     }
 }
 
