@@ -115,9 +115,15 @@ fn tiny_experiment_writes_a_consistent_report() {
         };
         let (all, one) = (level_rows(&out), level_rows(&alone));
         assert!(!all.is_empty(), "{table}");
-        assert_eq!(all, one, "{table}: PSNR 30 alone differs from PSNR 30 with noiseless");
+        assert_eq!(
+            all, one,
+            "{table}: PSNR 30 alone differs from PSNR 30 with noiseless"
+        );
         let text = std::fs::read_to_string(alone.join(table)).unwrap();
-        assert!(!text.contains("noiseless"), "{table} of the level alone: {text}");
+        assert!(
+            !text.contains("noiseless"),
+            "{table} of the level alone: {text}"
+        );
     }
     let _ = std::fs::remove_dir_all(&out);
     let _ = std::fs::remove_dir_all(&alone);

@@ -1,0 +1,975 @@
+//! The native half of the `vkem` Python package: the geometry, the
+//! lattice, the projector pair and MLEM of the `vkem` crate on NumPy
+//! arrays. The Python half (`vkem/__init__.py`) adds what is easier said
+//! in Python: the per-iteration log as a dict of arrays, SciPy's
+//! `LinearOperator`.
+//!
+//! Conventions are those of the crate (DESIGN section 1): volumes are
+//! `(nz, ny, nx)` arrays, x fastest (a BCC volume in its interleaved
+//! storage, nz counting both sub-lattices' slices); projections are
+//! `(angles, rows, columns)`; angles are in radians.
+//!
+//! Errors: bad input raises `ValueError` with the CLI's message, a device
+//! fault `RuntimeError`; nothing panics across the boundary (PyO3 turns a
+//! Rust panic into `PanicException`, and none is expected). The GIL is
+//! released while the device works, and Ctrl-C stops a reconstruction
+//! between submits with `KeyboardInterrupt`.
+
+use numpy::{PyArray1, PyArrayDescrMethods, PyArrayMethods, PyUntypedArray, PyUntypedArrayMethods};
+use pyo3::exceptions::{PyFileExistsError, PyRuntimeError, PyUserWarning, PyValueError};
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+use std::path::PathBuf;
+use std::sync::{Arc, Mutex};
+use vkem::engine::{Engine, EngineOptions, MlemSettings};
+use vkem::mlem::IterationRecord;
+use vkem::model::chord::Model;
+use vkem::model::geometry::{ParallelBeam, Sampling};
+use vkem::model::kernel::{BackProjector, Kernel};
+use vkem::model::lattice::{Lattice as LatticeDef, LatticeKind};
+use vkem::model::phantom::Phantom;
+use vkem::vk::{Device, DeviceOptions};
+
+/// Bad input: the message as the CLI would give it.
+fn value_error(e: anyhow::Error) -> PyErr {
+    PyValueError::new_err(format!("{e:#}"))
+}
+
+/// A fault of the device or the driver.
+fn runtime_error(e: anyhow::Error) -> PyErr {
+    PyRuntimeError::new_err(format!("{e:#}"))
+}
+
+// ---------------------------------------------------------------- devices
+
+/// Devices opened so far, by selector: one Vulkan device per selector and
+/// process, kept for the process's life (projectors share it, and its
+/// validation log outlives them for the tests to read).
+static DEVICES: Mutex<Vec<(String, Arc<Device>)>> = Mutex::new(Vec::new());
+
+/// The validation layer is on when `VKEM_VALIDATION` is set to 1 (the
+/// tests do; its errors are read with `validation_errors()`).
+fn validation_requested() -> bool {
+    std::env::var("VKEM_VALIDATION").is_ok_and(|v| v == "1")
+}
+
+fn open_device(selector: Option<String>) -> PyResult<Arc<Device>> {
+    let key = selector.clone().unwrap_or_default();
+    let mut devices = DEVICES.lock().unwrap_or_else(|e| e.into_inner());
+    if let Some((_, d)) = devices.iter().find(|(k, _)| *k == key) {
+        return Ok(d.clone());
+    }
+    let device = Device::new(&DeviceOptions {
+        selector,
+        validation: validation_requested(),
+        ..Default::default()
+    })
+    .map_err(runtime_error)?;
+    devices.push((key, device.clone()));
+    Ok(device)
+}
+
+/// The Vulkan devices, as `vkem info` lists them: index, name, type,
+/// Vulkan version, device-local heap, and whether vkem picks it by default.
+#[pyfunction]
+fn devices(py: Python<'_>) -> PyResult<Vec<Py<PyDict>>> {
+    let list = vkem::vk::list_adapters().map_err(runtime_error)?;
+    let chosen = vkem::vk::choose_adapter(&list, None).ok();
+    list.iter()
+        .map(|a| {
+            let d = PyDict::new(py);
+            d.set_item("index", a.index)?;
+            d.set_item("name", &a.name)?;
+            d.set_item("type", a.type_name())?;
+            d.set_item(
+                "vulkan",
+                format!(
+                    "{}.{}.{}",
+                    a.api_version >> 22,
+                    (a.api_version >> 12) & 0x3ff,
+                    a.api_version & 0xfff
+                ),
+            )?;
+            d.set_item("heap_bytes", a.heap_bytes)?;
+            d.set_item("default", Some(a.index) == chosen)?;
+            Ok(d.unbind())
+        })
+        .collect()
+}
+
+/// Every error the validation layer reported on the devices opened so far
+/// (empty unless `VKEM_VALIDATION=1` was set before the first device).
+#[pyfunction]
+fn validation_errors() -> Vec<String> {
+    let devices = DEVICES.lock().unwrap_or_else(|e| e.into_inner());
+    devices
+        .iter()
+        .flat_map(|(_, d)| d.validation_errors())
+        .collect()
+}
+
+// ---------------------------------------------------------------- arrays
+
+/// `obj` as float32 values of `shape`, C order: a float32 array is read
+/// in place, a float64 one converted with a warning; anything else, a
+/// wrong shape or a strided view is refused. `what` names the argument.
+fn values_of(
+    py: Python<'_>,
+    obj: &Bound<'_, PyAny>,
+    what: &str,
+    shape: &[usize],
+) -> PyResult<Vec<f32>> {
+    let array = obj.cast::<PyUntypedArray>().map_err(|_| {
+        PyValueError::new_err(format!(
+            "{what}: expected a NumPy array of shape {}, got {}",
+            tuple_text(shape),
+            obj.get_type()
+                .name()
+                .map_or("an object".to_string(), |n| n.to_string())
+        ))
+    })?;
+    if array.shape() != shape {
+        return Err(PyValueError::new_err(format!(
+            "{what}: shape {}, expected {}",
+            tuple_text(array.shape()),
+            tuple_text(shape)
+        )));
+    }
+    if !array.is_c_contiguous() {
+        return Err(PyValueError::new_err(format!(
+            "{what}: the array is not C-contiguous (a strided view or a transpose); \
+             pass numpy.ascontiguousarray({what})"
+        )));
+    }
+    let dtype = array.dtype();
+    if dtype.is_equiv_to(&numpy::dtype::<f32>(py)) {
+        let a = array.cast::<numpy::PyArrayDyn<f32>>()?.readonly();
+        return Ok(a.as_slice()?.to_vec());
+    }
+    if dtype.is_equiv_to(&numpy::dtype::<f64>(py)) {
+        PyErr::warn(
+            py,
+            &py.get_type::<PyUserWarning>(),
+            &std::ffi::CString::new(format!(
+                "{what}: float64 converted to float32, the precision vkem computes in"
+            ))
+            .expect("no NUL in the message"),
+            1,
+        )?;
+        let a = array.cast::<numpy::PyArrayDyn<f64>>()?.readonly();
+        return Ok(a.as_slice()?.iter().map(|&v| v as f32).collect());
+    }
+    Err(PyValueError::new_err(format!(
+        "{what}: dtype {}, expected float32 (float64 is converted); use {what}.astype(numpy.float32)",
+        dtype
+    )))
+}
+
+/// A shape as Python writes it: `(8, 10, 10)`, `(5,)`.
+fn tuple_text(shape: &[usize]) -> String {
+    let parts: Vec<String> = shape.iter().map(usize::to_string).collect();
+    match parts.len() {
+        1 => format!("({},)", parts[0]),
+        _ => format!("({})", parts.join(", ")),
+    }
+}
+
+/// A NumPy array of `shape` holding `values`.
+fn array_of<'py>(
+    py: Python<'py>,
+    values: Vec<f32>,
+    shape: &[usize],
+) -> PyResult<Bound<'py, PyAny>> {
+    Ok(PyArray1::from_vec(py, values)
+        .reshape(shape.to_vec())?
+        .into_any())
+}
+
+// ---------------------------------------------------------------- geometry
+
+/// A parallel-beam acquisition: angles (radians, or a count evenly over
+/// 360 degrees), a detector of (columns, rows) pixels of `pixel_size`
+/// (default: the detector spans [-1, 1] in u, square pixels) and the
+/// rotation axis's offset from the detector's centre, as `vkem simulate`.
+#[pyclass(module = "vkem", frozen, from_py_object)]
+#[derive(Clone)]
+struct Geometry {
+    inner: ParallelBeam,
+}
+
+#[pymethods]
+impl Geometry {
+    #[new]
+    #[pyo3(signature = (angles, detector = (128, 128), pixel_size = None, center_offset = (0.0, 0.0)))]
+    fn new(
+        angles: &Bound<'_, PyAny>,
+        detector: (u32, u32),
+        pixel_size: Option<(f64, f64)>,
+        center_offset: (f64, f64),
+    ) -> PyResult<Self> {
+        let angles = if let Ok(n) = angles.extract::<i64>() {
+            if n < 1 || n > i64::from(u32::MAX) {
+                return Err(PyValueError::new_err(format!(
+                    "angles = {n}: a count must be at least 1"
+                )));
+            }
+            ParallelBeam::full_circle(n as u32)
+        } else {
+            angles.extract::<Vec<f64>>().map_err(|_| {
+                PyValueError::new_err("angles: expected a count or a sequence of angles in radians")
+            })?
+        };
+        let (nu, nv) = detector;
+        if nu == 0 || nv == 0 {
+            return Err(PyValueError::new_err(format!(
+                "detector = ({nu}, {nv}): both must be positive"
+            )));
+        }
+        let pixel_size = pixel_size.map_or([2.0 / f64::from(nu); 2], |(u, v)| [u, v]);
+        let inner = ParallelBeam {
+            angles,
+            nu,
+            nv,
+            pixel_size,
+            center_offset: [center_offset.0, center_offset.1],
+        };
+        inner.validate().map_err(value_error)?;
+        Ok(Geometry { inner })
+    }
+
+    /// The angles in radians.
+    #[getter]
+    fn angles<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        PyArray1::from_slice(py, &self.inner.angles)
+    }
+
+    /// (columns, rows).
+    #[getter]
+    fn detector(&self) -> (u32, u32) {
+        (self.inner.nu, self.inner.nv)
+    }
+
+    #[getter]
+    fn pixel_size(&self) -> (f64, f64) {
+        (self.inner.pixel_size[0], self.inner.pixel_size[1])
+    }
+
+    #[getter]
+    fn center_offset(&self) -> (f64, f64) {
+        (self.inner.center_offset[0], self.inner.center_offset[1])
+    }
+
+    /// The shape of a projection array: (angles, rows, columns).
+    #[getter]
+    fn shape(&self) -> (usize, usize, usize) {
+        projection_shape(&self.inner)
+    }
+
+    fn __repr__(&self) -> String {
+        let g = &self.inner;
+        format!(
+            "Geometry({} angles, detector=({}, {}), pixel_size=({}, {}), center_offset=({}, {}))",
+            g.angles.len(),
+            g.nu,
+            g.nv,
+            g.pixel_size[0],
+            g.pixel_size[1],
+            g.center_offset[0],
+            g.center_offset[1]
+        )
+    }
+}
+
+fn projection_shape(g: &ParallelBeam) -> (usize, usize, usize) {
+    (g.angles.len(), g.nv as usize, g.nu as usize)
+}
+
+// ---------------------------------------------------------------- lattice
+
+/// A sampling lattice: `Lattice.cc(...)` or `Lattice.bcc(...)`.
+#[pyclass(module = "vkem", frozen, from_py_object)]
+#[derive(Clone)]
+struct Lattice {
+    inner: LatticeDef,
+}
+
+impl Lattice {
+    /// As the CLI chooses it: the spacing given, or comparable to the
+    /// geometry's pixel pitch (BCC at equal density, or 29% fewer points);
+    /// the storage shape (nz, ny, nx) given and centred, or the box the
+    /// detector sees.
+    fn make(
+        kind: LatticeKind,
+        fewer: bool,
+        shape: Option<(u32, u32, u32)>,
+        spacing: Option<f64>,
+        geometry: Option<&Geometry>,
+    ) -> PyResult<Self> {
+        let name = format!("Lattice.{}", kind.name());
+        let spacing = match (spacing, geometry) {
+            (Some(s), _) if s.is_finite() && s > 0.0 => s,
+            (Some(s), _) => {
+                return Err(PyValueError::new_err(format!(
+                    "{name}: spacing = {s}: must be positive"
+                )))
+            }
+            (None, Some(g)) => kind.comparable_spacing(g.inner.pixel_size[0], fewer),
+            (None, None) => {
+                return Err(PyValueError::new_err(format!(
+                    "{name}: give spacing=, or geometry= whose pixel pitch sets it as the CLI does"
+                )))
+            }
+        };
+        let inner = match (shape, geometry) {
+            (Some((nz, ny, nx)), _) => LatticeDef::centred(kind, [nx, ny, nz], spacing),
+            (None, Some(g)) => {
+                let (w, h) = g.inner.extent();
+                LatticeDef::for_box(kind, w, h, spacing)
+            }
+            (None, None) => {
+                return Err(PyValueError::new_err(format!(
+                    "{name}: give shape=(nz, ny, nx), or geometry= whose box it fills"
+                )))
+            }
+        }
+        .map_err(value_error)?;
+        Ok(Lattice { inner })
+    }
+
+    fn shape_of(&self) -> [usize; 3] {
+        let [nx, ny, nz] = self.inner.dims;
+        [nz as usize, ny as usize, nx as usize]
+    }
+}
+
+#[pymethods]
+impl Lattice {
+    /// The Cartesian lattice: spacing h (default the geometry's pixel
+    /// pitch), storage shape (nz, ny, nx) (default the detector's box).
+    #[staticmethod]
+    #[pyo3(signature = (shape = None, spacing = None, geometry = None))]
+    fn cc(
+        shape: Option<(u32, u32, u32)>,
+        spacing: Option<f64>,
+        geometry: Option<Geometry>,
+    ) -> PyResult<Self> {
+        Self::make(LatticeKind::Cc, false, shape, spacing, geometry.as_ref())
+    }
+
+    /// The body-centred cubic lattice, interleaved: cubic cell side a
+    /// (default: equal density with CC at the pixel pitch, a = 2^(1/3) h;
+    /// `fewer=True`: 29% fewer points, a = sqrt(2) h); storage shape
+    /// (nz, ny, nx) with nz counting both sub-lattices' slices.
+    #[staticmethod]
+    #[pyo3(signature = (shape = None, spacing = None, fewer = false, geometry = None))]
+    fn bcc(
+        shape: Option<(u32, u32, u32)>,
+        spacing: Option<f64>,
+        fewer: bool,
+        geometry: Option<Geometry>,
+    ) -> PyResult<Self> {
+        Self::make(LatticeKind::Bcc, fewer, shape, spacing, geometry.as_ref())
+    }
+
+    /// "cc" or "bcc".
+    #[getter]
+    fn kind(&self) -> &'static str {
+        self.inner.kind.name()
+    }
+
+    /// Storage shape (nz, ny, nx): the shape of a volume array.
+    #[getter]
+    fn shape(&self) -> (usize, usize, usize) {
+        let [a, b, c] = self.shape_of();
+        (a, b, c)
+    }
+
+    #[getter]
+    fn spacing(&self) -> f64 {
+        self.inner.spacing
+    }
+
+    /// World position (x, y, z) of the first stored point.
+    #[getter]
+    fn origin(&self) -> (f64, f64, f64) {
+        let o = self.inner.origin;
+        (o[0], o[1], o[2])
+    }
+
+    /// The world position (x, y, z) of every point: shape (nz, ny, nx, 3).
+    fn positions<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+        let l = &self.inner;
+        let xyz: Vec<f64> = (0..l.len()).flat_map(|j| l.position(l.texel(j))).collect();
+        let [a, b, c] = self.shape_of();
+        Ok(PyArray1::from_vec(py, xyz)
+            .reshape(vec![a, b, c, 3])?
+            .into_any())
+    }
+
+    fn __len__(&self) -> usize {
+        self.inner.len()
+    }
+
+    fn __repr__(&self) -> String {
+        let (nz, ny, nx) = self.shape();
+        format!(
+            "Lattice.{}(shape=({nz}, {ny}, {nx}), spacing={})",
+            self.inner.kind.name(),
+            self.inner.spacing
+        )
+    }
+}
+
+// ---------------------------------------------------------------- phantoms
+
+/// A phantom: "shepp-logan" (3D, DESIGN section 7) or a file of one
+/// ellipsoid per line, as `vkem simulate --phantom` takes.
+fn phantom_named(name: &str) -> PyResult<Phantom> {
+    if name == "shepp-logan" {
+        return Ok(Phantom::shepp_logan());
+    }
+    let text = std::fs::read_to_string(name).map_err(|e| {
+        PyValueError::new_err(format!(
+            "phantom {name:?}: not \"shepp-logan\" and not a readable file: {e}"
+        ))
+    })?;
+    Phantom::parse(&text, name).map_err(value_error)
+}
+
+/// The phantom point-sampled on a lattice: a volume array.
+#[pyfunction]
+#[pyo3(signature = (lattice, phantom = "shepp-logan"))]
+fn phantom_volume<'py>(
+    py: Python<'py>,
+    lattice: &Lattice,
+    phantom: &str,
+) -> PyResult<Bound<'py, PyAny>> {
+    let values = phantom_named(phantom)?
+        .sample(&lattice.inner)
+        .iter()
+        .map(|&v| v as f32)
+        .collect();
+    array_of(py, values, &lattice.shape_of())
+}
+
+/// The phantom's exact line integrals, each datum the mean of r x r rays
+/// through its pixel: a projection array.
+#[pyfunction]
+#[pyo3(signature = (geometry, phantom = "shepp-logan", rays_per_pixel = 1))]
+fn phantom_projections<'py>(
+    py: Python<'py>,
+    geometry: &Geometry,
+    phantom: &str,
+    rays_per_pixel: u32,
+) -> PyResult<Bound<'py, PyAny>> {
+    if !(1..=8).contains(&rays_per_pixel) {
+        return Err(PyValueError::new_err(format!(
+            "rays_per_pixel = {rays_per_pixel}: must be 1 to 8"
+        )));
+    }
+    let p = phantom_named(phantom)?;
+    let g = geometry.inner.clone();
+    let values: Vec<f32> = py
+        .detach(|| p.project_supersampled(&g, rays_per_pixel))
+        .iter()
+        .map(|&v| v as f32)
+        .collect();
+    let (m, nv, nu) = projection_shape(&geometry.inner);
+    array_of(py, values, &[m, nv, nu])
+}
+
+// ---------------------------------------------------------------- projector
+
+/// What `Projector._mlem` returns: the volume, the log's column names and
+/// its rows.
+type MlemOutput<'py> = (Bound<'py, PyAny>, Vec<String>, Vec<Vec<f64>>);
+
+/// The engine of one problem and options, with what it was built for.
+struct Built {
+    options: EngineOptions,
+    engine: Engine,
+}
+
+/// A projector pair on one device: `forward(x)` = A x, `back(y)` = B y
+/// (B = A^T for back="matched"), `sensitivity()` = B 1.
+#[pyclass(module = "vkem", subclass)]
+struct Projector {
+    geometry: Geometry,
+    lattice: Lattice,
+    sampling: Sampling,
+    kernel: Kernel,
+    model: Model,
+    back: BackProjector,
+    device: Arc<Device>,
+    /// The engine: of the last reconstruction (rebuilt when the next one
+    /// needs other options), which the projections also use.
+    built: Option<Built>,
+}
+
+impl Projector {
+    /// The engine for `options`, reusing the last one when it has them.
+    fn engine(&mut self, options: EngineOptions) -> anyhow::Result<&mut Engine> {
+        let same =
+            matches!(&self.built, Some(b) if format!("{:?}", b.options) == format!("{options:?}"));
+        if !same {
+            // The old engine's memory goes back before the new one's is taken.
+            self.built = None;
+            let engine = Engine::with_options(&self.device, self.sampling.clone(), options)?;
+            self.built = Some(Built { options, engine });
+        }
+        Ok(&mut self.built.as_mut().expect("set above").engine)
+    }
+
+    fn projection_options(&self) -> EngineOptions {
+        EngineOptions {
+            back_projector: self.back,
+            ..Default::default()
+        }
+    }
+
+    fn vol_shape(&self) -> [usize; 3] {
+        self.lattice.shape_of()
+    }
+
+    fn proj_shape(&self) -> [usize; 3] {
+        let (m, nv, nu) = projection_shape(&self.geometry.inner);
+        [m, nv, nu]
+    }
+
+    /// Runs a projection on the engine with the GIL released: the last
+    /// MLEM run's engine where there is one (its submits and figures of
+    /// merit change how MLEM runs, not the sums), else one without subsets
+    /// (whose angle order would change the sums' rounding), so that a
+    /// projection gives the same bits whatever ran before.
+    fn project<T: Send>(
+        &mut self,
+        py: Python<'_>,
+        work: impl FnOnce(&mut Engine) -> anyhow::Result<T> + Send,
+    ) -> PyResult<T> {
+        let options = match &self.built {
+            Some(b) if b.options.subsets == 1 => b.options,
+            _ => self.projection_options(),
+        };
+        py.detach(|| {
+            let engine = self.engine(options)?;
+            work(engine)
+        })
+        .map_err(runtime_error)
+    }
+}
+
+#[pymethods]
+impl Projector {
+    /// `kernel`: the forward projector's kernel ("nn", the discrete EM
+    /// model; on CC also "trilinear", "cubic", "cubic-prefiltered"; on
+    /// BCC "linear-box", "quintic-box", "quintic-box-prefiltered").
+    /// `back`: "matched" (the exact transpose, by gather) or "voxel"
+    /// (unmatched, voxel-driven). `model`: "chord" or "sampled" (default,
+    /// as the CLI: the chord model for "nn" without a step); `step`: the
+    /// sampled model's step (default half the pixel pitch). `device`: an
+    /// index or part of a name from `vkem.devices()`.
+    #[new]
+    #[pyo3(signature = (geometry, lattice, kernel = "nn", back = "matched", rays_per_pixel = 1, device = None, model = None, step = None))]
+    #[allow(clippy::too_many_arguments)]
+    fn new(
+        geometry: Geometry,
+        lattice: Lattice,
+        kernel: &str,
+        back: &str,
+        rays_per_pixel: u32,
+        device: Option<&Bound<'_, PyAny>>,
+        model: Option<&str>,
+        step: Option<f64>,
+    ) -> PyResult<Self> {
+        let kernel = Kernel::parse(kernel, lattice.inner.kind)
+            .map_err(|e| value_error(e.context("kernel")))?;
+        let model = vkem::cli::reconstruct::choose_model(model, kernel, step.is_some())
+            .map_err(value_error)?;
+        let back = BackProjector::parse(back).map_err(|e| value_error(e.context("back")))?;
+        let dt = step.unwrap_or(geometry.inner.pixel_size[0] / 2.0);
+        if !(dt.is_finite() && dt > 0.0) {
+            return Err(PyValueError::new_err(format!(
+                "step = {dt}: must be positive"
+            )));
+        }
+        let sampling =
+            Sampling::with_kernel(geometry.inner.clone(), lattice.inner.clone(), dt, kernel)
+                .and_then(|s| s.with_model(model))
+                .and_then(|s| s.with_rays_per_pixel(rays_per_pixel))
+                .map_err(value_error)?;
+        let selector = match device {
+            None => None,
+            Some(d) => Some(d.str()?.to_string()),
+        };
+        let device = open_device(selector)?;
+        Ok(Projector {
+            geometry,
+            lattice,
+            sampling,
+            kernel,
+            model,
+            back,
+            device,
+            built: None,
+        })
+    }
+
+    #[getter]
+    fn geometry(&self) -> Geometry {
+        self.geometry.clone()
+    }
+
+    #[getter]
+    fn lattice(&self) -> Lattice {
+        self.lattice.clone()
+    }
+
+    /// The shape of a volume array, (nz, ny, nx).
+    #[getter]
+    fn volume_shape(&self) -> (usize, usize, usize) {
+        let [a, b, c] = self.vol_shape();
+        (a, b, c)
+    }
+
+    /// The shape of a projection array, (angles, rows, columns).
+    #[getter]
+    fn projection_shape(&self) -> (usize, usize, usize) {
+        projection_shape(&self.geometry.inner)
+    }
+
+    /// The device's name.
+    #[getter]
+    fn device(&self) -> String {
+        self.device.info.name.clone()
+    }
+
+    /// The forward projection A x of a volume array.
+    fn forward<'py>(
+        &mut self,
+        py: Python<'py>,
+        x: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyAny>> {
+        let volume = values_of(py, x, "x", &self.vol_shape())?;
+        vkem::io::check_finite_values("x", &volume).map_err(value_error)?;
+        let p = self.project(py, |e| e.forward(&volume))?;
+        array_of(py, p, &self.proj_shape())
+    }
+
+    /// The back-projection B y of a projection array.
+    fn back<'py>(&mut self, py: Python<'py>, y: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyAny>> {
+        let projections = values_of(py, y, "y", &self.proj_shape())?;
+        vkem::io::check_finite_values("y", &projections).map_err(value_error)?;
+        let b = self.project(py, |e| e.back(&projections))?;
+        array_of(py, b, &self.vol_shape())
+    }
+
+    /// The sensitivity B 1: a volume array.
+    fn sensitivity<'py>(&mut self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+        let s = self.project(py, |e| e.sensitivity())?;
+        array_of(py, s, &self.vol_shape())
+    }
+
+    /// MLEM (OSEM with `subsets` > 1) as `vkem reconstruct` runs it; the
+    /// Python `vkem.mlem` wraps it. Returns the volume, the log's column
+    /// names and its rows (one per sub-iteration, empty fields as NaN).
+    #[pyo3(signature = (y, iterations, subsets, initial, truth, region, callback, iterations_per_submit))]
+    #[allow(clippy::too_many_arguments)]
+    fn _mlem<'py>(
+        &mut self,
+        py: Python<'py>,
+        y: &Bound<'py, PyAny>,
+        iterations: u32,
+        subsets: u32,
+        initial: &Bound<'py, PyAny>,
+        truth: Option<&Bound<'py, PyAny>>,
+        region: Option<&Bound<'py, PyAny>>,
+        callback: Option<Py<PyAny>>,
+        iterations_per_submit: u32,
+    ) -> PyResult<MlemOutput<'py>> {
+        if iterations == 0 {
+            return Err(PyValueError::new_err("iterations must be at least 1"));
+        }
+        let angles = self.geometry.inner.angles.len();
+        if subsets == 0 || subsets as usize > angles {
+            return Err(PyValueError::new_err(format!(
+                "subsets = {subsets}: must be 1 to the number of angles ({angles})"
+            )));
+        }
+        let vshape = self.vol_shape();
+        let data = values_of(py, y, "y", &self.proj_shape())?;
+        vkem::io::check_finite_values("y", &data).map_err(value_error)?;
+        let (nu, nv) = (self.geometry.inner.nu, self.geometry.inner.nv);
+        vkem::io::check_no_negative_counts("y", &data, nu, nv).map_err(|e| {
+            value_error(anyhow::anyhow!(
+                "{e}; numpy.clip(y, 0, None) sets them to 0"
+            ))
+        })?;
+        let truth = match truth {
+            Some(t) => {
+                let v = values_of(py, t, "truth", &vshape)?;
+                vkem::io::check_finite_values("truth", &v).map_err(value_error)?;
+                Some(v)
+            }
+            None => None,
+        };
+        let region = match region {
+            None => None,
+            Some(_) if truth.is_none() => {
+                return Err(PyValueError::new_err("region: needs truth"));
+            }
+            Some(r)
+                if r.extract::<String>()
+                    .is_ok_and(|s| s == "shepp-logan-brain") =>
+            {
+                Some(Phantom::shepp_logan_brain(
+                    &self.lattice.inner,
+                    3.0 * self.lattice.inner.spacing,
+                ))
+            }
+            Some(r) => Some(values_of(py, r, "region", &vshape)?),
+        };
+        /// The start as `initial` gives it.
+        enum Start {
+            Constant(f32),
+            CountMatched,
+            Volume(Vec<f32>),
+        }
+        use vkem::cli::reconstruct::StartSpec;
+        let start = if let Ok(text) = initial.extract::<String>() {
+            match StartSpec::parse(&text).map_err(value_error)? {
+                StartSpec::Constant(x) => Start::Constant(x),
+                StartSpec::CountMatched => Start::CountMatched,
+                StartSpec::Volume(path) => Start::Volume(
+                    vkem::io::read_volume_on(&path, &self.lattice.inner, "initial")
+                        .map_err(value_error)?,
+                ),
+            }
+        } else if let Ok(x) = initial.extract::<f64>() {
+            if !(x.is_finite() && x > 0.0) {
+                return Err(PyValueError::new_err(format!(
+                    "initial = {x}: a start value must be positive and finite"
+                )));
+            }
+            Start::Constant(x as f32)
+        } else {
+            Start::Volume(values_of(py, initial, "initial", &vshape)?)
+        };
+        if let Start::Volume(v) = &start {
+            vkem::engine::check_start(&self.lattice.inner, v)
+                .map_err(|e| value_error(e.context("initial")))?;
+        }
+        if matches!(start, Start::CountMatched) && data.iter().all(|&v| v == 0.0) {
+            return Err(PyValueError::new_err(
+                "initial = \"matched\": y is zero everywhere, so no count-matched start exists",
+            ));
+        }
+        let settings = MlemSettings {
+            iterations,
+            iterations_per_submit: iterations_per_submit.max(1),
+            ..Default::default()
+        };
+        // The options `vkem reconstruct` uses.
+        let options = EngineOptions {
+            iterations_per_submit: settings.iterations_per_submit,
+            figures_of_merit: truth.is_some(),
+            back_projector: self.back,
+            subsets,
+            ..Default::default()
+        };
+        // Ctrl-C and the callback's exceptions stop the run at the next
+        // submit; the error is raised once the engine has stopped.
+        let stop: Mutex<Option<PyErr>> = Mutex::new(None);
+        let progress = |done: u32, total: u32| {
+            Python::attach(|py| {
+                let failed = py.check_signals().err().or_else(|| {
+                    callback
+                        .as_ref()
+                        .and_then(|cb| cb.call1(py, (done, total)).err())
+                });
+                if let Some(e) = failed {
+                    *stop.lock().unwrap_or_else(|p| p.into_inner()) = Some(e);
+                    vkem::interrupt::request();
+                }
+            })
+        };
+        let result = py.detach(|| -> anyhow::Result<_> {
+            let engine = self.engine(options)?;
+            if let (Some(t), r) = (&truth, &region) {
+                engine.set_truth(t, r.as_deref())?;
+            }
+            match start {
+                Start::Constant(x) => engine.reconstruct(
+                    &data,
+                    &MlemSettings {
+                        initial: x,
+                        ..settings
+                    },
+                    progress,
+                ),
+                Start::CountMatched => {
+                    let x = engine.count_matched_start(&data)?;
+                    engine.reconstruct(
+                        &data,
+                        &MlemSettings {
+                            initial: x,
+                            ..settings
+                        },
+                        progress,
+                    )
+                }
+                Start::Volume(v) => engine.reconstruct_from(&data, &v, &settings, progress),
+            }
+        });
+        if let Some(e) = stop.lock().unwrap_or_else(|p| p.into_inner()).take() {
+            vkem::interrupt::clear();
+            return Err(e);
+        }
+        // The input was checked above: what fails now is the device's.
+        let result = result.map_err(runtime_error)?;
+        let columns: Vec<String> = IterationRecord::CSV_HEADER
+            .split(',')
+            .map(str::to_string)
+            .collect();
+        let rows = result
+            .records
+            .iter()
+            .map(|r| {
+                r.csv_row()
+                    .split(',')
+                    .map(|f| f.parse::<f64>().unwrap_or(f64::NAN))
+                    .collect()
+            })
+            .collect();
+        Ok((array_of(py, result.volume, &vshape)?, columns, rows))
+    }
+
+    fn __repr__(&self) -> String {
+        format!(
+            "Projector({}, {}, kernel={:?}, back={:?}, model={:?}, rays_per_pixel={}, device={:?})",
+            self.geometry.__repr__(),
+            self.lattice.__repr__(),
+            self.kernel.name(),
+            self.back.name(),
+            self.model.name(),
+            self.sampling.constants.rays,
+            self.device.info.name
+        )
+    }
+}
+
+// ---------------------------------------------------------------- files
+
+/// Reads a volume or a projection stack in any format vkem knows (its own
+/// NAME.raw/.tif/.slices/.exr with NAME.json; NIfTI-1 .nii/.nii.gz,
+/// MetaImage .mha/.mhd). Returns the array and a dict: {"kind":
+/// "volume", "lattice": Lattice} or {"kind": "projections", "geometry":
+/// Geometry}.
+#[pyfunction]
+fn read<'py>(py: Python<'py>, path: PathBuf) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyDict>)> {
+    let file = py
+        .detach(|| vkem::io::read_any(&path))
+        .map_err(value_error)?;
+    let meta = PyDict::new(py);
+    let array = match file {
+        vkem::io::DataFile::Volume(lattice, data) => {
+            let l = Lattice { inner: lattice };
+            let a = array_of(py, data, &l.shape_of())?;
+            meta.set_item("kind", "volume")?;
+            meta.set_item("lattice", l)?;
+            a
+        }
+        vkem::io::DataFile::Projections(geometry, data) => {
+            let (m, nv, nu) = projection_shape(&geometry);
+            let a = array_of(py, data, &[m, nv, nu])?;
+            meta.set_item("kind", "projections")?;
+            meta.set_item("geometry", Geometry { inner: geometry })?;
+            a
+        }
+    };
+    Ok((array, meta))
+}
+
+/// Writes a volume (`meta` a Lattice, or a dict with "lattice") or a
+/// projection stack (a Geometry, or a dict with "geometry"); the format
+/// follows the path's extension as on the command line. An existing file
+/// is refused unless `overwrite`. Returns the paths written.
+#[pyfunction]
+#[pyo3(signature = (path, array, meta, description = "written by vkem's Python bindings", overwrite = false))]
+fn write(
+    py: Python<'_>,
+    path: PathBuf,
+    array: &Bound<'_, PyAny>,
+    meta: &Bound<'_, PyAny>,
+    description: &str,
+    overwrite: bool,
+) -> PyResult<Vec<PathBuf>> {
+    let pick = |key: &str| -> Option<Bound<'_, PyAny>> {
+        if let Ok(d) = meta.cast::<PyDict>() {
+            d.get_item(key).ok().flatten()
+        } else {
+            Some(meta.clone())
+        }
+    };
+    let lattice = pick("lattice").and_then(|l| l.extract::<Lattice>().ok());
+    let geometry = pick("geometry").and_then(|g| g.extract::<Geometry>().ok());
+    let medical = vkem::io::medical::MedicalFormat::of_path(&path).is_some();
+    let planned: Vec<PathBuf> = if medical {
+        vec![path.clone()]
+    } else {
+        let (a, b) = vkem::io::output_paths(&path);
+        vec![a, b]
+    };
+    if !overwrite {
+        if let Some(p) = planned.iter().find(|p| p.exists()) {
+            return Err(PyFileExistsError::new_err(format!(
+                "{}: exists; pass overwrite=True to replace it",
+                p.display()
+            )));
+        }
+    }
+    let written =
+        match (lattice, geometry) {
+            (Some(l), _) => {
+                let values = values_of(py, array, "array", &l.shape_of())?;
+                vkem::io::check_finite_values("array", &values).map_err(value_error)?;
+                if medical {
+                    vkem::io::medical::write_viewer_volume(&path, &l.inner, &values, description)
+                } else {
+                    vkem::io::write_volume(&path, &l.inner, &values, description, None)
+                        .map(|(a, b)| vec![a, b])
+                }
+            }
+            (None, Some(g)) => {
+                if medical {
+                    return Err(PyValueError::new_err(format!(
+                        "{}: viewer formats hold volumes, not projections",
+                        path.display()
+                    )));
+                }
+                let (m, nv, nu) = projection_shape(&g.inner);
+                let values = values_of(py, array, "array", &[m, nv, nu])?;
+                vkem::io::check_finite_values("array", &values).map_err(value_error)?;
+                vkem::io::write_projections(&path, &g.inner, &values, description, None)
+                    .map(|(a, b)| vec![a, b])
+            }
+            (None, None) => return Err(PyValueError::new_err(
+                "meta: expected a Lattice, a Geometry, or a dict with \"lattice\" or \"geometry\"",
+            )),
+        };
+    written.map_err(runtime_error)
+}
+
+/// The native module `vkem._vkem`.
+#[pymodule]
+fn _vkem(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<Geometry>()?;
+    m.add_class::<Lattice>()?;
+    m.add_class::<Projector>()?;
+    m.add_function(wrap_pyfunction!(devices, m)?)?;
+    m.add_function(wrap_pyfunction!(validation_errors, m)?)?;
+    m.add_function(wrap_pyfunction!(phantom_volume, m)?)?;
+    m.add_function(wrap_pyfunction!(phantom_projections, m)?)?;
+    m.add_function(wrap_pyfunction!(read, m)?)?;
+    m.add_function(wrap_pyfunction!(write, m)?)?;
+    Ok(())
+}

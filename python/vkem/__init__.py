@@ -1,0 +1,135 @@
+"""vkem: MLEM emission tomography on CC and BCC lattices, on Vulkan.
+
+The projector pair and the reconstructions of the ``vkem`` engine on
+NumPy arrays::
+
+    import numpy as np, vkem
+    g = vkem.Geometry(64, detector=(64, 64))          # 64 angles over 360 degrees
+    p = vkem.Projector(g, vkem.Lattice.cc(geometry=g))
+    y = vkem.phantom_projections(g)                    # exact line integrals
+    x, log = vkem.mlem(y, p, iterations=20)
+
+Conventions (the engine's, DESIGN section 1): volumes are ``(nz, ny, nx)``
+float32 arrays, x fastest (BCC in its interleaved storage); projections
+are ``(angles, rows, columns)``; angles are radians, ray direction
+``(-sin t, cos t, 0)`` and detector axis ``u = x cos t + y sin t``.
+float64 input is converted to float32 with a warning; other dtypes,
+strided views, wrong shapes and NaN raise ``ValueError``. Device faults
+raise ``RuntimeError``. The GIL is released while the device works;
+Ctrl-C stops a reconstruction between submits (``KeyboardInterrupt``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from . import _vkem
+from ._vkem import (
+    Geometry,
+    Lattice,
+    devices,
+    phantom_projections,
+    phantom_volume,
+    read,
+    validation_errors,
+    write,
+)
+
+__all__ = [
+    "Geometry",
+    "Lattice",
+    "Projector",
+    "mlem",
+    "devices",
+    "read",
+    "write",
+    "phantom_volume",
+    "phantom_projections",
+    "validation_errors",
+]
+
+
+class Projector(_vkem.Projector):
+    """A projector pair on one Vulkan device.
+
+    ``Projector(geometry, lattice, kernel="nn", back="matched",
+    rays_per_pixel=1, device=None, model=None, step=None)``; the defaults
+    are those of ``vkem reconstruct``. ``forward(x)`` is ``A x``,
+    ``back(y)`` is ``B y`` (``A^T y`` for ``back="matched"``, exactly),
+    ``sensitivity()`` is ``B 1``.
+    """
+
+    def as_linear_operator(self):
+        """The pair as a ``scipy.sparse.linalg.LinearOperator`` on flat
+        float32 vectors: ``matvec`` is ``forward``, ``rmatvec`` is
+        ``back`` (the exact transpose for ``back="matched"``)."""
+        from scipy.sparse.linalg import LinearOperator
+
+        vshape = self.volume_shape
+        pshape = self.projection_shape
+        n = int(np.prod(vshape))
+        m = int(np.prod(pshape))
+
+        def matvec(v):
+            v = np.ascontiguousarray(np.reshape(v, vshape), dtype=np.float32)
+            return self.forward(v).ravel()
+
+        def rmatvec(u):
+            u = np.ascontiguousarray(np.reshape(u, pshape), dtype=np.float32)
+            return self.back(u).ravel()
+
+        return LinearOperator((m, n), matvec=matvec, rmatvec=rmatvec, dtype=np.float32)
+
+
+def mlem(
+    y,
+    projector: Projector,
+    iterations: int = 20,
+    subsets: int = 1,
+    truth=None,
+    callback=None,
+    initial=1.0,
+    region=None,
+    iterations_per_submit: int = 8,
+):
+    """MLEM (OSEM with ``subsets`` > 1) as ``vkem reconstruct`` runs it,
+    with its defaults: 20 iterations from a constant 1.
+
+    ``y``: the measured projections, ``(angles, rows, columns)``,
+    non-negative. ``initial``: a positive number, ``"matched"`` (the
+    constant whose projection has the data's counts) or a start volume.
+    ``truth`` (a volume) adds RMSE and PSNR per iteration to the log;
+    ``region`` (a mask volume, non-zero inside, or
+    ``"shepp-logan-brain"``) its variance. ``callback(done, total)`` is
+    called after every submit of ``iterations_per_submit`` iterations; an
+    exception it raises stops the reconstruction and propagates.
+
+    Returns ``(volume, log)``: the log has one entry per sub-iteration,
+    the columns of the CLI's ``.log.csv`` as a dict of arrays (NaN where
+    the CSV is empty), or a pandas DataFrame when pandas is installed.
+    """
+    if not isinstance(projector, _vkem.Projector):
+        raise ValueError(f"projector: expected a vkem.Projector, got {type(projector).__name__}")
+    for name, value in (("iterations", iterations), ("subsets", subsets),
+                        ("iterations_per_submit", iterations_per_submit)):
+        if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+            raise ValueError(f"{name} = {value!r}: must be a whole number, at least 1")
+    if isinstance(initial, bool):
+        raise ValueError("initial: expected a number, \"matched\" or a volume, got a bool")
+    volume, columns, rows = projector._mlem(
+        y,
+        int(iterations),
+        int(subsets),
+        initial,
+        truth,
+        region,
+        callback,
+        int(iterations_per_submit),
+    )
+    table = np.asarray(rows, dtype=np.float64).reshape(len(rows), len(columns))
+    log = {name: table[:, k] for k, name in enumerate(columns)}
+    try:
+        import pandas
+    except ImportError:
+        return volume, log
+    return volume, pandas.DataFrame(log)
