@@ -110,15 +110,34 @@ fn validation_errors() -> Vec<String> {
 
 // ---------------------------------------------------------------- arrays
 
+/// An argument's float32 values: a float32 array's own buffer (borrowed,
+/// not copied: while vkem reads it with the GIL released, as NumPy's own
+/// functions do, the caller must not write it from another thread), or a
+/// converted copy.
+enum Values<'py> {
+    Borrowed(numpy::PyReadonlyArrayDyn<'py, f32>),
+    Owned(Vec<f32>),
+}
+
+impl std::ops::Deref for Values<'_> {
+    type Target = [f32];
+    fn deref(&self) -> &[f32] {
+        match self {
+            Values::Borrowed(a) => a.as_slice().expect("checked C-contiguous"),
+            Values::Owned(v) => v,
+        }
+    }
+}
+
 /// `obj` as float32 values of `shape`, C order: a float32 array is read
 /// in place, a float64 one converted with a warning; anything else, a
 /// wrong shape or a strided view is refused. `what` names the argument.
-fn values_of(
-    py: Python<'_>,
-    obj: &Bound<'_, PyAny>,
+fn values_of<'py>(
+    py: Python<'py>,
+    obj: &Bound<'py, PyAny>,
     what: &str,
     shape: &[usize],
-) -> PyResult<Vec<f32>> {
+) -> PyResult<Values<'py>> {
     let array = obj.cast::<PyUntypedArray>().map_err(|_| {
         PyValueError::new_err(format!(
             "{what}: expected a NumPy array of shape {}, got {}",
@@ -144,7 +163,9 @@ fn values_of(
     let dtype = array.dtype();
     if dtype.is_equiv_to(&numpy::dtype::<f32>(py)) {
         let a = array.cast::<numpy::PyArrayDyn<f32>>()?.readonly();
-        return Ok(a.as_slice()?.to_vec());
+        // Checked here, so that the Deref above cannot fail.
+        a.as_slice()?;
+        return Ok(Values::Borrowed(a));
     }
     if dtype.is_equiv_to(&numpy::dtype::<f64>(py)) {
         PyErr::warn(
@@ -157,7 +178,9 @@ fn values_of(
             1,
         )?;
         let a = array.cast::<numpy::PyArrayDyn<f64>>()?.readonly();
-        return Ok(a.as_slice()?.iter().map(|&v| v as f32).collect());
+        return Ok(Values::Owned(
+            a.as_slice()?.iter().map(|&v| v as f32).collect(),
+        ));
     }
     Err(PyValueError::new_err(format!(
         "{what}: dtype {}, expected float32 (float64 is converted); use {what}.astype(numpy.float32)",
@@ -649,17 +672,19 @@ impl Projector {
         py: Python<'py>,
         x: &Bound<'py, PyAny>,
     ) -> PyResult<Bound<'py, PyAny>> {
-        let volume = values_of(py, x, "x", &self.vol_shape())?;
-        vkem::io::check_finite_values("x", &volume).map_err(value_error)?;
-        let p = self.project(py, |e| e.forward(&volume))?;
+        let values = values_of(py, x, "x", &self.vol_shape())?;
+        let volume: &[f32] = &values;
+        vkem::io::check_finite_values("x", volume).map_err(value_error)?;
+        let p = self.project(py, |e| e.forward(volume))?;
         array_of(py, p, &self.proj_shape())
     }
 
     /// The back-projection B y of a projection array.
     fn back<'py>(&mut self, py: Python<'py>, y: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyAny>> {
-        let projections = values_of(py, y, "y", &self.proj_shape())?;
-        vkem::io::check_finite_values("y", &projections).map_err(value_error)?;
-        let b = self.project(py, |e| e.back(&projections))?;
+        let values = values_of(py, y, "y", &self.proj_shape())?;
+        let projections: &[f32] = &values;
+        vkem::io::check_finite_values("y", projections).map_err(value_error)?;
+        let b = self.project(py, |e| e.back(projections))?;
         array_of(py, b, &self.vol_shape())
     }
 
@@ -696,10 +721,11 @@ impl Projector {
             )));
         }
         let vshape = self.vol_shape();
-        let data = values_of(py, y, "y", &self.proj_shape())?;
-        vkem::io::check_finite_values("y", &data).map_err(value_error)?;
+        let data_values = values_of(py, y, "y", &self.proj_shape())?;
+        let data: &[f32] = &data_values;
+        vkem::io::check_finite_values("y", data).map_err(value_error)?;
         let (nu, nv) = (self.geometry.inner.nu, self.geometry.inner.nv);
-        vkem::io::check_no_negative_counts("y", &data, nu, nv).map_err(|e| {
+        vkem::io::check_no_negative_counts("y", data, nu, nv).map_err(|e| {
             value_error(anyhow::anyhow!(
                 "{e}; numpy.clip(y, 0, None) sets them to 0"
             ))
@@ -721,28 +747,28 @@ impl Projector {
                 if r.extract::<String>()
                     .is_ok_and(|s| s == "shepp-logan-brain") =>
             {
-                Some(Phantom::shepp_logan_brain(
+                Some(Values::Owned(Phantom::shepp_logan_brain(
                     &self.lattice.inner,
                     3.0 * self.lattice.inner.spacing,
-                ))
+                )))
             }
             Some(r) => Some(values_of(py, r, "region", &vshape)?),
         };
         /// The start as `initial` gives it.
-        enum Start {
+        enum Start<'a> {
             Constant(f32),
             CountMatched,
-            Volume(Vec<f32>),
+            Volume(Values<'a>),
         }
         use vkem::cli::reconstruct::StartSpec;
         let start = if let Ok(text) = initial.extract::<String>() {
             match StartSpec::parse(&text).map_err(value_error)? {
                 StartSpec::Constant(x) => Start::Constant(x),
                 StartSpec::CountMatched => Start::CountMatched,
-                StartSpec::Volume(path) => Start::Volume(
+                StartSpec::Volume(path) => Start::Volume(Values::Owned(
                     vkem::io::read_volume_on(&path, &self.lattice.inner, "initial")
                         .map_err(value_error)?,
-                ),
+                )),
             }
         } else if let Ok(x) = initial.extract::<f64>() {
             if !(x.is_finite() && x > 0.0) {
@@ -792,32 +818,35 @@ impl Projector {
                 }
             })
         };
+        // What the device thread reads: slices (the arrays stay here).
+        let truth: Option<&[f32]> = truth.as_deref();
+        let region: Option<&[f32]> = region.as_deref();
+        let start_volume: Option<&[f32]> = match &start {
+            Start::Volume(v) => Some(v),
+            _ => None,
+        };
+        let start_constant = match start {
+            Start::Constant(x) => Some(x),
+            _ => None,
+        };
         let result = py.detach(|| -> anyhow::Result<_> {
             let engine = self.engine(options)?;
-            if let (Some(t), r) = (&truth, &region) {
-                engine.set_truth(t, r.as_deref())?;
+            if let Some(t) = truth {
+                engine.set_truth(t, region)?;
             }
-            match start {
-                Start::Constant(x) => engine.reconstruct(
-                    &data,
-                    &MlemSettings {
-                        initial: x,
+            match (start_volume, start_constant) {
+                (Some(v), _) => engine.reconstruct_from(data, v, &settings, progress),
+                (None, constant) => {
+                    let initial = match constant {
+                        Some(x) => x,
+                        None => engine.count_matched_start(data)?,
+                    };
+                    let settings = MlemSettings {
+                        initial,
                         ..settings
-                    },
-                    progress,
-                ),
-                Start::CountMatched => {
-                    let x = engine.count_matched_start(&data)?;
-                    engine.reconstruct(
-                        &data,
-                        &MlemSettings {
-                            initial: x,
-                            ..settings
-                        },
-                        progress,
-                    )
+                    };
+                    engine.reconstruct(data, &settings, progress)
                 }
-                Start::Volume(v) => engine.reconstruct_from(&data, &v, &settings, progress),
             }
         });
         if let Some(e) = stop.lock().unwrap_or_else(|p| p.into_inner()).take() {
