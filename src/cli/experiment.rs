@@ -30,6 +30,11 @@ pub struct ExperimentArgs {
     /// (the reconstruction's `--rays-per-pixel`).
     #[arg(long, default_value_t = 1)]
     pub model_rays: u32,
+    /// Forward model: sampled (the paper's ray march, step half the pitch)
+    /// or chord (the exact chord of each ray through each Voronoi cell:
+    /// the discrete model the march approaches, and cheaper on BCC).
+    #[arg(long, default_value = "sampled", value_parser = ["sampled", "chord"])]
+    pub model: String,
     #[arg(long, default_value_t = 30)]
     pub iterations: u32,
     /// Target PSNRs (dB) of the noisy sets (`--psnr` with no value: none).
@@ -85,6 +90,7 @@ pub fn run(args: &ExperimentArgs) -> Result<()> {
         detector_rows: args.detector_rows,
         data_rays: args.data_rays,
         model_rays: args.model_rays,
+        model: crate::model::chord::Model::parse(&args.model)?,
         function_grid_cubes: args
             .function_grid_cubes
             .unwrap_or_else(|| (4 * args.size as usize).saturating_pow(3).max(1 << 24)),

@@ -10,6 +10,7 @@ use crate::mlem::function_space::{
 };
 use crate::mlem::IterationRecord;
 use crate::mlem::{host_figures, Figures};
+use crate::model::chord::Model;
 use crate::model::geometry::{ParallelBeam, Sampling};
 use crate::model::lattice::{Lattice, LatticeKind};
 use crate::model::phantom::{Ellipsoid, Phantom};
@@ -35,6 +36,9 @@ pub struct ExperimentConfig {
     pub data_rays: u32,
     /// Each datum modelled as the mean of r' x r' rays through its pixel.
     pub model_rays: u32,
+    /// The forward model: the paper's ray march (step half the pitch) or
+    /// the exact chords of the Voronoi cells.
+    pub model: Model,
     /// The finest grid of the function-space errors, in cubes over
     /// [-1, 1]^3 (their cost: about 1 s per 10^7 cubes and run).
     pub function_grid_cubes: usize,
@@ -60,6 +64,7 @@ impl ExperimentConfig {
             detector_rows: None,
             data_rays: 1,
             model_rays: 1,
+            model: Model::Sampled,
             function_grid_cubes: 1 << 24,
             iterations: 30,
             noise_psnr: vec![32.9, 22.9],
@@ -272,6 +277,7 @@ fn reconstruct(
     let clearance = 3.0 * 2.0 / f64::from(config.size);
     let region = phantom.region_mask(&lattice, &[0, 1], clearance);
     let sampling = Sampling::new(geometry.clone(), lattice.clone(), *dt)?
+        .with_model(config.model)?
         .with_rays_per_pixel(config.model_rays)?;
     let settings = MlemSettings {
         iterations: config.iterations,
@@ -675,9 +681,13 @@ fn write_report(
     writeln!(
         md,
         "Detector model: each datum simulated as the mean of {r} x {r} exact line integrals \
-         over its pixel and modelled as the mean of {m} x {m} rays.\n",
+         over its pixel and modelled as the mean of {m} x {m} rays. Forward model: {f}.\n",
         r = config.data_rays,
-        m = config.model_rays
+        m = config.model_rays,
+        f = match config.model {
+            Model::Sampled => format!("the ray march with step {dt:.5} (the paper's)"),
+            Model::Chord => "the exact chord of each ray through each Voronoi cell".to_string(),
+        }
     )?;
     let mut table = Table::new(&[
         "noise",

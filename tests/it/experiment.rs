@@ -14,6 +14,7 @@ fn tiny_experiment_writes_a_consistent_report() {
         // Pixels that integrate over their area, modelled by 2 x 2 rays.
         data_rays: 3,
         model_rays: 2,
+        model: vkem::model::chord::Model::Sampled,
         function_grid_cubes: 1 << 18,
         iterations: 3,
         noise_psnr: vec![30.0],
