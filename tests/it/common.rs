@@ -164,12 +164,37 @@ pub fn vkem_command() -> std::process::Command {
     std::process::Command::new(env!("CARGO_BIN_EXE_vkem"))
 }
 
-/// A fresh folder for test `name` of this process.
-pub fn scratch(name: &str) -> std::path::PathBuf {
+/// A fresh folder for test `name` of this process, removed when the test
+/// passes (kept, to look at, when it fails).
+pub fn scratch(name: &str) -> Scratch {
     let dir = std::env::temp_dir().join(format!("vkem-test-{name}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
-    dir
+    Scratch(dir)
+}
+
+/// See [`scratch`].
+pub struct Scratch(std::path::PathBuf);
+
+impl std::ops::Deref for Scratch {
+    type Target = std::path::Path;
+    fn deref(&self) -> &std::path::Path {
+        &self.0
+    }
+}
+
+impl AsRef<std::path::Path> for Scratch {
+    fn as_ref(&self) -> &std::path::Path {
+        &self.0
+    }
+}
+
+impl Drop for Scratch {
+    fn drop(&mut self) {
+        if !std::thread::panicking() {
+            let _ = std::fs::remove_dir_all(&self.0);
+        }
+    }
 }
 
 /// Fails the test, with what the process printed, unless it succeeded.
