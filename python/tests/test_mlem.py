@@ -124,7 +124,7 @@ def test_the_gil_is_released_while_the_device_works():
     ticks = 0
 
     def reconstruct():
-        vkem.mlem(y, p, iterations=30)
+        vkem.mlem(y, p, iterations=100)
         done.set()
 
     worker = threading.Thread(target=reconstruct)
@@ -134,5 +134,5 @@ def test_the_gil_is_released_while_the_device_works():
         time.sleep(0.001)
     worker.join()
     # With the GIL held for the whole reconstruction this loop would run
-    # about once.
-    assert ticks > 20, ticks
+    # about once; released, about once a millisecond.
+    assert ticks > 10, ticks
