@@ -11,13 +11,11 @@ pub fn run(args: &DeviceArgs) -> Result<()> {
         let mark = if a.index == chosen { "*" } else { " " };
         let l = &a.limits;
         println!(
-            "{mark} {}: {} ({}), Vulkan {}.{}.{}",
+            "{mark} {}: {} ({}), Vulkan {}",
             a.index,
             a.name,
             a.type_name(),
-            ash::vk::api_version_major(a.api_version),
-            ash::vk::api_version_minor(a.api_version),
-            ash::vk::api_version_patch(a.api_version)
+            a.vulkan_version()
         );
         println!(
             "      maxImageDimension3D {}, maxStorageBufferRange {} MiB, device-local heap {} MiB",

@@ -43,8 +43,9 @@ pub struct MlemResult {
 }
 
 /// Refuses a start volume MLEM cannot start from: of another size than
-/// `lattice`, with a negative or non-finite value, or zero everywhere.
-pub fn check_start(lattice: &crate::model::lattice::Lattice, start: &[f32]) -> Result<()> {
+/// `lattice`, with a negative or non-finite value, or zero everywhere;
+/// returns its largest value.
+pub fn check_start(lattice: &crate::model::lattice::Lattice, start: &[f32]) -> Result<f32> {
     ensure!(
         start.len() == lattice.len(),
         "the start volume has {} values but the lattice {:?} has {}",
@@ -69,7 +70,7 @@ pub fn check_start(lattice: &crate::model::lattice::Lattice, start: &[f32]) -> R
         largest > 0.0,
         "the start volume is zero everywhere, and MLEM's multiplicative update keeps it zero"
     );
-    Ok(())
+    Ok(largest)
 }
 
 impl Engine {
@@ -197,8 +198,7 @@ impl Engine {
         settings: &MlemSettings,
         scale_data: bool,
     ) -> Result<f32> {
-        check_start(&self.sampling.lattice, start)?;
-        let largest = start.iter().fold(0.0f32, |m, &v| m.max(v));
+        let largest = check_start(&self.sampling.lattice, start)?;
         ensure!(
             settings.policy == CorrectionPolicy::default(),
             "the correction policy is built into the pipelines; only the default is supported"

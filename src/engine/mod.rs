@@ -52,7 +52,7 @@ pub struct Sensitivities {
 }
 
 /// How to build an [`Engine`].
-#[derive(Clone, Copy, Debug)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct EngineOptions {
     /// The back-projector paired with the sampling's forward kernel.
     pub back_projector: BackProjector,

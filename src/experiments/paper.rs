@@ -465,8 +465,10 @@ fn write_outputs(
         },
     )?;
 
-    // Figure 8: slices and profiles of every run, and of the truths.
+    // Figure 8: slices and profiles of every run, and of the truths (once,
+    // with the first noise level's runs).
     let n = config.size;
+    let first_level = noise_sets.first().map(|s| noise_name(s.0));
     for r in runs {
         let base = format!("{}-{}", r.case.tag, file_tag(&r.noise));
         let slice = picture::axial_slice(&r.lattice, &r.volume, SLICE_Z, n);
@@ -481,8 +483,7 @@ fn write_outputs(
                 zoom,
             )?;
         }
-        // The truths once, with the first noise level's runs.
-        if noise_sets.first().map(|s| noise_name(s.0)).as_ref() == Some(&r.noise) {
+        if first_level.as_ref() == Some(&r.noise) {
             let t = picture::axial_slice(&r.lattice, &r.truth, SLICE_Z, n);
             picture::write_grey_png(
                 &out.join(format!("slice-truth-{}.png", r.case.tag)),

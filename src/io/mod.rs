@@ -539,21 +539,17 @@ pub enum DataFile {
 /// Reads a volume or a projection stack, as its sidecar's `"kind"` says (a
 /// viewer's file is a volume); negative projection values are refused.
 pub fn read_any(path: &Path) -> Result<DataFile> {
-    if medical::MedicalFormat::of_path(path).is_some() {
-        let (lattice, data) = medical::read_viewer_volume(path)?;
-        return Ok(DataFile::Volume(lattice, data));
-    }
-    let json_path = sibling(path, ".json");
-    let map = read_sidecar(&json_path)?;
-    match map.get("kind").and_then(Value::as_str) {
-        Some("projections") => {
-            let (geometry, data) = read_projections(path)?;
-            Ok(DataFile::Projections(geometry, data))
-        }
-        _ => {
-            let (lattice, data) = read_volume(path)?;
-            Ok(DataFile::Volume(lattice, data))
-        }
+    let projections = medical::MedicalFormat::of_path(path).is_none()
+        && read_sidecar(&sibling(path, ".json"))?
+            .get("kind")
+            .and_then(Value::as_str)
+            == Some("projections");
+    if projections {
+        let (geometry, data) = read_projections(path)?;
+        Ok(DataFile::Projections(geometry, data))
+    } else {
+        let (lattice, data) = read_volume(path)?;
+        Ok(DataFile::Volume(lattice, data))
     }
 }
 

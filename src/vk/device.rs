@@ -40,6 +40,16 @@ pub struct AdapterInfo {
 }
 
 impl AdapterInfo {
+    /// The Vulkan version the device supports, "major.minor.patch".
+    pub fn vulkan_version(&self) -> String {
+        format!(
+            "{}.{}.{}",
+            vk::api_version_major(self.api_version),
+            vk::api_version_minor(self.api_version),
+            vk::api_version_patch(self.api_version)
+        )
+    }
+
     /// Human-readable type.
     pub fn type_name(&self) -> &'static str {
         match self.device_type {
