@@ -23,7 +23,6 @@ use std::path::PathBuf;
 use std::sync::{Arc, Mutex};
 use vkem::engine::{Engine, EngineOptions, MlemSettings};
 use vkem::mlem::IterationRecord;
-use vkem::model::chord::Model;
 use vkem::model::geometry::{ParallelBeam, Sampling};
 use vkem::model::kernel::{BackProjector, Kernel};
 use vkem::model::lattice::{Lattice as LatticeDef, LatticeKind};
@@ -81,15 +80,7 @@ fn devices(py: Python<'_>) -> PyResult<Vec<Py<PyDict>>> {
             d.set_item("index", a.index)?;
             d.set_item("name", &a.name)?;
             d.set_item("type", a.type_name())?;
-            d.set_item(
-                "vulkan",
-                format!(
-                    "{}.{}.{}",
-                    a.api_version >> 22,
-                    (a.api_version >> 12) & 0x3ff,
-                    a.api_version & 0xfff
-                ),
-            )?;
+            d.set_item("vulkan", a.vulkan_version())?;
             d.set_item("heap_bytes", a.heap_bytes)?;
             d.set_item("default", Some(a.index) == chosen)?;
             Ok(d.unbind())
@@ -129,10 +120,23 @@ impl std::ops::Deref for Values<'_> {
     }
 }
 
-/// `obj` as float32 values of `shape`, C order: a float32 array is read
-/// in place, a float64 one converted with a warning; anything else, a
-/// wrong shape or a strided view is refused. `what` names the argument.
+/// `obj` as finite float32 values of `shape`, C order: a float32 array is
+/// read in place, a float64 one converted with a warning; anything else,
+/// a wrong shape, a strided view, NaN or an infinity is refused. `what`
+/// names the argument.
 fn values_of<'py>(
+    py: Python<'py>,
+    obj: &Bound<'py, PyAny>,
+    what: &str,
+    shape: &[usize],
+) -> PyResult<Values<'py>> {
+    let values = array_values(py, obj, what, shape)?;
+    vkem::io::check_finite_values(what, &values).map_err(value_error)?;
+    Ok(values)
+}
+
+/// [`values_of`] but for the values' finiteness.
+fn array_values<'py>(
     py: Python<'py>,
     obj: &Bound<'py, PyAny>,
     what: &str,
@@ -285,7 +289,8 @@ impl Geometry {
     /// The shape of a projection array: (angles, rows, columns).
     #[getter]
     fn shape(&self) -> (usize, usize, usize) {
-        projection_shape(&self.inner)
+        let [m, nv, nu] = projection_shape(&self.inner);
+        (m, nv, nu)
     }
 
     fn __repr__(&self) -> String {
@@ -303,8 +308,9 @@ impl Geometry {
     }
 }
 
-fn projection_shape(g: &ParallelBeam) -> (usize, usize, usize) {
-    (g.angles.len(), g.nv as usize, g.nu as usize)
+/// The shape of a projection array of `g`: [angles, rows, columns].
+fn projection_shape(g: &ParallelBeam) -> [usize; 3] {
+    [g.angles.len(), g.nv as usize, g.nu as usize]
 }
 
 // ---------------------------------------------------------------- lattice
@@ -497,11 +503,28 @@ fn phantom_projections<'py>(
         .iter()
         .map(|&v| v as f32)
         .collect();
-    let (m, nv, nu) = projection_shape(&geometry.inner);
-    array_of(py, values, &[m, nv, nu])
+    array_of(py, values, &projection_shape(&geometry.inner))
 }
 
 // ---------------------------------------------------------------- projector
+
+/// The start of a reconstruction, as `initial` gives it.
+enum Start<V> {
+    Constant(f32),
+    CountMatched,
+    Volume(V),
+}
+
+impl<V: std::ops::Deref<Target = [f32]>> Start<V> {
+    /// The start with its volume borrowed, for the device thread.
+    fn as_slices(&self) -> Start<&[f32]> {
+        match self {
+            Start::Constant(x) => Start::Constant(*x),
+            Start::CountMatched => Start::CountMatched,
+            Start::Volume(v) => Start::Volume(v),
+        }
+    }
+}
 
 /// What `Projector._mlem` returns: the volume, the log's column names and
 /// its rows.
@@ -517,11 +540,8 @@ struct Built {
 /// (B = A^T for back="matched"), `sensitivity()` = B 1.
 #[pyclass(module = "vkem", subclass)]
 struct Projector {
-    geometry: Geometry,
-    lattice: Lattice,
+    /// The geometry, lattice, kernel and forward model.
     sampling: Sampling,
-    kernel: Kernel,
-    model: Model,
     back: BackProjector,
     device: Arc<Device>,
     /// The engine: of the last reconstruction (rebuilt when the next one
@@ -532,9 +552,7 @@ struct Projector {
 impl Projector {
     /// The engine for `options`, reusing the last one when it has them.
     fn engine(&mut self, options: EngineOptions) -> anyhow::Result<&mut Engine> {
-        let same =
-            matches!(&self.built, Some(b) if format!("{:?}", b.options) == format!("{options:?}"));
-        if !same {
+        if !matches!(&self.built, Some(b) if b.options == options) {
             // The old engine's memory goes back before the new one's is taken.
             self.built = None;
             let engine = Engine::with_options(&self.device, self.sampling.clone(), options)?;
@@ -550,13 +568,17 @@ impl Projector {
         }
     }
 
+    fn lattice_def(&self) -> &LatticeDef {
+        &self.sampling.lattice
+    }
+
     fn vol_shape(&self) -> [usize; 3] {
-        self.lattice.shape_of()
+        let [nx, ny, nz] = self.lattice_def().dims;
+        [nz as usize, ny as usize, nx as usize]
     }
 
     fn proj_shape(&self) -> [usize; 3] {
-        let (m, nv, nu) = projection_shape(&self.geometry.inner);
-        [m, nv, nu]
+        projection_shape(&self.sampling.geometry)
     }
 
     /// Runs a projection on the engine with the GIL released: the last
@@ -626,11 +648,7 @@ impl Projector {
         };
         let device = open_device(selector)?;
         Ok(Projector {
-            geometry,
-            lattice,
             sampling,
-            kernel,
-            model,
             back,
             device,
             built: None,
@@ -639,12 +657,16 @@ impl Projector {
 
     #[getter]
     fn geometry(&self) -> Geometry {
-        self.geometry.clone()
+        Geometry {
+            inner: self.sampling.geometry.clone(),
+        }
     }
 
     #[getter]
     fn lattice(&self) -> Lattice {
-        self.lattice.clone()
+        Lattice {
+            inner: self.sampling.lattice.clone(),
+        }
     }
 
     /// The shape of a volume array, (nz, ny, nx).
@@ -657,7 +679,8 @@ impl Projector {
     /// The shape of a projection array, (angles, rows, columns).
     #[getter]
     fn projection_shape(&self) -> (usize, usize, usize) {
-        projection_shape(&self.geometry.inner)
+        let [m, nv, nu] = self.proj_shape();
+        (m, nv, nu)
     }
 
     /// The device's name.
@@ -674,7 +697,6 @@ impl Projector {
     ) -> PyResult<Bound<'py, PyAny>> {
         let values = values_of(py, x, "x", &self.vol_shape())?;
         let volume: &[f32] = &values;
-        vkem::io::check_finite_values("x", volume).map_err(value_error)?;
         let p = self.project(py, |e| e.forward(volume))?;
         array_of(py, p, &self.proj_shape())
     }
@@ -683,7 +705,6 @@ impl Projector {
     fn back<'py>(&mut self, py: Python<'py>, y: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyAny>> {
         let values = values_of(py, y, "y", &self.proj_shape())?;
         let projections: &[f32] = &values;
-        vkem::io::check_finite_values("y", projections).map_err(value_error)?;
         let b = self.project(py, |e| e.back(projections))?;
         array_of(py, b, &self.vol_shape())
     }
@@ -714,7 +735,7 @@ impl Projector {
         if iterations == 0 {
             return Err(PyValueError::new_err("iterations must be at least 1"));
         }
-        let angles = self.geometry.inner.angles.len();
+        let angles = self.sampling.geometry.angles.len();
         if subsets == 0 || subsets as usize > angles {
             return Err(PyValueError::new_err(format!(
                 "subsets = {subsets}: must be 1 to the number of angles ({angles})"
@@ -723,19 +744,14 @@ impl Projector {
         let vshape = self.vol_shape();
         let data_values = values_of(py, y, "y", &self.proj_shape())?;
         let data: &[f32] = &data_values;
-        vkem::io::check_finite_values("y", data).map_err(value_error)?;
-        let (nu, nv) = (self.geometry.inner.nu, self.geometry.inner.nv);
+        let (nu, nv) = (self.sampling.geometry.nu, self.sampling.geometry.nv);
         vkem::io::check_no_negative_counts("y", data, nu, nv).map_err(|e| {
             value_error(anyhow::anyhow!(
                 "{e}; numpy.clip(y, 0, None) sets them to 0"
             ))
         })?;
         let truth = match truth {
-            Some(t) => {
-                let v = values_of(py, t, "truth", &vshape)?;
-                vkem::io::check_finite_values("truth", &v).map_err(value_error)?;
-                Some(v)
-            }
+            Some(t) => Some(values_of(py, t, "truth", &vshape)?),
             None => None,
         };
         let region = match region {
@@ -747,26 +763,22 @@ impl Projector {
                 if r.extract::<String>()
                     .is_ok_and(|s| s == "shepp-logan-brain") =>
             {
+                let lattice = self.lattice_def();
                 Some(Values::Owned(Phantom::shepp_logan_brain(
-                    &self.lattice.inner,
-                    3.0 * self.lattice.inner.spacing,
+                    lattice,
+                    3.0 * lattice.spacing,
                 )))
             }
-            Some(r) => Some(values_of(py, r, "region", &vshape)?),
+            // A mask: non-zero inside (NaN counts as outside, as the engine reads it).
+            Some(r) => Some(array_values(py, r, "region", &vshape)?),
         };
-        /// The start as `initial` gives it.
-        enum Start<'a> {
-            Constant(f32),
-            CountMatched,
-            Volume(Values<'a>),
-        }
         use vkem::cli::reconstruct::StartSpec;
-        let start = if let Ok(text) = initial.extract::<String>() {
+        let start: Start<Values> = if let Ok(text) = initial.extract::<String>() {
             match StartSpec::parse(&text).map_err(value_error)? {
                 StartSpec::Constant(x) => Start::Constant(x),
                 StartSpec::CountMatched => Start::CountMatched,
                 StartSpec::Volume(path) => Start::Volume(Values::Owned(
-                    vkem::io::read_volume_on(&path, &self.lattice.inner, "initial")
+                    vkem::io::read_volume_on(&path, self.lattice_def(), "initial")
                         .map_err(value_error)?,
                 )),
             }
@@ -778,10 +790,10 @@ impl Projector {
             }
             Start::Constant(x as f32)
         } else {
-            Start::Volume(values_of(py, initial, "initial", &vshape)?)
+            Start::Volume(array_values(py, initial, "initial", &vshape)?)
         };
         if let Start::Volume(v) = &start {
-            vkem::engine::check_start(&self.lattice.inner, v)
+            vkem::engine::check_start(self.lattice_def(), v)
                 .map_err(|e| value_error(e.context("initial")))?;
         }
         if matches!(start, Start::CountMatched) && data.iter().all(|&v| v == 0.0) {
@@ -821,33 +833,22 @@ impl Projector {
         // What the device thread reads: slices (the arrays stay here).
         let truth: Option<&[f32]> = truth.as_deref();
         let region: Option<&[f32]> = region.as_deref();
-        let start_volume: Option<&[f32]> = match &start {
-            Start::Volume(v) => Some(v),
-            _ => None,
-        };
-        let start_constant = match start {
-            Start::Constant(x) => Some(x),
-            _ => None,
-        };
+        let start = start.as_slices();
         let result = py.detach(|| -> anyhow::Result<_> {
             let engine = self.engine(options)?;
             if let Some(t) = truth {
                 engine.set_truth(t, region)?;
             }
-            match (start_volume, start_constant) {
-                (Some(v), _) => engine.reconstruct_from(data, v, &settings, progress),
-                (None, constant) => {
-                    let initial = match constant {
-                        Some(x) => x,
-                        None => engine.count_matched_start(data)?,
-                    };
-                    let settings = MlemSettings {
-                        initial,
-                        ..settings
-                    };
-                    engine.reconstruct(data, &settings, progress)
-                }
-            }
+            let initial = match start {
+                Start::Volume(v) => return engine.reconstruct_from(data, v, &settings, progress),
+                Start::Constant(x) => x,
+                Start::CountMatched => engine.count_matched_start(data)?,
+            };
+            let settings = MlemSettings {
+                initial,
+                ..settings
+            };
+            engine.reconstruct(data, &settings, progress)
         });
         if let Some(e) = stop.lock().unwrap_or_else(|p| p.into_inner()).take() {
             vkem::interrupt::clear();
@@ -875,11 +876,11 @@ impl Projector {
     fn __repr__(&self) -> String {
         format!(
             "Projector({}, {}, kernel={:?}, back={:?}, model={:?}, rays_per_pixel={}, device={:?})",
-            self.geometry.__repr__(),
-            self.lattice.__repr__(),
-            self.kernel.name(),
+            self.geometry().__repr__(),
+            self.lattice().__repr__(),
+            self.sampling.kernel.name(),
             self.back.name(),
-            self.model.name(),
+            self.sampling.model.name(),
             self.sampling.constants.rays,
             self.device.info.name
         )
@@ -908,8 +909,7 @@ fn read<'py>(py: Python<'py>, path: PathBuf) -> PyResult<(Bound<'py, PyAny>, Bou
             a
         }
         vkem::io::DataFile::Projections(geometry, data) => {
-            let (m, nv, nu) = projection_shape(&geometry);
-            let a = array_of(py, data, &[m, nv, nu])?;
+            let a = array_of(py, data, &projection_shape(&geometry))?;
             meta.set_item("kind", "projections")?;
             meta.set_item("geometry", Geometry { inner: geometry })?;
             a
@@ -960,7 +960,6 @@ fn write(
         match (lattice, geometry) {
             (Some(l), _) => {
                 let values = values_of(py, array, "array", &l.shape_of())?;
-                vkem::io::check_finite_values("array", &values).map_err(value_error)?;
                 if medical {
                     vkem::io::medical::write_viewer_volume(&path, &l.inner, &values, description)
                 } else {
@@ -975,9 +974,7 @@ fn write(
                         path.display()
                     )));
                 }
-                let (m, nv, nu) = projection_shape(&g.inner);
-                let values = values_of(py, array, "array", &[m, nv, nu])?;
-                vkem::io::check_finite_values("array", &values).map_err(value_error)?;
+                let values = values_of(py, array, "array", &projection_shape(&g.inner))?;
                 vkem::io::write_projections(&path, &g.inner, &values, description, None)
                     .map(|(a, b)| vec![a, b])
             }
