@@ -6,7 +6,7 @@ use vkem::experiments::paper::{run, ExperimentConfig};
 #[test]
 fn tiny_experiment_writes_a_consistent_report() {
     let device = crate::common::device();
-    let out = std::env::temp_dir().join(format!("vkem-test-experiment-{}", std::process::id()));
+    let out = crate::common::scratch("experiment");
     let config = ExperimentConfig {
         size: 16,
         angles: 10,
@@ -21,7 +21,7 @@ fn tiny_experiment_writes_a_consistent_report() {
         noiseless: true,
         seed: 4,
         small_spheres: true,
-        out: out.clone(),
+        out: out.to_path_buf(),
     };
     let report = run(&device, &config, |_, _, _| {}).unwrap();
     crate::common::assert_clean(&device);
@@ -92,11 +92,11 @@ fn tiny_experiment_writes_a_consistent_report() {
 
     // One noise level per call: the same figures as in the call of all
     // (but the seconds each iteration took).
-    let alone = out.with_extension("alone");
+    let alone = crate::common::scratch("experiment-alone");
     let level_only = ExperimentConfig {
         noiseless: false,
         small_spheres: false,
-        out: alone.clone(),
+        out: alone.to_path_buf(),
         ..config
     };
     run(&device, &level_only, |_, _, _| {}).unwrap();
@@ -126,6 +126,4 @@ fn tiny_experiment_writes_a_consistent_report() {
             "{table} of the level alone: {text}"
         );
     }
-    let _ = std::fs::remove_dir_all(&out);
-    let _ = std::fs::remove_dir_all(&alone);
 }

@@ -164,7 +164,7 @@ fn mlem_with_every_matched_pair_never_lowers_the_likelihood() {
 #[test]
 fn bench_measures_every_pair() {
     let device = device();
-    let out = std::env::temp_dir().join(format!("vkem-test-bench-{}", std::process::id()));
+    let out = scratch("bench");
     let config = vkem::experiments::bench::BenchConfig {
         size: 10,
         angles: 8,
@@ -175,7 +175,7 @@ fn bench_measures_every_pair() {
         models: vec![Model::Sampled, Model::Chord],
         kernels: vec![],
         seed: 2,
-        out: out.clone(),
+        out: out.to_path_buf(),
     };
     let rows = vkem::experiments::bench::run(&device, &config, |_| {}).unwrap();
     let pairs =
@@ -202,7 +202,6 @@ fn bench_measures_every_pair() {
     for f in ["bench.csv", "bench.md", "bench.png", "figure5.png"] {
         assert!(out.join(f).exists(), "{f}");
     }
-    let _ = std::fs::remove_dir_all(&out);
     assert_clean(&device);
 }
 

@@ -55,7 +55,6 @@ fn reconstructions_are_bit_identical_with_any_number_of_lavapipe_threads() {
             "{lattice} with LP_NUM_THREADS={threads} differs from the first run"
         );
     }
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 /// Ctrl-C during a long reconstruction: the process stops between
@@ -98,7 +97,6 @@ fn ctrl_c_leaves_no_output() {
         .collect();
     left.sort();
     assert!(left.is_empty(), "left behind: {left:?}");
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 /// `--export` writes the volume for viewers beside the native one: a CC
