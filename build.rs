@@ -1,105 +1,50 @@
-//! Compiles every shader variant in `glsl/` to SPIR-V with shaderc (glslang),
-//! reflects the bindings each one uses (spirq), and writes:
+//! Compiles every shader variant of the pass table (`src/engine/pass_table.rs`)
+//! to SPIR-V with shaderc (glslang), reflects each one (spirq), checks it
+//! against its row, and writes:
 //! - `$OUT_DIR/glsl/bindings.glsl`: the binding numbers of the resource
 //!   table (`src/engine/table.rs`), included by every shader;
 //! - `$OUT_DIR/resources.rs`: the `Resource` enum of the same table;
+//! - `$OUT_DIR/pass.rs`: the `Pass` enum, each pass's workgroup and
+//!   dispatch rule;
 //! - `$OUT_DIR/shaders.rs`: every variant with its SPIR-V, workgroup shape
-//!   and reflected binding uses, and the table that says which variant runs
-//!   which pass for which lattice, kernel, back-projector and model.
+//!   and reflected binding uses, and the table of which variant runs which
+//!   pass for which lattice, kernel, back-projector and model;
+//! - `$OUT_DIR/layouts.rs`: compile-time checks that the Rust structs
+//!   mirroring GLSL blocks have the reflected offsets and sizes;
+//! - `$OUT_DIR/kernels.rs`: the kernels of each lattice.
 //!
-//! A GLSL error fails the build with the file and line of the error; so
-//! does a shader that binds a resource with another kind than its row's.
+//! The build fails, naming the variant, on a GLSL error, on a binding of
+//! another kind than its resource row's, on an access the pass row does not
+//! declare (or a declared one no variant has), on a write of host data and
+//! on a workgroup shape other than the row's.
 
 #[path = "src/engine/table.rs"]
 #[allow(dead_code)]
 mod table;
 
+#[path = "src/engine/pass_table.rs"]
+#[allow(dead_code)]
+mod pass_table;
+
+use pass_table::{Instances, Mirror, PassRow, MIRRORS, PASSES, STEPS, TARGETS};
+use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use table::{ResourceKind, RESOURCES};
 
-/// One SPIR-V variant: a GLSL file with #defines (only where the code path
-/// or the resources it binds really differ: lattice, kernel, the gather's
-/// target, the prefilter's stage; per-run values are specialisation or push
-/// constants), and the pass it runs for which problems.
+/// One SPIR-V variant: a row's file with one variant's (and instance's)
+/// `#define`s.
 struct Variant {
     name: String,
-    file: &'static str,
-    defines: Vec<String>,
-    workgroup: [u32; 3],
+    row: &'static PassRow,
+    spec: pass_table::VariantRow,
     /// A `Pass` expression.
     pass: String,
-    /// `LatticeKind` variant, or any lattice.
-    lattice: Option<&'static str>,
-    /// `Kernel` variants, or any kernel.
-    kernels: Option<Vec<&'static str>>,
-    /// `BackProjector` variant, or any back-projector.
-    back: Option<&'static str>,
-    /// `Model` variant (sampled or chord), or any model.
-    model: Option<&'static str>,
+    defines: Vec<String>,
 }
 
-/// Per lattice: (variant suffix, #define).
-const LATTICES: [(&str, &str, &str); 2] =
-    [("CC", "LATTICE_CC", "Cc"), ("BCC", "LATTICE_BCC", "Bcc")];
-
-/// Forward kernels: (lattice, suffix, #defines, kernel), in the order
-/// `Kernel::available` lists them.
-const FORWARD: &[(&str, &str, &[&str], &str)] = &[
-    ("Cc", "NN", &["KERNEL_NN"], "Nearest"),
-    ("Cc", "TRILINEAR", &["KERNEL_TRILINEAR"], "Trilinear"),
-    ("Cc", "CUBIC", &["KERNEL_CUBIC"], "CubicBspline"),
-    (
-        "Cc",
-        "CUBIC_PREFILTERED",
-        &["KERNEL_CUBIC", "FORWARD_FROM_COEFFICIENTS"],
-        "CubicPrefiltered",
-    ),
-    ("Bcc", "NN", &["KERNEL_NN"], "Nearest"),
-    ("Bcc", "LINEAR_BOX", &["KERNEL_LINEAR_BOX"], "LinearBox"),
-    ("Bcc", "QUINTIC_BOX", &["KERNEL_QUINTIC_BOX"], "QuinticBox"),
-    (
-        "Bcc",
-        "QUINTIC_BOX_PREFILTERED",
-        &["KERNEL_QUINTIC_BOX", "FORWARD_FROM_COEFFICIENTS"],
-        "QuinticBoxPrefiltered",
-    ),
-];
-
-/// Matched gathers: (lattice, suffix, #define, kernels). A prefiltered
-/// kernel gathers with its spline; the prefilter follows (recording.rs).
-const GATHER: &[(&str, &str, &str, &[&str])] = &[
-    ("Cc", "NN", "KERNEL_NN", &["Nearest"]),
-    ("Cc", "TRILINEAR", "KERNEL_TRILINEAR", &["Trilinear"]),
-    (
-        "Cc",
-        "CUBIC",
-        "KERNEL_CUBIC",
-        &["CubicBspline", "CubicPrefiltered"],
-    ),
-    ("Bcc", "NN", "KERNEL_NN", &["Nearest"]),
-    ("Bcc", "LINEAR_BOX", "KERNEL_LINEAR_BOX", &["LinearBox"]),
-    (
-        "Bcc",
-        "QUINTIC_BOX",
-        "KERNEL_QUINTIC_BOX",
-        &["QuinticBox", "QuinticBoxPrefiltered"],
-    ),
-];
-
-/// Prefilter targets, as `PrefilterTarget` variants (their index is the
-/// GLSL `PREFILTER_TARGET`).
-const TARGETS: [&str; 3] = ["Coefficients", "Backprojection", "Sensitivity"];
-/// Chebyshev step roles, as `ChebyshevStep` variants (index = GLSL `CHEBYSHEV_STEP`).
-const STEPS: [&str; 5] = ["First", "Second", "Odd", "Even", "Last"];
-
-fn lattice_define(lattice: &str) -> &'static str {
-    LATTICES.iter().find(|l| l.2 == lattice).unwrap().1
-}
-
-fn lattice_suffix(lattice: &str) -> &'static str {
-    LATTICES.iter().find(|l| l.2 == lattice).unwrap().0
-}
+/// Lattice kinds: (`LatticeKind` variant, name suffix).
+const LATTICES: [(&str, &str); 2] = [("Cc", "CC"), ("Bcc", "BCC")];
 
 fn upper_snake(name: &str) -> String {
     let mut s = String::new();
@@ -112,325 +57,69 @@ fn upper_snake(name: &str) -> String {
     s
 }
 
+/// Every variant of every row: its variants times its instances.
 fn variants() -> Vec<Variant> {
-    let mut v = Vec::new();
-    let strings = |d: &[&str]| d.iter().map(|s| s.to_string()).collect::<Vec<_>>();
-    for &(lattice, suffix, defines, kernel) in FORWARD {
-        let mut d = vec![lattice_define(lattice).to_string()];
-        d.extend(strings(defines));
-        v.push(Variant {
-            name: format!("FORWARD_{}_{suffix}", lattice_suffix(lattice)),
-            file: "forward.comp",
-            defines: d,
-            workgroup: table::RAY_GROUP,
-            pass: "Pass::Forward".into(),
-            lattice: Some(lattice),
-            kernels: Some(vec![kernel]),
-            back: None,
-            model: Some("Sampled"),
-        });
-    }
-    for (pass, prefix, extra) in [
-        ("Backproject", "BACKPROJECT", None),
-        ("Sensitivity", "SENSITIVITY", Some("SENSITIVITY")),
-    ] {
-        for &(lattice, suffix, define, kernels) in GATHER {
-            let mut d = vec![lattice_define(lattice).to_string(), define.to_string()];
-            d.extend(extra.map(String::from));
-            v.push(Variant {
-                name: format!("{prefix}_{}_{suffix}", lattice_suffix(lattice)),
-                file: "backproject.comp",
-                defines: d,
-                workgroup: table::LATTICE_GROUP,
-                pass: format!("Pass::{pass}"),
-                lattice: Some(lattice),
-                kernels: Some(kernels.to_vec()),
-                back: Some("Matched"),
-                model: Some("Sampled"),
-            });
-        }
-        for (suffix, define, lattice) in LATTICES {
-            let mut d = vec![define.to_string()];
-            d.extend(extra.map(String::from));
-            v.push(Variant {
-                name: format!("{prefix}_VOXEL_{suffix}"),
-                file: "backproject_voxel.comp",
-                defines: d,
-                workgroup: table::LATTICE_GROUP,
-                pass: format!("Pass::{pass}"),
-                lattice: Some(lattice),
-                kernels: None,
-                back: Some("VoxelDriven"),
-                model: None,
-            });
-        }
-    }
-    // The CC nearest-neighbour forward projection in column form, for any
-    // back-projector.
-    v.push(Variant {
-        name: "FORWARD_COLUMNS_CC_NN".into(),
-        file: "forward_columns.comp",
-        defines: vec!["LATTICE_CC".into(), "KERNEL_NN".into()],
-        workgroup: table::RAY_GROUP,
-        pass: "Pass::ForwardColumns".into(),
-        lattice: Some("Cc"),
-        kernels: Some(vec!["Nearest"]),
-        back: None,
-        model: Some("Sampled"),
-    });
-    // Nearest neighbour by lattice column (matched pairs only): on CC the
-    // gather in two passes (rows binned into slices, then one invocation
-    // per column and block of slices), on BCC in one. With SENSITIVITY the
-    // same passes over ones give s = A^T 1.
-    for (name, file, pass, lattice, workgroup, sensitivity) in [
-        (
-            "BIN_ROWS_CC_NN",
-            "bin_rows.comp",
-            "BinRows",
-            "Cc",
-            table::RAY_GROUP,
-            false,
-        ),
-        (
-            "GATHER_BINNED_CC_NN",
-            "gather_binned.comp",
-            "GatherBinned",
-            "Cc",
-            table::LATTICE_GROUP,
-            false,
-        ),
-        (
-            "BIN_ONES_CC_NN",
-            "bin_rows.comp",
-            "BinOnes",
-            "Cc",
-            table::RAY_GROUP,
-            true,
-        ),
-        (
-            "GATHER_BINNED_SENSITIVITY_CC_NN",
-            "gather_binned.comp",
-            "GatherBinnedSensitivity",
-            "Cc",
-            table::LATTICE_GROUP,
-            true,
-        ),
-        (
-            "GATHER_COLUMNS_BCC_NN",
-            "gather_columns_bcc.comp",
-            "GatherColumns",
-            "Bcc",
-            table::LATTICE_GROUP,
-            false,
-        ),
-        (
-            "GATHER_COLUMNS_SENSITIVITY_BCC_NN",
-            "gather_columns_bcc.comp",
-            "GatherColumnsSensitivity",
-            "Bcc",
-            table::LATTICE_GROUP,
-            true,
-        ),
-    ] {
-        let mut defines = vec![lattice_define(lattice).to_string(), "KERNEL_NN".to_string()];
-        if sensitivity {
-            defines.push("SENSITIVITY".into());
-        }
-        // Rows binned into slices are the same for both models.
-        let model = if file == "bin_rows.comp" {
-            None
-        } else {
-            Some("Sampled")
+    let mut out = Vec::new();
+    for row in PASSES {
+        // (pass expression, name suffix, defines) of each instance.
+        let instances: Vec<(String, String, Vec<String>)> = match row.instances {
+            Instances::One => vec![(format!("Pass::{}", row.pass), String::new(), vec![])],
+            Instances::PrefilterAxes(targets) => targets
+                .iter()
+                .flat_map(|target| {
+                    let t = TARGETS.iter().position(|x| x == target).unwrap();
+                    (0..3).map(move |axis| {
+                        (
+                            format!("Pass::Prefilter(PrefilterTarget::{target}, {axis})"),
+                            format!("_{}_{}", upper_snake(target), ["X", "Y", "Z"][axis]),
+                            vec![
+                                format!("PREFILTER_TARGET={t}"),
+                                format!("PREFILTER_AXIS={axis}"),
+                            ],
+                        )
+                    })
+                })
+                .collect(),
+            Instances::ChebyshevSteps(targets) => targets
+                .iter()
+                .flat_map(|target| {
+                    let t = TARGETS.iter().position(|x| x == target).unwrap();
+                    STEPS.iter().enumerate().map(move |(s, step)| {
+                        (
+                            format!(
+                                "Pass::Chebyshev(PrefilterTarget::{target}, ChebyshevStep::{step})"
+                            ),
+                            format!("_{}_{}", upper_snake(target), upper_snake(step)),
+                            vec![
+                                format!("PREFILTER_TARGET={t}"),
+                                format!("CHEBYSHEV_STEP={s}"),
+                            ],
+                        )
+                    })
+                })
+                .collect(),
         };
-        v.push(Variant {
-            name: name.into(),
-            file,
-            defines,
-            workgroup,
-            pass: format!("Pass::{pass}"),
-            lattice: Some(lattice),
-            kernels: Some(vec!["Nearest"]),
-            back: Some("Matched"),
-            model,
-        });
-    }
-    // The chord model (nearest neighbour without a step): per ray and per
-    // point on both lattices, and CC's column forms.
-    let mut chord = |name: String, file, pass: &str, lattice, workgroup, extra: Option<&str>| {
-        let mut defines = vec![
-            lattice_define(lattice).to_string(),
-            "KERNEL_NN".to_string(),
-            "MODEL_CHORD".to_string(),
-        ];
-        defines.extend(extra.map(String::from));
-        v.push(Variant {
-            name,
-            file,
-            defines,
-            workgroup,
-            pass: format!("Pass::{pass}"),
-            lattice: Some(lattice),
-            kernels: Some(vec!["Nearest"]),
-            back: (pass != "Forward" && pass != "ForwardColumns").then_some("Matched"),
-            model: Some("Chord"),
-        });
-    };
-    for (suffix, _, lattice) in LATTICES {
-        chord(
-            format!("FORWARD_{suffix}_CHORD"),
-            "forward.comp",
-            "Forward",
-            lattice,
-            table::RAY_GROUP,
-            None,
-        );
-        for (pass, prefix, extra) in [
-            ("Backproject", "BACKPROJECT", None),
-            ("Sensitivity", "SENSITIVITY", Some("SENSITIVITY")),
-        ] {
-            chord(
-                format!("{prefix}_{suffix}_CHORD"),
-                "backproject.comp",
-                pass,
-                lattice,
-                table::LATTICE_GROUP,
-                extra,
-            );
+        for spec in row.variants {
+            for (pass, suffix, instance_defines) in &instances {
+                let mut name = row.name.to_string();
+                if !spec.suffix.is_empty() {
+                    name = format!("{name}_{}", spec.suffix);
+                }
+                name.push_str(suffix);
+                let mut defines: Vec<String> = spec.defines.iter().map(|d| d.to_string()).collect();
+                defines.extend(row.defines.iter().map(|d| d.to_string()));
+                defines.extend(instance_defines.iter().cloned());
+                out.push(Variant {
+                    name,
+                    row,
+                    spec: *spec,
+                    pass: pass.clone(),
+                    defines,
+                });
+            }
         }
     }
-    chord(
-        "FORWARD_COLUMNS_CC_CHORD".into(),
-        "forward_columns.comp",
-        "ForwardColumns",
-        "Cc",
-        table::RAY_GROUP,
-        None,
-    );
-    for (name, file, pass, lattice, extra) in [
-        (
-            "GATHER_BINNED_CC_CHORD",
-            "gather_binned.comp",
-            "GatherBinned",
-            "Cc",
-            None,
-        ),
-        (
-            "GATHER_BINNED_SENSITIVITY_CC_CHORD",
-            "gather_binned.comp",
-            "GatherBinnedSensitivity",
-            "Cc",
-            Some("SENSITIVITY"),
-        ),
-        (
-            "GATHER_COLUMNS_BCC_CHORD",
-            "gather_columns_bcc.comp",
-            "GatherColumns",
-            "Bcc",
-            None,
-        ),
-        (
-            "GATHER_COLUMNS_SENSITIVITY_BCC_CHORD",
-            "gather_columns_bcc.comp",
-            "GatherColumnsSensitivity",
-            "Bcc",
-            Some("SENSITIVITY"),
-        ),
-    ] {
-        chord(
-            name.into(),
-            file,
-            pass,
-            lattice,
-            table::LATTICE_GROUP,
-            extra,
-        );
-    }
-    // Opposite angles of the chord model: the partners' projections
-    // mirrored from the firsts', the partners' corrections folded into
-    // the firsts'.
-    for (name, file, pass) in [
-        ("MIRROR_MODEL", "mirror_model.comp", "MirrorModel"),
-        ("FOLD_RATIOS", "fold_ratios.comp", "FoldRatios"),
-    ] {
-        v.push(Variant {
-            name: name.into(),
-            file,
-            defines: vec![],
-            workgroup: table::RAY_GROUP,
-            pass: format!("Pass::{pass}"),
-            lattice: None,
-            kernels: Some(vec!["Nearest"]),
-            back: Some("Matched"),
-            model: Some("Chord"),
-        });
-    }
-    for (name, file, pass, workgroup) in [
-        (
-            "CORRECTION",
-            "correction.comp",
-            "Correction",
-            table::CORRECTION_GROUP,
-        ),
-        ("UPDATE", "update.comp", "Update", table::LATTICE_GROUP),
-        ("METRICS", "metrics.comp", "Metrics", table::LATTICE_GROUP),
-        (
-            "PROJECTION_TOTAL",
-            "projection_total.comp",
-            "ProjectionTotal",
-            table::LATTICE_GROUP,
-        ),
-    ] {
-        v.push(Variant {
-            name: name.into(),
-            file,
-            defines: vec![],
-            workgroup,
-            pass: format!("Pass::{pass}"),
-            lattice: None,
-            kernels: None,
-            back: None,
-            model: None,
-        });
-    }
-    for (t, target) in TARGETS.iter().enumerate() {
-        for axis in 0..3 {
-            v.push(Variant {
-                name: format!(
-                    "PREFILTER_{}_{}",
-                    upper_snake(target),
-                    ["X", "Y", "Z"][axis]
-                ),
-                file: "prefilter.comp",
-                defines: vec![
-                    format!("PREFILTER_TARGET={t}"),
-                    format!("PREFILTER_AXIS={axis}"),
-                ],
-                workgroup: table::LINE_GROUP,
-                pass: format!("Pass::Prefilter(PrefilterTarget::{target}, {axis})"),
-                lattice: Some("Cc"),
-                kernels: Some(vec!["CubicPrefiltered"]),
-                back: None,
-                model: None,
-            });
-        }
-        for (s, step) in STEPS.iter().enumerate() {
-            v.push(Variant {
-                name: format!("CHEBYSHEV_{}_{}", upper_snake(target), upper_snake(step)),
-                file: "prefilter_bcc.comp",
-                defines: vec![
-                    format!("PREFILTER_TARGET={t}"),
-                    format!("CHEBYSHEV_STEP={s}"),
-                ],
-                workgroup: table::LATTICE_GROUP,
-                pass: format!("Pass::Chebyshev(PrefilterTarget::{target}, ChebyshevStep::{step})"),
-                lattice: Some("Bcc"),
-                kernels: Some(vec!["QuinticBoxPrefiltered"]),
-                back: None,
-                model: None,
-            });
-        }
-    }
-    v
+    out
 }
 
 /// The generated `bindings.glsl`.
@@ -446,7 +135,7 @@ fn bindings_glsl() -> String {
     writeln!(
         s,
         "\n#define COUNTERS_PER_SLOT {}\n#define SLICE_BLOCK {}\n#define ROW_BLOCK {}\n\n\
-         // The workgroup shape of this variant (table.rs), #defined by build.rs.\n\
+         // The workgroup shape of this variant (pass_table.rs), #defined by build.rs.\n\
          layout(local_size_x = WORKGROUP_X, local_size_y = WORKGROUP_Y, local_size_z = WORKGROUP_Z) in;\n\
          #define WORKGROUP_INVOCATIONS (WORKGROUP_X * WORKGROUP_Y * WORKGROUP_Z)\n\n\
          #include \"pass_constants.glsl\"\n\n#endif",
@@ -477,19 +166,21 @@ fn resources_rs() -> String {
     s
 }
 
-/// The kernels of each lattice (`Kernel::available`): those with a forward
-/// variant, in the table's order.
+/// The kernels of each lattice (`Kernel::available`): those of the forward
+/// row's sampled variants, in the table's order.
 fn kernels_rs() -> String {
-    let mut s = String::from("// Generated by build.rs from its FORWARD table.\n");
-    for (_, _, lattice) in LATTICES {
-        let list: Vec<String> = FORWARD
+    let forward = PASSES.iter().find(|r| r.pass == "Forward").unwrap();
+    let mut s = String::from("// Generated by build.rs from the pass table's forward row.\n");
+    for (lattice, _) in LATTICES {
+        let list: Vec<String> = forward
+            .variants
             .iter()
-            .filter(|f| f.0 == lattice)
-            .map(|f| format!("Kernel::{}", f.3))
+            .filter(|v| v.lattice == Some(lattice) && v.model == Some("Sampled"))
+            .flat_map(|v| v.kernels.unwrap().iter().map(|k| format!("Kernel::{k}")))
             .collect();
         writeln!(
             s,
-            "/// The kernels on {lattice}, in build.rs's table order.\nconst {}_KERNELS: &[Kernel] = &[{}];",
+            "/// The kernels on {lattice}, in the pass table's order.\nconst {}_KERNELS: &[Kernel] = &[{}];",
             lattice.to_uppercase(),
             list.join(", ")
         )
@@ -498,48 +189,312 @@ fn kernels_rs() -> String {
     s
 }
 
-/// (binding, read, written) of every descriptor the variant's entry point uses.
-fn reflect(name: &str, spirv: &[u32]) -> Vec<(usize, bool, bool)> {
-    use spirq::ty::{AccessType, DescriptorType};
+/// The generated `Pass` enum and each pass's workgroup and dispatch rule
+/// (every row of a pass must agree on both).
+fn pass_rs() -> String {
+    let mut names: Vec<&PassRow> = Vec::new();
+    for row in PASSES {
+        match names.iter().find(|r| r.pass == row.pass) {
+            Some(first) => assert!(
+                first.workgroup == row.workgroup && first.threads == row.threads,
+                "pass table: the rows of {} differ in workgroup or threads",
+                row.pass
+            ),
+            None => names.push(row),
+        }
+    }
+    let mut s = String::from(
+        "// Generated by build.rs from src/engine/pass_table.rs: do not edit.\n\n\
+         /// The compute passes, one pipeline each (a row of the pass table).\n\
+         #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]\npub enum Pass {\n",
+    );
+    let payload = |row: &PassRow| match row.instances {
+        Instances::One => "",
+        Instances::PrefilterAxes(_) => "(PrefilterTarget, u8)",
+        Instances::ChebyshevSteps(_) => "(PrefilterTarget, ChebyshevStep)",
+    };
+    let pattern = |row: &PassRow| match row.instances {
+        Instances::One => format!("Pass::{}", row.pass),
+        _ => format!("Pass::{}(..)", row.pass),
+    };
+    for row in &names {
+        writeln!(s, "    /// {}\n    {}{},", row.doc, row.pass, payload(row)).unwrap();
+    }
+    s.push_str(
+        "}\n\nimpl Pass {\n    /// The workgroup shape of its variants (their reflected `LocalSize`).\n    \
+         pub fn workgroup(self) -> [u32; 3] {\n        match self {\n",
+    );
+    for row in &names {
+        writeln!(s, "            {} => {:?},", pattern(row), row.workgroup).unwrap();
+    }
+    s.push_str(
+        "        }\n    }\n\n    /// What one invocation covers, which sizes its dispatch.\n    \
+         pub fn threads(self) -> Threads {\n        match self {\n",
+    );
+    for row in &names {
+        writeln!(
+            s,
+            "            {} => Threads::{:?},",
+            pattern(row),
+            row.threads
+        )
+        .unwrap();
+    }
+    s.push_str("        }\n    }\n}\n");
+    s
+}
+
+/// A mirrored block's (member name, offset) and size.
+type Layout = (Vec<(String, usize)>, usize);
+
+/// What reflection found in one variant.
+struct Reflected {
+    /// (binding, read, written) of every descriptor its entry point uses.
+    uses: Vec<(usize, bool, bool)>,
+    local_size: [u32; 3],
+    /// Per mirrored block (its `MIRRORS` index): (member name, offset) and
+    /// the size (a runtime array's stride for `Mirror::Elements`).
+    layouts: BTreeMap<usize, Layout>,
+}
+
+fn struct_layout(name: &str, ty: &spirq::ty::Type) -> Layout {
+    use spirq::ty::{SpirvType, Type};
+    let Type::Struct(st) = ty else {
+        panic!("shader variant {name}: a mirrored block is a {ty:?}, not a struct")
+    };
+    let members = st
+        .members
+        .iter()
+        .map(|m| (m.name.clone().unwrap_or_default(), m.offset.unwrap_or(0)))
+        .collect();
+    (members, st.min_nbyte().unwrap_or(0))
+}
+
+fn reflect(name: &str, spirv: &[u32]) -> Reflected {
+    use spirq::constant::ConstantValue;
+    use spirq::ty::{AccessType, DescriptorType, Type};
+    use spirq::var::Variable;
     let entries = spirq::ReflectConfig::new()
         .spv(spirv)
         .ref_all_rscs(false)
         .reflect()
         .unwrap_or_else(|e| panic!("shader variant {name}: SPIR-V reflection failed: {e}"));
     assert_eq!(entries.len(), 1, "shader variant {name}: one entry point");
+    let entry = &entries[0];
     let mut uses = Vec::new();
-    for var in &entries[0].vars {
-        let spirq::var::Variable::Descriptor {
-            desc_bind, desc_ty, ..
-        } = var
-        else {
-            continue;
-        };
-        let binding = desc_bind.bind() as usize;
-        assert!(
-            desc_bind.set() == 0 && binding < RESOURCES.len(),
-            "shader variant {name}: set {} binding {binding} is not in the resource table",
-            desc_bind.set()
-        );
-        let row = &RESOURCES[binding];
-        let (kind, access) = match desc_ty {
-            DescriptorType::UniformBuffer() => (ResourceKind::UniformBuffer, AccessType::ReadOnly),
-            DescriptorType::StorageBuffer(a) => (ResourceKind::StorageBuffer, *a),
-            DescriptorType::StorageImage(a) => (ResourceKind::StorageImage, *a),
-            other => panic!("shader variant {name}: binding {binding} is a {other:?}"),
-        };
-        assert!(
-            kind == row.kind,
-            "shader variant {name}: binding {binding} ({}) is bound as {kind:?}, the table says {:?}",
-            row.name,
-            row.kind
-        );
-        let read = matches!(access, AccessType::ReadOnly | AccessType::ReadWrite);
-        let written = matches!(access, AccessType::WriteOnly | AccessType::ReadWrite);
-        uses.push((binding, read, written));
+    let mut layouts = BTreeMap::new();
+    for var in &entry.vars {
+        match var {
+            Variable::Descriptor {
+                desc_bind,
+                desc_ty,
+                ty,
+                ..
+            } => {
+                let binding = desc_bind.bind() as usize;
+                assert!(
+                    desc_bind.set() == 0 && binding < RESOURCES.len(),
+                    "shader variant {name}: set {} binding {binding} is not in the resource table",
+                    desc_bind.set()
+                );
+                let row = &RESOURCES[binding];
+                let (kind, access) = match desc_ty {
+                    DescriptorType::UniformBuffer() => {
+                        (ResourceKind::UniformBuffer, AccessType::ReadOnly)
+                    }
+                    DescriptorType::StorageBuffer(a) => (ResourceKind::StorageBuffer, *a),
+                    DescriptorType::StorageImage(a) => (ResourceKind::StorageImage, *a),
+                    other => panic!("shader variant {name}: binding {binding} is a {other:?}"),
+                };
+                assert!(
+                    kind == row.kind,
+                    "shader variant {name}: binding {binding} ({}) is bound as {kind:?}, the table says {:?}",
+                    row.name,
+                    row.kind
+                );
+                let read = matches!(access, AccessType::ReadOnly | AccessType::ReadWrite);
+                let written = matches!(access, AccessType::WriteOnly | AccessType::ReadWrite);
+                uses.push((binding, read, written));
+                for (i, (_, mirror)) in MIRRORS.iter().enumerate() {
+                    match *mirror {
+                        Mirror::Block(r) if r == row.name => {
+                            layouts.insert(i, struct_layout(name, ty));
+                        }
+                        Mirror::Elements(r) if r == row.name => {
+                            let Type::Struct(st) = ty else {
+                                panic!("shader variant {name}: {r} is not a block")
+                            };
+                            let stride = match st.members.as_slice() {
+                                [m] => match &m.ty {
+                                    Type::Array(a) if a.nelement.is_none() => a.stride,
+                                    _ => None,
+                                },
+                                _ => None,
+                            };
+                            let stride = stride.unwrap_or_else(|| {
+                                panic!("shader variant {name}: {r} is not one runtime array")
+                            });
+                            layouts.insert(i, (vec![], stride));
+                        }
+                        _ => {}
+                    }
+                }
+            }
+            Variable::PushConstant { ty, .. } => {
+                for (i, (_, mirror)) in MIRRORS.iter().enumerate() {
+                    if matches!(mirror, Mirror::PushConstants) {
+                        layouts.insert(i, struct_layout(name, ty));
+                    }
+                }
+            }
+            _ => {}
+        }
     }
     uses.sort();
-    uses
+    let mut local_size = None;
+    for mode in &entry.exec_modes {
+        if mode.exec_mode == spirq::spirv::ExecutionMode::LocalSize {
+            let size: Vec<u32> = mode
+                .operands
+                .iter()
+                .map(|c| match &c.value {
+                    ConstantValue::U32(x) => *x,
+                    ConstantValue::S32(x) => *x as u32,
+                    ConstantValue::Typeless(b) if b.len() == 4 => {
+                        u32::from_le_bytes([b[0], b[1], b[2], b[3]])
+                    }
+                    other => panic!("shader variant {name}: LocalSize operand {other:?}"),
+                })
+                .collect();
+            local_size = Some([size[0], size[1], size[2]]);
+        }
+    }
+    Reflected {
+        uses,
+        local_size: local_size
+            .unwrap_or_else(|| panic!("shader variant {name}: no LocalSize execution mode")),
+        layouts,
+    }
+}
+
+/// The compile-time checks of the mirrored structs: every reflected member
+/// at the offset of the Rust field of its name, and the same size; the
+/// variants that see a block must agree on its layout.
+fn layouts_rs(reflected: &[(&Variant, &Reflected)], named: &[Reflected]) -> String {
+    let mut s = String::from(
+        "// Generated by build.rs from the reflected SPIR-V: the Rust structs that\n\
+         // mirror GLSL blocks (pass_table.rs, MIRRORS) have their offsets and sizes.\n",
+    );
+    for (i, (path, mirror)) in MIRRORS.iter().enumerate() {
+        let mut seen: Option<(&str, &Layout)> = None;
+        for (v, r) in reflected {
+            if let Some(layout) = r.layouts.get(&i) {
+                match seen {
+                    Some((first, l)) => assert!(
+                        l == layout,
+                        "shader variants {first} and {} disagree on the layout mirrored by {path}",
+                        v.name
+                    ),
+                    None => seen = Some((&v.name, layout)),
+                }
+            }
+        }
+        let (first, (members, size)) =
+            seen.unwrap_or_else(|| panic!("no shader variant uses the block mirrored by {path}"));
+        // The names from the unoptimised compile, the same offsets.
+        let (names, named_size) = &named[i].layouts[&i];
+        let offsets = |m: &[(String, usize)]| m.iter().map(|x| x.1).collect::<Vec<_>>();
+        assert!(
+            offsets(names) == offsets(members) && named_size == size,
+            "the unoptimised {first} lays out the block of {path} otherwise"
+        );
+        let members = names;
+        writeln!(s, "\n// {path} ({mirror:?}, as {first} sees it).").unwrap();
+        for (member, offset) in members {
+            assert!(
+                !member.is_empty(),
+                "{first}: a member of {path}'s block has no name"
+            );
+            writeln!(
+                s,
+                "const _: () = assert!(\n    std::mem::offset_of!({path}, {member}) == {offset},\n    \
+                 \"{path}::{member} is not at the GLSL block's offset {offset}\"\n);"
+            )
+            .unwrap();
+        }
+        let what = match mirror {
+            Mirror::Elements(_) => "array stride",
+            _ => "block size",
+        };
+        writeln!(
+            s,
+            "const _: () = assert!(\n    std::mem::size_of::<{path}>() == {size},\n    \
+             \"{path} is not the GLSL {what} of {size} bytes\"\n);"
+        )
+        .unwrap();
+    }
+    s
+}
+
+/// `v`'s SPIR-V; `optimise` off keeps the debug names (the members of the
+/// mirrored blocks), which the optimiser strips.
+fn compile(
+    compiler: &shaderc::Compiler,
+    dirs: &[PathBuf; 2],
+    glsl: &Path,
+    v: &Variant,
+    optimise: bool,
+) -> Vec<u32> {
+    let path = glsl.join(v.row.file);
+    let source = std::fs::read_to_string(&path)
+        .unwrap_or_else(|e| panic!("cannot read {}: {e}", path.display()));
+    let mut options = shaderc::CompileOptions::new().expect("shaderc: cannot create options");
+    options.set_target_env(
+        shaderc::TargetEnv::Vulkan,
+        shaderc::EnvVersion::Vulkan1_1 as u32,
+    );
+    options.set_optimization_level(if optimise {
+        shaderc::OptimizationLevel::Performance
+    } else {
+        shaderc::OptimizationLevel::Zero
+    });
+    options.set_warnings_as_errors();
+    for (axis, n) in ["X", "Y", "Z"].iter().zip(v.row.workgroup) {
+        options.add_macro_definition(&format!("WORKGROUP_{axis}"), Some(&format!("{n}u")));
+    }
+    for d in &v.defines {
+        let (key, value) = d.split_once('=').unwrap_or((d, "1"));
+        options.add_macro_definition(key, Some(value));
+    }
+    let dirs = dirs.clone();
+    options.set_include_callback(move |requested, _kind, _from, _depth| {
+        let p = dirs
+            .iter()
+            .map(|d| d.join(requested))
+            .find(|p| p.exists())
+            .ok_or_else(|| format!("cannot include {requested}: not in {dirs:?}"))?;
+        std::fs::read_to_string(&p)
+            .map(|content| shaderc::ResolvedInclude {
+                resolved_name: p.display().to_string(),
+                content,
+            })
+            .map_err(|e| format!("cannot include {}: {e}", p.display()))
+    });
+    let artifact = compiler
+        .compile_into_spirv(
+            &source,
+            shaderc::ShaderKind::Compute,
+            &path.display().to_string(),
+            "main",
+            Some(&options),
+        )
+        .unwrap_or_else(|e| {
+            panic!(
+                "shader variant {} ({}, {:?}):\n{e}",
+                v.name, v.row.file, v.defines
+            )
+        });
+    artifact.as_binary().to_vec()
 }
 
 fn main() {
@@ -550,6 +505,7 @@ fn main() {
     println!("cargo:rerun-if-changed=glsl");
     println!("cargo:rerun-if-changed=build.rs");
     println!("cargo:rerun-if-changed=src/engine/table.rs");
+    println!("cargo:rerun-if-changed=src/engine/pass_table.rs");
     for entry in std::fs::read_dir(&include_dir).unwrap() {
         println!("cargo:rerun-if-changed={}", entry.unwrap().path().display());
     }
@@ -559,65 +515,64 @@ fn main() {
     std::fs::write(generated_include.join("bindings.glsl"), bindings_glsl()).unwrap();
     std::fs::write(out.join("resources.rs"), resources_rs()).unwrap();
     std::fs::write(out.join("kernels.rs"), kernels_rs()).unwrap();
+    std::fs::write(out.join("pass.rs"), pass_rs()).unwrap();
 
     let compiler = shaderc::Compiler::new().expect("shaderc: cannot create a compiler");
-    let mut table = String::from("// Generated by build.rs from its variant table.\n\n");
+    let dirs = [generated_include.clone(), include_dir.clone()];
+    let variants = variants();
+    let compiled: Vec<(Vec<u32>, Reflected)> = variants
+        .iter()
+        .map(|v| {
+            let spirv = compile(&compiler, &dirs, &glsl, v, true);
+            let reflected = reflect(&v.name, &spirv);
+            (spirv, reflected)
+        })
+        .collect();
+    let reflected: Vec<(&Variant, &Reflected)> =
+        variants.iter().zip(compiled.iter().map(|c| &c.1)).collect();
+    let mut problems: Vec<String> = reflected
+        .iter()
+        .flat_map(|(v, r)| pass_table::undeclared(v.row, &v.name, &r.uses, r.local_size))
+        .collect();
+    for row in PASSES {
+        let uses: Vec<&[(usize, bool, bool)]> = reflected
+            .iter()
+            .filter(|(v, _)| std::ptr::eq(v.row, row))
+            .map(|(_, r)| r.uses.as_slice())
+            .collect();
+        problems.extend(pass_table::unused_declarations(row, &uses));
+    }
+    assert!(
+        problems.is_empty(),
+        "the SPIR-V disagrees with the pass table (src/engine/pass_table.rs):\n  {}",
+        problems.join("\n  ")
+    );
+    // The optimiser strips member names: the first variant that sees each
+    // mirrored block is compiled once more without it, for the names.
+    let named: Vec<Reflected> = (0..MIRRORS.len())
+        .map(|i| {
+            let v = reflected
+                .iter()
+                .find(|(_, r)| r.layouts.contains_key(&i))
+                .unwrap_or_else(|| panic!("no shader variant uses the block of {}", MIRRORS[i].0))
+                .0;
+            reflect(&v.name, &compile(&compiler, &dirs, &glsl, v, false))
+        })
+        .collect();
+    std::fs::write(out.join("layouts.rs"), layouts_rs(&reflected, &named)).unwrap();
+
+    let mut table = String::from("// Generated by build.rs from the pass table.\n\n");
     let mut all =
         String::from("/// Every compiled variant.\npub const ALL: &[ShaderVariant] = &[\n");
     let mut passes = String::from(
         "/// Which variant runs which pass, for which problems (generated from\n\
-         /// build.rs's variant table).\npub const PASS_VARIANTS: &[PassVariant] = &[\n",
+         /// the pass table).\npub const PASS_VARIANTS: &[PassVariant] = &[\n",
     );
-    for v in variants() {
-        let path = glsl.join(v.file);
-        let source = std::fs::read_to_string(&path)
-            .unwrap_or_else(|e| panic!("cannot read {}: {e}", path.display()));
-        let mut options = shaderc::CompileOptions::new().expect("shaderc: cannot create options");
-        options.set_target_env(
-            shaderc::TargetEnv::Vulkan,
-            shaderc::EnvVersion::Vulkan1_1 as u32,
-        );
-        options.set_optimization_level(shaderc::OptimizationLevel::Performance);
-        options.set_warnings_as_errors();
-        for (axis, n) in ["X", "Y", "Z"].iter().zip(v.workgroup) {
-            options.add_macro_definition(&format!("WORKGROUP_{axis}"), Some(&format!("{n}u")));
-        }
-        for d in &v.defines {
-            let (key, value) = d.split_once('=').unwrap_or((d, "1"));
-            options.add_macro_definition(key, Some(value));
-        }
-        let dirs = [generated_include.clone(), include_dir.clone()];
-        options.set_include_callback(move |requested, _kind, _from, _depth| {
-            let p = dirs
-                .iter()
-                .map(|d| d.join(requested))
-                .find(|p| p.exists())
-                .ok_or_else(|| format!("cannot include {requested}: not in {dirs:?}"))?;
-            std::fs::read_to_string(&p)
-                .map(|content| shaderc::ResolvedInclude {
-                    resolved_name: p.display().to_string(),
-                    content,
-                })
-                .map_err(|e| format!("cannot include {}: {e}", p.display()))
-        });
-        let artifact = compiler
-            .compile_into_spirv(
-                &source,
-                shaderc::ShaderKind::Compute,
-                &path.display().to_string(),
-                "main",
-                Some(&options),
-            )
-            .unwrap_or_else(|e| {
-                panic!(
-                    "shader variant {} ({}, {:?}):\n{e}",
-                    v.name, v.file, v.defines
-                )
-            });
-        let uses = reflect(&v.name, artifact.as_binary());
+    for (v, (spirv, r)) in variants.iter().zip(&compiled) {
         let spv = out.join(format!("{}.spv", v.name.to_lowercase()));
-        std::fs::write(&spv, artifact.as_binary_u8()).expect("cannot write SPIR-V");
-        write_variant(&mut table, &v, &uses, &spv);
+        let bytes: Vec<u8> = spirv.iter().flat_map(|w| w.to_le_bytes()).collect();
+        std::fs::write(&spv, bytes).expect("cannot write SPIR-V");
+        write_variant(&mut table, v, r, &spv);
         writeln!(all, "    {},", v.name).unwrap();
         let opt = |o: Option<String>| o.map_or("None".to_string(), |s| format!("Some({s})"));
         writeln!(
@@ -625,13 +580,13 @@ fn main() {
             "    PassVariant {{\n        pass: {},\n        lattice: {},\n        kernels: {},\n        \
              back: {},\n        model: {},\n        variant: {},\n    }},",
             v.pass,
-            opt(v.lattice.map(|l| format!("LatticeKind::{l}"))),
-            opt(v.kernels.as_ref().map(|k| {
+            opt(v.spec.lattice.map(|l| format!("LatticeKind::{l}"))),
+            opt(v.spec.kernels.map(|k| {
                 let list: Vec<String> = k.iter().map(|k| format!("Kernel::{k}")).collect();
                 format!("&[{}]", list.join(", "))
             })),
-            opt(v.back.map(|b| format!("BackProjector::{b}"))),
-            opt(v.model.map(|m| format!("Model::{m}"))),
+            opt(v.row.back.map(|b| format!("BackProjector::{b}"))),
+            opt(v.spec.model.map(|m| format!("Model::{m}"))),
             v.name
         )
         .unwrap();
@@ -643,8 +598,9 @@ fn main() {
     std::fs::write(out.join("shaders.rs"), table).expect("cannot write shaders.rs");
 }
 
-fn write_variant(table: &mut String, v: &Variant, uses: &[(usize, bool, bool)], spv: &Path) {
-    let uses: Vec<String> = uses
+fn write_variant(table: &mut String, v: &Variant, r: &Reflected, spv: &Path) {
+    let uses: Vec<String> = r
+        .uses
         .iter()
         .map(|&(b, read, written)| {
             format!(
@@ -653,16 +609,17 @@ fn write_variant(table: &mut String, v: &Variant, uses: &[(usize, bool, bool)], 
             )
         })
         .collect();
+    let row = PASSES.iter().position(|r| std::ptr::eq(r, v.row)).unwrap();
     writeln!(
         table,
         "/// `glsl/{file}` with {defines:?}.\npub const {name}: ShaderVariant = ShaderVariant {{\n    \
-         name: {name:?},\n    file: {file:?},\n    defines: &{defines:?},\n    \
+         name: {name:?},\n    file: {file:?},\n    row: {row},\n    defines: &{defines:?},\n    \
          workgroup: {workgroup:?},\n    uses: &[{uses}],\n    \
          spirv: include_bytes!({spv:?}),\n}};\n",
         name = v.name,
-        file = v.file,
+        file = v.row.file,
         defines = v.defines,
-        workgroup = v.workgroup,
+        workgroup = r.local_size,
         uses = uses.join(", "),
         spv = spv.display().to_string()
     )

@@ -269,12 +269,14 @@ impl Engine {
         let mut initial_log_likelihood = f64::NAN;
         let mut done = 0;
         while done < total {
-            ensure!(
-                !crate::interrupt::requested(),
-                "interrupted (Ctrl-C) after iteration {} of {}; nothing was written",
-                done / subsets,
-                settings.iterations
-            );
+            if crate::interrupt::requested() {
+                return Err(crate::error::Interrupted(format!(
+                    "interrupted (Ctrl-C) after iteration {} of {}; nothing was written",
+                    done / subsets,
+                    settings.iterations
+                ))
+                .into());
+            }
             let n = per_submit.min(total - done);
             let ops = osem_ops(
                 done,
@@ -357,7 +359,7 @@ impl Engine {
             .chunks_exact(4)
             .map(|c| [c[0], c[1], c[2], c[3]])
             .collect();
-        let g = (self.dispatches.metrics[0] * self.dispatches.metrics[1]) as usize;
+        let g = self.dispatches.metrics_groups() as usize;
         let n = self.sampling.lattice.len() as f64;
         // The pass sums errors in the data-scaled units.
         let scale = f64::from(self.data_scale);
@@ -386,8 +388,8 @@ impl Engine {
         let totals = self.download(Resource::ProjectionTotals)?;
         let counters: Vec<u32> = self.download_as(Resource::Counters)?;
         let sum = |v: &[f32]| v.iter().map(|&v| f64::from(v)).sum::<f64>();
-        let g = self.dispatches.correction[0] as usize;
-        let t = self.dispatches.lattice.iter().product::<u32>() as usize;
+        let g = self.dispatches.correction_groups() as usize;
+        let t = self.dispatches.point_groups() as usize;
         // The partials are the log-likelihood divided by the data scale;
         // with the zero-ray skip the correction leaves out every ray's -p,
         // whose sum is the slot's projection total (0 without the skip).

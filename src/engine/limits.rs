@@ -2,15 +2,11 @@
 //! the device's image and workgroup limits, its memory, and lavapipe's loop
 //! limit, with the loop budget that splits a gather over angles.
 
-use super::recording::GatherForm;
-use super::resources::Problem;
 use super::table::{ROW_BLOCK, SLICE_BLOCK};
 use crate::model::chord::Model;
 use crate::model::geometry::Sampling;
 use crate::model::kernel::{BackProjector, Kernel};
 use crate::model::lattice::LatticeKind;
-use crate::vk::Device;
-use anyhow::{ensure, Result};
 
 /// Loop iterations one shader invocation may run: lavapipe (llvmpipe) ends
 /// every loop of an invocation once their iterations together reach 65535
@@ -75,7 +71,7 @@ fn samples_per_sub_ray(sampling: &Sampling, f: &Footprint) -> u64 {
 }
 
 /// Upper bound on the loop iterations of one gather invocation per angle.
-fn gather_iterations_per_angle(sampling: &Sampling) -> u64 {
+pub(crate) fn gather_iterations_per_angle(sampling: &Sampling) -> u64 {
     let f = Footprint::of(sampling);
     let samples = samples_per_sub_ray(sampling, &f);
     1 + f.rows * (1 + f.pixels * (1 + f.rays * (1 + f.rays * (1 + samples))))
@@ -84,7 +80,7 @@ fn gather_iterations_per_angle(sampling: &Sampling) -> u64 {
 /// Upper bound on the loop iterations of one slice-binned gather invocation
 /// per angle (gather_binned.comp: pixels, sub-rays, samples, then the block's
 /// slices), and of one bin_rows invocation (rows, sub-rays).
-fn binned_iterations_per_angle(sampling: &Sampling) -> (u64, u64) {
+pub(crate) fn binned_iterations_per_angle(sampling: &Sampling) -> (u64, u64) {
     let f = Footprint::of(sampling);
     let samples = samples_per_sub_ray(sampling, &f);
     let gather = 1 + f.pixels * (1 + f.rays * (1 + samples) + u64::from(SLICE_BLOCK));
@@ -137,7 +133,7 @@ pub(crate) fn slice_binned_applies(sampling: &Sampling, back: BackProjector, bud
 /// Upper bound on the loop iterations of one BCC column-gather invocation
 /// per angle (gather_columns_bcc.comp: the union of the even and the odd
 /// point's footprints, then the rows of the block and their sub-rays).
-fn bcc_column_iterations_per_angle(sampling: &Sampling) -> u64 {
+pub(crate) fn bcc_column_iterations_per_angle(sampling: &Sampling) -> u64 {
     let c = &sampling.constants;
     let f = Footprint::of(sampling);
     // The odd point sits (a/2, a/2) from the even one: less than a away
@@ -218,127 +214,4 @@ pub fn forward_iterations(sampling: &Sampling) -> u64 {
         }
     };
     rays * (1 + per_ray) + u64::from(c.rays)
-}
-
-/// Checks a problem against the device's limits before anything is allocated.
-pub(crate) fn check_limits(device: &Device, problem: &Problem) -> Result<()> {
-    let sampling = problem.sampling;
-    let l = &device.info.limits;
-    let dims = sampling.lattice.dims;
-    let max3d = l.max_image_dimension3_d;
-    for (axis, n) in ["x", "y", "z"].iter().zip(dims) {
-        ensure!(
-            n <= max3d,
-            "lattice storage {dims:?}: {n} texels along {axis} exceeds the device's \
-             maxImageDimension3D = {max3d}"
-        );
-    }
-    let data_bytes = sampling.geometry.len() as u64 * 4;
-    let g = &sampling.geometry;
-    for (what, n) in [
-        ("Nu", g.nu),
-        ("Nv", g.nv),
-        ("angles", g.angles.len() as u32),
-    ] {
-        ensure!(
-            n <= max3d,
-            "the projection set is stored as a 3D image of Nu x Nv x angles = {} x {} x {}: \
-             {what} = {n} exceeds the device's maxImageDimension3D = {max3d}",
-            g.nu,
-            g.nv,
-            g.angles.len()
-        );
-    }
-    ensure!(
-        sampling.geometry.len() < u32::MAX as usize,
-        "projection set of {} values exceeds 2^32 - 1",
-        sampling.geometry.len()
-    );
-    let counts = l.max_compute_work_group_count;
-    let m = sampling.geometry.angles.len() as u32;
-    ensure!(
-        m <= counts[2],
-        "{m} angles exceed the device's maxComputeWorkGroupCount[2] = {}",
-        counts[2]
-    );
-    // A single gather angle or forward ray beyond lavapipe's loop limit
-    // would come out silently short: refuse it there.
-    if device.info.name.contains("llvmpipe") {
-        // The bound of the gather this problem runs (the column forms are
-        // chosen only within the budget, so they never refuse).
-        let gather = match problem.dispatches.gather {
-            GatherForm::SliceBinned { .. } => {
-                let (binned, bins) = binned_iterations_per_angle(sampling);
-                binned.max(bins)
-            }
-            GatherForm::BccColumns { .. } => bcc_column_iterations_per_angle(sampling),
-            GatherForm::PerPoint => gather_iterations_per_angle(sampling),
-        };
-        let forward = forward_iterations(sampling);
-        ensure!(
-            gather <= 65_535 && forward <= 65_535,
-            "on lavapipe one shader invocation stops after 65535 loop iterations, and this \
-             problem needs up to {} (a basis function's footprint of one angle: {gather}; one \
-             pixel's rays: {forward}); use a larger step, fewer rays per pixel or a coarser \
-             detector, or a GPU",
-            gather.max(forward)
-        );
-    }
-    let total = problem.total_bytes();
-    let heap = device.info.heap_bytes;
-    ensure!(
-        total <= heap,
-        "the problem needs {total} bytes of device memory (a volume is {} bytes, a projection \
-         set {data_bytes}) but the device's largest heap has {heap}",
-        sampling.lattice.len() as u64 * 4
-    );
-    Ok(())
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use crate::engine::recording::{Dispatches, GatherForm};
-    use crate::model::geometry::ParallelBeam;
-    use crate::model::lattice::Lattice;
-
-    /// A problem beyond lavapipe's budget keeps the fast forms on a GPU.
-    #[test]
-    fn the_lavapipe_budget_does_not_slow_a_gpu() {
-        assert_eq!(loop_budget("llvmpipe (LLVM 15.0.6, 256 bits)"), LOOP_BUDGET);
-        assert_eq!(loop_budget("NVIDIA H100 80GB HBM3"), GPU_LOOP_BUDGET);
-        // CC 1500 x 1500 x 8 seen by 1500 x 8 pixels at 2000 angles: one
-        // column invocation marches about 4200 samples for 8 rows, beyond
-        // 60000 iterations, and the gather's 2000 angles too.
-        let n = 1500;
-        let pitch = 2.0 / f64::from(n);
-        let geometry = ParallelBeam {
-            angles: ParallelBeam::full_circle(2000),
-            nu: n,
-            nv: 8,
-            pixel_size: [pitch, pitch],
-            center_offset: [0.0, 0.0],
-        };
-        let lattice = Lattice::centred(LatticeKind::Cc, [n, n, 8], pitch).unwrap();
-        let sampling = Sampling::new(geometry, lattice, pitch / 2.0).unwrap();
-        let back = BackProjector::Matched;
-        let lavapipe = Dispatches::new(&sampling, back, true, true, LOOP_BUDGET);
-        let gpu = Dispatches::new(&sampling, back, true, true, GPU_LOOP_BUDGET);
-        assert!(lavapipe.forward_columns.is_none());
-        assert!(gpu.forward_columns.is_some());
-        // The gather's angles go in fewer dispatches on the GPU.
-        let angles = |d: &Dispatches| match d.gather {
-            GatherForm::SliceBinned {
-                angles_per_gather, ..
-            } => angles_per_gather,
-            other => panic!("{other:?}"),
-        };
-        assert!(
-            angles(&gpu) > angles(&lavapipe),
-            "{} {}",
-            angles(&gpu),
-            angles(&lavapipe)
-        );
-        assert_eq!(angles(&gpu), 2000);
-    }
 }

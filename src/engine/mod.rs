@@ -4,19 +4,22 @@
 //!
 //! Where things live:
 //! - [`table`]: the one table of resources (and workgroup shapes), shared
-//!   with build.rs, which generates [`Resource`], `bindings.glsl` and the
-//!   shader table from it;
-//! - [`resources`]: allocation, binding and sizes from that table;
+//!   with build.rs, which generates [`Resource`] and `bindings.glsl` from it;
+//! - [`pass_table`]: the one table of passes, beside it: each row a GLSL
+//!   file, its variants, its dispatch rule and its declared access, which
+//!   build.rs expands, compiles, and checks against the SPIR-V;
+//! - [`resources`]: allocation, binding and sizes from the resource table,
+//!   and the check of a problem against the device before allocation;
 //! - [`shaders`] and [`pipelines`]: the compiled variants, which one runs
-//!   each pass, and the check of their reflected bindings against
-//!   [`Pass::access`];
-//! - [`limits`]: what a problem is checked against before allocation;
+//!   each pass and what it reads and writes (reflected);
+//! - [`limits`]: the loop budgets that choose a problem's forms;
 //! - [`recording`]: an iteration as data and the barriers derived from it;
 //! - `transfer`: uploads and downloads;
 //! - `driver`: the MLEM loop, forward, correct, back-project, update.
 
 mod driver;
 pub mod limits;
+pub mod pass_table;
 pub mod pipelines;
 pub mod recording;
 pub mod resources;
@@ -98,7 +101,7 @@ pub struct EngineOptions {
     /// is computed whole (the sensitivity held is one subset's).
     pub skip_zero_rays: bool,
     /// Chord model, matched: project and gather each pair of opposite
-    /// angles (of one subset) once ([`crate::model::chord::opposite_angle_pairs`];
+    /// angles (of one subset) once ([`Sampling::opposite_angle_pairs`];
     /// none where the detector is not mirrored). The same matrix; the f32
     /// sums of a gather run in another order (within 1e-6).
     pub pair_opposite_angles: bool,
@@ -145,7 +148,7 @@ impl AngleLayout {
             && sampling.model == crate::model::chord::Model::Chord
             && options.back_projector == BackProjector::Matched
         {
-            crate::model::chord::opposite_angle_pairs(sampling)
+            sampling.opposite_angle_pairs()
         } else {
             Vec::new()
         };
@@ -344,7 +347,7 @@ impl Engine {
             slots,
             figures_of_merit: options.figures_of_merit,
         };
-        limits::check_limits(device, &problem)?;
+        resources::check_limits(device, &problem)?;
         let resources = Resources::new(
             device,
             &problem,
@@ -445,7 +448,11 @@ impl Engine {
     ///   handles are destroyed.
     pub unsafe fn record(&self, cmd: vk::CommandBuffer, ops: &[Op]) {
         let d = &self.device.raw;
-        let plan = plan_barriers(ops);
+        let plan = plan_barriers(ops, |pass| {
+            self.pair
+                .access(pass)
+                .expect("an engine's pipelines cover the passes it records")
+        });
         // SAFETY: the caller's contract above; every handle used below
         // belongs to this engine.
         unsafe {

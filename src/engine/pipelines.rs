@@ -1,13 +1,13 @@
 //! The compute pipelines of one problem: which shader variant runs each
-//! pass (looked up in the table build.rs generates, [`PASS_VARIANTS`]), with
-//! the safety rules' numbers as specialisation constants, and
-//! the check that a variant binds only what its pass declares.
+//! pass (looked up in the table build.rs generates from the pass table,
+//! [`PASS_VARIANTS`]), what it reads and writes, with the safety rules'
+//! numbers as specialisation constants.
 
-use super::recording::{ChebyshevStep, Pass, PrefilterTarget};
-use super::shaders::{PassVariant, ShaderVariant, PASS_VARIANTS};
+use super::recording::{Access, Pass};
+use super::shaders::{BindingUse, PassVariant, ShaderVariant, PASS_VARIANTS};
 use crate::mlem::CorrectionPolicy;
 use crate::model::chord::Model;
-use crate::model::kernel::{BackProjector, Kernel, Prefilter};
+use crate::model::kernel::{BackProjector, Kernel};
 use crate::model::lattice::LatticeKind;
 use crate::vk::{ComputePipeline, Device, PipelineLayout};
 use anyhow::{anyhow, Result};
@@ -25,69 +25,13 @@ pub struct PairKey {
 }
 
 impl PairKey {
-    /// Every pass an engine of this pair dispatches.
+    /// Every pass an engine of this pair dispatches: those of the pass
+    /// table with a variant for it, in the table's order.
     pub fn passes(self) -> Vec<Pass> {
-        let mut passes = vec![
-            Pass::Forward,
-            Pass::Backproject,
-            Pass::Sensitivity,
-            Pass::Correction,
-            Pass::Update,
-            Pass::Metrics,
-        ];
-        // The zero-ray skip's log-likelihood needs s = A^T 1.
-        if self.back == BackProjector::Matched {
-            passes.push(Pass::ProjectionTotal);
-        }
-        // CC nearest neighbour's separable forms (recording.rs chooses).
-        if self.lattice == LatticeKind::Cc && self.kernel == Kernel::Nearest {
-            passes.push(Pass::ForwardColumns);
-            if self.back == BackProjector::Matched {
-                passes.extend([
-                    Pass::BinRows,
-                    Pass::GatherBinned,
-                    Pass::BinOnes,
-                    Pass::GatherBinnedSensitivity,
-                ]);
-            }
-        }
-        if self.lattice == LatticeKind::Bcc
-            && self.kernel == Kernel::Nearest
-            && self.back == BackProjector::Matched
-        {
-            passes.extend([Pass::GatherColumns, Pass::GatherColumnsSensitivity]);
-        }
-        // Opposite angles share a projection and a gather (chord model).
-        if self.kernel == Kernel::Nearest
-            && self.back == BackProjector::Matched
-            && self.model == Model::Chord
-        {
-            passes.extend([Pass::MirrorModel, Pass::FoldRatios]);
-        }
-        // The matched transpose of a prefiltered pair filters its gathers too.
-        let mut targets = vec![PrefilterTarget::Coefficients];
-        if self.back == BackProjector::Matched {
-            targets.extend([
-                PrefilterTarget::Backprojection,
-                PrefilterTarget::Sensitivity,
-            ]);
-        }
-        for target in targets {
-            match self.kernel.prefilter() {
-                Some(Prefilter::CubicSpline) => {
-                    passes.extend((0..3).map(|axis| Pass::Prefilter(target, axis)))
-                }
-                Some(Prefilter::QuinticBox) => passes.extend(
-                    [
-                        ChebyshevStep::First,
-                        ChebyshevStep::Second,
-                        ChebyshevStep::Odd,
-                        ChebyshevStep::Even,
-                        ChebyshevStep::Last,
-                    ]
-                    .map(|step| Pass::Chebyshev(target, step)),
-                ),
-                None => {}
+        let mut passes: Vec<Pass> = Vec::new();
+        for row in PASS_VARIANTS {
+            if self.runs(row, row.pass) && !passes.contains(&row.pass) {
+                passes.push(row.pass);
             }
         }
         passes
@@ -121,31 +65,22 @@ impl PairKey {
         );
         Ok(row.variant)
     }
-}
 
-/// The bindings `variant` uses beyond what `pass` declares
-/// ([`Pass::access`]): a read of a resource the pass does not list as read,
-/// a write it does not list as written, or a write of host data. Empty when
-/// the declaration covers the shader, so that the barriers derived from it
-/// cover every hazard.
-pub fn undeclared_uses(pass: Pass, variant: &ShaderVariant) -> Vec<String> {
-    let (reads, writes) = pass.access();
-    let mut problems = Vec::new();
-    for u in variant.uses {
-        if u.written && (u.resource.is_host_data() || !writes.contains(&u.resource)) {
-            problems.push(format!(
-                "{} writes {:?}, which {pass:?} does not declare as written",
-                variant.name, u.resource
-            ));
-        }
-        if u.read && !u.resource.is_host_data() && !reads.contains(&u.resource) {
-            problems.push(format!(
-                "{} reads {:?}, which {pass:?} does not declare as read",
-                variant.name, u.resource
-            ));
-        }
+    /// What `pass` reads and writes for this pair: its variant's bindings
+    /// as reflected from the SPIR-V (which the build checked against the
+    /// pass table's declaration), host data included (never written).
+    pub fn access(self, pass: Pass) -> Result<Access> {
+        let variant = self.variant(pass)?;
+        let of = |keep: fn(&BindingUse) -> bool| {
+            variant
+                .uses
+                .iter()
+                .filter(|u| keep(u))
+                .map(|u| u.resource)
+                .collect()
+        };
+        Ok((of(|u| u.read), of(|u| u.written)))
     }
-    problems
 }
 
 /// One pipeline per pass of a pair.
@@ -186,7 +121,7 @@ impl Pipelines {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::engine::shaders::{BindingUse, ALL};
+    use crate::engine::shaders::ALL;
     use crate::engine::Resource;
 
     fn pairs() -> Vec<PairKey> {
@@ -213,7 +148,7 @@ mod tests {
     }
 
     #[test]
-    fn every_pass_of_every_pair_has_one_variant_that_binds_only_what_it_declares() {
+    fn every_pass_of_every_pair_has_one_variant_and_every_variant_serves_a_pair() {
         let mut used = std::collections::HashSet::new();
         for pair in pairs() {
             for pass in pair.passes() {
@@ -223,10 +158,11 @@ mod tests {
                     .filter(|row| pair.runs(row, pass))
                     .count();
                 assert_eq!(matching, 1, "{pass:?} of {pair:?}");
-                let problems = undeclared_uses(pass, &variant);
-                assert!(problems.is_empty(), "{pair:?}: {problems:#?}");
                 // A variant that binds nothing was reflected wrongly.
                 assert!(!variant.uses.is_empty(), "{}", variant.name);
+                // Host data is read, never written.
+                let (_, writes) = pair.access(pass).unwrap();
+                assert!(writes.iter().all(|r| !r.is_host_data()), "{}", variant.name);
                 used.insert(variant.name);
             }
         }
@@ -236,56 +172,115 @@ mod tests {
         }
     }
 
-    /// `pass`'s variant for `pair` with one binding use added or changed:
-    /// what `undeclared_uses` says of it.
-    fn planted(
-        pair: PairKey,
-        pass: Pass,
-        resource: Resource,
-        read: bool,
-        written: bool,
-    ) -> Vec<String> {
-        let variant = pair.variant(pass).unwrap();
-        assert!(undeclared_uses(pass, &variant).is_empty());
-        let mut uses: Vec<BindingUse> = variant
-            .uses
-            .iter()
-            .copied()
-            .filter(|u| u.resource != resource)
-            .collect();
-        uses.push(BindingUse {
-            resource,
-            read,
-            written,
-        });
-        let planted = ShaderVariant {
-            uses: Box::leak(uses.into_boxed_slice()),
-            ..variant
-        };
-        undeclared_uses(pass, &planted)
+    /// The pass lists the table gives, against the rules they encode: the
+    /// column forms with CC (or BCC) nearest neighbour, the opposite pairs
+    /// with the matched chord model, the prefilters with their kernels.
+    #[test]
+    fn a_pairs_passes_follow_from_the_table() {
+        for pair in pairs() {
+            let passes = pair.passes();
+            let has = |p: Pass| passes.contains(&p);
+            let nn = pair.kernel == Kernel::Nearest;
+            let matched = pair.back == BackProjector::Matched;
+            let cc = pair.lattice == LatticeKind::Cc;
+            for p in [
+                Pass::Forward,
+                Pass::Backproject,
+                Pass::Sensitivity,
+                Pass::Correction,
+                Pass::Update,
+                Pass::Metrics,
+            ] {
+                assert!(has(p), "{pair:?} lacks {p:?}");
+            }
+            assert_eq!(has(Pass::ProjectionTotal), matched, "{pair:?}");
+            assert_eq!(has(Pass::ForwardColumns), cc && nn, "{pair:?}");
+            assert_eq!(has(Pass::BinRows), cc && nn && matched, "{pair:?}");
+            assert_eq!(has(Pass::GatherColumns), !cc && nn && matched, "{pair:?}");
+            let chord = pair.model == Model::Chord;
+            assert_eq!(has(Pass::MirrorModel), nn && matched && chord, "{pair:?}");
+            let prefilter = pair.kernel.prefiltered();
+            use super::super::recording::{ChebyshevStep, PrefilterTarget};
+            let coefficients = if cc {
+                Pass::Prefilter(PrefilterTarget::Coefficients, 2)
+            } else {
+                Pass::Chebyshev(PrefilterTarget::Coefficients, ChebyshevStep::Last)
+            };
+            let gathers = if cc {
+                Pass::Prefilter(PrefilterTarget::Sensitivity, 0)
+            } else {
+                Pass::Chebyshev(PrefilterTarget::Backprojection, ChebyshevStep::Odd)
+            };
+            assert_eq!(has(coefficients), prefilter, "{pair:?}");
+            assert_eq!(has(gathers), prefilter && matched, "{pair:?}");
+        }
     }
 
+    /// The build's check of the SPIR-V against the pass table, on a real
+    /// variant's reflected uses with one access planted: a write the row
+    /// declares as a read, a read it does not declare, a write of host
+    /// data, another workgroup; and a declaration no variant has.
     #[test]
-    fn a_planted_undeclared_access_is_caught() {
+    fn the_builds_check_catches_a_planted_wrong_access() {
+        use super::super::pass_table::{undeclared, unused_declarations, PASSES};
         let pair = PairKey {
             lattice: LatticeKind::Cc,
             kernel: Kernel::Nearest,
             back: BackProjector::Matched,
             model: Model::Sampled,
         };
-        // The forward pass starts reading the ratios.
-        let problems = planted(pair, Pass::Forward, Resource::Ratio, true, false);
+        let variant = pair.variant(Pass::Forward).unwrap();
+        let row = &PASSES[variant.row];
+        assert_eq!((row.pass, row.file), ("Forward", variant.file));
+        let uses: Vec<(usize, bool, bool)> = variant
+            .uses
+            .iter()
+            .map(|u| (u.resource as usize, u.read, u.written))
+            .collect();
+        let shape = variant.workgroup;
+        assert!(undeclared(row, variant.name, &uses, shape).is_empty());
+        let planted = |resource: Resource, read: bool, written: bool| {
+            let mut uses = uses.clone();
+            uses.retain(|u| u.0 != resource as usize);
+            uses.push((resource as usize, read, written));
+            undeclared(row, variant.name, &uses, shape)
+        };
+        // The forward pass starts writing the measurements it reads.
+        let problems = planted(Resource::Measured, true, true);
         assert_eq!(problems.len(), 1, "{problems:?}");
+        assert!(problems[0].contains("writes Measured"), "{problems:?}");
+        // It starts reading the ratios.
+        let problems = planted(Resource::Ratio, true, false);
         assert!(problems[0].contains("reads Ratio"), "{problems:?}");
-        // It starts writing the volume it reads.
-        let problems = planted(pair, Pass::Forward, Resource::Volume, true, true);
-        assert_eq!(problems.len(), 1, "{problems:?}");
-        assert!(problems[0].contains("writes Volume"), "{problems:?}");
         // Host data may be read by anyone and written by no one.
-        let problems = planted(pair, Pass::Update, Resource::AngleTable, true, true);
-        assert_eq!(problems.len(), 1, "{problems:?}");
+        assert!(planted(Resource::ChordTable, true, false).is_empty());
+        let problems = planted(Resource::AngleTable, true, true);
         assert!(problems[0].contains("writes AngleTable"), "{problems:?}");
-        assert!(planted(pair, Pass::Update, Resource::AngleTable, true, false).is_empty());
+        // Another workgroup than the row's.
+        let problems = undeclared(row, variant.name, &uses, [4, 4, 4]);
+        assert!(problems[0].contains("workgroup"), "{problems:?}");
+        // Over every variant of the row, each declaration is used; without
+        // the one that reads the coefficients, that read is declared in vain.
+        let all: Vec<Vec<(usize, bool, bool)>> = ALL
+            .iter()
+            .filter(|v| v.row == variant.row)
+            .map(|v| {
+                v.uses
+                    .iter()
+                    .map(|u| (u.resource as usize, u.read, u.written))
+                    .collect()
+            })
+            .collect();
+        let lists: Vec<&[(usize, bool, bool)]> = all.iter().map(Vec::as_slice).collect();
+        assert!(unused_declarations(row, &lists).is_empty());
+        let without: Vec<&[(usize, bool, bool)]> = lists
+            .iter()
+            .copied()
+            .filter(|u| !u.iter().any(|x| x.0 == Resource::Coefficients as usize))
+            .collect();
+        let problems = unused_declarations(row, &without);
+        assert_eq!(problems.len(), 1, "{problems:?}");
+        assert!(problems[0].contains("Coefficients as read"), "{problems:?}");
     }
 
     #[test]

@@ -3,6 +3,7 @@
 //! from it, each row's [`Size`] rule gives its extent, its
 //! [`ResourceKind`] its descriptor type, and its index its binding.
 
+use super::limits;
 use super::recording::{Dispatches, GatherForm, SubsetSensitivity};
 use super::table::{Need, Per, ResourceKind, ResourceRow, Size, RESOURCES};
 use crate::model::geometry::Sampling;
@@ -10,7 +11,7 @@ use crate::model::kernel::Prefilter;
 use crate::vk::{
     BindingKind, Bound, Buffer, Commands, DescriptorSet, Device, Image3d, PipelineLayout,
 };
-use anyhow::{anyhow, Result};
+use anyhow::{anyhow, ensure, Result};
 use ash::vk;
 use gpu_allocator::MemoryLocation;
 use std::sync::Arc;
@@ -134,10 +135,10 @@ impl Problem<'_> {
                 let d = self.dispatches;
                 let units = match per {
                     Per::Slot => 1,
-                    Per::CorrectionGroup => d.correction[0],
-                    Per::MetricsGroup if self.figures_of_merit => d.metrics[0] * d.metrics[1],
+                    Per::CorrectionGroup => d.correction_groups(),
+                    Per::MetricsGroup if self.figures_of_merit => d.metrics_groups(),
                     Per::MetricsGroup => 1,
-                    Per::LatticeGroup => d.lattice.iter().product(),
+                    Per::LatticeGroup => d.point_groups(),
                 };
                 Extent::Buffer(4 * u64::from(self.slots) * u64::from(units * words))
             }
@@ -301,6 +302,81 @@ impl Resources {
         }
         commands.submit_and_wait("image initialisation")
     }
+}
+
+/// Checks a problem against the device's limits before anything is allocated.
+pub(crate) fn check_limits(device: &Device, problem: &Problem) -> Result<()> {
+    let sampling = problem.sampling;
+    let l = &device.info.limits;
+    let dims = sampling.lattice.dims;
+    let max3d = l.max_image_dimension3_d;
+    for (axis, n) in ["x", "y", "z"].iter().zip(dims) {
+        ensure!(
+            n <= max3d,
+            "lattice storage {dims:?}: {n} texels along {axis} exceeds the device's \
+             maxImageDimension3D = {max3d}"
+        );
+    }
+    let data_bytes = sampling.geometry.len() as u64 * 4;
+    let g = &sampling.geometry;
+    for (what, n) in [
+        ("Nu", g.nu),
+        ("Nv", g.nv),
+        ("angles", g.angles.len() as u32),
+    ] {
+        ensure!(
+            n <= max3d,
+            "the projection set is stored as a 3D image of Nu x Nv x angles = {} x {} x {}: \
+             {what} = {n} exceeds the device's maxImageDimension3D = {max3d}",
+            g.nu,
+            g.nv,
+            g.angles.len()
+        );
+    }
+    ensure!(
+        sampling.geometry.len() < u32::MAX as usize,
+        "projection set of {} values exceeds 2^32 - 1",
+        sampling.geometry.len()
+    );
+    let counts = l.max_compute_work_group_count;
+    let m = sampling.geometry.angles.len() as u32;
+    ensure!(
+        m <= counts[2],
+        "{m} angles exceed the device's maxComputeWorkGroupCount[2] = {}",
+        counts[2]
+    );
+    // A single gather angle or forward ray beyond lavapipe's loop limit
+    // would come out silently short: refuse it there.
+    if device.info.name.contains("llvmpipe") {
+        // The bound of the gather this problem runs (the column forms are
+        // chosen only within the budget, so they never refuse).
+        let gather = match problem.dispatches.gather {
+            GatherForm::SliceBinned { .. } => {
+                let (binned, bins) = limits::binned_iterations_per_angle(sampling);
+                binned.max(bins)
+            }
+            GatherForm::BccColumns { .. } => limits::bcc_column_iterations_per_angle(sampling),
+            GatherForm::PerPoint => limits::gather_iterations_per_angle(sampling),
+        };
+        let forward = limits::forward_iterations(sampling);
+        ensure!(
+            gather <= 65_535 && forward <= 65_535,
+            "on lavapipe one shader invocation stops after 65535 loop iterations, and this \
+             problem needs up to {} (a basis function's footprint of one angle: {gather}; one \
+             pixel's rays: {forward}); use a larger step, fewer rays per pixel or a coarser \
+             detector, or a GPU",
+            gather.max(forward)
+        );
+    }
+    let total = problem.total_bytes();
+    let heap = device.info.heap_bytes;
+    ensure!(
+        total <= heap,
+        "the problem needs {total} bytes of device memory (a volume is {} bytes, a projection \
+         set {data_bytes}) but the device's largest heap has {heap}",
+        sampling.lattice.len() as u64 * 4
+    );
+    Ok(())
 }
 
 #[cfg(test)]

@@ -15,6 +15,8 @@ pub struct ShaderVariant {
     pub name: &'static str,
     /// Source file in `glsl/`.
     pub file: &'static str,
+    /// Its row in [`super::pass_table::PASSES`].
+    pub row: usize,
     /// Preprocessor symbols defined for this variant.
     pub defines: &'static [&'static str],
     /// Workgroup shape (`WORKGROUP_X`, `_Y`, `_Z`), from `table::*_GROUP`.
@@ -47,3 +49,6 @@ pub struct PassVariant {
 }
 
 include!(concat!(env!("OUT_DIR"), "/shaders.rs"));
+
+// The Rust structs that mirror GLSL blocks, checked against the SPIR-V.
+include!(concat!(env!("OUT_DIR"), "/layouts.rs"));

@@ -18,7 +18,7 @@
 //! `floor(q + 1/2)` of the slice; so a ray that lies exactly in a face
 //! belongs to one cell of the two, not both.
 
-use crate::model::geometry::AngleEntry;
+use crate::model::angles::AngleEntry;
 use crate::model::lattice::{Lattice, LatticeKind};
 use anyhow::{bail, Result};
 use bytemuck::{Pod, Zeroable};
@@ -202,47 +202,4 @@ pub fn texel_position_f32(
 /// A point's coordinate along e_u, `x cos + y sin` (`point_u` in chord.glsl).
 pub fn point_u(e: &AngleEntry, x: [f32; 3]) -> f32 {
     x[0] * e.cos + x[1] * e.sin
-}
-
-/// The pairs of opposite angles `(k, k')` (theta' = theta + pi) whose rays
-/// the chord model weighs alike, to the bit: the angle table's f32 cos and
-/// sin of k' are exactly those of k negated, and the detector is mirrored
-/// about the axis (every sub-ray's u of pixel a is exactly minus that of
-/// the mirrored sub-ray of pixel Nu - 1 - a). Then a cell's chord for pixel
-/// a at k' is its chord for pixel Nu - 1 - a at k (every slab's offset and
-/// parameter interval only change sign), so one projection serves both
-/// angles. Empty when the detector is not mirrored; each angle is in one
-/// pair at most, the first its lower index.
-pub fn opposite_angle_pairs(sampling: &crate::model::geometry::Sampling) -> Vec<(usize, usize)> {
-    let g = &sampling.geometry;
-    let r = sampling.constants.rays;
-    for a in 0..g.nu {
-        let mine = sampling.sub_rays(a, 0);
-        let theirs = sampling.sub_rays(g.nu - 1 - a, 0);
-        // Sub-ray i of one is sub-ray r - 1 - i of the other along u.
-        for i in 0..r as usize {
-            // Exact equality (an offset of +0 and -0 give the same chords).
-            if mine[i].0 != -theirs[r as usize - 1 - i].0 {
-                return Vec::new();
-            }
-        }
-    }
-    let table = &sampling.angle_table;
-    let mut taken = vec![false; table.len()];
-    let mut pairs = Vec::new();
-    for k in 0..table.len() {
-        if taken[k] {
-            continue;
-        }
-        let partner = (k + 1..table.len()).find(|&j| {
-            // Exact equality: +0 and -0 give the same chords.
-            !taken[j] && table[j].cos == -table[k].cos && table[j].sin == -table[k].sin
-        });
-        if let Some(j) = partner {
-            taken[k] = true;
-            taken[j] = true;
-            pairs.push((k, j));
-        }
-    }
-    pairs
 }

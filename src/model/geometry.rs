@@ -9,6 +9,7 @@
 //! the per-angle table [`AngleEntry`]; the f32 arithmetic of
 //! [`Sampling::sample_coords`] is the one of `glsl/include/sampling.glsl`.
 
+pub use crate::model::angles::AngleEntry;
 use crate::model::chord::{self, ChordEntry, Model};
 use crate::model::kernel::Kernel;
 use crate::model::lattice::{Lattice, LatticeF32, LatticeKind};
@@ -181,17 +182,6 @@ pub struct SamplingConstants {
     pub sub_dv: f32,
 }
 
-/// Per-angle table entry: direction cosines (rounded once from f64) and the
-/// cell's half-extents along e_u and e_d at that angle.
-#[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
-pub struct AngleEntry {
-    pub cos: f32,
-    pub sin: f32,
-    pub cell_half_u: f32,
-    pub cell_half_t: f32,
-}
-
 /// A geometry, a lattice and a step: everything that places ray samples.
 #[derive(Clone, Debug)]
 pub struct Sampling {
@@ -212,6 +202,50 @@ pub struct Sampling {
 }
 
 impl Sampling {
+    /// The pairs of opposite angles `(k, k')` (theta' = theta + pi) whose rays
+    /// the chord model weighs alike, to the bit: the angle table's f32 cos and
+    /// sin of k' are exactly those of k negated, and the detector is mirrored
+    /// about the axis (every sub-ray's u of pixel a is exactly minus that of
+    /// the mirrored sub-ray of pixel Nu - 1 - a). Then a cell's chord for pixel
+    /// a at k' is its chord for pixel Nu - 1 - a at k (every slab's offset and
+    /// parameter interval only change sign), so one projection serves both
+    /// angles. Empty when the detector is not mirrored; each angle is in one
+    /// pair at most, the first its lower index.
+    pub fn opposite_angle_pairs(&self) -> Vec<(usize, usize)> {
+        let sampling = self;
+        let g = &sampling.geometry;
+        let r = sampling.constants.rays;
+        for a in 0..g.nu {
+            let mine = sampling.sub_rays(a, 0);
+            let theirs = sampling.sub_rays(g.nu - 1 - a, 0);
+            // Sub-ray i of one is sub-ray r - 1 - i of the other along u.
+            for i in 0..r as usize {
+                // Exact equality (an offset of +0 and -0 give the same chords).
+                if mine[i].0 != -theirs[r as usize - 1 - i].0 {
+                    return Vec::new();
+                }
+            }
+        }
+        let table = &sampling.angle_table;
+        let mut taken = vec![false; table.len()];
+        let mut pairs = Vec::new();
+        for k in 0..table.len() {
+            if taken[k] {
+                continue;
+            }
+            let partner = (k + 1..table.len()).find(|&j| {
+                // Exact equality: +0 and -0 give the same chords.
+                !taken[j] && table[j].cos == -table[k].cos && table[j].sin == -table[k].sin
+            });
+            if let Some(j) = partner {
+                taken[k] = true;
+                taken[j] = true;
+                pairs.push((k, j));
+            }
+        }
+        pairs
+    }
+
     /// Builds the sample grid; `dt` is the step along each ray in world units.
     pub fn new(geometry: ParallelBeam, lattice: Lattice, dt: f64) -> Result<Self> {
         Self::with_kernel(geometry, lattice, dt, Kernel::Nearest)
@@ -262,7 +296,7 @@ impl Sampling {
                 // The f64 sine of pi and cosine of pi/2 are 1e-16, not 0:
                 // snapping such values makes the axis directions exact, and
                 // opposite angles' entries exact negatives of each other
-                // (chord::opposite_angle_pairs).
+                // (Sampling::opposite_angle_pairs).
                 let snap = |v: f64| if v.abs() < 1e-12 { 0.0 } else { v };
                 let (s, c) = theta.sin_cos();
                 let (s, c) = (snap(s), snap(c));

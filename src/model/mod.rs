@@ -5,8 +5,10 @@
 //! sections 1 and 3), the basis functions ([`kernel`], section 6), the
 //! phantoms and their exact projections ([`phantom`], section 7) and
 //! Poisson noise ([`simulate`]); the chord model, nearest neighbour without
-//! a step ([`chord`], section 11).
+//! a step ([`chord`], section 11), and the per-angle table both read
+//! ([`angles`]).
 
+pub mod angles;
 pub mod axis;
 pub mod chord;
 pub mod geometry;

@@ -64,7 +64,7 @@ fn chord_pairs_are_exact_transposes_and_match_the_cpu() {
             let d = engine.dispatches();
             let cc = s.lattice.kind == LatticeKind::Cc;
             if options.column_gather {
-                assert_eq!(d.forward_columns.is_some(), cc, "case {n}");
+                assert_eq!(d.forward_columns, cc, "case {n}");
                 assert!(
                     matches!(
                         (cc, d.gather),
@@ -75,7 +75,7 @@ fn chord_pairs_are_exact_transposes_and_match_the_cpu() {
                     d.gather
                 );
             } else {
-                assert!(d.forward_columns.is_none() && d.gather == GatherForm::PerPoint);
+                assert!(!d.forward_columns && d.gather == GatherForm::PerPoint);
             }
             let a = adjoint_check(&mut engine, 40 + n as u64);
             let (rf, _) = relative_l2(&a.ax, &reference::forward(&s, &a.x));
