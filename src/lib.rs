@@ -17,11 +17,14 @@
 //!   of every projector pair;
 //! - [`cli`]: the command line, one module per subcommand, thin over the
 //!   library;
-//! - [`interrupt`]: Ctrl-C stops a long run between submits.
+//! - [`interrupt`]: Ctrl-C stops a long run between submits;
+//! - [`error`]: what a failure is the fault of (input, file system,
+//!   device, interrupted, vkem itself), for exit codes and exceptions.
 
 pub mod batch;
 pub mod cli;
 pub mod engine;
+pub mod error;
 pub mod experiments;
 pub mod interrupt;
 pub mod io;

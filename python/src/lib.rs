@@ -9,19 +9,24 @@
 //! storage, nz counting both sub-lattices' slices); projections are
 //! `(angles, rows, columns)`; angles are in radians.
 //!
-//! Errors: bad input raises `ValueError` with the CLI's message, a device
-//! fault `RuntimeError`; nothing panics across the boundary (PyO3 turns a
+//! Errors: the exception follows the failure's kind (`vkem::error`): bad
+//! input raises `ValueError` with the CLI's message, the file system
+//! `OSError` or its subclass, a device fault `RuntimeError`; nothing panics across the boundary (PyO3 turns a
 //! Rust panic into `PanicException`, and none is expected). The GIL is
 //! released while the device works, and Ctrl-C stops a reconstruction
 //! between submits with `KeyboardInterrupt`.
 
 use numpy::{PyArray1, PyArrayDescrMethods, PyArrayMethods, PyUntypedArray, PyUntypedArrayMethods};
-use pyo3::exceptions::{PyFileExistsError, PyRuntimeError, PyUserWarning, PyValueError};
+use pyo3::exceptions::{
+    PyFileExistsError, PyFileNotFoundError, PyKeyboardInterrupt, PyOSError, PyPermissionError,
+    PyRuntimeError, PyUserWarning, PyValueError,
+};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use std::path::PathBuf;
 use std::sync::{Arc, Mutex};
 use vkem::engine::{Engine, EngineOptions, MlemSettings};
+use vkem::error::ErrorKind;
 use vkem::mlem::IterationRecord;
 use vkem::model::geometry::{ParallelBeam, Sampling};
 use vkem::model::kernel::{BackProjector, Kernel};
@@ -29,14 +34,25 @@ use vkem::model::lattice::{Lattice as LatticeDef, LatticeKind};
 use vkem::model::phantom::Phantom;
 use vkem::vk::{Device, DeviceOptions};
 
-/// Bad input: the message as the CLI would give it.
-fn value_error(e: anyhow::Error) -> PyErr {
-    PyValueError::new_err(format!("{e:#}"))
-}
-
-/// A fault of the device or the driver.
-fn runtime_error(e: anyhow::Error) -> PyErr {
-    PyRuntimeError::new_err(format!("{e:#}"))
+/// A library error as the Python exception its kind calls for
+/// ([`vkem::error::kind`], from the causes' types): bad input `ValueError`,
+/// the file system `OSError` (`FileNotFoundError`, `FileExistsError`,
+/// `PermissionError` where it says so), the device and vkem's own faults
+/// `RuntimeError`, a stop `KeyboardInterrupt`; the message as the CLI's.
+fn py_error(e: anyhow::Error) -> PyErr {
+    use std::io::ErrorKind as Io;
+    let text = format!("{e:#}");
+    match vkem::error::kind(&e) {
+        ErrorKind::Input => PyValueError::new_err(text),
+        ErrorKind::Io => match vkem::error::io_error(&e).map(std::io::Error::kind) {
+            Some(Io::NotFound) => PyFileNotFoundError::new_err(text),
+            Some(Io::AlreadyExists) => PyFileExistsError::new_err(text),
+            Some(Io::PermissionDenied) => PyPermissionError::new_err(text),
+            _ => PyOSError::new_err(text),
+        },
+        ErrorKind::Device | ErrorKind::Internal => PyRuntimeError::new_err(text),
+        ErrorKind::Interrupted => PyKeyboardInterrupt::new_err(text),
+    }
 }
 
 // ---------------------------------------------------------------- devices
@@ -63,7 +79,7 @@ fn open_device(selector: Option<String>) -> PyResult<Arc<Device>> {
         validation: validation_requested(),
         ..Default::default()
     })
-    .map_err(runtime_error)?;
+    .map_err(py_error)?;
     devices.push((key, device.clone()));
     Ok(device)
 }
@@ -72,7 +88,7 @@ fn open_device(selector: Option<String>) -> PyResult<Arc<Device>> {
 /// Vulkan version, device-local heap, and whether vkem picks it by default.
 #[pyfunction]
 fn devices(py: Python<'_>) -> PyResult<Vec<Py<PyDict>>> {
-    let list = vkem::vk::list_adapters().map_err(runtime_error)?;
+    let list = vkem::vk::list_adapters().map_err(py_error)?;
     let chosen = vkem::vk::choose_adapter(&list, None).ok();
     list.iter()
         .map(|a| {
@@ -131,7 +147,7 @@ fn values_of<'py>(
     shape: &[usize],
 ) -> PyResult<Values<'py>> {
     let values = array_values(py, obj, what, shape)?;
-    vkem::io::check_finite_values(what, &values).map_err(value_error)?;
+    vkem::io::check_finite_values(what, &values).map_err(py_error)?;
     Ok(values)
 }
 
@@ -260,7 +276,7 @@ impl Geometry {
             pixel_size,
             center_offset: [center_offset.0, center_offset.1],
         };
-        inner.validate().map_err(value_error)?;
+        inner.validate().map_err(py_error)?;
         Ok(Geometry { inner })
     }
 
@@ -361,7 +377,7 @@ impl Lattice {
                 )))
             }
         }
-        .map_err(value_error)?;
+        .map_err(py_error)?;
         Ok(Lattice { inner })
     }
 
@@ -462,7 +478,7 @@ fn phantom_named(name: &str) -> PyResult<Phantom> {
             "phantom {name:?}: not \"shepp-logan\" and not a readable file: {e}"
         ))
     })?;
-    Phantom::parse(&text, name).map_err(value_error)
+    Phantom::parse(&text, name).map_err(py_error)
 }
 
 /// The phantom point-sampled on a lattice: a volume array.
@@ -599,7 +615,7 @@ impl Projector {
             let engine = self.engine(options)?;
             work(engine)
         })
-        .map_err(runtime_error)
+        .map_err(py_error)
     }
 }
 
@@ -626,11 +642,11 @@ impl Projector {
         model: Option<&str>,
         step: Option<f64>,
     ) -> PyResult<Self> {
-        let kernel = Kernel::parse(kernel, lattice.inner.kind)
-            .map_err(|e| value_error(e.context("kernel")))?;
+        let kernel =
+            Kernel::parse(kernel, lattice.inner.kind).map_err(|e| py_error(e.context("kernel")))?;
         let model = vkem::cli::reconstruct::choose_model(model, kernel, step.is_some())
-            .map_err(value_error)?;
-        let back = BackProjector::parse(back).map_err(|e| value_error(e.context("back")))?;
+            .map_err(py_error)?;
+        let back = BackProjector::parse(back).map_err(|e| py_error(e.context("back")))?;
         let dt = step.unwrap_or(geometry.inner.pixel_size[0] / 2.0);
         if !(dt.is_finite() && dt > 0.0) {
             return Err(PyValueError::new_err(format!(
@@ -641,7 +657,7 @@ impl Projector {
             Sampling::with_kernel(geometry.inner.clone(), lattice.inner.clone(), dt, kernel)
                 .and_then(|s| s.with_model(model))
                 .and_then(|s| s.with_rays_per_pixel(rays_per_pixel))
-                .map_err(value_error)?;
+                .map_err(py_error)?;
         let selector = match device {
             None => None,
             Some(d) => Some(d.str()?.to_string()),
@@ -746,7 +762,7 @@ impl Projector {
         let data: &[f32] = &data_values;
         let (nu, nv) = (self.sampling.geometry.nu, self.sampling.geometry.nv);
         vkem::io::check_no_negative_counts("y", data, nu, nv).map_err(|e| {
-            value_error(anyhow::anyhow!(
+            py_error(anyhow::anyhow!(
                 "{e}; numpy.clip(y, 0, None) sets them to 0"
             ))
         })?;
@@ -774,12 +790,12 @@ impl Projector {
         };
         use vkem::cli::reconstruct::StartSpec;
         let start: Start<Values> = if let Ok(text) = initial.extract::<String>() {
-            match StartSpec::parse(&text).map_err(value_error)? {
+            match StartSpec::parse(&text).map_err(py_error)? {
                 StartSpec::Constant(x) => Start::Constant(x),
                 StartSpec::CountMatched => Start::CountMatched,
                 StartSpec::Volume(path) => Start::Volume(Values::Owned(
                     vkem::io::read_volume_on(&path, self.lattice_def(), "initial")
-                        .map_err(value_error)?,
+                        .map_err(py_error)?,
                 )),
             }
         } else if let Ok(x) = initial.extract::<f64>() {
@@ -794,7 +810,7 @@ impl Projector {
         };
         if let Start::Volume(v) = &start {
             vkem::engine::check_start(self.lattice_def(), v)
-                .map_err(|e| value_error(e.context("initial")))?;
+                .map_err(|e| py_error(e.context("initial")))?;
         }
         if matches!(start, Start::CountMatched) && data.iter().all(|&v| v == 0.0) {
             return Err(PyValueError::new_err(
@@ -854,8 +870,7 @@ impl Projector {
             vkem::interrupt::clear();
             return Err(e);
         }
-        // The input was checked above: what fails now is the device's.
-        let result = result.map_err(runtime_error)?;
+        let result = result.map_err(py_error)?;
         let columns: Vec<String> = IterationRecord::CSV_HEADER
             .split(',')
             .map(str::to_string)
@@ -896,9 +911,7 @@ impl Projector {
 /// Geometry}.
 #[pyfunction]
 fn read<'py>(py: Python<'py>, path: PathBuf) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyDict>)> {
-    let file = py
-        .detach(|| vkem::io::read_any(&path))
-        .map_err(value_error)?;
+    let file = py.detach(|| vkem::io::read_any(&path)).map_err(py_error)?;
     let meta = PyDict::new(py);
     let array = match file {
         vkem::io::DataFile::Volume(lattice, data) => {
@@ -982,7 +995,7 @@ fn write(
                 "meta: expected a Lattice, a Geometry, or a dict with \"lattice\" or \"geometry\"",
             )),
         };
-    written.map_err(runtime_error)
+    written.map_err(py_error)
 }
 
 /// The native module `vkem._vkem`.

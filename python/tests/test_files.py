@@ -48,7 +48,9 @@ def test_an_existing_file_is_kept_unless_overwrite(tmp_path):
 
 
 def test_bad_files_and_metadata_raise_value_error(tmp_path):
-    with pytest.raises(ValueError, match="cannot read"):
+    # The exception follows the failure's kind: a missing file is the file
+    # system's (FileNotFoundError, an OSError), a bad one the input's.
+    with pytest.raises(FileNotFoundError, match="cannot read"):
         vkem.read(tmp_path / "missing")
     (tmp_path / "bad.json").write_text("{")
     with pytest.raises(ValueError, match="not valid JSON"):

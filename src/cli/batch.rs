@@ -298,17 +298,34 @@ pub fn run(args: &BatchArgs) -> Result<()> {
             )
         })?;
     }
-    ensure!(
-        !interrupted,
-        "interrupted (Ctrl-C) after {} of {} scans; the summary lists those done",
-        rows.len(),
-        mine.len()
-    );
-    ensure!(
-        failed == 0,
-        "{failed} of {} scans failed; see {}",
-        rows.len(),
-        csv.display()
-    );
+    if interrupted {
+        return Err(crate::error::Interrupted(format!(
+            "interrupted (Ctrl-C) after {} of {} scans; the summary lists those done",
+            rows.len(),
+            mine.len()
+        ))
+        .into());
+    }
+    if failed > 0 {
+        return Err(ScansFailed(format!(
+            "{failed} of {} scans failed; see {}",
+            rows.len(),
+            csv.display()
+        ))
+        .into());
+    }
     Ok(())
 }
+
+/// Some scans of a batch failed (each reported in the summary): the exit
+/// status is 1, whatever their causes.
+#[derive(Debug)]
+pub struct ScansFailed(String);
+
+impl std::fmt::Display for ScansFailed {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl std::error::Error for ScansFailed {}

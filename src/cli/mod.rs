@@ -14,7 +14,7 @@ mod simulate;
 use crate::model::geometry::ParallelBeam;
 use crate::model::lattice::{Lattice, LatticeKind};
 use crate::vk::{Device, DeviceOptions};
-use anyhow::{bail, ensure, Result};
+use anyhow::{ensure, Result};
 use clap::{Args, Parser, Subcommand};
 use std::io::{IsTerminal, Write as _};
 use std::sync::Arc;
@@ -87,8 +87,10 @@ pub struct LatticeArgs {
     pub shape: Option<Vec<u32>>,
 }
 
-/// Parses the command line and runs the subcommand; exits with 1 on an
-/// error and 130 after Ctrl-C.
+/// Parses the command line and runs the subcommand; on an error exits with
+/// the status of its kind ([`crate::error::ErrorKind::exit_code`]: 2 for
+/// input, 74 file system, 69 device, 70 vkem itself, 130 after Ctrl-C),
+/// and `vkem batch` with 1 when some scans failed.
 pub fn main() {
     let cli = Cli::parse();
     if let Err(e) = crate::interrupt::install() {
@@ -106,11 +108,16 @@ pub fn main() {
     };
     if let Err(e) = result {
         eprintln!("vkem: error: {e:#}");
-        std::process::exit(if crate::interrupt::requested() {
-            130
+        let kind = if crate::interrupt::requested() {
+            crate::error::ErrorKind::Interrupted
         } else {
-            1
-        });
+            crate::error::kind(&e)
+        };
+        let code = match e.downcast_ref::<batch::ScansFailed>() {
+            Some(_) => 1,
+            None => kind.exit_code(),
+        };
+        std::process::exit(code);
     }
 }
 
@@ -125,11 +132,12 @@ pub(crate) fn open_device(args: &DeviceArgs) -> Result<Arc<Device>> {
 pub(crate) fn check_validation(device: &Device) -> Result<()> {
     let errors = device.validation_errors();
     if !errors.is_empty() {
-        bail!(
+        return Err(crate::error::Internal(format!(
             "the validation layer reported {} error(s); the first: {}",
             errors.len(),
             errors[0]
-        );
+        ))
+        .into());
     }
     Ok(())
 }

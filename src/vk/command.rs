@@ -1,11 +1,16 @@
 //! Command pools and buffers, fenced submission, timestamp queries.
 
 use super::Device;
-use anyhow::{anyhow, Context as _, Result};
+use anyhow::{Context as _, Result};
 use ash::vk;
 use std::sync::Arc;
 
 /// What to try after a submission failed, by the cause Vulkan gives.
+/// A device fault with its hint, typed for [`crate::error::kind`].
+fn fault(message: String) -> anyhow::Error {
+    crate::error::DeviceFault(message).into()
+}
+
 pub fn fault_hint(e: vk::Result) -> &'static str {
     match e {
         vk::Result::ERROR_OUT_OF_DEVICE_MEMORY | vk::Result::ERROR_OUT_OF_HOST_MEMORY => {
@@ -93,14 +98,15 @@ impl Commands {
             self.device
                 .raw
                 .queue_submit(self.device.queue, &submit, self.fence)
-                .map_err(|e| anyhow!("submitting {what} failed: {e}; {}", fault_hint(e)))?;
+                .map_err(|e| fault(format!("submitting {what} failed: {e}; {}", fault_hint(e))))?;
             drop(queue);
             let waited = self
                 .device
                 .raw
                 .wait_for_fences(&[self.fence], true, u64::MAX);
             self.device.raw.reset_fences(&[self.fence])?;
-            waited.map_err(|e| anyhow!("waiting for {what} failed: {e}; {}", fault_hint(e)))?;
+            waited
+                .map_err(|e| fault(format!("waiting for {what} failed: {e}; {}", fault_hint(e))))?;
         }
         Ok(())
     }

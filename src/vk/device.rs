@@ -1,5 +1,6 @@
 //! Instance, physical-device choice, logical device, queue and allocator.
 
+use crate::error::DeviceFault;
 use anyhow::{anyhow, bail, Context as _, Result};
 use ash::vk;
 use gpu_allocator::vulkan::{Allocator, AllocatorCreateDesc};
@@ -158,10 +159,10 @@ fn load_entry() -> Result<ash::Entry> {
     // SAFETY: loading the system Vulkan loader has no preconditions beyond
     // the library being a conforming loader.
     unsafe { ash::Entry::load() }.map_err(|e| {
-        anyhow!(
+        anyhow::Error::new(DeviceFault(format!(
             "no Vulkan loader found ({e}); install libvulkan1 and a driver \
              (mesa-vulkan-drivers provides lavapipe)"
-        )
+        )))
     })
 }
 
@@ -175,10 +176,12 @@ fn create_instance(entry: &ash::Entry, validation: bool, sync: bool) -> Result<a
             .iter()
             .any(|l| l.layer_name_as_c_str().ok() == Some(VALIDATION_LAYER));
         if !found {
-            bail!(
+            return Err(DeviceFault(
                 "the Vulkan validation layer VK_LAYER_KHRONOS_validation was requested \
                  but is not installed (Debian: vulkan-validationlayers)"
-            );
+                    .into(),
+            )
+            .into());
         }
         layers.push(VALIDATION_LAYER.as_ptr());
         extensions.push(ash::ext::debug_utils::NAME.as_ptr());
@@ -306,10 +309,12 @@ pub fn list_adapters() -> Result<Vec<AdapterInfo>> {
 /// Picks an adapter by the selector, or the most capable one.
 pub fn choose_adapter(list: &[AdapterInfo], selector: Option<&str>) -> Result<usize> {
     if list.is_empty() {
-        bail!(
+        return Err(DeviceFault(
             "no Vulkan device found; install a driver (mesa-vulkan-drivers provides lavapipe) \
              or check VK_DRIVER_FILES / VK_ICD_FILENAMES"
-        );
+                .into(),
+        )
+        .into());
     }
     let names = || {
         list.iter()
