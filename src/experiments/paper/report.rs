@@ -1,0 +1,310 @@
+//! The experiment's Markdown report: the tables of every run and the
+//! verdict on each of the paper's claims, computed from the figures.
+
+use super::outputs::file_tag;
+use super::*;
+
+fn verdict(ok: bool) -> &'static str {
+    if ok {
+        "supported"
+    } else {
+        "**not supported**"
+    }
+}
+
+pub(super) fn write_report(
+    config: &ExperimentConfig,
+    geometry: &ParallelBeam,
+    dt: f64,
+    runs: &[Run],
+    noise_sets: &[(Option<f64>, Vec<f64>, f64)],
+    spheres: Option<&str>,
+) -> Result<PathBuf> {
+    let mut md = String::new();
+    writeln!(md, "# vkem experiment: NN-MLEM on CC and BCC\n")?;
+    writeln!(
+        md,
+        "3D Shepp-Logan, {} angles over 360 degrees on a {} x {} detector (pitch {:.5} x {:.5}), \
+         step {:.5}, {} MLEM iterations from a constant 1. RMSE is over every lattice point \
+         against the phantom point-sampled on the same lattice; the region variance is over the \
+         brain matter three CC spacings from every edge. Noise: Poisson(n p)/n with n set for the \
+         target PSNR (seed {}).\n",
+        geometry.angles.len(),
+        geometry.nu,
+        geometry.nv,
+        geometry.pixel_size[0],
+        geometry.pixel_size[1],
+        dt,
+        config.iterations,
+        config.seed
+    )?;
+    writeln!(
+        md,
+        "Detector model: each datum simulated as the mean of {r} x {r} exact line integrals \
+         over its pixel and modelled as the mean of {m} x {m} rays. Forward model: {f}.\n",
+        r = config.data_rays,
+        m = config.model_rays,
+        f = match config.model {
+            Model::Sampled => format!("the ray march with step {dt:.5} (the paper's)"),
+            Model::Chord => "the exact chord of each ray through each Voronoi cell".to_string(),
+        }
+    )?;
+    let mut table = Table::new(&[
+        "noise",
+        "realised PSNR",
+        "lattice",
+        "storage",
+        "points",
+        "RMSE final",
+        "RMSE best",
+        "region RMSE",
+        "region variance",
+        "s / iteration",
+    ]);
+    for r in runs {
+        let realised = noise_sets
+            .iter()
+            .find(|(p, _, _)| noise_name(*p) == r.noise)
+            .map_or(f64::NAN, |s| s.2);
+        let secs = r.records.iter().map(|x| x.seconds).sum::<f64>() / r.records.len() as f64;
+        table.row(&[
+            r.noise.clone(),
+            if realised.is_finite() {
+                format!("{realised:.2} dB")
+            } else {
+                "-".into()
+            },
+            r.case.label.to_string(),
+            format!("{:?}", r.lattice.dims),
+            r.lattice.len().to_string(),
+            format!("{:.5}", r.final_rmse()),
+            format!("{:.5}", r.best_rmse()),
+            format!("{:.5}", r.region_rmse()),
+            format!("{:.3e}", r.variance()),
+            format!("{secs:.3}"),
+        ]);
+    }
+    md.push_str(&table.finish());
+    writeln!(md, "\n## The paper's claims\n")?;
+    let by = |noise: &str, tag: &str| runs.iter().find(|r| r.noise == noise && r.case.tag == tag);
+    let levels: Vec<String> = noise_sets.iter().map(|(p, _, _)| noise_name(*p)).collect();
+    let mut equal_better = true;
+    let mut fewer_ok = true;
+    let mut lines = String::new();
+    for l in &levels {
+        let (Some(cc), Some(be), Some(bf)) = (by(l, "cc"), by(l, "bcc-equal"), by(l, "bcc-fewer"))
+        else {
+            continue;
+        };
+        equal_better &= be.final_rmse() < cc.final_rmse();
+        fewer_ok &= bf.final_rmse() <= cc.final_rmse();
+        writeln!(
+            lines,
+            "- {l}: region RMSE CC {:.5}, BCC equal {:.5}, BCC -29% {:.5}",
+            cc.region_rmse(),
+            be.region_rmse(),
+            bf.region_rmse()
+        )?;
+        writeln!(
+            lines,
+            "- {l}: final RMSE CC {:.5}, BCC equal {:.5} ({:+.1}%), BCC -29% {:.5} ({:+.1}%)",
+            cc.final_rmse(),
+            be.final_rmse(),
+            100.0 * (be.final_rmse() / cc.final_rmse() - 1.0),
+            bf.final_rmse(),
+            100.0 * (bf.final_rmse() / cc.final_rmse() - 1.0)
+        )?;
+    }
+    writeln!(
+        md,
+        "1. *BCC is more accurate than CC at every noise level*: {}.",
+        verdict(equal_better)
+    )?;
+    writeln!(
+        md,
+        "2. *BCC with 29% fewer samples is still at least as accurate as CC*: {}.\n",
+        verdict(fewer_ok)
+    )?;
+    md.push_str(&lines);
+    let mut ratios = Vec::new();
+    for l in levels.iter().filter(|l| l.as_str() != "noiseless") {
+        if let (Some(cc), Some(be)) = (by(l, "cc"), by(l, "bcc-equal")) {
+            ratios.push((l.clone(), be.variance() / cc.variance()));
+        }
+    }
+    let lower = !ratios.is_empty() && ratios.iter().all(|(_, r)| *r < 1.0);
+    writeln!(
+        md,
+        "\n3. *Lower noise variance on BCC (the paper saw about half)*: {}.\n",
+        verdict(lower)
+    )?;
+    for (l, r) in &ratios {
+        writeln!(md, "- {l}: variance BCC equal / CC = {r:.3}")?;
+    }
+    md.push_str(&metric_claims(runs, &levels)?);
+    writeln!(
+        md,
+        "\nThese verdicts are what this run measured, at this size; nothing was tuned to agree. \
+         With a detector of N rows for N CC slices, each detector row meets the interleaved BCC \
+         slices (a/2 apart) at varying heights, so some BCC cells are cut only near their tips; \
+         `--detector-rows` samples z more finely.\n"
+    )?;
+    writeln!(md, "## Pictures\n")?;
+    writeln!(md, "RMSE per iteration (Figure 6): ")?;
+    for l in &levels {
+        write!(md, "![{l}](rmse-{}.png) ", file_tag(l))?;
+    }
+    writeln!(
+        md,
+        "\n\nSlices at z = {SLICE_Z} (window {:.2} to {:.2}), each lattice shown through its own \
+         nearest-neighbour function on the CC display grid (same physical size); BCC also as its \
+         stored even slice, one texel per pixel (`*-native.png`, same pixel size):\n",
+        WINDOW.0, WINDOW.1
+    )?;
+    for r in runs {
+        let base = format!("{}-{}", r.case.tag, file_tag(&r.noise));
+        write!(md, "![{} {}](slice-{base}.png) ", r.case.label, r.noise)?;
+    }
+    writeln!(
+        md,
+        "\n\nTruths: ![CC](slice-truth-cc.png) ![BCC](slice-truth-bcc-equal.png)\n"
+    )?;
+    writeln!(
+        md,
+        "Profiles at y = {PROFILE_Y}, z = {SLICE_Z} (Figure 8, bottom row): "
+    )?;
+    for l in &levels {
+        write!(md, "![{l}](profile-{}.png) ", file_tag(l))?;
+    }
+    if let Some(s) = spheres {
+        writeln!(md, "\n\n## Small spheres\n\n{s}")?;
+    }
+    writeln!(
+        md,
+        "\nAll numbers per iteration are in `rmse.csv`; the function-space errors in \
+         `function_space.csv`, the contrast recovery and noise per iteration in \
+         `contrast_noise.csv` (plots `contrast-noise-*.png`)."
+    )?;
+    let path = config.out.join("report.md");
+    crate::io::write_atomic(&path, md.as_bytes())?;
+    Ok(path)
+}
+
+/// The background noise of a run's curve where it last passes contrast
+/// recovery `c`, by linear interpolation between its iterates (early
+/// MLEM iterates overshoot the contrast of a small region while they are
+/// still blurred, so the last passage is the one at the resolution the
+/// run ends at); `None` where it does not reach `c`.
+fn noise_at_contrast(curve: &[ContrastNoise], c: f64) -> Option<f64> {
+    if let Some(last) = curve.last().filter(|l| l.contrast_recovery == c) {
+        return Some(last.background_relative_sd);
+    }
+    curve.windows(2).rev().find_map(|w| {
+        let (a, b) = (w[0], w[1]);
+        let (lo, hi) = (
+            a.contrast_recovery.min(b.contrast_recovery),
+            a.contrast_recovery.max(b.contrast_recovery),
+        );
+        (lo <= c && c <= hi && hi > lo).then(|| {
+            let t = (c - a.contrast_recovery) / (b.contrast_recovery - a.contrast_recovery);
+            a.background_relative_sd + t * (b.background_relative_sd - a.background_relative_sd)
+        })
+    })
+}
+
+/// The table of which claim each metric supports: per noise level, BCC
+/// (equal density, and 29% fewer) against CC by whole-volume RMSE,
+/// function-space RMSE, smoothed function-space RMSE and background noise
+/// at equal contrast recovery; computed, never written by hand.
+fn metric_claims(runs: &[Run], levels: &[String]) -> Result<String> {
+    let mut md = String::new();
+    writeln!(md, "\n### Each metric's verdict\n")?;
+    writeln!(
+        md,
+        "The function-space RMSE judges each reconstruction as the function it stands for \
+         (each point's value over its Voronoi cell) against the continuous phantom on one grid \
+         of [-1, 1]^3 for every lattice (± its last refinement's change); the smoothed one \
+         after both are convolved with a Gaussian of the CC spacing. Noise at equal contrast: \
+         the background's relative SD where each curve of contrast recovery (ellipsoid 5, \
+         +2% over the brain, shrunk to 70%) against background noise (the brain matter of \
+         the variance) last passes the lowest final contrast recovery of the three (early \
+         iterates overshoot a small region's contrast while still blurred).\n"
+    )?;
+    let mut table = Table::new(&[
+        "noise",
+        "lattice",
+        "RMSE (points)",
+        "function RMSE",
+        "smoothed RMSE",
+        "final CRC",
+        "noise at equal CRC",
+    ]);
+    let mut verdicts = Table::new(&[
+        "noise",
+        "metric",
+        "BCC equal better than CC",
+        "BCC -29% at least as good as CC",
+    ]);
+    for l in levels {
+        let of = |tag: &str| runs.iter().find(|r| &r.noise == l && r.case.tag == tag);
+        let (Some(cc), Some(be), Some(bf)) = (of("cc"), of("bcc-equal"), of("bcc-fewer")) else {
+            continue;
+        };
+        // The lowest final contrast recovery of the three: each curve
+        // passes it on its way there.
+        let reach = |r: &Run| r.contrast.last().map_or(f64::NAN, |c| c.contrast_recovery);
+        let common = reach(cc).min(reach(be)).min(reach(bf));
+        let noise = |r: &Run| noise_at_contrast(&r.contrast, common);
+        for r in [cc, be, bf] {
+            let last = r.contrast.last();
+            table.row(&[
+                l.clone(),
+                r.case.label.to_string(),
+                format!("{:.5}", r.final_rmse()),
+                format!(
+                    "{:.5} ± {:.1}%",
+                    r.function.0.value,
+                    100.0 * r.function.0.change
+                ),
+                format!(
+                    "{:.5} ± {:.1}%",
+                    r.function.1.value,
+                    100.0 * r.function.1.change
+                ),
+                last.map_or("-".into(), |c| format!("{:.3}", c.contrast_recovery)),
+                noise(r).map_or("-".into(), |v| format!("{v:.4} at CRC {common:.3}")),
+            ]);
+        }
+        let says = |better: Option<bool>| match better {
+            Some(true) => "yes",
+            Some(false) => "no",
+            None => "-",
+        };
+        let compare = |a: Option<f64>, b: Option<f64>, strict: bool| match (a, b) {
+            (Some(a), Some(b)) if a.is_finite() && b.is_finite() => {
+                Some(if strict { a < b } else { a <= b })
+            }
+            _ => None,
+        };
+        for (metric, value) in [
+            (
+                "RMSE (points)",
+                &(|r: &Run| Some(r.final_rmse())) as &dyn Fn(&Run) -> Option<f64>,
+            ),
+            ("function RMSE", &|r: &Run| Some(r.function.0.value)),
+            ("smoothed RMSE", &|r: &Run| Some(r.function.1.value)),
+            ("noise at equal CRC", &|r: &Run| noise(r)),
+        ] {
+            verdicts.row(&[
+                l.clone(),
+                metric.to_string(),
+                says(compare(value(be), value(cc), true)).to_string(),
+                says(compare(value(bf), value(cc), false)).to_string(),
+            ]);
+        }
+    }
+    md.push_str(&table.finish());
+    md.push('\n');
+    md.push_str(&verdicts.finish());
+    Ok(md)
+}
