@@ -5,7 +5,7 @@
 use super::table::{ROW_BLOCK, SLICE_BLOCK};
 use crate::model::chord::Model;
 use crate::model::geometry::Sampling;
-use crate::model::kernel::{BackProjector, Kernel};
+use crate::model::kernel::BackProjector;
 use crate::model::lattice::LatticeKind;
 
 /// Loop iterations one shader invocation may run: lavapipe (llvmpipe) ends
@@ -108,26 +108,18 @@ fn column_forward_iterations(sampling: &Sampling) -> u64 {
     rays * (1 + walk) + 1
 }
 
-/// Whether the column-form forward projection computes this problem's:
-/// CC, nearest neighbour (separable), and one invocation within the loop
-/// budget (otherwise the per-ray pass runs).
-pub(crate) fn column_forward_applies(sampling: &Sampling, budget: u64) -> bool {
-    sampling.lattice.kind == LatticeKind::Cc
-        && sampling.kernel == Kernel::Nearest
-        && column_forward_iterations(sampling) <= budget
+/// Whether one invocation of the column-form forward projection stays
+/// within the loop budget (which pairs have the form at all, the pass
+/// table says).
+pub(crate) fn column_forward_fits(sampling: &Sampling, budget: u64) -> bool {
+    column_forward_iterations(sampling) <= budget
 }
 
-/// Whether the slice-binned gather computes this problem's back-projection:
-/// CC, nearest neighbour, matched (the decision is separable only there),
-/// and one invocation's angle within the loop budget.
-pub(crate) fn slice_binned_applies(sampling: &Sampling, back: BackProjector, budget: u64) -> bool {
-    sampling.lattice.kind == LatticeKind::Cc
-        && sampling.kernel == Kernel::Nearest
-        && back == BackProjector::Matched
-        && {
-            let (gather, bins) = binned_iterations_per_angle(sampling);
-            gather.max(bins) <= budget
-        }
+/// Whether one invocation's angle of the slice-binned gather (and of its
+/// binning) stays within the loop budget.
+pub(crate) fn slice_binned_fits(sampling: &Sampling, budget: u64) -> bool {
+    let (gather, bins) = binned_iterations_per_angle(sampling);
+    gather.max(bins) <= budget
 }
 
 /// Upper bound on the loop iterations of one BCC column-gather invocation
@@ -149,14 +141,10 @@ pub(crate) fn bcc_column_iterations_per_angle(sampling: &Sampling) -> u64 {
     }
 }
 
-/// Whether the BCC column gather computes this problem's back-projection:
-/// BCC, nearest neighbour, matched, and one invocation's angle within the
-/// loop budget (otherwise the per-point gather runs).
-pub(crate) fn bcc_columns_apply(sampling: &Sampling, back: BackProjector, budget: u64) -> bool {
-    sampling.lattice.kind == LatticeKind::Bcc
-        && sampling.kernel == Kernel::Nearest
-        && back == BackProjector::Matched
-        && bcc_column_iterations_per_angle(sampling) <= budget
+/// Whether one invocation's angle of the BCC column gather stays within
+/// the loop budget.
+pub(crate) fn bcc_columns_fit(sampling: &Sampling, budget: u64) -> bool {
+    bcc_column_iterations_per_angle(sampling) <= budget
 }
 
 /// Angles per BCC column-gather dispatch (as [`angles_per_gather`]).

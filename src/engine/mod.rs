@@ -306,6 +306,7 @@ impl Engine {
         let mut dispatches = Dispatches::new(
             &device_sampling,
             options.back_projector,
+            &pair.passes(),
             options.column_gather,
             options.column_forward,
             limits::loop_budget(&device.info.name),

@@ -309,6 +309,24 @@ const CHORD_NN: &[VariantRow] = &[VariantRow {
     defines: &[],
 }];
 
+/// The separable prefilter: CC's prefiltered cubic B-spline only.
+const CUBIC_PREFILTERED: &[VariantRow] = &[VariantRow {
+    suffix: "",
+    lattice: Some("Cc"),
+    kernels: Some(&["CubicPrefiltered"]),
+    model: None,
+    defines: &[],
+}];
+
+/// The Chebyshev prefilter: BCC's prefiltered quintic box spline only.
+const QUINTIC_PREFILTERED: &[VariantRow] = &[VariantRow {
+    suffix: "",
+    lattice: Some("Bcc"),
+    kernels: Some(&["QuinticBoxPrefiltered"]),
+    model: None,
+    defines: &[],
+}];
+
 const fn row(
     pass: &'static str,
     doc: &'static str,
@@ -477,13 +495,7 @@ pub const PASSES: &[PassRow] = &[
         "prefilter.comp",
         "PREFILTER",
         Threads::Lines,
-        &[VariantRow {
-            suffix: "",
-            lattice: Some("Cc"),
-            kernels: Some(&["CubicPrefiltered"]),
-            model: None,
-            defines: &[],
-        }],
+        CUBIC_PREFILTERED,
     )
     .reads(&["Volume", "Coefficients"])
     .writes(&["Coefficients"])
@@ -495,13 +507,7 @@ pub const PASSES: &[PassRow] = &[
         "prefilter.comp",
         "PREFILTER",
         Threads::Lines,
-        &[VariantRow {
-            suffix: "",
-            lattice: Some("Cc"),
-            kernels: Some(&["CubicPrefiltered"]),
-            model: None,
-            defines: &[],
-        }],
+        CUBIC_PREFILTERED,
     )
     .reads(&["Backprojection", "Sensitivity"])
     .writes(&["Backprojection", "Sensitivity"])
@@ -513,13 +519,7 @@ pub const PASSES: &[PassRow] = &[
         "prefilter_bcc.comp",
         "CHEBYSHEV",
         Threads::Points,
-        &[VariantRow {
-            suffix: "",
-            lattice: Some("Bcc"),
-            kernels: Some(&["QuinticBoxPrefiltered"]),
-            model: None,
-            defines: &[],
-        }],
+        QUINTIC_PREFILTERED,
     )
     .reads(&["Volume", "IterateA", "IterateB"])
     .writes(&["IterateA", "IterateB", "Coefficients"])
@@ -530,13 +530,7 @@ pub const PASSES: &[PassRow] = &[
         "prefilter_bcc.comp",
         "CHEBYSHEV",
         Threads::Points,
-        &[VariantRow {
-            suffix: "",
-            lattice: Some("Bcc"),
-            kernels: Some(&["QuinticBoxPrefiltered"]),
-            model: None,
-            defines: &[],
-        }],
+        QUINTIC_PREFILTERED,
     )
     .reads(&["Backprojection", "Sensitivity", "IterateA", "IterateB"])
     .writes(&["IterateA", "IterateB", "Backprojection", "Sensitivity"])

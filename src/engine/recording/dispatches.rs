@@ -116,23 +116,26 @@ impl Dispatches {
     ///
     /// `column_gather` chooses a gather by lattice column
     /// ([`GatherForm::SliceBinned`] on CC, [`GatherForm::BccColumns`] on
-    /// BCC) where it applies: nearest neighbour, matched, within the loop
-    /// budget.
+    /// BCC) where it applies: where `passes` (the pair's, from the pass
+    /// table) have it, within the loop budget.
     /// `columns` chooses the column-form forward projection
-    /// ([`Pass::ForwardColumns`]) where it applies: CC, nearest neighbour,
-    /// within the loop budget.
+    /// ([`Pass::ForwardColumns`]) where it applies, the same way.
     pub fn new(
         sampling: &Sampling,
         back: BackProjector,
+        passes: &[Pass],
         column_gather: bool,
         columns: bool,
         budget: u64,
     ) -> Dispatches {
         let c = &sampling.constants;
+        let has = |pass: Pass| passes.contains(&pass);
         Dispatches {
             rays: [c.nu, c.nv, c.n_angles],
             points: [c.nx, c.ny, c.nz],
-            forward_columns: columns && limits::column_forward_applies(sampling, budget),
+            forward_columns: columns
+                && has(Pass::ForwardColumns)
+                && limits::column_forward_fits(sampling, budget),
             prefilter: sampling.kernel.prefilter().map(|p| match p {
                 Prefilter::CubicSpline => PrefilterDispatch::Lines,
                 Prefilter::QuinticBox => PrefilterDispatch::Chebyshev {
@@ -142,11 +145,17 @@ impl Dispatches {
             prefilter_back: sampling.kernel.prefiltered() && back == BackProjector::Matched,
             angles: c.n_angles,
             angles_per_gather: limits::angles_per_gather(sampling, back, budget),
-            gather: if column_gather && limits::slice_binned_applies(sampling, back, budget) {
+            gather: if column_gather
+                && has(Pass::GatherBinned)
+                && limits::slice_binned_fits(sampling, budget)
+            {
                 GatherForm::SliceBinned {
                     angles_per_gather: limits::binned_angles_per_gather(sampling, budget),
                 }
-            } else if column_gather && limits::bcc_columns_apply(sampling, back, budget) {
+            } else if column_gather
+                && has(Pass::GatherColumns)
+                && limits::bcc_columns_fit(sampling, budget)
+            {
                 GatherForm::BccColumns {
                     angles_per_gather: limits::bcc_columns_angles_per_gather(sampling, budget),
                 }

@@ -418,8 +418,16 @@ fn the_lavapipe_budget_does_not_slow_a_gpu() {
     let lattice = Lattice::centred(LatticeKind::Cc, [n, n, 8], pitch).unwrap();
     let sampling = Sampling::new(geometry, lattice, pitch / 2.0).unwrap();
     let back = BackProjector::Matched;
-    let lavapipe = Dispatches::new(&sampling, back, true, true, limits::LOOP_BUDGET);
-    let gpu = Dispatches::new(&sampling, back, true, true, limits::GPU_LOOP_BUDGET);
+    let passes = matched(LatticeKind::Cc, Kernel::Nearest, Model::Sampled).passes();
+    let lavapipe = Dispatches::new(&sampling, back, &passes, true, true, limits::LOOP_BUDGET);
+    let gpu = Dispatches::new(
+        &sampling,
+        back,
+        &passes,
+        true,
+        true,
+        limits::GPU_LOOP_BUDGET,
+    );
     assert!(!lavapipe.forward_columns);
     assert!(gpu.forward_columns);
     // The gather's angles go in fewer dispatches on the GPU.
