@@ -15,8 +15,10 @@
 //! - [`report`]: slices, renderings and plots as PNG;
 //! - [`experiments`]: the paper's experiment and the run time against error
 //!   of every projector pair;
-//! - [`cli`]: the command line, one module per subcommand, thin over the
-//!   library;
+//! - [`job`]: the application layer: a reconstruction's request, its
+//!   validation and its run from files, for the CLI, batches and hosts;
+//! - [`cli`]: the command line, one module per subcommand, parsing plus a
+//!   call into the library;
 //! - [`interrupt`]: Ctrl-C stops a long run between submits;
 //! - [`error`]: what a failure is the fault of (input, file system,
 //!   device, interrupted, vkem itself), for exit codes and exceptions.
@@ -28,6 +30,7 @@ pub mod error;
 pub mod experiments;
 pub mod interrupt;
 pub mod io;
+pub mod job;
 pub mod mlem;
 pub mod model;
 pub mod reference;

@@ -467,60 +467,8 @@ impl Lattice {
 
 // ---------------------------------------------------------------- phantoms
 
-/// A phantom: "shepp-logan" (3D, DESIGN section 7) or a file of one
-/// ellipsoid per line, as `vkem simulate --phantom` takes.
-fn phantom_named(name: &str) -> PyResult<Phantom> {
-    if name == "shepp-logan" {
-        return Ok(Phantom::shepp_logan());
-    }
-    let text = std::fs::read_to_string(name).map_err(|e| {
-        PyValueError::new_err(format!(
-            "phantom {name:?}: not \"shepp-logan\" and not a readable file: {e}"
-        ))
-    })?;
-    Phantom::parse(&text, name).map_err(py_error)
-}
-
-/// The phantom point-sampled on a lattice: a volume array.
-#[pyfunction]
-#[pyo3(signature = (lattice, phantom = "shepp-logan"))]
-fn phantom_volume<'py>(
-    py: Python<'py>,
-    lattice: &Lattice,
-    phantom: &str,
-) -> PyResult<Bound<'py, PyAny>> {
-    let values = phantom_named(phantom)?
-        .sample(&lattice.inner)
-        .iter()
-        .map(|&v| v as f32)
-        .collect();
-    array_of(py, values, &lattice.shape_of())
-}
-
-/// The phantom's exact line integrals, each datum the mean of r x r rays
-/// through its pixel: a projection array.
-#[pyfunction]
-#[pyo3(signature = (geometry, phantom = "shepp-logan", rays_per_pixel = 1))]
-fn phantom_projections<'py>(
-    py: Python<'py>,
-    geometry: &Geometry,
-    phantom: &str,
-    rays_per_pixel: u32,
-) -> PyResult<Bound<'py, PyAny>> {
-    if !(1..=8).contains(&rays_per_pixel) {
-        return Err(PyValueError::new_err(format!(
-            "rays_per_pixel = {rays_per_pixel}: must be 1 to 8"
-        )));
-    }
-    let p = phantom_named(phantom)?;
-    let g = geometry.inner.clone();
-    let values: Vec<f32> = py
-        .detach(|| p.project_supersampled(&g, rays_per_pixel))
-        .iter()
-        .map(|&v| v as f32)
-        .collect();
-    array_of(py, values, &projection_shape(&geometry.inner))
-}
+mod phantoms;
+use phantoms::{phantom_projections, phantom_volume};
 
 // ---------------------------------------------------------------- projector
 
@@ -644,8 +592,7 @@ impl Projector {
     ) -> PyResult<Self> {
         let kernel =
             Kernel::parse(kernel, lattice.inner.kind).map_err(|e| py_error(e.context("kernel")))?;
-        let model = vkem::cli::reconstruct::choose_model(model, kernel, step.is_some())
-            .map_err(py_error)?;
+        let model = vkem::job::choose_model(model, kernel, step.is_some()).map_err(py_error)?;
         let back = BackProjector::parse(back).map_err(|e| py_error(e.context("back")))?;
         let dt = step.unwrap_or(geometry.inner.pixel_size[0] / 2.0);
         if !(dt.is_finite() && dt > 0.0) {
@@ -788,7 +735,7 @@ impl Projector {
             // A mask: non-zero inside (NaN counts as outside, as the engine reads it).
             Some(r) => Some(array_values(py, r, "region", &vshape)?),
         };
-        use vkem::cli::reconstruct::StartSpec;
+        use vkem::job::StartSpec;
         let start: Start<Values> = if let Ok(text) = initial.extract::<String>() {
             match StartSpec::parse(&text).map_err(py_error)? {
                 StartSpec::Constant(x) => Start::Constant(x),
@@ -904,99 +851,8 @@ impl Projector {
 
 // ---------------------------------------------------------------- files
 
-/// Reads a volume or a projection stack in any format vkem knows (its own
-/// NAME.raw/.tif/.slices/.exr with NAME.json; NIfTI-1 .nii/.nii.gz,
-/// MetaImage .mha/.mhd). Returns the array and a dict: {"kind":
-/// "volume", "lattice": Lattice} or {"kind": "projections", "geometry":
-/// Geometry}.
-#[pyfunction]
-fn read<'py>(py: Python<'py>, path: PathBuf) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyDict>)> {
-    let file = py.detach(|| vkem::io::read_any(&path)).map_err(py_error)?;
-    let meta = PyDict::new(py);
-    let array = match file {
-        vkem::io::DataFile::Volume(lattice, data) => {
-            let l = Lattice { inner: lattice };
-            let a = array_of(py, data, &l.shape_of())?;
-            meta.set_item("kind", "volume")?;
-            meta.set_item("lattice", l)?;
-            a
-        }
-        vkem::io::DataFile::Projections(geometry, data) => {
-            let a = array_of(py, data, &projection_shape(&geometry))?;
-            meta.set_item("kind", "projections")?;
-            meta.set_item("geometry", Geometry { inner: geometry })?;
-            a
-        }
-    };
-    Ok((array, meta))
-}
-
-/// Writes a volume (`meta` a Lattice, or a dict with "lattice") or a
-/// projection stack (a Geometry, or a dict with "geometry"); the format
-/// follows the path's extension as on the command line. An existing file
-/// is refused unless `overwrite`. Returns the paths written.
-#[pyfunction]
-#[pyo3(signature = (path, array, meta, description = "written by vkem's Python bindings", overwrite = false))]
-fn write(
-    py: Python<'_>,
-    path: PathBuf,
-    array: &Bound<'_, PyAny>,
-    meta: &Bound<'_, PyAny>,
-    description: &str,
-    overwrite: bool,
-) -> PyResult<Vec<PathBuf>> {
-    let pick = |key: &str| -> Option<Bound<'_, PyAny>> {
-        if let Ok(d) = meta.cast::<PyDict>() {
-            d.get_item(key).ok().flatten()
-        } else {
-            Some(meta.clone())
-        }
-    };
-    let lattice = pick("lattice").and_then(|l| l.extract::<Lattice>().ok());
-    let geometry = pick("geometry").and_then(|g| g.extract::<Geometry>().ok());
-    let medical = vkem::io::medical::MedicalFormat::of_path(&path).is_some();
-    let planned: Vec<PathBuf> = if medical {
-        vec![path.clone()]
-    } else {
-        let (a, b) = vkem::io::output_paths(&path);
-        vec![a, b]
-    };
-    if !overwrite {
-        if let Some(p) = planned.iter().find(|p| p.exists()) {
-            return Err(PyFileExistsError::new_err(format!(
-                "{}: exists; pass overwrite=True to replace it",
-                p.display()
-            )));
-        }
-    }
-    let written =
-        match (lattice, geometry) {
-            (Some(l), _) => {
-                let values = values_of(py, array, "array", &l.shape_of())?;
-                if medical {
-                    vkem::io::medical::write_viewer_volume(&path, &l.inner, &values, description)
-                } else {
-                    vkem::io::write_volume(&path, &l.inner, &values, description, None)
-                        .map(|(a, b)| vec![a, b])
-                }
-            }
-            (None, Some(g)) => {
-                if medical {
-                    return Err(PyValueError::new_err(format!(
-                        "{}: viewer formats hold volumes, not projections",
-                        path.display()
-                    )));
-                }
-                let values = values_of(py, array, "array", &projection_shape(&g.inner))?;
-                vkem::io::write_projections(&path, &g.inner, &values, description, None)
-                    .map(|(a, b)| vec![a, b])
-            }
-            (None, None) => return Err(PyValueError::new_err(
-                "meta: expected a Lattice, a Geometry, or a dict with \"lattice\" or \"geometry\"",
-            )),
-        };
-    written.map_err(py_error)
-}
+mod files;
+use files::{read, write};
 
 /// The native module `vkem._vkem`.
 #[pymodule]

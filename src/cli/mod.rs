@@ -6,18 +6,14 @@ mod batch;
 mod bench;
 mod experiment;
 mod info;
-pub mod reconstruct;
 mod render;
-pub mod scan;
 mod simulate;
 
-use crate::model::geometry::ParallelBeam;
-use crate::model::lattice::{Lattice, LatticeKind};
-use crate::vk::{Device, DeviceOptions};
-use anyhow::{ensure, Result};
-use clap::{Args, Parser, Subcommand};
-use std::io::{IsTerminal, Write as _};
-use std::sync::Arc;
+use crate::job;
+pub(crate) use crate::job::options::{
+    check_validation, choose_lattice, count, open_device, DeviceArgs, LatticeArgs,
+};
+use clap::{Parser, Subcommand};
 
 #[derive(Parser)]
 #[command(
@@ -35,7 +31,7 @@ pub enum Command {
     /// List the Vulkan devices, the one vkem would choose, and the limits that matter.
     Info(DeviceArgs),
     /// Reconstruct a volume from a projection stack (NAME.raw + NAME.json).
-    Reconstruct(reconstruct::ReconstructArgs),
+    Reconstruct(job::Request),
     /// Reconstruct many scans (a manifest or a list of inputs) in one
     /// process: scans of the same problem share pipelines and
     /// sensitivities, cached on disk; resumable, shardable (Slurm arrays,
@@ -59,34 +55,6 @@ pub enum Command {
     Bench(bench::BenchArgs),
 }
 
-#[derive(Args, Clone)]
-pub struct DeviceArgs {
-    /// Device index (see `vkem info`) or part of its name.
-    #[arg(long)]
-    pub device: Option<String>,
-    /// Enable the Vulkan validation layer; its errors fail the run.
-    #[arg(long)]
-    pub validate: bool,
-}
-
-#[derive(Args, Clone)]
-pub struct LatticeArgs {
-    /// Lattice of the reconstruction.
-    #[arg(long, default_value = "cc", value_parser = ["cc", "bcc"])]
-    pub lattice: String,
-    /// Lattice spacing (h for CC, cubic cell side a for BCC). Default: CC at the
-    /// pixel pitch; BCC at equal sample density, a = 2^(1/3) h.
-    #[arg(long)]
-    pub spacing: Option<f64>,
-    /// BCC with 29% fewer samples than CC (a = sqrt(2) h) instead of equal density.
-    #[arg(long)]
-    pub bcc_fewer: bool,
-    /// Storage shape "Nz,Ny,Nx" (BCC: Nz counts interleaved slices). Default:
-    /// the box the detector sees, Nu du wide and Nv dv high.
-    #[arg(long, value_delimiter = ',')]
-    pub shape: Option<Vec<u32>>,
-}
-
 /// Parses the command line and runs the subcommand; on an error exits with
 /// the status of its kind ([`crate::error::ErrorKind::exit_code`]: 2 for
 /// input, 74 file system, 69 device, 70 vkem itself, 130 after Ctrl-C),
@@ -98,7 +66,7 @@ pub fn main() {
     }
     let result = match cli.command {
         Command::Info(a) => info::run(&a),
-        Command::Reconstruct(a) => reconstruct::run(&a),
+        Command::Reconstruct(a) => job::reconstruct::run(&a),
         Command::Batch(a) => batch::run(&a),
         Command::Demo(a) => experiment::demo(&a),
         Command::Experiment(a) => experiment::run(&a),
@@ -119,77 +87,4 @@ pub fn main() {
         };
         std::process::exit(code);
     }
-}
-
-pub(crate) fn open_device(args: &DeviceArgs) -> Result<Arc<Device>> {
-    Device::new(&DeviceOptions {
-        selector: args.device.clone(),
-        validation: args.validate,
-        ..Default::default()
-    })
-}
-
-pub(crate) fn check_validation(device: &Device) -> Result<()> {
-    let errors = device.validation_errors();
-    if !errors.is_empty() {
-        return Err(crate::error::Internal(format!(
-            "the validation layer reported {} error(s); the first: {}",
-            errors.len(),
-            errors[0]
-        ))
-        .into());
-    }
-    Ok(())
-}
-
-/// The lattice for a detector: explicit shape and spacing, or the default box.
-pub(crate) fn choose_lattice(args: &LatticeArgs, geometry: &ParallelBeam) -> Result<Lattice> {
-    let kind = LatticeKind::parse(&args.lattice)?;
-    let pitch = geometry.pixel_size[0];
-    let spacing = match args.spacing {
-        Some(s) => {
-            ensure!(s.is_finite() && s > 0.0, "--spacing {s}: must be positive");
-            s
-        }
-        None => kind.comparable_spacing(pitch, args.bcc_fewer),
-    };
-    match &args.shape {
-        Some(s) => {
-            count("--shape", s, 3)?;
-            Lattice::centred(kind, [s[2], s[1], s[0]], spacing)
-        }
-        None => {
-            let (w, h) = geometry.extent();
-            Lattice::for_box(kind, w, h, spacing)
-        }
-    }
-}
-
-pub(crate) fn step(step: Option<f64>, geometry: &ParallelBeam) -> Result<f64> {
-    let dt = step.unwrap_or(geometry.pixel_size[0] / 2.0);
-    ensure!(dt.is_finite() && dt > 0.0, "--step {dt}: must be positive");
-    Ok(dt)
-}
-
-/// A progress line on stderr, only when it is a terminal.
-pub(crate) fn progress<'a>(label: &'a str, unit: &'a str) -> impl FnMut(u32, u32) + 'a {
-    let tty = std::io::stderr().is_terminal();
-    move |done, total| {
-        if tty {
-            eprint!("\r{label}: {unit} {done}/{total}");
-            if done == total {
-                eprintln!();
-            }
-            let _ = std::io::stderr().flush();
-        }
-    }
-}
-
-/// Checks that a comma-separated option has `n` values.
-pub(crate) fn count(name: &str, values: &[impl std::fmt::Debug], n: usize) -> Result<()> {
-    ensure!(
-        values.len() == n,
-        "{name} takes {n} comma-separated values, got {values:?}"
-    );
-    Ok(())
 }

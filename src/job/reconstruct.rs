@@ -1,132 +1,19 @@
-//! `vkem reconstruct`: MLEM from a projection file, writing the volume, its
-//! sidecar and the iteration log. The start (`--initial`) is parsed by
+//! A reconstruction from a projection file: MLEM, writing the volume, its
+//! sidecar and the iteration log; what `vkem reconstruct` and every scan of
+//! `vkem batch` run. The start (`--initial`) is parsed by
 //! [`StartSpec::parse`], the sidecar's run record built by
 //! [`run_record`]; both are library functions the tests call directly.
 
-use super::{
-    check_validation, choose_lattice, open_device, progress, step, DeviceArgs, LatticeArgs,
-};
+use super::options::{check_validation, choose_lattice, open_device, progress, step};
+use super::Request;
 use crate::engine::{Engine, EngineOptions, MlemSettings};
 use crate::mlem::{IterationRecord, PhaseSeconds};
 use crate::model::geometry::Sampling;
 use crate::model::phantom::Phantom;
 use crate::vk::Device;
 use anyhow::{bail, ensure, Result};
-use clap::Args;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
-
-#[derive(Args)]
-pub struct ReconstructArgs {
-    /// Projections: NAME, NAME.raw or NAME.json (vkem's files), or a
-    /// scanner's multi-page TIFF or folder of one TIFF per angle (sorted by
-    /// name, numbers as numbers) with the geometry given below.
-    pub projections: PathBuf,
-    #[command(flatten)]
-    pub geometry: super::scan::GeometryArgs,
-    /// Output volume (NAME.raw + NAME.json are written).
-    #[arg(short, long)]
-    pub output: PathBuf,
-    /// Set negative projection values to 0 (counted, and recorded in the
-    /// output's sidecar) instead of refusing the file.
-    #[arg(long)]
-    pub clamp_negative: bool,
-    #[command(flatten)]
-    pub lattice: LatticeArgs,
-    /// Forward model: chord (nearest neighbour's exact chord through each
-    /// cell, no step) or sampled (the ray march with --step, every kernel).
-    /// Default: chord for --forward nn without --step, else sampled.
-    #[arg(long)]
-    pub model: Option<String>,
-    /// Step along each ray (world units), for the sampled model. Default:
-    /// half the pixel pitch.
-    #[arg(long)]
-    pub step: Option<f64>,
-    /// Forward projector's kernel: nn (the discrete EM model); on CC
-    /// trilinear, cubic (B-spline) or cubic-prefiltered; on BCC linear-box,
-    /// quintic-box or quintic-box-prefiltered.
-    #[arg(long, default_value = "nn")]
-    pub forward: String,
-    /// Back-projector: matched (the exact transpose of the forward kernel,
-    /// by gather) or voxel (unmatched, voxel-driven bilinear).
-    #[arg(long, default_value = "matched")]
-    pub back: String,
-    /// Each datum is modelled as the mean of r x r rays through its pixel.
-    #[arg(long, default_value_t = 1)]
-    pub rays_per_pixel: u32,
-    /// Back-project CC nearest neighbour with one gather invocation per
-    /// lattice point instead of the slice-binned gather (the same matrix;
-    /// for comparing the two).
-    #[arg(long)]
-    pub per_point_gather: bool,
-    /// Back-project every lattice point, also those whose value is 0
-    /// (which stay 0 under the update, so the skip changes no bit; for
-    /// comparing the two).
-    #[arg(long)]
-    pub no_skip_zero: bool,
-    /// Walk every cell of every slice a nearest-neighbour ray crosses,
-    /// also the slices and the parts of slices where the estimate is 0
-    /// (they add 0, so the clip changes no bit; for comparing the two).
-    #[arg(long)]
-    pub no_ray_clip: bool,
-    /// Project and correct every ray, also those that measured 0 (whose
-    /// correction is 0 whatever they project, so the skip changes no bit
-    /// of the estimate; for comparing the two).
-    #[arg(long)]
-    pub no_skip_zero_rays: bool,
-    /// Project and gather both angles of each opposite pair (theta and
-    /// theta + pi) instead of mirroring one (chord model; the same matrix,
-    /// for comparing the two).
-    #[arg(long)]
-    pub no_opposite_pairs: bool,
-    /// Forward-project CC nearest neighbour with one invocation per ray
-    /// instead of the column form (the same matrix; for comparing the two).
-    #[arg(long)]
-    pub per_ray_forward: bool,
-    /// Start: a positive number, `matched` for the constant whose
-    /// projection has the data's total counts, or a volume file on the
-    /// reconstruction's lattice (finite, non-negative, not all zero; its
-    /// zeros stay zero).
-    #[arg(long, default_value = "1", allow_hyphen_values = true)]
-    pub initial: String,
-    /// Field of view: box (every lattice point) or cylinder (only the
-    /// points within the detector's reach at every angle, the cylinder of
-    /// radius min(|u| of the detector's two edges) about the rotation axis;
-    /// the others start, and stay, at 0). The cylinder changes the
-    /// estimate, so it is not the default.
-    #[arg(long, default_value = "box")]
-    pub fov: String,
-    /// MLEM iterations (with --subsets, full iterations of S sub-iterations).
-    #[arg(long, default_value_t = 20)]
-    pub iterations: u32,
-    /// Ordered subsets (OSEM): S interleaved subsets of the angles, each
-    /// sub-iteration updating from one; 1 is MLEM.
-    #[arg(long, default_value_t = 1)]
-    pub subsets: u32,
-    /// Iterations recorded into one command buffer per submit.
-    #[arg(long, default_value_t = 8)]
-    pub iterations_per_submit: u32,
-    /// Per-iteration log (CSV). Default: OUTPUT.log.csv.
-    #[arg(long)]
-    pub log: Option<PathBuf>,
-    /// Ground truth on the reconstruction's lattice (a volume file): adds
-    /// RMSE and PSNR per iteration to the log.
-    #[arg(long)]
-    pub truth: Option<PathBuf>,
-    /// Homogeneous region for the noise variance: `shepp-logan-brain` (brain
-    /// matter, 3 spacings from every edge) or a mask volume (non-zero inside)
-    /// on the reconstruction's lattice. Needs --truth.
-    #[arg(long, requires = "truth")]
-    pub region: Option<String>,
-    /// Also write the volume for medical viewers, beside the output:
-    /// `nii`, `nii.gz`, `mha`, `mhd` (comma-separated). A BCC volume goes
-    /// out as its nearest-neighbour resampling on the CC grid of spacing
-    /// a/2 (the native file stays).
-    #[arg(long, value_delimiter = ',')]
-    pub export: Vec<String>,
-    #[command(flatten)]
-    pub device: DeviceArgs,
-}
 
 fn write_log(path: &Path, records: &[IterationRecord]) -> Result<()> {
     let mut text = String::from(IterationRecord::CSV_HEADER);
@@ -264,7 +151,7 @@ enum Start {
 }
 
 /// Runs `vkem reconstruct`.
-pub fn run(args: &ReconstructArgs) -> Result<()> {
+pub fn run(args: &Request) -> Result<()> {
     let mut r = Reconstructor::new(open_device(&args.device)?, None, false);
     r.run(args, None)?;
     r.finish()
@@ -382,11 +269,7 @@ impl Reconstructor {
 
     /// One reconstruction as `vkem reconstruct` does it; `request`, when
     /// given, is recorded in the sidecar (a batch's scan, for resuming).
-    pub fn run(
-        &mut self,
-        args: &ReconstructArgs,
-        request: Option<serde_json::Value>,
-    ) -> Result<Outcome> {
+    pub fn run(&mut self, args: &Request, request: Option<serde_json::Value>) -> Result<Outcome> {
         let quiet = self.quiet;
         let label = self.label.clone();
         let say = |text: String| {
@@ -395,7 +278,7 @@ impl Reconstructor {
             }
         };
         ensure!(args.iterations > 0, "--iterations must be at least 1");
-        let exports: Vec<crate::io::medical::MedicalFormat> = args
+        let mut exports: Vec<crate::io::medical::MedicalFormat> = args
             .export
             .iter()
             .map(|f| {
@@ -403,6 +286,26 @@ impl Reconstructor {
                     .map_err(|e| anyhow::anyhow!("--export: {e}"))
             })
             .collect::<Result<_>>()?;
+        // The output's own name asks for a viewer's format: write it there.
+        if let Some(format) = crate::io::medical::MedicalFormat::of_path(&args.output) {
+            if !exports.contains(&format) {
+                exports.push(format);
+            }
+        }
+        // Every file the run will write, refused before any work where one
+        // exists and --overwrite was not given.
+        let (pair_data, pair_sidecar) = crate::io::output_paths(&args.output);
+        let log_path = args
+            .log
+            .clone()
+            .unwrap_or_else(|| crate::io::sibling(&args.output, ".log.csv"));
+        let export_paths: Vec<PathBuf> = exports
+            .iter()
+            .map(|f| crate::io::sibling(&args.output, f.extension()))
+            .collect();
+        let mut planned: Vec<&Path> = vec![&pair_data, &pair_sidecar, &log_path];
+        planned.extend(export_paths.iter().map(PathBuf::as_path));
+        crate::io::refuse_existing(&planned, args.overwrite, "pass --overwrite")?;
         ensure!(
             matches!(args.fov.as_str(), "box" | "cylinder"),
             "--fov {:?}: expected \"box\" or \"cylinder\"",
@@ -561,10 +464,7 @@ impl Reconstructor {
             Start::Volume(_) => serde_json::json!(args.initial),
         };
         check_validation(&device)?;
-        let log = args
-            .log
-            .clone()
-            .unwrap_or_else(|| crate::io::sibling(&args.output, ".log.csv"));
+        let log = log_path;
         let mut extra = run_record(&RunRecord {
             iterations: args.iterations,
             step: dt,
@@ -612,9 +512,19 @@ impl Reconstructor {
         }
         let last = result.records.last().expect("at least one iteration");
         let total: f64 = result.records.iter().map(|r| r.seconds).sum();
+        // With subsets the start's log-likelihood is not computed (a
+        // sub-iteration's correction sees one subset's rays): say the final one.
+        let likelihood = if result.initial_log_likelihood.is_finite() {
+            format!(
+                "log-likelihood {:.6e} -> {:.6e}",
+                result.initial_log_likelihood, last.log_likelihood
+            )
+        } else {
+            format!("final log-likelihood {:.6e}", last.log_likelihood)
+        };
         say(format!(
-            "{} iterations in {:.3} s on the device; log-likelihood {:.6e} -> {:.6e}",
-            args.iterations, total, result.initial_log_likelihood, last.log_likelihood
+            "{} iterations in {:.3} s on the device; {likelihood}",
+            args.iterations, total
         ));
         if let Some(p) = PhaseSeconds::total(&result.records) {
             say(format!(
