@@ -40,7 +40,7 @@ def test_an_existing_file_is_kept_unless_overwrite(tmp_path):
     lat = vkem.Lattice.cc(shape=(2, 2, 2), spacing=1.0)
     x = np.ones(lat.shape, dtype=np.float32)
     vkem.write(tmp_path / "v", x, lat)
-    with pytest.raises(FileExistsError, match="v.raw: exists"):
+    with pytest.raises(FileExistsError, match="v.raw exists; pass overwrite=True"):
         vkem.write(tmp_path / "v", 2 * x, lat)
     assert np.array_equal(vkem.read(tmp_path / "v")[0], x)
     vkem.write(tmp_path / "v", 2 * x, lat, overwrite=True)

@@ -32,7 +32,15 @@ impl Scan {
 
 /// Options a scan may not set: the batch gives them (each scan's log is
 /// OUTPUT.log.csv).
-const BATCH_OWNED: [&str; 6] = ["output", "o", "projections", "device", "validate", "log"];
+const BATCH_OWNED: [&str; 7] = [
+    "output",
+    "o",
+    "projections",
+    "device",
+    "validate",
+    "log",
+    "overwrite",
+];
 
 /// Refuses command-line words that set what the batch owns.
 pub fn check_flags(flags: &[String]) -> Result<()> {
@@ -41,7 +49,8 @@ pub fn check_flags(flags: &[String]) -> Result<()> {
         ensure!(
             !(f.starts_with('-') && BATCH_OWNED.contains(&name)),
             "option {f:?} is set by the batch (outputs come from \"output\" or --out-dir, \
-             logs are OUTPUT.log.csv, the device is vkem batch --device)"
+             logs are OUTPUT.log.csv, the device is vkem batch --device, replacing outputs \
+             vkem batch --overwrite)"
         );
     }
     Ok(())
@@ -396,10 +405,43 @@ pub fn incomplete(output: &Path, request: &Value) -> Option<String> {
     let Some(expected) = record["values_fnv1a64"].as_str() else {
         return Some("its sidecar has no checksum".into());
     };
-    match crate::io::read_volume(output) {
+    // vkem's own pair: the native lattice the checksum is of (an output
+    // named for a viewer holds a BCC volume's resampling).
+    match crate::io::read_volume(&json_path) {
         Ok((_, values)) if crate::io::values_checksum(&values) == expected => None,
         Ok(_) => Some("its values do not match their checksum".into()),
         Err(e) => Some(format!("its volume is unreadable: {e:#}")),
+    }
+}
+
+/// Why the existing files at a scan's output are not this batch's to
+/// replace, or `None` when they are (nothing there, or vkem's own output
+/// of this very request, complete or damaged): a file that is not vkem's
+/// output, or vkem's output of another input or other options. Such a
+/// scan is refused unless `vkem batch --overwrite` (the one rule for
+/// existing outputs, [`crate::io::refuse_existing`]).
+pub fn foreign(output: &Path, request: &Value) -> Option<String> {
+    let json_path = crate::io::sibling(output, ".json");
+    let (data, _) = crate::io::output_paths(output);
+    let log = crate::io::sibling(output, ".log.csv");
+    let existing: Vec<&Path> = [data.as_path(), json_path.as_path(), log.as_path()]
+        .into_iter()
+        .filter(|p| p.exists())
+        .collect();
+    let first = existing.first()?;
+    let header: Option<Value> = std::fs::read_to_string(&json_path)
+        .ok()
+        .and_then(|t| serde_json::from_str(&t).ok());
+    match header {
+        Some(h) if h["vkem"]["request"] == *request => None,
+        Some(h) if h["vkem"]["request"].is_object() => Some(format!(
+            "{} exists, made for another input or other options",
+            json_path.display()
+        )),
+        _ => Some(format!(
+            "{} exists and is not this batch's output",
+            first.display()
+        )),
     }
 }
 

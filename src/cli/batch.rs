@@ -4,9 +4,9 @@
 //! caches on disk, the shard, the resume check and the summary come from
 //! [`crate::batch`].
 
-use super::reconstruct::{ReconstructArgs, Reconstructor};
 use super::{open_device, DeviceArgs};
 use crate::batch::{self, cache, Row, Scan, Shard, Status};
+use crate::job::{Reconstructor, Request};
 use anyhow::{anyhow, bail, ensure, Result};
 use clap::{Args, Parser};
 use std::collections::VecDeque;
@@ -58,6 +58,11 @@ pub struct BatchArgs {
     /// Reconstruct every scan, also those whose output is complete.
     #[arg(long)]
     pub redo: bool,
+    /// Replace outputs that are not this batch's own (another input's or
+    /// other options', or not vkem's): without it such a scan is refused.
+    /// A damaged output of the same request is always redone.
+    #[arg(long)]
+    pub overwrite: bool,
     /// One worker per device, each with its own engines, taking scans
     /// from one queue: `all` (every Vulkan device but CPU ones, or the
     /// CPU one where there is no other), or a comma-separated list of
@@ -103,12 +108,12 @@ fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
 }
 
 /// `vkem reconstruct`'s arguments for one scan.
-fn reconstruct_args(scan: &Scan) -> Result<ReconstructArgs> {
+fn reconstruct_args(scan: &Scan) -> Result<Request> {
     #[derive(Parser)]
     #[command(name = "vkem reconstruct", no_binary_name = false)]
     struct One {
         #[command(flatten)]
-        args: ReconstructArgs,
+        args: Request,
     }
     let mut words: Vec<String> = vec!["reconstruct".into()];
     words.push(scan.input.display().to_string());
@@ -214,7 +219,7 @@ pub fn run(args: &BatchArgs) -> Result<()> {
             );
             let started = Instant::now();
             let request = scan.request();
-            let row = |status, outcome: Option<&super::reconstruct::Outcome>| Row {
+            let row = |status, outcome: Option<&crate::job::Outcome>| Row {
                 scan: scan.clone(),
                 status,
                 iterations: outcome.map(|o| o.iterations),
@@ -223,10 +228,21 @@ pub fn run(args: &BatchArgs) -> Result<()> {
                 log_likelihood: outcome.map(|o| o.log_likelihood),
                 setup: outcome.map(|o| o.setup.name()),
             };
+            let refused = (!args.overwrite)
+                .then(|| batch::foreign(&scan.output, &request))
+                .flatten();
             let result = if !args.redo && batch::incomplete(&scan.output, &request).is_none() {
                 row(Status::Complete, None)
             } else {
-                match reconstruct_args(scan).and_then(|a| reconstructor.run(&a, Some(request))) {
+                // Only its own output, or with --overwrite, is replaced.
+                let run = |mut a: Request| {
+                    if let Some(why) = &refused {
+                        bail!("{why}; pass vkem batch --overwrite to replace it");
+                    }
+                    a.overwrite = true;
+                    reconstructor.run(&a, Some(request.clone()))
+                };
+                match reconstruct_args(scan).and_then(run) {
                     Ok(outcome) => row(Status::Done, Some(&outcome)),
                     Err(e) => {
                         if tty {

@@ -13,6 +13,10 @@ pub struct SimulateArgs {
     /// Output projection stack (NAME.raw + NAME.json).
     #[arg(short, long)]
     pub output: PathBuf,
+    /// Replace outputs that exist (without it an existing output is
+    /// refused and nothing is written).
+    #[arg(long)]
+    pub overwrite: bool,
     /// `shepp-logan`, `small-spheres` (radius 2 pixel pitches) or a phantom
     /// file (one ellipsoid per line: a b c x0 y0 z0 phi rho).
     #[arg(long, default_value = "shepp-logan")]
@@ -52,6 +56,13 @@ pub struct SimulateArgs {
 }
 
 pub fn run(args: &SimulateArgs) -> Result<()> {
+    let mut planned = vec![crate::io::output_paths(&args.output)];
+    planned.extend(args.truth.as_deref().map(crate::io::output_paths));
+    let planned: Vec<&std::path::Path> = planned
+        .iter()
+        .flat_map(|(data, sidecar)| [data.as_path(), sidecar.as_path()])
+        .collect();
+    crate::io::refuse_existing(&planned, args.overwrite, "pass --overwrite")?;
     count("--detector", &args.detector, 2)?;
     count("--center-offset", &args.center_offset, 2)?;
     if let Some(p) = &args.pixel_size {

@@ -90,11 +90,17 @@ impl DataFormat {
 }
 
 /// `NAME` + `suffix` for a path given as NAME, or NAME with a data or
-/// sidecar extension (.raw, .json, .tif, .tiff, .slices, .exr); other dots
-/// in the name are kept (`run-0.5` stays `run-0.5`).
+/// sidecar extension (.raw, .json, .tif, .tiff, .slices, .exr) or a
+/// viewer's (.nii, .nii.gz, .mha, .mhd); other dots in the name are kept
+/// (`run-0.5` stays `run-0.5`).
 pub fn sibling(path: &Path, suffix: &str) -> PathBuf {
     let base = match path.extension().and_then(|e| e.to_str()) {
-        Some("raw" | "json" | "tif" | "tiff" | "slices" | "exr") => path.with_extension(""),
+        Some("raw" | "json" | "tif" | "tiff" | "slices" | "exr" | "nii" | "mha" | "mhd") => {
+            path.with_extension("")
+        }
+        Some("gz") if medical::MedicalFormat::of_path(path).is_some() => {
+            path.with_extension("").with_extension("")
+        }
         _ => path.to_path_buf(),
     };
     let mut s = base.into_os_string();
@@ -102,7 +108,8 @@ pub fn sibling(path: &Path, suffix: &str) -> PathBuf {
     PathBuf::from(s)
 }
 
-/// `(data, sidecar)` a writer would produce for `path`.
+/// `(data, sidecar)` a writer would produce for `path`: vkem's own pair
+/// (for a viewer's name, `NAME.raw` beside the viewer's file).
 pub fn output_paths(path: &Path) -> (PathBuf, PathBuf) {
     let format = DataFormat::of_path(path);
     (sibling(path, format.extension()), sibling(path, ".json"))
@@ -337,6 +344,29 @@ pub fn refuse_overwrite(inputs: &[&Path], outputs: &[&Path]) -> Result<()> {
                 i.display()
             );
         }
+    }
+    Ok(())
+}
+
+/// The one rule for existing outputs (the CLI, `vkem batch` and the Python
+/// package alike): a file that exists is kept unless the caller asked to
+/// replace it (`replace`: `--overwrite`, `overwrite=True`). Checked before
+/// any work, so a refused run computes and writes nothing. The error is a
+/// file-system one (`AlreadyExists`): exit status 74, `FileExistsError`.
+/// `how` says how to ask (the flag or argument).
+pub fn refuse_existing(outputs: &[&Path], replace: bool, how: &str) -> Result<()> {
+    if replace {
+        return Ok(());
+    }
+    if let Some(p) = outputs.iter().find(|p| p.exists()) {
+        return Err(std::io::Error::new(
+            std::io::ErrorKind::AlreadyExists,
+            format!(
+                "{} exists; {how} to replace it (nothing was written)",
+                p.display()
+            ),
+        )
+        .into());
     }
     Ok(())
 }
@@ -658,4 +688,42 @@ pub fn fnv1a64(bytes: &[u8]) -> u64 {
 pub fn values_checksum(values: &[f32]) -> String {
     let bytes: Vec<u8> = values.iter().flat_map(|v| v.to_le_bytes()).collect();
     format!("{:016x}", fnv1a64(&bytes))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The two rules every writer follows: no output replaces an input
+    /// (also by another path to it), and no existing output is replaced
+    /// unless asked; a refusal is the file system's `AlreadyExists`.
+    #[test]
+    fn outputs_never_replace_inputs_and_replace_existing_files_only_when_asked() {
+        let dir = std::env::temp_dir().join(format!("vkem-io-rules-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let input = dir.join("in.raw");
+        std::fs::write(&input, b"x").unwrap();
+        let by_another_path = dir.join(".").join("in.raw");
+        let fresh = dir.join("out.raw");
+        let e = refuse_overwrite(&[&input], &[&fresh, &by_another_path]).unwrap_err();
+        assert!(format!("{e}").contains("would overwrite the input"), "{e}");
+        assert!(refuse_overwrite(&[&input], &[&fresh]).is_ok());
+
+        assert!(refuse_existing(&[&fresh], false, "pass --overwrite").is_ok());
+        let e = refuse_existing(&[&fresh, &input], false, "pass --overwrite").unwrap_err();
+        assert_eq!(
+            format!("{e}"),
+            format!(
+                "{} exists; pass --overwrite to replace it (nothing was written)",
+                input.display()
+            )
+        );
+        assert_eq!(crate::error::kind(&e), crate::error::ErrorKind::Io);
+        assert_eq!(
+            crate::error::io_error(&e).map(std::io::Error::kind),
+            Some(std::io::ErrorKind::AlreadyExists)
+        );
+        assert!(refuse_existing(&[&input], true, "pass --overwrite").is_ok());
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 }

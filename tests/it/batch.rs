@@ -2,7 +2,8 @@
 //! layer on: the same volumes as `vkem reconstruct` bit for bit whether a
 //! scan's engine is built, reused or fed from the sensitivity cache (MLEM
 //! and OSEM); two shards running at once cover the manifest exactly once;
-//! a complete output is skipped and a damaged one redone; a stale cache
+//! a complete output is skipped, a damaged one redone, and one made for
+//! other options kept unless `--overwrite`; a stale cache
 //! entry is rebuilt; a bad scan fails alone and the exit status says so.
 
 use serde_json::Value;
@@ -169,16 +170,18 @@ fn two_shards_at_once_cover_the_manifest_exactly_once() {
 }
 
 #[test]
-fn complete_outputs_are_skipped_damaged_ones_redone_and_bad_scans_fail_alone() {
+fn complete_outputs_are_skipped_damaged_ones_redone_others_kept_and_bad_scans_fail_alone() {
     let dir = scratch("batch-resume");
     let mut inputs = scans(&dir, 3);
     let out_dir = dir.join("out");
-    let run = |inputs: &[PathBuf]| {
-        let args = inputs_args(&out_dir, inputs, &["--iterations", "2"]);
+    let run_with = |inputs: &[PathBuf], extra: &[&str]| {
+        let mut args = inputs_args(&out_dir, inputs, &["--iterations", "2"]);
+        args.splice(0..0, extra.iter().map(|s| s.to_string()));
         let args: Vec<&str> = args.iter().map(String::as_str).collect();
         let out = batch(&args, &dir);
         (out, summary(&out_dir.join("batch-summary.json")))
     };
+    let run = |inputs: &[PathBuf]| run_with(inputs, &[]);
     let (out, _) = run(&inputs);
     check("batch", &out);
     let good = bytes(&out_dir.join("scan0.raw"));
@@ -207,6 +210,9 @@ fn complete_outputs_are_skipped_damaged_ones_redone_and_bad_scans_fail_alone() {
     // And a bad scan among them.
     std::fs::write(dir.join("bad.json"), "{\"kind\": \"projections\"}").unwrap();
     inputs.push(dir.join("bad"));
+    // Without --overwrite the output made for other options is kept, its
+    // scan refused; the damaged output of the same request is redone.
+    let before = bytes(&out_dir.join("scan1.raw"));
     let (out, s) = run(&inputs);
     assert!(!out.status.success(), "a failed scan must fail the batch");
     let stderr = String::from_utf8_lossy(&out.stderr);
@@ -215,13 +221,31 @@ fn complete_outputs_are_skipped_damaged_ones_redone_and_bad_scans_fail_alone() {
         field(&s, "status"),
         [
             &Value::from("done"),
-            &"done".into(),
+            &"failed".into(),
             &"complete".into(),
             &"failed".into()
         ]
     );
     // The stale entry was rebuilt, not used.
     assert_eq!(field(&s, "setup")[0], "built");
+    let error = field(&s, "error")[1].as_str().unwrap();
+    assert!(
+        error.contains("other options") && error.contains("--overwrite"),
+        "{error}"
+    );
+    assert_eq!(bytes(&out_dir.join("scan1.raw")), before);
+    // With it, that one is replaced too.
+    let (out, s) = run_with(&inputs, &["--overwrite"]);
+    assert!(!out.status.success(), "a failed scan must fail the batch");
+    assert_eq!(
+        field(&s, "status"),
+        [
+            &Value::from("complete"),
+            &"done".into(),
+            &"complete".into(),
+            &"failed".into()
+        ]
+    );
     let error = field(&s, "error")[3].as_str().unwrap();
     assert!(
         error.contains("bad.json") && error.contains("shape"),

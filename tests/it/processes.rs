@@ -146,6 +146,36 @@ fn reconstruct_exports_nifti_and_metaimage_that_read_back_and_start_again() {
     check("reconstruct --initial rec.nii.gz", &out);
 }
 
+/// `-o NAME.nii` (any viewer's name) writes that file, with vkem's pair
+/// NAME.raw + NAME.json beside it holding the same values; an OSEM run's
+/// summary gives its final log-likelihood, never NaN.
+#[test]
+fn an_output_named_for_a_viewer_is_written_in_that_format() {
+    let dir = scratch("output-format");
+    let proj = simulate(&dir, "12,12", "8");
+    for name in ["rec.nii", "rec2.nii.gz", "rec3.mha"] {
+        let out = vkem()
+            .arg("reconstruct")
+            .arg(&proj)
+            .arg("-o")
+            .arg(dir.join(name))
+            .args(["--iterations", "2", "--subsets", "2", "--validate"])
+            .output()
+            .unwrap();
+        check(name, &out);
+        let stdout = String::from_utf8_lossy(&out.stdout);
+        assert!(!stdout.to_lowercase().contains("nan"), "{stdout}");
+        assert!(stdout.contains("final log-likelihood"), "{stdout}");
+        let (l, viewer) = vkem::io::read_volume(&dir.join(name)).unwrap();
+        let stem = name.split('.').next().unwrap();
+        let (lattice, native) = vkem::io::read_volume(&dir.join(format!("{stem}.json"))).unwrap();
+        assert_eq!(viewer, native, "{name}");
+        assert_eq!(l.dims, lattice.dims, "{name}");
+        assert!(dir.join(format!("{stem}.raw")).exists(), "{name}");
+        assert!(!dir.join(format!("{name}.raw")).exists(), "{name}");
+    }
+}
+
 /// A scanner's folder of one TIFF per angle, without a sidecar, with the
 /// geometry on the command line: the same volume, byte for byte, as the
 /// vkem file with that geometry in its sidecar; and `--center-offset auto`
@@ -228,4 +258,60 @@ fn a_folder_of_per_angle_tiffs_reconstructs_with_the_geometry_on_the_command_lin
         .unwrap();
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("--angles"));
+}
+
+/// The exit status follows the failure's kind, not its words: a bad value
+/// is the input's (2), a missing file the file system's (74), and either
+/// message names what was wrong.
+#[test]
+fn the_exit_status_says_whose_the_failure_is() {
+    let dir = scratch("exit-status");
+    let proj = simulate(&dir, "8,8", "4");
+    let run = |args: &[&std::ffi::OsStr]| {
+        let out = vkem().arg("reconstruct").args(args).output().unwrap();
+        (
+            out.status.code(),
+            String::from_utf8_lossy(&out.stderr).into_owned(),
+        )
+    };
+    let output = dir.join("rec");
+    let (code, stderr) = run(&[
+        proj.as_os_str(),
+        "-o".as_ref(),
+        output.as_os_str(),
+        "--iterations".as_ref(),
+        "0".as_ref(),
+    ]);
+    assert_eq!(code, Some(2), "{stderr}");
+    assert!(stderr.contains("--iterations"), "{stderr}");
+    let missing = dir.join("missing");
+    let (code, stderr) = run(&[missing.as_os_str(), "-o".as_ref(), output.as_os_str()]);
+    assert_eq!(code, Some(74), "{stderr}");
+    assert!(stderr.contains("missing"), "{stderr}");
+    assert!(!output.with_extension("raw").exists());
+    // An existing output is kept unless --overwrite: refused before any
+    // work (the file system's failure, 74), replaced when asked.
+    let args = [proj.as_os_str(), "-o".as_ref(), output.as_os_str()];
+    let (code, stderr) = run(&args);
+    assert_eq!(code, Some(0), "{stderr}");
+    let first = std::fs::read(output.with_extension("raw")).unwrap();
+    let (code, stderr) = run(&[&args[..], &["--iterations".as_ref(), "3".as_ref()]].concat());
+    assert_eq!(code, Some(74), "{stderr}");
+    assert!(
+        stderr.contains("rec.raw exists; pass --overwrite"),
+        "{stderr}"
+    );
+    assert_eq!(std::fs::read(output.with_extension("raw")).unwrap(), first);
+    let again = [
+        &args[..],
+        &[
+            "--iterations".as_ref(),
+            "3".as_ref(),
+            "--overwrite".as_ref(),
+        ],
+    ]
+    .concat();
+    let (code, stderr) = run(&again);
+    assert_eq!(code, Some(0), "{stderr}");
+    assert_ne!(std::fs::read(output.with_extension("raw")).unwrap(), first);
 }
