@@ -5,11 +5,14 @@
 # (and ASTRA, for the comparison example).
 set -euo pipefail
 cd "$(dirname "$0")/.."
-export CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-$HOME/.cache/vkem-target}"
+# The workspace's own target directory (cargo's default, or the user's
+# CARGO_TARGET_DIR), so that `cargo test --release` and this script build
+# shaderc (glslang) once between them.
+target="${CARGO_TARGET_DIR:-$PWD/target}"
 venv="${VKEM_VENV:-$HOME/.cache/vkem-python-venv}"
 [ -x "$venv/bin/python" ] || python3 -m venv "$venv"
 "$venv/bin/python" -m pip install -q --disable-pip-version-check \
   "maturin>=1.5,<2" "numpy>=1.22" "scipy>=1.8" "pytest>=7" astra-toolbox
 cargo build --release --bin vkem
 VIRTUAL_ENV="$venv" PATH="$venv/bin:$PATH" maturin develop --release -q -m python/Cargo.toml
-VKEM_BIN="$CARGO_TARGET_DIR/release/vkem" "$venv/bin/python" -m pytest -q python/tests
+VKEM_BIN="$target/release/vkem" "$venv/bin/python" -m pytest -q python/tests

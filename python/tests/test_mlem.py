@@ -95,6 +95,17 @@ def test_the_callback_runs_after_every_submit_and_its_exception_stops_the_run():
 
 
 def test_ctrl_c_stops_between_submits_with_keyboard_interrupt():
+    # Python's own Ctrl-C handler, also where the suite was started with
+    # SIGINT ignored (a background job of a non-interactive shell), which
+    # would otherwise let the run below go its full length.
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        ctrl_c_stops_between_submits()
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
+def ctrl_c_stops_between_submits():
     g = vkem.Geometry(64, detector=(48, 48))
     y = vkem.phantom_projections(g)
     p = vkem.Projector(g, vkem.Lattice.cc(geometry=g))
