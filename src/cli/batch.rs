@@ -18,7 +18,7 @@ use std::time::Instant;
 
 #[derive(Args)]
 pub struct BatchArgs {
-    /// The manifest (JSON; see the README): shared options, and per scan
+    /// The manifest (JSON; see docs/commands.md): shared options, and per scan
     /// an input, an output and its own options. Or leave it out and give
     /// --out-dir and the inputs after `--inputs`.
     pub manifest: Option<PathBuf>,

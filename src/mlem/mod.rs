@@ -3,7 +3,7 @@
 //! reference; the figures of merit and the data scale ([`figures`]); the
 //! per-iteration log ([`log`]); the ordered subsets of OSEM ([`subsets`]).
 //!
-//! Rules (documented in the README, counted in the log):
+//! Rules (documented in docs/how-it-works.md, counted in the log):
 //! - **Model below the floor** (`p_i <= 1e-30`): the ray sees no activity in
 //!   the model, so every lattice point it meets is already 0 and stays 0 under
 //!   the multiplicative update whatever `c_i` is. The ratio is set to 0 and the
