@@ -1,7 +1,7 @@
 //! `vkem batch`: many reconstructions in one process. Here: the scan list
 //! (a manifest or a list of inputs), the shards, the check that an output
-//! is complete, and the summary; the caches in [`cache`]; the command in
-//! `src/cli/batch.rs`, which runs each scan through the same
+//! is complete, and the summary; the caches in [`cache`]; the job itself in
+//! [`crate::job::batch`], which runs each scan through the same
 //! `Reconstructor` as `vkem reconstruct`.
 
 pub mod cache;

@@ -1,8 +1,9 @@
-//! The `vkem` command line: one module per subcommand, each a thin shell
-//! over library functions (`info`, `reconstruct`, `simulate`, `render`,
-//! `experiment` and `demo`, `bench`). `src/main.rs` only calls [`main`].
+//! The `vkem` command line: parsing plus a call into the library. The
+//! reconstruction and the batch parse straight into their requests
+//! ([`crate::job::Request`], [`crate::job::batch::BatchArgs`]); `info`,
+//! `simulate`, `render`, `experiment` and `demo`, `bench` have a thin
+//! module each. `src/main.rs` only calls [`main`].
 
-mod batch;
 mod bench;
 mod experiment;
 mod info;
@@ -36,7 +37,7 @@ pub enum Command {
     /// process: scans of the same problem share pipelines and
     /// sensitivities, cached on disk; resumable, shardable (Slurm arrays,
     /// Kubernetes Indexed Jobs), with a summary.
-    Batch(batch::BatchArgs),
+    Batch(job::batch::BatchArgs),
     /// The built-in default job: a small version of `experiment` (about two
     /// minutes on lavapipe), report and pictures in one folder.
     Demo(experiment::DemoArgs),
@@ -67,7 +68,7 @@ pub fn main() {
     let result = match cli.command {
         Command::Info(a) => info::run(&a),
         Command::Reconstruct(a) => job::reconstruct::run(&a),
-        Command::Batch(a) => batch::run(&a),
+        Command::Batch(a) => job::batch::run(&a),
         Command::Demo(a) => experiment::demo(&a),
         Command::Experiment(a) => experiment::run(&a),
         Command::Simulate(a) => simulate::run(&a),
@@ -81,7 +82,7 @@ pub fn main() {
         } else {
             crate::error::kind(&e)
         };
-        let code = match e.downcast_ref::<batch::ScansFailed>() {
+        let code = match e.downcast_ref::<job::batch::ScansFailed>() {
             Some(_) => 1,
             None => kind.exit_code(),
         };

@@ -7,11 +7,14 @@
 //! rules (`StartSpec`, `choose_model`) and nothing of the CLI.
 //!
 //! - [`request`]: the request and its defaults;
+//! - [`batch`](mod@batch): many requests in one process, on one or more
+//!   devices, resumable and shardable;
 //! - [`reconstruct`]: its validation and its run;
 //! - [`scan`]: reading vkem's projection files or a scanner's TIFFs with
 //!   the geometry given;
 //! - [`options`]: the device, lattice and step options every job shares.
 
+pub mod batch;
 pub mod options;
 pub mod reconstruct;
 pub mod request;

@@ -1,10 +1,10 @@
-//! `vkem batch`: the scans of a manifest (or a list of inputs), one after
-//! the other through one `Reconstructor`, so that scans of the same problem
-//! and options share an engine (pipelines, resources, sensitivities); the
-//! caches on disk, the shard, the resume check and the summary come from
-//! [`crate::batch`].
+//! The batch job (`vkem batch`): the scans of a manifest (or a list of
+//! inputs), one after the other through one `Reconstructor` per device
+//! worker, so that scans of the same problem and options share an engine
+//! (pipelines, resources, sensitivities); the caches on disk, the shard,
+//! the resume check and the summary come from [`crate::batch`].
 
-use super::{open_device, DeviceArgs};
+use super::options::{open_device, DeviceArgs};
 use crate::batch::{self, cache, Row, Scan, Shard, Status};
 use crate::job::{Reconstructor, Request};
 use anyhow::{anyhow, bail, ensure, Result};
@@ -16,6 +16,7 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Mutex;
 use std::time::Instant;
 
+/// A batch, as `vkem batch`'s command line gives it.
 #[derive(Args)]
 pub struct BatchArgs {
     /// The manifest (JSON; see docs/commands.md): shared options, and per scan
