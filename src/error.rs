@@ -11,8 +11,6 @@
 //! `std::io::Error`. Everything else is a refusal of the input: a file, a
 //! field, a value or a setting, named in the message.
 
-use std::fmt;
-
 /// What a failure is the fault of.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum ErrorKind {
@@ -58,16 +56,20 @@ pub struct Internal(pub String);
 #[derive(Debug)]
 pub struct Interrupted(pub String);
 
+/// `Display` (the message) and `std::error::Error` for an error type that
+/// is one message, `struct Name(String)`.
 macro_rules! message_error {
     ($($t:ty),*) => {$(
-        impl fmt::Display for $t {
-            fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        impl std::fmt::Display for $t {
+            fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
                 f.write_str(&self.0)
             }
         }
         impl std::error::Error for $t {}
     )*};
 }
+pub(crate) use message_error;
+
 message_error!(DeviceFault, Internal, Interrupted);
 
 /// What `e` is the fault of, from the types in its chain: the first of

@@ -229,12 +229,12 @@ pub fn run(args: &BatchArgs) -> Result<()> {
                 log_likelihood: outcome.map(|o| o.log_likelihood),
                 setup: outcome.map(|o| o.setup.name()),
             };
-            let refused = (!args.overwrite)
-                .then(|| batch::foreign(&scan.output, &request))
-                .flatten();
             let result = if !args.redo && batch::incomplete(&scan.output, &request).is_none() {
                 row(Status::Complete, None)
             } else {
+                let refused = (!args.overwrite)
+                    .then(|| batch::foreign(&scan.output, &request))
+                    .flatten();
                 // Only its own output, or with --overwrite, is replaced.
                 let run = |mut a: Request| {
                     if let Some(why) = &refused {
@@ -339,10 +339,4 @@ pub fn run(args: &BatchArgs) -> Result<()> {
 #[derive(Debug)]
 pub struct ScansFailed(String);
 
-impl std::fmt::Display for ScansFailed {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(&self.0)
-    }
-}
-
-impl std::error::Error for ScansFailed {}
+crate::error::message_error!(ScansFailed);

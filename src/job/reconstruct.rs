@@ -339,8 +339,9 @@ impl Reconstructor {
             ));
         }
         let inputs: Vec<&Path> = scan.files.iter().map(PathBuf::as_path).collect();
-        let outputs = crate::io::output_paths(&args.output);
-        crate::io::refuse_overwrite(&inputs, &[&outputs.0, &outputs.1])?;
+        let mut outputs: Vec<&Path> = vec![&pair_data, &pair_sidecar];
+        outputs.extend(export_paths.iter().map(PathBuf::as_path));
+        crate::io::refuse_overwrite(&inputs, &outputs)?;
         let start_spec = StartSpec::parse(&args.initial)?;
         let lattice = choose_lattice(&args.lattice, &geometry)?;
         let dt = step(args.step, &geometry)?;
@@ -500,11 +501,9 @@ impl Reconstructor {
             Some(extra),
         )?;
         let mut exported = Vec::new();
-        for format in &exports {
-            let path = crate::io::sibling(&args.output, format.extension());
-            crate::io::refuse_overwrite(&inputs, &[&path])?;
+        for path in &export_paths {
             exported.extend(crate::io::medical::write_viewer_volume(
-                &path,
+                path,
                 &lattice,
                 &result.volume,
                 "MLEM reconstruction",
