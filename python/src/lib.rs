@@ -852,7 +852,9 @@ impl Projector {
 // ---------------------------------------------------------------- files
 
 mod files;
+mod jobs;
 use files::{read, write};
+use jobs::reconstruct_file;
 
 /// The native module `vkem._vkem`.
 #[pymodule]
@@ -866,5 +868,6 @@ fn _vkem(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(phantom_projections, m)?)?;
     m.add_function(wrap_pyfunction!(read, m)?)?;
     m.add_function(wrap_pyfunction!(write, m)?)?;
+    m.add_function(wrap_pyfunction!(reconstruct_file, m)?)?;
     Ok(())
 }

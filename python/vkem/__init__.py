@@ -9,6 +9,10 @@ NumPy arrays::
     y = vkem.phantom_projections(g)                    # exact line integrals
     x, log = vkem.mlem(y, p, iterations=20)
 
+and the reconstruction from files, as ``vkem reconstruct`` runs it::
+
+    vkem.reconstruct("scan", "out.nii.gz", lattice="bcc", iterations=20)
+
 Conventions (the engine's, DESIGN section 1): volumes are ``(nz, ny, nx)``
 float32 arrays, x fastest (BCC in its interleaved storage); projections
 are ``(angles, rows, columns)``; angles are radians, ray direction
@@ -22,6 +26,9 @@ Ctrl-C stops a reconstruction between submits (``KeyboardInterrupt``).
 from __future__ import annotations
 
 import numpy as np
+
+import json
+import os
 
 from . import _vkem
 from ._vkem import (
@@ -40,6 +47,7 @@ __all__ = [
     "Lattice",
     "Projector",
     "mlem",
+    "reconstruct",
     "devices",
     "read",
     "write",
@@ -133,3 +141,38 @@ def mlem(
     except ImportError:
         return volume, log
     return volume, pandas.DataFrame(log)
+
+
+def reconstruct(projections, output, *, overwrite=False, log=None, device=None, **options):
+    """Reconstructs a projection file into ``output`` exactly as ``vkem
+    reconstruct PROJECTIONS -o OUTPUT`` does, writing the same files (the
+    volume, its sidecar with the run's record, the iteration log, a
+    viewer's copy where the name asks for one).
+
+    ``options`` are the CLI's flags by name, ``_`` for ``-``, with its
+    defaults: ``lattice="bcc"``, ``iterations=30``, ``subsets=8``,
+    ``forward="trilinear"``, ``no_skip_zero=True``, ``shape=(64, 64, 64)``,
+    ``angles=400`` (a count) or a list of degrees, ``center_offset="auto"``,
+    ``export=["nii"]``, ``truth="phantom"``, and so on (``vkem reconstruct
+    --help`` lists them). An unknown name or a value of the wrong type
+    raises ``ValueError`` naming it; an existing output is kept, raising
+    ``FileExistsError``, unless ``overwrite``. ``log``: the iteration
+    log's path (default ``OUTPUT.log.csv``); ``device``: an index or part
+    of a name (``vkem.devices()``).
+
+    Returns a dict: ``iterations``, ``device_seconds``, ``log_likelihood``.
+    """
+    def plain(value):
+        if isinstance(value, os.PathLike):
+            return os.fspath(value)
+        if isinstance(value, (tuple, list)):
+            return [plain(v) for v in value]
+        if isinstance(value, np.generic):
+            return value.item()
+        return value
+
+    text = json.dumps({k: plain(v) for k, v in options.items()})
+    log = None if log is None else os.fspath(log)
+    return _vkem.reconstruct_file(
+        os.fspath(projections), os.fspath(output), text, bool(overwrite), log, device
+    )

@@ -1,12 +1,13 @@
-//! `vkem batch`: many reconstructions in one process. Here: the scan list
-//! (a manifest or a list of inputs), the shards, the check that an output
+//! `vkem batch`: many reconstructions in one process. Here: the scans, the
+//! file patterns of a manifest's inputs, the shards, the check that an output
 //! is complete, and the summary; the caches in [`cache`]; the job itself in
-//! [`crate::job::batch`], which runs each scan through the same
+//! [`crate::job::batch`], which reads the manifest into requests
+//! ([`crate::job::manifest`]) and runs each scan through the same
 //! `Reconstructor` as `vkem reconstruct`.
 
 pub mod cache;
 
-use anyhow::{anyhow, bail, ensure, Context as _, Result};
+use anyhow::{anyhow, ensure, Context as _, Result};
 use serde_json::{json, Map, Value};
 use std::path::{Path, PathBuf};
 
@@ -18,219 +19,18 @@ pub struct Scan {
     pub index: usize,
     pub input: PathBuf,
     pub output: PathBuf,
-    /// `vkem reconstruct`'s options for it, as command-line words.
-    pub flags: Vec<String>,
+    /// Its options, every one under its `vkem reconstruct` flag's name,
+    /// defaults too ([`crate::job::Request::options`]): what a scan runs
+    /// with, records and resumes by.
+    pub options: Map<String, Value>,
 }
 
 impl Scan {
     /// What the output's sidecar records, and a resumed batch compares:
     /// the input and the options (not the output, which is where it is).
     pub fn request(&self) -> Value {
-        json!({"input": self.input.display().to_string(), "options": self.flags})
+        json!({"input": self.input.display().to_string(), "options": self.options})
     }
-}
-
-/// Options a scan may not set: the batch gives them (each scan's log is
-/// OUTPUT.log.csv).
-const BATCH_OWNED: [&str; 7] = [
-    "output",
-    "o",
-    "projections",
-    "device",
-    "validate",
-    "log",
-    "overwrite",
-];
-
-/// Refuses command-line words that set what the batch owns.
-pub fn check_flags(flags: &[String]) -> Result<()> {
-    for f in flags {
-        let name = f.trim_start_matches('-').split('=').next().unwrap_or("");
-        ensure!(
-            !(f.starts_with('-') && BATCH_OWNED.contains(&name)),
-            "option {f:?} is set by the batch (outputs come from \"output\" or --out-dir, \
-             logs are OUTPUT.log.csv, the device is vkem batch --device, replacing outputs \
-             vkem batch --overwrite)"
-        );
-    }
-    Ok(())
-}
-
-/// `vkem reconstruct`'s command-line words for a manifest's options
-/// object: `"iterations": 20` is `--iterations 20`, `"no-skip-zero":
-/// true` is `--no-skip-zero` (false leaves it out), a list is its
-/// comma-separated values; underscores may stand for dashes. `what`
-/// names the object in errors.
-pub fn option_flags(options: &Map<String, Value>, what: &str) -> Result<Vec<String>> {
-    let mut flags = Vec::new();
-    for (key, value) in options {
-        let name = key.replace('_', "-");
-        ensure!(
-            !BATCH_OWNED.contains(&name.as_str()),
-            "{what}: option {key:?} is set by the batch (outputs come from \"output\" or \
-             --out-dir, logs are OUTPUT.log.csv, the device is vkem batch --device)"
-        );
-        let word = |v: &Value| -> Result<String> {
-            match v {
-                Value::String(s) => Ok(s.clone()),
-                Value::Number(n) => Ok(n.to_string()),
-                other => bail!("{what}: option {key:?}: {other} is not a string or a number"),
-            }
-        };
-        match value {
-            Value::Bool(true) => flags.push(format!("--{name}")),
-            Value::Bool(false) => {}
-            Value::Array(items) => {
-                let words: Vec<String> = items.iter().map(word).collect::<Result<_>>()?;
-                flags.push(format!("--{name}"));
-                flags.push(words.join(","));
-            }
-            v => {
-                flags.push(format!("--{name}"));
-                flags.push(word(v)?);
-            }
-        }
-    }
-    Ok(flags)
-}
-
-/// The scans of a manifest (JSON):
-///
-/// ```json
-/// { "options": { "lattice": "bcc", "iterations": 20 },
-///   "scans": [ { "input": "scan01", "output": "out/scan01",
-///                "options": { "iterations": 30 } } ] }
-/// ```
-///
-/// or, instead of `"scans"`, `"inputs"`: a list of inputs or file-name
-/// patterns (`*` and `?` in the last component, e.g. `"data/*.json"`)
-/// with `"out_dir"`, where each output is named after its input. A scan's
-/// options follow the shared ones (a later flag overrides an earlier one).
-/// Relative paths are relative to the manifest's folder.
-pub fn read_manifest(path: &Path) -> Result<Vec<Scan>> {
-    let text = std::fs::read_to_string(path)
-        .with_context(|| format!("cannot read the manifest {}", path.display()))?;
-    let root: Value = serde_json::from_str(&text)
-        .with_context(|| format!("{}: not valid JSON", path.display()))?;
-    let base = path.parent().unwrap_or(Path::new(""));
-    let name = path.display().to_string();
-    let root = root
-        .as_object()
-        .ok_or_else(|| anyhow!("{name}: the manifest must be a JSON object"))?;
-    for key in root.keys() {
-        ensure!(
-            ["options", "scans", "inputs", "out_dir"].contains(&key.as_str()),
-            "{name}: unknown field {key:?} (expected options, scans, or inputs with out_dir)"
-        );
-    }
-    let shared = match root.get("options") {
-        Some(Value::Object(o)) => option_flags(o, &format!("{name}: \"options\""))?,
-        Some(other) => bail!("{name}: \"options\" must be an object, not {other}"),
-        None => Vec::new(),
-    };
-    let resolve = |p: &str| -> PathBuf {
-        let p = Path::new(p);
-        if p.is_absolute() {
-            p.to_path_buf()
-        } else {
-            base.join(p)
-        }
-    };
-    let mut scans = Vec::new();
-    match (root.get("scans"), root.get("inputs")) {
-        (Some(Value::Array(list)), None) => {
-            for (i, item) in list.iter().enumerate() {
-                let what = format!("{name}: scan {i}");
-                let o = item
-                    .as_object()
-                    .ok_or_else(|| anyhow!("{what}: must be an object"))?;
-                for key in o.keys() {
-                    ensure!(
-                        ["input", "output", "options"].contains(&key.as_str()),
-                        "{what}: unknown field {key:?} (expected input, output, options)"
-                    );
-                }
-                let field = |k: &str| -> Result<&str> {
-                    o.get(k)
-                        .and_then(Value::as_str)
-                        .ok_or_else(|| anyhow!("{what}: field {k:?} must be a path (a string)"))
-                };
-                let mut flags = shared.clone();
-                match o.get("options") {
-                    Some(Value::Object(own)) => flags.extend(option_flags(own, &what)?),
-                    Some(other) => bail!("{what}: \"options\" must be an object, not {other}"),
-                    None => {}
-                }
-                scans.push(Scan {
-                    index: i,
-                    input: resolve(field("input")?),
-                    output: resolve(field("output")?),
-                    flags,
-                });
-            }
-        }
-        (None, Some(Value::Array(list))) => {
-            let out_dir = root
-                .get("out_dir")
-                .and_then(Value::as_str)
-                .ok_or_else(|| anyhow!("{name}: \"inputs\" needs \"out_dir\" (a path)"))?;
-            let mut inputs = Vec::new();
-            for item in list {
-                let p = item
-                    .as_str()
-                    .ok_or_else(|| anyhow!("{name}: \"inputs\" must hold paths (strings)"))?;
-                inputs.extend(expand(&resolve(p))?);
-            }
-            scans = scans_of_inputs(&inputs, &resolve(out_dir), &shared)?;
-        }
-        (None, None) => bail!("{name}: no \"scans\" and no \"inputs\""),
-        (Some(_), Some(_)) => bail!("{name}: give \"scans\" or \"inputs\", not both"),
-        _ => bail!("{name}: \"scans\" and \"inputs\" must be lists"),
-    }
-    check_outputs(&scans)?;
-    Ok(scans)
-}
-
-/// Scans of projection files given as a list, each written to `out_dir`
-/// under its input's name; `flags` for all.
-pub fn scans_of_inputs(inputs: &[PathBuf], out_dir: &Path, flags: &[String]) -> Result<Vec<Scan>> {
-    check_flags(flags)?;
-    let scans: Vec<Scan> = inputs
-        .iter()
-        .enumerate()
-        .map(|(index, input)| {
-            // The name without a data or sidecar extension (`run-0.5`
-            // keeps its dot).
-            let named = crate::io::sibling(input, "");
-            let stem = named
-                .file_name()
-                .ok_or_else(|| anyhow!("{}: not a file name", input.display()))?;
-            Ok(Scan {
-                index,
-                input: input.clone(),
-                output: out_dir.join(stem),
-                flags: flags.to_vec(),
-            })
-        })
-        .collect::<Result<_>>()?;
-    check_outputs(&scans)?;
-    Ok(scans)
-}
-
-/// Two scans writing one output would overwrite each other's work.
-fn check_outputs(scans: &[Scan]) -> Result<()> {
-    let mut seen = std::collections::HashMap::new();
-    for s in scans {
-        if let Some(first) = seen.insert(s.output.clone(), s.index) {
-            bail!(
-                "scans {first} and {} both write {}",
-                s.index,
-                s.output.display()
-            );
-        }
-    }
-    ensure!(!scans.is_empty(), "the batch has no scans");
-    Ok(())
 }
 
 /// The files a pattern names: itself if it has no `*` or `?`, else the
@@ -540,40 +340,13 @@ mod tests {
     use super::*;
 
     #[test]
-    fn options_become_reconstructs_flags() {
-        let o: Map<String, Value> = serde_json::from_str(
-            r#"{"lattice": "bcc", "iterations": 20, "no_skip_zero": true, "bcc-fewer": false,
-                "shape": [8, 16, 16]}"#,
-        )
-        .unwrap();
-        assert_eq!(
-            option_flags(&o, "m").unwrap(),
-            // Keys in name order (serde_json's map); each is given once.
-            [
-                "--iterations",
-                "20",
-                "--lattice",
-                "bcc",
-                "--no-skip-zero",
-                "--shape",
-                "8,16,16"
-            ]
-        );
-        let o: Map<String, Value> = serde_json::from_str(r#"{"output": "x"}"#).unwrap();
-        let e = option_flags(&o, "m: scan 3").unwrap_err().to_string();
-        assert!(e.contains("scan 3") && e.contains("\"output\""), "{e}");
-        let o: Map<String, Value> = serde_json::from_str(r#"{"iterations": {"a": 1}}"#).unwrap();
-        assert!(option_flags(&o, "m").is_err());
-    }
-
-    #[test]
     fn shards_split_the_scans_exactly_once() {
         let scans: Vec<Scan> = (0..10)
             .map(|i| Scan {
                 index: i,
                 input: format!("in{i}").into(),
                 output: format!("out{i}").into(),
-                flags: vec![],
+                options: Map::new(),
             })
             .collect();
         let mut seen: Vec<usize> = (0..3)
@@ -631,34 +404,5 @@ mod tests {
         assert!(wildcard("*", "anything"));
         assert!(wildcard("a*b*c", "aXXbYYc"));
         assert!(!wildcard("a*b*c", "aXXbYY"));
-    }
-
-    #[test]
-    fn a_manifest_gives_each_scan_the_shared_options_then_its_own() {
-        let dir = std::env::temp_dir().join(format!("vkem-manifest-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
-        let path = dir.join("m.json");
-        std::fs::write(
-            &path,
-            r#"{"options": {"iterations": 5},
-                "scans": [{"input": "a", "output": "out/a"},
-                          {"input": "/abs/b", "output": "out/b", "options": {"iterations": 7}}]}"#,
-        )
-        .unwrap();
-        let scans = read_manifest(&path).unwrap();
-        assert_eq!(scans[0].input, dir.join("a"));
-        assert_eq!(scans[1].input, PathBuf::from("/abs/b"));
-        assert_eq!(scans[1].flags, ["--iterations", "5", "--iterations", "7"]);
-        std::fs::write(
-            &path,
-            r#"{"scans": [{"input": "a", "output": "o"}, {"input": "b", "output": "o"}]}"#,
-        )
-        .unwrap();
-        let e = read_manifest(&path).unwrap_err().to_string();
-        assert!(e.contains("both write"), "{e}");
-        std::fs::write(&path, r#"{"scans": [], "extra": 1}"#).unwrap();
-        let e = read_manifest(&path).unwrap_err().to_string();
-        assert!(e.contains("\"extra\""), "{e}");
-        std::fs::remove_dir_all(&dir).unwrap();
     }
 }

@@ -5,10 +5,10 @@
 //! the resume check and the summary come from [`crate::batch`].
 
 use super::options::{open_device, DeviceArgs};
-use crate::batch::{self, cache, Row, Scan, Shard, Status};
+use crate::batch::{self, cache, Row, Shard, Status};
 use crate::job::{Reconstructor, Request};
 use anyhow::{anyhow, bail, ensure, Result};
-use clap::{Args, Parser};
+use clap::Args;
 use std::collections::VecDeque;
 use std::io::{IsTerminal, Write as _};
 use std::path::{Path, PathBuf};
@@ -108,29 +108,6 @@ fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
     m.lock().unwrap_or_else(|e| e.into_inner())
 }
 
-/// `vkem reconstruct`'s arguments for one scan.
-fn reconstruct_args(scan: &Scan) -> Result<Request> {
-    #[derive(Parser)]
-    #[command(name = "vkem reconstruct", no_binary_name = false)]
-    struct One {
-        #[command(flatten)]
-        args: Request,
-    }
-    let mut words: Vec<String> = vec!["reconstruct".into()];
-    words.push(scan.input.display().to_string());
-    words.push("--output".into());
-    words.push(scan.output.display().to_string());
-    words.extend(scan.flags.iter().cloned());
-    let one = One::try_parse_from(&words).map_err(|e| {
-        anyhow!(
-            "options {:?}: {}",
-            scan.flags.join(" "),
-            e.render().to_string().lines().next().unwrap_or("")
-        )
-    })?;
-    Ok(one.args)
-}
-
 /// Runs `vkem batch`.
 pub fn run(args: &BatchArgs) -> Result<()> {
     let (scans, summary_base) = match (&args.manifest, args.inputs.is_empty()) {
@@ -140,12 +117,16 @@ pub fn run(args: &BatchArgs) -> Result<()> {
                 "options after `--` go with --inputs; a manifest gives them in \"options\""
             );
             let dir = m.parent().unwrap_or(Path::new("")).to_path_buf();
-            (batch::read_manifest(m)?, dir.join("batch-summary"))
+            (
+                super::manifest::read_manifest(m)?,
+                dir.join("batch-summary"),
+            )
         }
         (None, false) => {
             let out = args.out_dir.as_ref().expect("clap requires --out-dir");
+            let request = Request::from_words(PathBuf::new(), PathBuf::new(), &args.options)?;
             (
-                batch::scans_of_inputs(&args.inputs, out, &args.options)?,
+                super::manifest::scans_of_inputs(&args.inputs, out, &request)?,
                 out.join("batch-summary"),
             )
         }
@@ -191,8 +172,12 @@ pub fn run(args: &BatchArgs) -> Result<()> {
     // Scans with the same options next to each other, so that they share
     // an engine; the workers take them from one queue in that order; the
     // summary keeps the manifest's order.
+    let keys: Vec<String> = mine
+        .iter()
+        .map(|s| serde_json::to_string(&s.options).expect("JSON values serialise"))
+        .collect();
     let mut order: Vec<usize> = (0..mine.len()).collect();
-    order.sort_by(|&a, &b| mine[a].flags.cmp(&mine[b].flags).then(a.cmp(&b)));
+    order.sort_by(|&a, &b| keys[a].cmp(&keys[b]).then(a.cmp(&b)));
     let queue = Mutex::new(order.into_iter().collect::<VecDeque<usize>>());
     let rows: Mutex<Vec<Option<Row>>> = Mutex::new(vec![None; mine.len()]);
     let done = AtomicUsize::new(0);
@@ -243,7 +228,7 @@ pub fn run(args: &BatchArgs) -> Result<()> {
                     a.overwrite = true;
                     reconstructor.run(&a, Some(request.clone()))
                 };
-                match reconstruct_args(scan).and_then(run) {
+                match super::manifest::scan_request(scan).and_then(run) {
                     Ok(outcome) => row(Status::Done, Some(&outcome)),
                     Err(e) => {
                         if tty {

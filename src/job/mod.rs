@@ -6,15 +6,19 @@
 //! is parsing plus a call into this module; the Python bindings use its
 //! rules (`StartSpec`, `choose_model`) and nothing of the CLI.
 //!
-//! - [`request`]: the request and its defaults;
+//! - [`request`]: the request, its defaults, and its options as a
+//!   manifest or Python's keywords give them;
 //! - [`batch`](mod@batch): many requests in one process, on one or more
 //!   devices, resumable and shardable;
+//! - [`manifest`]: a batch's scans, each with its options read into a
+//!   request;
 //! - [`reconstruct`]: its validation and its run;
 //! - [`scan`]: reading vkem's projection files or a scanner's TIFFs with
 //!   the geometry given;
 //! - [`options`]: the device, lattice and step options every job shares.
 
 pub mod batch;
+pub mod manifest;
 pub mod options;
 pub mod reconstruct;
 pub mod request;

@@ -7,10 +7,11 @@ use crate::model::lattice::{Lattice, LatticeKind};
 use crate::vk::{Device, DeviceOptions};
 use anyhow::{ensure, Result};
 use clap::Args;
+use serde::{Deserialize, Serialize};
 use std::io::{IsTerminal, Write as _};
 use std::sync::Arc;
 
-#[derive(Args, Clone)]
+#[derive(Args, Clone, Debug, Default)]
 pub struct DeviceArgs {
     /// Device index (see `vkem info`) or part of its name.
     #[arg(long)]
@@ -20,7 +21,9 @@ pub struct DeviceArgs {
     pub validate: bool,
 }
 
-#[derive(Args, Clone)]
+/// The lattice options; in a manifest or Python's keywords the same names.
+#[derive(Args, Clone, Debug, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case", default = "super::request::clap_defaults")]
 pub struct LatticeArgs {
     /// Lattice of the reconstruction.
     #[arg(long, default_value = "cc", value_parser = ["cc", "bcc"])]
@@ -35,6 +38,7 @@ pub struct LatticeArgs {
     /// Storage shape "Nz,Ny,Nx" (BCC: Nz counts interleaved slices). Default:
     /// the box the detector sees, Nu du wide and Nv dv high.
     #[arg(long, value_delimiter = ',')]
+    #[serde(deserialize_with = "super::request::list_of_value", default)]
     pub shape: Option<Vec<u32>>,
 }
 

@@ -203,6 +203,9 @@ pub struct Reconstructor {
     quiet: bool,
     /// What the progress line on a terminal names (a batch: the scan).
     pub label: String,
+    /// How an existing output's error says to replace it (the CLI's flag;
+    /// Python's keyword).
+    pub overwrite_hint: &'static str,
 }
 
 impl Reconstructor {
@@ -217,6 +220,7 @@ impl Reconstructor {
             cache,
             quiet,
             label: "reconstruct".into(),
+            overwrite_hint: "pass --overwrite",
         }
     }
 
@@ -270,6 +274,18 @@ impl Reconstructor {
     /// One reconstruction as `vkem reconstruct` does it; `request`, when
     /// given, is recorded in the sidecar (a batch's scan, for resuming).
     pub fn run(&mut self, args: &Request, request: Option<serde_json::Value>) -> Result<Outcome> {
+        self.run_watched(args, request, &mut |_, _| {})
+    }
+
+    /// [`Reconstructor::run`], calling `watch(done, total)` after every
+    /// submit (where a host checks for a stop and asks for one with
+    /// [`crate::interrupt::request`]).
+    pub fn run_watched(
+        &mut self,
+        args: &Request,
+        request: Option<serde_json::Value>,
+        watch: &mut dyn FnMut(u32, u32),
+    ) -> Result<Outcome> {
         let quiet = self.quiet;
         let label = self.label.clone();
         let say = |text: String| {
@@ -278,6 +294,12 @@ impl Reconstructor {
             }
         };
         ensure!(args.iterations > 0, "--iterations must be at least 1");
+        // What clap's `requires` checks on the command line, for requests
+        // from options too.
+        ensure!(
+            args.region.is_none() || args.truth.is_some(),
+            "--region needs --truth (the ground truth the region's noise is measured against)"
+        );
         let mut exports: Vec<crate::io::medical::MedicalFormat> = args
             .export
             .iter()
@@ -305,7 +327,7 @@ impl Reconstructor {
             .collect();
         let mut planned: Vec<&Path> = vec![&pair_data, &pair_sidecar, &log_path];
         planned.extend(export_paths.iter().map(PathBuf::as_path));
-        crate::io::refuse_existing(&planned, args.overwrite, "pass --overwrite")?;
+        crate::io::refuse_existing(&planned, args.overwrite, self.overwrite_hint)?;
         ensure!(
             matches!(args.fov.as_str(), "box" | "cylinder"),
             "--fov {:?}: expected \"box\" or \"cylinder\"",
@@ -447,7 +469,11 @@ impl Reconstructor {
                     initial: *initial,
                     ..settings
                 };
-                engine.reconstruct(&data, &settings, progress(&label, unit))?
+                let mut bar = progress(&label, unit);
+                engine.reconstruct(&data, &settings, |d, t| {
+                    bar(d, t);
+                    watch(d, t)
+                })?
             }
             Start::Volume(v) => {
                 let zeros = v.iter().filter(|&&x| x == 0.0).count();
@@ -457,7 +483,11 @@ impl Reconstructor {
                         args.initial
                     ));
                 }
-                engine.reconstruct_from(&data, v, &settings, progress(&label, unit))?
+                let mut bar = progress(&label, unit);
+                engine.reconstruct_from(&data, v, &settings, |d, t| {
+                    bar(d, t);
+                    watch(d, t)
+                })?
             }
         };
         let initial = match start {

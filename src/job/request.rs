@@ -1,21 +1,33 @@
 //! The request of one reconstruction: its input, geometry, lattice, model,
 //! projector pair, subsets, skips and outputs, with the command line's
-//! defaults and help (the CLI parses straight into it; `vkem batch` builds
-//! one per scan).
+//! defaults and help. The CLI parses straight into it; a batch manifest's
+//! options and Python's keywords are deserialised straight into it
+//! ([`Request::from_options`]), with the same names and the same defaults
+//! (the ones written here, on the command line's flags).
 
 use super::options::{DeviceArgs, LatticeArgs};
 use super::scan::GeometryArgs;
-use clap::Args;
+use anyhow::{anyhow, bail, Result};
+use clap::{Args, FromArgMatches, Parser};
+use serde::{Deserialize, Deserializer, Serialize};
+use serde_json::{Map, Value};
 use std::path::PathBuf;
 
-/// One reconstruction, as `vkem reconstruct`'s command line gives it.
-#[derive(Args)]
+/// One reconstruction, as `vkem reconstruct`'s command line gives it. As
+/// options (a manifest's, Python's keywords), every field but the input,
+/// the outputs, the device and `overwrite` (which the caller gives), under
+/// its flag's name; a switch is `true` or `false`, a number a number, a
+/// comma-separated flag a list.
+#[derive(Args, Clone, Debug, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case", default = "Request::defaults")]
 pub struct Request {
     /// Projections: NAME, NAME.raw or NAME.json (vkem's files), or a
     /// scanner's multi-page TIFF or folder of one TIFF per angle (sorted by
     /// name, numbers as numbers) with the geometry given below.
+    #[serde(skip)]
     pub projections: PathBuf,
     #[command(flatten)]
+    #[serde(flatten)]
     pub geometry: GeometryArgs,
     /// Output volume: NAME (vkem's NAME.raw + NAME.json), NAME.tif,
     /// NAME.exr, or a viewer's NAME.nii, NAME.nii.gz, NAME.mha or NAME.mhd,
@@ -23,16 +35,19 @@ pub struct Request {
     /// on a CC grid, as --export); vkem's pair beside it keeps the native
     /// lattice and the run's record.
     #[arg(short, long)]
+    #[serde(skip)]
     pub output: PathBuf,
     /// Replace outputs that exist (without it an existing output file is
     /// refused before any work, and nothing is written).
     #[arg(long)]
+    #[serde(skip)]
     pub overwrite: bool,
     /// Set negative projection values to 0 (counted, and recorded in the
     /// output's sidecar) instead of refusing the file.
     #[arg(long)]
     pub clamp_negative: bool,
     #[command(flatten)]
+    #[serde(flatten)]
     pub lattice: LatticeArgs,
     /// Forward model: chord (nearest neighbour's exact chord through each
     /// cell, no step) or sampled (the ray march with --step, every kernel).
@@ -89,6 +104,7 @@ pub struct Request {
     /// reconstruction's lattice (finite, non-negative, not all zero; its
     /// zeros stay zero).
     #[arg(long, default_value = "1", allow_hyphen_values = true)]
+    #[serde(deserialize_with = "text_or_number")]
     pub initial: String,
     /// Field of view: box (every lattice point) or cylinder (only the
     /// points within the detector's reach at every angle, the cylinder of
@@ -109,6 +125,7 @@ pub struct Request {
     pub iterations_per_submit: u32,
     /// Per-iteration log (CSV). Default: OUTPUT.log.csv.
     #[arg(long)]
+    #[serde(skip)]
     pub log: Option<PathBuf>,
     /// Ground truth on the reconstruction's lattice (a volume file): adds
     /// RMSE and PSNR per iteration to the log.
@@ -124,7 +141,203 @@ pub struct Request {
     /// out as its nearest-neighbour resampling on the CC grid of spacing
     /// a/2 (the native file stays).
     #[arg(long, value_delimiter = ',')]
+    #[serde(deserialize_with = "words")]
     pub export: Vec<String>,
     #[command(flatten)]
+    #[serde(skip)]
     pub device: DeviceArgs,
+}
+
+/// The options the caller of [`Request::from_options`] gives, not the
+/// options object: the input and output (a manifest's scan fields, or
+/// --out-dir), the device, the log (OUTPUT.log.csv) and `overwrite`.
+const CALLER_OWNED: [&str; 7] = [
+    "projections",
+    "output",
+    "o",
+    "device",
+    "validate",
+    "log",
+    "overwrite",
+];
+
+/// `vkem reconstruct`'s command line around a request, for parsing one.
+#[derive(Parser)]
+#[command(name = "vkem reconstruct")]
+struct CommandLine {
+    #[command(flatten)]
+    request: Request,
+}
+
+impl Request {
+    /// Every option at its default (the command line's), with no input
+    /// and no output.
+    pub fn defaults() -> Request {
+        let mut r = CommandLine::try_parse_from(["vkem", "-", "--output", "-"])
+            .expect("the defaults parse")
+            .request;
+        r.projections = PathBuf::new();
+        r.output = PathBuf::new();
+        r
+    }
+
+    /// A request from `vkem reconstruct`'s option words (`--lattice bcc
+    /// --iterations 5`), for `projections` into `output`; words that set
+    /// what the caller owns are refused.
+    pub fn from_words(projections: PathBuf, output: PathBuf, words: &[String]) -> Result<Request> {
+        for w in words {
+            let name = w.trim_start_matches('-').split('=').next().unwrap_or("");
+            if w.starts_with('-') && CALLER_OWNED.contains(&name) {
+                bail!("option {w:?} {OWNED_WHY}");
+            }
+        }
+        let mut line: Vec<String> = vec!["vkem".into(), "-".into(), "--output".into(), "-".into()];
+        line.extend(words.iter().cloned());
+        let mut r = CommandLine::try_parse_from(&line)
+            .map_err(|e| {
+                anyhow!(
+                    "options {:?}: {}",
+                    words.join(" "),
+                    e.render().to_string().lines().next().unwrap_or("")
+                )
+            })?
+            .request;
+        r.projections = projections;
+        r.output = output;
+        Ok(r)
+    }
+
+    /// A request from an options object (`{"lattice": "bcc",
+    /// "iterations": 5}`): the names of `vkem reconstruct`'s flags, with
+    /// `_` for `-` allowed; absent ones take their defaults. An unknown
+    /// name, one the caller owns, or a value of the wrong type is an error
+    /// naming it; `what` says where the object came from. The input and
+    /// outputs are left empty for the caller.
+    pub fn from_options(options: &Map<String, Value>, what: &str) -> Result<Request> {
+        let known = Request::defaults().options();
+        let mut named = Map::new();
+        for (key, value) in options {
+            let name = key.replace('_', "-");
+            if CALLER_OWNED.contains(&name.as_str()) {
+                bail!("{what}: option {key:?} {OWNED_WHY}");
+            }
+            if !known.contains_key(&name) {
+                let names: Vec<&str> = known.keys().map(String::as_str).collect();
+                bail!(
+                    "{what}: unknown option {key:?} (the options: {})",
+                    names.join(", ")
+                );
+            }
+            named.insert(name, value.clone());
+        }
+        Request::deserialize(Value::Object(named.clone())).map_err(|e| {
+            // serde_json names no field: the first that fails alone does.
+            let culprit = named.iter().find_map(|(k, v)| {
+                let one = Map::from_iter([(k.clone(), v.clone())]);
+                Request::deserialize(Value::Object(one))
+                    .err()
+                    .map(|e| format!("{what}: option {k:?}: {e}"))
+            });
+            anyhow!(culprit.unwrap_or_else(|| format!("{what}: {e}")))
+        })
+    }
+
+    /// The options object of this request: every option, defaults too,
+    /// under its flag's name (what a batch records and resumes by; it
+    /// gives this request back through [`Request::from_options`]).
+    pub fn options(&self) -> Map<String, Value> {
+        match serde_json::to_value(self) {
+            Ok(Value::Object(map)) => map,
+            _ => unreachable!("a request serialises to an object"),
+        }
+    }
+}
+
+const OWNED_WHY: &str = "is not an option here: the caller gives it (a batch: the scan's \
+     input and output or --out-dir, OUTPUT.log.csv, vkem batch --device and --overwrite; \
+     Python: reconstruct's own arguments)";
+
+/// The defaults a clap argument group gives when no flag is set.
+pub(crate) fn clap_defaults<T: Args + FromArgMatches>() -> T {
+    let command = T::augment_args(clap::Command::new("defaults").no_binary_name(true));
+    let matches = command
+        .try_get_matches_from(Vec::<String>::new())
+        .expect("no flag parses");
+    T::from_arg_matches(&matches).expect("the defaults parse")
+}
+
+/// Text where the command line takes text: a string as it is, a number
+/// as written, a list as its comma-separated entries (`[5]` is `5,`, a
+/// list of one, not the number 5), null as none.
+pub(crate) fn text_of_value<'de, D: Deserializer<'de>>(d: D) -> Result<Option<String>, D::Error> {
+    use serde::de::Error as _;
+    fn word<E: serde::de::Error>(v: &Value) -> Result<String, E> {
+        match v {
+            Value::String(s) => Ok(s.clone()),
+            Value::Number(n) => Ok(n.to_string()),
+            other => Err(E::custom(format!("{other} is not a string or a number"))),
+        }
+    }
+    match Value::deserialize(d)? {
+        Value::Null => Ok(None),
+        Value::Array(items) => {
+            let words: Vec<String> = items.iter().map(word).collect::<Result<_, _>>()?;
+            if words.is_empty() {
+                return Err(D::Error::custom("an empty list"));
+            }
+            let mut text = words.join(",");
+            if words.len() == 1 {
+                text.push(',');
+            }
+            Ok(Some(text))
+        }
+        v => word(&v).map(Some),
+    }
+}
+
+fn text_or_number<'de, D: Deserializer<'de>>(d: D) -> Result<String, D::Error> {
+    use serde::de::Error as _;
+    match Value::deserialize(d)? {
+        Value::String(s) => Ok(s),
+        Value::Number(n) => Ok(n.to_string()),
+        other => Err(D::Error::custom(format!(
+            "{other} is not a string or a number"
+        ))),
+    }
+}
+
+/// Values where the command line takes a comma-separated list: a list, one
+/// value, or the comma-separated text; null as none.
+pub(crate) fn list_of_value<'de, D, T>(d: D) -> Result<Option<Vec<T>>, D::Error>
+where
+    D: Deserializer<'de>,
+    T: serde::de::DeserializeOwned + std::str::FromStr,
+{
+    use serde::de::Error as _;
+    match Value::deserialize(d)? {
+        Value::Null => Ok(None),
+        Value::String(s) => s
+            .split(',')
+            .map(|w| {
+                w.trim()
+                    .parse::<T>()
+                    .map_err(|_| D::Error::custom(format!("{w:?} in {s:?} is not a value")))
+            })
+            .collect::<Result<_, _>>()
+            .map(Some),
+        Value::Array(items) => items
+            .into_iter()
+            .map(|v| T::deserialize(v).map_err(D::Error::custom))
+            .collect::<Result<_, _>>()
+            .map(Some),
+        v => T::deserialize(v)
+            .map(|x| Some(vec![x]))
+            .map_err(D::Error::custom),
+    }
+}
+
+/// Words where the command line takes comma-separated words: a list of
+/// strings or the comma-separated text.
+fn words<'de, D: Deserializer<'de>>(d: D) -> Result<Vec<String>, D::Error> {
+    Ok(list_of_value::<D, String>(d)?.unwrap_or_default())
 }

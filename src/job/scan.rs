@@ -9,24 +9,31 @@ use crate::model::axis::{estimate_center_offset, AxisEstimate};
 use crate::model::geometry::ParallelBeam;
 use anyhow::{anyhow, bail, ensure, Context as _, Result};
 use clap::Args;
+use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
-#[derive(Args, Clone, Debug, Default)]
+/// The geometry's overrides; in a manifest or Python's keywords the same
+/// names, with a number or a list where the command line takes text.
+#[derive(Args, Clone, Debug, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case", default)]
 pub struct GeometryArgs {
     /// The projections' angles, overriding the sidecar's (needed for a
     /// TIFF stack or folder): a count over 360 degrees (`400`), a
-    /// comma-separated list of degrees (`0,0.9,1.8`), or a file of
-    /// degrees (whitespace, comma or line separated).
+    /// comma-separated list of degrees (`0,0.9,1.8`; one angle: `5,`), or
+    /// a file of degrees (whitespace, comma or line separated).
     #[arg(long)]
+    #[serde(deserialize_with = "super::request::text_of_value", default)]
     pub angles: Option<String>,
     /// Detector pixel size `du[,dv]` (world units), overriding the
     /// sidecar's. Default for TIFF input: 1 (world units are pixels).
     #[arg(long, value_delimiter = ',')]
+    #[serde(deserialize_with = "super::request::list_of_value", default)]
     pub pixel_size: Option<Vec<f64>>,
     /// Detector offset `u[,v]` of the rotation axis (world units),
     /// overriding the sidecar's; `auto` (or `auto,v`) estimates u from
     /// projections 180 degrees apart.
     #[arg(long, allow_hyphen_values = true)]
+    #[serde(deserialize_with = "super::request::text_of_value", default)]
     pub center_offset: Option<String>,
 }
 
@@ -53,8 +60,12 @@ pub fn parse_angles(text: &str) -> Result<Vec<f64>> {
         ensure!(n > 0, "--angles 0: at least one angle is needed");
         return Ok(ParallelBeam::full_circle(n));
     } else {
+        // A trailing comma is allowed: `5,` is the list of one angle.
         (
-            text.split(',').map(|w| w.trim().to_owned()).collect(),
+            text.split(',')
+                .map(|w| w.trim().to_owned())
+                .filter(|w| !w.is_empty())
+                .collect(),
             format!("--angles {text:?}"),
         )
     };
@@ -74,7 +85,12 @@ pub fn parse_angles(text: &str) -> Result<Vec<f64>> {
 
 /// What `--center-offset` asks for: offsets, with u to be estimated.
 fn parse_offset(text: &str) -> Result<(Option<f64>, Option<f64>)> {
-    let parts: Vec<&str> = text.split(',').map(str::trim).collect();
+    // A trailing comma is allowed, as in a list of one angle.
+    let parts: Vec<&str> = text
+        .split(',')
+        .map(str::trim)
+        .filter(|p| !p.is_empty())
+        .collect();
     ensure!(
         (1..=2).contains(&parts.len()),
         "--center-offset {text:?}: expected u, u,v, auto or auto,v"
@@ -223,6 +239,7 @@ mod tests {
         std::fs::remove_dir_all(&dir).unwrap();
         assert!(parse_angles("0").is_err());
         assert!(parse_angles("x").is_err());
+        assert_eq!(parse_angles("5,").unwrap(), [5f64.to_radians()]);
         assert_eq!(parse_offset("auto").unwrap(), (None, None));
         assert_eq!(parse_offset("auto,0.5").unwrap(), (None, Some(0.5)));
         assert_eq!(parse_offset("-1.5").unwrap(), (Some(-1.5), None));

@@ -191,8 +191,10 @@ fn complete_outputs_are_skipped_damaged_ones_redone_others_kept_and_bad_scans_fa
     damaged[0] ^= 0x40;
     std::fs::write(out_dir.join("scan0.raw"), &damaged).unwrap();
     let sidecar = out_dir.join("scan1.json");
-    let text = std::fs::read_to_string(&sidecar).unwrap();
-    std::fs::write(&sidecar, text.replace("\"--iterations\"", "\"--iter\"")).unwrap();
+    let mut header: Value =
+        serde_json::from_str(&std::fs::read_to_string(&sidecar).unwrap()).unwrap();
+    header["vkem"]["request"]["options"]["iterations"] = 3.into();
+    std::fs::write(&sidecar, header.to_string()).unwrap();
     for entry in std::fs::read_dir(dir.join("cache")).unwrap() {
         let p = entry.unwrap().path();
         if p.file_name()

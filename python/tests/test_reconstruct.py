@@ -1,0 +1,60 @@
+"""vkem.reconstruct: the CLI's request from Python's keywords, writing the
+CLI's files bit for bit; bad keywords and existing outputs as the CLI
+refuses them."""
+
+import subprocess
+
+import numpy as np
+import pytest
+
+import vkem
+from test_mlem import small_problem, vkem_binary
+
+
+def scan(tmp_path):
+    g, y = small_problem()
+    data = tmp_path / "scan"
+    vkem.write(data, y, g)
+    return data
+
+
+def test_reconstruct_writes_the_clis_volume_and_viewer_file_bit_for_bit(tmp_path):
+    data = scan(tmp_path)
+    cli = tmp_path / "cli.nii"
+    subprocess.run(
+        [vkem_binary(), "reconstruct", str(data), "-o", str(cli), "--lattice", "bcc",
+         "--iterations", "3", "--subsets", "2", "--initial", "matched",
+         "--pixel-size", "1", "--validate"],
+        check=True,
+        capture_output=True,
+    )
+    ours = tmp_path / "ours.nii"
+    result = vkem.reconstruct(data, ours, lattice="bcc", iterations=3, subsets=2,
+                              initial="matched", pixel_size=1.0)
+    assert result["iterations"] == 3 and np.isfinite(result["log_likelihood"])
+    for suffix in (".raw", ".nii"):
+        a = (tmp_path / ("cli" + suffix)).read_bytes()
+        b = (tmp_path / ("ours" + suffix)).read_bytes()
+        assert a == b, suffix
+    assert (tmp_path / "ours.log.csv").exists()
+    volume, meta = vkem.read(ours.with_suffix(".json"))
+    assert meta["lattice"].kind == "bcc" and volume.shape == meta["lattice"].shape
+
+
+def test_bad_keywords_and_existing_outputs_are_refused_naming_them(tmp_path):
+    data = scan(tmp_path)
+    out = tmp_path / "v"
+    with pytest.raises(ValueError, match='unknown option "iteratons"'):
+        vkem.reconstruct(data, out, iteratons=3)
+    with pytest.raises(ValueError, match='option "iterations"'):
+        vkem.reconstruct(data, out, iterations=2.5)
+    with pytest.raises(ValueError, match='"validate" is not an option here'):
+        vkem.reconstruct(data, out, validate=True)
+    assert not list(tmp_path.glob("v*")), "nothing written for a refused request"
+    vkem.reconstruct(data, out, iterations=1)
+    first = (tmp_path / "v.raw").read_bytes()
+    with pytest.raises(FileExistsError, match="pass overwrite=True"):
+        vkem.reconstruct(data, out, iterations=2)
+    assert (tmp_path / "v.raw").read_bytes() == first
+    vkem.reconstruct(data, out, iterations=2, overwrite=True)
+    assert (tmp_path / "v.raw").read_bytes() != first
