@@ -1,6 +1,11 @@
 #version 450
-// Division-based correction c = y / p with the safety rules of src/mlem/mod.rs,
-// and this slot's Poisson log-likelihood partial sums and rule counters.
+// Division-based correction with the safety rules of src/mlem/mod.rs, and
+// this slot's Poisson log-likelihood partial sums and rule counters. With
+// per-ray factors n and a background b (DESIGN section 12) the model of a
+// ray is ybar = n p + b and its correction c = n y / ybar (what the gather
+// turns into sum_i n_i a_ij y_i / ybar_i); a ray with n = 0 is not
+// measured and adds nothing. Without them (n = 1, b = 0) every operation
+// below gives y / p bit for bit.
 // A fixed grid strides over the data so the partials have a fixed count.
 #extension GL_GOOGLE_include_directive : require
 
@@ -15,6 +20,10 @@ layout(constant_id = 1) const float RATIO_CAP = 1e6;
 layout(set = 0, binding = BINDING_MEASURED, r32f) uniform readonly image3D measured;
 layout(set = 0, binding = BINDING_MODEL, r32f) uniform readonly image3D model;
 layout(set = 0, binding = BINDING_RATIO, r32f) uniform writeonly image3D ratio;
+// Read only where pc.ray_factors and pc.background say so (else a single
+// texel keeps the set complete).
+layout(set = 0, binding = BINDING_RAY_FACTORS, r32f) uniform readonly image3D ray_factors;
+layout(set = 0, binding = BINDING_BACKGROUND, r32f) uniform readonly image3D background;
 layout(std430, set = 0, binding = BINDING_LOG_LIKELIHOOD) writeonly buffer LogLikelihood {
     float loglik_partials[];
 };
@@ -39,28 +48,40 @@ void main() {
     for (uint i = pc.angle_begin * view + gl_GlobalInvocationID.x; i < end; i += stride) {
         ivec3 t = ivec3(i % g.nu, (i / g.nu) % g.nv, i / (g.nu * g.nv));
         float y = imageLoad(measured, t).x;
+        float n = pc.ray_factors != 0u ? imageLoad(ray_factors, t).x : 1.0;
+        float b = pc.background != 0u ? imageLoad(background, t).x : 0.0;
         float c;
         bool skip = pc.skip_zero_rays != 0u && y == 0.0;
         // Not read where it was not projected.
-        float p = skip ? 0.0 : imageLoad(model, t).x;
-        if (skip) {
-            // Not projected (or not needed): 0 whatever p is; the -p of
+        float p = skip || n == 0.0 ? 0.0 : imageLoad(model, t).x;
+        if (n == 0.0) {
+            // Not measured (a detector gap): neither corrected nor in the
+            // log-likelihood; A^T n leaves it out of the sensitivity.
+            c = 0.0;
+        } else if (skip) {
+            // Not projected (or not needed): 0 whatever p is; the -n p of
             // every ray comes from the slot's projection total
-            // (include/projection_total.glsl).
+            // (include/projection_total.glsl), its -b from here.
             c = 0.0;
             skipped += 1u;
-        } else if (p <= MODEL_FLOOR) {
-            c = 0.0;
-            if (y > 0.0) unexplained += 1u; else empty += 1u;
+            ll -= b;
         } else {
-            c = y / p;
-            if (c > RATIO_CAP) {
-                c = RATIO_CAP;
-                capped += 1u;
+            float ybar = n * p + b;
+            if (ybar <= MODEL_FLOOR) {
+                c = 0.0;
+                if (y > 0.0) unexplained += 1u; else empty += 1u;
+            } else {
+                c = (n * y) / ybar;
+                if (c > RATIO_CAP) {
+                    c = RATIO_CAP;
+                    capped += 1u;
+                }
+                // In the data's units, divided by the scale:
+                // y (log ybar + log scale) - ybar.
+                ll += (y > 0.0 ? y * (log(ybar) + pc.log_data_scale) : 0.0);
+                if (pc.skip_zero_rays == 0u) ll -= ybar;
+                else ll -= b;
             }
-            // In the data's units, divided by the scale: y (log p + log scale) - p.
-            ll += (y > 0.0 ? y * (log(p) + pc.log_data_scale) : 0.0);
-            if (pc.skip_zero_rays == 0u) ll -= p;
         }
         imageStore(ratio, t, vec4(c));
     }

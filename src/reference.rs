@@ -136,6 +136,56 @@ pub fn mlem(
     }
 }
 
+/// The terms of the data model beyond `A l` (DESIGN section 12): per-ray
+/// factors `n` and an additive background `b`, `ybar = n (A l) + b`; none
+/// is `n = 1`, `b = 0`.
+#[derive(Clone, Debug, Default)]
+pub struct DataTerms {
+    pub factors: Option<Vec<f64>>,
+    pub background: Option<Vec<f64>>,
+}
+
+impl DataTerms {
+    fn n(&self, i: usize) -> f64 {
+        self.factors.as_ref().map_or(1.0, |n| n[i])
+    }
+
+    fn b(&self, i: usize) -> f64 {
+        self.background.as_ref().map_or(0.0, |b| b[i])
+    }
+
+    /// `ybar = n p + b`.
+    pub fn expected(&self, model: &[f64]) -> Vec<f64> {
+        model
+            .iter()
+            .enumerate()
+            .map(|(i, &p)| self.n(i) * p + self.b(i))
+            .collect()
+    }
+
+    /// `sum_i (y_i log ybar_i - ybar_i)` over the measured rays (`n > 0`)
+    /// whose `ybar` is above the floor; the terms the GPU sums.
+    pub fn log_likelihood(
+        &self,
+        measured: &[f64],
+        model: &[f64],
+        policy: &CorrectionPolicy,
+    ) -> f64 {
+        let ybar = self.expected(model);
+        (0..measured.len())
+            .filter(|&i| self.n(i) > 0.0 && ybar[i] > f64::from(policy.model_floor))
+            .map(|i| {
+                let y = measured[i];
+                if y > 0.0 {
+                    y * ybar[i].ln() - ybar[i]
+                } else {
+                    -ybar[i]
+                }
+            })
+            .sum()
+    }
+}
+
 /// OSEM with the engine's subsets ([`crate::mlem::subsets`]) and rules:
 /// points no ray sees (full sensitivity 0) start and stay at 0; a point
 /// that subset q does not see (`s_q = 0`) keeps its value in that
@@ -150,21 +200,39 @@ pub fn osem(
     subsets: u32,
     policy: &CorrectionPolicy,
 ) -> MlemTrace {
+    let plain = DataTerms::default();
+    osem_with(
+        sampling, measured, &plain, initial, iterations, subsets, policy,
+    )
+}
+
+/// [`osem`] for the data model `ybar = n (A l) + b`: the correction is
+/// `n y / ybar`, each subset's sensitivity `A_q^T n`.
+pub fn osem_with(
+    sampling: &Sampling,
+    measured: &[f64],
+    terms: &DataTerms,
+    initial: f64,
+    iterations: u32,
+    subsets: u32,
+    policy: &CorrectionPolicy,
+) -> MlemTrace {
     let order =
         crate::mlem::subsets::ordered_subsets(sampling.geometry.angles.len() as u32, subsets)
             .expect("subsets");
-    let ones = vec![1.0; measured.len()];
-    let sens = back(sampling, &ones);
+    let weights: Vec<f64> = (0..measured.len()).map(|i| terms.n(i)).collect();
+    let sens = back(sampling, &weights);
     let sens_q: Vec<Vec<f64>> = order
         .iter()
-        .map(|q| back_angles(sampling, &ones, q))
+        .map(|q| back_angles(sampling, &weights, q))
         .collect();
     let mut counts = SafetyCounts::default();
     let mut l: Vec<f64> = sens
         .iter()
         .map(|&s| if s > 0.0 { initial } else { 0.0 })
         .collect();
-    let mut ll = vec![log_likelihood(measured, &forward(sampling, &l), policy)];
+    let ll_of = |l: &[f64]| terms.log_likelihood(measured, &forward(sampling, l), policy);
+    let mut ll = vec![ll_of(&l)];
     let (nu, nv) = (sampling.geometry.nu as usize, sampling.geometry.nv as usize);
     for _ in 0..iterations {
         for (q, angles) in order.iter().enumerate() {
@@ -172,13 +240,15 @@ pub fn osem(
             let mut c = vec![0.0; measured.len()];
             for &k in angles {
                 for i in k * nu * nv..(k + 1) * nu * nv {
-                    c[i] = policy.correction(measured[i], p[i], &mut counts);
+                    let (n, ybar) = (terms.n(i), terms.n(i) * p[i] + terms.b(i));
+                    c[i] = policy.model_correction(measured[i], n, ybar, &mut counts);
                 }
             }
             let b = back_angles(sampling, &c, angles);
-            update(&mut l, &b, &sens_q[q], true, &mut counts);
+            let keep_unseen = order.len() > 1;
+            update(&mut l, &b, &sens_q[q], keep_unseen, &mut counts);
         }
-        ll.push(log_likelihood(measured, &forward(sampling, &l), policy));
+        ll.push(ll_of(&l));
     }
     MlemTrace {
         volume: l,

@@ -53,6 +53,10 @@ layout(push_constant) uniform PassConstants {
     // Forward projection of opposite pairs' firsts: how many angles after
     // each its partner is stored (0: no partner).
     uint partner_offset;
+    // Correction: 1 when it reads the per-ray factors n, and when it reads
+    // the additive background b, of ybar = n p + b (DESIGN section 12).
+    uint ray_factors;
+    uint background;
 } pc;
 
 #endif

@@ -32,7 +32,8 @@ pub enum Command {
     /// List the Vulkan devices, the one vkem would choose, and the limits that matter.
     Info(DeviceArgs),
     /// Reconstruct a volume from a projection stack (NAME.raw + NAME.json).
-    Reconstruct(job::Request),
+    // Boxed: the request is by far the largest variant.
+    Reconstruct(Box<job::Request>),
     /// Reconstruct many scans (a manifest or a list of inputs) in one
     /// process: scans of the same problem share pipelines and
     /// sensitivities, cached on disk; resumable, shardable (Slurm arrays,

@@ -73,20 +73,114 @@ pub fn check_start(lattice: &crate::model::lattice::Lattice, start: &[f32]) -> R
     Ok(largest)
 }
 
+/// Checks a projection-shaped term of the data model (DESIGN section 12):
+/// `n_data` finite, non-negative values.
+fn check_term(values: &[f32], n_data: usize, what: &str) -> Result<()> {
+    ensure!(
+        values.len() == n_data,
+        "{what}: {} values, the projections {n_data}",
+        values.len()
+    );
+    if let Some((i, v)) = values
+        .iter()
+        .enumerate()
+        .find(|(_, v)| !v.is_finite() || **v < 0.0)
+    {
+        bail!("{what}: value {v} at index {i} is negative or not finite");
+    }
+    Ok(())
+}
+
 impl Engine {
-    /// The constant start whose forward projection has the data's total
-    /// counts: `sum(y) / sum(A 1)` (one extra forward projection).
+    /// Sets the per-ray factors n of the data model ybar = n (A l) + b
+    /// (projection-shaped, acquisition order; finite, non-negative, not
+    /// all 0): efficiencies, decay, attenuation factors; n = 0 marks a ray
+    /// that is not measured. The sensitivity becomes `A^T n` (computed
+    /// again). The engine must be built with [`EngineOptions::ray_factors`].
+    pub fn set_ray_factors(&mut self, factors: &[f32]) -> Result<()> {
+        ensure!(
+            self.dispatches.ray_factors,
+            "this engine was built without ray factors (EngineOptions::ray_factors)"
+        );
+        check_term(
+            factors,
+            self.sampling.geometry.pixels_per_view() * self.sampling.geometry.angles.len(),
+            "ray factors",
+        )?;
+        ensure!(
+            factors.iter().any(|&v| v > 0.0),
+            "ray factors: every factor is 0, so no ray is measured"
+        );
+        self.upload(Resource::RayFactors, factors)?;
+        self.ray_factors = Some(factors.to_vec());
+        self.sensitivity_ready = false;
+        self.subset_stack_ready = false;
+        self.whole_sensitivity = None;
+        Ok(())
+    }
+
+    /// Sets the additive background b of the data model ybar = n (A l) +
+    /// b (projection-shaped, acquisition order, in the data's units;
+    /// finite, non-negative): scatter, randoms. It enters only the
+    /// correction's denominator and the log-likelihood. The engine must be
+    /// built with [`EngineOptions::background`].
+    pub fn set_background(&mut self, background: &[f32]) -> Result<()> {
+        ensure!(
+            self.dispatches.background,
+            "this engine was built without a background (EngineOptions::background)"
+        );
+        check_term(
+            background,
+            self.sampling.geometry.pixels_per_view() * self.sampling.geometry.angles.len(),
+            "background",
+        )?;
+        self.background = Some(background.to_vec());
+        Ok(())
+    }
+
+    /// The rays with factor 0 (not measured), and how many of them hold
+    /// counts (which are left out).
+    pub fn unmeasured_rays(&self, measured: &[f32]) -> (u64, u64) {
+        let Some(n) = &self.ray_factors else {
+            return (0, 0);
+        };
+        let gaps = n.iter().filter(|&&v| v == 0.0).count() as u64;
+        let counted = n
+            .iter()
+            .zip(measured)
+            .filter(|(&n, &y)| n == 0.0 && y > 0.0)
+            .count() as u64;
+        (gaps, counted)
+    }
+
+    /// The constant start whose expected data have the data's total
+    /// counts: `sum(y - b) / sum(n A 1)` over the measured rays (`sum(y) /
+    /// sum(A 1)` without factors and background; one extra forward
+    /// projection).
     pub fn count_matched_start(&mut self, measured: &[f32]) -> Result<f32> {
         let ones = vec![1.0f32; self.sampling.lattice.len()];
-        let model: f64 = self.forward(&ones)?.iter().map(|&v| f64::from(v)).sum();
-        let counts: f64 = measured.iter().map(|&v| f64::from(v)).sum();
+        let projected = self.forward(&ones)?;
+        let n = |i: usize| self.ray_factors.as_ref().map_or(1.0, |n| f64::from(n[i]));
+        let b = |i: usize| self.background.as_ref().map_or(0.0, |b| f64::from(b[i]));
+        let model: f64 = projected
+            .iter()
+            .enumerate()
+            .map(|(i, &v)| n(i) * f64::from(v))
+            .sum();
+        let counts: f64 = measured
+            .iter()
+            .enumerate()
+            .filter(|&(i, _)| n(i) > 0.0)
+            .map(|(i, &v)| f64::from(v) - b(i))
+            .sum();
         ensure!(
             model > 0.0,
             "no ray meets the lattice: the geometry sees nothing to reconstruct"
         );
         ensure!(
             counts > 0.0,
-            "the measured projections are all zero: no count-matched start exists"
+            "the measured projections are all zero (or no more than the background): no \
+             count-matched start exists"
         );
         Ok((counts / model) as f32)
     }
@@ -229,6 +323,18 @@ impl Engine {
         );
         let scaled: Vec<f32> = measured.iter().map(|&v| v / scale).collect();
         self.upload(Resource::Measured, &scaled)?;
+        ensure!(
+            !self.dispatches.ray_factors || self.ray_factors.is_some(),
+            "this engine models ray factors: set them (Engine::set_ray_factors) first"
+        );
+        if self.dispatches.background {
+            let Some(b) = &self.background else {
+                bail!("this engine models a background: set it (Engine::set_background) first");
+            };
+            // In the data's scaled units, as the measured values.
+            let scaled: Vec<f32> = b.iter().map(|&v| v / scale).collect();
+            self.upload(Resource::Background, &scaled)?;
+        }
         let mut start: Vec<f32> = start.iter().map(|&v| v / scale).collect();
         let subsets = self.dispatches.subsets.len();
         if subsets > 1 {

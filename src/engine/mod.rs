@@ -105,6 +105,14 @@ pub struct EngineOptions {
     /// none where the detector is not mirrored). The same matrix; the f32
     /// sums of a gather run in another order (within 1e-6).
     pub pair_opposite_angles: bool,
+    /// Per-ray multiplicative factors n in the data model
+    /// `ybar = n (A l) + b` (DESIGN section 12), set with
+    /// [`Engine::set_ray_factors`] before the sensitivity (then `A^T n`)
+    /// is computed.
+    pub ray_factors: bool,
+    /// An additive background b in the data model, set with
+    /// [`Engine::set_background`] before a reconstruction.
+    pub background: bool,
 }
 
 impl Default for EngineOptions {
@@ -121,6 +129,8 @@ impl Default for EngineOptions {
             clip_rays_to_occupancy: true,
             skip_zero_rays: true,
             pair_opposite_angles: true,
+            ray_factors: false,
+            background: false,
         }
     }
 }
@@ -218,6 +228,11 @@ pub struct Engine {
     data_scale: f32,
     /// Set by [`Engine::set_truth`]: (largest truth value, region size).
     truth_info: Option<(f64, u64)>,
+    /// Set by [`Engine::set_ray_factors`] and [`Engine::set_background`]
+    /// (acquisition order, the data's units): the host's copies, for the
+    /// count-matched start and the data scale.
+    ray_factors: Option<Vec<f32>>,
+    background: Option<Vec<f32>>,
     figures_of_merit: bool,
     device: Arc<Device>,
 }
@@ -315,6 +330,8 @@ impl Engine {
         dispatches.clip_rays = options.clip_rays_to_occupancy;
         dispatches.skip_zero_rays =
             options.skip_zero_rays && options.back_projector == BackProjector::Matched;
+        dispatches.ray_factors = options.ray_factors;
+        dispatches.background = options.background;
 
         // Each subset's sensitivity is stored where the stack fits the
         // device's image depth and memory, else gathered before each update.
@@ -328,6 +345,8 @@ impl Engine {
                     dispatches: &stored,
                     slots,
                     figures_of_merit: options.figures_of_merit,
+                    ray_factors: options.ray_factors,
+                    background: options.background,
                 };
                 u64::from(sampling.lattice.dims[2]) * u64::from(options.subsets)
                     <= u64::from(device.info.limits.max_image_dimension3_d)
@@ -347,6 +366,8 @@ impl Engine {
             dispatches: &dispatches,
             slots,
             figures_of_merit: options.figures_of_merit,
+            ray_factors: options.ray_factors,
+            background: options.background,
         };
         resources::check_limits(device, &problem)?;
         let resources = Resources::new(
@@ -380,6 +401,8 @@ impl Engine {
             resources,
             data_scale: 1.0,
             truth_info: None,
+            ray_factors: None,
+            background: None,
             figures_of_merit: options.figures_of_merit,
             device: device.clone(),
         };
@@ -518,7 +541,7 @@ impl Engine {
                     } => {
                         let image =
                             |r: Resource| self.resources.image(r).expect("copies are of images");
-                        let [nx, ny, _] = self.sampling.lattice.dims;
+                        let [nx, ny, _] = image(src).extent;
                         let layers = vk::ImageSubresourceLayers {
                             aspect_mask: vk::ImageAspectFlags::COLOR,
                             mip_level: 0,

@@ -451,13 +451,13 @@ pub const PASSES: &[PassRow] = &[
     .back(Some("VoxelDriven")),
     row(
         "Correction",
-        "The correction c = y / p, the log-likelihood and the safety counters.",
+        "The correction c = n y / (n p + b), the log-likelihood and the safety counters.",
         "correction.comp",
         "CORRECTION",
         Threads::DataStriding,
         ANY,
     )
-    .reads(&["Measured", "Model", "Counters"])
+    .reads(&["Measured", "Model", "RayFactors", "Background", "Counters"])
     .writes(&["Ratio", "LogLikelihood", "Counters"]),
     // It marks the slices that keep a non-zero point (cleared before) and,
     // for the zero-ray skip, sums the projection of what it leaves.

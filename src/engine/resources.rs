@@ -86,6 +86,8 @@ pub(crate) struct Problem<'a> {
     pub dispatches: &'a Dispatches,
     pub slots: u32,
     pub figures_of_merit: bool,
+    pub ray_factors: bool,
+    pub background: bool,
 }
 
 impl Problem<'_> {
@@ -99,6 +101,8 @@ impl Problem<'_> {
             Need::SliceBinnedGather => {
                 matches!(self.dispatches.gather, GatherForm::SliceBinned { .. })
             }
+            Need::RayFactors => self.ray_factors,
+            Need::Background => self.background,
         }
     }
 
@@ -116,6 +120,11 @@ impl Problem<'_> {
             }
             // Projection sets are images, so that no storage-buffer range limits them.
             Size::Projections => Extent::Image([c.nu, c.nv, c.n_angles]),
+            Size::ProjectionsIf(need) => Extent::Image(if self.needs(need) {
+                [c.nu, c.nv, c.n_angles]
+            } else {
+                [1, 1, 1]
+            }),
             Size::SliceBinsIf(need) => Extent::Image(if self.needs(need) {
                 [c.nu, c.nz, c.n_angles]
             } else {

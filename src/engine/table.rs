@@ -40,6 +40,9 @@ pub enum Size {
     LatticeIf(Need),
     /// Nu x Nv x M texels: one per projection value.
     Projections,
+    /// One texel per projection value when the problem needs it, else a
+    /// single texel that keeps the descriptor set complete.
+    ProjectionsIf(Need),
     /// Nu x Nz x M texels (one per pixel column, lattice slice and angle)
     /// when the problem needs them, else a single texel.
     SliceBinsIf(Need),
@@ -63,6 +66,10 @@ pub enum Need {
     ChebyshevPrefilter,
     /// The slice-binned gather of the CC nearest-neighbour pair.
     SliceBinnedGather,
+    /// Per-ray multiplicative factors n (DESIGN section 12).
+    RayFactors,
+    /// An additive background b (DESIGN section 12).
+    Background,
 }
 
 /// The unit of a [`Size::PerSlot`] resource.
@@ -152,7 +159,7 @@ pub const RESOURCES: &[ResourceRow] = &[
         StorageImage,
         Size::Lattice,
         "sensitivity",
-        "s = A^T 1.",
+        "s = A^T n (A^T 1 without factors).",
     ),
     row(
         "SliceOccupancy",
@@ -187,7 +194,21 @@ pub const RESOURCES: &[ResourceRow] = &[
         StorageImage,
         Size::Projections,
         "correction ratios",
-        "The correction ratios c = y / p.",
+        "The correction ratios c = n y / ybar (y / p without factors and background).",
+    ),
+    row(
+        "RayFactors",
+        StorageImage,
+        Size::ProjectionsIf(Need::RayFactors),
+        "ray factors",
+        "The per-ray multiplicative factors n of ybar = n (A l) + b (efficiency, decay; 0 where a ray is not measured).",
+    ),
+    row(
+        "Background",
+        StorageImage,
+        Size::ProjectionsIf(Need::Background),
+        "background",
+        "The additive background b of ybar = n (A l) + b (scatter, randoms; divided by the data scale).",
     ),
     row(
         "LogLikelihood",

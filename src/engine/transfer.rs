@@ -33,7 +33,7 @@ impl Engine {
     /// `None` where nothing moves (any other resource, or MLEM).
     fn reorder(&self, r: Resource, values: &[f32], to_engine: bool) -> Option<Vec<f32>> {
         let order = self.angle_order.as_ref()?;
-        if r.row().size != Size::Projections {
+        if !matches!(r.row().size, Size::Projections | Size::ProjectionsIf(_)) {
             return None;
         }
         let view = self.sampling.geometry.pixels_per_view();

@@ -144,6 +144,50 @@ pub fn cylinder_mask(
         .collect()
 }
 
+/// A projection-shaped term of the data model (`--background`,
+/// `--factors`): a vkem projection file or a TIFF stack or folder with the
+/// data's shape, finite and non-negative.
+fn read_term(
+    path: &Path,
+    geometry: &crate::model::geometry::ParallelBeam,
+    what: &str,
+) -> Result<Vec<f32>> {
+    let want = [geometry.nu, geometry.nv, geometry.angles.len() as u32];
+    let sidecar = crate::io::sibling(path, ".json");
+    let (shape, values) =
+        if !sidecar.exists() && (path.is_dir() || crate::io::tiff::is_tiff_path(path)) {
+            crate::io::tiff::read_projection_images(path)
+                .map_err(|e| anyhow::anyhow!("{what} {}: {e:#}", path.display()))?
+        } else {
+            let (g, values, _) =
+                crate::io::read_projections_with(path, crate::io::NegativeData::Reject)
+                    .map_err(|e| anyhow::anyhow!("{what} {}: {e:#}", path.display()))?;
+            ([g.nu, g.nv, g.angles.len() as u32], values)
+        };
+    ensure!(
+        shape == want,
+        "{what} {}: {} x {} pixels x {} angles, the data {} x {} x {}",
+        path.display(),
+        shape[0],
+        shape[1],
+        shape[2],
+        want[0],
+        want[1],
+        want[2]
+    );
+    if let Some((i, v)) = values
+        .iter()
+        .enumerate()
+        .find(|(_, v)| !v.is_finite() || **v < 0.0)
+    {
+        bail!(
+            "{what} {}: value {v} at index {i} is negative or not finite",
+            path.display()
+        );
+    }
+    Ok(values)
+}
+
 /// The start as the run uses it.
 enum Start {
     Constant(f32),
@@ -241,8 +285,12 @@ impl Reconstructor {
         &mut self,
         sampling: Sampling,
         options: EngineOptions,
+        factors: Option<&[f32]>,
     ) -> Result<(&mut Engine, Setup)> {
-        let key = format!("{sampling:?}\n{options:?}");
+        // The factors decide the sensitivity A^T n: their checksum is part
+        // of what an engine and a cached sensitivity are for.
+        let factors_key = factors.map(crate::io::values_checksum);
+        let key = format!("{sampling:?}\n{options:?}\n{factors_key:?}");
         let reuse = matches!(&self.engine, Some((k, _)) if *k == key);
         let setup = if reuse {
             Setup::Reused
@@ -250,10 +298,16 @@ impl Reconstructor {
             // The old engine's memory goes back before the new one's is taken.
             self.engine = None;
             let mut engine = Engine::with_options(&self.device, sampling.clone(), options)?;
+            if let Some(n) = factors {
+                engine.set_ray_factors(n)?;
+            }
             let setup = match &self.cache {
                 Some(cache) => {
-                    let cache_key =
+                    let mut cache_key =
                         crate::batch::cache::sensitivity_key(&self.device, &sampling, &options);
+                    if let Some(k) = &factors_key {
+                        cache_key.push_str(&format!("\nray factors fnv1a64 {k}"));
+                    }
                     if cache.load(&cache_key, &mut engine)? {
                         Setup::Cached
                     } else {
@@ -360,7 +414,16 @@ impl Reconstructor {
                 args.projections.display()
             ));
         }
-        let inputs: Vec<&Path> = scan.files.iter().map(PathBuf::as_path).collect();
+        // The data model's files are inputs too: no output may replace them.
+        let mut term_files: Vec<PathBuf> = Vec::new();
+        for path in args.background.iter().chain(&args.factors) {
+            match crate::io::input_paths(path) {
+                Ok((raw, json)) => term_files.extend([raw, json]),
+                Err(_) => term_files.push(path.clone()),
+            }
+        }
+        let mut inputs: Vec<&Path> = scan.files.iter().map(PathBuf::as_path).collect();
+        inputs.extend(term_files.iter().map(PathBuf::as_path));
         let mut outputs: Vec<&Path> = vec![&pair_data, &pair_sidecar];
         outputs.extend(export_paths.iter().map(PathBuf::as_path));
         crate::io::refuse_overwrite(&inputs, &outputs)?;
@@ -412,7 +475,35 @@ impl Reconstructor {
             )?),
             None => None,
         };
+        // The data model's terms (DESIGN section 12); all ones and all zeros
+        // are the plain model, run as it (bit for bit).
+        let factors = match &args.factors {
+            Some(path) => {
+                let n = read_term(path, &sampling.geometry, "--factors")?;
+                if n.iter().all(|&v| v == 1.0) {
+                    say(format!("--factors {}: every factor is 1", path.display()));
+                    None
+                } else {
+                    Some(n)
+                }
+            }
+            None => None,
+        };
+        let background = match &args.background {
+            Some(path) => {
+                let b = read_term(path, &sampling.geometry, "--background")?;
+                if b.iter().all(|&v| v == 0.0) {
+                    say(format!("--background {}: 0 everywhere", path.display()));
+                    None
+                } else {
+                    Some(b)
+                }
+            }
+            None => None,
+        };
         let options = EngineOptions {
+            ray_factors: factors.is_some(),
+            background: background.is_some(),
             iterations_per_submit: settings.iterations_per_submit,
             figures_of_merit: truth.is_some(),
             back_projector: back,
@@ -425,7 +516,21 @@ impl Reconstructor {
             pair_opposite_angles: !args.no_opposite_pairs,
             ..Default::default()
         };
-        let (engine, setup) = self.engine(sampling, options)?;
+        let (engine, setup) = self.engine(sampling, options, factors.as_deref())?;
+        if let Some(b) = &background {
+            engine.set_background(b)?;
+        }
+        let (gaps, gap_counts) = engine.unmeasured_rays(&data);
+        if gaps > 0 {
+            say(format!(
+                "--factors: {gaps} rays are not measured (factor 0){}",
+                if gap_counts > 0 {
+                    format!("; the counts of {gap_counts} of them are left out")
+                } else {
+                    String::new()
+                }
+            ));
+        }
         let unit = if args.subsets > 1 {
             "sub-iteration"
         } else {
@@ -514,6 +619,13 @@ impl Reconstructor {
         // values it holds.
         extra["values_fnv1a64"] = serde_json::json!(crate::io::values_checksum(&result.volume));
         extra["geometry"] = geometry_record;
+        // The data model's terms as given (DESIGN section 12).
+        let path_of = |p: &Option<PathBuf>| p.as_ref().map(|p| p.display().to_string());
+        extra["data_model"] = serde_json::json!({
+            "background": path_of(&args.background),
+            "factors": path_of(&args.factors),
+            "unmeasured_rays": gaps,
+        });
         if let Some(request) = request {
             extra["request"] = request;
         }

@@ -46,6 +46,16 @@ pub struct Request {
     /// output's sidecar) instead of refusing the file.
     #[arg(long)]
     pub clamp_negative: bool,
+    /// Additive background b of the data model ybar = n (A l) + b
+    /// (scatter, randoms; in the data's units): a projection file of the
+    /// data's shape (vkem's files or a TIFF stack).
+    #[arg(long)]
+    pub background: Option<PathBuf>,
+    /// Per-ray multiplicative factors n of the data model (detector
+    /// efficiency, decay; 0 where a ray is not measured, a gap): a
+    /// projection file of the data's shape. The sensitivity becomes A^T n.
+    #[arg(long)]
+    pub factors: Option<PathBuf>,
     #[command(flatten)]
     #[serde(flatten)]
     pub lattice: LatticeArgs,

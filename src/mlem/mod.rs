@@ -52,7 +52,17 @@ impl CorrectionPolicy {
     /// The correction `c = y / p` with the rules applied (CPU twin of
     /// `glsl/correction.comp`).
     pub fn correction(&self, y: f64, p: f64, counts: &mut SafetyCounts) -> f64 {
-        if p <= f64::from(self.model_floor) {
+        self.model_correction(y, 1.0, p, counts)
+    }
+
+    /// The correction of a ray with factor `n` and expected data `ybar =
+    /// n p + b` (DESIGN section 12): `c = n y / ybar` with the rules
+    /// applied; 0 for a ray that is not measured (`n = 0`).
+    pub fn model_correction(&self, y: f64, n: f64, ybar: f64, counts: &mut SafetyCounts) -> f64 {
+        if n == 0.0 {
+            return 0.0;
+        }
+        if ybar <= f64::from(self.model_floor) {
             if y > 0.0 {
                 counts.unexplained_rays += 1;
             } else {
@@ -60,7 +70,7 @@ impl CorrectionPolicy {
             }
             return 0.0;
         }
-        let c = y / p;
+        let c = n * y / ybar;
         if c > f64::from(self.ratio_cap) {
             counts.capped_ratios += 1;
             f64::from(self.ratio_cap)

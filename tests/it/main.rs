@@ -19,6 +19,7 @@ mod host_integration;
 mod kernels;
 mod mlem;
 mod osem;
+mod physics;
 mod processes;
 mod reference_agreement;
 mod skips;

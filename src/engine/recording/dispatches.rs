@@ -90,6 +90,11 @@ pub struct Dispatches {
     /// computes the firsts and mirrors them, its gather folds the partners'
     /// corrections into the firsts' and gathers those. 0: no pairing.
     pub pairs: Vec<u32>,
+    /// The correction reads per-ray factors n, and the sensitivity is
+    /// their gather `A^T n` (DESIGN section 12).
+    pub ray_factors: bool,
+    /// The correction reads an additive background b.
+    pub background: bool,
 }
 
 /// The angles a pass covers, in the engine's order: all of them for MLEM,
@@ -171,6 +176,8 @@ impl Dispatches {
             clip_rays: false,
             skip_zero_rays: false,
             pairs: vec![0],
+            ray_factors: false,
+            background: false,
         }
     }
 
@@ -294,6 +301,8 @@ impl Dispatches {
             skip_zero: 0,
             skip_zero_rays: 0,
             partner_offset: 0,
+            ray_factors: 0,
+            background: 0,
         };
         adjust(&mut constants);
         Op::Dispatch {

@@ -80,4 +80,8 @@ pub struct PassConstants {
     /// Forward projection of opposite pairs' firsts: the angles from each
     /// to its partner (0: none).
     pub partner_offset: u32,
+    /// Correction: read the per-ray factors n (DESIGN section 12).
+    pub ray_factors: u32,
+    /// Correction: read the additive background b.
+    pub background: u32,
 }

@@ -151,6 +151,8 @@ impl Dispatches {
         let mut op = self.op_for(Pass::Correction, slot, angles);
         if let Op::Dispatch { constants, .. } = &mut op {
             constants.skip_zero_rays = u32::from(skip_zero_rays);
+            constants.ray_factors = u32::from(self.ray_factors);
+            constants.background = u32::from(self.background);
         }
         ops.push(op);
         ops
@@ -178,15 +180,38 @@ impl Dispatches {
         ops
     }
 
-    /// The sensitivity `s = A^T 1` (then the prefilter, if any).
+    /// The sensitivity `s = A^T 1`, or `A^T n` with ray factors (then the
+    /// prefilter, if any).
     pub fn sensitivity_ops(&self) -> Vec<Op> {
         self.sensitivity_ops_for(&self.all_angles())
     }
 
-    /// The sensitivity of the angles `angles`, `s_q = A_q^T 1`.
+    /// The sensitivity of the angles `angles`, `s_q = A_q^T 1`; with ray
+    /// factors `A_q^T n`, the back-projection's gather of the factors put
+    /// in the ratios' place (which no later pass of a sub-iteration reads
+    /// before the next correction writes them).
     pub fn sensitivity_ops_for(&self, angles: &Angles) -> Vec<Op> {
-        // Every angle: the ones are not folded.
-        let mut ops = self.gather_ops(true, false, 0, std::slice::from_ref(angles));
+        // Every angle: neither the ones nor the factors are folded.
+        let mut ops = if self.ray_factors {
+            let mut ops = vec![Op::Copy {
+                src: Resource::RayFactors,
+                src_z: angles.start,
+                dst: Resource::Ratio,
+                dst_z: angles.start,
+                depth: angles.end - angles.start,
+            }];
+            ops.extend(self.gather_ops(false, false, 0, std::slice::from_ref(angles)));
+            ops.push(Op::Copy {
+                src: Resource::Backprojection,
+                src_z: 0,
+                dst: Resource::Sensitivity,
+                dst_z: 0,
+                depth: self.nz,
+            });
+            ops
+        } else {
+            self.gather_ops(true, false, 0, std::slice::from_ref(angles))
+        };
         if self.prefilter_back {
             ops.extend(self.prefilter_ops(PrefilterTarget::Sensitivity));
         }

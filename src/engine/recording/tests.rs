@@ -56,6 +56,8 @@ fn dispatches() -> Dispatches {
         clip_rays: false,
         skip_zero_rays: false,
         pairs: vec![0],
+        ray_factors: false,
+        background: false,
     }
 }
 
