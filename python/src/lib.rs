@@ -511,6 +511,9 @@ struct Projector {
     /// The engine: of the last reconstruction (rebuilt when the next one
     /// needs other options), which the projections also use.
     built: Option<Built>,
+    /// Per-ray factors n of MLEM's data model n (A x) + b (acquisition
+    /// order); the sensitivity is then A^T n.
+    factors: Option<Vec<f32>>,
 }
 
 impl Projector {
@@ -519,7 +522,10 @@ impl Projector {
         if !matches!(&self.built, Some(b) if b.options == options) {
             // The old engine's memory goes back before the new one's is taken.
             self.built = None;
-            let engine = Engine::with_options(&self.device, self.sampling.clone(), options)?;
+            let mut engine = Engine::with_options(&self.device, self.sampling.clone(), options)?;
+            if let Some(n) = &self.factors {
+                engine.set_ray_factors(n)?;
+            }
             self.built = Some(Built { options, engine });
         }
         Ok(&mut self.built.as_mut().expect("set above").engine)
@@ -528,6 +534,7 @@ impl Projector {
     fn projection_options(&self) -> EngineOptions {
         EngineOptions {
             back_projector: self.back,
+            ray_factors: self.factors.is_some(),
             ..Default::default()
         }
     }
@@ -576,11 +583,15 @@ impl Projector {
     /// (unmatched, voxel-driven). `model`: "chord" or "sampled" (default,
     /// as the CLI: the chord model for "nn" without a step); `step`: the
     /// sampled model's step (default half the pixel pitch). `device`: an
-    /// index or part of a name from `vkem.devices()`.
+    /// index or part of a name from `vkem.devices()`. `factors`: per-ray
+    /// factors n, a projection array (finite, non-negative; 0 where a ray
+    /// is not measured), of MLEM's data model n (A x) + b; `sensitivity()`
+    /// is then A^T n, `forward` and `back` stay A and its transpose.
     #[new]
-    #[pyo3(signature = (geometry, lattice, kernel = "nn", back = "matched", rays_per_pixel = 1, device = None, model = None, step = None))]
+    #[pyo3(signature = (geometry, lattice, kernel = "nn", back = "matched", rays_per_pixel = 1, device = None, model = None, step = None, factors = None))]
     #[allow(clippy::too_many_arguments)]
     fn new(
+        py: Python<'_>,
         geometry: Geometry,
         lattice: Lattice,
         kernel: &str,
@@ -589,6 +600,7 @@ impl Projector {
         device: Option<&Bound<'_, PyAny>>,
         model: Option<&str>,
         step: Option<f64>,
+        factors: Option<&Bound<'_, PyAny>>,
     ) -> PyResult<Self> {
         let kernel =
             Kernel::parse(kernel, lattice.inner.kind).map_err(|e| py_error(e.context("kernel")))?;
@@ -610,11 +622,29 @@ impl Projector {
             Some(d) => Some(d.str()?.to_string()),
         };
         let device = open_device(selector)?;
+        let factors = match factors {
+            Some(n) => {
+                let shape = projection_shape(&sampling.geometry);
+                let values = values_of(py, n, "factors", &shape)?.to_vec();
+                if let Some((i, v)) = values
+                    .iter()
+                    .enumerate()
+                    .find(|(_, v)| !v.is_finite() || **v < 0.0)
+                {
+                    return Err(PyValueError::new_err(format!(
+                        "factors: value {v} at index {i} is negative or not finite"
+                    )));
+                }
+                Some(values)
+            }
+            None => None,
+        };
         Ok(Projector {
             sampling,
             back,
             device,
             built: None,
+            factors,
         })
     }
 
@@ -681,7 +711,7 @@ impl Projector {
     /// MLEM (OSEM with `subsets` > 1) as `vkem reconstruct` runs it; the
     /// Python `vkem.mlem` wraps it. Returns the volume, the log's column
     /// names and its rows (one per sub-iteration, empty fields as NaN).
-    #[pyo3(signature = (y, iterations, subsets, initial, truth, region, callback, iterations_per_submit))]
+    #[pyo3(signature = (y, iterations, subsets, initial, truth, region, callback, iterations_per_submit, background = None))]
     #[allow(clippy::too_many_arguments)]
     fn _mlem<'py>(
         &mut self,
@@ -694,6 +724,7 @@ impl Projector {
         region: Option<&Bound<'py, PyAny>>,
         callback: Option<Py<PyAny>>,
         iterations_per_submit: u32,
+        background: Option<&Bound<'py, PyAny>>,
     ) -> PyResult<MlemOutput<'py>> {
         if iterations == 0 {
             return Err(PyValueError::new_err("iterations must be at least 1"));
@@ -775,6 +806,8 @@ impl Projector {
             figures_of_merit: truth.is_some(),
             back_projector: self.back,
             subsets,
+            ray_factors: self.factors.is_some(),
+            background: background.is_some(),
             ..Default::default()
         };
         // Ctrl-C and the callback's exceptions stop the run at the next
@@ -797,8 +830,16 @@ impl Projector {
         let truth: Option<&[f32]> = truth.as_deref();
         let region: Option<&[f32]> = region.as_deref();
         let start = start.as_slices();
+        let background = match background {
+            Some(b) => Some(values_of(py, b, "background", &self.proj_shape())?),
+            None => None,
+        };
+        let background: Option<&[f32]> = background.as_deref();
         let result = py.detach(|| -> anyhow::Result<_> {
             let engine = self.engine(options)?;
+            if let Some(b) = background {
+                engine.set_background(b)?;
+            }
             if let Some(t) = truth {
                 engine.set_truth(t, region)?;
             }

@@ -61,8 +61,10 @@ class Projector(_vkem.Projector):
     """A projector pair on one Vulkan device.
 
     ``Projector(geometry, lattice, kernel="nn", back="matched",
-    rays_per_pixel=1, device=None, model=None, step=None)``; the defaults
-    are those of ``vkem reconstruct``. ``forward(x)`` is ``A x``,
+    rays_per_pixel=1, device=None, model=None, step=None, factors=None)``;
+    the defaults are those of ``vkem reconstruct``. ``factors``: MLEM's
+    per-ray n (0 where a ray is not measured); ``sensitivity()`` is then
+    ``A^T n``. ``forward(x)`` is ``A x``,
     ``back(y)`` is ``B y`` (``A^T y`` for ``back="matched"``, exactly),
     ``sensitivity()`` is ``B 1``.
     """
@@ -99,6 +101,7 @@ def mlem(
     initial=1.0,
     region=None,
     iterations_per_submit: int = 8,
+    background=None,
 ):
     """MLEM (OSEM with ``subsets`` > 1) as ``vkem reconstruct`` runs it,
     with its defaults: 20 iterations from a constant 1.
@@ -111,6 +114,9 @@ def mlem(
     ``"shepp-logan-brain"``) its variance. ``callback(done, total)`` is
     called after every submit of ``iterations_per_submit`` iterations; an
     exception it raises stops the reconstruction and propagates.
+    ``background`` (a projection array, finite, non-negative) is the
+    additive b of the data model ``n (A x) + b`` (the projector's
+    ``factors`` are its n): the correction is ``n y / (n A x + b)``.
 
     Returns ``(volume, log)``: the log has one entry per sub-iteration,
     the columns of the CLI's ``.log.csv`` as a dict of arrays (NaN where
@@ -133,6 +139,7 @@ def mlem(
         region,
         callback,
         int(iterations_per_submit),
+        background,
     )
     table = np.asarray(rows, dtype=np.float64).reshape(len(rows), len(columns))
     log = {name: table[:, k] for k, name in enumerate(columns)}
