@@ -96,7 +96,7 @@ impl Engine {
     /// (projection-shaped, acquisition order; finite, non-negative, not
     /// all 0): efficiencies, decay, attenuation factors; n = 0 marks a ray
     /// that is not measured. The sensitivity becomes `A^T n` (computed
-    /// again). The engine must be built with [`EngineOptions::ray_factors`].
+    /// again). The engine must be built with [`EngineOptions::ray_factors`](super::EngineOptions::ray_factors).
     pub fn set_ray_factors(&mut self, factors: &[f32]) -> Result<()> {
         ensure!(
             self.dispatches.ray_factors,
@@ -123,7 +123,7 @@ impl Engine {
     /// b (projection-shaped, acquisition order, in the data's units;
     /// finite, non-negative): scatter, randoms. It enters only the
     /// correction's denominator and the log-likelihood. The engine must be
-    /// built with [`EngineOptions::background`].
+    /// built with [`EngineOptions::background`](super::EngineOptions::background).
     pub fn set_background(&mut self, background: &[f32]) -> Result<()> {
         ensure!(
             self.dispatches.background,
