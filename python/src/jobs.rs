@@ -31,18 +31,10 @@ pub(crate) fn reconstruct_file<'py>(
     let mut reconstructor = Reconstructor::new(device, None, true);
     reconstructor.overwrite_hint = "pass overwrite=True";
     // Ctrl-C stops the run at the next submit; raised once it has stopped.
-    let stop: Mutex<Option<PyErr>> = Mutex::new(None);
-    let mut watch = |_: u32, _: u32| {
-        Python::attach(|py| {
-            if let Err(e) = py.check_signals() {
-                *stop.lock().unwrap_or_else(|p| p.into_inner()) = Some(e);
-                vkem::interrupt::request();
-            }
-        })
-    };
+    let stop = Stop::default();
+    let mut watch = |_: u32, _: u32| stop.check(|_| None);
     let outcome = py.detach(|| reconstructor.run_watched(&request, None, &mut watch));
-    if let Some(e) = stop.lock().unwrap_or_else(|p| p.into_inner()).take() {
-        vkem::interrupt::clear();
+    if let Some(e) = stop.take() {
         return Err(e);
     }
     let outcome = outcome.map_err(py_error)?;

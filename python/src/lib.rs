@@ -55,6 +55,35 @@ fn py_error(e: anyhow::Error) -> PyErr {
     }
 }
 
+/// A stop asked for from Python while the device works (Ctrl-C, or an
+/// exception of a callback), kept to be raised once the engine has stopped
+/// at its next submit.
+#[derive(Default)]
+struct Stop(Mutex<Option<PyErr>>);
+
+impl Stop {
+    /// After a submit: checks for Ctrl-C, then `more` (a callback); a
+    /// failure asks the engine to stop.
+    fn check(&self, more: impl FnOnce(Python<'_>) -> Option<PyErr>) {
+        Python::attach(|py| {
+            if let Some(e) = py.check_signals().err().or_else(|| more(py)) {
+                *self.0.lock().unwrap_or_else(|p| p.into_inner()) = Some(e);
+                vkem::interrupt::request();
+            }
+        })
+    }
+
+    /// The error to raise, if a stop was asked for (the engine's stop
+    /// request then cleared, for the next run).
+    fn take(&self) -> Option<PyErr> {
+        let e = self.0.lock().unwrap_or_else(|p| p.into_inner()).take();
+        if e.is_some() {
+            vkem::interrupt::clear();
+        }
+        e
+    }
+}
+
 // ---------------------------------------------------------------- devices
 
 /// Devices opened so far, by selector: one Vulkan device per selector and
@@ -812,18 +841,12 @@ impl Projector {
         };
         // Ctrl-C and the callback's exceptions stop the run at the next
         // submit; the error is raised once the engine has stopped.
-        let stop: Mutex<Option<PyErr>> = Mutex::new(None);
+        let stop = Stop::default();
         let progress = |done: u32, total: u32| {
-            Python::attach(|py| {
-                let failed = py.check_signals().err().or_else(|| {
-                    callback
-                        .as_ref()
-                        .and_then(|cb| cb.call1(py, (done, total)).err())
-                });
-                if let Some(e) = failed {
-                    *stop.lock().unwrap_or_else(|p| p.into_inner()) = Some(e);
-                    vkem::interrupt::request();
-                }
+            stop.check(|py| {
+                callback
+                    .as_ref()
+                    .and_then(|cb| cb.call1(py, (done, total)).err())
             })
         };
         // What the device thread reads: slices (the arrays stay here).
@@ -854,8 +877,7 @@ impl Projector {
             };
             engine.reconstruct(data, &settings, progress)
         });
-        if let Some(e) = stop.lock().unwrap_or_else(|p| p.into_inner()).take() {
-            vkem::interrupt::clear();
+        if let Some(e) = stop.take() {
             return Err(e);
         }
         let result = result.map_err(py_error)?;

@@ -81,6 +81,12 @@ fn check_term(values: &[f32], n_data: usize, what: &str) -> Result<()> {
         "{what}: {} values, the projections {n_data}",
         values.len()
     );
+    check_counts(values, what)
+}
+
+/// Checks that projection values are finite and non-negative, naming the
+/// first that is not.
+fn check_counts(values: &[f32], what: &str) -> Result<()> {
     if let Some((i, v)) = values
         .iter()
         .enumerate()
@@ -297,13 +303,7 @@ impl Engine {
             settings.policy == CorrectionPolicy::default(),
             "the correction policy is built into the pipelines; only the default is supported"
         );
-        if let Some((i, v)) = measured
-            .iter()
-            .enumerate()
-            .find(|(_, v)| !v.is_finite() || **v < 0.0)
-        {
-            bail!("measured projections: value {v} at index {i} is negative or not finite");
-        }
+        check_counts(measured, "measured projections")?;
         // The data and the estimate are held divided by a power of two near
         // the data's mean: every f32 operation commutes with it exactly, so
         // the iterates are those of the data as given, but the model floor

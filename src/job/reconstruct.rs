@@ -145,25 +145,30 @@ pub fn cylinder_mask(
 }
 
 /// A projection-shaped term of the data model (`--background`,
-/// `--factors`): a vkem projection file or a TIFF stack or folder with the
-/// data's shape, finite and non-negative.
+/// `--factors`), if given: a vkem projection file or a TIFF stack or
+/// folder with the data's shape, finite and non-negative. A term that is
+/// `plain` everywhere (1 for factors, 0 for a background) is the plain
+/// model, run as it (bit for bit): `None`, with `note` said.
 fn read_term(
-    path: &Path,
+    path: Option<&Path>,
     geometry: &crate::model::geometry::ParallelBeam,
     what: &str,
-) -> Result<Vec<f32>> {
+    (plain, note): (f32, &str),
+    say: &dyn Fn(String),
+) -> Result<Option<Vec<f32>>> {
+    let Some(path) = path else {
+        return Ok(None);
+    };
     let want = [geometry.nu, geometry.nv, geometry.angles.len() as u32];
-    let sidecar = crate::io::sibling(path, ".json");
-    let (shape, values) =
-        if !sidecar.exists() && (path.is_dir() || crate::io::tiff::is_tiff_path(path)) {
-            crate::io::tiff::read_projection_images(path)
-                .map_err(|e| anyhow::anyhow!("{what} {}: {e:#}", path.display()))?
-        } else {
-            let (g, values, _) =
-                crate::io::read_projections_with(path, crate::io::NegativeData::Reject)
-                    .map_err(|e| anyhow::anyhow!("{what} {}: {e:#}", path.display()))?;
-            ([g.nu, g.nv, g.angles.len() as u32], values)
-        };
+    let (shape, values) = if super::scan::is_image_stack(path) {
+        crate::io::tiff::read_projection_images(path)
+            .map_err(|e| anyhow::anyhow!("{what} {}: {e:#}", path.display()))?
+    } else {
+        let (g, values, _) =
+            crate::io::read_projections_with(path, crate::io::NegativeData::Reject)
+                .map_err(|e| anyhow::anyhow!("{what} {}: {e:#}", path.display()))?;
+        ([g.nu, g.nv, g.angles.len() as u32], values)
+    };
     ensure!(
         shape == want,
         "{what} {}: {} x {} pixels x {} angles, the data {} x {} x {}",
@@ -185,7 +190,11 @@ fn read_term(
             path.display()
         );
     }
-    Ok(values)
+    if values.iter().all(|&v| v == plain) {
+        say(format!("{what} {}: {note}", path.display()));
+        return Ok(None);
+    }
+    Ok(Some(values))
 }
 
 /// The start as the run uses it.
@@ -475,32 +484,21 @@ impl Reconstructor {
             )?),
             None => None,
         };
-        // The data model's terms (DESIGN section 12); all ones and all zeros
-        // are the plain model, run as it (bit for bit).
-        let factors = match &args.factors {
-            Some(path) => {
-                let n = read_term(path, &sampling.geometry, "--factors")?;
-                if n.iter().all(|&v| v == 1.0) {
-                    say(format!("--factors {}: every factor is 1", path.display()));
-                    None
-                } else {
-                    Some(n)
-                }
-            }
-            None => None,
-        };
-        let background = match &args.background {
-            Some(path) => {
-                let b = read_term(path, &sampling.geometry, "--background")?;
-                if b.iter().all(|&v| v == 0.0) {
-                    say(format!("--background {}: 0 everywhere", path.display()));
-                    None
-                } else {
-                    Some(b)
-                }
-            }
-            None => None,
-        };
+        // The data model's terms (DESIGN section 12).
+        let factors = read_term(
+            args.factors.as_deref(),
+            &sampling.geometry,
+            "--factors",
+            (1.0, "every factor is 1"),
+            &say,
+        )?;
+        let background = read_term(
+            args.background.as_deref(),
+            &sampling.geometry,
+            "--background",
+            (0.0, "0 everywhere"),
+            &say,
+        )?;
         let options = EngineOptions {
             ray_factors: factors.is_some(),
             background: background.is_some(),

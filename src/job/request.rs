@@ -183,12 +183,7 @@ impl Request {
     /// Every option at its default (the command line's), with no input
     /// and no output.
     pub fn defaults() -> Request {
-        let mut r = CommandLine::try_parse_from(["vkem", "-", "--output", "-"])
-            .expect("the defaults parse")
-            .request;
-        r.projections = PathBuf::new();
-        r.output = PathBuf::new();
-        r
+        Request::from_words(PathBuf::new(), PathBuf::new(), &[]).expect("the defaults parse")
     }
 
     /// A request from `vkem reconstruct`'s option words (`--lattice bcc
@@ -281,17 +276,10 @@ pub(crate) fn clap_defaults<T: Args + FromArgMatches>() -> T {
 /// list of one, not the number 5), null as none.
 pub(crate) fn text_of_value<'de, D: Deserializer<'de>>(d: D) -> Result<Option<String>, D::Error> {
     use serde::de::Error as _;
-    fn word<E: serde::de::Error>(v: &Value) -> Result<String, E> {
-        match v {
-            Value::String(s) => Ok(s.clone()),
-            Value::Number(n) => Ok(n.to_string()),
-            other => Err(E::custom(format!("{other} is not a string or a number"))),
-        }
-    }
     match Value::deserialize(d)? {
         Value::Null => Ok(None),
         Value::Array(items) => {
-            let words: Vec<String> = items.iter().map(word).collect::<Result<_, _>>()?;
+            let words: Vec<String> = items.iter().map(text_of_scalar).collect::<Result<_, _>>()?;
             if words.is_empty() {
                 return Err(D::Error::custom("an empty list"));
             }
@@ -301,18 +289,20 @@ pub(crate) fn text_of_value<'de, D: Deserializer<'de>>(d: D) -> Result<Option<St
             }
             Ok(Some(text))
         }
-        v => word(&v).map(Some),
+        v => text_of_scalar(&v).map(Some),
     }
 }
 
 fn text_or_number<'de, D: Deserializer<'de>>(d: D) -> Result<String, D::Error> {
-    use serde::de::Error as _;
-    match Value::deserialize(d)? {
-        Value::String(s) => Ok(s),
+    text_of_scalar(&Value::deserialize(d)?)
+}
+
+/// A string as it is, a number as written.
+fn text_of_scalar<E: serde::de::Error>(v: &Value) -> Result<String, E> {
+    match v {
+        Value::String(s) => Ok(s.clone()),
         Value::Number(n) => Ok(n.to_string()),
-        other => Err(D::Error::custom(format!(
-            "{other} is not a string or a number"
-        ))),
+        other => Err(E::custom(format!("{other} is not a string or a number"))),
     }
 }
 

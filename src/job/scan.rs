@@ -121,10 +121,16 @@ pub struct ScanInput {
     pub axis: Option<AxisEstimate>,
 }
 
+/// Whether `path` is a scanner's TIFF stack or folder of TIFFs (no
+/// vkem sidecar beside it), whose values carry no geometry.
+pub fn is_image_stack(path: &Path) -> bool {
+    !crate::io::sibling(path, ".json").exists()
+        && (path.is_dir() || crate::io::tiff::is_tiff_path(path))
+}
+
 /// Reads `path` with `geometry`'s overrides.
 pub fn read_scan(path: &Path, negatives: NegativeData, g: &GeometryArgs) -> Result<ScanInput> {
-    let sidecar = crate::io::sibling(path, ".json");
-    let images = !sidecar.exists() && (path.is_dir() || crate::io::tiff::is_tiff_path(path));
+    let images = is_image_stack(path);
     let angles = g.angles.as_deref().map(parse_angles).transpose()?;
     let (mut geometry, mut data, mut clamped, files) = if images {
         let ([nu, nv, m], data) = crate::io::tiff::read_projection_images(path)?;
