@@ -16,6 +16,7 @@
 #include "lattice.glsl"
 #include "kernel.glsl"
 #include "skip.glsl"
+#include "transmission.glsl"
 #ifdef MODEL_CHORD
 #include "chord.glsl"
 #else
@@ -110,6 +111,8 @@ void main() {
         float tj = x.y * e.x - x.x * e.y;
         ivec4 f = footprint(e, uj, uj, tj, tj);
         int a_lo = f.x, a_hi = f.y, s_lo = f.z, s_hi = f.w;
+        // The forward pass weighs this point by its transmission in view k.
+        float tk = transmission(self, k);
         for (int b = b_lo; b <= b_hi; ++b) {
             for (int a = a_lo; a <= a_hi; ++a) {
                 vec2 centre = pixel_uv(uint(a), uint(b));
@@ -126,7 +129,7 @@ void main() {
 #else
                     float c = imageLoad(ratio, ivec3(a, b, int(k))).x;
 #endif
-                    acc += weight * c;
+                    acc += weight * c * tk;
                 }
             }
         }

@@ -12,6 +12,7 @@
 #include "bindings.glsl"
 #include "lattice.glsl"
 #include "skip.glsl"
+#include "transmission.glsl"
 
 // The gathered image: the sensitivity, or the back-projection of the ratios.
 #ifdef SENSITIVITY
@@ -55,8 +56,10 @@ void main() {
         float fa = (x.x * e.x + x.y * e.y - g.u0) * g.inv_du;
         int a0 = int(floor(fa));
         float wa = fa - float(a0);
-        acc += (1.0 - wb) * ((1.0 - wa) * pixel(k, a0, b0) + wa * pixel(k, a0 + 1, b0))
-             + wb * ((1.0 - wa) * pixel(k, a0, b0 + 1) + wa * pixel(k, a0 + 1, b0 + 1));
+        // Attenuation weighs the point in view k as the forward passes do.
+        acc += ((1.0 - wb) * ((1.0 - wa) * pixel(k, a0, b0) + wa * pixel(k, a0 + 1, b0))
+             + wb * ((1.0 - wa) * pixel(k, a0, b0 + 1) + wa * pixel(k, a0 + 1, b0 + 1)))
+             * transmission(self, k);
     }
     float value = weight * acc;
     // Later angle chunks add to the earlier ones (the recording orders them).

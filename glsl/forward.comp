@@ -25,12 +25,14 @@ layout(set = 0, binding = BINDING_VOLUME, r32f) uniform readonly image3D volume;
 layout(set = 0, binding = BINDING_MODEL, r32f) uniform writeonly image3D model;
 layout(set = 0, binding = BINDING_MEASURED, r32f) uniform readonly image3D measured;
 #include "zero_rays.glsl"
+#include "transmission.glsl"
 
-// Value of sum_j l_j phi(q - t_j) at index coordinates q.
-float interpolate(vec3 q) {
+// Value of sum_j l_j T_k(j) phi(q - t_j) at index coordinates q in view k
+// (T = 1 without attenuation).
+float interpolate(vec3 q, uint k) {
 #if KERNEL_RADIUS == 0
     ivec3 t;
-    return nearest_texel(q, t) ? imageLoad(volume, t).x : 0.0;
+    return nearest_texel(q, t) ? imageLoad(volume, t).x * transmission(t, k) : 0.0;
 #else
     ivec3 dims = ivec3(g.nx, g.ny, g.nz);
     float acc = 0.0;
@@ -71,7 +73,7 @@ float interpolate(vec3 q) {
                     ivec3 t = ivec3(c.x, c.y, 2 * c.z + odd);
 #endif
                     if (all(greaterThanEqual(t, ivec3(0))) && all(lessThan(t, dims))) {
-                        acc += kernel_weight(d) * imageLoad(volume, t).x;
+                        acc += kernel_weight(d) * (imageLoad(volume, t).x * transmission(t, k));
                     }
                 }
             }
@@ -87,7 +89,7 @@ float interpolate(vec3 q) {
 // and, for each, the 1 to 3 minor neighbours it can cross; cell_chord
 // decides (0 for a candidate the ray misses). Only the cells within the
 // slice's occupancy bound are visited: the others hold 0.
-float ray_chord_sum(vec4 e, ChordEntry ce, float u, float v) {
+float ray_chord_sum(vec4 e, ChordEntry ce, float u, float v, uint k) {
 #ifdef LATTICE_CC
     int k_lo = cc_slice(v);
     if (k_lo < 0) return 0.0;
@@ -117,7 +119,7 @@ float ray_chord_sum(vec4 e, ChordEntry ce, float u, float v) {
                 ivec3 t = y_major ? ivec3(n, m, kz) : ivec3(m, n, kz);
                 vec3 x = texel_position(t);
                 float w = cell_chord(e, ce, x, point_u(e, x), kz, u, v);
-                if (w > 0.0) sum += w * imageLoad(volume, t).x;
+                if (w > 0.0) sum += w * (imageLoad(volume, t).x * transmission(t, k));
             }
         }
     }
@@ -151,7 +153,7 @@ void main() {
             if (!slice_bounds(slices.x, slices.y, occupied)) continue;
 #endif
 #ifdef MODEL_CHORD
-            sum += ray_chord_sum(e, ce, uv.x, uv.y);
+            sum += ray_chord_sum(e, ce, uv.x, uv.y, k);
 #else
             uint lo, hi;
             bool hit = ray_sample_range(e, uv.x, uv.y, lo, hi);
@@ -161,7 +163,7 @@ void main() {
 #endif
             if (hit) {
                 for (uint s = lo; s <= hi; ++s) {
-                    sum += interpolate(sample_coords(e, uv.x, uv.y, s));
+                    sum += interpolate(sample_coords(e, uv.x, uv.y, s), k);
                 }
             }
 #endif

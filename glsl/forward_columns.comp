@@ -27,6 +27,7 @@ layout(set = 0, binding = BINDING_VOLUME, r32f) uniform readonly image3D volume;
 layout(set = 0, binding = BINDING_MODEL, r32f) uniform writeonly image3D model;
 layout(set = 0, binding = BINDING_MEASURED, r32f) uniform readonly image3D measured;
 #include "zero_rays.glsl"
+#include "transmission.glsl"
 
 float acc[ROW_BLOCK];
 // With one ray per pixel, the slice of each row of the block (-1: none).
@@ -43,13 +44,18 @@ int slice_of(float v) {
     return (k >= 0 && k < int(g.nz)) ? k : -1;
 }
 
+// The value of lattice point t, weighed by its transmission in view angle.
+float attenuated(ivec3 t, uint angle) {
+    return imageLoad(volume, t).x * transmission(t, angle);
+}
+
 // Adds lattice column `cell`, weighed by w (1 per sample; a chord), to
-// every row of the block.
-void add_column(ivec2 cell, uint a, int b0, float w) {
+// every row of the block in view `angle`.
+void add_column(ivec2 cell, uint a, int b0, float w, uint angle) {
     if (g.rays == 1u) {
         for (int rr = 0; rr < ROW_BLOCK; ++rr) {
             int k = slice_of_row[rr];
-            if (k >= 0) acc[rr] += w * imageLoad(volume, ivec3(cell, k)).x;
+            if (k >= 0) acc[rr] += w * attenuated(ivec3(cell, k), angle);
         }
         return;
     }
@@ -58,7 +64,7 @@ void add_column(ivec2 cell, uint a, int b0, float w) {
         vec2 centre = pixel_uv(a, uint(b0 + rr));
         for (uint j = 0u; j < g.rays; ++j) {
             int k = ROW_SLICE(sub_ray(centre, 0u, j).y);
-            if (k >= 0 && !empty_slices(k, k)) acc[rr] += w * imageLoad(volume, ivec3(cell, k)).x;
+            if (k >= 0 && !empty_slices(k, k)) acc[rr] += w * attenuated(ivec3(cell, k), angle);
         }
     }
 }
@@ -116,7 +122,7 @@ void main() {
                 ivec2 cell = y_major ? ivec2(n, m) : ivec2(m, n);
                 precise float du = u - point_u(e, texel_position(ivec3(cell, 0)));
                 float w = chord_cc(e, ce, du);
-                if (w > 0.0) add_column(cell, a, b0, w);
+                if (w > 0.0) add_column(cell, a, b0, w, k);
             }
         }
 #else
@@ -131,7 +137,7 @@ void main() {
             precise vec2 r = floor(q.xy + 0.5);
             ivec2 cell = ivec2(r);
             if (all(greaterThanEqual(cell, ivec2(0))) && all(lessThan(cell, ivec2(g.nx, g.ny)))) {
-                add_column(cell, a, b0, 1.0);
+                add_column(cell, a, b0, 1.0, k);
             }
         }
 #endif

@@ -15,6 +15,7 @@
 #include "bindings.glsl"
 #include "lattice.glsl"
 #include "skip.glsl"
+#include "transmission.glsl"
 #ifdef MODEL_CHORD
 #include "chord.glsl"
 #endif
@@ -83,7 +84,8 @@ void main() {
             if (n > 0.0) {
                 for (int kk = 0; kk < SLICE_BLOCK; ++kk) {
                     if (k0 + kk >= live.x && k0 + kk <= live.y) {
-                        acc[kk] += n * imageLoad(binned, ivec3(a, k0 + kk, int(k))).x;
+                        acc[kk] += n * imageLoad(binned, ivec3(a, k0 + kk, int(k))).x
+                                 * transmission(ivec3(id.xy, k0 + kk), k);
                     }
                 }
             }

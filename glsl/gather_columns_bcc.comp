@@ -21,6 +21,7 @@
 #include "bindings.glsl"
 #include "lattice.glsl"
 #include "skip.glsl"
+#include "transmission.glsl"
 #ifdef MODEL_CHORD
 #include "chord.glsl"
 #endif
@@ -107,7 +108,7 @@ void main() {
                         for (int kz = kz_lo; kz <= kz_hi; ++kz) {
                             precise float dv = v - texel_position(ivec3(id.xy, kz)).z;
                             float w = chord_bcc_at((kz & 1) == 1 ? po : pe, ce, dv);
-                            acc[kz - k0] += w * c;
+                            acc[kz - k0] += w * c * transmission(ivec3(id.xy, kz), k);
                         }
                     }
                 }
@@ -147,10 +148,11 @@ void main() {
                             if (slice < live.x || slice > live.y) continue;
                             int kk = slice - k0;
 #ifdef SENSITIVITY
-                            acc[kk] += 1.0;
+                            float c = 1.0;
 #else
-                            acc[kk] += imageLoad(ratio, ivec3(a, b, int(k))).x;
+                            float c = imageLoad(ratio, ivec3(a, b, int(k))).x;
 #endif
+                            acc[kk] += c * transmission(ivec3(id.xy, slice), k);
                         }
                     }
                 }

@@ -18,7 +18,21 @@ pub fn forward(sampling: &Sampling, volume: &[f64]) -> Vec<f64> {
 
 /// `A_q l` for the rows of the angles `angles` (the other rows are 0).
 pub fn forward_angles(sampling: &Sampling, volume: &[f64], angles: &[usize]) -> Vec<f64> {
+    forward_angles_with(sampling, volume, angles, None)
+}
+
+/// [`forward_angles`] with attenuation: with `transmission` (per angle,
+/// every lattice point's `T_k(j)`,
+/// [`crate::model::attenuation::transmission_table`]) the entries
+/// `a_ij T_k(j)`.
+pub fn forward_angles_with(
+    sampling: &Sampling,
+    volume: &[f64],
+    angles: &[usize],
+    transmission: Option<&[f64]>,
+) -> Vec<f64> {
     assert_eq!(volume.len(), sampling.lattice.len(), "volume size");
+    let points = sampling.lattice.len();
     let coefficients;
     let volume = if sampling.kernel.prefiltered() {
         let mut c = volume.to_vec();
@@ -34,7 +48,10 @@ pub fn forward_angles(sampling: &Sampling, volume: &[f64], angles: &[usize]) -> 
         for b in 0..g.nv {
             for a in 0..g.nu {
                 let mut sum = 0.0;
-                sampling.for_each_matrix_entry(k, a, b, |j, w| sum += volume[j] * w);
+                let t = transmission.map(|t| &t[k * points..(k + 1) * points]);
+                sampling.for_each_matrix_entry(k, a, b, |j, w| {
+                    sum += volume[j] * w * t.map_or(1.0, |t| t[j])
+                });
                 out[(k * g.nv as usize + b as usize) * g.nu as usize + a as usize] = sum;
             }
         }
@@ -50,14 +67,28 @@ pub fn back(sampling: &Sampling, projections: &[f64]) -> Vec<f64> {
 
 /// `A_q^T c` over the rows of the angles `angles`, by scatter.
 pub fn back_angles(sampling: &Sampling, projections: &[f64], angles: &[usize]) -> Vec<f64> {
+    back_angles_with(sampling, projections, angles, None)
+}
+
+/// [`back_angles`] with attenuation (see [`forward_angles_with`]).
+pub fn back_angles_with(
+    sampling: &Sampling,
+    projections: &[f64],
+    angles: &[usize],
+    transmission: Option<&[f64]>,
+) -> Vec<f64> {
     let g = &sampling.geometry;
+    let points = sampling.lattice.len();
     assert_eq!(projections.len(), g.len(), "projection size");
     let mut out = vec![0.0; sampling.lattice.len()];
     for &k in angles {
         for b in 0..g.nv {
             for a in 0..g.nu {
                 let c = projections[(k * g.nv as usize + b as usize) * g.nu as usize + a as usize];
-                sampling.for_each_matrix_entry(k, a, b, |j, w| out[j] += c * w);
+                let t = transmission.map(|t| &t[k * points..(k + 1) * points]);
+                sampling.for_each_matrix_entry(k, a, b, |j, w| {
+                    out[j] += c * w * t.map_or(1.0, |t| t[j])
+                });
             }
         }
     }
@@ -137,12 +168,14 @@ pub fn mlem(
 }
 
 /// The terms of the data model beyond `A l` (DESIGN section 12): per-ray
-/// factors `n` and an additive background `b`, `ybar = n (A l) + b`; none
-/// is `n = 1`, `b = 0`.
+/// factors `n`, an additive background `b` and attenuation inside `A`
+/// (its transmission table), `ybar = n (A_mu l) + b`; none is `n = 1`,
+/// `b = 0`, `mu = 0`.
 #[derive(Clone, Debug, Default)]
 pub struct DataTerms {
     pub factors: Option<Vec<f64>>,
     pub background: Option<Vec<f64>>,
+    pub transmission: Option<Vec<f64>>,
 }
 
 impl DataTerms {
@@ -220,23 +253,24 @@ pub fn osem_with(
     let order =
         crate::mlem::subsets::ordered_subsets(sampling.geometry.angles.len() as u32, subsets)
             .expect("subsets");
+    let t = terms.transmission.as_deref();
+    let all: Vec<usize> = (0..sampling.geometry.angles.len()).collect();
+    let forward = |l: &[f64], angles: &[usize]| forward_angles_with(sampling, l, angles, t);
+    let back = |c: &[f64], angles: &[usize]| back_angles_with(sampling, c, angles, t);
     let weights: Vec<f64> = (0..measured.len()).map(|i| terms.n(i)).collect();
-    let sens = back(sampling, &weights);
-    let sens_q: Vec<Vec<f64>> = order
-        .iter()
-        .map(|q| back_angles(sampling, &weights, q))
-        .collect();
+    let sens = back(&weights, &all);
+    let sens_q: Vec<Vec<f64>> = order.iter().map(|q| back(&weights, q)).collect();
     let mut counts = SafetyCounts::default();
     let mut l: Vec<f64> = sens
         .iter()
         .map(|&s| if s > 0.0 { initial } else { 0.0 })
         .collect();
-    let ll_of = |l: &[f64]| terms.log_likelihood(measured, &forward(sampling, l), policy);
+    let ll_of = |l: &[f64]| terms.log_likelihood(measured, &forward(l, &all), policy);
     let mut ll = vec![ll_of(&l)];
     let (nu, nv) = (sampling.geometry.nu as usize, sampling.geometry.nv as usize);
     for _ in 0..iterations {
         for (q, angles) in order.iter().enumerate() {
-            let p = forward_angles(sampling, &l, angles);
+            let p = forward(&l, angles);
             let mut c = vec![0.0; measured.len()];
             for &k in angles {
                 for i in k * nu * nv..(k + 1) * nu * nv {
@@ -244,7 +278,7 @@ pub fn osem_with(
                     c[i] = policy.model_correction(measured[i], n, ybar, &mut counts);
                 }
             }
-            let b = back_angles(sampling, &c, angles);
+            let b = back(&c, angles);
             let keep_unseen = order.len() > 1;
             update(&mut l, &b, &sens_q[q], keep_unseen, &mut counts);
         }

@@ -57,6 +57,10 @@ layout(push_constant) uniform PassConstants {
     // the additive background b, of ybar = n p + b (DESIGN section 12).
     uint ray_factors;
     uint background;
+    // Forward projections and gathers: 1 when each lattice point's basis
+    // function is weighed, in each view, by its transmission to the
+    // detector (glsl/include/transmission.glsl).
+    uint attenuation;
 } pc;
 
 #endif

@@ -144,6 +144,56 @@ impl Engine {
         Ok(())
     }
 
+    /// Sets the attenuation map mu on the reconstruction's lattice (storage
+    /// order, inverse world length units; finite, non-negative; see
+    /// [`crate::model::attenuation::resample_onto`] for a map on its own
+    /// grid) and fills the transmission table from it on the device. The
+    /// sensitivity is computed again. The engine must be built with
+    /// [`EngineOptions::attenuation`](super::EngineOptions::attenuation).
+    pub fn set_attenuation(&mut self, mu: &[f32]) -> Result<()> {
+        ensure!(
+            self.dispatches.attenuation,
+            "this engine was built without attenuation (EngineOptions::attenuation)"
+        );
+        let points = self.sampling.lattice.len();
+        ensure!(
+            mu.len() == points,
+            "attenuation map: {} values, the lattice {points}",
+            mu.len()
+        );
+        if let Some((i, v)) = mu
+            .iter()
+            .enumerate()
+            .find(|(_, v)| !v.is_finite() || **v < 0.0)
+        {
+            bail!("attenuation map: value {v} at lattice point {i} is negative or not finite");
+        }
+        self.upload(Resource::Attenuation, mu)?;
+        let ops = self.dispatches.transmission_ops();
+        self.run(&ops, "transmission table")?;
+        self.sensitivity_ready = false;
+        self.subset_stack_ready = false;
+        self.whole_sensitivity = None;
+        Ok(())
+    }
+
+    /// The transmission table: per acquisition angle (its order, not the
+    /// engine's), every lattice point's transmission (storage order).
+    pub fn transmission(&mut self) -> Result<Vec<f32>> {
+        ensure!(
+            self.dispatches.attenuation,
+            "this engine was built without attenuation (EngineOptions::attenuation)"
+        );
+        let engine: Vec<f32> = self.download_as(Resource::Transmission)?;
+        let points = self.sampling.lattice.len();
+        let mut out = vec![0.0; engine.len()];
+        for (position, chunk) in engine.chunks(points).enumerate() {
+            let k = self.angle_order.as_ref().map_or(position, |o| o[position]);
+            out[k * points..(k + 1) * points].copy_from_slice(chunk);
+        }
+        Ok(out)
+    }
+
     /// The rays with factor 0 (not measured), and how many of them hold
     /// counts (which are left out).
     pub fn unmeasured_rays(&self, measured: &[f32]) -> (u64, u64) {

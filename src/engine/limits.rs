@@ -30,6 +30,13 @@ pub fn loop_budget(device_name: &str) -> u64 {
     }
 }
 
+/// Angles per dispatch of the transmission pass: its march from a point to
+/// the support box is at most a ray's samples long per angle.
+pub(crate) fn angles_per_transmission(sampling: &Sampling, budget: u64) -> u32 {
+    let per_angle = u64::from(sampling.constants.n_samples) + 2;
+    (budget / per_angle).clamp(1, u64::from(sampling.constants.n_angles.max(1))) as u32
+}
+
 /// Upper bounds on the detector rows, pixel columns and ray samples a
 /// basis function's support meets at one angle, and the sub-rays per axis.
 struct Footprint {

@@ -113,6 +113,12 @@ pub struct EngineOptions {
     /// An additive background b in the data model, set with
     /// [`Engine::set_background`] before a reconstruction.
     pub background: bool,
+    /// Attenuation inside the pair (DESIGN section 12): every lattice
+    /// point is weighed in each view by its transmission to the detector,
+    /// from the map set with [`Engine::set_attenuation`] before the
+    /// sensitivity is computed. It breaks the opposite-angle mirror, so no
+    /// angles are paired.
+    pub attenuation: bool,
 }
 
 impl Default for EngineOptions {
@@ -131,6 +137,7 @@ impl Default for EngineOptions {
             pair_opposite_angles: true,
             ray_factors: false,
             background: false,
+            attenuation: false,
         }
     }
 }
@@ -154,7 +161,9 @@ impl AngleLayout {
         let order = crate::mlem::subsets::ordered_subsets(m as u32, options.subsets)?;
         // Opposite angles (chord model, matched): only pairs whose two
         // angles fall in one subset are taken.
+        // Attenuation weighs theta and theta + pi differently.
         let pairs = if options.pair_opposite_angles
+            && !options.attenuation
             && sampling.model == crate::model::chord::Model::Chord
             && options.back_projector == BackProjector::Matched
         {
@@ -332,6 +341,7 @@ impl Engine {
             options.skip_zero_rays && options.back_projector == BackProjector::Matched;
         dispatches.ray_factors = options.ray_factors;
         dispatches.background = options.background;
+        dispatches.attenuation = options.attenuation;
 
         // Each subset's sensitivity is stored where the stack fits the
         // device's image depth and memory, else gathered before each update.
@@ -347,6 +357,7 @@ impl Engine {
                     figures_of_merit: options.figures_of_merit,
                     ray_factors: options.ray_factors,
                     background: options.background,
+                    attenuation: options.attenuation,
                 };
                 u64::from(sampling.lattice.dims[2]) * u64::from(options.subsets)
                     <= u64::from(device.info.limits.max_image_dimension3_d)
@@ -368,6 +379,7 @@ impl Engine {
             figures_of_merit: options.figures_of_merit,
             ray_factors: options.ray_factors,
             background: options.background,
+            attenuation: options.attenuation,
         };
         resources::check_limits(device, &problem)?;
         let resources = Resources::new(

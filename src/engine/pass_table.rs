@@ -384,7 +384,7 @@ impl PassRow {
     }
 }
 
-const GATHERED_RATIOS: &[&str] = &["Ratio", "Backprojection", "Volume"];
+const GATHERED_RATIOS: &[&str] = &["Ratio", "Backprojection", "Volume", "Transmission"];
 const PREFILTERED_GATHERS: Instances = Instances::PrefilterAxes(&["Backprojection", "Sensitivity"]);
 const CHEBYSHEV_GATHERS: Instances = Instances::ChebyshevSteps(&["Backprojection", "Sensitivity"]);
 
@@ -399,7 +399,13 @@ pub const PASSES: &[PassRow] = &[
         Threads::Rays,
         FORWARD,
     )
-    .reads(&["Volume", "Coefficients", "SliceOccupancy", "Measured"])
+    .reads(&[
+        "Volume",
+        "Coefficients",
+        "SliceOccupancy",
+        "Measured",
+        "Transmission",
+    ])
     .writes(&["Model"]),
     // A gather split over angles adds to what it stored before; it reads
     // the volume for the zero-point skip.
@@ -422,7 +428,7 @@ pub const PASSES: &[PassRow] = &[
         Threads::Points,
         GATHER,
     )
-    .reads(&["Sensitivity"])
+    .reads(&["Sensitivity", "Transmission"])
     .writes(&["Sensitivity"])
     .defines(&["SENSITIVITY"])
     .back(MATCHED),
@@ -445,7 +451,7 @@ pub const PASSES: &[PassRow] = &[
         Threads::Points,
         VOXEL,
     )
-    .reads(&["Sensitivity"])
+    .reads(&["Sensitivity", "Transmission"])
     .writes(&["Sensitivity"])
     .defines(&["SENSITIVITY"])
     .back(Some("VoxelDriven")),
@@ -544,7 +550,7 @@ pub const PASSES: &[PassRow] = &[
         Threads::RayRowBlocks,
         CC_NN,
     )
-    .reads(&["Volume", "SliceOccupancy", "Measured"])
+    .reads(&["Volume", "SliceOccupancy", "Measured", "Transmission"])
     .writes(&["Model"]),
     // Rows binned into slices are the same for both models.
     row(
@@ -573,7 +579,7 @@ pub const PASSES: &[PassRow] = &[
         Threads::PointColumnBlocks,
         CC_NN,
     )
-    .reads(&["BinnedRatio", "Backprojection", "Volume"])
+    .reads(&["BinnedRatio", "Backprojection", "Volume", "Transmission"])
     .writes(&["Backprojection"])
     .back(MATCHED),
     row(
@@ -602,7 +608,7 @@ pub const PASSES: &[PassRow] = &[
         Threads::PointColumnBlocks,
         CC_NN,
     )
-    .reads(&["BinnedRatio", "Sensitivity"])
+    .reads(&["BinnedRatio", "Sensitivity", "Transmission"])
     .writes(&["Sensitivity"])
     .defines(&["SENSITIVITY"])
     .back(MATCHED),
@@ -625,7 +631,7 @@ pub const PASSES: &[PassRow] = &[
         Threads::PointColumnBlocks,
         BCC_NN,
     )
-    .reads(&["Sensitivity"])
+    .reads(&["Sensitivity", "Transmission"])
     .writes(&["Sensitivity"])
     .defines(&["SENSITIVITY"])
     .back(MATCHED),
@@ -651,6 +657,17 @@ pub const PASSES: &[PassRow] = &[
     .reads(&["Ratio"])
     .writes(&["Ratio"])
     .back(MATCHED),
+    // Filled once per attenuation map; any back-projector (both gather it).
+    row(
+        "Transmission",
+        "Attenuation: every lattice point's transmission to the detector in each view.",
+        "transmission.comp",
+        "TRANSMISSION",
+        Threads::Points,
+        VOXEL,
+    )
+    .reads(&["Attenuation"])
+    .writes(&["Transmission"]),
     // The zero-ray skip's log-likelihood needs s = A^T 1 (matched pairs).
     row(
         "ProjectionTotal",

@@ -306,6 +306,7 @@ mod tests {
                 (Resource::SliceOccupancy, true, false),
                 (Resource::Measured, true, false),
                 (Resource::Model, false, true),
+                (Resource::Transmission, true, false),
             ]
         );
         let sensitivity = pair.variant(Pass::Sensitivity).unwrap();

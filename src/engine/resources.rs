@@ -88,6 +88,7 @@ pub(crate) struct Problem<'a> {
     pub figures_of_merit: bool,
     pub ray_factors: bool,
     pub background: bool,
+    pub attenuation: bool,
 }
 
 impl Problem<'_> {
@@ -103,6 +104,7 @@ impl Problem<'_> {
             }
             Need::RayFactors => self.ray_factors,
             Need::Background => self.background,
+            Need::Attenuation => self.attenuation,
         }
     }
 
@@ -138,6 +140,11 @@ impl Problem<'_> {
                     [1, 1, 1]
                 },
             ),
+            Size::PointsByAnglesIf(need) => Extent::Buffer(if self.needs(need) {
+                4 * self.sampling.lattice.len() as u64 * u64::from(c.n_angles)
+            } else {
+                4
+            }),
             // Four words per slice (its occupied rectangle).
             Size::Slices => Extent::Buffer(16 * u64::from(lattice[2])),
             Size::PerSlot { words, per } => {
@@ -377,6 +384,18 @@ pub(crate) fn check_limits(device: &Device, problem: &Problem) -> Result<()> {
             gather.max(forward)
         );
     }
+    if problem.attenuation {
+        // One storage buffer holds every angle's transmission.
+        let bytes = problem.extent(Resource::Transmission).bytes();
+        let range = u64::from(l.max_storage_buffer_range);
+        ensure!(
+            bytes <= range,
+            "attenuation: the transmission table of {} lattice points x {m} angles is {bytes} \
+             bytes, beyond the device's maxStorageBufferRange = {range}; use fewer angles or a \
+             coarser lattice",
+            sampling.lattice.len()
+        );
+    }
     let total = problem.total_bytes();
     let heap = device.info.heap_bytes;
     ensure!(
@@ -423,7 +442,10 @@ mod tests {
     fn host_data_is_buffers_and_images_follow_the_lattice_or_the_data() {
         for row in RESOURCES {
             match row.size {
-                Size::HostData | Size::PerSlot { .. } | Size::Slices => {
+                Size::HostData
+                | Size::PerSlot { .. }
+                | Size::Slices
+                | Size::PointsByAnglesIf(_) => {
                     assert_ne!(row.kind, ResourceKind::StorageImage, "{}", row.name)
                 }
                 _ => assert_eq!(row.kind, ResourceKind::StorageImage, "{}", row.name),

@@ -53,6 +53,9 @@ pub enum Size {
     SubsetStack,
     /// One 4-byte word per storage slice of the lattice.
     Slices,
+    /// One f32 per lattice point and angle (angle-major) when the problem
+    /// needs it, else a single word.
+    PointsByAnglesIf(Need),
 }
 
 /// What makes a [`Size::LatticeIf`] resource full size.
@@ -70,6 +73,8 @@ pub enum Need {
     RayFactors,
     /// An additive background b (DESIGN section 12).
     Background,
+    /// Attenuation mu inside the projector pair (DESIGN section 12).
+    Attenuation,
 }
 
 /// The unit of a [`Size::PerSlot`] resource.
@@ -209,6 +214,20 @@ pub const RESOURCES: &[ResourceRow] = &[
         Size::ProjectionsIf(Need::Background),
         "background",
         "The additive background b of ybar = n (A l) + b (scatter, randoms; divided by the data scale).",
+    ),
+    row(
+        "Attenuation",
+        StorageImage,
+        Size::LatticeIf(Need::Attenuation),
+        "attenuation map",
+        "The attenuation mu on the reconstruction's lattice (inverse world length units), which the transmission pass reads.",
+    ),
+    row(
+        "Transmission",
+        StorageBuffer,
+        Size::PointsByAnglesIf(Need::Attenuation),
+        "transmission table",
+        "Per angle and lattice point, the transmission T = exp(-integral of mu from the point towards the detector) that weighs the point's basis function in that view, in both passes of the pair.",
     ),
     row(
         "LogLikelihood",

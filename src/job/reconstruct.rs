@@ -197,6 +197,46 @@ fn read_term(
     Ok(Some(values))
 }
 
+/// The attenuation map (`--attenuation`), if given: a volume on a CC grid
+/// of its own, finite and non-negative, resampled onto `lattice`
+/// ([`crate::model::attenuation::resample_onto`]). A map of zeros is the
+/// plain pair, run as it (bit for bit): `None`, with a note said.
+fn read_attenuation(
+    path: Option<&Path>,
+    lattice: &crate::model::lattice::Lattice,
+    say: &dyn Fn(String),
+) -> Result<Option<Vec<f32>>> {
+    let Some(path) = path else {
+        return Ok(None);
+    };
+    let name = path.display();
+    let (grid, values) =
+        crate::io::read_volume(path).map_err(|e| anyhow::anyhow!("--attenuation {name}: {e:#}"))?;
+    if let Some((i, v)) = values
+        .iter()
+        .enumerate()
+        .find(|(_, v)| !v.is_finite() || **v < 0.0)
+    {
+        bail!("--attenuation {name}: value {v} at index {i} is negative or not finite");
+    }
+    let mu = crate::model::attenuation::resample_onto(&grid, &values, lattice)
+        .map_err(|e| anyhow::anyhow!("--attenuation {name}: {e:#}"))?;
+    if mu.iter().all(|&v| v == 0.0) {
+        say(format!(
+            "--attenuation {name}: 0 on the reconstruction's lattice (no attenuation)"
+        ));
+        return Ok(None);
+    }
+    if grid != *lattice {
+        let peak = mu.iter().copied().fold(0.0f32, f32::max);
+        say(format!(
+            "--attenuation {name}: {:?} voxels of {} resampled onto the lattice (largest mu {peak})",
+            grid.dims, grid.spacing
+        ));
+    }
+    Ok(Some(mu))
+}
+
 /// The start as the run uses it.
 enum Start {
     Constant(f32),
@@ -295,11 +335,14 @@ impl Reconstructor {
         sampling: Sampling,
         options: EngineOptions,
         factors: Option<&[f32]>,
+        attenuation: Option<&[f32]>,
     ) -> Result<(&mut Engine, Setup)> {
-        // The factors decide the sensitivity A^T n: their checksum is part
-        // of what an engine and a cached sensitivity are for.
+        // The factors and the attenuation decide the sensitivity A_mu^T n:
+        // their checksums are part of what an engine and a cached
+        // sensitivity are for.
         let factors_key = factors.map(crate::io::values_checksum);
-        let key = format!("{sampling:?}\n{options:?}\n{factors_key:?}");
+        let mu_key = attenuation.map(crate::io::values_checksum);
+        let key = format!("{sampling:?}\n{options:?}\n{factors_key:?}\n{mu_key:?}");
         let reuse = matches!(&self.engine, Some((k, _)) if *k == key);
         let setup = if reuse {
             Setup::Reused
@@ -310,12 +353,18 @@ impl Reconstructor {
             if let Some(n) = factors {
                 engine.set_ray_factors(n)?;
             }
+            if let Some(mu) = attenuation {
+                engine.set_attenuation(mu)?;
+            }
             let setup = match &self.cache {
                 Some(cache) => {
                     let mut cache_key =
                         crate::batch::cache::sensitivity_key(&self.device, &sampling, &options);
                     if let Some(k) = &factors_key {
                         cache_key.push_str(&format!("\nray factors fnv1a64 {k}"));
+                    }
+                    if let Some(k) = &mu_key {
+                        cache_key.push_str(&format!("\nattenuation fnv1a64 {k}"));
                     }
                     if cache.load(&cache_key, &mut engine)? {
                         Setup::Cached
@@ -425,7 +474,12 @@ impl Reconstructor {
         }
         // The data model's files are inputs too: no output may replace them.
         let mut term_files: Vec<PathBuf> = Vec::new();
-        for path in args.background.iter().chain(&args.factors) {
+        for path in args
+            .background
+            .iter()
+            .chain(&args.factors)
+            .chain(&args.attenuation)
+        {
             match crate::io::input_paths(path) {
                 Ok((raw, json)) => term_files.extend([raw, json]),
                 Err(_) => term_files.push(path.clone()),
@@ -499,9 +553,11 @@ impl Reconstructor {
             (0.0, "0 everywhere"),
             &say,
         )?;
+        let attenuation = read_attenuation(args.attenuation.as_deref(), &lattice, &say)?;
         let options = EngineOptions {
             ray_factors: factors.is_some(),
             background: background.is_some(),
+            attenuation: attenuation.is_some(),
             iterations_per_submit: settings.iterations_per_submit,
             figures_of_merit: truth.is_some(),
             back_projector: back,
@@ -514,7 +570,12 @@ impl Reconstructor {
             pair_opposite_angles: !args.no_opposite_pairs,
             ..Default::default()
         };
-        let (engine, setup) = self.engine(sampling, options, factors.as_deref())?;
+        let (engine, setup) = self.engine(
+            sampling,
+            options,
+            factors.as_deref(),
+            attenuation.as_deref(),
+        )?;
         if let Some(b) = &background {
             engine.set_background(b)?;
         }
@@ -622,6 +683,7 @@ impl Reconstructor {
         extra["data_model"] = serde_json::json!({
             "background": path_of(&args.background),
             "factors": path_of(&args.factors),
+            "attenuation": path_of(&args.attenuation),
             "unmeasured_rays": gaps,
         });
         if let Some(request) = request {

@@ -56,6 +56,14 @@ pub struct Request {
     /// projection file of the data's shape. The sensitivity becomes A^T n.
     #[arg(long)]
     pub factors: Option<PathBuf>,
+    /// Attenuation map mu inside the projector pair (inverse world length
+    /// units; for the box [-1, 1] standing for 20 cm, water at 140 keV is
+    /// 1.5): a volume on a CC grid with its own origin and spacing (vkem's
+    /// files, NIfTI or MHA), resampled trilinearly onto the reconstruction
+    /// lattice. Each point is weighed in each view by its transmission to
+    /// the detector.
+    #[arg(long)]
+    pub attenuation: Option<PathBuf>,
     #[command(flatten)]
     #[serde(flatten)]
     pub lattice: LatticeArgs,

@@ -198,7 +198,7 @@ pub struct Sampling {
     /// Per angle, the chord model's slab constants (uploaded for every
     /// model; only the chord passes read them).
     pub chord_table: Vec<ChordEntry>,
-    lookup: LatticeF32,
+    pub(crate) lookup: LatticeF32,
 }
 
 impl Sampling {

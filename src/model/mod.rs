@@ -9,6 +9,7 @@
 //! ([`angles`]).
 
 pub mod angles;
+pub mod attenuation;
 pub mod axis;
 pub mod chord;
 pub mod geometry;

@@ -11,6 +11,7 @@ mod line;
 mod rng;
 
 mod adjoint;
+mod attenuation;
 mod bad_input;
 mod batch;
 mod chord;

@@ -92,6 +92,7 @@ fn against_the_reference(kind: LatticeKind, subsets: u32) {
     let terms = DataTerms {
         factors: Some(to_f64(&n)),
         background: Some(to_f64(&b)),
+        transmission: None,
     };
     let policy = CorrectionPolicy::default();
     let ll_scale = to_f64(&y).iter().sum::<f64>();

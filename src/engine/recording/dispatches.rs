@@ -95,6 +95,12 @@ pub struct Dispatches {
     pub ray_factors: bool,
     /// The correction reads an additive background b.
     pub background: bool,
+    /// The forward projections and gathers weigh every point by its
+    /// transmission in each view (attenuation, DESIGN section 12).
+    pub attenuation: bool,
+    /// Angles per dispatch of the transmission pass (its march is up to
+    /// a ray's samples long per angle).
+    pub angles_per_transmission: u32,
 }
 
 /// The angles a pass covers, in the engine's order: all of them for MLEM,
@@ -178,6 +184,8 @@ impl Dispatches {
             pairs: vec![0],
             ray_factors: false,
             background: false,
+            attenuation: false,
+            angles_per_transmission: limits::angles_per_transmission(sampling, budget),
         }
     }
 
@@ -303,6 +311,7 @@ impl Dispatches {
             partner_offset: 0,
             ray_factors: 0,
             background: 0,
+            attenuation: u32::from(self.attenuation),
         };
         adjust(&mut constants);
         Op::Dispatch {

@@ -84,4 +84,7 @@ pub struct PassConstants {
     pub ray_factors: u32,
     /// Correction: read the additive background b.
     pub background: u32,
+    /// Forward projections and gathers: weigh each lattice point in each
+    /// view by its transmission (attenuation, DESIGN section 12).
+    pub attenuation: u32,
 }

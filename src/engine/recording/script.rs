@@ -237,6 +237,26 @@ impl Dispatches {
         ops
     }
 
+    /// The transmission table of the attenuation map (every angle, in
+    /// dispatches of at most `angles_per_transmission` angles); none
+    /// without attenuation.
+    pub fn transmission_ops(&self) -> Vec<Op> {
+        if !self.attenuation {
+            return Vec::new();
+        }
+        let step = self.angles_per_transmission.max(1);
+        (0..self.angles)
+            .step_by(step as usize)
+            .map(|begin| {
+                self.op_for(
+                    Pass::Transmission,
+                    0,
+                    &(begin..(begin + step).min(self.angles)),
+                )
+            })
+            .collect()
+    }
+
     fn prefilter_ops(&self, target: PrefilterTarget) -> Vec<Op> {
         match self.prefilter {
             Some(PrefilterDispatch::Lines) => (0..3)

@@ -58,6 +58,8 @@ fn dispatches() -> Dispatches {
         pairs: vec![0],
         ray_factors: false,
         background: false,
+        attenuation: false,
+        angles_per_transmission: 1,
     }
 }
 
