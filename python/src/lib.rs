@@ -519,6 +519,34 @@ impl<V: std::ops::Deref<Target = [f32]>> Start<V> {
     }
 }
 
+/// `Projector`'s `attenuation`: a volume array on `lattice`, or a pair
+/// (array, Lattice) of a CC grid of its own, resampled onto `lattice`;
+/// finite and non-negative.
+fn attenuation_on(
+    py: Python<'_>,
+    mu: &Bound<'_, PyAny>,
+    lattice: &LatticeDef,
+) -> PyResult<Vec<f32>> {
+    let (array, grid) = match mu.extract::<(Bound<'_, PyAny>, Lattice)>() {
+        Ok((a, g)) => (a, g.inner),
+        Err(_) => (mu.clone(), lattice.clone()),
+    };
+    let [nx, ny, nz] = grid.dims;
+    let shape = [nz as usize, ny as usize, nx as usize];
+    let values = values_of(py, &array, "attenuation", &shape)?.to_vec();
+    if let Some((i, v)) = values
+        .iter()
+        .enumerate()
+        .find(|(_, v)| !v.is_finite() || **v < 0.0)
+    {
+        return Err(PyValueError::new_err(format!(
+            "attenuation: value {v} at index {i} is negative or not finite"
+        )));
+    }
+    vkem::model::attenuation::resample_onto(&grid, &values, lattice)
+        .map_err(|e| PyValueError::new_err(format!("attenuation: {e:#}")))
+}
+
 /// What `Projector._mlem` returns: the volume, the log's column names and
 /// its rows.
 type MlemOutput<'py> = (Bound<'py, PyAny>, Vec<String>, Vec<Vec<f64>>);
@@ -543,6 +571,9 @@ struct Projector {
     /// Per-ray factors n of MLEM's data model n (A x) + b (acquisition
     /// order); the sensitivity is then A^T n.
     factors: Option<Vec<f32>>,
+    /// Attenuation mu on the lattice (storage order): the pair is then
+    /// A_mu and its transpose.
+    attenuation: Option<Vec<f32>>,
 }
 
 impl Projector {
@@ -555,6 +586,9 @@ impl Projector {
             if let Some(n) = &self.factors {
                 engine.set_ray_factors(n)?;
             }
+            if let Some(mu) = &self.attenuation {
+                engine.set_attenuation(mu)?;
+            }
             self.built = Some(Built { options, engine });
         }
         Ok(&mut self.built.as_mut().expect("set above").engine)
@@ -564,6 +598,7 @@ impl Projector {
         EngineOptions {
             back_projector: self.back,
             ray_factors: self.factors.is_some(),
+            attenuation: self.attenuation.is_some(),
             ..Default::default()
         }
     }
@@ -616,8 +651,14 @@ impl Projector {
     /// factors n, a projection array (finite, non-negative; 0 where a ray
     /// is not measured), of MLEM's data model n (A x) + b; `sensitivity()`
     /// is then A^T n, `forward` and `back` stay A and its transpose.
+    /// `attenuation`: mu (inverse world length units, finite,
+    /// non-negative) as a volume array on `lattice`, or a pair (array,
+    /// Lattice) of a CC grid of its own, resampled trilinearly onto
+    /// `lattice`; `forward` and `back` are then A_mu and its transpose
+    /// (each point weighed in each view by its transmission to the
+    /// detector, DESIGN section 12).
     #[new]
-    #[pyo3(signature = (geometry, lattice, kernel = "nn", back = "matched", rays_per_pixel = 1, device = None, model = None, step = None, factors = None))]
+    #[pyo3(signature = (geometry, lattice, kernel = "nn", back = "matched", rays_per_pixel = 1, device = None, model = None, step = None, factors = None, attenuation = None))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         py: Python<'_>,
@@ -630,6 +671,7 @@ impl Projector {
         model: Option<&str>,
         step: Option<f64>,
         factors: Option<&Bound<'_, PyAny>>,
+        attenuation: Option<&Bound<'_, PyAny>>,
     ) -> PyResult<Self> {
         let kernel =
             Kernel::parse(kernel, lattice.inner.kind).map_err(|e| py_error(e.context("kernel")))?;
@@ -668,12 +710,17 @@ impl Projector {
             }
             None => None,
         };
+        let attenuation = match attenuation {
+            Some(mu) => Some(attenuation_on(py, mu, &sampling.lattice)?),
+            None => None,
+        };
         Ok(Projector {
             sampling,
             back,
             device,
             built: None,
             factors,
+            attenuation,
         })
     }
 
@@ -837,6 +884,7 @@ impl Projector {
             subsets,
             ray_factors: self.factors.is_some(),
             background: background.is_some(),
+            attenuation: self.attenuation.is_some(),
             ..Default::default()
         };
         // Ctrl-C and the callback's exceptions stop the run at the next
