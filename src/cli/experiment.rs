@@ -64,11 +64,22 @@ pub struct DemoArgs {
     /// Folder for the results.
     #[arg(long, default_value = "vkem-demo")]
     pub out: PathBuf,
+    /// The SPECT scene instead: attenuated, noisy data with a background,
+    /// reconstructed without and with each correction (cupping and its
+    /// correction; about a minute on lavapipe).
+    #[arg(long)]
+    pub spect: bool,
     #[command(flatten)]
     pub device: DeviceArgs,
 }
 
 pub fn demo(args: &DemoArgs) -> Result<()> {
+    if args.spect {
+        let device = open_device(&args.device)?;
+        let config = crate::experiments::spect::SpectConfig::demo(args.out.clone());
+        crate::experiments::spect::run(&device, &config)?;
+        return Ok(());
+    }
     let config = crate::experiments::paper::ExperimentConfig {
         size: 40,
         angles: 80,

@@ -7,6 +7,7 @@
 mod bench;
 mod experiment;
 mod info;
+mod project;
 mod render;
 mod simulate;
 
@@ -48,6 +49,9 @@ pub enum Command {
     /// Simulate projections of a phantom (exact line integrals, optional
     /// Poisson noise) and, optionally, its ground truth on a lattice.
     Simulate(simulate::SimulateArgs),
+    /// Forward-project a volume with the data model n (A_mu l) + b on the
+    /// geometry of a projection file (--like) or of the detector flags.
+    Project(project::ProjectArgs),
     /// Pictures of a volume: the axial slice, a maximum-intensity projection
     /// and an emission rendering, as PNG (BCC shown through its
     /// nearest-neighbour function on a CC display grid).
@@ -73,6 +77,7 @@ pub fn main() {
         Command::Demo(a) => experiment::demo(&a),
         Command::Experiment(a) => experiment::run(&a),
         Command::Simulate(a) => simulate::run(&a),
+        Command::Project(a) => project::run(&a),
         Command::Render(a) => render::run(&a),
         Command::Bench(a) => bench::run(&a),
     };

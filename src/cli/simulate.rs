@@ -8,19 +8,10 @@ use anyhow::{ensure, Result};
 use clap::Args;
 use std::path::PathBuf;
 
+/// A parallel-beam acquisition from the command line: angles, detector,
+/// pitch and centre offset (`vkem simulate`, `vkem project`).
 #[derive(Args)]
-pub struct SimulateArgs {
-    /// Output projection stack (NAME.raw + NAME.json).
-    #[arg(short, long)]
-    pub output: PathBuf,
-    /// Replace outputs that exist (without it an existing output is
-    /// refused and nothing is written).
-    #[arg(long)]
-    pub overwrite: bool,
-    /// `shepp-logan`, `small-spheres` (radius 2 pixel pitches) or a phantom
-    /// file (one ellipsoid per line: a b c x0 y0 z0 phi rho).
-    #[arg(long, default_value = "shepp-logan")]
-    pub phantom: String,
+pub struct DetectorArgs {
     /// Number of angles, evenly over 360 degrees.
     #[arg(long, default_value_t = 256)]
     pub angles: u32,
@@ -36,6 +27,59 @@ pub struct SimulateArgs {
     /// Centre offset "u,v".
     #[arg(long, value_delimiter = ',', default_values_t = [0.0, 0.0])]
     pub center_offset: Vec<f64>,
+}
+
+impl DetectorArgs {
+    /// The acquisition these flags describe, checked.
+    pub fn geometry(&self) -> Result<ParallelBeam> {
+        count("--detector", &self.detector, 2)?;
+        count("--center-offset", &self.center_offset, 2)?;
+        if let Some(p) = &self.pixel_size {
+            count("--pixel-size", p, 2)?;
+        }
+        let [nu, nv] = [self.detector[0], self.detector[1]];
+        ensure!(
+            nu > 0 && nv > 0,
+            "--detector {nu},{nv}: both must be positive"
+        );
+        let pixel_size = match &self.pixel_size {
+            Some(p) => [p[0], p[1]],
+            None => [2.0 / f64::from(nu), 2.0 / f64::from(nu)],
+        };
+        let angles = match &self.angle_list {
+            Some(list) => list.iter().map(|d| d.to_radians()).collect(),
+            None => {
+                ensure!(self.angles > 0, "--angles must be at least 1");
+                ParallelBeam::full_circle(self.angles)
+            }
+        };
+        let geometry = ParallelBeam {
+            angles,
+            nu,
+            nv,
+            pixel_size,
+            center_offset: [self.center_offset[0], self.center_offset[1]],
+        };
+        geometry.validate()?;
+        Ok(geometry)
+    }
+}
+
+#[derive(Args)]
+pub struct SimulateArgs {
+    /// Output projection stack (NAME.raw + NAME.json).
+    #[arg(short, long)]
+    pub output: PathBuf,
+    /// Replace outputs that exist (without it an existing output is
+    /// refused and nothing is written).
+    #[arg(long)]
+    pub overwrite: bool,
+    /// `shepp-logan`, `small-spheres` (radius 2 pixel pitches) or a phantom
+    /// file (one ellipsoid per line: a b c x0 y0 z0 phi rho).
+    #[arg(long, default_value = "shepp-logan")]
+    pub phantom: String,
+    #[command(flatten)]
+    pub detector: DetectorArgs,
     /// Each datum is the mean of r x r rays through its pixel.
     #[arg(long, default_value_t = 1)]
     pub rays_per_pixel: u32,
@@ -63,36 +107,9 @@ pub fn run(args: &SimulateArgs) -> Result<()> {
         .flat_map(|(data, sidecar)| [data.as_path(), sidecar.as_path()])
         .collect();
     crate::io::refuse_existing(&planned, args.overwrite, "pass --overwrite")?;
-    count("--detector", &args.detector, 2)?;
-    count("--center-offset", &args.center_offset, 2)?;
-    if let Some(p) = &args.pixel_size {
-        count("--pixel-size", p, 2)?;
-    }
-    let nu = args.detector[0];
-    let nv = args.detector[1];
-    ensure!(
-        nu > 0 && nv > 0,
-        "--detector {nu},{nv}: both must be positive"
-    );
-    let pixel_size = match &args.pixel_size {
-        Some(p) => [p[0], p[1]],
-        None => [2.0 / f64::from(nu), 2.0 / f64::from(nu)],
-    };
-    let angles = match &args.angle_list {
-        Some(list) => list.iter().map(|d| d.to_radians()).collect(),
-        None => {
-            ensure!(args.angles > 0, "--angles must be at least 1");
-            ParallelBeam::full_circle(args.angles)
-        }
-    };
-    let geometry = ParallelBeam {
-        angles,
-        nu,
-        nv,
-        pixel_size,
-        center_offset: [args.center_offset[0], args.center_offset[1]],
-    };
-    geometry.validate()?;
+    let geometry = args.detector.geometry()?;
+    let [nu, nv] = [geometry.nu, geometry.nv];
+    let pixel_size = geometry.pixel_size;
     ensure!(
         (1..=64).contains(&args.rays_per_pixel),
         "--rays-per-pixel {}: must be 1 to 64",

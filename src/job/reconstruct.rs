@@ -149,7 +149,7 @@ pub fn cylinder_mask(
 /// folder with the data's shape, finite and non-negative. A term that is
 /// `plain` everywhere (1 for factors, 0 for a background) is the plain
 /// model, run as it (bit for bit): `None`, with `note` said.
-fn read_term(
+pub(crate) fn read_term(
     path: Option<&Path>,
     geometry: &crate::model::geometry::ParallelBeam,
     what: &str,
@@ -201,7 +201,7 @@ fn read_term(
 /// of its own, finite and non-negative, resampled onto `lattice`
 /// ([`crate::model::attenuation::resample_onto`]). A map of zeros is the
 /// plain pair, run as it (bit for bit): `None`, with a note said.
-fn read_attenuation(
+pub(crate) fn read_attenuation(
     path: Option<&Path>,
     lattice: &crate::model::lattice::Lattice,
     say: &dyn Fn(String),

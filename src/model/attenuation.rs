@@ -21,13 +21,9 @@ use anyhow::{ensure, Result};
 /// mu on `grid` resampled onto `lattice` by trilinear interpolation
 /// between the grid's voxel centres; inside the grid's voxels but beyond
 /// its outer centres, the nearest centre's value; outside its voxels 0
-/// (air). A `grid` equal to `lattice` gives the values back unchanged.
+/// (air). A `grid` equal to `lattice` (CC or BCC) gives the values back
+/// unchanged.
 pub fn resample_onto(grid: &Lattice, values: &[f32], lattice: &Lattice) -> Result<Vec<f32>> {
-    ensure!(
-        grid.kind == LatticeKind::Cc,
-        "attenuation map: on a {} lattice; it must be given on a CC grid",
-        grid.kind.name()
-    );
     ensure!(
         values.len() == grid.len(),
         "attenuation map: {} values for a grid of {:?}",
@@ -37,6 +33,12 @@ pub fn resample_onto(grid: &Lattice, values: &[f32], lattice: &Lattice) -> Resul
     if grid == lattice {
         return Ok(values.to_vec());
     }
+    ensure!(
+        grid.kind == LatticeKind::Cc,
+        "attenuation map: on a {} lattice other than the reconstruction's; it must be given \
+         on a CC grid or on the reconstruction's own lattice",
+        grid.kind.name()
+    );
     let [nx, ny, _] = grid.dims.map(|n| n as usize);
     let at = |i: usize, j: usize, k: usize| f64::from(values[(k * ny + j) * nx + i]);
     Ok((0..lattice.len())

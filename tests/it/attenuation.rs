@@ -681,3 +681,95 @@ fn the_cli_reads_an_attenuation_map_on_its_own_grid() {
         "{stderr}"
     );
 }
+
+/// `vkem project VOLUME --like SCAN --attenuation MU --factors N
+/// --background B`: the engine's attenuated forward projection of the
+/// volume, times n, plus b, bit for bit, on the scan's geometry; a volume
+/// with a negative value is refused naming it.
+#[test]
+fn vkem_project_gives_n_a_mu_l_plus_b_on_a_scans_geometry() {
+    let dir = scratch("attenuation-project");
+    let scan = dir.join("scan");
+    let out = vkem_command()
+        .args(["simulate", "-o"])
+        .arg(&scan)
+        .args(["--detector", "12,8", "--angles", "5"])
+        .output()
+        .unwrap();
+    check_run("simulate", &out);
+    let (geometry, y, _) =
+        vkem::io::read_projections_with(&scan, vkem::io::NegativeData::Reject).unwrap();
+    let lattice = Lattice::for_box(LatticeKind::Bcc, 2.0, 1.2, 0.21).unwrap();
+    let sampling = Sampling::new(
+        geometry.clone(),
+        lattice.clone(),
+        geometry.pixel_size[0] / 2.0,
+    )
+    .unwrap()
+    .with_model(Model::Chord)
+    .unwrap();
+    let volume: Vec<f32> = Rng::new(21).values(lattice.len(), 0.0, 2.0);
+    let mu = mu_map(&sampling, 1.0, 22);
+    let n: Vec<f32> = Rng::new(23).values(y.len(), 0.5, 1.5);
+    let b: Vec<f32> = Rng::new(24).values(y.len(), 0.0, 0.2);
+    let write_volume = |name: &str, v: &[f32]| {
+        let p = dir.join(name);
+        vkem::io::write_volume(&p, &lattice, v, name, None).unwrap();
+        p
+    };
+    let write_term = |name: &str, v: &[f32]| {
+        let p = dir.join(name);
+        vkem::io::write_projections(&p, &geometry, v, name, None).unwrap();
+        p
+    };
+    let (vol, mu_path) = (write_volume("volume", &volume), write_volume("mu", &mu));
+    let (n_path, b_path) = (write_term("n", &n), write_term("b", &b));
+    let projected = dir.join("projected");
+    let out = vkem_command()
+        .arg("project")
+        .arg(&vol)
+        .arg("-o")
+        .arg(&projected)
+        .arg("--like")
+        .arg(&scan)
+        .arg("--attenuation")
+        .arg(&mu_path)
+        .arg("--factors")
+        .arg(&n_path)
+        .arg("--background")
+        .arg(&b_path)
+        .arg("--validate")
+        .output()
+        .unwrap();
+    check_run("project", &out);
+    let (g, got, _) =
+        vkem::io::read_projections_with(&projected, vkem::io::NegativeData::Reject).unwrap();
+    assert_eq!(g, geometry);
+    let device = device();
+    let mut engine =
+        Engine::with_options(&device, sampling, attenuated(Default::default())).unwrap();
+    engine.set_attenuation(&mu).unwrap();
+    let p = engine.forward(&volume).unwrap();
+    let want: Vec<f32> = (0..p.len()).map(|i| n[i] * p[i] + b[i]).collect();
+    assert_eq!(got, want);
+    drop(engine);
+    assert_clean(&device);
+    let mut negative = volume.clone();
+    negative[7] = -1.0;
+    let bad = write_volume("negative", &negative);
+    let out = vkem_command()
+        .arg("project")
+        .arg(&bad)
+        .arg("-o")
+        .arg(dir.join("refused"))
+        .arg("--like")
+        .arg(&scan)
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        stderr.contains("negative") && stderr.contains("index 7"),
+        "{stderr}"
+    );
+}

@@ -127,3 +127,56 @@ fn tiny_experiment_writes_a_consistent_report() {
         );
     }
 }
+
+/// The SPECT scene at a small size: the uncorrected image cups, the
+/// attenuation inside the pair flattens the water and raises the hot
+/// sphere, the background's model lowers the error further; every picture
+/// and the report are written.
+#[test]
+fn spect_scene_shows_cupping_and_its_correction() {
+    use vkem::experiments::spect::{run, SpectConfig};
+    let device = crate::common::device();
+    let out = crate::common::scratch("spect");
+    let config = SpectConfig {
+        size: 24,
+        angles: 24,
+        iterations: 15,
+        ..SpectConfig::demo(out.to_path_buf())
+    };
+    let f = run(&device, &config).unwrap();
+    crate::common::assert_clean(&device);
+    let (none, mu, all) = (&f[0], &f[1], &f[2]);
+    assert!(
+        none.centre_to_rim < 0.85,
+        "no correction: centre/rim {}",
+        none.centre_to_rim
+    );
+    for corrected in [mu, all] {
+        assert!(
+            (corrected.centre_to_rim - 1.0).abs() <= 0.1,
+            "{}: centre/rim {}",
+            corrected.name,
+            corrected.centre_to_rim
+        );
+        assert!(
+            corrected.hot_recovery > none.hot_recovery + 0.2,
+            "{}: {corrected:?} vs {none:?}",
+            corrected.name
+        );
+    }
+    assert!(
+        all.relative_rmse < mu.relative_rmse && mu.relative_rmse < none.relative_rmse,
+        "RMSE: {f:?}"
+    );
+    for name in [
+        "report.md",
+        "truth.png",
+        "mu.png",
+        "no-correction.png",
+        "attenuation.png",
+        "attenuation-background.png",
+        "profile.png",
+    ] {
+        assert!(out.join(name).is_file(), "{name} not written");
+    }
+}

@@ -1,0 +1,171 @@
+//! `vkem project`: the forward projection of a volume with the data model
+//! of real emission data, ybar = n (A_mu l) + b (DESIGN section 12), on the
+//! geometry of an existing projection file (`--like`) or of the simulate
+//! flags. Users make their own data with it; the known-answer checks of
+//! attenuation run on it.
+
+use super::simulate::DetectorArgs;
+use crate::engine::{Engine, EngineOptions};
+use crate::job::options::{check_validation, open_device, DeviceArgs};
+use crate::model::geometry::Sampling;
+use anyhow::{bail, ensure, Result};
+use clap::Args;
+use std::path::{Path, PathBuf};
+
+#[derive(Args)]
+pub struct ProjectArgs {
+    /// The volume to project (vkem's files, NIfTI or MHA; CC or BCC), on
+    /// the lattice it states.
+    pub volume: PathBuf,
+    /// Output projection stack (NAME.raw + NAME.json).
+    #[arg(short, long)]
+    pub output: PathBuf,
+    /// Replace outputs that exist.
+    #[arg(long)]
+    pub overwrite: bool,
+    /// Take the geometry (angles, detector, pitch, offset) of this
+    /// projection file instead of the detector flags.
+    #[arg(long)]
+    pub like: Option<PathBuf>,
+    #[command(flatten)]
+    pub detector: DetectorArgs,
+    /// Forward kernel (as `reconstruct --forward`).
+    #[arg(long, default_value = "nn")]
+    pub forward: String,
+    /// Forward model: `chord` or `sampled` (default as `reconstruct`).
+    #[arg(long)]
+    pub model: Option<String>,
+    /// Step along each ray for the sampled model (default half the pitch).
+    #[arg(long)]
+    pub step: Option<f64>,
+    /// Each datum is the mean of r x r rays through its pixel.
+    #[arg(long, default_value_t = 1)]
+    pub rays_per_pixel: u32,
+    /// Attenuation map mu (as `reconstruct --attenuation`).
+    #[arg(long)]
+    pub attenuation: Option<PathBuf>,
+    /// Per-ray factors n (as `reconstruct --factors`).
+    #[arg(long)]
+    pub factors: Option<PathBuf>,
+    /// Additive background b (as `reconstruct --background`).
+    #[arg(long)]
+    pub background: Option<PathBuf>,
+    #[command(flatten)]
+    pub device: DeviceArgs,
+}
+
+/// The input files of a path as given (NAME, NAME.raw or NAME.json for
+/// vkem's pairs; the path itself otherwise).
+fn input_files(path: &Path) -> Vec<PathBuf> {
+    match crate::io::input_paths(path) {
+        Ok((raw, json)) => vec![raw, json],
+        Err(_) => vec![path.to_path_buf()],
+    }
+}
+
+pub fn run(args: &ProjectArgs) -> Result<()> {
+    let (data, sidecar) = crate::io::output_paths(&args.output);
+    crate::io::refuse_existing(&[&data, &sidecar], args.overwrite, "pass --overwrite")?;
+    let inputs: Vec<PathBuf> = std::iter::once(&args.volume)
+        .chain(&args.like)
+        .chain(&args.attenuation)
+        .chain(&args.factors)
+        .chain(&args.background)
+        .flat_map(|p| input_files(p))
+        .collect();
+    let inputs: Vec<&Path> = inputs.iter().map(PathBuf::as_path).collect();
+    crate::io::refuse_overwrite(&inputs, &[&data, &sidecar])?;
+    let (lattice, volume) = crate::io::read_volume(&args.volume)?;
+    if let Some((i, v)) = volume
+        .iter()
+        .enumerate()
+        .find(|(_, v)| !v.is_finite() || **v < 0.0)
+    {
+        bail!(
+            "{}: value {v} at index {i} is negative or not finite (an activity is non-negative)",
+            args.volume.display()
+        );
+    }
+    let geometry = match &args.like {
+        Some(path) => crate::io::read_projections(path)?.0,
+        None => args.detector.geometry()?,
+    };
+    ensure!(
+        (1..=64).contains(&args.rays_per_pixel),
+        "--rays-per-pixel {}: must be 1 to 64",
+        args.rays_per_pixel
+    );
+    let kernel = crate::model::kernel::Kernel::parse(&args.forward, lattice.kind)
+        .map_err(|e| anyhow::anyhow!("--forward: {e}"))?;
+    let model = crate::job::choose_model(args.model.as_deref(), kernel, args.step.is_some())?;
+    let dt = crate::job::options::step(args.step, &geometry)?;
+    let sampling = Sampling::with_kernel(geometry.clone(), lattice.clone(), dt, kernel)?
+        .with_model(model)
+        .map_err(|e| anyhow::anyhow!("--model: {e}"))?
+        .with_rays_per_pixel(args.rays_per_pixel)
+        .map_err(|e| anyhow::anyhow!("--rays-per-pixel: {e}"))?;
+    let say = |text: String| println!("{text}");
+    let mu =
+        crate::job::reconstruct::read_attenuation(args.attenuation.as_deref(), &lattice, &say)?;
+    let factors = crate::job::reconstruct::read_term(
+        args.factors.as_deref(),
+        &geometry,
+        "--factors",
+        (1.0, "every factor is 1"),
+        &say,
+    )?;
+    let background = crate::job::reconstruct::read_term(
+        args.background.as_deref(),
+        &geometry,
+        "--background",
+        (0.0, "0 everywhere"),
+        &say,
+    )?;
+    let device = open_device(&args.device)?;
+    let options = EngineOptions {
+        attenuation: mu.is_some(),
+        ..Default::default()
+    };
+    let mut projections = {
+        let mut engine = Engine::with_options(&device, sampling, options)?;
+        if let Some(mu) = &mu {
+            engine.set_attenuation(mu)?;
+        }
+        engine.forward(&volume)?
+    };
+    check_validation(&device)?;
+    // ybar = n p + b, ray by ray, in f32 as the correction forms it.
+    for (i, p) in projections.iter_mut().enumerate() {
+        let n = factors.as_ref().map_or(1.0, |n| n[i]);
+        let b = background.as_ref().map_or(0.0, |b| b[i]);
+        *p = n * *p + b;
+    }
+    let path_of = |p: &Option<PathBuf>| p.as_ref().map(|p| p.display().to_string());
+    let extra = serde_json::json!({
+        "projected_from": args.volume.display().to_string(),
+        "forward": kernel.name(),
+        "model": model.name(),
+        "rays_per_pixel": args.rays_per_pixel,
+        "data_model": {
+            "attenuation": path_of(&args.attenuation),
+            "factors": path_of(&args.factors),
+            "background": path_of(&args.background),
+        },
+    });
+    let (raw, json) = crate::io::write_projections(
+        &args.output,
+        &geometry,
+        &projections,
+        &format!("forward projection of {}", args.volume.display()),
+        Some(extra),
+    )?;
+    println!(
+        "wrote {} angles of {} x {} to {} and {}",
+        geometry.angles.len(),
+        geometry.nu,
+        geometry.nv,
+        raw.display(),
+        json.display()
+    );
+    Ok(())
+}
