@@ -95,13 +95,32 @@ pub struct SimulateArgs {
     /// Also write the phantom point-sampled on a lattice to this volume.
     #[arg(long)]
     pub truth: Option<PathBuf>,
+    /// Attenuation: a phantom (file or name, as --phantom) whose densities
+    /// are mu; the data are then the exact attenuated line integrals
+    /// (photons travel to the detector along +e_d).
+    #[arg(long)]
+    pub mu_phantom: Option<String>,
+    /// Also write the mu phantom point-sampled on the --truth lattice to
+    /// this volume (for `reconstruct --attenuation`).
+    #[arg(long, requires = "mu_phantom")]
+    pub mu_truth: Option<PathBuf>,
+    /// Add a uniform background (scatter, randoms) of this fraction of the
+    /// mean datum before the noise, and write it to NAME-background (for
+    /// `reconstruct --background`).
+    #[arg(long)]
+    pub background_fraction: Option<f64>,
     #[command(flatten)]
     pub lattice: LatticeArgs,
 }
 
 pub fn run(args: &SimulateArgs) -> Result<()> {
+    let background_path = crate::io::sibling(&args.output, "-background");
     let mut planned = vec![crate::io::output_paths(&args.output)];
     planned.extend(args.truth.as_deref().map(crate::io::output_paths));
+    planned.extend(args.mu_truth.as_deref().map(crate::io::output_paths));
+    if args.background_fraction.is_some() {
+        planned.push(crate::io::output_paths(&background_path));
+    }
     let planned: Vec<&std::path::Path> = planned
         .iter()
         .flat_map(|(data, sidecar)| [data.as_path(), sidecar.as_path()])
@@ -116,12 +135,54 @@ pub fn run(args: &SimulateArgs) -> Result<()> {
         args.rays_per_pixel
     );
     let phantom = Phantom::from_name(&args.phantom, pixel_size[0])?;
-    let clean = phantom.project_supersampled(&geometry, args.rays_per_pixel);
+    let mu = match &args.mu_phantom {
+        Some(name) => {
+            let mu = Phantom::from_name(name, pixel_size[0])
+                .map_err(|e| anyhow::anyhow!("--mu-phantom: {e:#}"))?;
+            if let Some(e) = mu.ellipsoids.iter().find(|e| e.density < 0.0) {
+                anyhow::bail!(
+                    "--mu-phantom {name}: an ellipsoid of density {} (mu is non-negative, and \
+                     the densities of overlapping ellipsoids add)",
+                    e.density
+                );
+            }
+            Some(mu)
+        }
+        None => None,
+    };
+    let mut clean = match &mu {
+        Some(mu) => phantom.project_attenuated(mu, &geometry, args.rays_per_pixel),
+        None => phantom.project_supersampled(&geometry, args.rays_per_pixel),
+    };
     let mut extra = serde_json::json!({
         "phantom": args.phantom,
         "ellipsoids": phantom.ellipsoids.len(),
         "rays_per_pixel": args.rays_per_pixel,
+        "mu_phantom": args.mu_phantom,
     });
+    if let Some(fraction) = args.background_fraction {
+        ensure!(
+            fraction.is_finite() && fraction >= 0.0,
+            "--background-fraction {fraction}: must be finite and non-negative"
+        );
+        let level = fraction * clean.iter().sum::<f64>() / clean.len() as f64;
+        for v in &mut clean {
+            *v += level;
+        }
+        let background = vec![level as f32; clean.len()];
+        let (raw, _) = crate::io::write_projections(
+            &background_path,
+            &geometry,
+            &background,
+            &format!("uniform background, {fraction} of the mean datum"),
+            None,
+        )?;
+        extra["background"] = serde_json::json!({"fraction": fraction, "level": level});
+        println!(
+            "background {level:.6e} per datum written to {}",
+            raw.display()
+        );
+    }
     let data = match (args.counts, args.psnr) {
         (Some(n), _) => {
             let noisy = crate::model::simulate::poisson_noise(&clean, n, args.seed)?;
@@ -153,8 +214,26 @@ pub fn run(args: &SimulateArgs) -> Result<()> {
         raw.display(),
         json.display()
     );
+    let lattice = || choose_lattice(&args.lattice, &geometry);
+    if let (Some(path), Some(mu)) = (&args.mu_truth, &mu) {
+        let lattice = lattice()?;
+        let values: Vec<f32> = mu.sample(&lattice).iter().map(|&v| v as f32).collect();
+        let (raw, _) = crate::io::write_volume(
+            path,
+            &lattice,
+            &values,
+            "attenuation mu point-sampled on the lattice",
+            Some(serde_json::json!({"mu_phantom": args.mu_phantom})),
+        )?;
+        println!(
+            "wrote mu on {} {:?} to {}",
+            lattice.kind.name(),
+            lattice.dims,
+            raw.display()
+        );
+    }
     if let Some(truth) = &args.truth {
-        let lattice = choose_lattice(&args.lattice, &geometry)?;
+        let lattice = lattice()?;
         let values: Vec<f32> = phantom.sample(&lattice).iter().map(|&v| v as f32).collect();
         let (raw, json) = crate::io::write_volume(
             truth,

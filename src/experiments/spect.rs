@@ -6,13 +6,15 @@
 //! cupping of the uncorrected image and its correction: the central slices,
 //! a profile, and a table of errors against the truth.
 //!
-//! The data are the matched model's, n (A_mu l) + b of the truth sampled on
-//! the reconstruction's lattice (the inverse crime: the corrections are
-//! shown at their best, the staircase of the phantom's edges aside).
+//! The data are the exact attenuated line integrals of the ellipsoids
+//! (`Phantom::project_attenuated`, 2 x 2 rays per pixel), not the
+//! reconstruction's own model: the truth is the phantom point-sampled on
+//! the lattice.
 
 use crate::engine::{Engine, EngineOptions, MlemSettings};
 use crate::model::geometry::{ParallelBeam, Sampling};
 use crate::model::lattice::{Lattice, LatticeKind};
+use crate::model::phantom::{Ellipsoid, Phantom};
 use crate::report::markdown::Table;
 use crate::report::picture::{axial_slice, write_grey_png};
 use crate::report::plot::{write_plot, Series, PALETTE};
@@ -66,55 +68,51 @@ pub struct Figures {
 }
 
 const WATER_RADIUS: f64 = 0.8;
-const WATER_MU: f32 = 1.5;
-/// A rod along z: its centre in the plane, radius, and mu.
-struct Rod {
-    centre: [f64; 2],
-    radius: f64,
-    mu: f32,
-}
-/// Cold and dense (bone-like).
-const DENSE: Rod = Rod {
-    centre: [-0.4, 0.25],
-    radius: 0.12,
-    mu: 3.0,
-};
-/// Light (lung-like), with activity 0.3.
-const LIGHT: Rod = Rod {
-    centre: [0.3, -0.35],
-    radius: 0.2,
-    mu: 0.5,
-};
-const LIGHT_ACTIVITY: f32 = 0.3;
+const WATER_MU: f64 = 1.5;
+/// Rods along z are ellipsoids this long (the lattice is 1 high).
+const ROD_LENGTH: f64 = 4.0;
+/// A cold dense rod (bone-like): centre, radius, mu.
+const DENSE: ([f64; 2], f64, f64) = ([-0.4, 0.25], 0.12, 3.0);
+/// A light rod (lung-like): centre, radius, mu, activity.
+const LIGHT: ([f64; 2], f64, f64, f64) = ([0.3, -0.35], 0.2, 0.5, 0.3);
 /// The hot sphere: centre, radius, activity.
 const HOT_CENTRE: [f64; 3] = [0.3, 0.3, 0.0];
 const HOT_RADIUS: f64 = 0.16;
-const HOT_ACTIVITY: f32 = 4.0;
+const HOT_ACTIVITY: f64 = 4.0;
 
-impl Rod {
-    fn holds(&self, x: &[f64; 3]) -> bool {
-        (x[0] - self.centre[0]).hypot(x[1] - self.centre[1]) <= self.radius
+fn rod(centre: [f64; 2], radius: f64, density: f64) -> Ellipsoid {
+    Ellipsoid {
+        semi_axes: [radius, radius, ROD_LENGTH],
+        centre: [centre[0], centre[1], 0.0],
+        phi_degrees: 0.0,
+        density,
     }
 }
 
-fn in_hot_sphere(x: &[f64; 3]) -> bool {
-    let d: f64 = (0..3).map(|c| (x[c] - HOT_CENTRE[c]).powi(2)).sum();
-    d <= HOT_RADIUS * HOT_RADIUS
-}
-
-/// The activity and mu at a point.
-fn scene(x: &[f64; 3]) -> (f32, f32) {
-    if x[0].hypot(x[1]) > WATER_RADIUS {
-        (0.0, 0.0)
-    } else if DENSE.holds(x) {
-        (0.0, DENSE.mu)
-    } else if LIGHT.holds(x) {
-        (LIGHT_ACTIVITY, LIGHT.mu)
-    } else if in_hot_sphere(x) {
-        (HOT_ACTIVITY, WATER_MU)
-    } else {
-        (1.0, WATER_MU)
-    }
+/// The activity and the attenuation as ellipsoid phantoms (densities add
+/// where they overlap): water with activity 1, the inserts as differences.
+fn scene() -> (Phantom, Phantom) {
+    let activity = Phantom {
+        ellipsoids: vec![
+            rod([0.0, 0.0], WATER_RADIUS, 1.0),
+            rod(DENSE.0, DENSE.1, -1.0),
+            rod(LIGHT.0, LIGHT.1, LIGHT.3 - 1.0),
+            Ellipsoid {
+                semi_axes: [HOT_RADIUS; 3],
+                centre: HOT_CENTRE,
+                phi_degrees: 0.0,
+                density: HOT_ACTIVITY - 1.0,
+            },
+        ],
+    };
+    let mu = Phantom {
+        ellipsoids: vec![
+            rod([0.0, 0.0], WATER_RADIUS, WATER_MU),
+            rod(DENSE.0, DENSE.1, DENSE.2 - WATER_MU),
+            rod(LIGHT.0, LIGHT.1, LIGHT.2 - WATER_MU),
+        ],
+    };
+    (activity, mu)
 }
 
 /// Runs the scene: data, three reconstructions, pictures and the report.
@@ -134,20 +132,17 @@ pub fn run(device: &Arc<Device>, config: &SpectConfig) -> Result<Vec<Figures>> {
     let positions: Vec<[f64; 3]> = (0..lattice.len())
         .map(|p| lattice.position(lattice.texel(p)))
         .collect();
-    let (truth, mu): (Vec<f32>, Vec<f32>) = positions.iter().map(scene).unzip();
+    let (activity, mu_phantom) = scene();
+    let to_f32 = |v: Vec<f64>| -> Vec<f32> { v.iter().map(|&x| x as f32).collect() };
+    let truth = to_f32(activity.sample(&lattice));
+    let mu = to_f32(mu_phantom.sample(&lattice));
 
-    // The data: n (A_mu l) + b with n = 1, then Poisson noise.
-    let attenuated = EngineOptions {
-        attenuation: true,
-        ..Default::default()
-    };
-    let mut projector = Engine::with_options(device, sampling.clone(), attenuated)?;
-    projector.set_attenuation(&mu)?;
-    let p = projector.forward(&truth)?;
-    drop(projector);
-    let mean = p.iter().map(|&v| f64::from(v)).sum::<f64>() / p.len() as f64;
+    // The data: the exact attenuated line integrals of the ellipsoids
+    // (2 x 2 rays per pixel), a uniform background, Poisson noise.
+    let p = activity.project_attenuated(&mu_phantom, &sampling.geometry, 2);
+    let mean = p.iter().sum::<f64>() / p.len() as f64;
     let b_level = (config.background_fraction * mean) as f32;
-    let clean: Vec<f64> = p.iter().map(|&v| f64::from(v + b_level)).collect();
+    let clean: Vec<f64> = p.iter().map(|&v| v + f64::from(b_level)).collect();
     let y: Vec<f32> = crate::model::simulate::poisson_noise(&clean, config.counts, config.seed)?
         .iter()
         .map(|&v| v as f32)
@@ -188,7 +183,8 @@ pub fn run(device: &Arc<Device>, config: &SpectConfig) -> Result<Vec<Figures>> {
             .filter(|&p| {
                 let x = &positions[p];
                 let r = x[0].hypot(x[1]);
-                let plain = !in_hot_sphere(x) && !DENSE.holds(x) && !LIGHT.holds(x);
+                // Water alone: activity 1 and water's mu.
+                let plain = truth[p] == 1.0 && mu[p] == WATER_MU as f32;
                 r >= lo && r <= hi && x[2].abs() <= 0.3 && plain
             })
             .collect()
@@ -221,7 +217,7 @@ pub fn run(device: &Arc<Device>, config: &SpectConfig) -> Result<Vec<Figures>> {
                 name,
                 relative_rmse: (se / cylinder.len() as f64).sqrt() / truth_mean,
                 centre_to_rim: mean_of(v, &centre) / mean_of(v, &rim),
-                hot_recovery: mean_of(v, &hot) / f64::from(HOT_ACTIVITY),
+                hot_recovery: mean_of(v, &hot) / HOT_ACTIVITY,
             }
         })
         .collect();
@@ -239,7 +235,7 @@ pub fn run(device: &Arc<Device>, config: &SpectConfig) -> Result<Vec<Figures>> {
     write_grey_png(
         &config.out.join("mu.png"),
         &axial_slice(&lattice, &mu, 0.0, config.size),
-        (0.0, DENSE.mu),
+        (0.0, DENSE.2 as f32),
         zoom,
     )?;
     let file_of = |name: &str| format!("{}.png", name.replace(" + ", "-").replace(' ', "-"));
@@ -301,12 +297,13 @@ pub fn run(device: &Arc<Device>, config: &SpectConfig) -> Result<Vec<Figures>> {
          A water cylinder (radius {WATER_RADIUS}, mu = {WATER_MU}: 0.15 / cm for the box [-1, 1] \
          standing for 20 cm) holding activity 1, a hot sphere ({}), a cold dense rod (mu = {}) and a \
          light rod (mu = {}, activity {}); CC {}^2 x {} lattice, {} angles of {} x {}, \
-         the chord model. Data: n (A_mu l) + b of the truth on the lattice, b = {:.0}% of the mean \
+         the chord model. Data: the exact attenuated line integrals of the ellipsoids (2 x 2 rays per pixel) \
+         plus a uniform background b = {:.0}% of the mean \
          datum, Poisson noise at {} counts per unit. MLEM, {} iterations from 1.\n\n",
         HOT_ACTIVITY,
-        DENSE.mu,
-        LIGHT.mu,
-        LIGHT_ACTIVITY,
+        DENSE.2,
+        LIGHT.2,
+        LIGHT.3,
         config.size,
         lattice.dims[2],
         config.angles,
@@ -325,8 +322,8 @@ pub fn run(device: &Arc<Device>, config: &SpectConfig) -> Result<Vec<Figures>> {
          | ![](truth.png) | ![](mu.png) | ![](no-correction.png) | ![](attenuation.png) | ![](attenuation-background.png) |\n\n\
          Grey from 0 to 1.5 (the hot sphere saturates).\n\n\
          ![profile](profile.png)\n\n\
-         The data come from the reconstruction's own model (the inverse crime), so the corrected \
-         images show the corrections at their best.\n",
+         The data are exact line integrals of the phantom, not the reconstruction's model; \
+         the truth is the phantom point-sampled on the lattice.\n",
     );
     crate::io::write_atomic(&config.out.join("report.md"), md.as_bytes())?;
     println!("{}", table_text(&figures));

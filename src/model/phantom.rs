@@ -35,6 +35,22 @@ impl Ellipsoid {
         q.length_squared() <= 1.0
     }
 
+    /// The parameters `[t0, t1]` of the line `p + t d` inside the
+    /// ellipsoid, if it meets it.
+    pub fn chord_interval(&self, p: [f64; 3], d: [f64; 3]) -> Option<(f64, f64)> {
+        let m = self.unit_frame();
+        let pp = m * (DVec3::from(p) - DVec3::from(self.centre));
+        let dd = m * DVec3::from(d);
+        let a = dd.dot(dd);
+        let b = 2.0 * pp.dot(dd);
+        let c = pp.dot(pp) - 1.0;
+        let disc = b * b - 4.0 * a * c;
+        (disc > 0.0).then(|| {
+            let root = disc.sqrt();
+            ((-b - root) / (2.0 * a), (-b + root) / (2.0 * a))
+        })
+    }
+
     /// Length of the chord of the line `p + t d` (`|d| = 1`) through the ellipsoid.
     pub fn chord_length(&self, p: [f64; 3], d: [f64; 3]) -> f64 {
         let m = self.unit_frame();
@@ -276,6 +292,66 @@ impl Phantom {
             .sum()
     }
 
+    /// The exact attenuated line integral along the ray `p + t d`, photons
+    /// travelling along `d` to the detector (DESIGN section 12): `self`
+    /// the activity and `mu` the attenuation, both piecewise constant
+    /// along the ray between the ends of their ellipsoids' chords, so the
+    /// integral is the finite sum over those segments, from the detector
+    /// inwards, of `f_k T_k (1 - exp(-mu_k L_k)) / mu_k` (`f_k L_k` where
+    /// `mu_k = 0`), `T_k` the transmission of the segments before k.
+    pub fn attenuated_line_integral(&self, mu: &Phantom, p: [f64; 3], d: [f64; 3]) -> f64 {
+        let chords = |ph: &Phantom| -> Vec<(f64, f64, f64)> {
+            ph.ellipsoids
+                .iter()
+                .filter_map(|e| e.chord_interval(p, d).map(|(a, b)| (a, b, e.density)))
+                .collect()
+        };
+        let (activity, attenuation) = (chords(self), chords(mu));
+        if activity.is_empty() {
+            return 0.0;
+        }
+        let mut ends: Vec<f64> = activity
+            .iter()
+            .chain(&attenuation)
+            .flat_map(|&(a, b, _)| [a, b])
+            .collect();
+        ends.sort_by(f64::total_cmp);
+        let density_at = |chords: &[(f64, f64, f64)], t: f64| -> f64 {
+            chords
+                .iter()
+                .filter(|&&(a, b, _)| a <= t && t <= b)
+                .map(|&(_, _, rho)| rho)
+                .sum()
+        };
+        let (mut sum, mut transmission) = (0.0, 1.0);
+        // From the detector (largest t) inwards.
+        for w in ends.windows(2).rev() {
+            let length = w[1] - w[0];
+            if length <= 0.0 {
+                continue;
+            }
+            let mid = 0.5 * (w[0] + w[1]);
+            let (f, m) = (density_at(&activity, mid), density_at(&attenuation, mid));
+            let kept = (-m * length).exp();
+            // (1 - e^(-mL)) / m, with its limit L as m -> 0.
+            let path = if m * length > 1e-12 {
+                -(-m * length).exp_m1() / m
+            } else {
+                length
+            };
+            sum += f * transmission * path;
+            transmission *= kept;
+        }
+        sum
+    }
+
+    /// Exact attenuated projections `[M][Nv][Nu]` of the activity `self`
+    /// through the attenuation `mu` in `geometry`, each datum the mean of
+    /// `r x r` rays through its pixel (as [`Phantom::project_supersampled`]).
+    pub fn project_attenuated(&self, mu: &Phantom, geometry: &ParallelBeam, r: u32) -> Vec<f64> {
+        self.project_rays(geometry, r, |p, d| self.attenuated_line_integral(mu, p, d))
+    }
+
     /// Exact projections `[M][Nv][Nu]` of the phantom in `geometry`.
     pub fn project(&self, geometry: &ParallelBeam) -> Vec<f64> {
         self.project_supersampled(geometry, 1)
@@ -284,6 +360,17 @@ impl Phantom {
     /// Projections where each datum is the mean of `r x r` exact line
     /// integrals through the pixel, at offsets `((i + 1/2)/r - 1/2)` pitches.
     pub fn project_supersampled(&self, geometry: &ParallelBeam, r: u32) -> Vec<f64> {
+        self.project_rays(geometry, r, |p, d| self.line_integral(p, d))
+    }
+
+    /// `ray(p, d)` for the r x r rays of every pixel (photons along `d`,
+    /// from `p` on the plane through the axis), averaged per pixel.
+    fn project_rays(
+        &self,
+        geometry: &ParallelBeam,
+        r: u32,
+        ray: impl Fn([f64; 3], [f64; 3]) -> f64,
+    ) -> Vec<f64> {
         let r = r.max(1);
         let offsets: Vec<f64> = (0..r)
             .map(|i| (f64::from(i) + 0.5) / f64::from(r) - 0.5)
@@ -301,7 +388,7 @@ impl Phantom {
                         let v = geometry.v(b) + ov * dv;
                         for ou in &offsets {
                             let u = geometry.u(a) + ou * du;
-                            sum += self.line_integral([u * c, u * s, v], d);
+                            sum += ray([u * c, u * s, v], d);
                         }
                     }
                     out.push(sum * weight);

@@ -773,3 +773,110 @@ fn vkem_project_gives_n_a_mu_l_plus_b_on_a_scans_geometry() {
         "{stderr}"
     );
 }
+
+/// `vkem simulate --mu-phantom --mu-truth --background-fraction` gives the
+/// exact attenuated line integrals of ellipsoids plus the background it
+/// writes; `vkem project` of the point-sampled truth through the sampled
+/// mu, with that background, agrees with them to the lattice's staircase
+/// (2.9% on average over the rays that see the activity; asserted 4%).
+#[test]
+fn exact_attenuated_data_agree_with_the_projection_of_the_sampled_scene() {
+    let dir = scratch("attenuation-simulate");
+    let write = |name: &str, text: &str| {
+        let p = dir.join(name);
+        std::fs::write(&p, text).unwrap();
+        p
+    };
+    // An off-centre hot ball in a water ball, and a denser ball of mu.
+    let activity = write(
+        "activity.txt",
+        "0.6 0.6 0.6 0 0 0 0 1\n0.2 0.2 0.2 0.25 0.1 0 0 2\n",
+    );
+    let mu = write(
+        "mu.txt",
+        "0.7 0.7 0.7 0 0 0 0 1.5\n0.15 0.15 0.15 -0.3 0 0 0 1.0\n",
+    );
+    let scan = dir.join("scan");
+    let out = vkem_command()
+        .args(["simulate", "-o"])
+        .arg(&scan)
+        .arg("--phantom")
+        .arg(&activity)
+        .arg("--mu-phantom")
+        .arg(&mu)
+        .args([
+            "--detector",
+            "40,20",
+            "--angles",
+            "12",
+            "--background-fraction",
+            "0.1",
+        ])
+        .args(["--shape", "20,40,40", "--rays-per-pixel", "3"])
+        .arg("--truth")
+        .arg(dir.join("truth"))
+        .arg("--mu-truth")
+        .arg(dir.join("mu"))
+        .output()
+        .unwrap();
+    check_run("simulate", &out);
+    let projected = dir.join("projected");
+    let out = vkem_command()
+        .arg("project")
+        .arg(dir.join("truth"))
+        .arg("-o")
+        .arg(&projected)
+        .arg("--like")
+        .arg(&scan)
+        .arg("--attenuation")
+        .arg(dir.join("mu"))
+        .arg("--background")
+        .arg(dir.join("scan-background"))
+        .args(["--rays-per-pixel", "3"])
+        .output()
+        .unwrap();
+    check_run("project", &out);
+    let read = |p: &std::path::Path| {
+        vkem::io::read_projections_with(p, vkem::io::NegativeData::Reject)
+            .unwrap()
+            .1
+    };
+    let (exact, model) = (read(&scan), read(&projected));
+    let peak = exact.iter().copied().fold(0.0f32, f32::max);
+    let (mut sum, mut n) = (0.0f64, 0);
+    for (e, m) in exact.iter().zip(&model) {
+        if *e > 0.3 * peak {
+            sum += f64::from((e - m).abs() / e);
+            n += 1;
+        }
+    }
+    let mean = sum / f64::from(n);
+    eprintln!(
+        "exact attenuated data against the sampled scene's projection: {mean:.4} over {n} rays"
+    );
+    assert!(
+        n > 100 && mean <= 0.04,
+        "mean relative difference {mean:.4} over {n} rays"
+    );
+    // Without the attenuation the projection is far off: the test sees it.
+    let plain = dir.join("plain");
+    let out = vkem_command()
+        .arg("project")
+        .arg(dir.join("truth"))
+        .arg("-o")
+        .arg(&plain)
+        .arg("--like")
+        .arg(&scan)
+        .output()
+        .unwrap();
+    check_run("project plain", &out);
+    let plain = read(&plain);
+    let off: f64 = exact
+        .iter()
+        .zip(&plain)
+        .filter(|(e, _)| **e > 0.3 * peak)
+        .map(|(e, p)| f64::from((e - p).abs() / e))
+        .sum::<f64>()
+        / f64::from(n);
+    assert!(off > 0.3, "the plain projection is only {off:.3} off");
+}

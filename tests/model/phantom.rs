@@ -110,3 +110,103 @@ fn supersampled_projection_is_the_mean_of_its_rays() {
     assert!((r2[1] - sum / 4.0).abs() < 1e-14);
     assert_eq!(phantom.project_supersampled(&g, 1), phantom.project(&g));
 }
+
+/// The attenuated line integral of activity `f` through `mu`, brute force:
+/// a midpoint sum along |t| <= 2 in 200 000 steps, the transmission to the
+/// detector (t -> +inf) accumulated on the way, from `contains` alone.
+fn brute_force_attenuated(f: &Phantom, mu: &Phantom, p: [f64; 3], d: [f64; 3]) -> f64 {
+    let density = |ph: &Phantom, t: f64| -> f64 {
+        let x = [p[0] + t * d[0], p[1] + t * d[1], p[2] + t * d[2]];
+        ph.ellipsoids
+            .iter()
+            .filter(|e| e.contains(x))
+            .map(|e| e.density)
+            .sum()
+    };
+    let n = 200_000;
+    let h = 4.0 / n as f64;
+    let (mut sum, mut line) = (0.0, 0.0);
+    for i in (0..n).rev() {
+        let t = -2.0 + (i as f64 + 0.5) * h;
+        let m = density(mu, t);
+        // The transmission from the step's midpoint onwards.
+        sum += density(f, t) * (-(line + 0.5 * m * h)).exp() * h;
+        line += m * h;
+    }
+    sum
+}
+
+fn sphere(radius: f64, centre: [f64; 3], density: f64) -> Ellipsoid {
+    Ellipsoid {
+        semi_axes: [radius; 3],
+        centre,
+        phi_degrees: 0.0,
+        density,
+    }
+}
+
+/// A uniform sphere of activity f0 and attenuation mu: every ray at
+/// distance s from its centre gives f0 (1 - exp(-mu L)) / mu, L = 2
+/// sqrt(R^2 - s^2), the cylinder's formula on the chord; mu = 0 gives the
+/// plain line integral.
+#[test]
+fn an_attenuating_sphere_gives_the_analytic_profile() {
+    let (f0, mu0, r) = (2.0, 1.5, 0.7);
+    let activity = Phantom::single(sphere(r, [0.0; 3], f0));
+    let water = Phantom::single(sphere(r, [0.0; 3], mu0));
+    let air = Phantom::single(sphere(r, [0.0; 3], 0.0));
+    let mut rng = Rng::new(3);
+    for _ in 0..200 {
+        let theta = 2.0 * std::f64::consts::PI * rng.uniform();
+        let (u, v) = (1.4 * rng.uniform() - 0.7, 0.6 * rng.uniform() - 0.3);
+        let (s, c) = theta.sin_cos();
+        let (p, d) = ([u * c, u * s, v], [-s, c, 0.0]);
+        let chord = 2.0 * (r * r - u * u - v * v).max(0.0).sqrt();
+        let want = f0 * (1.0 - (-mu0 * chord).exp()) / mu0;
+        let got = activity.attenuated_line_integral(&water, p, d);
+        assert!(
+            (got - want).abs() <= 1e-12 * want.max(1.0),
+            "{got} vs {want}"
+        );
+        let plain = activity.attenuated_line_integral(&air, p, d);
+        assert!((plain - activity.line_integral(p, d)).abs() <= 1e-12);
+    }
+}
+
+/// Overlapping, nested and disjoint ellipsoids of activity and mu (the
+/// Shepp-Logan head as activity, three tilted bodies as mu) against brute
+/// force along random rays.
+#[test]
+fn attenuated_line_integrals_match_brute_force() {
+    let activity = Phantom::shepp_logan();
+    let mu = Phantom {
+        ellipsoids: vec![
+            Ellipsoid {
+                semi_axes: [0.8, 0.9, 0.9],
+                centre: [0.0, 0.0, 0.0],
+                phi_degrees: 10.0,
+                density: 1.2,
+            },
+            Ellipsoid {
+                semi_axes: [0.2, 0.35, 0.5],
+                centre: [0.3, -0.2, 0.1],
+                phi_degrees: -30.0,
+                density: 1.8,
+            },
+            sphere(0.15, [-0.5, 0.4, 0.0], 0.4),
+        ],
+    };
+    let mut rng = Rng::new(11);
+    for _ in 0..20 {
+        let theta = 2.0 * std::f64::consts::PI * rng.uniform();
+        let (u, v) = (1.6 * rng.uniform() - 0.8, 1.2 * rng.uniform() - 0.6);
+        let (s, c) = theta.sin_cos();
+        let (p, d) = ([u * c, u * s, v], [-s, c, 0.0]);
+        let got = activity.attenuated_line_integral(&mu, p, d);
+        let want = brute_force_attenuated(&activity, &mu, p, d);
+        assert!(
+            (got - want).abs() <= 1e-4 * want.abs().max(1e-2),
+            "{got} vs {want}"
+        );
+    }
+}
