@@ -346,3 +346,74 @@ fn two_workers_share_the_queue_and_give_the_same_volumes() {
         );
     }
 }
+
+/// Scans with their own attenuation maps in one batch: a scan whose map
+/// differs gets its own engine and its own cached sensitivity (the maps'
+/// checksums are part of both keys), one with the same map reuses the
+/// engine, and every volume equals its own `vkem reconstruct` bit for bit.
+#[test]
+fn scans_with_other_attenuation_maps_share_nothing_they_should_not() {
+    let dir = scratch("batch-attenuation");
+    let inputs = scans(&dir, 3);
+    let grid = vkem::model::lattice::Lattice {
+        kind: vkem::model::lattice::LatticeKind::Cc,
+        dims: [4, 4, 4],
+        spacing: 0.5,
+        origin: [-0.75, -0.75, -0.75],
+    };
+    let map = |name: &str, mu: f32| {
+        let p = dir.join(name);
+        vkem::io::write_volume(&p, &grid, &vec![mu; grid.len()], name, None).unwrap();
+        p.file_name().unwrap().to_str().unwrap().to_string()
+    };
+    let (water, bone) = (map("water", 1.5), map("bone", 3.0));
+    let maps = [&water, &bone, &bone];
+    let manifest = serde_json::json!({
+        "options": {"iterations": 2},
+        "scans": inputs.iter().zip(maps).map(|(p, m)| serde_json::json!({
+            "input": p.file_name().unwrap().to_str().unwrap(),
+            "output": format!("out/{}", p.file_name().unwrap().to_str().unwrap()),
+            "options": {"attenuation": dir.join(m).display().to_string()},
+        })).collect::<Vec<_>>(),
+    });
+    let path = dir.join("manifest.json");
+    std::fs::write(&path, manifest.to_string()).unwrap();
+    let m = path.to_str().unwrap();
+    check("batch", &batch(&[m], &dir));
+    let s = summary(&dir.join("batch-summary.json"));
+    assert_eq!(
+        field(&s, "setup"),
+        [&Value::from("built"), &"built".into(), &"reused".into()]
+    );
+    for (input, map) in inputs.iter().zip(maps) {
+        let stem = input.file_name().unwrap().to_str().unwrap();
+        let single = dir.join(format!("single-{stem}"));
+        let out = vkem()
+            .arg("reconstruct")
+            .arg(input)
+            .arg("-o")
+            .arg(&single)
+            .args(["--iterations", "2", "--validate", "--attenuation"])
+            .arg(dir.join(map))
+            .output()
+            .unwrap();
+        check("reconstruct", &out);
+        let batched = bytes(&dir.join("out").join(stem).with_extension("raw"));
+        assert!(
+            batched == bytes(&single.with_extension("raw")),
+            "{stem}: batch differs"
+        );
+    }
+    // Again from the cache: each map finds its own sensitivity.
+    check("batch from the cache", &batch(&[m, "--redo"], &dir));
+    let s = summary(&dir.join("batch-summary.json"));
+    assert_eq!(
+        field(&s, "setup"),
+        [&Value::from("cached"), &"cached".into(), &"reused".into()]
+    );
+    for input in &inputs {
+        let stem = input.file_name().unwrap().to_str().unwrap();
+        let batched = bytes(&dir.join("out").join(stem).with_extension("raw"));
+        assert!(batched == bytes(&dir.join(format!("single-{stem}")).with_extension("raw")));
+    }
+}
