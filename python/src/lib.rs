@@ -534,15 +534,7 @@ fn attenuation_on(
     let [nx, ny, nz] = grid.dims;
     let shape = [nz as usize, ny as usize, nx as usize];
     let values = values_of(py, &array, "attenuation", &shape)?.to_vec();
-    if let Some((i, v)) = values
-        .iter()
-        .enumerate()
-        .find(|(_, v)| !v.is_finite() || **v < 0.0)
-    {
-        return Err(PyValueError::new_err(format!(
-            "attenuation: value {v} at index {i} is negative or not finite"
-        )));
-    }
+    vkem::io::check_non_negative("attenuation", &values).map_err(py_error)?;
     vkem::model::attenuation::resample_onto(&grid, &values, lattice)
         .map_err(|e| PyValueError::new_err(format!("attenuation: {e:#}")))
 }
@@ -697,15 +689,7 @@ impl Projector {
             Some(n) => {
                 let shape = projection_shape(&sampling.geometry);
                 let values = values_of(py, n, "factors", &shape)?.to_vec();
-                if let Some((i, v)) = values
-                    .iter()
-                    .enumerate()
-                    .find(|(_, v)| !v.is_finite() || **v < 0.0)
-                {
-                    return Err(PyValueError::new_err(format!(
-                        "factors: value {v} at index {i} is negative or not finite"
-                    )));
-                }
+                vkem::io::check_non_negative("factors", &values).map_err(py_error)?;
                 Some(values)
             }
             None => None,

@@ -8,7 +8,7 @@ use super::simulate::DetectorArgs;
 use crate::engine::{Engine, EngineOptions};
 use crate::job::options::{check_validation, open_device, DeviceArgs};
 use crate::model::geometry::Sampling;
-use anyhow::{bail, ensure, Result};
+use anyhow::{ensure, Result};
 use clap::Args;
 use std::path::{Path, PathBuf};
 
@@ -54,15 +54,6 @@ pub struct ProjectArgs {
     pub device: DeviceArgs,
 }
 
-/// The input files of a path as given (NAME, NAME.raw or NAME.json for
-/// vkem's pairs; the path itself otherwise).
-fn input_files(path: &Path) -> Vec<PathBuf> {
-    match crate::io::input_paths(path) {
-        Ok((raw, json)) => vec![raw, json],
-        Err(_) => vec![path.to_path_buf()],
-    }
-}
-
 pub fn run(args: &ProjectArgs) -> Result<()> {
     let (data, sidecar) = crate::io::output_paths(&args.output);
     crate::io::refuse_existing(&[&data, &sidecar], args.overwrite, "pass --overwrite")?;
@@ -71,21 +62,12 @@ pub fn run(args: &ProjectArgs) -> Result<()> {
         .chain(&args.attenuation)
         .chain(&args.factors)
         .chain(&args.background)
-        .flat_map(|p| input_files(p))
+        .flat_map(|p| crate::io::input_files(p))
         .collect();
     let inputs: Vec<&Path> = inputs.iter().map(PathBuf::as_path).collect();
     crate::io::refuse_overwrite(&inputs, &[&data, &sidecar])?;
     let (lattice, volume) = crate::io::read_volume(&args.volume)?;
-    if let Some((i, v)) = volume
-        .iter()
-        .enumerate()
-        .find(|(_, v)| !v.is_finite() || **v < 0.0)
-    {
-        bail!(
-            "{}: value {v} at index {i} is negative or not finite (an activity is non-negative)",
-            args.volume.display()
-        );
-    }
+    crate::io::check_non_negative(&args.volume.display().to_string(), &volume)?;
     let geometry = match &args.like {
         Some(path) => crate::io::read_projections(path)?.0,
         None => args.detector.geometry()?,
@@ -107,18 +89,10 @@ pub fn run(args: &ProjectArgs) -> Result<()> {
     let say = |text: String| println!("{text}");
     let mu =
         crate::job::reconstruct::read_attenuation(args.attenuation.as_deref(), &lattice, &say)?;
-    let factors = crate::job::reconstruct::read_term(
+    let (factors, background) = crate::job::reconstruct::read_data_terms(
         args.factors.as_deref(),
-        &geometry,
-        "--factors",
-        (1.0, "every factor is 1"),
-        &say,
-    )?;
-    let background = crate::job::reconstruct::read_term(
         args.background.as_deref(),
         &geometry,
-        "--background",
-        (0.0, "0 everywhere"),
         &say,
     )?;
     let device = open_device(&args.device)?;

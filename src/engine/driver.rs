@@ -81,20 +81,7 @@ fn check_term(values: &[f32], n_data: usize, what: &str) -> Result<()> {
         "{what}: {} values, the projections {n_data}",
         values.len()
     );
-    check_counts(values, what)
-}
-
-/// Checks that projection values are finite and non-negative, naming the
-/// first that is not.
-fn check_counts(values: &[f32], what: &str) -> Result<()> {
-    if let Some((i, v)) = values
-        .iter()
-        .enumerate()
-        .find(|(_, v)| !v.is_finite() || **v < 0.0)
-    {
-        bail!("{what}: value {v} at index {i} is negative or not finite");
-    }
-    Ok(())
+    crate::io::check_non_negative(what, values)
 }
 
 impl Engine {
@@ -161,13 +148,7 @@ impl Engine {
             "attenuation map: {} values, the lattice {points}",
             mu.len()
         );
-        if let Some((i, v)) = mu
-            .iter()
-            .enumerate()
-            .find(|(_, v)| !v.is_finite() || **v < 0.0)
-        {
-            bail!("attenuation map: value {v} at lattice point {i} is negative or not finite");
-        }
+        crate::io::check_non_negative("attenuation map", mu)?;
         self.upload(Resource::Attenuation, mu)?;
         let ops = self.dispatches.transmission_ops();
         self.run(&ops, "transmission table")?;
@@ -353,7 +334,7 @@ impl Engine {
             settings.policy == CorrectionPolicy::default(),
             "the correction policy is built into the pipelines; only the default is supported"
         );
-        check_counts(measured, "measured projections")?;
+        crate::io::check_non_negative("measured projections", measured)?;
         // The data and the estimate are held divided by a power of two near
         // the data's mean: every f32 operation commutes with it exactly, so
         // the iterates are those of the data as given, but the model floor

@@ -122,6 +122,16 @@ pub fn input_paths(path: &Path) -> Result<(PathBuf, PathBuf)> {
     Ok((data_location(&json_path, &map)?.0, json_path))
 }
 
+/// The files an input path stands for, to keep outputs off them: a vkem
+/// pair's data file and sidecar, else the path itself (a viewer's file, a
+/// TIFF stack).
+pub fn input_files(path: &Path) -> Vec<PathBuf> {
+    match input_paths(path) {
+        Ok((raw, json)) => vec![raw, json],
+        Err(_) => vec![path.to_path_buf()],
+    }
+}
+
 /// `(NAME.raw, NAME.json)` for a path given as NAME, NAME.raw or NAME.json.
 pub fn pair_paths(path: &Path) -> (PathBuf, PathBuf) {
     (sibling(path, ".raw"), sibling(path, ".json"))
@@ -305,6 +315,19 @@ pub fn check_finite_values(what: &str, data: &[f32]) -> Result<()> {
             "{what}: {bad} values are NaN or infinite; the first is {} at index {first}",
             data[first]
         );
+    }
+    Ok(())
+}
+
+/// Refuses a value that is negative or not finite (a data model's term,
+/// an attenuation map, an activity), naming `what`, the first and its index.
+pub fn check_non_negative(what: &str, values: &[f32]) -> Result<()> {
+    if let Some((i, v)) = values
+        .iter()
+        .enumerate()
+        .find(|(_, v)| !v.is_finite() || **v < 0.0)
+    {
+        bail!("{what}: value {v} at index {i} is negative or not finite");
     }
     Ok(())
 }

@@ -149,7 +149,7 @@ pub fn cylinder_mask(
 /// folder with the data's shape, finite and non-negative. A term that is
 /// `plain` everywhere (1 for factors, 0 for a background) is the plain
 /// model, run as it (bit for bit): `None`, with `note` said.
-pub(crate) fn read_term(
+fn read_term(
     path: Option<&Path>,
     geometry: &crate::model::geometry::ParallelBeam,
     what: &str,
@@ -180,21 +180,41 @@ pub(crate) fn read_term(
         want[1],
         want[2]
     );
-    if let Some((i, v)) = values
-        .iter()
-        .enumerate()
-        .find(|(_, v)| !v.is_finite() || **v < 0.0)
-    {
-        bail!(
-            "{what} {}: value {v} at index {i} is negative or not finite",
-            path.display()
-        );
-    }
+    crate::io::check_non_negative(&format!("{what} {}", path.display()), &values)?;
     if values.iter().all(|&v| v == plain) {
         say(format!("{what} {}: {note}", path.display()));
         return Ok(None);
     }
     Ok(Some(values))
+}
+
+/// The per-ray factors (`--factors`) and the background (`--background`)
+/// of the data model, each as [`read_term`] reads it.
+pub(crate) type DataTerms = (Option<Vec<f32>>, Option<Vec<f32>>);
+
+/// `--factors` and `--background` (see [`DataTerms`]).
+pub(crate) fn read_data_terms(
+    factors: Option<&Path>,
+    background: Option<&Path>,
+    geometry: &crate::model::geometry::ParallelBeam,
+    say: &dyn Fn(String),
+) -> Result<DataTerms> {
+    Ok((
+        read_term(
+            factors,
+            geometry,
+            "--factors",
+            (1.0, "every factor is 1"),
+            say,
+        )?,
+        read_term(
+            background,
+            geometry,
+            "--background",
+            (0.0, "0 everywhere"),
+            say,
+        )?,
+    ))
 }
 
 /// The attenuation map (`--attenuation`), if given: a volume on a CC grid
@@ -212,13 +232,7 @@ pub(crate) fn read_attenuation(
     let name = path.display();
     let (grid, values) =
         crate::io::read_volume(path).map_err(|e| anyhow::anyhow!("--attenuation {name}: {e:#}"))?;
-    if let Some((i, v)) = values
-        .iter()
-        .enumerate()
-        .find(|(_, v)| !v.is_finite() || **v < 0.0)
-    {
-        bail!("--attenuation {name}: value {v} at index {i} is negative or not finite");
-    }
+    crate::io::check_non_negative(&format!("--attenuation {name}"), &values)?;
     let mu = crate::model::attenuation::resample_onto(&grid, &values, lattice)
         .map_err(|e| anyhow::anyhow!("--attenuation {name}: {e:#}"))?;
     if mu.iter().all(|&v| v == 0.0) {
@@ -473,18 +487,13 @@ impl Reconstructor {
             ));
         }
         // The data model's files are inputs too: no output may replace them.
-        let mut term_files: Vec<PathBuf> = Vec::new();
-        for path in args
+        let term_files: Vec<PathBuf> = args
             .background
             .iter()
             .chain(&args.factors)
             .chain(&args.attenuation)
-        {
-            match crate::io::input_paths(path) {
-                Ok((raw, json)) => term_files.extend([raw, json]),
-                Err(_) => term_files.push(path.clone()),
-            }
-        }
+            .flat_map(|p| crate::io::input_files(p))
+            .collect();
         let mut inputs: Vec<&Path> = scan.files.iter().map(PathBuf::as_path).collect();
         inputs.extend(term_files.iter().map(PathBuf::as_path));
         let mut outputs: Vec<&Path> = vec![&pair_data, &pair_sidecar];
@@ -539,18 +548,10 @@ impl Reconstructor {
             None => None,
         };
         // The data model's terms (DESIGN section 12).
-        let factors = read_term(
+        let (factors, background) = read_data_terms(
             args.factors.as_deref(),
-            &sampling.geometry,
-            "--factors",
-            (1.0, "every factor is 1"),
-            &say,
-        )?;
-        let background = read_term(
             args.background.as_deref(),
             &sampling.geometry,
-            "--background",
-            (0.0, "0 everywhere"),
             &say,
         )?;
         let attenuation = read_attenuation(args.attenuation.as_deref(), &lattice, &say)?;

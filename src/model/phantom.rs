@@ -35,15 +35,19 @@ impl Ellipsoid {
         q.length_squared() <= 1.0
     }
 
-    /// The parameters `[t0, t1]` of the line `p + t d` inside the
-    /// ellipsoid, if it meets it.
-    pub fn chord_interval(&self, p: [f64; 3], d: [f64; 3]) -> Option<(f64, f64)> {
+    /// `(a, b, c)` of the quadratic `a t^2 + b t + c = 0` whose roots are
+    /// where the line `p + t d` meets the ellipsoid (in its unit frame).
+    fn line_quadratic(&self, p: [f64; 3], d: [f64; 3]) -> (f64, f64, f64) {
         let m = self.unit_frame();
         let pp = m * (DVec3::from(p) - DVec3::from(self.centre));
         let dd = m * DVec3::from(d);
-        let a = dd.dot(dd);
-        let b = 2.0 * pp.dot(dd);
-        let c = pp.dot(pp) - 1.0;
+        (dd.dot(dd), 2.0 * pp.dot(dd), pp.dot(pp) - 1.0)
+    }
+
+    /// The parameters `[t0, t1]` of the line `p + t d` inside the
+    /// ellipsoid, if it meets it.
+    pub fn chord_interval(&self, p: [f64; 3], d: [f64; 3]) -> Option<(f64, f64)> {
+        let (a, b, c) = self.line_quadratic(p, d);
         let disc = b * b - 4.0 * a * c;
         (disc > 0.0).then(|| {
             let root = disc.sqrt();
@@ -53,12 +57,7 @@ impl Ellipsoid {
 
     /// Length of the chord of the line `p + t d` (`|d| = 1`) through the ellipsoid.
     pub fn chord_length(&self, p: [f64; 3], d: [f64; 3]) -> f64 {
-        let m = self.unit_frame();
-        let pp = m * (DVec3::from(p) - DVec3::from(self.centre));
-        let dd = m * DVec3::from(d);
-        let a = dd.dot(dd);
-        let b = 2.0 * pp.dot(dd);
-        let c = pp.dot(pp) - 1.0;
+        let (a, b, c) = self.line_quadratic(p, d);
         (b * b - 4.0 * a * c).max(0.0).sqrt() / a
     }
 }

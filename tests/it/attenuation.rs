@@ -24,6 +24,18 @@ fn attenuated(options: EngineOptions) -> EngineOptions {
     }
 }
 
+/// An engine of the attenuated pair with the map `mu` set.
+fn attenuated_engine(
+    device: &std::sync::Arc<vkem::vk::Device>,
+    sampling: Sampling,
+    mu: &[f32],
+) -> Engine {
+    let mut engine =
+        Engine::with_options(device, sampling, attenuated(Default::default())).unwrap();
+    engine.set_attenuation(mu).unwrap();
+    engine
+}
+
 /// A map with structure: a disc of `mu` in a lower background, per point.
 fn mu_map(sampling: &Sampling, mu: f32, seed: u64) -> Vec<f32> {
     let lattice = &sampling.lattice;
@@ -87,10 +99,7 @@ fn a_point_source_is_seen_through_exp_minus_mu_l() {
         };
         let sampling = Sampling::new(geometry, lattice.clone(), 0.05).unwrap();
         let mu = 1.5f32;
-        let mut engine =
-            Engine::with_options(&device, sampling.clone(), attenuated(Default::default()))
-                .unwrap();
-        engine.set_attenuation(&vec![mu; lattice.len()]).unwrap();
+        let mut engine = attenuated_engine(&device, sampling.clone(), &vec![mu; lattice.len()]);
         let table = engine.transmission().unwrap();
         let points = lattice.len();
         let inv = (1.0 / lattice.spacing) as f32;
@@ -236,10 +245,7 @@ fn the_uniform_cylinder_projects_to_its_analytic_profile() {
             .iter()
             .map(|&i| if i { mu as f32 } else { 0.0 })
             .collect();
-        let mut engine =
-            Engine::with_options(&device, sampling.clone(), attenuated(Default::default()))
-                .unwrap();
-        engine.set_attenuation(&mu_map).unwrap();
+        let mut engine = attenuated_engine(&device, sampling.clone(), &mu_map);
         let p = engine.forward(&activity).unwrap();
         let g = &sampling.geometry;
         let (mut worst, mut sum, mut n) = (0.0f64, 0.0f64, 0);
@@ -537,9 +543,7 @@ fn attenuation_corrected_mlem_of_a_uniform_cylinder_is_flat() {
         }
         sum / n as f64
     };
-    let mut corrected =
-        Engine::with_options(&device, sampling.clone(), attenuated(Default::default())).unwrap();
-    corrected.set_attenuation(&mu_map).unwrap();
+    let mut corrected = attenuated_engine(&device, sampling.clone(), &mu_map);
     let with = corrected
         .reconstruct(&y, &settings, |_, _| {})
         .unwrap()
@@ -580,27 +584,9 @@ fn attenuation_corrected_mlem_of_a_uniform_cylinder_is_flat() {
 #[test]
 fn the_cli_reads_an_attenuation_map_on_its_own_grid() {
     let dir = scratch("attenuation-cli");
-    let scan = dir.join("scan");
-    let out = vkem_command()
-        .args(["simulate", "-o"])
-        .arg(&scan)
-        .args(["--detector", "10,10", "--angles", "6"])
-        .output()
-        .unwrap();
-    check_run("simulate", &out);
-    let reconstruct = |name: &str, extra: &[&std::ffi::OsStr]| {
-        let o = dir.join(name);
-        let out = vkem_command()
-            .arg("reconstruct")
-            .arg(&scan)
-            .arg("-o")
-            .arg(&o)
-            .args(["--iterations", "3", "--validate"])
-            .args(extra)
-            .output()
-            .unwrap();
-        (o, out)
-    };
+    let scan = simulated_scan(&dir, &["--detector", "10,10", "--angles", "6"]);
+    let reconstruct =
+        |name: &str, extra: &[&std::ffi::OsStr]| reconstruct_three(&scan, &dir, name, extra);
     let (plain, out) = reconstruct("plain", &[]);
     check_run("plain", &out);
     let (lattice, plain) = vkem::io::read_volume(&plain).unwrap();
@@ -634,9 +620,7 @@ fn the_cli_reads_an_attenuation_map_on_its_own_grid() {
     .with_model(Model::Chord)
     .unwrap();
     let device = device();
-    let mut engine =
-        Engine::with_options(&device, sampling, attenuated(Default::default())).unwrap();
-    engine.set_attenuation(&mu).unwrap();
+    let mut engine = attenuated_engine(&device, sampling, &mu);
     let settings = MlemSettings {
         iterations: 3,
         ..Default::default()
@@ -689,14 +673,7 @@ fn the_cli_reads_an_attenuation_map_on_its_own_grid() {
 #[test]
 fn vkem_project_gives_n_a_mu_l_plus_b_on_a_scans_geometry() {
     let dir = scratch("attenuation-project");
-    let scan = dir.join("scan");
-    let out = vkem_command()
-        .args(["simulate", "-o"])
-        .arg(&scan)
-        .args(["--detector", "12,8", "--angles", "5"])
-        .output()
-        .unwrap();
-    check_run("simulate", &out);
+    let scan = simulated_scan(&dir, &["--detector", "12,8", "--angles", "5"]);
     let (geometry, y, _) =
         vkem::io::read_projections_with(&scan, vkem::io::NegativeData::Reject).unwrap();
     let lattice = Lattice::for_box(LatticeKind::Bcc, 2.0, 1.2, 0.21).unwrap();
@@ -746,9 +723,7 @@ fn vkem_project_gives_n_a_mu_l_plus_b_on_a_scans_geometry() {
         vkem::io::read_projections_with(&projected, vkem::io::NegativeData::Reject).unwrap();
     assert_eq!(g, geometry);
     let device = device();
-    let mut engine =
-        Engine::with_options(&device, sampling, attenuated(Default::default())).unwrap();
-    engine.set_attenuation(&mu).unwrap();
+    let mut engine = attenuated_engine(&device, sampling, &mu);
     let p = engine.forward(&volume).unwrap();
     let want: Vec<f32> = (0..p.len()).map(|i| n[i] * p[i] + b[i]).collect();
     assert_eq!(got, want);

@@ -207,3 +207,38 @@ pub fn check_run(what: &str, out: &std::process::Output) {
         String::from_utf8_lossy(&out.stderr)
     );
 }
+
+/// `vkem simulate -o DIR/scan` with `args` (a small scan for the CLI
+/// tests); fails the test if it fails.
+pub fn simulated_scan(dir: &std::path::Path, args: &[&str]) -> std::path::PathBuf {
+    let scan = dir.join("scan");
+    let out = vkem_command()
+        .args(["simulate", "-o"])
+        .arg(&scan)
+        .args(args)
+        .output()
+        .unwrap();
+    check_run("simulate", &out);
+    scan
+}
+
+/// `vkem reconstruct SCAN -o DIR/NAME --iterations 3 --validate EXTRA`:
+/// the output's path and the process's result.
+pub fn reconstruct_three(
+    scan: &std::path::Path,
+    dir: &std::path::Path,
+    name: &str,
+    extra: &[&std::ffi::OsStr],
+) -> (std::path::PathBuf, std::process::Output) {
+    let o = dir.join(name);
+    let out = vkem_command()
+        .arg("reconstruct")
+        .arg(scan)
+        .arg("-o")
+        .arg(&o)
+        .args(["--iterations", "3", "--validate"])
+        .args(extra)
+        .output()
+        .unwrap();
+    (o, out)
+}

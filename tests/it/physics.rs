@@ -243,14 +243,7 @@ fn scaled_factors_scale_the_estimate_inversely() {
 #[test]
 fn the_cli_reads_factors_and_background_files() {
     let dir = scratch("physics-cli");
-    let scan = dir.join("scan");
-    let out = vkem_command()
-        .args(["simulate", "-o"])
-        .arg(&scan)
-        .args(["--detector", "10,10", "--angles", "6"])
-        .output()
-        .unwrap();
-    check_run("simulate", &out);
+    let scan = simulated_scan(&dir, &["--detector", "10,10", "--angles", "6"]);
     let (geometry, y, _) =
         vkem::io::read_projections_with(&scan, vkem::io::NegativeData::Reject).unwrap();
     let term = |name: &str, value: f32| {
@@ -259,19 +252,8 @@ fn the_cli_reads_factors_and_background_files() {
         p
     };
     let (twos, ones, zeros) = (term("twos", 2.0), term("ones", 1.0), term("zeros", 0.0));
-    let reconstruct = |name: &str, extra: &[&std::ffi::OsStr]| {
-        let o = dir.join(name);
-        let out = vkem_command()
-            .arg("reconstruct")
-            .arg(&scan)
-            .arg("-o")
-            .arg(&o)
-            .args(["--iterations", "3", "--validate"])
-            .args(extra)
-            .output()
-            .unwrap();
-        (o, out)
-    };
+    let reconstruct =
+        |name: &str, extra: &[&std::ffi::OsStr]| reconstruct_three(&scan, &dir, name, extra);
     let read = |o: &std::path::Path| vkem::io::read_volume(o).unwrap().1;
     let (plain, out) = reconstruct("plain", &[]);
     check_run("plain", &out);
