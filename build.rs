@@ -62,45 +62,64 @@ fn variants() -> Vec<Variant> {
     let mut out = Vec::new();
     for row in PASSES {
         // (pass expression, name suffix, defines) of each instance.
-        let instances: Vec<(String, String, Vec<String>)> = match row.instances {
-            Instances::One => vec![(format!("Pass::{}", row.pass), String::new(), vec![])],
-            Instances::PrefilterAxes(targets) => targets
-                .iter()
-                .flat_map(|target| {
-                    let t = TARGETS.iter().position(|x| x == target).unwrap();
-                    (0..3).map(move |axis| {
-                        (
-                            format!("Pass::Prefilter(PrefilterTarget::{target}, {axis})"),
-                            format!("_{}_{}", upper_snake(target), ["X", "Y", "Z"][axis]),
-                            vec![
-                                format!("PREFILTER_TARGET={t}"),
-                                format!("PREFILTER_AXIS={axis}"),
-                            ],
-                        )
+        let instances_of = |lattice: Option<&str>| -> Vec<(String, String, Vec<String>)> {
+            match row.instances {
+                Instances::One => vec![(format!("Pass::{}", row.pass), String::new(), vec![])],
+                Instances::PrefilterAxes(targets) => targets
+                    .iter()
+                    .flat_map(|target| {
+                        let t = TARGETS.iter().position(|x| x == target).unwrap();
+                        (0..3).map(move |axis| {
+                            (
+                                format!("Pass::Prefilter(PrefilterTarget::{target}, {axis})"),
+                                format!("_{}_{}", upper_snake(target), ["X", "Y", "Z"][axis]),
+                                vec![
+                                    format!("PREFILTER_TARGET={t}"),
+                                    format!("PREFILTER_AXIS={axis}"),
+                                ],
+                            )
+                        })
                     })
-                })
-                .collect(),
-            Instances::ChebyshevSteps(targets) => targets
-                .iter()
-                .flat_map(|target| {
-                    let t = TARGETS.iter().position(|x| x == target).unwrap();
-                    STEPS.iter().enumerate().map(move |(s, step)| {
-                        (
-                            format!(
+                    .collect(),
+                Instances::ChebyshevSteps(targets) => targets
+                    .iter()
+                    .flat_map(|target| {
+                        let t = TARGETS.iter().position(|x| x == target).unwrap();
+                        STEPS.iter().enumerate().map(move |(s, step)| {
+                            (
+                                format!(
                                 "Pass::Chebyshev(PrefilterTarget::{target}, ChebyshevStep::{step})"
                             ),
-                            format!("_{}_{}", upper_snake(target), upper_snake(step)),
-                            vec![
-                                format!("PREFILTER_TARGET={t}"),
-                                format!("CHEBYSHEV_STEP={s}"),
-                            ],
-                        )
+                                format!("_{}_{}", upper_snake(target), upper_snake(step)),
+                                vec![
+                                    format!("PREFILTER_TARGET={t}"),
+                                    format!("CHEBYSHEV_STEP={s}"),
+                                ],
+                            )
+                        })
                     })
-                })
-                .collect(),
+                    .collect(),
+                Instances::PsfSteps(targets) => {
+                    let steps =
+                        pass_table::psf_steps(lattice.expect("a PSF variant names its lattice"));
+                    targets
+                        .iter()
+                        .flat_map(|target| {
+                            let t = TARGETS.iter().position(|x| x == target).unwrap();
+                            (0..steps).map(move |step| {
+                                (
+                                    format!("Pass::Psf(PrefilterTarget::{target}, {step})"),
+                                    format!("_{}_{step}", upper_snake(target)),
+                                    vec![format!("PSF_TARGET={t}"), format!("PSF_STEP={step}")],
+                                )
+                            })
+                        })
+                        .collect()
+                }
+            }
         };
         for spec in row.variants {
-            for (pass, suffix, instance_defines) in &instances {
+            for (pass, suffix, instance_defines) in &instances_of(spec.lattice) {
                 let mut name = row.name.to_string();
                 if !spec.suffix.is_empty() {
                     name = format!("{name}_{}", spec.suffix);
@@ -212,6 +231,7 @@ fn pass_rs() -> String {
         Instances::One => "",
         Instances::PrefilterAxes(_) => "(PrefilterTarget, u8)",
         Instances::ChebyshevSteps(_) => "(PrefilterTarget, ChebyshevStep)",
+        Instances::PsfSteps(_) => "(PrefilterTarget, u8)",
     };
     let pattern = |row: &PassRow| match row.instances {
         Instances::One => format!("Pass::{}", row.pass),

@@ -16,12 +16,7 @@
 #include "chord.glsl"
 #endif
 
-// With an interpolation prefilter the forward pass reads the coefficients.
-#ifdef FORWARD_FROM_COEFFICIENTS
-layout(set = 0, binding = BINDING_COEFFICIENTS, r32f) uniform readonly image3D volume;
-#else
-layout(set = 0, binding = BINDING_VOLUME, r32f) uniform readonly image3D volume;
-#endif
+#include "projected.glsl"
 layout(set = 0, binding = BINDING_MODEL, r32f) uniform writeonly image3D model;
 layout(set = 0, binding = BINDING_MEASURED, r32f) uniform readonly image3D measured;
 #include "zero_rays.glsl"
@@ -32,7 +27,7 @@ layout(set = 0, binding = BINDING_MEASURED, r32f) uniform readonly image3D measu
 float interpolate(vec3 q, uint k) {
 #if KERNEL_RADIUS == 0
     ivec3 t;
-    return nearest_texel(q, t) ? imageLoad(volume, t).x * transmission(t, k) : 0.0;
+    return nearest_texel(q, t) ? projected_value(t) * transmission(t, k) : 0.0;
 #else
     ivec3 dims = ivec3(g.nx, g.ny, g.nz);
     float acc = 0.0;
@@ -73,7 +68,7 @@ float interpolate(vec3 q, uint k) {
                     ivec3 t = ivec3(c.x, c.y, 2 * c.z + odd);
 #endif
                     if (all(greaterThanEqual(t, ivec3(0))) && all(lessThan(t, dims))) {
-                        acc += kernel_weight(d) * (imageLoad(volume, t).x * transmission(t, k));
+                        acc += kernel_weight(d) * (projected_value(t) * transmission(t, k));
                     }
                 }
             }
@@ -119,7 +114,7 @@ float ray_chord_sum(vec4 e, ChordEntry ce, float u, float v, uint k) {
                 ivec3 t = y_major ? ivec3(n, m, kz) : ivec3(m, n, kz);
                 vec3 x = texel_position(t);
                 float w = cell_chord(e, ce, x, point_u(e, x), kz, u, v);
-                if (w > 0.0) sum += w * (imageLoad(volume, t).x * transmission(t, k));
+                if (w > 0.0) sum += w * (projected_value(t) * transmission(t, k));
             }
         }
     }

@@ -23,7 +23,7 @@
 #define ROW_SLICE slice_of
 #endif
 
-layout(set = 0, binding = BINDING_VOLUME, r32f) uniform readonly image3D volume;
+#include "projected.glsl"
 layout(set = 0, binding = BINDING_MODEL, r32f) uniform writeonly image3D model;
 layout(set = 0, binding = BINDING_MEASURED, r32f) uniform readonly image3D measured;
 #include "zero_rays.glsl"
@@ -46,7 +46,7 @@ int slice_of(float v) {
 
 // The value of lattice point t, weighed by its transmission in view angle.
 float attenuated(ivec3 t, uint angle) {
-    return imageLoad(volume, t).x * transmission(t, angle);
+    return projected_value(t) * transmission(t, angle);
 }
 
 // Adds lattice column `cell`, weighed by w (1 per sample; a chord), to

@@ -176,6 +176,8 @@ pub struct DataTerms {
     pub factors: Option<Vec<f64>>,
     pub background: Option<Vec<f64>>,
     pub transmission: Option<Vec<f64>>,
+    /// An image-space PSF C: the pair is `A C` and `C A^T`.
+    pub psf: Option<crate::model::psf::Psf>,
 }
 
 impl DataTerms {
@@ -255,8 +257,13 @@ pub fn osem_with(
             .expect("subsets");
     let t = terms.transmission.as_deref();
     let all: Vec<usize> = (0..sampling.geometry.angles.len()).collect();
-    let forward = |l: &[f64], angles: &[usize]| forward_angles_with(sampling, l, angles, t);
-    let back = |c: &[f64], angles: &[usize]| back_angles_with(sampling, c, angles, t);
+    let blur = |v: Vec<f64>| match &terms.psf {
+        Some(psf) => psf.apply(&sampling.lattice, &v).expect("PSF"),
+        None => v,
+    };
+    let forward =
+        |l: &[f64], angles: &[usize]| forward_angles_with(sampling, &blur(l.to_vec()), angles, t);
+    let back = |c: &[f64], angles: &[usize]| blur(back_angles_with(sampling, c, angles, t));
     let weights: Vec<f64> = (0..measured.len()).map(|i| terms.n(i)).collect();
     let sens = back(&weights, &all);
     let sens_q: Vec<Vec<f64>> = order.iter().map(|q| back(&weights, q)).collect();

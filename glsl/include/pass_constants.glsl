@@ -61,6 +61,9 @@ layout(push_constant) uniform PassConstants {
     // function is weighed, in each view, by its transmission to the
     // detector (glsl/include/transmission.glsl).
     uint attenuation;
+    // Forward projections: 1 when they sample the PSF-blurred volume C l,
+    // which glsl/psf.comp left in the coefficients' image.
+    uint psf;
 } pc;
 
 #endif

@@ -32,13 +32,14 @@ pub fn default_dir() -> Option<PathBuf> {
 /// version, the device and driver, the problem (geometry, lattice, kernel,
 /// model, rays per pixel, step: the whole `Sampling`) and the options that
 /// change the engine's angle order or gather (back-projector, column
-/// gather, subsets, stored subset sensitivities, opposite-angle pairs).
+/// gather, subsets, stored subset sensitivities, opposite-angle pairs) or
+/// the pair itself (the image-space PSF).
 pub fn sensitivity_key(device: &Device, sampling: &Sampling, options: &EngineOptions) -> String {
     let d = &device.info;
     format!(
         "vkem {}\ndevice {} vendor {:#x} id {:#x} driver {:#x} cache {:02x?}\n\
          back {:?} column_gather {} subsets {} store_subset_sensitivities {} \
-         pair_opposite_angles {}\n{sampling:?}",
+         pair_opposite_angles {} psf {:?}\n{sampling:?}",
         env!("CARGO_PKG_VERSION"),
         d.name,
         d.vendor_id,
@@ -50,6 +51,7 @@ pub fn sensitivity_key(device: &Device, sampling: &Sampling, options: &EngineOpt
         options.subsets,
         options.store_subset_sensitivities,
         options.pair_opposite_angles,
+        options.psf,
     )
 }
 

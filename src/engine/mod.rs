@@ -55,7 +55,7 @@ pub struct Sensitivities {
 }
 
 /// How to build an [`Engine`].
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq)]
 pub struct EngineOptions {
     /// The back-projector paired with the sampling's forward kernel.
     pub back_projector: BackProjector,
@@ -119,6 +119,12 @@ pub struct EngineOptions {
     /// sensitivity is computed. It breaks the opposite-angle mirror, so no
     /// angles are paired.
     pub attenuation: bool,
+    /// An image-space PSF in the pair (DESIGN section 12): the forward
+    /// projection samples `C l` and every gather is followed by `C`, a
+    /// symmetric, sum-keeping Gaussian ([`crate::model::psf`]). `C` mixes
+    /// every point with its neighbours, so the zero-point skip and the
+    /// occupancy clip are off with it; a prefiltered kernel is refused.
+    pub psf: Option<crate::model::psf::Psf>,
 }
 
 impl Default for EngineOptions {
@@ -138,6 +144,7 @@ impl Default for EngineOptions {
             ray_factors: false,
             background: false,
             attenuation: false,
+            psf: None,
         }
     }
 }
@@ -335,8 +342,31 @@ impl Engine {
             options.column_forward,
             limits::loop_budget(&device.info.name),
         );
-        dispatches.skip_zero_points = options.skip_zero_points && !sampling.kernel.prefiltered();
-        dispatches.clip_rays = options.clip_rays_to_occupancy;
+        let psf = match options.psf {
+            Some(psf) => {
+                ensure!(
+                    !sampling.kernel.prefiltered(),
+                    "--psf: the {} kernel's prefilter would filter the volume, not the blurred \
+                     volume; take a kernel without a prefilter with a PSF",
+                    sampling.kernel.name()
+                );
+                Some(psf.weights(&sampling.lattice)?)
+            }
+            None => None,
+        };
+        // The PSF mixes each point into its neighbours: a point at 0 still
+        // takes a blurred gather, and the blurred volume's occupancy is not
+        // the estimate's.
+        dispatches.skip_zero_points =
+            options.skip_zero_points && !sampling.kernel.prefiltered() && psf.is_none();
+        dispatches.clip_rays = options.clip_rays_to_occupancy && psf.is_none();
+        dispatches.psf_steps = match psf {
+            Some(_) => pass_table::psf_steps(match sampling.lattice.kind {
+                crate::model::lattice::LatticeKind::Cc => "Cc",
+                crate::model::lattice::LatticeKind::Bcc => "Bcc",
+            }),
+            None => 0,
+        };
         dispatches.skip_zero_rays =
             options.skip_zero_rays && options.back_projector == BackProjector::Matched;
         dispatches.ray_factors = options.ray_factors;
@@ -358,6 +388,7 @@ impl Engine {
                     ray_factors: options.ray_factors,
                     background: options.background,
                     attenuation: options.attenuation,
+                    psf: psf.as_ref(),
                 };
                 u64::from(sampling.lattice.dims[2]) * u64::from(options.subsets)
                     <= u64::from(device.info.limits.max_image_dimension3_d)
@@ -380,6 +411,7 @@ impl Engine {
             ray_factors: options.ray_factors,
             background: options.background,
             attenuation: options.attenuation,
+            psf: psf.as_ref(),
         };
         resources::check_limits(device, &problem)?;
         let resources = Resources::new(
@@ -388,7 +420,9 @@ impl Engine {
             std::mem::size_of::<PassConstants>() as u32,
             host_volume,
         )?;
-        let pipelines = Pipelines::new(device, &resources.layout, pair)?;
+        let pipelines = Pipelines::new(device, &resources.layout, pair, |pass| {
+            dispatches.dispatches(pass)
+        })?;
         // One before the first iteration of a submit and one after every
         // phase of each (recording::Phase); time_pass needs fewer.
         let stamps = 1 + (slots - 1) * recording::Phase::ALL.len() as u32;

@@ -59,6 +59,19 @@ pub enum Instances {
     /// `Pass::Chebyshev(target, step)` for these targets and every step
     /// (`#define PREFILTER_TARGET` and `CHEBYSHEV_STEP`).
     ChebyshevSteps(&'static [&'static str]),
+    /// `Pass::Psf(target, step)` for these targets and every step of the
+    /// lattice's chain ([`psf_steps`]; `#define PSF_TARGET` and `PSF_STEP`).
+    PsfSteps(&'static [&'static str]),
+}
+
+/// The steps of the image-space PSF on a lattice (a `LatticeKind`
+/// variant): three 1D passes on CC, two chains of three on BCC
+/// (glsl/psf.comp).
+pub const fn psf_steps(lattice: &str) -> u8 {
+    match lattice.as_bytes() {
+        b"Cc" => 3,
+        _ => 6,
+    }
 }
 
 /// `PrefilterTarget` variants, in discriminant order (= `PREFILTER_TARGET`).
@@ -258,24 +271,6 @@ const GATHER: &[VariantRow] = &[
     ),
 ];
 
-/// The voxel-driven back-projector: any kernel, any model.
-const VOXEL: &[VariantRow] = &[
-    VariantRow {
-        suffix: "CC",
-        lattice: Some("Cc"),
-        kernels: None,
-        model: None,
-        defines: &["LATTICE_CC"],
-    },
-    VariantRow {
-        suffix: "BCC",
-        lattice: Some("Bcc"),
-        kernels: None,
-        model: None,
-        defines: &["LATTICE_BCC"],
-    },
-];
-
 /// CC nearest neighbour, both models.
 const CC_NN: &[VariantRow] = &[
     variant("CC_NN", "Cc", NN, SAMPLED, &["LATTICE_CC", "KERNEL_NN"]),
@@ -384,6 +379,25 @@ impl PassRow {
     }
 }
 
+/// Each lattice, any kernel, model and back-projector (the voxel-driven
+/// back-projector, the transmission and the PSF).
+const EACH_LATTICE: &[VariantRow] = &[
+    VariantRow {
+        suffix: "CC",
+        lattice: Some("Cc"),
+        kernels: None,
+        model: None,
+        defines: &["LATTICE_CC"],
+    },
+    VariantRow {
+        suffix: "BCC",
+        lattice: Some("Bcc"),
+        kernels: None,
+        model: None,
+        defines: &["LATTICE_BCC"],
+    },
+];
+
 const GATHERED_RATIOS: &[&str] = &["Ratio", "Backprojection", "Volume", "Transmission"];
 const PREFILTERED_GATHERS: Instances = Instances::PrefilterAxes(&["Backprojection", "Sensitivity"]);
 const CHEBYSHEV_GATHERS: Instances = Instances::ChebyshevSteps(&["Backprojection", "Sensitivity"]);
@@ -438,7 +452,7 @@ pub const PASSES: &[PassRow] = &[
         "backproject_voxel.comp",
         "BACKPROJECT_VOXEL",
         Threads::Points,
-        VOXEL,
+        EACH_LATTICE,
     )
     .reads(GATHERED_RATIOS)
     .writes(&["Backprojection"])
@@ -449,7 +463,7 @@ pub const PASSES: &[PassRow] = &[
         "backproject_voxel.comp",
         "SENSITIVITY_VOXEL",
         Threads::Points,
-        VOXEL,
+        EACH_LATTICE,
     )
     .reads(&["Sensitivity", "Transmission"])
     .writes(&["Sensitivity"])
@@ -550,7 +564,13 @@ pub const PASSES: &[PassRow] = &[
         Threads::RayRowBlocks,
         CC_NN,
     )
-    .reads(&["Volume", "SliceOccupancy", "Measured", "Transmission"])
+    .reads(&[
+        "Volume",
+        "Coefficients",
+        "SliceOccupancy",
+        "Measured",
+        "Transmission",
+    ])
     .writes(&["Model"]),
     // Rows binned into slices are the same for both models.
     row(
@@ -664,10 +684,41 @@ pub const PASSES: &[PassRow] = &[
         "transmission.comp",
         "TRANSMISSION",
         Threads::Points,
-        VOXEL,
+        EACH_LATTICE,
     )
     .reads(&["Attenuation"])
     .writes(&["Transmission"]),
+    // Before the forward projection (into the coefficients' image) and
+    // after every gather, for any pair (C is symmetric).
+    row(
+        "Psf",
+        "One step (0 ..) of the image-space PSF C l.",
+        "psf.comp",
+        "PSF",
+        Threads::Points,
+        EACH_LATTICE,
+    )
+    .reads(&[
+        "Volume",
+        "Backprojection",
+        "Sensitivity",
+        "IterateA",
+        "IterateB",
+        "IterateC",
+    ])
+    .writes(&[
+        "Coefficients",
+        "Backprojection",
+        "Sensitivity",
+        "IterateA",
+        "IterateB",
+        "IterateC",
+    ])
+    .instances(Instances::PsfSteps(&[
+        "Coefficients",
+        "Backprojection",
+        "Sensitivity",
+    ])),
     // The zero-ray skip's log-likelihood needs s = A^T 1 (matched pairs).
     row(
         "ProjectionTotal",

@@ -89,15 +89,19 @@ pub(crate) struct Pipelines {
 }
 
 impl Pipelines {
-    /// Builds the pipeline of every pass of `pair`.
+    /// Builds the pipeline of every pass of `pair` that the problem can
+    /// dispatch (`dispatched`: the PSF's and the transmission's only where
+    /// the problem has them, so that no engine pays for compiling them
+    /// otherwise).
     pub(crate) fn new(
         device: &Arc<Device>,
         layout: &PipelineLayout,
         pair: PairKey,
+        dispatched: impl Fn(Pass) -> bool,
     ) -> Result<Self> {
         let policy = CorrectionPolicy::default();
         let mut by_pass = HashMap::new();
-        for pass in pair.passes() {
+        for pass in pair.passes().into_iter().filter(|&p| dispatched(p)) {
             let variant = pair.variant(pass)?;
             let mut constants: Vec<(u32, [u8; 4])> = Vec::new();
             if pass == Pass::Correction {
@@ -260,7 +264,9 @@ mod tests {
         let problems = undeclared(row, variant.name, &uses, [4, 4, 4]);
         assert!(problems[0].contains("workgroup"), "{problems:?}");
         // Over every variant of the row, each declaration is used; without
-        // the one that reads the coefficients, that read is declared in vain.
+        // the ones that read the volume (all but the prefiltered kernels',
+        // which sample the coefficients only, and no occupancy), those
+        // reads are declared in vain.
         let all: Vec<Vec<(usize, bool, bool)>> = ALL
             .iter()
             .filter(|v| v.row == variant.row)
@@ -276,11 +282,16 @@ mod tests {
         let without: Vec<&[(usize, bool, bool)]> = lists
             .iter()
             .copied()
-            .filter(|u| !u.iter().any(|x| x.0 == Resource::Coefficients as usize))
+            .filter(|u| !u.iter().any(|x| x.0 == Resource::Volume as usize))
             .collect();
+        assert!(!without.is_empty());
         let problems = unused_declarations(row, &without);
-        assert_eq!(problems.len(), 1, "{problems:?}");
-        assert!(problems[0].contains("Coefficients as read"), "{problems:?}");
+        assert_eq!(problems.len(), 2, "{problems:?}");
+        assert!(problems[0].contains("Volume as read"), "{problems:?}");
+        assert!(
+            problems[1].contains("SliceOccupancy as read"),
+            "{problems:?}"
+        );
     }
 
     #[test]
@@ -307,6 +318,7 @@ mod tests {
                 (Resource::Measured, true, false),
                 (Resource::Model, false, true),
                 (Resource::Transmission, true, false),
+                (Resource::Coefficients, true, false),
             ]
         );
         let sensitivity = pair.variant(Pass::Sensitivity).unwrap();

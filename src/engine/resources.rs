@@ -8,6 +8,7 @@ use super::recording::{Dispatches, GatherForm, SubsetSensitivity};
 use super::table::{Need, Per, ResourceKind, ResourceRow, Size, RESOURCES};
 use crate::model::geometry::Sampling;
 use crate::model::kernel::Prefilter;
+use crate::model::psf::PsfWeights;
 use crate::vk::{
     BindingKind, Bound, Buffer, Commands, DescriptorSet, Device, Image3d, PipelineLayout,
 };
@@ -37,7 +38,7 @@ impl Resource {
 
 /// The contents of a [`Size::HostData`] resource for a problem (a new
 /// host-data row adds its case here; the table test checks there is one).
-fn host_data(r: Resource, sampling: &Sampling) -> Option<Vec<u8>> {
+fn host_data(r: Resource, sampling: &Sampling, psf: Option<&PsfWeights>) -> Option<Vec<u8>> {
     Some(match r {
         Resource::SamplingConstants => bytemuck::bytes_of(&sampling.constants).to_vec(),
         Resource::AngleTable => bytemuck::cast_slice(&sampling.angle_table).to_vec(),
@@ -56,6 +57,11 @@ fn host_data(r: Resource, sampling: &Sampling) -> Option<Vec<u8>> {
                 None => vec![[0.0; 2]],
             };
             bytemuck::cast_slice(&factors).to_vec()
+        }
+        // Radius 0 and no weights without a PSF (no pass reads it then).
+        Resource::PsfWeights => {
+            let words = psf.map_or_else(|| vec![0u32], PsfWeights::to_words);
+            bytemuck::cast_slice(&words).to_vec()
         }
         _ => return None,
     })
@@ -89,15 +95,22 @@ pub(crate) struct Problem<'a> {
     pub ray_factors: bool,
     pub background: bool,
     pub attenuation: bool,
+    /// The image-space PSF's weights on the lattice, where there is one.
+    pub psf: Option<&'a PsfWeights>,
 }
 
 impl Problem<'_> {
     fn needs(&self, need: Need) -> bool {
         match need {
             Need::FiguresOfMerit => self.figures_of_merit,
-            Need::Prefilter => self.sampling.kernel.prefiltered(),
-            Need::ChebyshevPrefilter => {
+            Need::FilteredVolume => self.sampling.kernel.prefiltered() || self.psf.is_some(),
+            Need::Iterates => {
                 self.sampling.kernel.prefilter() == Some(Prefilter::QuinticBox)
+                    || self.psf.is_some()
+            }
+            Need::BccPsf => {
+                self.psf.is_some()
+                    && self.sampling.lattice.kind == crate::model::lattice::LatticeKind::Bcc
             }
             Need::SliceBinnedGather => {
                 matches!(self.dispatches.gather, GatherForm::SliceBinned { .. })
@@ -114,7 +127,7 @@ impl Problem<'_> {
         let lattice = self.sampling.lattice.dims;
         match r.row().size {
             Size::HostData => {
-                Extent::Buffer(host_data(r, self.sampling).map_or(0, |d| d.len() as u64))
+                Extent::Buffer(host_data(r, self.sampling, self.psf).map_or(0, |d| d.len() as u64))
             }
             Size::Lattice => Extent::Image(lattice),
             Size::LatticeIf(need) => {
@@ -221,7 +234,7 @@ impl Resources {
                         ResourceKind::UniformBuffer => vk::BufferUsageFlags::UNIFORM_BUFFER,
                         _ => vk::BufferUsageFlags::STORAGE_BUFFER,
                     };
-                    let data = host_data(r, problem.sampling).ok_or_else(|| {
+                    let data = host_data(r, problem.sampling, problem.psf).ok_or_else(|| {
                         anyhow!("table row {}: host data without contents", row.name)
                     })?;
                     debug_assert_eq!(data.len() as u64, bytes);
@@ -434,7 +447,11 @@ mod tests {
         };
         let sampling = Sampling::new(geometry, lattice, 0.25).unwrap();
         for r in Resource::ALL {
-            assert_eq!(host_data(r, &sampling).is_some(), r.is_host_data(), "{r:?}");
+            assert_eq!(
+                host_data(r, &sampling, None).is_some(),
+                r.is_host_data(),
+                "{r:?}"
+            );
         }
     }
 

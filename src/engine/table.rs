@@ -63,10 +63,14 @@ pub enum Size {
 pub enum Need {
     /// Figures of merit against a ground truth.
     FiguresOfMerit,
-    /// An interpolation prefilter (cubic or quintic).
-    Prefilter,
-    /// The quintic box spline's Chebyshev prefilter.
-    ChebyshevPrefilter,
+    /// A filtered volume for the forward projection to sample: an
+    /// interpolation prefilter (cubic or quintic) or an image-space PSF.
+    FilteredVolume,
+    /// Two scratch lattices: the quintic box spline's Chebyshev prefilter,
+    /// or an image-space PSF.
+    Iterates,
+    /// A third scratch lattice: an image-space PSF on BCC.
+    BccPsf,
     /// The slice-binned gather of the CC nearest-neighbour pair.
     SliceBinnedGather,
     /// Per-ray multiplicative factors n (DESIGN section 12).
@@ -286,9 +290,9 @@ pub const RESOURCES: &[ResourceRow] = &[
     row(
         "Coefficients",
         StorageImage,
-        Size::LatticeIf(Need::Prefilter),
-        "prefilter coefficients",
-        "The volume's interpolation-prefilter coefficients c = P l.",
+        Size::LatticeIf(Need::FilteredVolume),
+        "filtered volume",
+        "What the forward projection samples in the volume's place: the interpolation-prefilter coefficients c = P l, or the PSF-blurred volume C l.",
     ),
     row(
         "PrefilterFactors",
@@ -300,16 +304,30 @@ pub const RESOURCES: &[ResourceRow] = &[
     row(
         "IterateA",
         StorageImage,
-        Size::LatticeIf(Need::ChebyshevPrefilter),
-        "prefilter iterate A",
-        "The first iterate the Chebyshev prefilter alternates between.",
+        Size::LatticeIf(Need::Iterates),
+        "scratch lattice A",
+        "The first iterate the Chebyshev prefilter alternates between; the PSF's first scratch lattice.",
     ),
     row(
         "IterateB",
         StorageImage,
-        Size::LatticeIf(Need::ChebyshevPrefilter),
-        "prefilter iterate B",
-        "The second iterate the Chebyshev prefilter alternates between.",
+        Size::LatticeIf(Need::Iterates),
+        "scratch lattice B",
+        "The second iterate the Chebyshev prefilter alternates between; the PSF's second scratch lattice.",
+    ),
+    row(
+        "IterateC",
+        StorageImage,
+        Size::LatticeIf(Need::BccPsf),
+        "scratch lattice C",
+        "The PSF's third scratch lattice on BCC (its second chain, over the other sub-lattice).",
+    ),
+    row(
+        "PsfWeights",
+        StorageBuffer,
+        Size::HostData,
+        "PSF weights",
+        "The image-space PSF's radius and its Gaussian weights at whole and half offsets (src/model/psf.rs).",
     ),
     row(
         "BinnedRatio",

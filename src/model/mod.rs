@@ -16,4 +16,5 @@ pub mod geometry;
 pub mod kernel;
 pub mod lattice;
 pub mod phantom;
+pub mod psf;
 pub mod simulate;

@@ -372,6 +372,7 @@ fn full_scan(
         factors: Some(to_f64(&n)),
         background: Some(to_f64(&b)),
         transmission: Some(t),
+        psf: None,
     };
     (sampling, mu, terms, n, b, y)
 }

@@ -22,6 +22,7 @@ mod mlem;
 mod osem;
 mod physics;
 mod processes;
+mod psf;
 mod reference_agreement;
 mod skips;
 mod stability;

@@ -101,6 +101,10 @@ pub struct Dispatches {
     /// Angles per dispatch of the transmission pass (its march is up to
     /// a ray's samples long per angle).
     pub angles_per_transmission: u32,
+    /// Steps of the image-space PSF ([`Pass::Psf`]: 3 on CC, 6 on BCC)
+    /// before each forward projection and after each gather; 0 without
+    /// one.
+    pub psf_steps: u8,
 }
 
 /// The angles a pass covers, in the engine's order: all of them for MLEM,
@@ -186,6 +190,18 @@ impl Dispatches {
             background: false,
             attenuation: false,
             angles_per_transmission: limits::angles_per_transmission(sampling, budget),
+            psf_steps: 0,
+        }
+    }
+
+    /// Whether the problem can dispatch `pass` at all: the PSF's steps and
+    /// the transmission only where it has them (every other pass of its
+    /// pair may run).
+    pub fn dispatches(&self, pass: Pass) -> bool {
+        match pass {
+            Pass::Psf(_, step) => step < self.psf_steps,
+            Pass::Transmission => self.attenuation,
+            _ => true,
         }
     }
 
@@ -312,6 +328,7 @@ impl Dispatches {
             ray_factors: 0,
             background: 0,
             attenuation: u32::from(self.attenuation),
+            psf: u32::from(self.psf_steps > 0),
         };
         adjust(&mut constants);
         Op::Dispatch {

@@ -87,4 +87,7 @@ pub struct PassConstants {
     /// Forward projections and gathers: weigh each lattice point in each
     /// view by its transmission (attenuation, DESIGN section 12).
     pub attenuation: u32,
+    /// Forward projections: sample the PSF-blurred volume C l (in the
+    /// coefficients' image) instead of the volume.
+    pub psf: u32,
 }

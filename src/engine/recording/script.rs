@@ -106,7 +106,8 @@ impl Dispatches {
     /// that measured 0 (both of a pair) are left at 0, not projected.
     fn forward_ops_skipping(&self, slot: u32, angles: &Angles, skip_zero_rays: bool) -> Vec<Op> {
         let pairs = self.pairs_of(angles);
-        let mut ops = self.prefilter_ops(PrefilterTarget::Coefficients);
+        let mut ops = self.psf_ops(PrefilterTarget::Coefficients);
+        ops.extend(self.prefilter_ops(PrefilterTarget::Coefficients));
         let pass = match self.forward_columns {
             true => Pass::ForwardColumns,
             false => Pass::Forward,
@@ -177,6 +178,7 @@ impl Dispatches {
         if self.prefilter_back {
             ops.extend(self.prefilter_ops(PrefilterTarget::Backprojection));
         }
+        ops.extend(self.psf_ops(PrefilterTarget::Backprojection));
         ops
     }
 
@@ -215,6 +217,7 @@ impl Dispatches {
         if self.prefilter_back {
             ops.extend(self.prefilter_ops(PrefilterTarget::Sensitivity));
         }
+        ops.extend(self.psf_ops(PrefilterTarget::Sensitivity));
         ops
     }
 
@@ -254,6 +257,14 @@ impl Dispatches {
                     &(begin..(begin + step).min(self.angles)),
                 )
             })
+            .collect()
+    }
+
+    /// The image-space PSF of `target` (the coefficients' image from the
+    /// volume, or a gather in place); none without one.
+    fn psf_ops(&self, target: PrefilterTarget) -> Vec<Op> {
+        (0..self.psf_steps)
+            .map(|step| self.op(Pass::Psf(target, step), 0))
             .collect()
     }
 

@@ -60,6 +60,7 @@ fn dispatches() -> Dispatches {
         background: false,
         attenuation: false,
         angles_per_transmission: 1,
+        psf_steps: 0,
     }
 }
 
@@ -195,6 +196,64 @@ fn chebyshev_steps_alternate_their_iterates_and_end_in_the_target() {
     };
     let (_, writes) = bcc_quintic()(pass);
     assert_eq!(writes, [Resource::Backprojection]);
+}
+
+#[test]
+fn the_psf_chain_precedes_the_forward_and_follows_every_gather() {
+    for (lattice, steps) in [(LatticeKind::Cc, 3u8), (LatticeKind::Bcc, 6)] {
+        let d = Dispatches {
+            psf_steps: steps,
+            ..dispatches()
+        };
+        let access = access_of(matched(lattice, Kernel::Nearest, Model::Sampled));
+        let step_of = |op: &Op, target: PrefilterTarget| match op {
+            Op::Dispatch {
+                pass: Pass::Psf(t, s),
+                ..
+            } if *t == target => Some(*s),
+            _ => None,
+        };
+        for (ops, target) in [
+            (d.forward_ops(0), PrefilterTarget::Coefficients),
+            (d.back_ops(0), PrefilterTarget::Backprojection),
+            (d.sensitivity_ops(), PrefilterTarget::Sensitivity),
+        ] {
+            let chain: Vec<u8> = ops.iter().filter_map(|op| step_of(op, target)).collect();
+            assert_eq!(
+                chain,
+                (0..steps).collect::<Vec<_>>(),
+                "{lattice:?} {target:?}"
+            );
+            let plan = plan_barriers(&ops, &access);
+            let first = ops
+                .iter()
+                .position(|op| step_of(op, target).is_some())
+                .unwrap();
+            // Each step waits for the one before it (or for the gather).
+            for (i, barrier) in plan.iter().enumerate().skip(first.max(1)) {
+                assert!(barrier.is_some(), "{lattice:?} {target:?}: op {i}");
+            }
+            // The last step writes the target, which the forward samples.
+            let (_, writes) = access(Pass::Psf(target, steps - 1));
+            let written = match target {
+                PrefilterTarget::Coefficients => Resource::Coefficients,
+                PrefilterTarget::Backprojection => Resource::Backprojection,
+                PrefilterTarget::Sensitivity => Resource::Sensitivity,
+            };
+            assert_eq!(writes, [written], "{lattice:?} {target:?}");
+        }
+        // The forward projection reads the blurred volume.
+        let ops = d.forward_ops(0);
+        let Some(Op::Dispatch {
+            pass, constants, ..
+        }) = ops.last()
+        else {
+            panic!("{ops:?}")
+        };
+        assert_eq!(*pass, Pass::Forward);
+        assert_eq!(constants.psf, 1);
+        assert!(access(Pass::Forward).0.contains(&Resource::Coefficients));
+    }
 }
 
 #[test]
