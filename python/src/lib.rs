@@ -566,6 +566,8 @@ struct Projector {
     /// Attenuation mu on the lattice (storage order): the pair is then
     /// A_mu and its transpose.
     attenuation: Option<Vec<f32>>,
+    /// An image-space PSF in the pair: A C and C A^T.
+    psf: Option<vkem::model::psf::Psf>,
 }
 
 impl Projector {
@@ -591,6 +593,7 @@ impl Projector {
             back_projector: self.back,
             ray_factors: self.factors.is_some(),
             attenuation: self.attenuation.is_some(),
+            psf: self.psf,
             ..Default::default()
         }
     }
@@ -648,9 +651,12 @@ impl Projector {
     /// Lattice) of a CC grid of its own, resampled trilinearly onto
     /// `lattice`; `forward` and `back` are then A_mu and its transpose
     /// (each point weighed in each view by its transmission to the
-    /// detector, DESIGN section 12).
+    /// detector, DESIGN section 12). `psf`: the FWHM (world units) of an
+    /// image-space Gaussian PSF in the pair: `forward` is then A C and
+    /// `back` C A^T, C symmetric and sum-keeping (not with a prefiltered
+    /// kernel).
     #[new]
-    #[pyo3(signature = (geometry, lattice, kernel = "nn", back = "matched", rays_per_pixel = 1, device = None, model = None, step = None, factors = None, attenuation = None))]
+    #[pyo3(signature = (geometry, lattice, kernel = "nn", back = "matched", rays_per_pixel = 1, device = None, model = None, step = None, factors = None, attenuation = None, psf = None))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         py: Python<'_>,
@@ -664,6 +670,7 @@ impl Projector {
         step: Option<f64>,
         factors: Option<&Bound<'_, PyAny>>,
         attenuation: Option<&Bound<'_, PyAny>>,
+        psf: Option<f64>,
     ) -> PyResult<Self> {
         let kernel =
             Kernel::parse(kernel, lattice.inner.kind).map_err(|e| py_error(e.context("kernel")))?;
@@ -698,6 +705,23 @@ impl Projector {
             Some(mu) => Some(attenuation_on(py, mu, &sampling.lattice)?),
             None => None,
         };
+        let psf = match psf {
+            Some(fwhm) => {
+                let psf =
+                    vkem::model::psf::Psf::new(fwhm).map_err(|e| py_error(e.context("psf")))?;
+                psf.weights(&sampling.lattice)
+                    .map_err(|e| py_error(e.context("psf")))?;
+                if kernel.prefiltered() {
+                    return Err(PyValueError::new_err(format!(
+                        "psf: the {} kernel's prefilter would filter the volume, not the \
+                         blurred volume; take a kernel without a prefilter",
+                        kernel.name()
+                    )));
+                }
+                Some(psf)
+            }
+            None => None,
+        };
         Ok(Projector {
             sampling,
             back,
@@ -705,6 +729,7 @@ impl Projector {
             built: None,
             factors,
             attenuation,
+            psf,
         })
     }
 
@@ -869,6 +894,7 @@ impl Projector {
             ray_factors: self.factors.is_some(),
             background: background.is_some(),
             attenuation: self.attenuation.is_some(),
+            psf: self.psf,
             ..Default::default()
         };
         // Ctrl-C and the callback's exceptions stop the run at the next

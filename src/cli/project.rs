@@ -44,6 +44,9 @@ pub struct ProjectArgs {
     /// Attenuation map mu (as `reconstruct --attenuation`).
     #[arg(long)]
     pub attenuation: Option<PathBuf>,
+    /// Image-space PSF of this FWHM (as `reconstruct --psf`).
+    #[arg(long, value_name = "FWHM")]
+    pub psf: Option<f64>,
     /// Per-ray factors n (as `reconstruct --factors`).
     #[arg(long)]
     pub factors: Option<PathBuf>,
@@ -89,6 +92,7 @@ pub fn run(args: &ProjectArgs) -> Result<()> {
     let say = |text: String| println!("{text}");
     let mu =
         crate::job::reconstruct::read_attenuation(args.attenuation.as_deref(), &lattice, &say)?;
+    let psf = crate::job::reconstruct::read_psf(args.psf, &lattice, &say)?;
     let (factors, background) = crate::job::reconstruct::read_data_terms(
         args.factors.as_deref(),
         args.background.as_deref(),
@@ -98,6 +102,7 @@ pub fn run(args: &ProjectArgs) -> Result<()> {
     let device = open_device(&args.device)?;
     let options = EngineOptions {
         attenuation: mu.is_some(),
+        psf,
         ..Default::default()
     };
     let mut projections = {
@@ -122,6 +127,7 @@ pub fn run(args: &ProjectArgs) -> Result<()> {
         "rays_per_pixel": args.rays_per_pixel,
         "data_model": {
             "attenuation": path_of(&args.attenuation),
+            "psf_fwhm": args.psf,
             "factors": path_of(&args.factors),
             "background": path_of(&args.background),
         },

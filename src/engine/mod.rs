@@ -346,8 +346,8 @@ impl Engine {
             Some(psf) => {
                 ensure!(
                     !sampling.kernel.prefiltered(),
-                    "--psf: the {} kernel's prefilter would filter the volume, not the blurred \
-                     volume; take a kernel without a prefilter with a PSF",
+                    "a PSF with the {} kernel: its prefilter would filter the volume, not the \
+                     blurred volume; take a kernel without a prefilter with a PSF",
                     sampling.kernel.name()
                 );
                 Some(psf.weights(&sampling.lattice)?)

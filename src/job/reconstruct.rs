@@ -217,6 +217,25 @@ pub(crate) fn read_data_terms(
     ))
 }
 
+/// The image-space PSF (`--psf FWHM`), if given, checked against the
+/// lattice (its kernel's reach in spacings).
+pub(crate) fn read_psf(
+    fwhm: Option<f64>,
+    lattice: &crate::model::lattice::Lattice,
+    say: &dyn Fn(String),
+) -> Result<Option<crate::model::psf::Psf>> {
+    let Some(fwhm) = fwhm else { return Ok(None) };
+    let context = |e: anyhow::Error| anyhow::anyhow!("--psf {fwhm}: {e:#}");
+    let psf = crate::model::psf::Psf::new(fwhm).map_err(context)?;
+    let weights = psf.weights(lattice).map_err(context)?;
+    say(format!(
+        "--psf {fwhm}: a Gaussian of {:.3} lattice spacings FWHM, kernel radius {}",
+        fwhm / lattice.spacing,
+        weights.radius
+    ));
+    Ok(Some(psf))
+}
+
 /// The attenuation map (`--attenuation`), if given: a volume on a CC grid
 /// of its own, finite and non-negative, resampled onto `lattice`
 /// ([`crate::model::attenuation::resample_onto`]). A map of zeros is the
@@ -555,7 +574,9 @@ impl Reconstructor {
             &say,
         )?;
         let attenuation = read_attenuation(args.attenuation.as_deref(), &lattice, &say)?;
+        let psf = read_psf(args.psf, &lattice, &say)?;
         let options = EngineOptions {
+            psf,
             ray_factors: factors.is_some(),
             background: background.is_some(),
             attenuation: attenuation.is_some(),
@@ -685,6 +706,7 @@ impl Reconstructor {
             "background": path_of(&args.background),
             "factors": path_of(&args.factors),
             "attenuation": path_of(&args.attenuation),
+            "psf_fwhm": args.psf,
             "unmeasured_rays": gaps,
         });
         if let Some(request) = request {

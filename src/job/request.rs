@@ -64,6 +64,13 @@ pub struct Request {
     /// the detector.
     #[arg(long)]
     pub attenuation: Option<PathBuf>,
+    /// Image-space PSF inside the projector pair (resolution modelling):
+    /// an isotropic Gaussian of this full width at half maximum (world
+    /// units), applied to the estimate before each forward projection and
+    /// after each back-projection; symmetric and sum-keeping, on CC and
+    /// BCC. Not with a prefiltered kernel.
+    #[arg(long, value_name = "FWHM")]
+    pub psf: Option<f64>,
     #[command(flatten)]
     #[serde(flatten)]
     pub lattice: LatticeArgs,

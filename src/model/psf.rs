@@ -54,7 +54,7 @@ impl Psf {
     pub fn new(fwhm: f64) -> Result<Psf> {
         ensure!(
             fwhm.is_finite() && fwhm > 0.0,
-            "--psf: the FWHM must be a positive, finite length, not {fwhm}"
+            "the PSF's FWHM must be a positive, finite length, not {fwhm}"
         );
         Ok(Psf { fwhm })
     }
@@ -71,7 +71,7 @@ impl Psf {
         let radius = (SIGMAS_KEPT * sigma).ceil().max(1.0);
         ensure!(
             radius <= f64::from(MAX_RADIUS),
-            "--psf: a FWHM of {} is {:.2} lattice spacings ({} each); its kernel would reach \
+            "a PSF FWHM of {} is {:.2} lattice spacings ({} each); its kernel would reach \
              {radius} spacings, more than the limit of {MAX_RADIUS} (at most a FWHM of {:.4})",
             self.fwhm,
             self.fwhm / lattice.spacing,

@@ -374,3 +374,94 @@ fn a_psf_with_a_prefiltered_kernel_or_beyond_the_kernel_limit_is_refused() {
     assert!(e.contains("limit of 16"), "{e}");
     assert_clean(&device);
 }
+
+/// `vkem project --psf` gives the device's blurred projection, which is
+/// the f64 twin's `A C l`; `vkem reconstruct --psf` records the width in
+/// its sidecar and reconstructs otherwise than without it; a
+/// width that is not positive, one beyond the kernel's limit, and a PSF
+/// with a prefiltered kernel are refused naming --psf.
+#[test]
+fn the_cli_projects_and_reconstructs_with_a_psf() {
+    let dir = scratch("psf-cli");
+    let scan = simulated_scan(&dir, &["--detector", "12,8", "--angles", "5"]);
+    let (geometry, y, _) =
+        vkem::io::read_projections_with(&scan, vkem::io::NegativeData::Reject).unwrap();
+    let lattice = Lattice::for_box(LatticeKind::Bcc, 2.0, 1.2, 0.21).unwrap();
+    let sampling = Sampling::new(
+        geometry.clone(),
+        lattice.clone(),
+        geometry.pixel_size[0] / 2.0,
+    )
+    .unwrap()
+    .with_model(Model::Chord)
+    .unwrap();
+    let volume: Vec<f32> = Rng::new(31).values(lattice.len(), 0.0, 2.0);
+    let vol = dir.join("volume");
+    vkem::io::write_volume(&vol, &lattice, &volume, "volume", None).unwrap();
+    let fwhm = 0.4;
+    let projected = dir.join("projected");
+    let out = vkem_command()
+        .arg("project")
+        .arg(&vol)
+        .arg("-o")
+        .arg(&projected)
+        .arg("--like")
+        .arg(&scan)
+        .args(["--psf", &fwhm.to_string(), "--validate"])
+        .output()
+        .unwrap();
+    check_run("project", &out);
+    let (_, got, _) =
+        vkem::io::read_projections_with(&projected, vkem::io::NegativeData::Reject).unwrap();
+    let psf = Psf::new(fwhm).unwrap();
+    let blurred = psf.apply(&lattice, &to_f64(&volume)).unwrap();
+    let all: Vec<usize> = (0..geometry.angles.len()).collect();
+    let want = reference::forward_angles(&sampling, &blurred, &all);
+    let (rel, _) = relative_l2(&to_f64(&got), &want);
+    assert!(rel <= 2e-5, "project --psf vs f64 {rel:.2e}");
+
+    // reconstruct --psf on the scan's own lattice (as the sidecar says).
+    let (out_path, out) = reconstruct_three(
+        &scan,
+        &dir,
+        "blurred",
+        &["--psf".as_ref(), fwhm.to_string().as_ref()],
+    );
+    check_run("reconstruct --psf", &out);
+    let (_, sidecar) = vkem::io::output_paths(&out_path);
+    let text = std::fs::read_to_string(&sidecar).unwrap();
+    let json: serde_json::Value = serde_json::from_str(&text).unwrap();
+    assert_eq!(
+        json["vkem"]["data_model"]["psf_fwhm"],
+        serde_json::json!(fwhm),
+        "{text}"
+    );
+    let (_, plain) = reconstruct_three(&scan, &dir, "plain", &[]);
+    check_run("reconstruct", &plain);
+    let (_, a) = vkem::io::read_volume(&out_path).unwrap();
+    let (_, b) = vkem::io::read_volume(&dir.join("plain")).unwrap();
+    let (rel, _) = relative_l2(&to_f64(&a), &to_f64(&b));
+    assert!(
+        rel > 1e-3,
+        "--psf changed the reconstruction by {rel:.2e} only"
+    );
+    drop(y);
+
+    for (args, says) in [
+        (vec!["--psf", "0"], "positive"),
+        (vec!["--psf", "50"], "limit of 16"),
+        (
+            vec!["--psf", "0.3", "--forward", "cubic-prefiltered"],
+            "prefilter",
+        ),
+    ] {
+        let extra: Vec<&std::ffi::OsStr> = args.iter().map(|a| a.as_ref()).collect();
+        let (_, out) = reconstruct_three(&scan, &dir, "refused", &extra);
+        assert_eq!(out.status.code(), Some(2), "{args:?}");
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(
+            stderr.contains("PSF") && stderr.contains(says),
+            "{args:?}: {stderr}"
+        );
+    }
+}
