@@ -1,5 +1,5 @@
 """The cost of the data model's terms (--factors, --background,
---attenuation) per MLEM iteration against the plain pair, from one run of
+--attenuation, --psf) per MLEM iteration against the plain pair, from one run of
 `vkem reconstruct`s interleaved: `python examples/python/data_model_cost.py
 [VKEM_BIN]`. Prints the median device seconds per iteration of each, their
 ratio to the plain pair's, and the median wall time of a whole run (which
@@ -34,14 +34,18 @@ with tempfile.TemporaryDirectory() as tmp:
     vkem.write(tmp / "mu", mu, lattice)
     terms = {"factors": ["--factors", str(tmp / "n")],
              "background": ["--background", str(tmp / "b")],
-             "attenuation": ["--attenuation", str(tmp / "mu")]}
+             "attenuation": ["--attenuation", str(tmp / "mu")],
+             # A PSF of two lattice spacings FWHM (kernel radius 4).
+             "psf": ["--psf", str(2.0 * lattice.spacing)]}
     # Attenuation breaks the opposite-angle mirror, which the plain chord
     # pair takes: the plain pair without it is the fair base of its cost.
     cases = {"plain": [],
              "plain, no opposite pairs": ["--no-opposite-pairs"],
              "factors + background": terms["factors"] + terms["background"],
              "attenuation": terms["attenuation"],
-             "every term": terms["factors"] + terms["background"] + terms["attenuation"]}
+             "psf": terms["psf"],
+             "every term": terms["factors"] + terms["background"] + terms["attenuation"]
+             + terms["psf"]}
     per_iteration = {name: [] for name in cases}
     wall = {name: [] for name in cases}
     for r in range(repeats):
