@@ -26,7 +26,7 @@ mod table;
 #[allow(dead_code)]
 mod pass_table;
 
-use pass_table::{Instances, Mirror, PassRow, MIRRORS, PASSES, STEPS, TARGETS};
+use pass_table::{Instances, Mirror, PassRow, DETECTOR_STEPS, MIRRORS, PASSES, STEPS, TARGETS};
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -97,6 +97,17 @@ fn variants() -> Vec<Variant> {
                                 ],
                             )
                         })
+                    })
+                    .collect(),
+                Instances::DetectorSteps => DETECTOR_STEPS
+                    .iter()
+                    .enumerate()
+                    .map(|(i, step)| {
+                        (
+                            format!("Pass::Detector(DetectorStep::{step})"),
+                            format!("_{}", upper_snake(step)),
+                            vec![format!("DETECTOR_STEP={i}")],
+                        )
                     })
                     .collect(),
                 Instances::PsfSteps(targets) => {
@@ -232,6 +243,7 @@ fn pass_rs() -> String {
         Instances::PrefilterAxes(_) => "(PrefilterTarget, u8)",
         Instances::ChebyshevSteps(_) => "(PrefilterTarget, ChebyshevStep)",
         Instances::PsfSteps(_) => "(PrefilterTarget, u8)",
+        Instances::DetectorSteps => "(DetectorStep)",
     };
     let pattern = |row: &PassRow| match row.instances {
         Instances::One => format!("Pass::{}", row.pass),

@@ -17,6 +17,7 @@
 #include "kernel.glsl"
 #include "skip.glsl"
 #include "transmission.glsl"
+#include "planes.glsl"
 #ifdef MODEL_CHORD
 #include "chord.glsl"
 #else
@@ -79,6 +80,10 @@ layout(set = 0, binding = BINDING_SENSITIVITY, r32f) uniform image3D gathered;
 #else
 layout(set = 0, binding = BINDING_RATIO, r32f) uniform readonly image3D ratio;
 layout(set = 0, binding = BINDING_BACKPROJECTION, r32f) uniform image3D gathered;
+// With the collimator response (pc.collimator) the gather reads each view's
+// ratios blurred per depth plane (glsl/detector_response.comp), mixing the
+// point's two planes as the forward pass shared it between them.
+layout(set = 0, binding = BINDING_PLANE_PROJECTIONS, r32f) uniform readonly image3D plane_ratios;
 #endif
 
 void main() {
@@ -113,6 +118,13 @@ void main() {
         int a_lo = f.x, a_hi = f.y, s_lo = f.z, s_hi = f.w;
         // The forward pass weighs this point by its transmission in view k.
         float tk = transmission(self, k);
+#ifndef SENSITIVITY
+        float upper = 0.0;
+        int plane = 0;
+        if (pc.collimator != 0u) {
+            plane = int(k * collimator_planes() + plane_of(self, e, upper));
+        }
+#endif
         for (int b = b_lo; b <= b_hi; ++b) {
             for (int a = a_lo; a <= a_hi; ++a) {
                 vec2 centre = pixel_uv(uint(a), uint(b));
@@ -127,7 +139,13 @@ void main() {
 #ifdef SENSITIVITY
                     float c = 1.0;
 #else
-                    float c = imageLoad(ratio, ivec3(a, b, int(k))).x;
+                    float c;
+                    if (pc.collimator == 0u) {
+                        c = imageLoad(ratio, ivec3(a, b, int(k))).x;
+                    } else {
+                        c = (1.0 - upper) * imageLoad(plane_ratios, ivec3(a, b, plane)).x;
+                        if (upper > 0.0) c += upper * imageLoad(plane_ratios, ivec3(a, b, plane + 1)).x;
+                    }
 #endif
                     acc += weight * c * tk;
                 }

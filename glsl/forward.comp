@@ -21,13 +21,60 @@ layout(set = 0, binding = BINDING_MODEL, r32f) uniform writeonly image3D model;
 layout(set = 0, binding = BINDING_MEASURED, r32f) uniform readonly image3D measured;
 #include "zero_rays.glsl"
 #include "transmission.glsl"
+#include "planes.glsl"
+
+// The collimator response (pc.collimator): the ray's sum goes to the depth
+// planes of the points it meets, each shared between its two planes
+// (glsl/include/planes.glsl), into the plane projections; the detector
+// chain (glsl/detector_response.comp) then blurs and sums them into the
+// model. The planes of this ray not yet stored: plane_current and the one
+// after it.
+layout(set = 0, binding = BINDING_PLANE_PROJECTIONS, r32f) uniform image3D plane_projections;
+float plane_sum0 = 0.0;
+float plane_sum1 = 0.0;
+int plane_current = -1;
+vec4 plane_e;
+ivec3 plane_ray;
+float plane_scale;
+
+void flush_planes() {
+    if (plane_current < 0) return;
+    ivec3 c = ivec3(plane_ray.xy, plane_ray.z + plane_current);
+    imageStore(plane_projections, c, vec4(imageLoad(plane_projections, c).x + plane_scale * plane_sum0));
+    if (collimator_planes() > 1u) {
+        c.z += 1;
+        imageStore(plane_projections, c,
+                   vec4(imageLoad(plane_projections, c).x + plane_scale * plane_sum1));
+    }
+    plane_sum0 = 0.0;
+    plane_sum1 = 0.0;
+}
+
+// Point t's contribution to the ray's sum: with the collimator it goes to
+// its planes and 0 is returned, else it is returned (x + 0 is x, so the
+// plain pair is unchanged to the bit).
+float routed(float value, ivec3 t) {
+    if (pc.collimator == 0u) return value;
+    // Zeros go nowhere, so that cells a skip leaves out (which add 0)
+    // change neither the planes' sums nor when they are stored.
+    if (value == 0.0) return 0.0;
+    float upper;
+    int b = int(plane_of(t, plane_e, upper));
+    if (b != plane_current) {
+        flush_planes();
+        plane_current = b;
+    }
+    plane_sum0 += value * (1.0 - upper);
+    plane_sum1 += value * upper;
+    return 0.0;
+}
 
 // Value of sum_j l_j T_k(j) phi(q - t_j) at index coordinates q in view k
 // (T = 1 without attenuation).
 float interpolate(vec3 q, uint k) {
 #if KERNEL_RADIUS == 0
     ivec3 t;
-    return nearest_texel(q, t) ? projected_value(t) * transmission(t, k) : 0.0;
+    return nearest_texel(q, t) ? routed(projected_value(t) * transmission(t, k), t) : 0.0;
 #else
     ivec3 dims = ivec3(g.nx, g.ny, g.nz);
     float acc = 0.0;
@@ -68,7 +115,7 @@ float interpolate(vec3 q, uint k) {
                     ivec3 t = ivec3(c.x, c.y, 2 * c.z + odd);
 #endif
                     if (all(greaterThanEqual(t, ivec3(0))) && all(lessThan(t, dims))) {
-                        acc += kernel_weight(d) * (projected_value(t) * transmission(t, k));
+                        acc += routed(kernel_weight(d) * (projected_value(t) * transmission(t, k)), t);
                     }
                 }
             }
@@ -114,7 +161,7 @@ float ray_chord_sum(vec4 e, ChordEntry ce, float u, float v, uint k) {
                 ivec3 t = y_major ? ivec3(n, m, kz) : ivec3(m, n, kz);
                 vec3 x = texel_position(t);
                 float w = cell_chord(e, ce, x, point_u(e, x), kz, u, v);
-                if (w > 0.0) sum += w * (projected_value(t) * transmission(t, k));
+                if (w > 0.0) sum += routed(w * (projected_value(t) * transmission(t, k)), t);
             }
         }
     }
@@ -128,11 +175,27 @@ void main() {
     // The dispatch covers the angles [angle_begin, angle_end).
     uint k = pc.angle_begin + gl_GlobalInvocationID.z;
     if (a >= g.nu || b >= g.nv || k >= pc.angle_end) return;
+    // Each datum is the mean of its r x r rays.
+#ifdef MODEL_CHORD
+    float scale = 1.0 / float(g.rays * g.rays);
+#else
+    float scale = g.dt / float(g.rays * g.rays);
+#endif
+    if (pc.collimator != 0u) {
+        // This ray's planes start at 0 (it alone writes them).
+        uint n = collimator_planes();
+        plane_ray = ivec3(a, b, k * n);
+        plane_scale = scale;
+        for (uint p = 0u; p < n; ++p) {
+            imageStore(plane_projections, ivec3(a, b, k * n + p), vec4(0.0));
+        }
+    }
     if (measured_zero(a, b, k)) {
         imageStore(model, ivec3(a, b, k), vec4(0.0));
         return;
     }
     vec4 e = angle_table[k];
+    plane_e = e;
 #ifdef MODEL_CHORD
     ChordEntry ce = chord_table[k];
 #endif
@@ -164,7 +227,10 @@ void main() {
 #endif
         }
     }
-    // The datum is the mean of its r x r rays.
+    if (pc.collimator != 0u) {
+        flush_planes();
+        return;
+    }
 #ifdef MODEL_CHORD
     imageStore(model, ivec3(a, b, k), vec4(sum / float(g.rays * g.rays)));
 #else

@@ -178,6 +178,8 @@ pub struct DataTerms {
     pub transmission: Option<Vec<f64>>,
     /// An image-space PSF C: the pair is `A C` and `C A^T`.
     pub psf: Option<crate::model::psf::Psf>,
+    /// The collimator-detector response, in the sampling's view order.
+    pub response: Option<crate::model::collimator::DetectorResponse>,
 }
 
 impl DataTerms {
@@ -261,9 +263,19 @@ pub fn osem_with(
         Some(psf) => psf.apply(&sampling.lattice, &v).expect("PSF"),
         None => v,
     };
-    let forward =
-        |l: &[f64], angles: &[usize]| forward_angles_with(sampling, &blur(l.to_vec()), angles, t);
-    let back = |c: &[f64], angles: &[usize]| blur(back_angles_with(sampling, c, angles, t));
+    let forward = |l: &[f64], angles: &[usize]| {
+        let l = blur(l.to_vec());
+        match &terms.response {
+            Some(r) => forward_angles_collimated(sampling, &l, angles, t, r),
+            None => forward_angles_with(sampling, &l, angles, t),
+        }
+    };
+    let back = |c: &[f64], angles: &[usize]| {
+        blur(match &terms.response {
+            Some(r) => back_angles_collimated(sampling, c, angles, t, r),
+            None => back_angles_with(sampling, c, angles, t),
+        })
+    };
     let weights: Vec<f64> = (0..measured.len()).map(|i| terms.n(i)).collect();
     let sens = back(&weights, &all);
     let sens_q: Vec<Vec<f64>> = order.iter().map(|q| back(&weights, q)).collect();
@@ -296,6 +308,93 @@ pub fn osem_with(
         log_likelihood: ll,
         counts,
     }
+}
+
+/// The point weights of depth plane b of `response` in every view (angle
+/// major, the transmission table's layout), times the transmission where
+/// there is one.
+fn plane_weights(
+    sampling: &Sampling,
+    response: &crate::model::collimator::DetectorResponse,
+    b: u32,
+    transmission: Option<&[f64]>,
+) -> Vec<f64> {
+    let lattice = &sampling.lattice;
+    let points = lattice.len();
+    let mut w = Vec::with_capacity(points * sampling.geometry.angles.len());
+    for (k, &theta) in sampling.geometry.angles.iter().enumerate() {
+        let (sin, cos) = theta.sin_cos();
+        for p in 0..points {
+            let x = lattice.position(lattice.texel(p));
+            let (lower, weights) = response.planes_of(x[1] * cos - x[0] * sin);
+            let share = if lower == b {
+                weights[0]
+            } else if lower + 1 == b {
+                weights[1]
+            } else {
+                0.0
+            };
+            w.push(share * transmission.map_or(1.0, |t| t[k * points + p]));
+        }
+    }
+    w
+}
+
+/// The forward projection with the collimator-detector response (twin of
+/// the planes in glsl/forward.comp and glsl/detector_response.comp):
+/// `p_k = sum_b K_kb A_k W_kb l`, with the transmission where given.
+pub fn forward_angles_collimated(
+    sampling: &Sampling,
+    volume: &[f64],
+    angles: &[usize],
+    transmission: Option<&[f64]>,
+    response: &crate::model::collimator::DetectorResponse,
+) -> Vec<f64> {
+    let g = &sampling.geometry;
+    let (nu, nv) = (g.nu as usize, g.nv as usize);
+    let per = nu * nv;
+    let mut out = vec![0.0; g.len()];
+    for b in 0..response.planes {
+        let w = plane_weights(sampling, response, b, transmission);
+        let q = forward_angles_with(sampling, volume, angles, Some(&w));
+        for &k in angles {
+            let blurred = response.blur(k, b, &q[k * per..(k + 1) * per], [nu, nv], false);
+            for (o, v) in out[k * per..(k + 1) * per].iter_mut().zip(blurred) {
+                *o += v;
+            }
+        }
+    }
+    out
+}
+
+/// The transpose of [`forward_angles_collimated`]: `sum_b W_kb A_k^T
+/// K_kb^T r_k` over the views `angles`.
+pub fn back_angles_collimated(
+    sampling: &Sampling,
+    projections: &[f64],
+    angles: &[usize],
+    transmission: Option<&[f64]>,
+    response: &crate::model::collimator::DetectorResponse,
+) -> Vec<f64> {
+    let g = &sampling.geometry;
+    let (nu, nv) = (g.nu as usize, g.nv as usize);
+    let per = nu * nv;
+    let mut out = vec![0.0; sampling.lattice.len()];
+    for b in 0..response.planes {
+        let mut r = vec![0.0; g.len()];
+        for &k in angles {
+            let blurred = response.blur(k, b, &projections[k * per..(k + 1) * per], [nu, nv], true);
+            r[k * per..(k + 1) * per].copy_from_slice(&blurred);
+        }
+        let w = plane_weights(sampling, response, b, transmission);
+        for (o, v) in out
+            .iter_mut()
+            .zip(back_angles_with(sampling, &r, angles, Some(&w)))
+        {
+            *o += v;
+        }
+    }
+    out
 }
 
 /// The unmatched voxel-driven back-projection (twin of

@@ -64,6 +64,9 @@ layout(push_constant) uniform PassConstants {
     // Forward projections: 1 when they sample the PSF-blurred volume C l,
     // which glsl/psf.comp left in the coefficients' image.
     uint psf;
+    // Forward projection and per-point gather: 1 when they go through the
+    // collimator response's depth planes (glsl/include/planes.glsl).
+    uint collimator;
 } pc;
 
 #endif

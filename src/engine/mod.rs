@@ -125,6 +125,15 @@ pub struct EngineOptions {
     /// every point with its neighbours, so the zero-point skip and the
     /// occupancy clip are off with it; a prefiltered kernel is refused.
     pub psf: Option<crate::model::psf::Psf>,
+    /// The collimator-detector response of parallel-hole SPECT in the pair
+    /// (DESIGN section 12, [`crate::model::collimator`]): the forward
+    /// projection goes through depth planes blurred on the detector, the
+    /// gather through the same planes' blurred ratios. Matched pairs only;
+    /// it takes the per-point gather and the per-ray forward, and turns the
+    /// opposite pairs and the zero-ray skip off (the blur mixes rays, and
+    /// theta and theta + pi see a point at other depths).
+    /// [`Engine::with_orbit`] gives each view its own radius.
+    pub collimator: Option<crate::model::collimator::CollimatorOrbit>,
 }
 
 impl Default for EngineOptions {
@@ -145,6 +154,7 @@ impl Default for EngineOptions {
             background: false,
             attenuation: false,
             psf: None,
+            collimator: None,
         }
     }
 }
@@ -171,6 +181,7 @@ impl AngleLayout {
         // Attenuation weighs theta and theta + pi differently.
         let pairs = if options.pair_opposite_angles
             && !options.attenuation
+            && options.collimator.is_none()
             && sampling.model == crate::model::chord::Model::Chord
             && options.back_projector == BackProjector::Matched
         {
@@ -276,7 +287,7 @@ impl Engine {
         options: EngineOptions,
     ) -> Result<Engine> {
         // SAFETY: no host image.
-        unsafe { Self::build(device, sampling, options, None) }
+        unsafe { Self::build(device, sampling, options, None, None) }
     }
 
     /// As [`Engine::with_options`], with the host application's own image
@@ -307,7 +318,25 @@ impl Engine {
         volume: vk::Image,
     ) -> Result<Engine> {
         // SAFETY: the caller's contract above.
-        unsafe { Self::build(device, sampling, options, Some(volume)) }
+        unsafe { Self::build(device, sampling, options, Some(volume), None) }
+    }
+
+    /// As [`Engine::with_options`] with a collimator response
+    /// ([`EngineOptions::collimator`]) whose detector face is at
+    /// `radii[k]` from the rotation axis in the acquisition's view k (a
+    /// non-circular orbit; one radius for all is the orbit's own).
+    pub fn with_orbit(
+        device: &Arc<Device>,
+        sampling: Sampling,
+        options: EngineOptions,
+        radii: &[f64],
+    ) -> Result<Engine> {
+        ensure!(
+            options.collimator.is_some(),
+            "per-view radii without a collimator response (EngineOptions::collimator)"
+        );
+        // SAFETY: no host image.
+        unsafe { Self::build(device, sampling, options, None, Some(radii)) }
     }
 
     /// # Safety
@@ -317,6 +346,7 @@ impl Engine {
         sampling: Sampling,
         options: EngineOptions,
         host_volume: Option<vk::Image>,
+        radii: Option<&[f64]>,
     ) -> Result<Engine> {
         let slots = options.iterations_per_submit.max(1) + 1;
         let layout = AngleLayout::of(&sampling, &options)?;
@@ -338,8 +368,8 @@ impl Engine {
             &device_sampling,
             options.back_projector,
             &pair.passes(),
-            options.column_gather,
-            options.column_forward,
+            options.column_gather && options.collimator.is_none(),
+            options.column_forward && options.collimator.is_none(),
             limits::loop_budget(&device.info.name),
         );
         let psf = match options.psf {
@@ -367,8 +397,41 @@ impl Engine {
             }),
             None => 0,
         };
-        dispatches.skip_zero_rays =
-            options.skip_zero_rays && options.back_projector == BackProjector::Matched;
+        // The collimator response mixes neighbouring rays: a ray that
+        // measured 0 still adds its planes to theirs.
+        dispatches.skip_zero_rays = options.skip_zero_rays
+            && options.back_projector == BackProjector::Matched
+            && options.collimator.is_none();
+        let response = match options.collimator {
+            Some(orbit) => {
+                ensure!(
+                    options.back_projector == BackProjector::Matched,
+                    "the collimator response needs the matched back-projector, not the {} one",
+                    options.back_projector.name()
+                );
+                let radii: Vec<f64> = match (radii, &layout.order) {
+                    (Some(r), Some(order)) if r.len() > 1 => {
+                        ensure!(
+                            r.len() == order.len(),
+                            "{} radii for {} angles (give one, or one per angle)",
+                            r.len(),
+                            order.len()
+                        );
+                        order.iter().map(|&k| r[k]).collect()
+                    }
+                    (Some(r), _) => r.to_vec(),
+                    (None, _) => vec![orbit.radius],
+                };
+                let r = crate::model::collimator::DetectorResponse::new(
+                    &device_sampling,
+                    orbit.collimator,
+                    &radii,
+                )?;
+                dispatches.collimator_planes = r.planes;
+                Some(r)
+            }
+            None => None,
+        };
         dispatches.ray_factors = options.ray_factors;
         dispatches.background = options.background;
         dispatches.attenuation = options.attenuation;
@@ -389,6 +452,7 @@ impl Engine {
                     background: options.background,
                     attenuation: options.attenuation,
                     psf: psf.as_ref(),
+                    response: response.as_ref(),
                 };
                 u64::from(sampling.lattice.dims[2]) * u64::from(options.subsets)
                     <= u64::from(device.info.limits.max_image_dimension3_d)
@@ -412,6 +476,7 @@ impl Engine {
             background: options.background,
             attenuation: options.attenuation,
             psf: psf.as_ref(),
+            response: response.as_ref(),
         };
         resources::check_limits(device, &problem)?;
         let resources = Resources::new(

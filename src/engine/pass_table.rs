@@ -62,7 +62,22 @@ pub enum Instances {
     /// `Pass::Psf(target, step)` for these targets and every step of the
     /// lattice's chain ([`psf_steps`]; `#define PSF_TARGET` and `PSF_STEP`).
     PsfSteps(&'static [&'static str]),
+    /// `Pass::Detector(step)` for every step of the collimator response's
+    /// chain ([`DETECTOR_STEPS`]; `#define DETECTOR_STEP`).
+    DetectorSteps,
 }
+
+/// `DetectorStep` variants, in discriminant order (= `DETECTOR_STEP`).
+pub const DETECTOR_STEPS: [&str; 8] = [
+    "Start",
+    "ForwardU",
+    "ForwardV",
+    "ForwardLast",
+    "BackURatio",
+    "BackUOnes",
+    "BackU",
+    "BackV",
+];
 
 /// The steps of the image-space PSF on a lattice (a `LatticeKind`
 /// variant): three 1D passes on CC, two chains of three on BCC
@@ -399,6 +414,14 @@ const EACH_LATTICE: &[VariantRow] = &[
 ];
 
 const GATHERED_RATIOS: &[&str] = &["Ratio", "Backprojection", "Volume", "Transmission"];
+/// The per-point gather also reads the collimator response's plane ratios.
+const PLANE_GATHERED_RATIOS: &[&str] = &[
+    "Ratio",
+    "Backprojection",
+    "Volume",
+    "Transmission",
+    "PlaneProjections",
+];
 const PREFILTERED_GATHERS: Instances = Instances::PrefilterAxes(&["Backprojection", "Sensitivity"]);
 const CHEBYSHEV_GATHERS: Instances = Instances::ChebyshevSteps(&["Backprojection", "Sensitivity"]);
 
@@ -419,8 +442,9 @@ pub const PASSES: &[PassRow] = &[
         "SliceOccupancy",
         "Measured",
         "Transmission",
+        "PlaneProjections",
     ])
-    .writes(&["Model"]),
+    .writes(&["Model", "PlaneProjections"]),
     // A gather split over angles adds to what it stored before; it reads
     // the volume for the zero-point skip.
     row(
@@ -431,7 +455,7 @@ pub const PASSES: &[PassRow] = &[
         Threads::Points,
         GATHER,
     )
-    .reads(GATHERED_RATIOS)
+    .reads(PLANE_GATHERED_RATIOS)
     .writes(&["Backprojection"])
     .back(MATCHED),
     row(
@@ -719,6 +743,20 @@ pub const PASSES: &[PassRow] = &[
         "Backprojection",
         "Sensitivity",
     ])),
+    // After the forward projection into the planes, and before the gather
+    // of the plane ratios, for matched pairs.
+    row(
+        "Detector",
+        "One step of the collimator response's detector chain.",
+        "detector_response.comp",
+        "DETECTOR",
+        Threads::Rays,
+        EACH_LATTICE,
+    )
+    .reads(&["PlaneProjections", "DetectorAcc", "DetectorTmp", "Ratio"])
+    .writes(&["DetectorAcc", "DetectorTmp", "Model", "PlaneProjections"])
+    .instances(Instances::DetectorSteps)
+    .back(MATCHED),
     // The zero-ray skip's log-likelihood needs s = A^T 1 (matched pairs).
     row(
         "ProjectionTotal",

@@ -319,6 +319,8 @@ mod tests {
                 (Resource::Model, false, true),
                 (Resource::Transmission, true, false),
                 (Resource::Coefficients, true, false),
+                (Resource::PlaneProjections, true, true),
+                (Resource::CollimatorKernels, true, false),
             ]
         );
         let sensitivity = pair.variant(Pass::Sensitivity).unwrap();

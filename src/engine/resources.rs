@@ -6,6 +6,7 @@
 use super::limits;
 use super::recording::{Dispatches, GatherForm, SubsetSensitivity};
 use super::table::{Need, Per, ResourceKind, ResourceRow, Size, RESOURCES};
+use crate::model::collimator::DetectorResponse;
 use crate::model::geometry::Sampling;
 use crate::model::kernel::Prefilter;
 use crate::model::psf::PsfWeights;
@@ -38,7 +39,12 @@ impl Resource {
 
 /// The contents of a [`Size::HostData`] resource for a problem (a new
 /// host-data row adds its case here; the table test checks there is one).
-fn host_data(r: Resource, sampling: &Sampling, psf: Option<&PsfWeights>) -> Option<Vec<u8>> {
+fn host_data(
+    r: Resource,
+    sampling: &Sampling,
+    psf: Option<&PsfWeights>,
+    response: Option<&DetectorResponse>,
+) -> Option<Vec<u8>> {
     Some(match r {
         Resource::SamplingConstants => bytemuck::bytes_of(&sampling.constants).to_vec(),
         Resource::AngleTable => bytemuck::cast_slice(&sampling.angle_table).to_vec(),
@@ -61,6 +67,11 @@ fn host_data(r: Resource, sampling: &Sampling, psf: Option<&PsfWeights>) -> Opti
         // Radius 0 and no weights without a PSF (no pass reads it then).
         Resource::PsfWeights => {
             let words = psf.map_or_else(|| vec![0u32], PsfWeights::to_words);
+            bytemuck::cast_slice(&words).to_vec()
+        }
+        // One plane and no kernels without a response (no pass reads them).
+        Resource::CollimatorKernels => {
+            let words = response.map_or_else(|| vec![1u32, 0, 0, 0], DetectorResponse::to_words);
             bytemuck::cast_slice(&words).to_vec()
         }
         _ => return None,
@@ -97,6 +108,8 @@ pub(crate) struct Problem<'a> {
     pub attenuation: bool,
     /// The image-space PSF's weights on the lattice, where there is one.
     pub psf: Option<&'a PsfWeights>,
+    /// The collimator-detector response, where there is one.
+    pub response: Option<&'a DetectorResponse>,
 }
 
 impl Problem<'_> {
@@ -108,6 +121,7 @@ impl Problem<'_> {
                 self.sampling.kernel.prefilter() == Some(Prefilter::QuinticBox)
                     || self.psf.is_some()
             }
+            Need::Collimator => self.response.is_some(),
             Need::BccPsf => {
                 self.psf.is_some()
                     && self.sampling.lattice.kind == crate::model::lattice::LatticeKind::Bcc
@@ -126,9 +140,9 @@ impl Problem<'_> {
         let c = &self.sampling.constants;
         let lattice = self.sampling.lattice.dims;
         match r.row().size {
-            Size::HostData => {
-                Extent::Buffer(host_data(r, self.sampling, self.psf).map_or(0, |d| d.len() as u64))
-            }
+            Size::HostData => Extent::Buffer(
+                host_data(r, self.sampling, self.psf, self.response).map_or(0, |d| d.len() as u64),
+            ),
             Size::Lattice => Extent::Image(lattice),
             Size::LatticeIf(need) => {
                 Extent::Image(if self.needs(need) { lattice } else { [1, 1, 1] })
@@ -153,6 +167,10 @@ impl Problem<'_> {
                     [1, 1, 1]
                 },
             ),
+            Size::PlaneProjections => Extent::Image(match self.response {
+                Some(r) => [c.nu, c.nv, c.n_angles * r.planes],
+                None => [1, 1, 1],
+            }),
             Size::PointsByAnglesIf(need) => Extent::Buffer(if self.needs(need) {
                 4 * self.sampling.lattice.len() as u64 * u64::from(c.n_angles)
             } else {
@@ -234,9 +252,10 @@ impl Resources {
                         ResourceKind::UniformBuffer => vk::BufferUsageFlags::UNIFORM_BUFFER,
                         _ => vk::BufferUsageFlags::STORAGE_BUFFER,
                     };
-                    let data = host_data(r, problem.sampling, problem.psf).ok_or_else(|| {
-                        anyhow!("table row {}: host data without contents", row.name)
-                    })?;
+                    let data = host_data(r, problem.sampling, problem.psf, problem.response)
+                        .ok_or_else(|| {
+                            anyhow!("table row {}: host data without contents", row.name)
+                        })?;
                     debug_assert_eq!(data.len() as u64, bytes);
                     Allocation::Buffer(Buffer::with_data(device, row.label, &data, usage)?)
                 }
@@ -362,6 +381,17 @@ pub(crate) fn check_limits(device: &Device, problem: &Problem) -> Result<()> {
             g.angles.len()
         );
     }
+    if let Some(r) = problem.response {
+        let depth = u64::from(r.planes) * g.angles.len() as u64;
+        ensure!(
+            depth <= u64::from(max3d),
+            "the collimator response's {} depth planes of {} angles are stored as {depth} \
+             layers of a 3D image, beyond the device's maxImageDimension3D = {max3d}: use fewer \
+             angles or a response that grows more slowly with depth",
+            r.planes,
+            g.angles.len()
+        );
+    }
     ensure!(
         sampling.geometry.len() < u32::MAX as usize,
         "projection set of {} values exceeds 2^32 - 1",
@@ -448,7 +478,7 @@ mod tests {
         let sampling = Sampling::new(geometry, lattice, 0.25).unwrap();
         for r in Resource::ALL {
             assert_eq!(
-                host_data(r, &sampling, None).is_some(),
+                host_data(r, &sampling, None, None).is_some(),
                 r.is_host_data(),
                 "{r:?}"
             );

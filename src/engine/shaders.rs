@@ -2,7 +2,7 @@
 //! variant table, with what SPIR-V reflection found each one binds, and the
 //! generated table of which variant runs which pass ([`PASS_VARIANTS`]).
 
-use super::recording::{ChebyshevStep, Pass, PrefilterTarget};
+use super::recording::{ChebyshevStep, DetectorStep, Pass, PrefilterTarget};
 use super::Resource;
 use crate::model::chord::Model;
 use crate::model::kernel::{BackProjector, Kernel};

@@ -56,6 +56,9 @@ pub enum Size {
     /// One f32 per lattice point and angle (angle-major) when the problem
     /// needs it, else a single word.
     PointsByAnglesIf(Need),
+    /// Nu x Nv x (M x planes) texels, each view's depth planes together,
+    /// with a collimator response; else a single texel.
+    PlaneProjections,
 }
 
 /// What makes a [`Size::LatticeIf`] resource full size.
@@ -71,6 +74,8 @@ pub enum Need {
     Iterates,
     /// A third scratch lattice: an image-space PSF on BCC.
     BccPsf,
+    /// The collimator-detector response (DESIGN section 12).
+    Collimator,
     /// The slice-binned gather of the CC nearest-neighbour pair.
     SliceBinnedGather,
     /// Per-ray multiplicative factors n (DESIGN section 12).
@@ -328,6 +333,34 @@ pub const RESOURCES: &[ResourceRow] = &[
         Size::HostData,
         "PSF weights",
         "The image-space PSF's radius and its Gaussian weights at whole and half offsets (src/model/psf.rs).",
+    ),
+    row(
+        "PlaneProjections",
+        StorageImage,
+        Size::PlaneProjections,
+        "plane projections",
+        "The collimator response's depth planes of every view: the forward projection's partial sums per plane, or the ratios blurred per plane for the gather.",
+    ),
+    row(
+        "DetectorAcc",
+        StorageImage,
+        Size::ProjectionsIf(Need::Collimator),
+        "detector chain sum",
+        "The collimator response's forward chain: the blurred sum of the farther planes.",
+    ),
+    row(
+        "DetectorTmp",
+        StorageImage,
+        Size::ProjectionsIf(Need::Collimator),
+        "detector chain scratch",
+        "The collimator response's chain: a detector image blurred along u.",
+    ),
+    row(
+        "CollimatorKernels",
+        StorageBuffer,
+        Size::HostData,
+        "collimator kernels",
+        "The collimator response's planes and every view's and plane's detector kernels (src/model/collimator.rs).",
     ),
     row(
         "BinnedRatio",

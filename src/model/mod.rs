@@ -12,6 +12,7 @@ pub mod angles;
 pub mod attenuation;
 pub mod axis;
 pub mod chord;
+pub mod collimator;
 pub mod geometry;
 pub mod kernel;
 pub mod lattice;

@@ -373,6 +373,7 @@ fn full_scan(
         background: Some(to_f64(&b)),
         transmission: Some(t),
         psf: None,
+        response: None,
     };
     (sampling, mu, terms, n, b, y)
 }

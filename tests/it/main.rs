@@ -15,6 +15,7 @@ mod attenuation;
 mod bad_input;
 mod batch;
 mod chord;
+mod collimator;
 mod experiment;
 mod host_integration;
 mod kernels;

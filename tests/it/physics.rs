@@ -94,6 +94,7 @@ fn against_the_reference(kind: LatticeKind, subsets: u32) {
         background: Some(to_f64(&b)),
         transmission: None,
         psf: None,
+        response: None,
     };
     let policy = CorrectionPolicy::default();
     let ll_scale = to_f64(&y).iter().sum::<f64>();

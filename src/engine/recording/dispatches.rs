@@ -105,6 +105,9 @@ pub struct Dispatches {
     /// before each forward projection and after each gather; 0 without
     /// one.
     pub psf_steps: u8,
+    /// Depth planes of the collimator response ([`Pass::Detector`] after
+    /// each forward projection and before each gather); 0 without one.
+    pub collimator_planes: u32,
 }
 
 /// The angles a pass covers, in the engine's order: all of them for MLEM,
@@ -191,6 +194,7 @@ impl Dispatches {
             attenuation: false,
             angles_per_transmission: limits::angles_per_transmission(sampling, budget),
             psf_steps: 0,
+            collimator_planes: 0,
         }
     }
 
@@ -201,6 +205,7 @@ impl Dispatches {
         match pass {
             Pass::Psf(_, step) => step < self.psf_steps,
             Pass::Transmission => self.attenuation,
+            Pass::Detector(_) => self.collimator_planes > 0,
             _ => true,
         }
     }
@@ -294,9 +299,16 @@ impl Dispatches {
     /// with one layer per angle get one per angle of the range, the
     /// correction the range's data; their push constants carry it.
     pub(super) fn op_for(&self, pass: Pass, slot: u32, angles: &Angles) -> Op {
+        self.op_for_step(pass, slot, angles, 0)
+    }
+
+    /// As [`Dispatches::op_for`], with the push constant `step` (a detector
+    /// chain's plane).
+    pub(super) fn op_for_step(&self, pass: Pass, slot: u32, angles: &Angles, step: u32) -> Op {
         self.dispatch(pass, slot, angles, |c| {
             c.angle_begin = angles.start;
             c.angle_end = angles.end;
+            c.step = step;
         })
     }
 
@@ -329,6 +341,7 @@ impl Dispatches {
             background: 0,
             attenuation: u32::from(self.attenuation),
             psf: u32::from(self.psf_steps > 0),
+            collimator: u32::from(self.collimator_planes > 0),
         };
         adjust(&mut constants);
         Op::Dispatch {

@@ -21,5 +21,5 @@ pub use barriers::{plan_barriers, Access, Barrier, Op};
 pub use dispatches::{
     Angles, Dispatches, GatherForm, PrefilterDispatch, SubsetSensitivity, MAX_CORRECTION_GROUPS,
 };
-pub use pass::{ChebyshevStep, Pass, PassConstants, PrefilterTarget, Threads};
+pub use pass::{ChebyshevStep, DetectorStep, Pass, PassConstants, PrefilterTarget, Threads};
 pub use script::{mlem_ops, osem_ops, Phase};

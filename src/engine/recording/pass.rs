@@ -15,6 +15,29 @@ pub enum PrefilterTarget {
 
 include!(concat!(env!("OUT_DIR"), "/pass.rs"));
 
+/// A step of the collimator response's detector chain
+/// (glsl/detector_response.comp; `DETECTOR_STEP`): U blurs along u, V
+/// along v; the push constant `step` is the plane.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum DetectorStep {
+    /// The chain's sum starts as the farthest plane.
+    Start = 0,
+    /// U of the sum into the scratch image.
+    ForwardU = 1,
+    /// V of the scratch plus the plane before: the new sum.
+    ForwardV = 2,
+    /// V of the scratch into the model (plane 0's kernel).
+    ForwardLast = 3,
+    /// U of the ratios (plane 0's kernel).
+    BackURatio = 4,
+    /// U of ones, for the sensitivity without factors.
+    BackUOnes = 5,
+    /// U of the plane before's ratios.
+    BackU = 6,
+    /// V of the scratch: this plane's ratios.
+    BackV = 7,
+}
+
 /// Where a step of the Chebyshev prefilter reads and writes (iterates x_k,
 /// right-hand side l the values to be filtered): x_1 = gamma l goes to A,
 /// x_2 to B, then the odd steps overwrite A and the even ones B, each
@@ -90,4 +113,7 @@ pub struct PassConstants {
     /// Forward projections: sample the PSF-blurred volume C l (in the
     /// coefficients' image) instead of the volume.
     pub psf: u32,
+    /// Forward projection and per-point gather: through the collimator
+    /// response's depth planes.
+    pub collimator: u32,
 }

@@ -4,7 +4,7 @@
 
 use super::barriers::Op;
 use super::dispatches::{Angles, Dispatches, GatherForm, PrefilterDispatch, SubsetSensitivity};
-use super::pass::{ChebyshevStep, Pass, PrefilterTarget};
+use super::pass::{ChebyshevStep, DetectorStep, Pass, PrefilterTarget};
 use super::Resource;
 
 impl Dispatches {
@@ -129,6 +129,47 @@ impl Dispatches {
             ops.push(op);
         }
         ops.extend(self.pair_op(Pass::MirrorModel, slot, angles));
+        ops.extend(self.detector_forward_ops(slot, angles));
+        ops
+    }
+
+    /// The collimator response's forward chain over the angles `angles`:
+    /// the plane projections blurred and summed into the model
+    /// (glsl/detector_response.comp); none without one.
+    fn detector_forward_ops(&self, slot: u32, angles: &Angles) -> Vec<Op> {
+        let planes = self.collimator_planes;
+        if planes == 0 {
+            return Vec::new();
+        }
+        let step = |s: DetectorStep, b: u32| self.op_for_step(Pass::Detector(s), slot, angles, b);
+        let mut ops = vec![step(DetectorStep::Start, planes - 1)];
+        for b in (1..planes).rev() {
+            ops.push(step(DetectorStep::ForwardU, b));
+            ops.push(step(DetectorStep::ForwardV, b));
+        }
+        ops.push(step(DetectorStep::ForwardU, 0));
+        ops.push(step(DetectorStep::ForwardLast, 0));
+        ops
+    }
+
+    /// The collimator response's back chain over the angles `angles`: the
+    /// ratios (or ones) blurred into every plane for the gather; none
+    /// without one.
+    fn detector_back_ops(&self, slot: u32, angles: &Angles, ones: bool) -> Vec<Op> {
+        let planes = self.collimator_planes;
+        if planes == 0 {
+            return Vec::new();
+        }
+        let step = |s: DetectorStep, b: u32| self.op_for_step(Pass::Detector(s), slot, angles, b);
+        let first = match ones {
+            true => DetectorStep::BackUOnes,
+            false => DetectorStep::BackURatio,
+        };
+        let mut ops = vec![step(first, 0), step(DetectorStep::BackV, 0)];
+        for b in 1..planes {
+            ops.push(step(DetectorStep::BackU, b));
+            ops.push(step(DetectorStep::BackV, b));
+        }
         ops
     }
 
@@ -174,6 +215,7 @@ impl Dispatches {
             .into_iter()
             .collect();
         let skip = skip_zero_points && self.skip_zero_points;
+        ops.extend(self.detector_back_ops(slot, angles, false));
         ops.extend(self.gather_ops(false, skip, slot, &self.computed_ranges(angles)));
         if self.prefilter_back {
             ops.extend(self.prefilter_ops(PrefilterTarget::Backprojection));
@@ -193,15 +235,21 @@ impl Dispatches {
     /// in the ratios' place (which no later pass of a sub-iteration reads
     /// before the next correction writes them).
     pub fn sensitivity_ops_for(&self, angles: &Angles) -> Vec<Op> {
-        // Every angle: neither the ones nor the factors are folded.
-        let mut ops = if self.ray_factors {
-            let mut ops = vec![Op::Copy {
-                src: Resource::RayFactors,
-                src_z: angles.start,
-                dst: Resource::Ratio,
-                dst_z: angles.start,
-                depth: angles.end - angles.start,
-            }];
+        // Every angle: neither the ones nor the factors are folded. With
+        // the collimator response the ones (or factors) are blurred per
+        // plane and gathered as ratios.
+        let mut ops = if self.ray_factors || self.collimator_planes > 0 {
+            let mut ops = Vec::new();
+            if self.ray_factors {
+                ops.push(Op::Copy {
+                    src: Resource::RayFactors,
+                    src_z: angles.start,
+                    dst: Resource::Ratio,
+                    dst_z: angles.start,
+                    depth: angles.end - angles.start,
+                });
+            }
+            ops.extend(self.detector_back_ops(0, angles, !self.ray_factors));
             ops.extend(self.gather_ops(false, false, 0, std::slice::from_ref(angles)));
             ops.push(Op::Copy {
                 src: Resource::Backprojection,
@@ -353,6 +401,13 @@ pub fn osem_ops(first: u32, n: u32, d: &Dispatches, timestamps: bool, metrics: b
     for i in 0..n {
         let q = ((first + i) % s) as usize;
         let angles = &d.subsets[q];
+        // A recomputed sensitivity first: with factors or the collimator
+        // response it is gathered through the ratios, the plane
+        // projections and the back-projection, which the sub-iteration
+        // then fills with its own.
+        if d.subset_sensitivity == SubsetSensitivity::Recomputed {
+            ops.extend(d.sensitivity_ops_for(angles));
+        }
         ops.extend(d.forward_ops_skipping(i, angles, d.skip_zero_rays));
         stamp(&mut ops, Phase::Forward, i);
         ops.extend(d.correction_ops(i, angles, d.skip_zero_rays, i == 0));
@@ -367,7 +422,7 @@ pub fn osem_ops(first: u32, n: u32, d: &Dispatches, timestamps: bool, metrics: b
                 dst_z: 0,
                 depth: d.nz,
             }),
-            SubsetSensitivity::Recomputed => ops.extend(d.sensitivity_ops_for(angles)),
+            SubsetSensitivity::Recomputed => {}
         }
         stamp(&mut ops, Phase::Gather, i);
         ops.push(Op::Clear(Resource::SliceOccupancy));

@@ -61,6 +61,7 @@ fn dispatches() -> Dispatches {
         attenuation: false,
         angles_per_transmission: 1,
         psf_steps: 0,
+        collimator_planes: 0,
     }
 }
 
