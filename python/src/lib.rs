@@ -568,6 +568,8 @@ struct Projector {
     attenuation: Option<Vec<f32>>,
     /// An image-space PSF in the pair: A C and C A^T.
     psf: Option<vkem::model::psf::Psf>,
+    /// The collimator response and the orbit's radii (one, or per view).
+    collimator: Option<(vkem::model::collimator::CollimatorOrbit, Vec<f64>)>,
 }
 
 impl Projector {
@@ -576,7 +578,12 @@ impl Projector {
         if !matches!(&self.built, Some(b) if b.options == options) {
             // The old engine's memory goes back before the new one's is taken.
             self.built = None;
-            let mut engine = Engine::with_options(&self.device, self.sampling.clone(), options)?;
+            let mut engine = match &self.collimator {
+                Some((_, radii)) => {
+                    Engine::with_orbit(&self.device, self.sampling.clone(), options, radii)?
+                }
+                None => Engine::with_options(&self.device, self.sampling.clone(), options)?,
+            };
             if let Some(n) = &self.factors {
                 engine.set_ray_factors(n)?;
             }
@@ -594,6 +601,7 @@ impl Projector {
             ray_factors: self.factors.is_some(),
             attenuation: self.attenuation.is_some(),
             psf: self.psf,
+            collimator: self.collimator.as_ref().map(|c| c.0),
             ..Default::default()
         }
     }
@@ -654,9 +662,13 @@ impl Projector {
     /// detector, DESIGN section 12). `psf`: the FWHM (world units) of an
     /// image-space Gaussian PSF in the pair: `forward` is then A C and
     /// `back` C A^T, C symmetric and sum-keeping (not with a prefiltered
-    /// kernel).
+    /// kernel). `collimator`: `(sigma0, slope)` of the collimator-detector
+    /// response sigma(d) = sqrt(sigma0^2 + (slope d)^2) (world units, d the
+    /// distance to the detector face) with `radius` the face's distance
+    /// from the axis, one number or one per view (as the CLI's
+    /// `--collimator`, `--radius`).
     #[new]
-    #[pyo3(signature = (geometry, lattice, kernel = "nn", back = "matched", rays_per_pixel = 1, device = None, model = None, step = None, factors = None, attenuation = None, psf = None))]
+    #[pyo3(signature = (geometry, lattice, kernel = "nn", back = "matched", rays_per_pixel = 1, device = None, model = None, step = None, factors = None, attenuation = None, psf = None, collimator = None, radius = None))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         py: Python<'_>,
@@ -671,6 +683,8 @@ impl Projector {
         factors: Option<&Bound<'_, PyAny>>,
         attenuation: Option<&Bound<'_, PyAny>>,
         psf: Option<f64>,
+        collimator: Option<(f64, f64)>,
+        radius: Option<&Bound<'_, PyAny>>,
     ) -> PyResult<Self> {
         let kernel =
             Kernel::parse(kernel, lattice.inner.kind).map_err(|e| py_error(e.context("kernel")))?;
@@ -722,6 +736,36 @@ impl Projector {
             }
             None => None,
         };
+        let collimator = match (collimator, radius) {
+            (None, None) => None,
+            (None, Some(_)) => {
+                return Err(PyValueError::new_err(
+                    "radius: the orbit's radius is for collimator, which is not given",
+                ))
+            }
+            (Some(_), None) => {
+                return Err(PyValueError::new_err(
+                    "collimator: needs radius (the detector face's distance from the axis)",
+                ))
+            }
+            (Some((sigma0, slope)), Some(r)) => {
+                let radii: Vec<f64> = match r.extract::<f64>() {
+                    Ok(one) => vec![one],
+                    Err(_) => r.extract::<Vec<f64>>().map_err(|_| {
+                        PyValueError::new_err("radius: a number or a sequence of one per view")
+                    })?,
+                };
+                let c = vkem::model::collimator::Collimator::new(sigma0, slope)
+                    .map_err(|e| py_error(e.context("collimator")))?;
+                vkem::model::collimator::DetectorResponse::new(&sampling, c, &radii)
+                    .map_err(|e| py_error(e.context("collimator")))?;
+                let orbit = vkem::model::collimator::CollimatorOrbit {
+                    collimator: c,
+                    radius: radii[0],
+                };
+                Some((orbit, radii))
+            }
+        };
         Ok(Projector {
             sampling,
             back,
@@ -730,6 +774,7 @@ impl Projector {
             factors,
             attenuation,
             psf,
+            collimator,
         })
     }
 
@@ -895,6 +940,7 @@ impl Projector {
             background: background.is_some(),
             attenuation: self.attenuation.is_some(),
             psf: self.psf,
+            collimator: self.collimator.as_ref().map(|c| c.0),
             ..Default::default()
         };
         // Ctrl-C and the callback's exceptions stop the run at the next

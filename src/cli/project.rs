@@ -47,6 +47,13 @@ pub struct ProjectArgs {
     /// Image-space PSF of this FWHM (as `reconstruct --psf`).
     #[arg(long, value_name = "FWHM")]
     pub psf: Option<f64>,
+    /// Collimator response SIGMA0,SLOPE (as `reconstruct --collimator`;
+    /// the orbit from --radius or the --like file's sidecar radii).
+    #[arg(long, value_name = "SIGMA0,SLOPE")]
+    pub collimator: Option<String>,
+    /// The detector face's distance from the axis for --collimator.
+    #[arg(long, value_name = "R")]
+    pub radius: Option<f64>,
     /// Per-ray factors n (as `reconstruct --factors`).
     #[arg(long)]
     pub factors: Option<PathBuf>,
@@ -93,6 +100,15 @@ pub fn run(args: &ProjectArgs) -> Result<()> {
     let mu =
         crate::job::reconstruct::read_attenuation(args.attenuation.as_deref(), &lattice, &say)?;
     let psf = crate::job::reconstruct::read_psf(args.psf, &lattice, &say)?;
+    // Without --like there is no sidecar: --radius gives the orbit.
+    let like = args.like.clone().unwrap_or_default();
+    let collimator = crate::job::reconstruct::read_collimator(
+        args.collimator.as_deref(),
+        args.radius,
+        &like,
+        geometry.angles.len(),
+        &say,
+    )?;
     let (factors, background) = crate::job::reconstruct::read_data_terms(
         args.factors.as_deref(),
         args.background.as_deref(),
@@ -103,10 +119,14 @@ pub fn run(args: &ProjectArgs) -> Result<()> {
     let options = EngineOptions {
         attenuation: mu.is_some(),
         psf,
+        collimator: collimator.as_ref().map(|c| c.0),
         ..Default::default()
     };
     let mut projections = {
-        let mut engine = Engine::with_options(&device, sampling, options)?;
+        let mut engine = match &collimator {
+            Some((_, radii)) => Engine::with_orbit(&device, sampling, options, radii)?,
+            None => Engine::with_options(&device, sampling, options)?,
+        };
         if let Some(mu) = &mu {
             engine.set_attenuation(mu)?;
         }
@@ -128,6 +148,7 @@ pub fn run(args: &ProjectArgs) -> Result<()> {
         "data_model": {
             "attenuation": path_of(&args.attenuation),
             "psf_fwhm": args.psf,
+            "collimator": args.collimator,
             "factors": path_of(&args.factors),
             "background": path_of(&args.background),
         },
@@ -139,6 +160,14 @@ pub fn run(args: &ProjectArgs) -> Result<()> {
         &format!("forward projection of {}", args.volume.display()),
         Some(extra),
     )?;
+    // The orbit goes with the data, for `reconstruct --collimator`.
+    if let Some((_, radii)) = &collimator {
+        let per_view = match radii.len() {
+            1 => vec![radii[0]; geometry.angles.len()],
+            _ => radii.clone(),
+        };
+        crate::io::set_orbit_radii(&args.output, &per_view)?;
+    }
     println!(
         "wrote {} angles of {} x {} to {} and {}",
         geometry.angles.len(),

@@ -109,6 +109,17 @@ pub struct SimulateArgs {
     /// `reconstruct --background`).
     #[arg(long)]
     pub background_fraction: Option<f64>,
+    /// Blur the data by the collimator-detector response of parallel-hole
+    /// SPECT, sigma(d) = sqrt(SIGMA0^2 + (SLOPE d)^2) at distance d from the
+    /// detector face (exact integrals per thin depth slab, each blurred by
+    /// its own sigma); needs --radius. The sidecar records the orbit's
+    /// radii (for `reconstruct --collimator`).
+    #[arg(long, value_name = "SIGMA0,SLOPE", requires = "radius")]
+    pub collimator: Option<String>,
+    /// The detector face's distance from the rotation axis for
+    /// --collimator.
+    #[arg(long, value_name = "R", requires = "collimator")]
+    pub radius: Option<f64>,
     #[command(flatten)]
     pub lattice: LatticeArgs,
 }
@@ -150,15 +161,30 @@ pub fn run(args: &SimulateArgs) -> Result<()> {
         }
         None => None,
     };
-    let mut clean = match &mu {
-        Some(mu) => phantom.project_attenuated(mu, &geometry, args.rays_per_pixel),
-        None => phantom.project_supersampled(&geometry, args.rays_per_pixel),
+    let orbit = crate::job::reconstruct::read_collimator(
+        args.collimator.as_deref(),
+        args.radius,
+        &args.output,
+        geometry.angles.len(),
+        &|text| println!("{text}"),
+    )?;
+    let mut clean = match (&orbit, &mu) {
+        (Some((o, radii)), mu) => phantom.project_collimated(
+            mu.as_ref(),
+            &geometry,
+            args.rays_per_pixel,
+            o.collimator,
+            radii,
+        )?,
+        (None, Some(mu)) => phantom.project_attenuated(mu, &geometry, args.rays_per_pixel),
+        (None, None) => phantom.project_supersampled(&geometry, args.rays_per_pixel),
     };
     let mut extra = serde_json::json!({
         "phantom": args.phantom,
         "ellipsoids": phantom.ellipsoids.len(),
         "rays_per_pixel": args.rays_per_pixel,
         "mu_phantom": args.mu_phantom,
+        "collimator": args.collimator,
     });
     if let Some(fraction) = args.background_fraction {
         ensure!(
@@ -208,6 +234,9 @@ pub fn run(args: &SimulateArgs) -> Result<()> {
         &format!("simulated projections of {}", args.phantom),
         Some(extra),
     )?;
+    if let Some((_, radii)) = &orbit {
+        crate::io::set_orbit_radii(&args.output, &vec![radii[0]; geometry.angles.len()])?;
+    }
     println!(
         "wrote {} angles of {nu} x {nv} to {} and {}",
         geometry.angles.len(),

@@ -553,6 +553,47 @@ pub fn read_projections_with(
     Ok((geometry, data, clamped))
 }
 
+/// The per-view orbit radii of a projection stack's sidecar (field
+/// `"radii"`: the detector face's distance from the rotation axis in each
+/// view, for a non-circular SPECT orbit), if it has them; none for a file
+/// without a vkem sidecar (an image stack).
+pub fn read_orbit_radii(path: &Path) -> Result<Option<Vec<f64>>> {
+    let json_path = sibling(path, ".json");
+    if !json_path.exists() {
+        return Ok(None);
+    }
+    let map = read_header(&json_path, "projections")?;
+    if !map.contains_key("radii") {
+        return Ok(None);
+    }
+    let f = Fields {
+        file: &json_path,
+        map: &map,
+    };
+    let [m, _, _] = f.shape()?;
+    let radii = f.numbers("radii", Some(m as usize))?;
+    for (i, r) in radii.iter().enumerate() {
+        ensure!(
+            r.is_finite() && *r > 0.0,
+            "{}: field \"radii\"[{i}] = {r}: must be a positive distance",
+            json_path.display()
+        );
+    }
+    Ok(Some(radii))
+}
+
+/// Adds the per-view orbit radii (field `"radii"`) to the sidecar of the
+/// projection stack vkem just wrote at `path` ([`read_orbit_radii`] reads
+/// them).
+pub fn set_orbit_radii(path: &Path, radii: &[f64]) -> Result<()> {
+    let json_path = sibling(path, ".json");
+    let mut map = read_header(&json_path, "projections")?;
+    map.insert("radii".into(), serde_json::json!(radii));
+    let text = serde_json::to_string_pretty(&Value::Object(map))?;
+    std::fs::write(&json_path, text + "\n")
+        .with_context(|| format!("writing {}", json_path.display()))
+}
+
 /// Writes a projection stack; returns the paths written.
 /// `extra` fields (simulation settings, realised PSNR) go under `"vkem"`.
 pub fn write_projections(

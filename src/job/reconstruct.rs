@@ -217,6 +217,74 @@ pub(crate) fn read_data_terms(
     ))
 }
 
+/// The collimator response (`--collimator SIGMA0,SLOPE`) and its orbit:
+/// `--radius R` for every view, else the per-view radii of the projection
+/// file `projections`' sidecar; `None` without `--collimator`.
+pub(crate) fn read_collimator(
+    collimator: Option<&str>,
+    radius: Option<f64>,
+    projections: &Path,
+    angles: usize,
+    say: &dyn Fn(String),
+) -> Result<Option<(crate::model::collimator::CollimatorOrbit, Vec<f64>)>> {
+    let Some(text) = collimator else {
+        ensure!(
+            radius.is_none(),
+            "--radius {}: the orbit's radius is for --collimator, which is not given",
+            radius.unwrap_or_default()
+        );
+        return Ok(None);
+    };
+    let values: Vec<f64> = text
+        .split(',')
+        .map(|v| v.trim().parse::<f64>())
+        .collect::<std::result::Result<_, _>>()
+        .map_err(|_| anyhow::anyhow!("--collimator {text}: expected SIGMA0,SLOPE (two numbers)"))?;
+    ensure!(
+        values.len() == 2,
+        "--collimator {text}: expected SIGMA0,SLOPE (two numbers), found {}",
+        values.len()
+    );
+    let c = crate::model::collimator::Collimator::new(values[0], values[1])
+        .map_err(|e| anyhow::anyhow!("--collimator {text}: {e:#}"))?;
+    let radii = match radius {
+        Some(r) => {
+            ensure!(
+                r.is_finite() && r > 0.0,
+                "--radius {r}: must be a positive distance"
+            );
+            vec![r]
+        }
+        None => crate::io::read_orbit_radii(projections)?.ok_or_else(|| {
+            anyhow::anyhow!(
+                "--collimator needs the orbit: --radius R, or per-view radii in the sidecar of \
+                 {} (field \"radii\")",
+                projections.display()
+            )
+        })?,
+    };
+    ensure!(
+        radii.len() == 1 || radii.len() == angles,
+        "--collimator: {} radii for {angles} angles",
+        radii.len()
+    );
+    say(format!(
+        "--collimator: sigma(d) = sqrt({}^2 + ({} d)^2), the detector face {}",
+        c.sigma0,
+        c.slope,
+        if radii.len() == 1 {
+            format!("at {} from the axis", radii[0])
+        } else {
+            format!("at the sidecar's {} radii", radii.len())
+        }
+    ));
+    let orbit = crate::model::collimator::CollimatorOrbit {
+        collimator: c,
+        radius: radii[0],
+    };
+    Ok(Some((orbit, radii)))
+}
+
 /// The image-space PSF (`--psf FWHM`), if given, checked against the
 /// lattice (its kernel's reach in spacings).
 pub(crate) fn read_psf(
@@ -369,20 +437,24 @@ impl Reconstructor {
         options: EngineOptions,
         factors: Option<&[f32]>,
         attenuation: Option<&[f32]>,
+        radii: Option<&[f64]>,
     ) -> Result<(&mut Engine, Setup)> {
         // The factors and the attenuation decide the sensitivity A_mu^T n:
         // their checksums are part of what an engine and a cached
         // sensitivity are for.
         let factors_key = factors.map(crate::io::values_checksum);
         let mu_key = attenuation.map(crate::io::values_checksum);
-        let key = format!("{sampling:?}\n{options:?}\n{factors_key:?}\n{mu_key:?}");
+        let key = format!("{sampling:?}\n{options:?}\n{factors_key:?}\n{mu_key:?}\n{radii:?}");
         let reuse = matches!(&self.engine, Some((k, _)) if *k == key);
         let setup = if reuse {
             Setup::Reused
         } else {
             // The old engine's memory goes back before the new one's is taken.
             self.engine = None;
-            let mut engine = Engine::with_options(&self.device, sampling.clone(), options)?;
+            let mut engine = match radii {
+                Some(r) => Engine::with_orbit(&self.device, sampling.clone(), options, r)?,
+                None => Engine::with_options(&self.device, sampling.clone(), options)?,
+            };
             if let Some(n) = factors {
                 engine.set_ray_factors(n)?;
             }
@@ -398,6 +470,9 @@ impl Reconstructor {
                     }
                     if let Some(k) = &mu_key {
                         cache_key.push_str(&format!("\nattenuation fnv1a64 {k}"));
+                    }
+                    if let Some(r) = radii {
+                        cache_key.push_str(&format!("\norbit radii {r:?}"));
                     }
                     if cache.load(&cache_key, &mut engine)? {
                         Setup::Cached
@@ -575,8 +650,16 @@ impl Reconstructor {
         )?;
         let attenuation = read_attenuation(args.attenuation.as_deref(), &lattice, &say)?;
         let psf = read_psf(args.psf, &lattice, &say)?;
+        let collimator = read_collimator(
+            args.collimator.as_deref(),
+            args.radius,
+            &args.projections,
+            sampling.geometry.angles.len(),
+            &say,
+        )?;
         let options = EngineOptions {
             psf,
+            collimator: collimator.as_ref().map(|c| c.0),
             ray_factors: factors.is_some(),
             background: background.is_some(),
             attenuation: attenuation.is_some(),
@@ -597,6 +680,7 @@ impl Reconstructor {
             options,
             factors.as_deref(),
             attenuation.as_deref(),
+            collimator.as_ref().map(|c| c.1.as_slice()),
         )?;
         if let Some(b) = &background {
             engine.set_background(b)?;
@@ -707,6 +791,11 @@ impl Reconstructor {
             "factors": path_of(&args.factors),
             "attenuation": path_of(&args.attenuation),
             "psf_fwhm": args.psf,
+            "collimator": collimator.as_ref().map(|(o, radii)| serde_json::json!({
+                "sigma0": o.collimator.sigma0,
+                "slope": o.collimator.slope,
+                "radii": radii,
+            })),
             "unmeasured_rays": gaps,
         });
         if let Some(request) = request {

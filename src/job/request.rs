@@ -71,6 +71,17 @@ pub struct Request {
     /// BCC. Not with a prefiltered kernel.
     #[arg(long, value_name = "FWHM")]
     pub psf: Option<f64>,
+    /// Collimator-detector response of parallel-hole SPECT inside the pair:
+    /// a point at distance d from the detector face is seen as a Gaussian
+    /// of standard deviation sqrt(SIGMA0^2 + (SLOPE d)^2) (world units) on
+    /// the detector. Needs the orbit: --radius, or per-view radii in the
+    /// projections' sidecar (field "radii").
+    #[arg(long, value_name = "SIGMA0,SLOPE")]
+    pub collimator: Option<String>,
+    /// The detector face's distance from the rotation axis (a circular
+    /// orbit) for --collimator; it replaces the sidecar's radii.
+    #[arg(long, value_name = "R")]
+    pub radius: Option<f64>,
     #[command(flatten)]
     #[serde(flatten)]
     pub lattice: LatticeArgs,

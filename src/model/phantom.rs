@@ -299,6 +299,38 @@ impl Phantom {
     /// inwards, of `f_k T_k (1 - exp(-mu_k L_k)) / mu_k` (`f_k L_k` where
     /// `mu_k = 0`), `T_k` the transmission of the segments before k.
     pub fn attenuated_line_integral(&self, mu: &Phantom, p: [f64; 3], d: [f64; 3]) -> f64 {
+        self.attenuated_slab_integrals(mu, p, d, &[f64::NEG_INFINITY, f64::INFINITY])[0]
+    }
+
+    /// [`Phantom::attenuated_line_integral`] split by depth: the part of
+    /// the ray at t in each slab `[bounds[s], bounds[s + 1])` (t along `d`
+    /// from `p`), each still attenuated by everything between it and the
+    /// detector. Exact too: the slab bounds are more segment ends.
+    pub fn attenuated_slab_integrals(
+        &self,
+        mu: &Phantom,
+        p: [f64; 3],
+        d: [f64; 3],
+        bounds: &[f64],
+    ) -> Vec<f64> {
+        self.attenuated_slab_moments(mu, p, d, bounds)
+            .iter()
+            .map(|m| m[0])
+            .collect()
+    }
+
+    /// [`Phantom::attenuated_slab_integrals`] with each slab's first moment
+    /// too: `[integral of w, integral of (t - bounds[s]) w]` over slab s, w
+    /// the attenuated activity along the ray (both exact).
+    pub fn attenuated_slab_moments(
+        &self,
+        mu: &Phantom,
+        p: [f64; 3],
+        d: [f64; 3],
+        bounds: &[f64],
+    ) -> Vec<[f64; 2]> {
+        let slabs = bounds.len().saturating_sub(1);
+        let mut out = vec![[0.0; 2]; slabs];
         let chords = |ph: &Phantom| -> Vec<(f64, f64, f64)> {
             ph.ellipsoids
                 .iter()
@@ -306,14 +338,24 @@ impl Phantom {
                 .collect()
         };
         let (activity, attenuation) = (chords(self), chords(mu));
-        if activity.is_empty() {
-            return 0.0;
+        if activity.is_empty() || slabs == 0 {
+            return out;
         }
         let mut ends: Vec<f64> = activity
             .iter()
             .chain(&attenuation)
             .flat_map(|&(a, b, _)| [a, b])
             .collect();
+        let (lo, hi) = (
+            ends.iter().copied().fold(f64::INFINITY, f64::min),
+            ends.iter().copied().fold(f64::NEG_INFINITY, f64::max),
+        );
+        ends.extend(
+            bounds
+                .iter()
+                .copied()
+                .filter(|t| t.is_finite() && *t > lo && *t < hi),
+        );
         ends.sort_by(f64::total_cmp);
         let density_at = |chords: &[(f64, f64, f64)], t: f64| -> f64 {
             chords
@@ -322,7 +364,7 @@ impl Phantom {
                 .map(|&(_, _, rho)| rho)
                 .sum()
         };
-        let (mut sum, mut transmission) = (0.0, 1.0);
+        let mut transmission = 1.0;
         // From the detector (largest t) inwards.
         for w in ends.windows(2).rev() {
             let length = w[1] - w[0];
@@ -338,10 +380,124 @@ impl Phantom {
             } else {
                 length
             };
-            sum += f * transmission * path;
+            if let Some(s) = (0..slabs).find(|&s| bounds[s] <= mid && mid < bounds[s + 1]) {
+                let weight = f * transmission;
+                // The integral of (t - w[0]) e^(-m (w[1] - t)) over the
+                // segment: L path - (1 - e^(-mL) (1 + mL)) / m^2.
+                let ml = m * length;
+                let tail = if ml > 1e-3 {
+                    (1.0 - (-ml).exp() * (1.0 + ml)) / (m * m)
+                } else {
+                    length * length * (0.5 - ml / 3.0 + ml * ml / 8.0)
+                };
+                out[s][0] += weight * path;
+                out[s][1] += weight * (length * path - tail + (w[0] - bounds[s]) * path);
+            }
             transmission *= kept;
         }
-        sum
+        out
+    }
+
+    /// Exact projections through the collimator-detector response of
+    /// parallel-hole SPECT (DESIGN section 12), attenuated by `mu` where
+    /// given. Each ray's exact attenuated activity is split by depth: its
+    /// exact integral and first moment over slabs of e_d between planes
+    /// ([`Phantom::attenuated_slab_moments`]) share each slab between its
+    /// two bounding planes linearly in depth, and each plane's detector
+    /// image is blurred by the discrete Gaussian of `sigma(d)` at its depth
+    /// `d = radii[k] - t` (cut at the detector's edge), then summed. The
+    /// planes are close enough that the interpolated sigma^2 is within 1%
+    /// of sigma(d)^2 (as the reconstruction's, but placed over the
+    /// phantom's own reach, from exact integrals rather than lattice
+    /// points). `r x r` rays per pixel as [`Phantom::project_supersampled`].
+    pub fn project_collimated(
+        &self,
+        mu: Option<&Phantom>,
+        geometry: &ParallelBeam,
+        r: u32,
+        collimator: crate::model::collimator::Collimator,
+        radii: &[f64],
+    ) -> Result<Vec<f64>> {
+        use crate::model::collimator::AxisKernel;
+        let m = geometry.angles.len();
+        ensure!(
+            radii.len() == 1 || radii.len() == m,
+            "--radius: {} radii for {m} angles",
+            radii.len()
+        );
+        let radius = |k: usize| radii[if radii.len() == 1 { 0 } else { k }];
+        // The activity's reach from the axis.
+        let rho = self
+            .ellipsoids
+            .iter()
+            .map(|e| {
+                (e.centre[0].powi(2) + e.centre[1].powi(2)).sqrt()
+                    + e.semi_axes.iter().copied().fold(0.0, f64::max)
+            })
+            .fold(0.0f64, f64::max);
+        for k in 0..m {
+            ensure!(
+                radius(k) > rho,
+                "--radius: the detector face at {} from the axis (angle {k}) cuts the phantom, \
+                 which reaches {rho:.4} from it",
+                radius(k)
+            );
+        }
+        let nearest = (0..m)
+            .map(|k| radius(k) - rho)
+            .fold(f64::INFINITY, f64::min);
+        let pitch = geometry.pixel_size[0].min(geometry.pixel_size[1]);
+        let widest = if collimator.slope > 0.0 {
+            (0.2 * collimator.sigma(nearest) / collimator.slope).max(pitch / 2.0)
+        } else {
+            2.0 * rho
+        };
+        let slabs = ((2.0 * rho / widest).ceil() as usize).clamp(1, 512);
+        let bounds: Vec<f64> = (0..=slabs)
+            .map(|s| -rho + 2.0 * rho * s as f64 / slabs as f64)
+            .collect();
+        let width = 2.0 * rho / slabs as f64;
+        let none = Phantom { ellipsoids: vec![] };
+        let mu = mu.unwrap_or(&none);
+        let (nu, nv) = (geometry.nu as usize, geometry.nv as usize);
+        let [du, dv] = geometry.pixel_size;
+        let mut out = Vec::with_capacity(geometry.len());
+        for k in 0..m {
+            // One view at a time: its planes' images, pixel major.
+            let view = ParallelBeam {
+                angles: vec![geometry.angles[k]],
+                ..geometry.clone()
+            };
+            let planes = self.project_rays_with(&view, r, slabs + 1, |p, d| {
+                let moments = self.attenuated_slab_moments(mu, p, d, &bounds);
+                let mut at = vec![0.0; slabs + 1];
+                for (s, [m0, m1]) in moments.into_iter().enumerate() {
+                    at[s] += m0 - m1 / width;
+                    at[s + 1] += m1 / width;
+                }
+                at
+            });
+            let mut image = vec![0.0; nu * nv];
+            for (plane, &t) in bounds.iter().enumerate() {
+                let s2 = collimator.sigma(radius(k) - t).powi(2);
+                let (ku, kv) = (
+                    AxisKernel::of_variance(s2 / (du * du)),
+                    AxisKernel::of_variance(s2 / (dv * dv)),
+                );
+                let values: Vec<f64> = (0..nu * nv)
+                    .map(|i| planes[i * (slabs + 1) + plane])
+                    .collect();
+                let rows: Vec<f64> = values.chunks(nu).flat_map(|row| ku.apply(row)).collect();
+                for a in 0..nu {
+                    let column: Vec<f64> = (0..nv).map(|v| rows[v * nu + a]).collect();
+                    for (v, x) in kv.apply(&column).into_iter().enumerate() {
+                        image[v * nu + a] += x;
+                    }
+                }
+            }
+            out.extend(image);
+        }
+        Ok(out)
     }
 
     /// Exact attenuated projections `[M][Nv][Nu]` of the activity `self`
@@ -370,27 +526,41 @@ impl Phantom {
         r: u32,
         ray: impl Fn([f64; 3], [f64; 3]) -> f64,
     ) -> Vec<f64> {
+        self.project_rays_with(geometry, r, 1, |p, d| vec![ray(p, d)])
+    }
+
+    /// As `project_rays` for a ray function of `width` values (pixel
+    /// major: the pixel's `width` values together).
+    fn project_rays_with(
+        &self,
+        geometry: &ParallelBeam,
+        r: u32,
+        width: usize,
+        ray: impl Fn([f64; 3], [f64; 3]) -> Vec<f64>,
+    ) -> Vec<f64> {
         let r = r.max(1);
         let offsets: Vec<f64> = (0..r)
             .map(|i| (f64::from(i) + 0.5) / f64::from(r) - 0.5)
             .collect();
         let [du, dv] = geometry.pixel_size;
         let weight = 1.0 / f64::from(r * r);
-        let mut out = Vec::with_capacity(geometry.len());
+        let mut out = Vec::with_capacity(geometry.len() * width);
         for &theta in &geometry.angles {
             let (s, c) = theta.sin_cos();
             let d = [-s, c, 0.0];
             for b in 0..geometry.nv {
                 for a in 0..geometry.nu {
-                    let mut sum = 0.0;
+                    let mut sum = vec![0.0; width];
                     for ov in &offsets {
                         let v = geometry.v(b) + ov * dv;
                         for ou in &offsets {
                             let u = geometry.u(a) + ou * du;
-                            sum += ray([u * c, u * s, v], d);
+                            for (acc, x) in sum.iter_mut().zip(ray([u * c, u * s, v], d)) {
+                                *acc += x;
+                            }
                         }
                     }
-                    out.push(sum * weight);
+                    out.extend(sum.iter().map(|x| x * weight));
                 }
             }
         }

@@ -407,3 +407,130 @@ fn what_the_response_cannot_take_is_refused() {
     assert!(Collimator::new(0.0, 0.0).is_err());
     assert_clean(&device);
 }
+
+/// `vkem simulate --collimator --radius` gives exact, depth-resolved,
+/// blurred (and attenuated) data and records the orbit's radii;
+/// `vkem project --like` of the point-sampled truth through the same
+/// response (radii from the sidecar) agrees with them to the lattice's
+/// staircase (as the attenuated case; 1.2% on average over the rays that
+/// see the activity, asserted 4%; without the response in the model more
+/// than twice that); `reconstruct --collimator` takes the sidecar's
+/// radii and records the response; what it cannot take is refused.
+#[test]
+fn the_cli_simulates_projects_and_reconstructs_with_the_response() {
+    let dir = scratch("collimator-cli");
+    let write = |name: &str, text: &str| {
+        let p = dir.join(name);
+        std::fs::write(&p, text).unwrap();
+        p
+    };
+    let activity = write(
+        "activity.txt",
+        "0.6 0.6 0.6 0 0 0 0 1\n0.2 0.2 0.2 0.25 0.1 0 0 2\n",
+    );
+    let mu = write("mu.txt", "0.7 0.7 0.7 0 0 0 0 1.5\n");
+    let scan = dir.join("scan");
+    let out = vkem_command()
+        .args(["simulate", "-o"])
+        .arg(&scan)
+        .arg("--phantom")
+        .arg(&activity)
+        .arg("--mu-phantom")
+        .arg(&mu)
+        .args(["--detector", "40,20", "--angles", "8"])
+        .args(["--collimator", "0.03,0.05", "--radius", "1.6"])
+        .args(["--shape", "20,40,40", "--rays-per-pixel", "3"])
+        .arg("--truth")
+        .arg(dir.join("truth"))
+        .arg("--mu-truth")
+        .arg(dir.join("mu"))
+        .output()
+        .unwrap();
+    check_run("simulate", &out);
+    let sidecar: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("scan.json")).unwrap()).unwrap();
+    assert_eq!(sidecar["radii"], serde_json::json!(vec![1.6; 8]));
+    let projected = dir.join("projected");
+    let out = vkem_command()
+        .arg("project")
+        .arg(dir.join("truth"))
+        .arg("-o")
+        .arg(&projected)
+        .arg("--like")
+        .arg(&scan)
+        .arg("--attenuation")
+        .arg(dir.join("mu"))
+        .args(["--collimator", "0.03,0.05", "--rays-per-pixel", "3"])
+        .arg("--validate")
+        .output()
+        .unwrap();
+    check_run("project", &out);
+    let read = |p: &std::path::Path| {
+        vkem::io::read_projections_with(p, vkem::io::NegativeData::Reject)
+            .unwrap()
+            .1
+    };
+    let (exact, model) = (read(&scan), read(&projected));
+    let peak = exact.iter().copied().fold(0.0f32, f32::max);
+    let (mut sum, mut n) = (0.0f64, 0);
+    for (e, m) in exact.iter().zip(&model) {
+        if *e > 0.3 * peak {
+            sum += f64::from((e - m).abs() / e);
+            n += 1;
+        }
+    }
+    let mean = sum / f64::from(n);
+    eprintln!("exact collimated data against the sampled scene's projection: {mean:.4} over {n}");
+    assert!(n > 100 && mean <= 0.04, "mean {mean} over {n} rays");
+    // Without the response in the model the same comparison is far worse.
+    let plain = dir.join("plain");
+    let out = vkem_command()
+        .arg("project")
+        .arg(dir.join("truth"))
+        .arg("-o")
+        .arg(&plain)
+        .arg("--like")
+        .arg(&scan)
+        .arg("--attenuation")
+        .arg(dir.join("mu"))
+        .args(["--rays-per-pixel", "3"])
+        .output()
+        .unwrap();
+    check_run("project", &out);
+    let unblurred = read(&plain);
+    let worst: f64 = exact
+        .iter()
+        .zip(&unblurred)
+        .filter(|(e, _)| **e > 0.3 * peak)
+        .map(|(e, m)| f64::from((e - m).abs() / e))
+        .sum::<f64>()
+        / f64::from(n);
+    assert!(worst > 2.0 * mean, "unblurred {worst} vs blurred {mean}");
+
+    let (out_path, out) = reconstruct_three(
+        &scan,
+        &dir,
+        "rec",
+        &["--collimator".as_ref(), "0.03,0.05".as_ref()],
+    );
+    check_run("reconstruct --collimator", &out);
+    let (_, side) = vkem::io::output_paths(&out_path);
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(side).unwrap()).unwrap();
+    let c = &json["vkem"]["data_model"]["collimator"];
+    assert_eq!(c["slope"], serde_json::json!(0.05), "{json}");
+    assert_eq!(c["radii"], serde_json::json!(vec![1.6; 8]), "{json}");
+
+    for (args, says) in [
+        (vec!["--collimator", "0.03"], "SIGMA0,SLOPE"),
+        (vec!["--collimator", "0.03,0.05", "--radius", "0.5"], "cuts"),
+        (vec!["--radius", "2"], "--collimator"),
+        (vec!["--collimator=-1,0.05"], "non-negative"),
+    ] {
+        let extra: Vec<&std::ffi::OsStr> = args.iter().map(|a| a.as_ref()).collect();
+        let (_, out) = reconstruct_three(&scan, &dir, "refused", &extra);
+        assert_eq!(out.status.code(), Some(2), "{args:?}");
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(stderr.contains(says), "{args:?}: {stderr}");
+    }
+}

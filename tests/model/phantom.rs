@@ -210,3 +210,85 @@ fn attenuated_line_integrals_match_brute_force() {
         );
     }
 }
+
+/// The depth slabs of a ray add up to its whole attenuated integral, and a
+/// small ball's collimated projection spreads by sigma(d)^2 at its depth
+/// (the variance of its blurred profile along u less the unblurred one's).
+#[test]
+fn collimated_projections_split_by_depth_and_spread_by_sigma_of_depth() {
+    use vkem::model::collimator::Collimator;
+    let f = Phantom::single(sphere(0.05, [0.0, 0.4, 0.0], 1.0));
+    let mu = Phantom::single(sphere(0.8, [0.0, 0.0, 0.0], 1.5));
+    let (p, d) = ([0.01, 0.0, 0.0], [0.0, 1.0, 0.0]);
+    let bounds: Vec<f64> = (0..=16).map(|s| -0.8 + 0.1 * f64::from(s)).collect();
+    let slabs = f.attenuated_slab_integrals(&mu, p, d, &bounds);
+    let whole = f.attenuated_line_integral(&mu, p, d);
+    assert!((slabs.iter().sum::<f64>() - whole).abs() <= 1e-12 * whole);
+    // The first moments: against a midpoint sum of the attenuated activity
+    // (the ball's chord lies in slabs 11 and 12, t in [0.35, 0.45]).
+    let moments = f.attenuated_slab_moments(&mu, p, d, &bounds);
+    for s in [11usize, 12] {
+        let n = 20_000;
+        let (lo, hi) = (bounds[s], bounds[s + 1]);
+        let (mut m0, mut m1) = (0.0, 0.0);
+        for i in 0..n {
+            let t = lo + (hi - lo) * (i as f64 + 0.5) / n as f64;
+            let x = [p[0] + t * d[0], p[1] + t * d[1], p[2]];
+            if f.ellipsoids[0].contains(x) {
+                // Through the mu ball from t to its far side at the
+                // detector (|x| <= 0.8 along the ray).
+                let exit = (0.64 - x[0] * x[0]).sqrt();
+                let w = (-1.5 * (exit - t)).exp() * (hi - lo) / n as f64;
+                m0 += w;
+                m1 += w * (t - lo);
+            }
+        }
+        assert!(
+            (moments[s][0] - m0).abs() <= 1e-3 * m0.max(1e-9),
+            "slab {s}: {m0}"
+        );
+        assert!(
+            (moments[s][1] - m1).abs() <= 2e-3 * m1.max(1e-9),
+            "slab {s}: {m1}"
+        );
+    }
+    let geometry = ParallelBeam {
+        angles: vec![0.0],
+        nu: 200,
+        nv: 4,
+        pixel_size: [0.005, 0.05],
+        center_offset: [0.0, 0.0],
+    };
+    let c = Collimator::new(0.01, 0.05).unwrap();
+    let radius = 1.5;
+    let blurred = f
+        .project_collimated(None, &geometry, 1, c, &[radius])
+        .unwrap();
+    let plain = f.project(&geometry);
+    let variance = |p: &[f64]| {
+        let profile: Vec<f64> = (0..200)
+            .map(|a| (0..4).map(|b| p[b * 200 + a]).sum::<f64>())
+            .collect();
+        let total: f64 = profile.iter().sum();
+        let u = |a: usize| geometry.u(a as u32);
+        let mean = profile
+            .iter()
+            .enumerate()
+            .map(|(a, w)| w * u(a))
+            .sum::<f64>()
+            / total;
+        profile
+            .iter()
+            .enumerate()
+            .map(|(a, w)| w * (u(a) - mean).powi(2))
+            .sum::<f64>()
+            / total
+    };
+    // The ball's centre sits 0.4 along e_d: depth 1.1; its own depth
+    // spread (radius 0.05) varies sigma^2 by under 1%.
+    let sigma = c.sigma(radius - 0.4);
+    let grown = (variance(&blurred) - variance(&plain)).sqrt();
+    assert!((grown - sigma).abs() <= 0.01 * sigma, "{grown} vs {sigma}");
+    // A face inside the phantom is refused.
+    assert!(f.project_collimated(None, &geometry, 1, c, &[0.3]).is_err());
+}
