@@ -1,5 +1,5 @@
 """The cost of the data model's terms (--factors, --background,
---attenuation, --psf) per MLEM iteration against the plain pair, from one run of
+--attenuation, --psf, --collimator) per MLEM iteration against the plain pair, from one run of
 `vkem reconstruct`s interleaved: `python examples/python/data_model_cost.py
 [VKEM_BIN]`. Prints the median device seconds per iteration of each, their
 ratio to the plain pair's, and the median wall time of a whole run (which
@@ -36,7 +36,10 @@ with tempfile.TemporaryDirectory() as tmp:
              "background": ["--background", str(tmp / "b")],
              "attenuation": ["--attenuation", str(tmp / "mu")],
              # A PSF of two lattice spacings FWHM (kernel radius 4).
-             "psf": ["--psf", str(2.0 * lattice.spacing)]}
+             "psf": ["--psf", str(2.0 * lattice.spacing)],
+             # A SPECT collimator: sigma 0.02 (0.6 pixels) at the face,
+             # growing 0.03 per unit of depth, the face 1.6 from the axis.
+             "collimator": ["--collimator", "0.02,0.03", "--radius", "1.6"]}
     # Attenuation breaks the opposite-angle mirror, which the plain chord
     # pair takes: the plain pair without it is the fair base of its cost.
     cases = {"plain": [],
@@ -44,8 +47,9 @@ with tempfile.TemporaryDirectory() as tmp:
              "factors + background": terms["factors"] + terms["background"],
              "attenuation": terms["attenuation"],
              "psf": terms["psf"],
+             "collimator": terms["collimator"],
              "every term": terms["factors"] + terms["background"] + terms["attenuation"]
-             + terms["psf"]}
+             + terms["psf"] + terms["collimator"]}
     per_iteration = {name: [] for name in cases}
     wall = {name: [] for name in cases}
     for r in range(repeats):

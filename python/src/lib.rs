@@ -719,7 +719,8 @@ impl Projector {
             Some(mu) => Some(attenuation_on(py, mu, &sampling.lattice)?),
             None => None,
         };
-        let psf = match psf {
+        // 0 blurs nothing: the plain pair, as the CLI's.
+        let psf = match psf.filter(|&f| f != 0.0) {
             Some(fwhm) => {
                 let psf =
                     vkem::model::psf::Psf::new(fwhm).map_err(|e| py_error(e.context("psf")))?;
@@ -736,7 +737,7 @@ impl Projector {
             }
             None => None,
         };
-        let collimator = match (collimator, radius) {
+        let collimator = match (collimator.filter(|&c| c != (0.0, 0.0)), radius) {
             (None, None) => None,
             (None, Some(_)) => {
                 return Err(PyValueError::new_err(

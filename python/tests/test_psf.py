@@ -80,7 +80,11 @@ def test_mlem_with_the_psf_equals_numpy_in_f64():
 
 def test_widths_it_cannot_take_are_refused():
     g, lat = problem()
-    for fwhm, says in ((0.0, "positive"), (float("nan"), "positive"), (100.0, "limit of 16")):
+    # 0 blurs nothing: the plain pair.
+    plain, zero = vkem.Projector(g, lat), vkem.Projector(g, lat, psf=0.0)
+    x = np.ones(lat.shape, np.float32)
+    assert np.array_equal(plain.forward(x), zero.forward(x))
+    for fwhm, says in ((-1.0, "positive"), (float("nan"), "positive"), (100.0, "limit of 16")):
         with pytest.raises(ValueError, match=says):
             vkem.Projector(g, lat, psf=fwhm)
     with pytest.raises(ValueError, match="prefilter"):

@@ -1,15 +1,17 @@
 //! The SPECT scene of `vkem demo --spect` (issue 21): activity in a water
 //! cylinder with a hot sphere, a cold dense rod and a light "lung" insert,
-//! its attenuated projections with a scatter-like background and Poisson
+//! its attenuated projections blurred by a parallel-hole collimator's
+//! depth-dependent response, with a scatter-like background and Poisson
 //! noise, reconstructed by MLEM without correction, with the attenuation
-//! inside the pair, and with the background too. The report shows the
-//! cupping of the uncorrected image and its correction: the central slices,
-//! a profile, and a table of errors against the truth.
+//! inside the pair, with the background too, and with the collimator
+//! response too. The report shows the cupping of the uncorrected image and
+//! its correction, and the resolution the response's model recovers: the
+//! central slices, a profile, and a table of errors against the truth.
 //!
-//! The data are the exact attenuated line integrals of the ellipsoids
-//! (`Phantom::project_attenuated`, 2 x 2 rays per pixel), not the
-//! reconstruction's own model: the truth is the phantom point-sampled on
-//! the lattice.
+//! The data are the exact attenuated, depth-resolved integrals of the
+//! ellipsoids blurred per depth (`Phantom::project_collimated`, 2 x 2 rays
+//! per pixel), not the reconstruction's own model: the truth is the
+//! phantom point-sampled on the lattice.
 
 use crate::engine::{Engine, EngineOptions, MlemSettings};
 use crate::model::geometry::{ParallelBeam, Sampling};
@@ -34,13 +36,19 @@ pub struct SpectConfig {
     pub counts: f64,
     /// The background's level as a fraction of the mean attenuated datum.
     pub background_fraction: f64,
+    /// The collimator's response (sigma0, slope) and the detector face's
+    /// distance from the axis; `None`: data without blur, and no run with
+    /// the response.
+    pub collimator: Option<(f64, f64, f64)>,
     pub seed: u64,
     pub out: PathBuf,
 }
 
 impl SpectConfig {
     /// The demo's scene: 40^3, 60 angles, 20 iterations (a minute on
-    /// lavapipe), 20% background.
+    /// lavapipe), 20% background, a collimator whose sigma is 0.02 at its
+    /// face (0.4 pixels) and grows 0.04 per unit of depth (to 2 pixels at
+    /// the far rim), the face 1.6 from the axis.
     pub fn demo(out: PathBuf) -> Self {
         SpectConfig {
             size: 40,
@@ -48,6 +56,7 @@ impl SpectConfig {
             iterations: 20,
             counts: 200.0,
             background_fraction: 0.2,
+            collimator: Some((0.02, 0.04, 1.6)),
             seed: 1,
             out,
         }
@@ -138,8 +147,25 @@ pub fn run(device: &Arc<Device>, config: &SpectConfig) -> Result<Vec<Figures>> {
     let mu = to_f32(mu_phantom.sample(&lattice));
 
     // The data: the exact attenuated line integrals of the ellipsoids
-    // (2 x 2 rays per pixel), a uniform background, Poisson noise.
-    let p = activity.project_attenuated(&mu_phantom, &sampling.geometry, 2);
+    // (2 x 2 rays per pixel), blurred by the collimator, a uniform
+    // background, Poisson noise.
+    let collimator = match config.collimator {
+        Some((sigma0, slope, radius)) => Some(crate::model::collimator::CollimatorOrbit {
+            collimator: crate::model::collimator::Collimator::new(sigma0, slope)?,
+            radius,
+        }),
+        None => None,
+    };
+    let p = match &collimator {
+        Some(o) => activity.project_collimated(
+            Some(&mu_phantom),
+            &sampling.geometry,
+            2,
+            o.collimator,
+            &[o.radius],
+        )?,
+        None => activity.project_attenuated(&mu_phantom, &sampling.geometry, 2),
+    };
     let mean = p.iter().sum::<f64>() / p.len() as f64;
     let b_level = (config.background_fraction * mean) as f32;
     let clean: Vec<f64> = p.iter().map(|&v| v + f64::from(b_level)).collect();
@@ -153,17 +179,21 @@ pub fn run(device: &Arc<Device>, config: &SpectConfig) -> Result<Vec<Figures>> {
         iterations: config.iterations,
         ..Default::default()
     };
-    let cases: [(&'static str, bool, bool); 3] = [
-        ("no correction", false, false),
-        ("attenuation", true, false),
-        ("attenuation + background", true, true),
+    let mut cases: Vec<(&'static str, bool, bool, bool)> = vec![
+        ("no correction", false, false, false),
+        ("attenuation", true, false, false),
+        ("attenuation + background", true, true, false),
     ];
+    if collimator.is_some() {
+        cases.push(("attenuation + background + collimator", true, true, true));
+    }
     let mut volumes = Vec::new();
-    for (name, with_mu, with_b) in cases {
+    for (name, with_mu, with_b, with_c) in cases {
         println!("vkem demo --spect: MLEM, {name}");
         let options = EngineOptions {
             attenuation: with_mu,
             background: with_b,
+            collimator: collimator.filter(|_| with_c),
             ..Default::default()
         };
         let mut engine = Engine::with_options(device, sampling.clone(), options)?;
@@ -297,7 +327,7 @@ pub fn run(device: &Arc<Device>, config: &SpectConfig) -> Result<Vec<Figures>> {
          A water cylinder (radius {WATER_RADIUS}, mu = {WATER_MU}: 0.15 / cm for the box [-1, 1] \
          standing for 20 cm) holding activity 1, a hot sphere ({}), a cold dense rod (mu = {}) and a \
          light rod (mu = {}, activity {}); CC {}^2 x {} lattice, {} angles of {} x {}, \
-         the chord model. Data: the exact attenuated line integrals of the ellipsoids (2 x 2 rays per pixel) \
+         the chord model. Data: the exact attenuated line integrals of the ellipsoids (2 x 2 rays per pixel){} \
          plus a uniform background b = {:.0}% of the mean \
          datum, Poisson noise at {} counts per unit. MLEM, {} iterations from 1.\n\n",
         HOT_ACTIVITY,
@@ -309,6 +339,13 @@ pub fn run(device: &Arc<Device>, config: &SpectConfig) -> Result<Vec<Figures>> {
         config.angles,
         sampling.geometry.nu,
         sampling.geometry.nv,
+        match config.collimator {
+            Some((s0, k, r)) => format!(
+                ", blurred by a parallel-hole collimator (sigma(d) = sqrt({s0}^2 + ({k} d)^2) at \
+                 distance d from its face, {r} from the axis; per thin depth slab, exact)"
+            ),
+            None => String::new(),
+        },
         100.0 * config.background_fraction,
         config.counts,
         config.iterations
@@ -317,9 +354,13 @@ pub fn run(device: &Arc<Device>, config: &SpectConfig) -> Result<Vec<Figures>> {
     md.push_str(
         "\nWithout correction the centre is darker than the rim (cupping: its photons \
          cross more water) and every value is low; with the attenuation inside the pair the \
-         water is flat; the background, left out, adds a haze that its model removes.\n\n\
-         | truth | mu | no correction | attenuation | attenuation + background |\n|---|---|---|---|---|\n\
-         | ![](truth.png) | ![](mu.png) | ![](no-correction.png) | ![](attenuation.png) | ![](attenuation-background.png) |\n\n\
+         water is flat; the background, left out, adds a haze that its model removes; the \
+         collimator's response in the pair recovers resolution the blur took (the hot sphere's \
+         recovery, its edges).\n\n\
+         | truth | mu | no correction | attenuation | attenuation + background | + collimator |\n\
+         |---|---|---|---|---|---|\n\
+         | ![](truth.png) | ![](mu.png) | ![](no-correction.png) | ![](attenuation.png) | \
+         ![](attenuation-background.png) | ![](attenuation-background-collimator.png) |\n\n\
          Grey from 0 to 1.5 (the hot sphere saturates).\n\n\
          ![profile](profile.png)\n\n\
          The data are exact line integrals of the phantom, not the reconstruction's model; \
@@ -336,7 +377,7 @@ fn table_text(figures: &[Figures]) -> String {
         .iter()
         .map(|f| {
             format!(
-                "{:26} relative RMSE {:.3}  centre/rim {:.3}  hot recovery {:.3}",
+                "{:38} relative RMSE {:.3}  centre/rim {:.3}  hot recovery {:.3}",
                 f.name, f.relative_rmse, f.centre_to_rim, f.hot_recovery
             )
         })

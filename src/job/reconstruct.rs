@@ -219,7 +219,8 @@ pub(crate) fn read_data_terms(
 
 /// The collimator response (`--collimator SIGMA0,SLOPE`) and its orbit:
 /// `--radius R` for every view, else the per-view radii of the projection
-/// file `projections`' sidecar; `None` without `--collimator`.
+/// file `projections`' sidecar; `None` without `--collimator` or with
+/// `0,0` (no blur: the plain pair).
 pub(crate) fn read_collimator(
     collimator: Option<&str>,
     radius: Option<f64>,
@@ -245,6 +246,10 @@ pub(crate) fn read_collimator(
         "--collimator {text}: expected SIGMA0,SLOPE (two numbers), found {}",
         values.len()
     );
+    if values == [0.0, 0.0] {
+        say(format!("--collimator {text}: no blur (the plain pair)"));
+        return Ok(None);
+    }
     let c = crate::model::collimator::Collimator::new(values[0], values[1])
         .map_err(|e| anyhow::anyhow!("--collimator {text}: {e:#}"))?;
     let radii = match radius {
@@ -286,13 +291,17 @@ pub(crate) fn read_collimator(
 }
 
 /// The image-space PSF (`--psf FWHM`), if given, checked against the
-/// lattice (its kernel's reach in spacings).
+/// lattice (its kernel's reach in spacings); a FWHM of 0 is the plain pair.
 pub(crate) fn read_psf(
     fwhm: Option<f64>,
     lattice: &crate::model::lattice::Lattice,
     say: &dyn Fn(String),
 ) -> Result<Option<crate::model::psf::Psf>> {
     let Some(fwhm) = fwhm else { return Ok(None) };
+    if fwhm == 0.0 {
+        say("--psf 0: no blur (the plain pair)".to_string());
+        return Ok(None);
+    }
     let context = |e: anyhow::Error| anyhow::anyhow!("--psf {fwhm}: {e:#}");
     let psf = crate::model::psf::Psf::new(fwhm).map_err(context)?;
     let weights = psf.weights(lattice).map_err(context)?;

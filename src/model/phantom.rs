@@ -426,14 +426,12 @@ impl Phantom {
             radii.len()
         );
         let radius = |k: usize| radii[if radii.len() == 1 { 0 } else { k }];
-        // The activity's reach from the axis.
+        // The activity's reach from the axis (an ellipsoid turns about z
+        // only: its x and y semi-axes bound it in the plane).
         let rho = self
             .ellipsoids
             .iter()
-            .map(|e| {
-                (e.centre[0].powi(2) + e.centre[1].powi(2)).sqrt()
-                    + e.semi_axes.iter().copied().fold(0.0, f64::max)
-            })
+            .map(|e| e.centre[0].hypot(e.centre[1]) + e.semi_axes[0].max(e.semi_axes[1]))
             .fold(0.0f64, f64::max);
         for k in 0..m {
             ensure!(

@@ -130,8 +130,9 @@ fn tiny_experiment_writes_a_consistent_report() {
 
 /// The SPECT scene at a small size: the uncorrected image cups, the
 /// attenuation inside the pair flattens the water and raises the hot
-/// sphere, the background's model lowers the error further; every picture
-/// and the report are written.
+/// sphere, the background's model lowers the error further, the
+/// collimator's response raises the hot sphere's recovery again; every
+/// picture and the report are written.
 #[test]
 fn spect_scene_shows_cupping_and_its_correction() {
     use vkem::experiments::spect::{run, SpectConfig};
@@ -145,7 +146,7 @@ fn spect_scene_shows_cupping_and_its_correction() {
     };
     let f = run(&device, &config).unwrap();
     crate::common::assert_clean(&device);
-    let (none, mu, all) = (&f[0], &f[1], &f[2]);
+    let (none, mu, all, sharp) = (&f[0], &f[1], &f[2], &f[3]);
     assert!(
         none.centre_to_rim < 0.85,
         "no correction: centre/rim {}",
@@ -168,6 +169,11 @@ fn spect_scene_shows_cupping_and_its_correction() {
         all.relative_rmse < mu.relative_rmse && mu.relative_rmse < none.relative_rmse,
         "RMSE: {f:?}"
     );
+    assert!(
+        sharp.hot_recovery > all.hot_recovery + 0.02,
+        "the collimator's response: {sharp:?} vs {all:?}"
+    );
+    assert!((sharp.centre_to_rim - 1.0).abs() <= 0.1, "{sharp:?}");
     for name in [
         "report.md",
         "truth.png",
@@ -175,6 +181,7 @@ fn spect_scene_shows_cupping_and_its_correction() {
         "no-correction.png",
         "attenuation.png",
         "attenuation-background.png",
+        "attenuation-background-collimator.png",
         "profile.png",
     ] {
         assert!(out.join(name).is_file(), "{name} not written");

@@ -377,9 +377,10 @@ fn a_psf_with_a_prefiltered_kernel_or_beyond_the_kernel_limit_is_refused() {
 
 /// `vkem project --psf` gives the device's blurred projection, which is
 /// the f64 twin's `A C l`; `vkem reconstruct --psf` records the width in
-/// its sidecar and reconstructs otherwise than without it; a
-/// width that is not positive, one beyond the kernel's limit, and a PSF
-/// with a prefiltered kernel are refused naming --psf.
+/// its sidecar and reconstructs otherwise than without it; a width of 0
+/// (with a collimator of 0,0) is the plain pair bit for bit; a negative
+/// width, one beyond the kernel's limit, and a PSF with a prefiltered
+/// kernel are refused naming --psf.
 #[test]
 fn the_cli_projects_and_reconstructs_with_a_psf() {
     let dir = scratch("psf-cli");
@@ -447,8 +448,19 @@ fn the_cli_projects_and_reconstructs_with_a_psf() {
     );
     drop(y);
 
+    // A width of 0 and a collimator of 0,0 blur nothing: the plain pair,
+    // bit for bit.
+    let (zero_path, zero) = reconstruct_three(
+        &scan,
+        &dir,
+        "zero",
+        &["--psf", "0", "--collimator", "0,0"].map(std::ffi::OsStr::new),
+    );
+    check_run("reconstruct --psf 0 --collimator 0,0", &zero);
+    let (_, z) = vkem::io::read_volume(&zero_path).unwrap();
+    assert_eq!(z, b, "--psf 0 --collimator 0,0 changed the reconstruction");
     for (args, says) in [
-        (vec!["--psf", "0"], "positive"),
+        (vec!["--psf=-1"], "positive"),
         (vec!["--psf", "50"], "limit of 16"),
         (
             vec!["--psf", "0.3", "--forward", "cubic-prefiltered"],
