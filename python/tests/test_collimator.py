@@ -9,7 +9,7 @@ import pytest
 
 import vkem
 
-from test_physics import numpy_mlem
+from test_physics import assert_mlem_equals_numpy
 
 
 def test_the_collimated_pair_is_its_own_transpose_and_spreads_by_sigma():
@@ -47,15 +47,7 @@ def test_mlem_with_the_response_equals_numpy_in_f64():
     g = vkem.Geometry(6, detector=(12, 8))
     lat = vkem.Lattice.cc(geometry=g)
     p = vkem.Projector(g, lat, collimator=(0.05, 0.08), radius=[1.8, 1.9, 2.0, 2.1, 2.0, 1.9])
-    A = p.as_linear_operator()
-    y = p.forward(vkem.phantom_volume(lat))
-    n = np.ones(g.shape, np.float32)
-    b = np.zeros(g.shape, np.float32)
-    for iterations in (1, 3):
-        ours, _ = vkem.mlem(y, p, iterations=iterations)
-        want = numpy_mlem(A, n, b, y, iterations).reshape(lat.shape)
-        rel = np.linalg.norm(ours - want) / np.linalg.norm(want)
-        assert rel < 1e-6, (iterations, rel)
+    assert_mlem_equals_numpy(p, p.forward(vkem.phantom_volume(lat)))
 
 
 def test_what_it_cannot_take_is_refused():

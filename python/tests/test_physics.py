@@ -36,6 +36,22 @@ def numpy_mlem(A, n, b, y, iterations):
     return x
 
 
+def assert_mlem_equals_numpy(p, y, n=None, b=None, iterations=(1, 3), **mlem_args):
+    """vkem.mlem of y through projector p equals numpy_mlem through its
+    LinearOperator (n = 1 and b = 0 where not given), for each count of
+    iterations, to 1e-6."""
+    A = p.as_linear_operator()
+    n = np.ones(y.shape, np.float32) if n is None else n
+    b = np.zeros(y.shape, np.float32) if b is None else b
+    shape = p.lattice.shape
+    for k in iterations:
+        ours, log = vkem.mlem(y, p, iterations=k, **mlem_args)
+        want = numpy_mlem(A, n, b, y, k).reshape(shape)
+        rel = np.linalg.norm(ours - want) / np.linalg.norm(want)
+        assert rel < 1e-6, (k, rel)
+    return log
+
+
 def test_mlem_with_factors_and_background_equals_numpy_in_f64():
     g, lat, n, b, y = problem()
     p = vkem.Projector(g, lat, factors=n)

@@ -10,7 +10,7 @@ import pytest
 
 import vkem
 
-from test_physics import numpy_mlem
+from test_physics import assert_mlem_equals_numpy
 
 
 def problem():
@@ -67,15 +67,7 @@ def test_the_blurred_pair_is_a_c_and_its_transpose():
 def test_mlem_with_the_psf_equals_numpy_in_f64():
     g, lat = problem()
     p = vkem.Projector(g, lat, psf=1.5 * lat.spacing)
-    A = p.as_linear_operator()
-    y = p.forward(vkem.phantom_volume(lat))
-    n = np.ones(g.shape, np.float32)
-    b = np.zeros(g.shape, np.float32)
-    for iterations in (1, 3):
-        ours, _ = vkem.mlem(y, p, iterations=iterations)
-        want = numpy_mlem(A, n, b, y, iterations).reshape(lat.shape)
-        rel = np.linalg.norm(ours - want) / np.linalg.norm(want)
-        assert rel < 1e-6, (iterations, rel)
+    assert_mlem_equals_numpy(p, p.forward(vkem.phantom_volume(lat)))
 
 
 def test_widths_it_cannot_take_are_refused():

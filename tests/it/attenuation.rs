@@ -819,15 +819,7 @@ fn exact_attenuated_data_agree_with_the_projection_of_the_sampled_scene() {
             .1
     };
     let (exact, model) = (read(&scan), read(&projected));
-    let peak = exact.iter().copied().fold(0.0f32, f32::max);
-    let (mut sum, mut n) = (0.0f64, 0);
-    for (e, m) in exact.iter().zip(&model) {
-        if *e > 0.3 * peak {
-            sum += f64::from((e - m).abs() / e);
-            n += 1;
-        }
-    }
-    let mean = sum / f64::from(n);
+    let (mean, n) = mean_relative_error_where_bright(&exact, &model, 0.3);
     eprintln!(
         "exact attenuated data against the sampled scene's projection: {mean:.4} over {n} rays"
     );
@@ -847,13 +839,6 @@ fn exact_attenuated_data_agree_with_the_projection_of_the_sampled_scene() {
         .output()
         .unwrap();
     check_run("project plain", &out);
-    let plain = read(&plain);
-    let off: f64 = exact
-        .iter()
-        .zip(&plain)
-        .filter(|(e, _)| **e > 0.3 * peak)
-        .map(|(e, p)| f64::from((e - p).abs() / e))
-        .sum::<f64>()
-        / f64::from(n);
+    let (off, _) = mean_relative_error_where_bright(&exact, &read(&plain), 0.3);
     assert!(off > 0.3, "the plain projection is only {off:.3} off");
 }

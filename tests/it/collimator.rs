@@ -15,7 +15,7 @@ use vkem::model::chord::Model;
 use vkem::model::collimator::{Collimator, CollimatorOrbit, DetectorResponse};
 use vkem::model::geometry::{ParallelBeam, Sampling};
 use vkem::model::lattice::{Lattice, LatticeKind};
-use vkem::model::phantom::{Ellipsoid, Phantom};
+use vkem::model::phantom::Ellipsoid;
 use vkem::model::psf::Psf;
 use vkem::reference::{self, DataTerms};
 
@@ -146,7 +146,6 @@ fn a_point_sources_projected_width_is_2_355_sigma_of_its_depth() {
         let mut blurred = Engine::with_orbit(&device, sampling.clone(), options, &radii).unwrap();
         let mut plain = Engine::new(&device, sampling.clone()).unwrap();
         let g = &sampling.geometry;
-        let (nu, nv) = (g.nu as usize, g.nv as usize);
         // Points on the y axis (seen at 0 degrees at depths R - y) and
         // the x axis (at 90 degrees, e_d = -x: depths R + x).
         for (view, axis, sign) in [(0usize, 1usize, 1.0), (1, 0, -1.0)] {
@@ -168,26 +167,7 @@ fn a_point_sources_projected_width_is_2_355_sigma_of_its_depth() {
                 volume[p] = 1.0;
                 let variance = |engine: &mut Engine| {
                     let proj = to_f64(&engine.forward(&volume).unwrap());
-                    let mut profile = vec![0.0; nu];
-                    for v in 0..nv {
-                        for (a, w) in profile.iter_mut().enumerate() {
-                            *w += proj[(view * nv + v) * nu + a];
-                        }
-                    }
-                    let total: f64 = profile.iter().sum();
-                    let mean = profile
-                        .iter()
-                        .enumerate()
-                        .map(|(a, w)| w * g.u(a as u32))
-                        .sum::<f64>()
-                        / total;
-                    let var = profile
-                        .iter()
-                        .enumerate()
-                        .map(|(a, w)| w * (g.u(a as u32) - mean).powi(2))
-                        .sum::<f64>()
-                        / total;
-                    (var, total)
+                    crate::profile::u_variance(&proj, g, view)
                 };
                 let (vb, tb) = variance(&mut blurred);
                 let (vp, tp) = variance(&mut plain);
@@ -208,41 +188,16 @@ fn a_point_sources_projected_width_is_2_355_sigma_of_its_depth() {
 }
 
 fn scan(kind: LatticeKind, model: Model) -> (Sampling, Vec<f32>) {
-    let geometry = ParallelBeam::unit_square(12, 12);
-    let pitch = geometry.pixel_size[0];
-    let lattice = Lattice::for_box(kind, 2.0, 2.0, kind.comparable_spacing(pitch, false)).unwrap();
-    let sampling = Sampling::new(geometry, lattice, pitch / 2.0)
-        .unwrap()
-        .with_model(model)
-        .unwrap();
-    let phantom = Phantom::single(Ellipsoid {
-        semi_axes: [0.5, 0.35, 0.3],
-        centre: [0.1, -0.05, -0.2],
-        phi_degrees: 25.0,
-        density: 1.0,
-    });
-    let y = phantom
-        .project(&sampling.geometry)
-        .iter()
-        .map(|&v| v as f32)
-        .collect();
-    (sampling, y)
-}
-
-fn run(
-    device: &std::sync::Arc<vkem::vk::Device>,
-    sampling: &Sampling,
-    options: EngineOptions,
-    y: &[f32],
-    iterations: u32,
-) -> vkem::engine::MlemResult {
-    let mut engine = Engine::with_options(device, sampling.clone(), options).unwrap();
-    let settings = MlemSettings {
-        iterations,
-        iterations_per_submit: 2,
-        ..Default::default()
-    };
-    engine.reconstruct(y, &settings, |_, _| {}).unwrap()
+    ellipsoid_scan(
+        kind,
+        model,
+        Ellipsoid {
+            semi_axes: [0.5, 0.35, 0.3],
+            centre: [0.1, -0.05, -0.2],
+            phi_degrees: 25.0,
+            density: 1.0,
+        },
+    )
 }
 
 #[test]
@@ -263,7 +218,7 @@ fn mlem_and_osem_with_the_response_equal_the_f64_twin() {
                 ..Default::default()
             },
         );
-        let gpu = run(&device, &sampling, options, &y, 3);
+        let gpu = mlem_run(&device, &sampling, options, &y, 3);
         let terms = DataTerms {
             response: Some(response(&sampling)),
             ..Default::default()
@@ -471,15 +426,7 @@ fn the_cli_simulates_projects_and_reconstructs_with_the_response() {
             .1
     };
     let (exact, model) = (read(&scan), read(&projected));
-    let peak = exact.iter().copied().fold(0.0f32, f32::max);
-    let (mut sum, mut n) = (0.0f64, 0);
-    for (e, m) in exact.iter().zip(&model) {
-        if *e > 0.3 * peak {
-            sum += f64::from((e - m).abs() / e);
-            n += 1;
-        }
-    }
-    let mean = sum / f64::from(n);
+    let (mean, n) = mean_relative_error_where_bright(&exact, &model, 0.3);
     eprintln!("exact collimated data against the sampled scene's projection: {mean:.4} over {n}");
     assert!(n > 100 && mean <= 0.04, "mean {mean} over {n} rays");
     // Without the response in the model the same comparison is far worse.
@@ -497,14 +444,7 @@ fn the_cli_simulates_projects_and_reconstructs_with_the_response() {
         .output()
         .unwrap();
     check_run("project", &out);
-    let unblurred = read(&plain);
-    let worst: f64 = exact
-        .iter()
-        .zip(&unblurred)
-        .filter(|(e, _)| **e > 0.3 * peak)
-        .map(|(e, m)| f64::from((e - m).abs() / e))
-        .sum::<f64>()
-        / f64::from(n);
+    let (worst, _) = mean_relative_error_where_bright(&exact, &read(&plain), 0.3);
     assert!(worst > 2.0 * mean, "unblurred {worst} vs blurred {mean}");
 
     let (out_path, out) = reconstruct_three(

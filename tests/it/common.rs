@@ -242,3 +242,62 @@ pub fn reconstruct_three(
         .unwrap();
     (o, out)
 }
+
+/// A 12-angle scan of one ellipsoid on the unit square's detector (12 x 12)
+/// and a lattice of comparable spacing: the sampling (with `model`) and
+/// the exact projections.
+pub fn ellipsoid_scan(
+    kind: LatticeKind,
+    model: vkem::model::chord::Model,
+    ellipsoid: vkem::model::phantom::Ellipsoid,
+) -> (Sampling, Vec<f32>) {
+    let geometry = ParallelBeam::unit_square(12, 12);
+    let pitch = geometry.pixel_size[0];
+    let lattice = Lattice::for_box(kind, 2.0, 2.0, kind.comparable_spacing(pitch, false)).unwrap();
+    let sampling = Sampling::new(geometry, lattice, pitch / 2.0)
+        .unwrap()
+        .with_model(model)
+        .unwrap();
+    let y = vkem::model::phantom::Phantom::single(ellipsoid)
+        .project(&sampling.geometry)
+        .iter()
+        .map(|&v| v as f32)
+        .collect();
+    (sampling, y)
+}
+
+/// MLEM of `y` for `iterations` (two per submit) on a new engine.
+pub fn mlem_run(
+    device: &Arc<Device>,
+    sampling: &Sampling,
+    options: vkem::engine::EngineOptions,
+    y: &[f32],
+    iterations: u32,
+) -> vkem::engine::MlemResult {
+    let mut engine = Engine::with_options(device, sampling.clone(), options).unwrap();
+    let settings = vkem::engine::MlemSettings {
+        iterations,
+        iterations_per_submit: 2,
+        ..Default::default()
+    };
+    engine.reconstruct(y, &settings, |_, _| {}).unwrap()
+}
+
+/// The mean relative difference of `model` from `exact` over the rays
+/// where `exact` is above `fraction` of its peak (those that see the
+/// activity), and their count.
+pub fn mean_relative_error_where_bright(
+    exact: &[f32],
+    model: &[f32],
+    fraction: f32,
+) -> (f64, usize) {
+    let peak = exact.iter().copied().fold(0.0f32, f32::max);
+    let (mut sum, mut n) = (0.0f64, 0);
+    for (e, m) in exact.iter().zip(model) {
+        if *e > fraction * peak {
+            sum += f64::from((e - m).abs() / e);
+            n += 1;
+        }
+    }
+    (sum / n.max(1) as f64, n)
+}

@@ -7,6 +7,8 @@
 mod common;
 #[path = "../support/line.rs"]
 mod line;
+#[path = "../support/profile.rs"]
+mod profile;
 #[path = "../support/rng.rs"]
 mod rng;
 

@@ -14,7 +14,7 @@ use vkem::model::chord::Model;
 use vkem::model::geometry::{ParallelBeam, Sampling};
 use vkem::model::kernel::Kernel;
 use vkem::model::lattice::{Lattice, LatticeKind};
-use vkem::model::phantom::{Ellipsoid, Phantom};
+use vkem::model::phantom::Ellipsoid;
 use vkem::model::psf::Psf;
 use vkem::reference::{self, DataTerms};
 
@@ -149,33 +149,11 @@ fn a_point_sources_projected_variance_grows_by_sigma_squared() {
         let mut x = vec![0.0f32; lattice.len()];
         x[centre] = 1.0;
         let g = &sampling.geometry;
-        let (nu, nv) = (g.nu as usize, g.nv as usize);
         let variances = |options: EngineOptions| -> Vec<f64> {
             let mut e = Engine::with_options(&device, sampling.clone(), options).unwrap();
             let p = to_f64(&e.forward(&x).unwrap());
             (0..g.angles.len())
-                .map(|k| {
-                    let mut profile = vec![0.0; nu];
-                    for v in 0..nv {
-                        for (a, w) in profile.iter_mut().enumerate() {
-                            *w += p[(k * nv + v) * nu + a];
-                        }
-                    }
-                    let u = |a: usize| g.u(a as u32);
-                    let total: f64 = profile.iter().sum();
-                    let mean = profile
-                        .iter()
-                        .enumerate()
-                        .map(|(a, w)| w * u(a))
-                        .sum::<f64>()
-                        / total;
-                    profile
-                        .iter()
-                        .enumerate()
-                        .map(|(a, w)| w * (u(a) - mean).powi(2))
-                        .sum::<f64>()
-                        / total
-                })
+                .map(|k| crate::profile::u_variance(&p, g, k).0)
                 .collect()
         };
         let plain = variances(EngineOptions::default());
@@ -196,41 +174,16 @@ fn a_point_sources_projected_variance_grows_by_sigma_squared() {
 
 /// A scan of a small flat ellipsoid low in the box.
 fn scan(kind: LatticeKind, model: Model) -> (Sampling, Vec<f32>) {
-    let geometry = ParallelBeam::unit_square(12, 12);
-    let pitch = geometry.pixel_size[0];
-    let lattice = Lattice::for_box(kind, 2.0, 2.0, kind.comparable_spacing(pitch, false)).unwrap();
-    let sampling = Sampling::new(geometry, lattice, pitch / 2.0)
-        .unwrap()
-        .with_model(model)
-        .unwrap();
-    let phantom = Phantom::single(Ellipsoid {
-        semi_axes: [0.35, 0.25, 0.15],
-        centre: [0.1, -0.05, -0.3],
-        phi_degrees: 25.0,
-        density: 1.0,
-    });
-    let y = phantom
-        .project(&sampling.geometry)
-        .iter()
-        .map(|&v| v as f32)
-        .collect();
-    (sampling, y)
-}
-
-fn mlem(
-    device: &std::sync::Arc<vkem::vk::Device>,
-    sampling: &Sampling,
-    options: EngineOptions,
-    y: &[f32],
-    iterations: u32,
-) -> vkem::engine::MlemResult {
-    let mut engine = Engine::with_options(device, sampling.clone(), options).unwrap();
-    let settings = MlemSettings {
-        iterations,
-        iterations_per_submit: 2,
-        ..Default::default()
-    };
-    engine.reconstruct(y, &settings, |_, _| {}).unwrap()
+    ellipsoid_scan(
+        kind,
+        model,
+        Ellipsoid {
+            semi_axes: [0.35, 0.25, 0.15],
+            centre: [0.1, -0.05, -0.3],
+            phi_degrees: 25.0,
+            density: 1.0,
+        },
+    )
 }
 
 #[test]
@@ -250,7 +203,7 @@ fn mlem_and_osem_with_the_psf_equal_the_f64_twin() {
                 ..Default::default()
             },
         );
-        let gpu = mlem(&device, &sampling, options, &y, 4);
+        let gpu = mlem_run(&device, &sampling, options, &y, 4);
         let terms = DataTerms {
             psf: Some(psf_for(&sampling)),
             ..Default::default()

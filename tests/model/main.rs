@@ -6,6 +6,8 @@
 
 #[path = "../support/line.rs"]
 mod line;
+#[path = "../support/profile.rs"]
+mod profile;
 #[path = "../support/rng.rs"]
 mod rng;
 

@@ -265,25 +265,7 @@ fn collimated_projections_split_by_depth_and_spread_by_sigma_of_depth() {
         .project_collimated(None, &geometry, 1, c, &[radius])
         .unwrap();
     let plain = f.project(&geometry);
-    let variance = |p: &[f64]| {
-        let profile: Vec<f64> = (0..200)
-            .map(|a| (0..4).map(|b| p[b * 200 + a]).sum::<f64>())
-            .collect();
-        let total: f64 = profile.iter().sum();
-        let u = |a: usize| geometry.u(a as u32);
-        let mean = profile
-            .iter()
-            .enumerate()
-            .map(|(a, w)| w * u(a))
-            .sum::<f64>()
-            / total;
-        profile
-            .iter()
-            .enumerate()
-            .map(|(a, w)| w * (u(a) - mean).powi(2))
-            .sum::<f64>()
-            / total
-    };
+    let variance = |p: &[f64]| crate::profile::u_variance(p, &geometry, 0).0;
     // The ball's centre sits 0.4 along e_d: depth 1.1; its own depth
     // spread (radius 0.05) varies sigma^2 by under 1%.
     let sigma = c.sigma(radius - 0.4);
