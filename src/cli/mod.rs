@@ -66,6 +66,7 @@ pub enum Command {
 /// input, 74 file system, 69 device, 70 vkem itself, 130 after Ctrl-C),
 /// and `vkem batch` with 1 when some scans failed.
 pub fn main() {
+    crate::job::reconstruct::mark_process_start();
     let cli = Cli::parse();
     if let Err(e) = crate::interrupt::install() {
         eprintln!("vkem: warning: Ctrl-C will end the process at once: {e:#}");

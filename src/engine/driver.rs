@@ -40,6 +40,21 @@ pub struct MlemResult {
     /// Log-likelihood of the start estimate.
     pub initial_log_likelihood: f64,
     pub records: Vec<IterationRecord>,
+    /// Where the host's wall time went.
+    pub wall: ReconstructionWall,
+}
+
+/// The wall time of [`Engine::reconstruct`] by stage (host clock, seconds).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct ReconstructionWall {
+    /// Checks and uploads of the data and the start, and the sensitivities
+    /// not yet computed.
+    pub prepare: f64,
+    /// The submits of the iterations (their recording, the device's work
+    /// and the statistics' read-back).
+    pub iterations: f64,
+    /// The estimate's download.
+    pub read_back: f64,
 }
 
 /// Refuses a start volume MLEM cannot start from: of another size than
@@ -252,11 +267,14 @@ impl Engine {
     ) -> Result<MlemResult> {
         ensure!(settings.iterations > 0, "iterations must be at least 1");
         let per_submit = settings.iterations_per_submit.clamp(1, self.slots - 1);
+        let clock = Instant::now();
         let scale = self.prepare(measured, start, settings, true)?;
+        let prepared = clock.elapsed().as_secs_f64();
         self.data_scale = scale;
         let result = self.iterate(settings, per_submit, &mut progress);
         self.data_scale = 1.0;
         let (initial_log_likelihood, records) = result?;
+        let iterated = clock.elapsed().as_secs_f64();
         let volume = self
             .download(Resource::Volume)?
             .iter()
@@ -266,6 +284,11 @@ impl Engine {
             volume,
             initial_log_likelihood,
             records,
+            wall: ReconstructionWall {
+                prepare: prepared,
+                iterations: iterated - prepared,
+                read_back: clock.elapsed().as_secs_f64() - iterated,
+            },
         })
     }
 

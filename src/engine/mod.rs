@@ -27,7 +27,7 @@ pub mod shaders;
 pub mod table;
 mod transfer;
 
-pub use driver::{check_start, MlemResult, MlemSettings};
+pub use driver::{check_start, MlemResult, MlemSettings, ReconstructionWall};
 pub use pipelines::PairKey;
 pub use recording::{Op, Pass};
 pub use resources::Resource;
@@ -775,6 +775,22 @@ impl Engine {
             self.sensitivity_ready = true;
         }
         Ok(())
+    }
+
+    /// Computes every sensitivity a reconstruction uses where it is not
+    /// yet, as [`Engine::sensitivities`] but without downloading the
+    /// subsets' stack (the whole one is kept on the host with subsets, as
+    /// a reconstruction keeps it).
+    pub fn prepare_sensitivities(&mut self) -> Result<()> {
+        if self.dispatches.subsets.len() > 1 {
+            if self.whole_sensitivity.is_none() {
+                let whole = self.sensitivity()?;
+                self.whole_sensitivity = Some(whole);
+            }
+            self.prepare_subset_stack()
+        } else {
+            self.compute_sensitivity()
+        }
     }
 
     /// `s = A^T 1`, downloaded.

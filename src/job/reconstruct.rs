@@ -391,6 +391,54 @@ pub struct Outcome {
     /// Of the final estimate.
     pub log_likelihood: f64,
     pub setup: Setup,
+    /// Where the run's wall time went.
+    pub wall: WallSeconds,
+}
+
+/// When the process began its work (the CLI's `main`), for the wall-time
+/// split of a run; unset in a library host.
+static PROCESS_START: std::sync::OnceLock<std::time::Instant> = std::sync::OnceLock::new();
+
+/// Marks the process's start (the first call wins).
+pub fn mark_process_start() {
+    let _ = PROCESS_START.set(std::time::Instant::now());
+}
+
+/// Where a reconstruction's wall time went, by stage (host clock, seconds):
+/// recorded in the sidecar (`vkem.wall_seconds`) and printed.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct WallSeconds {
+    /// From the process's start to this run's (the device opened, the
+    /// arguments parsed); 0 after the first run of a process or in a host.
+    pub process_start: f64,
+    /// Reading the projections and every other input file.
+    pub reading: f64,
+    /// The engine: resources, pipelines, the data model's terms set (the
+    /// attenuation's transmission table filled); 0 when reused.
+    pub engine: f64,
+    /// The sensitivities (or their load from the cache); 0 when reused.
+    pub sensitivities: f64,
+    /// The data's and the start's upload and checks.
+    pub upload: f64,
+    pub iterations: f64,
+    /// The estimate's download.
+    pub read_back: f64,
+    /// The log, the volume and its exports.
+    pub writing: f64,
+}
+
+impl WallSeconds {
+    /// Every stage's seconds together.
+    pub fn total(&self) -> f64 {
+        self.process_start
+            + self.reading
+            + self.engine
+            + self.sensitivities
+            + self.upload
+            + self.iterations
+            + self.read_back
+            + self.writing
+    }
 }
 
 /// What reconstructions in one process share: the device, the engine of
@@ -447,6 +495,7 @@ impl Reconstructor {
         factors: Option<&[f32]>,
         attenuation: Option<&[f32]>,
         radii: Option<&[f64]>,
+        wall: &mut WallSeconds,
     ) -> Result<(&mut Engine, Setup)> {
         // The factors and the attenuation decide the sensitivity A_mu^T n:
         // their checksums are part of what an engine and a cached
@@ -460,6 +509,7 @@ impl Reconstructor {
         } else {
             // The old engine's memory goes back before the new one's is taken.
             self.engine = None;
+            let clock = std::time::Instant::now();
             let mut engine = match radii {
                 Some(r) => Engine::with_orbit(&self.device, sampling.clone(), options, r)?,
                 None => Engine::with_options(&self.device, sampling.clone(), options)?,
@@ -470,6 +520,8 @@ impl Reconstructor {
             if let Some(mu) = attenuation {
                 engine.set_attenuation(mu)?;
             }
+            wall.engine = clock.elapsed().as_secs_f64();
+            let clock = std::time::Instant::now();
             let setup = match &self.cache {
                 Some(cache) => {
                     let mut cache_key =
@@ -491,8 +543,14 @@ impl Reconstructor {
                         Setup::Built
                     }
                 }
-                None => Setup::Built,
+                None => {
+                    // Here rather than in the first reconstruction, so
+                    // that its time is its own.
+                    engine.prepare_sensitivities()?;
+                    Setup::Built
+                }
             };
+            wall.sensitivities = clock.elapsed().as_secs_f64();
             self.engine = Some((key, engine));
             setup
         };
@@ -521,6 +579,17 @@ impl Reconstructor {
             if !quiet {
                 println!("{text}");
             }
+        };
+        let run_clock = std::time::Instant::now();
+        static FIRST_RUN: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(true);
+        let mut wall = WallSeconds {
+            process_start: match PROCESS_START.get() {
+                Some(t) if FIRST_RUN.swap(false, std::sync::atomic::Ordering::Relaxed) => {
+                    (run_clock - *t).as_secs_f64()
+                }
+                _ => 0.0,
+            },
+            ..Default::default()
         };
         ensure!(args.iterations > 0, "--iterations must be at least 1");
         // What clap's `requires` checks on the command line, for requests
@@ -684,13 +753,16 @@ impl Reconstructor {
             pair_opposite_angles: !args.no_opposite_pairs,
             ..Default::default()
         };
+        wall.reading = run_clock.elapsed().as_secs_f64();
         let (engine, setup) = self.engine(
             sampling,
             options,
             factors.as_deref(),
             attenuation.as_deref(),
             collimator.as_ref().map(|c| c.1.as_slice()),
+            &mut wall,
         )?;
+        let engine_ready = std::time::Instant::now();
         if let Some(b) = &background {
             engine.set_background(b)?;
         }
@@ -742,6 +814,7 @@ impl Reconstructor {
             }
             (other, _) => bail!("--fov {other:?}: expected \"box\" or \"cylinder\""),
         };
+        let set_up = engine_ready.elapsed().as_secs_f64();
         let result = match &start {
             Start::Constant(initial) => {
                 let settings = MlemSettings {
@@ -769,6 +842,10 @@ impl Reconstructor {
                 })?
             }
         };
+        let written_from = std::time::Instant::now();
+        wall.upload = set_up + result.wall.prepare;
+        wall.iterations = result.wall.iterations;
+        wall.read_back = result.wall.read_back;
         let initial = match start {
             Start::Constant(x) => serde_json::json!(x),
             Start::Volume(_) => serde_json::json!(args.initial),
@@ -793,6 +870,16 @@ impl Reconstructor {
         // values it holds.
         extra["values_fnv1a64"] = serde_json::json!(crate::io::values_checksum(&result.volume));
         extra["geometry"] = geometry_record;
+        // Where the wall time went, up to the writing (which follows).
+        extra["wall_seconds"] = serde_json::json!({
+            "process_start": wall.process_start,
+            "reading": wall.reading,
+            "engine": wall.engine,
+            "sensitivities": wall.sensitivities,
+            "upload": wall.upload,
+            "iterations": wall.iterations,
+            "read_back": wall.read_back,
+        });
         // The data model's terms as given (DESIGN section 12).
         let path_of = |p: &Option<PathBuf>| p.as_ref().map(|p| p.display().to_string());
         extra["data_model"] = serde_json::json!({
@@ -873,11 +960,29 @@ impl Reconstructor {
         for path in &exported {
             say(format!("wrote {}", path.display()));
         }
+        wall.writing = written_from.elapsed().as_secs_f64();
+        let share = |s: f64| 100.0 * s / wall.total().max(1e-12);
+        say(format!(
+            "wall time {:.3} s: process start {:.3} s, reading {:.3} s, engine {:.3} s, \
+             sensitivities {:.3} s, upload {:.3} s, iterations {:.3} s ({:.0}%), read-back {:.3} s, \
+             writing {:.3} s",
+            wall.total(),
+            wall.process_start,
+            wall.reading,
+            wall.engine,
+            wall.sensitivities,
+            wall.upload,
+            wall.iterations,
+            share(wall.iterations),
+            wall.read_back,
+            wall.writing
+        ));
         Ok(Outcome {
             iterations: args.iterations,
             device_seconds: total,
             log_likelihood: last.log_likelihood,
             setup,
+            wall,
         })
     }
 }

@@ -315,3 +315,51 @@ fn the_exit_status_says_whose_the_failure_is() {
     assert_eq!(code, Some(0), "{stderr}");
     assert_ne!(std::fs::read(output.with_extension("raw")).unwrap(), first);
 }
+
+/// `vkem reconstruct` splits its wall time by stage: the sidecar records
+/// every stage up to the read-back (each finite and non-negative, the
+/// iterations' more than 0), and the printed line adds the writing and the
+/// total, which is the stages' sum.
+#[test]
+fn reconstruct_reports_where_its_wall_time_went() {
+    let dir = scratch("wall-split");
+    let scan = crate::common::simulated_scan(&dir, &["--detector", "12,8", "--angles", "5"]);
+    let (out_path, out) = crate::common::reconstruct_three(&scan, &dir, "rec", &[]);
+    check("reconstruct", &out);
+    let (_, sidecar) = vkem::io::output_paths(&out_path);
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(sidecar).unwrap()).unwrap();
+    let wall = &json["vkem"]["wall_seconds"];
+    let mut sum = 0.0;
+    for stage in [
+        "process_start",
+        "reading",
+        "engine",
+        "sensitivities",
+        "upload",
+        "iterations",
+        "read_back",
+    ] {
+        let s = wall[stage]
+            .as_f64()
+            .unwrap_or_else(|| panic!("{stage}: {wall}"));
+        assert!(s.is_finite() && s >= 0.0, "{stage}: {s}");
+        sum += s;
+    }
+    assert!(wall["iterations"].as_f64().unwrap() > 0.0, "{wall}");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let line = stdout
+        .lines()
+        .find(|l| l.starts_with("wall time "))
+        .unwrap_or_else(|| panic!("no wall-time line in {stdout}"));
+    let total: f64 = line["wall time ".len()..]
+        .split(' ')
+        .next()
+        .unwrap()
+        .parse()
+        .unwrap();
+    assert!(
+        total >= sum - 1e-3,
+        "{line}: total below the recorded stages' {sum}"
+    );
+}
