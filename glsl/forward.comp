@@ -175,17 +175,17 @@ void main() {
     // The dispatch covers the angles [angle_begin, angle_end).
     uint k = pc.angle_begin + gl_GlobalInvocationID.z;
     if (a >= g.nu || b >= g.nv || k >= pc.angle_end) return;
-    // Each datum is the mean of its r x r rays.
-#ifdef MODEL_CHORD
-    float scale = 1.0 / float(g.rays * g.rays);
-#else
-    float scale = g.dt / float(g.rays * g.rays);
-#endif
     if (pc.collimator != 0u) {
-        // This ray's planes start at 0 (it alone writes them).
+        // This ray's planes start at 0 (it alone writes them); each plane's
+        // sum is scaled as the datum (the mean of its r x r rays). The
+        // plain datum below keeps its own expression, and its bits.
         uint n = collimator_planes();
         plane_ray = ivec3(a, b, k * n);
-        plane_scale = scale;
+#ifdef MODEL_CHORD
+        plane_scale = 1.0 / float(g.rays * g.rays);
+#else
+        plane_scale = g.dt / float(g.rays * g.rays);
+#endif
         for (uint p = 0u; p < n; ++p) {
             imageStore(plane_projections, ivec3(a, b, k * n + p), vec4(0.0));
         }

@@ -724,15 +724,8 @@ impl Projector {
             Some(fwhm) => {
                 let psf =
                     vkem::model::psf::Psf::new(fwhm).map_err(|e| py_error(e.context("psf")))?;
-                psf.weights(&sampling.lattice)
+                psf.weights_for(&sampling)
                     .map_err(|e| py_error(e.context("psf")))?;
-                if kernel.prefiltered() {
-                    return Err(PyValueError::new_err(format!(
-                        "psf: the {} kernel's prefilter would filter the volume, not the \
-                         blurred volume; take a kernel without a prefilter",
-                        kernel.name()
-                    )));
-                }
                 Some(psf)
             }
             None => None,

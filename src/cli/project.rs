@@ -106,7 +106,6 @@ pub fn run(args: &ProjectArgs) -> Result<()> {
         args.collimator.as_deref(),
         args.radius,
         &like,
-        geometry.angles.len(),
         &say,
     )?;
     let (factors, background) = crate::job::reconstruct::read_data_terms(

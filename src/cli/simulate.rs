@@ -165,7 +165,6 @@ pub fn run(args: &SimulateArgs) -> Result<()> {
         args.collimator.as_deref(),
         args.radius,
         &args.output,
-        geometry.angles.len(),
         &|text| println!("{text}"),
     )?;
     let mut clean = match (&orbit, &mu) {

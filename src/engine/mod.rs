@@ -373,15 +373,7 @@ impl Engine {
             limits::loop_budget(&device.info.name),
         );
         let psf = match options.psf {
-            Some(psf) => {
-                ensure!(
-                    !sampling.kernel.prefiltered(),
-                    "a PSF with the {} kernel: its prefilter would filter the volume, not the \
-                     blurred volume; take a kernel without a prefilter with a PSF",
-                    sampling.kernel.name()
-                );
-                Some(psf.weights(&sampling.lattice)?)
-            }
+            Some(psf) => Some(psf.weights_for(&sampling)?),
             None => None,
         };
         // The PSF mixes each point into its neighbours: a point at 0 still

@@ -225,7 +225,6 @@ pub(crate) fn read_collimator(
     collimator: Option<&str>,
     radius: Option<f64>,
     projections: &Path,
-    angles: usize,
     say: &dyn Fn(String),
 ) -> Result<Option<(crate::model::collimator::CollimatorOrbit, Vec<f64>)>> {
     let Some(text) = collimator else {
@@ -268,11 +267,6 @@ pub(crate) fn read_collimator(
             )
         })?,
     };
-    ensure!(
-        radii.len() == 1 || radii.len() == angles,
-        "--collimator: {} radii for {angles} angles",
-        radii.len()
-    );
     say(format!(
         "--collimator: sigma(d) = sqrt({}^2 + ({} d)^2), the detector face {}",
         c.sigma0,
@@ -732,7 +726,6 @@ impl Reconstructor {
             args.collimator.as_deref(),
             args.radius,
             &args.projections,
-            sampling.geometry.angles.len(),
             &say,
         )?;
         let options = EngineOptions {

@@ -66,6 +66,38 @@ impl Collimator {
     }
 }
 
+/// The radius about the rotation axis (z) of `lattice`'s support box: the
+/// farthest any of its points' views can see it from the axis.
+pub fn support_radius(lattice: &crate::model::lattice::Lattice) -> f64 {
+    let (lo, hi) = lattice.support_box();
+    [lo[0], hi[0]]
+        .iter()
+        .flat_map(|&x| [lo[1], hi[1]].map(|y| (x * x + y * y).sqrt()))
+        .fold(0.0f64, f64::max)
+}
+
+/// The widest spacing of depth planes between which the linear
+/// interpolation of `sigma^2` stays within 1% of `sigma(d)^2` for depths
+/// from `nearest` on (`slope^2 D^2 / 4 <= 0.01 sigma(nearest)^2`); `None`
+/// when the response does not grow with depth (one plane serves).
+pub fn widest_plane_spacing(collimator: Collimator, nearest: f64) -> Option<f64> {
+    (collimator.slope > 0.0).then(|| 0.2 * collimator.sigma(nearest) / collimator.slope)
+}
+
+/// A detector image (`nu x nv`, u fastest) blurred by `ku` along u, then
+/// `kv` along v, zero beyond its edges.
+pub fn blur_image(image: &[f64], [nu, nv]: [usize; 2], [ku, kv]: &[AxisKernel; 2]) -> Vec<f64> {
+    let rows: Vec<f64> = image.chunks(nu).flat_map(|row| ku.apply(row)).collect();
+    let mut out = rows.clone();
+    for a in 0..nu {
+        let column: Vec<f64> = (0..nv).map(|v| rows[v * nu + a]).collect();
+        for (v, x) in kv.apply(&column).into_iter().enumerate() {
+            out[v * nu + a] = x;
+        }
+    }
+    out
+}
+
 /// The response on an orbit: the detector face at `radius` from the
 /// rotation axis in every view (an engine built with per-view radii takes
 /// those instead).
@@ -159,11 +191,7 @@ impl DetectorResponse {
             "--radius: {} radii for {m} angles (give one, or one per angle)",
             radii.len()
         );
-        let (lo, hi) = sampling.lattice.support_box();
-        let rho = [lo[0], hi[0]]
-            .iter()
-            .flat_map(|&x| [lo[1], hi[1]].map(|y| (x * x + y * y).sqrt()))
-            .fold(0.0f64, f64::max);
+        let rho = support_radius(&sampling.lattice);
         let radius = |k: usize| radii[if radii.len() == 1 { 0 } else { k }];
         for k in 0..m {
             let r = radius(k);
@@ -177,19 +205,20 @@ impl DetectorResponse {
         let nearest = (0..m)
             .map(|k| radius(k) - rho)
             .fold(f64::INFINITY, f64::min);
-        let planes = if collimator.slope == 0.0 {
-            1
-        } else {
-            let sigma_min = collimator.sigma(nearest).max(1e-12);
-            let widest = (0.2 * sigma_min / collimator.slope).max(sampling.lattice.spacing);
-            let planes = (2.0 * rho / widest).ceil() as u32 + 1;
-            ensure!(
-                planes <= MAX_PLANES,
-                "--collimator: {planes} depth planes would be needed (sigma {sigma_min:.4} at the \
-                 nearest depth, slope {}), more than the limit of {MAX_PLANES}",
-                collimator.slope
-            );
-            planes.max(2)
+        let planes = match widest_plane_spacing(collimator, nearest) {
+            None => 1,
+            Some(widest) => {
+                let widest = widest.max(sampling.lattice.spacing);
+                let planes = (2.0 * rho / widest).ceil() as u32 + 1;
+                ensure!(
+                    planes <= MAX_PLANES,
+                    "--collimator: {planes} depth planes would be needed (sigma {:.4} at the \
+                     nearest depth, slope {}), more than the limit of {MAX_PLANES}",
+                    collimator.sigma(nearest),
+                    collimator.slope
+                );
+                planes.max(2)
+            }
         };
         let spacing = if planes > 1 {
             2.0 * rho / f64::from(planes - 1)
@@ -267,16 +296,8 @@ impl DetectorResponse {
             false => (0..=b).rev().collect(),
         };
         for p in order {
-            let [ku, kv] = &self.kernels[k * self.planes as usize + p as usize];
-            out = out.chunks(nu).flat_map(|row| ku.apply(row)).collect();
-            let mut blurred = out.clone();
-            for a in 0..nu {
-                let column: Vec<f64> = (0..nv).map(|v| out[v * nu + a]).collect();
-                for (v, x) in kv.apply(&column).into_iter().enumerate() {
-                    blurred[v * nu + a] = x;
-                }
-            }
-            out = blurred;
+            let kernels = &self.kernels[k * self.planes as usize + p as usize];
+            out = blur_image(&out, [nu, nv], kernels);
         }
         out
     }

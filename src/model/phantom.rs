@@ -445,11 +445,8 @@ impl Phantom {
             .map(|k| radius(k) - rho)
             .fold(f64::INFINITY, f64::min);
         let pitch = geometry.pixel_size[0].min(geometry.pixel_size[1]);
-        let widest = if collimator.slope > 0.0 {
-            (0.2 * collimator.sigma(nearest) / collimator.slope).max(pitch / 2.0)
-        } else {
-            2.0 * rho
-        };
+        let widest = crate::model::collimator::widest_plane_spacing(collimator, nearest)
+            .map_or(2.0 * rho, |w| w.max(pitch / 2.0));
         let slabs = ((2.0 * rho / widest).ceil() as usize).clamp(1, 512);
         let bounds: Vec<f64> = (0..=slabs)
             .map(|s| -rho + 2.0 * rho * s as f64 / slabs as f64)
@@ -478,19 +475,16 @@ impl Phantom {
             let mut image = vec![0.0; nu * nv];
             for (plane, &t) in bounds.iter().enumerate() {
                 let s2 = collimator.sigma(radius(k) - t).powi(2);
-                let (ku, kv) = (
+                let kernels = [
                     AxisKernel::of_variance(s2 / (du * du)),
                     AxisKernel::of_variance(s2 / (dv * dv)),
-                );
+                ];
                 let values: Vec<f64> = (0..nu * nv)
                     .map(|i| planes[i * (slabs + 1) + plane])
                     .collect();
-                let rows: Vec<f64> = values.chunks(nu).flat_map(|row| ku.apply(row)).collect();
-                for a in 0..nu {
-                    let column: Vec<f64> = (0..nv).map(|v| rows[v * nu + a]).collect();
-                    for (v, x) in kv.apply(&column).into_iter().enumerate() {
-                        image[v * nu + a] += x;
-                    }
+                let blurred = crate::model::collimator::blur_image(&values, [nu, nv], &kernels);
+                for (sum, x) in image.iter_mut().zip(blurred) {
+                    *sum += x;
                 }
             }
             out.extend(image);

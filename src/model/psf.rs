@@ -99,6 +99,19 @@ impl Psf {
         })
     }
 
+    /// Its weights on `sampling`'s lattice, refused as [`Psf::weights`]
+    /// does and with a prefiltered kernel, whose prefilter would filter
+    /// the volume rather than the blurred volume.
+    pub fn weights_for(&self, sampling: &crate::model::geometry::Sampling) -> Result<PsfWeights> {
+        ensure!(
+            !sampling.kernel.prefiltered(),
+            "a PSF with the {} kernel: its prefilter would filter the volume, not the \
+             blurred volume; take a kernel without a prefilter with a PSF",
+            sampling.kernel.name()
+        );
+        self.weights(&sampling.lattice)
+    }
+
     /// `C values` on `lattice` in f64, by brute force over every pair of
     /// points within the kernel (the twin of glsl/psf.comp).
     pub fn apply(&self, lattice: &Lattice, values: &[f64]) -> Result<Vec<f64>> {

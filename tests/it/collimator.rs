@@ -22,11 +22,7 @@ use vkem::reference::{self, DataTerms};
 /// A response that grows quickly with depth (several planes on the
 /// awkward lattices), the face 0.3 beyond the support.
 fn orbit(sampling: &Sampling) -> CollimatorOrbit {
-    let (lo, hi) = sampling.lattice.support_box();
-    let rho = [lo[0], hi[0]]
-        .iter()
-        .flat_map(|&x| [lo[1], hi[1]].map(|y: f64| (x * x + y * y).sqrt()))
-        .fold(0.0f64, f64::max);
+    let rho = vkem::model::collimator::support_radius(&sampling.lattice);
     CollimatorOrbit {
         collimator: Collimator::new(0.08, 0.12).unwrap(),
         radius: rho + 0.3,
