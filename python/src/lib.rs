@@ -25,7 +25,7 @@ use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use std::path::PathBuf;
 use std::sync::{Arc, Mutex};
-use vkem::engine::{Engine, EngineOptions, MlemSettings};
+use vkem::engine::{Engine, EngineOptions, LikelihoodSchedule, MlemSettings};
 use vkem::error::ErrorKind;
 use vkem::mlem::IterationRecord;
 use vkem::model::geometry::{ParallelBeam, Sampling};
@@ -835,7 +835,7 @@ impl Projector {
     /// MLEM (OSEM with `subsets` > 1) as `vkem reconstruct` runs it; the
     /// Python `vkem.mlem` wraps it. Returns the volume, the log's column
     /// names and its rows (one per sub-iteration, empty fields as NaN).
-    #[pyo3(signature = (y, iterations, subsets, initial, truth, region, callback, iterations_per_submit, background = None))]
+    #[pyo3(signature = (y, iterations, subsets, initial, truth, region, callback, iterations_per_submit, background = None, log_likelihood = "final"))]
     #[allow(clippy::too_many_arguments)]
     fn _mlem<'py>(
         &mut self,
@@ -849,6 +849,7 @@ impl Projector {
         callback: Option<Py<PyAny>>,
         iterations_per_submit: u32,
         background: Option<&Bound<'py, PyAny>>,
+        log_likelihood: &str,
     ) -> PyResult<MlemOutput<'py>> {
         if iterations == 0 {
             return Err(PyValueError::new_err("iterations must be at least 1"));
@@ -919,9 +920,19 @@ impl Projector {
                 "initial = \"matched\": y is zero everywhere, so no count-matched start exists",
             ));
         }
+        let log_likelihood = match log_likelihood {
+            "final" => LikelihoodSchedule::Final,
+            "each" => LikelihoodSchedule::EachIteration,
+            other => {
+                return Err(PyValueError::new_err(format!(
+                    "log_likelihood = {other:?}: expected \"final\" or \"each\""
+                )))
+            }
+        };
         let settings = MlemSettings {
             iterations,
             iterations_per_submit: iterations_per_submit.max(1),
+            log_likelihood,
             ..Default::default()
         };
         // The options `vkem reconstruct` uses.

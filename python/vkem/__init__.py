@@ -102,6 +102,7 @@ def mlem(
     region=None,
     iterations_per_submit: int = 8,
     background=None,
+    log_likelihood: str = "final",
 ):
     """MLEM (OSEM with ``subsets`` > 1) as ``vkem reconstruct`` runs it,
     with its defaults: 20 iterations from a constant 1.
@@ -117,6 +118,10 @@ def mlem(
     ``background`` (a projection array, finite, non-negative) is the
     additive b of the data model ``n (A x) + b`` (the projector's
     ``factors`` are its n): the correction is ``n y / (n A x + b)``.
+    ``log_likelihood``: with subsets, ``"final"`` computes the
+    log-likelihood of the whole data for the last estimate only, ``"each"``
+    after every full iteration too (a projection of every angle more per
+    iteration); MLEM logs every iteration's either way.
 
     Returns ``(volume, log)``: the log has one entry per sub-iteration,
     the columns of the CLI's ``.log.csv`` as a dict of arrays (NaN where
@@ -140,6 +145,7 @@ def mlem(
         callback,
         int(iterations_per_submit),
         background,
+        log_likelihood,
     )
     table = np.asarray(rows, dtype=np.float64).reshape(len(rows), len(columns))
     log = {name: table[:, k] for k, name in enumerate(columns)}

@@ -2,7 +2,7 @@
 //! lists them ([`mlem_ops`]), many iterations per submit, with the
 //! statistics and figures of merit read back after each submit.
 
-use super::recording::{osem_ops, Op, Phase};
+use super::recording::{osem_ops, Op, Phase, Recorded};
 use super::table::COUNTERS_PER_SLOT;
 use super::{Engine, Resource};
 use crate::mlem::figures::figures_from_sums;
@@ -21,6 +21,22 @@ pub struct MlemSettings {
     /// Iterations recorded into one command buffer and submitted together.
     pub iterations_per_submit: u32,
     pub policy: CorrectionPolicy,
+    /// With subsets, when the log-likelihood of the whole data is
+    /// computed: each costs a projection of every angle. MLEM has every
+    /// iteration's at no cost (the next iteration's projection is it).
+    pub log_likelihood: LikelihoodSchedule,
+}
+
+/// When an OSEM run computes the log-likelihood of its estimate over every
+/// ray ([`MlemSettings::log_likelihood`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum LikelihoodSchedule {
+    /// Only the final estimate's: one projection of every angle per run.
+    #[default]
+    Final,
+    /// After every full iteration: one projection of every angle per
+    /// iteration, about half an iteration's work more.
+    EachIteration,
 }
 
 impl Default for MlemSettings {
@@ -30,6 +46,7 @@ impl Default for MlemSettings {
             initial: 1.0,
             iterations_per_submit: 8,
             policy: CorrectionPolicy::default(),
+            log_likelihood: LikelihoodSchedule::default(),
         }
     }
 }
@@ -322,7 +339,7 @@ impl Engine {
             "{n} iterations in one recording: the engine has room for 1 to {}              (EngineOptions::iterations_per_submit)",
             self.slots - 1
         );
-        Ok(osem_ops(first, n, &self.dispatches, false, false))
+        Ok(osem_ops(first, n, &self.dispatches, Recorded::HOST))
     }
 
     /// After the host's execution of [`Engine::iteration_ops`]`(first, n)`
@@ -335,6 +352,7 @@ impl Engine {
             first,
             n,
             self.dispatches.subsets.len() as u32,
+            true,
             &stats,
             &[],
             &[],
@@ -425,7 +443,7 @@ impl Engine {
     ) -> Result<(f64, Vec<IterationRecord>)> {
         let subsets = self.dispatches.subsets.len() as u32;
         let total = settings.iterations * subsets;
-        let mut records = Vec::with_capacity(total as usize);
+        let mut records: Vec<IterationRecord> = Vec::with_capacity(total as usize);
         let mut initial_log_likelihood = f64::NAN;
         let mut done = 0;
         while done < total {
@@ -437,13 +455,26 @@ impl Engine {
                 ))
                 .into());
             }
-            let n = per_submit.min(total - done);
+            let each = subsets > 1 && settings.log_likelihood == LikelihoodSchedule::EachIteration;
+            let mut n = per_submit.min(total - done);
+            if each {
+                // A submit ends where an iteration does, for its tail.
+                n = n.min(subsets - done % subsets);
+            }
+            // The projection of every angle that closes a submit is only
+            // needed for the run's last estimate and, with `each`, an
+            // iteration's: MLEM's next submit gets the rest from its own
+            // first correction.
+            let tail = done + n == total || (each && (done + n) % subsets == 0);
             let ops = osem_ops(
                 done,
                 n,
                 &self.dispatches,
-                self.timestamps.is_some(),
-                self.truth_info.is_some(),
+                Recorded {
+                    timestamps: self.timestamps.is_some(),
+                    metrics: self.truth_info.is_some(),
+                    tail,
+                },
             );
             let started = Instant::now();
             self.run(&ops, "MLEM iterations")?;
@@ -451,16 +482,16 @@ impl Engine {
             let (seconds, phases) = self.phase_seconds(n, wall)?;
             let stats = self.read_statistics(n + 1)?;
             let figures = self.read_figures(n)?;
-            if done == 0 {
-                // With subsets, slot 0 sees only the first subset's rays.
-                initial_log_likelihood = if subsets == 1 {
-                    stats.log_likelihood[0]
-                } else {
-                    f64::NAN
-                };
+            if subsets == 1 {
+                // Slot 0 corrected the estimate this submit starts from:
+                // the start's, or the previous submit's last result's.
+                match records.last_mut() {
+                    None => initial_log_likelihood = stats.log_likelihood[0],
+                    Some(r) => r.log_likelihood = stats.log_likelihood[0],
+                }
             }
             records.extend(records_of(
-                done, n, subsets, &stats, &seconds, &figures, &phases,
+                done, n, subsets, tail, &stats, &seconds, &figures, &phases,
             ));
             done += n;
             progress(done, total);
@@ -598,11 +629,13 @@ struct SlotStatistics {
 /// its statistics slots (slot i holds the correction of the estimate
 /// sub-iteration i starts from and its update; the tail's correction, of
 /// the last result, is slot n) and, where measured, its seconds, figures
-/// and phases.
+/// and phases; without `tail` the last has no log-likelihood.
+#[allow(clippy::too_many_arguments)]
 fn records_of(
     first: u32,
     n: u32,
     subsets: u32,
+    tail: bool,
     stats: &SlotStatistics,
     seconds: &[f64],
     figures: &[Figures],
@@ -619,7 +652,9 @@ fn records_of(
                 // With subsets a slot's correction sees one subset's rays;
                 // only the tail's, after the submit's last sub-iteration,
                 // sees every ray.
-                log_likelihood: if subsets == 1 || i + 1 == n as usize {
+                log_likelihood: if (subsets == 1 && i + 1 < n as usize)
+                    || (tail && i + 1 == n as usize)
+                {
                     stats.log_likelihood[i + 1]
                 } else {
                     f64::NAN

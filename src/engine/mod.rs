@@ -27,7 +27,7 @@ pub mod shaders;
 pub mod table;
 mod transfer;
 
-pub use driver::{check_start, MlemResult, MlemSettings, ReconstructionWall};
+pub use driver::{check_start, LikelihoodSchedule, MlemResult, MlemSettings, ReconstructionWall};
 pub use pipelines::PairKey;
 pub use recording::{Op, Pass};
 pub use resources::Resource;

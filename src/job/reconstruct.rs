@@ -6,7 +6,7 @@
 
 use super::options::{check_validation, choose_lattice, open_device, progress, step};
 use super::Request;
-use crate::engine::{Engine, EngineOptions, MlemSettings};
+use crate::engine::{Engine, EngineOptions, LikelihoodSchedule, MlemSettings};
 use crate::mlem::{IterationRecord, PhaseSeconds};
 use crate::model::geometry::Sampling;
 use crate::model::phantom::Phantom;
@@ -696,6 +696,11 @@ impl Reconstructor {
         let settings = MlemSettings {
             iterations: args.iterations,
             iterations_per_submit: args.iterations_per_submit.max(1),
+            log_likelihood: match args.log_likelihood.as_str() {
+                "final" => LikelihoodSchedule::Final,
+                "each" => LikelihoodSchedule::EachIteration,
+                other => bail!("--log-likelihood {other:?}: expected \"final\" or \"each\""),
+            },
             ..Default::default()
         };
         let truth = match &args.truth {

@@ -159,6 +159,13 @@ pub struct Request {
     /// Iterations recorded into one command buffer per submit.
     #[arg(long, default_value_t = 8)]
     pub iterations_per_submit: u32,
+    /// With --subsets, when the log-likelihood of the whole data is
+    /// computed: `final` (the last estimate's) or `each` (every full
+    /// iteration's, one projection of every angle more per iteration,
+    /// about half an iteration's work). MLEM logs every iteration's at no
+    /// cost either way.
+    #[arg(long, default_value = "final")]
+    pub log_likelihood: String,
     /// Per-iteration log (CSV). Default: OUTPUT.log.csv.
     #[arg(long)]
     #[serde(skip)]

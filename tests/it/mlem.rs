@@ -118,12 +118,15 @@ fn mlem_converges(kind: LatticeKind) {
         rel <= 1e-4,
         "{kind:?}: GPU MLEM differs from the f64 reference by {rel:.3e}"
     );
-    let ll_cpu = *cpu.log_likelihood.last().unwrap();
-    let ll_gpu = *ll.last().unwrap();
-    assert!(
-        (ll_cpu - ll_gpu).abs() <= 1e-4 * ll_cpu.abs().max(scale),
-        "log-likelihood: GPU {ll_gpu} vs CPU {ll_cpu}"
-    );
+    // Every iteration's, those that end a submit (4, 8, 12) included,
+    // which the next submit's first correction gives.
+    assert_eq!(ll.len(), cpu.log_likelihood.len());
+    for (k, (ll_gpu, ll_cpu)) in ll.iter().zip(&cpu.log_likelihood).enumerate() {
+        assert!(
+            (ll_cpu - ll_gpu).abs() <= 1e-4 * ll_cpu.abs().max(scale),
+            "log-likelihood after {k}: GPU {ll_gpu} vs CPU {ll_cpu}"
+        );
+    }
     drop(engine);
     assert_clean(&device);
 }

@@ -7,7 +7,7 @@
 use crate::common::*;
 use crate::rng::Rng;
 use vkem::engine::recording::SubsetSensitivity;
-use vkem::engine::{Engine, EngineOptions, MlemSettings};
+use vkem::engine::{Engine, EngineOptions, LikelihoodSchedule, MlemSettings};
 use vkem::mlem::subsets::ordered_subsets;
 use vkem::mlem::CorrectionPolicy;
 use vkem::model::chord::Model;
@@ -64,14 +64,40 @@ fn osem_matches_the_cpu_osem() {
                     (g as u32 / subsets + 1, g as u32 % subsets + 1, subsets)
                 );
             }
-            // The last row ends a submit: it has the log-likelihood of the
-            // final estimate over every ray.
+            // Only the last row has the log-likelihood over every ray, of
+            // the final estimate: the submits before end without it.
             let last = gpu.records.last().unwrap().log_likelihood;
             let cpu_last = *cpu.log_likelihood.last().unwrap();
             assert!(
                 (last - cpu_last).abs() <= 1e-4 * cpu_last.abs(),
                 "{last} against {cpu_last}"
             );
+            let logged = gpu.records.iter().filter(|r| !r.log_likelihood.is_nan());
+            assert_eq!(logged.count(), 1);
+            // Asked for each iteration's: every full iteration's last row
+            // has its own, as the CPU's trace, and the estimate is the same
+            // bit for bit.
+            let each = MlemSettings {
+                log_likelihood: LikelihoodSchedule::EachIteration,
+                ..settings
+            };
+            let gpu_each = engine(&device, &s, subsets)
+                .reconstruct(&y32, &each, |_, _| {})
+                .unwrap();
+            assert_eq!(gpu_each.volume, gpu.volume);
+            for (g, rec) in gpu_each.records.iter().enumerate() {
+                let ends = (g + 1) % subsets as usize == 0;
+                assert_eq!(!rec.log_likelihood.is_nan(), ends, "row {g}");
+                if ends {
+                    let c = cpu.log_likelihood[(g + 1) / subsets as usize];
+                    let d = (rec.log_likelihood - c).abs();
+                    assert!(
+                        d <= 1e-4 * c.abs(),
+                        "row {g}: {} against {c}",
+                        rec.log_likelihood
+                    );
+                }
+            }
         }
     }
     assert_clean(&device);

@@ -22,4 +22,4 @@ pub use dispatches::{
     Angles, Dispatches, GatherForm, PrefilterDispatch, SubsetSensitivity, MAX_CORRECTION_GROUPS,
 };
 pub use pass::{ChebyshevStep, DetectorStep, Pass, PassConstants, PrefilterTarget, Threads};
-pub use script::{mlem_ops, osem_ops, Phase};
+pub use script::{mlem_ops, osem_ops, Phase, Recorded};

@@ -365,17 +365,43 @@ impl Phase {
     }
 }
 
+/// What a recording of sub-iterations holds beside them.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Recorded {
+    /// Timestamp 0 before the first sub-iteration and one after each phase.
+    pub timestamps: bool,
+    /// The figures of merit of each sub-iteration's result.
+    pub metrics: bool,
+    /// The tail: a projection and correction of every angle, for the
+    /// log-likelihood of the last result.
+    pub tail: bool,
+}
+
+impl Recorded {
+    /// A host's recording: the tail, no timestamps, no figures.
+    pub const HOST: Recorded = Recorded {
+        timestamps: false,
+        metrics: false,
+        tail: true,
+    };
+}
+
 /// The operations of `iterations` MLEM iterations, followed by one forward
 /// projection and correction that give the log-likelihood of the final
 /// estimate: [`osem_ops`] with one subset.
 pub fn mlem_ops(iterations: u32, d: &Dispatches, timestamps: bool, metrics: bool) -> Vec<Op> {
-    osem_ops(0, iterations, d, timestamps, metrics)
+    let recorded = Recorded {
+        timestamps,
+        metrics,
+        tail: true,
+    };
+    osem_ops(0, iterations, d, recorded)
 }
 
 /// The operations of `n` sub-iterations, the first being sub-iteration
-/// `first` of the run (it visits subset `first mod S`), followed by one
-/// forward projection and correction of every angle that give the
-/// log-likelihood of the final estimate. A sub-iteration projects,
+/// `first` of the run (it visits subset `first mod S`), followed, with
+/// `recorded.tail`, by one forward projection and correction of every
+/// angle that give the log-likelihood of the final estimate. A sub-iteration projects,
 /// corrects and gathers its subset's angles, brings its subset's
 /// sensitivity into place (for S > 1), and updates; with one subset that is
 /// an MLEM iteration. Statistics slot `n` holds the correction of the
@@ -383,7 +409,12 @@ pub fn mlem_ops(iterations: u32, d: &Dispatches, timestamps: bool, metrics: bool
 /// the update of sub-iteration `n` and, with `metrics`, the figures of
 /// merit of its result. With `timestamps`, timestamp 0 precedes the first
 /// sub-iteration and [`Phase::timestamp`] follows each phase of each.
-pub fn osem_ops(first: u32, n: u32, d: &Dispatches, timestamps: bool, metrics: bool) -> Vec<Op> {
+pub fn osem_ops(first: u32, n: u32, d: &Dispatches, recorded: Recorded) -> Vec<Op> {
+    let Recorded {
+        timestamps,
+        metrics,
+        tail,
+    } = recorded;
     let mut ops = vec![
         Op::Clear(Resource::Counters),
         Op::Clear(Resource::LogLikelihood),
@@ -438,10 +469,12 @@ pub fn osem_ops(first: u32, n: u32, d: &Dispatches, timestamps: bool, metrics: b
         }
         stamp(&mut ops, Phase::Metrics, i);
     }
-    // With subsets the sensitivity now held is one subset's, not the
-    // whole acquisition's that the projection total needs.
-    let skip = d.skip_zero_rays && d.subset_sensitivity == SubsetSensitivity::Whole;
-    ops.extend(d.forward_ops_skipping(n, &d.all_angles(), skip));
-    ops.extend(d.correction_ops(n, &d.all_angles(), skip, n == 0));
+    if tail {
+        // With subsets the sensitivity now held is one subset's, not the
+        // whole acquisition's that the projection total needs.
+        let skip = d.skip_zero_rays && d.subset_sensitivity == SubsetSensitivity::Whole;
+        ops.extend(d.forward_ops_skipping(n, &d.all_angles(), skip));
+        ops.extend(d.correction_ops(n, &d.all_angles(), skip, n == 0));
+    }
     ops
 }

@@ -307,7 +307,7 @@ fn one_subset_is_mlem_and_more_bring_each_subsets_sensitivity() {
         }
     }
     let d = d.with_subsets(vec![0..3, 3..6], SubsetSensitivity::Stored);
-    let ops = osem_ops(1, 2, &d, false, false);
+    let ops = osem_ops(1, 2, &d, Recorded::HOST);
     // Sub-iterations 1 and 2 visit subsets 1 and 0.
     let forwards: Vec<(u32, u32, [u32; 3])> = ops
         .iter()
@@ -325,6 +325,29 @@ fn one_subset_is_mlem_and_more_bring_each_subsets_sensitivity() {
     assert_eq!(forwards[1].0..forwards[1].1, 0..3);
     // The tail projects every angle.
     assert_eq!(forwards[2].0..forwards[2].1, 0..6);
+    // Without it the recording ends with the last update.
+    let untailed = osem_ops(
+        1,
+        2,
+        &d,
+        Recorded {
+            tail: false,
+            ..Recorded::HOST
+        },
+    );
+    let last_update = ops
+        .iter()
+        .rposition(|op| {
+            matches!(
+                op,
+                Op::Dispatch {
+                    pass: Pass::Update,
+                    ..
+                }
+            )
+        })
+        .unwrap();
+    assert_eq!(untailed[..], ops[..=last_update]);
     let copies = ops
         .iter()
         .filter(|op| matches!(op, Op::Copy { .. }))
@@ -403,7 +426,7 @@ fn the_zero_ray_skip_takes_each_slots_projection_total_from_the_update_before() 
         ..d
     }
     .with_subsets(vec![0..2, 2..4], SubsetSensitivity::Stored);
-    let ops = osem_ops(0, 2, &d, false, false);
+    let ops = osem_ops(0, 2, &d, Recorded::HOST);
     assert!(!ops.iter().any(|op| matches!(
         op,
         Op::Dispatch {
