@@ -158,6 +158,11 @@ void main() {
 #else
     float share = g.dt / float(g.rays * g.rays);
 #endif
+#ifdef SENSITIVITY
+    // Opposite pairs' firsts (partner_offset > 0) stand for their partners
+    // too, whose weights are theirs mirrored: each counts twice (exact).
+    if (pc.partner_offset != 0u) share *= 2.0;
+#endif
     float value = share * acc;
     // Later angle chunks add to the earlier ones (the recording orders them).
     if (pc.accumulate != 0u) value += imageLoad(gathered, self).x;

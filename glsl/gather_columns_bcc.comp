@@ -166,6 +166,11 @@ void main() {
 #else
     float share = g.dt / float(g.rays * g.rays);
 #endif
+#ifdef SENSITIVITY
+    // Opposite pairs' firsts (partner_offset > 0) stand for their partners
+    // too, whose weights are theirs mirrored: each counts twice (exact).
+    if (pc.partner_offset != 0u) share *= 2.0;
+#endif
     for (int kk = 0; kk < slices; ++kk) {
         ivec3 self = ivec3(id.xy, k0 + kk);
         float value = share * acc[kk];

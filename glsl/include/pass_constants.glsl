@@ -51,7 +51,8 @@ layout(push_constant) uniform PassConstants {
     // total of what it leaves into slot + 1.
     uint skip_zero_rays;
     // Forward projection of opposite pairs' firsts: how many angles after
-    // each its partner is stored (0: no partner).
+    // each its partner is stored (0: no partner). Gather of ones: non-zero
+    // when the dispatch's angles are pairs' firsts, which count twice.
     uint partner_offset;
     // Correction: 1 when it reads the per-ray factors n, and when it reads
     // the additive background b, of ybar = n p + b (DESIGN section 12).

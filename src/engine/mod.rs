@@ -785,10 +785,25 @@ impl Engine {
         }
     }
 
-    /// `s = A^T 1`, downloaded.
+    /// `s = A^T 1`, downloaded. With a stack of subset sensitivities it is
+    /// their sum (in f64, rounded once), which costs no gather of its own.
     pub fn sensitivity(&mut self) -> Result<Vec<f32>> {
         if let Some(whole) = &self.whole_sensitivity {
             return Ok(whole.clone());
+        }
+        if self.dispatches.subset_sensitivity == SubsetSensitivity::Stored {
+            self.prepare_subset_stack()?;
+            let stack = self.download(Resource::SubsetSensitivities)?;
+            let n = self.sampling.lattice.len();
+            let mut sum = vec![0.0f64; n];
+            for subset in stack.chunks_exact(n) {
+                for (s, &v) in sum.iter_mut().zip(subset) {
+                    *s += f64::from(v);
+                }
+            }
+            let whole: Vec<f32> = sum.iter().map(|&s| s as f32).collect();
+            self.whole_sensitivity = Some(whole.clone());
+            return Ok(whole);
         }
         self.compute_sensitivity()?;
         self.download(Resource::Sensitivity)

@@ -205,6 +205,13 @@ fn opposite_angles_share_a_projection_and_a_gather() {
             );
             let (rf, _) = relative_l2(&f_on, &f_off);
             let (rb, _) = relative_l2(&b_on, &b_off);
+            // The sensitivity counts each first for its partner.
+            let (s_on, s_off) = (
+                to_f64(&on.sensitivity().unwrap()),
+                to_f64(&off.sensitivity().unwrap()),
+            );
+            let (rs, _) = relative_l2(&s_on, &s_off);
+            assert!(rs <= 1e-6, "{kind:?}, {rays} rays: sensitivity {rs:.2e}");
             let data: Vec<f32> = f_off.iter().map(|&v| v as f32).collect();
             let settings = vkem::engine::MlemSettings {
                 iterations: 3,

@@ -101,7 +101,8 @@ pub struct PassConstants {
     /// measured 0.
     pub skip_zero_rays: u32,
     /// Forward projection of opposite pairs' firsts: the angles from each
-    /// to its partner (0: none).
+    /// to its partner (0: none). Gather of ones: non-zero where the
+    /// dispatch's angles are pairs' firsts, which then count twice.
     pub partner_offset: u32,
     /// Correction: read the per-ray factors n (DESIGN section 12).
     pub ray_factors: u32,

@@ -36,19 +36,23 @@ impl Dispatches {
     /// `ranges` writing slot `slot`: per range the binning pass, then the
     /// gather as dispatches of at most its angles per dispatch each (a
     /// dispatch after the first adds to the earlier); with `skip_zero`
-    /// not at the points whose estimate is 0.
+    /// not at the points whose estimate is 0. A sensitivity's range that
+    /// starts at `firsts` holds `pairs` opposite pairs' firsts, each
+    /// counted for its partner too.
     fn gather_ops(
         &self,
         sensitivity: bool,
         skip_zero: bool,
         slot: u32,
         ranges: &[Angles],
+        (firsts, pairs): (u32, u32),
     ) -> Vec<Op> {
         let (bin, pass, step) = self.gather_passes(sensitivity);
         let step = step.max(1);
         let mut ops: Vec<Op> = Vec::new();
         let mut first = true;
         for angles in ranges.iter().filter(|r| !r.is_empty()) {
+            let paired = sensitivity && pairs > 0 && angles.start == firsts;
             ops.extend(bin.map(|b| self.op_for(b, slot, angles)));
             for begin in angles.clone().step_by(step as usize) {
                 ops.push(self.op_with(pass, slot, |c| {
@@ -56,6 +60,7 @@ impl Dispatches {
                     c.angle_end = (begin + step).min(angles.end);
                     c.accumulate = u32::from(!first);
                     c.skip_zero = u32::from(skip_zero && !sensitivity);
+                    c.partner_offset = if paired { pairs } else { 0 };
                 }));
                 first = false;
             }
@@ -216,7 +221,8 @@ impl Dispatches {
             .collect();
         let skip = skip_zero_points && self.skip_zero_points;
         ops.extend(self.detector_back_ops(slot, angles, false));
-        ops.extend(self.gather_ops(false, skip, slot, &self.computed_ranges(angles)));
+        let ranges = self.computed_ranges(angles);
+        ops.extend(self.gather_ops(false, skip, slot, &ranges, (0, 0)));
         if self.prefilter_back {
             ops.extend(self.prefilter_ops(PrefilterTarget::Backprojection));
         }
@@ -235,9 +241,12 @@ impl Dispatches {
     /// in the ratios' place (which no later pass of a sub-iteration reads
     /// before the next correction writes them).
     pub fn sensitivity_ops_for(&self, angles: &Angles) -> Vec<Op> {
-        // Every angle: neither the ones nor the factors are folded. With
-        // the collimator response the ones (or factors) are blurred per
-        // plane and gathered as ratios.
+        // With opposite pairs, as the iterations' gather: the pairs' firsts
+        // stand for their partners, whose rows are theirs mirrored (the
+        // ones count twice, the factors are folded). With the collimator
+        // response (no pairs) the ones or factors are blurred per plane
+        // and gathered as ratios.
+        let ranges = self.computed_ranges(angles);
         let mut ops = if self.ray_factors || self.collimator_planes > 0 {
             let mut ops = Vec::new();
             if self.ray_factors {
@@ -248,9 +257,10 @@ impl Dispatches {
                     dst_z: angles.start,
                     depth: angles.end - angles.start,
                 });
+                ops.extend(self.pair_op(Pass::FoldRatios, 0, angles));
             }
             ops.extend(self.detector_back_ops(0, angles, !self.ray_factors));
-            ops.extend(self.gather_ops(false, false, 0, std::slice::from_ref(angles)));
+            ops.extend(self.gather_ops(false, false, 0, &ranges, (0, 0)));
             ops.push(Op::Copy {
                 src: Resource::Backprojection,
                 src_z: 0,
@@ -260,7 +270,8 @@ impl Dispatches {
             });
             ops
         } else {
-            self.gather_ops(true, false, 0, std::slice::from_ref(angles))
+            let pairs = (angles.start, self.pairs_of(angles));
+            self.gather_ops(true, false, 0, &ranges, pairs)
         };
         if self.prefilter_back {
             ops.extend(self.prefilter_ops(PrefilterTarget::Sensitivity));
