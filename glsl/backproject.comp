@@ -80,7 +80,7 @@ layout(set = 0, binding = BINDING_SENSITIVITY, r32f) uniform image3D gathered;
 #else
 layout(set = 0, binding = BINDING_RATIO, r32f) uniform readonly image3D ratio;
 layout(set = 0, binding = BINDING_BACKPROJECTION, r32f) uniform image3D gathered;
-// With the collimator response (pc.collimator) the gather reads each view's
+// With the collimator response (COLLIMATOR) the gather reads each view's
 // ratios blurred per depth plane (glsl/detector_response.comp), mixing the
 // point's two planes as the forward pass shared it between them.
 layout(set = 0, binding = BINDING_PLANE_PROJECTIONS, r32f) uniform readonly image3D plane_ratios;
@@ -121,7 +121,7 @@ void main() {
 #ifndef SENSITIVITY
         float upper = 0.0;
         int plane = 0;
-        if (pc.collimator != 0u) {
+        if (COLLIMATOR) {
             plane = int(k * collimator_planes() + plane_of(self, e, upper));
         }
 #endif
@@ -140,11 +140,11 @@ void main() {
                     float c = 1.0;
 #else
                     float c;
-                    if (pc.collimator == 0u) {
-                        c = imageLoad(ratio, ivec3(a, b, int(k))).x;
-                    } else {
+                    if (COLLIMATOR) {
                         c = (1.0 - upper) * imageLoad(plane_ratios, ivec3(a, b, plane)).x;
                         if (upper > 0.0) c += upper * imageLoad(plane_ratios, ivec3(a, b, plane + 1)).x;
+                    } else {
+                        c = imageLoad(ratio, ivec3(a, b, int(k))).x;
                     }
 #endif
                     acc += weight * c * tk;

@@ -23,7 +23,7 @@ layout(set = 0, binding = BINDING_MEASURED, r32f) uniform readonly image3D measu
 #include "transmission.glsl"
 #include "planes.glsl"
 
-// The collimator response (pc.collimator): the ray's sum goes to the depth
+// The collimator response (COLLIMATOR): the ray's sum goes to the depth
 // planes of the points it meets, each shared between its two planes
 // (glsl/include/planes.glsl), into the plane projections; the detector
 // chain (glsl/detector_response.comp) then blurs and sums them into the
@@ -53,20 +53,24 @@ void flush_planes() {
 // Point t's contribution to the ray's sum: with the collimator it goes to
 // its planes and 0 is returned, else it is returned (x + 0 is x, so the
 // plain pair is unchanged to the bit).
+// (Conditions on a specialisation constant stay bare: the build's SPIR-V
+// reflection does not evaluate operations on them.)
 float routed(float value, ivec3 t) {
-    if (pc.collimator == 0u) return value;
-    // Zeros go nowhere, so that cells a skip leaves out (which add 0)
-    // change neither the planes' sums nor when they are stored.
-    if (value == 0.0) return 0.0;
-    float upper;
-    int b = int(plane_of(t, plane_e, upper));
-    if (b != plane_current) {
-        flush_planes();
-        plane_current = b;
+    if (COLLIMATOR) {
+        // Zeros go nowhere, so that cells a skip leaves out (which add 0)
+        // change neither the planes' sums nor when they are stored.
+        if (value == 0.0) return 0.0;
+        float upper;
+        int b = int(plane_of(t, plane_e, upper));
+        if (b != plane_current) {
+            flush_planes();
+            plane_current = b;
+        }
+        plane_sum0 += value * (1.0 - upper);
+        plane_sum1 += value * upper;
+        return 0.0;
     }
-    plane_sum0 += value * (1.0 - upper);
-    plane_sum1 += value * upper;
-    return 0.0;
+    return value;
 }
 
 // Value of sum_j l_j T_k(j) phi(q - t_j) at index coordinates q in view k
@@ -175,7 +179,7 @@ void main() {
     // The dispatch covers the angles [angle_begin, angle_end).
     uint k = pc.angle_begin + gl_GlobalInvocationID.z;
     if (a >= g.nu || b >= g.nv || k >= pc.angle_end) return;
-    if (pc.collimator != 0u) {
+    if (COLLIMATOR) {
         // This ray's planes start at 0 (it alone writes them); each plane's
         // sum is scaled as the datum (the mean of its r x r rays). The
         // plain datum below keeps its own expression, and its bits.
@@ -227,7 +231,7 @@ void main() {
 #endif
         }
     }
-    if (pc.collimator != 0u) {
+    if (COLLIMATOR) {
         flush_planes();
         return;
     }

@@ -58,16 +58,21 @@ layout(push_constant) uniform PassConstants {
     // the additive background b, of ybar = n p + b (DESIGN section 12).
     uint ray_factors;
     uint background;
-    // Forward projections and gathers: 1 when each lattice point's basis
-    // function is weighed, in each view, by its transmission to the
-    // detector (glsl/include/transmission.glsl).
-    uint attenuation;
-    // Forward projections: 1 when they sample the PSF-blurred volume C l,
-    // which glsl/psf.comp left in the coefficients' image.
-    uint psf;
-    // Forward projection and per-point gather: 1 when they go through the
-    // collimator response's depth planes (glsl/include/planes.glsl).
-    uint collimator;
 } pc;
+
+// The scene's terms, fixed per engine when its pipelines are built
+// (specialisation constants, src/engine/pipelines.rs' SceneTerms): a
+// pipeline without a term compiles without its code, which as a push
+// constant's branch cost the plain pair 2.5 times its time on lavapipe.
+// Forward projections and gathers: each lattice point's basis function is
+// weighed, in each view, by its transmission to the detector
+// (glsl/include/transmission.glsl).
+layout(constant_id = 8) const bool ATTENUATION = false;
+// Forward projections: they sample the PSF-blurred volume C l, which
+// glsl/psf.comp left in the coefficients' image.
+layout(constant_id = 9) const bool PSF = false;
+// Forward projection and per-point gather: they go through the collimator
+// response's depth planes (glsl/include/planes.glsl).
+layout(constant_id = 10) const bool COLLIMATOR = false;
 
 #endif

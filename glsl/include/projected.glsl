@@ -1,7 +1,7 @@
 // The values a forward projection samples: the volume itself, or the image
 // a pass made of it first: the interpolation prefilter's coefficients
 // (FORWARD_FROM_COEFFICIENTS variants) or the PSF-blurred volume C l
-// (pc.psf, glsl/psf.comp; DESIGN section 12), both held in the
+// (PSF, glsl/psf.comp; DESIGN section 12), both held in the
 // coefficients image.
 #ifndef VKEM_PROJECTED_GLSL
 #define VKEM_PROJECTED_GLSL
@@ -16,10 +16,9 @@ float projected_value(ivec3 t) { return imageLoad(coefficients, t).x; }
 layout(set = 0, binding = BINDING_VOLUME, r32f) uniform readonly image3D volume;
 layout(set = 0, binding = BINDING_COEFFICIENTS, r32f) uniform readonly image3D blurred;
 
-// One branch for the whole dispatch (a push constant), so the march stays
-// uniform.
+// A specialisation constant: the pipeline holds one of the two loads.
 float projected_value(ivec3 t) {
-    return pc.psf != 0u ? imageLoad(blurred, t).x : imageLoad(volume, t).x;
+    return PSF ? imageLoad(blurred, t).x : imageLoad(volume, t).x;
 }
 #endif
 

@@ -14,10 +14,13 @@ layout(std430, set = 0, binding = BINDING_TRANSMISSION) readonly buffer Transmis
 };
 
 // T of storage texel t at engine angle k (angle-major, then z, y, x).
+// ATTENUATION is a specialisation constant: without it this is 1.
 float transmission(ivec3 t, uint k) {
-    if (pc.attenuation == 0u) return 1.0;
-    uint point = (uint(t.z) * g.ny + uint(t.y)) * g.nx + uint(t.x);
-    return transmission_table[k * (g.nx * g.ny * g.nz) + point];
+    if (ATTENUATION) {
+        uint point = (uint(t.z) * g.ny + uint(t.y)) * g.nx + uint(t.x);
+        return transmission_table[k * (g.nx * g.ny * g.nz) + point];
+    }
+    return 1.0;
 }
 
 #endif

@@ -38,7 +38,7 @@ use crate::model::kernel::BackProjector;
 use crate::vk::{Commands, Device, Timestamps};
 use anyhow::{bail, ensure, Context as _, Result};
 use ash::vk;
-use pipelines::Pipelines;
+use pipelines::{Pipelines, SceneTerms};
 use recording::{plan_barriers, Dispatches, PassConstants, SubsetSensitivity};
 use resources::{Problem, Resources};
 use std::sync::Arc;
@@ -477,7 +477,12 @@ impl Engine {
             std::mem::size_of::<PassConstants>() as u32,
             host_volume,
         )?;
-        let pipelines = Pipelines::new(device, &resources.layout, pair, |pass| {
+        let scene = SceneTerms {
+            attenuation: dispatches.attenuation,
+            psf: dispatches.psf_steps > 0,
+            collimator: dispatches.collimator_planes > 0,
+        };
+        let pipelines = Pipelines::new(device, &resources.layout, pair, scene, |pass| {
             dispatches.dispatches(pass)
         })?;
         // One before the first iteration of a submit and one after every

@@ -83,6 +83,28 @@ impl PairKey {
     }
 }
 
+/// The scene's terms every pipeline is specialised for (constant_id 8, 9
+/// and 10 of glsl/include/pass_constants.glsl): a pipeline without a term
+/// carries none of its code.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub(crate) struct SceneTerms {
+    pub attenuation: bool,
+    pub psf: bool,
+    pub collimator: bool,
+}
+
+impl SceneTerms {
+    /// The specialisation entries: (constant_id, VkBool32).
+    fn entries(self) -> [(u32, [u8; 4]); 3] {
+        let flag = |on: bool| u32::from(on).to_le_bytes();
+        [
+            (8, flag(self.attenuation)),
+            (9, flag(self.psf)),
+            (10, flag(self.collimator)),
+        ]
+    }
+}
+
 /// One pipeline per pass of a pair.
 pub(crate) struct Pipelines {
     by_pass: HashMap<Pass, ComputePipeline>,
@@ -92,18 +114,21 @@ impl Pipelines {
     /// Builds the pipeline of every pass of `pair` that the problem can
     /// dispatch (`dispatched`: the PSF's and the transmission's only where
     /// the problem has them, so that no engine pays for compiling them
-    /// otherwise).
+    /// otherwise), specialised for the scene's terms.
     pub(crate) fn new(
         device: &Arc<Device>,
         layout: &PipelineLayout,
         pair: PairKey,
+        scene: SceneTerms,
         dispatched: impl Fn(Pass) -> bool,
     ) -> Result<Self> {
         let policy = CorrectionPolicy::default();
         let mut by_pass = HashMap::new();
         for pass in pair.passes().into_iter().filter(|&p| dispatched(p)) {
             let variant = pair.variant(pass)?;
-            let mut constants: Vec<(u32, [u8; 4])> = Vec::new();
+            // An entry whose id a shader lacks has no effect (Vulkan 1.1,
+            // VkSpecializationMapEntry).
+            let mut constants: Vec<(u32, [u8; 4])> = scene.entries().to_vec();
             if pass == Pass::Correction {
                 constants.push((0, policy.model_floor.to_le_bytes()));
                 constants.push((1, policy.ratio_cap.to_le_bytes()));

@@ -339,9 +339,6 @@ impl Dispatches {
             partner_offset: 0,
             ray_factors: 0,
             background: 0,
-            attenuation: u32::from(self.attenuation),
-            psf: u32::from(self.psf_steps > 0),
-            collimator: u32::from(self.collimator_planes > 0),
         };
         adjust(&mut constants);
         Op::Dispatch {

@@ -108,13 +108,4 @@ pub struct PassConstants {
     pub ray_factors: u32,
     /// Correction: read the additive background b.
     pub background: u32,
-    /// Forward projections and gathers: weigh each lattice point in each
-    /// view by its transmission (attenuation, DESIGN section 12).
-    pub attenuation: u32,
-    /// Forward projections: sample the PSF-blurred volume C l (in the
-    /// coefficients' image) instead of the volume.
-    pub psf: u32,
-    /// Forward projection and per-point gather: through the collimator
-    /// response's depth planes.
-    pub collimator: u32,
 }

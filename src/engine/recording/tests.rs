@@ -252,7 +252,7 @@ fn the_psf_chain_precedes_the_forward_and_follows_every_gather() {
             panic!("{ops:?}")
         };
         assert_eq!(*pass, Pass::Forward);
-        assert_eq!(constants.psf, 1);
+        assert_eq!(constants.angle_end, d.angles);
         assert!(access(Pass::Forward).0.contains(&Resource::Coefficients));
     }
 }
