@@ -1,10 +1,12 @@
 #!/usr/bin/env python3
-"""MLEM with ASTRA's CPU 2D projectors on a vkem projection file, slice by
-slice, in vkem's conventions: the side-by-side peer of `vkem reconstruct`.
+"""MLEM or OSEM with ASTRA's CPU 2D projectors on a vkem projection file,
+slice by slice, in vkem's conventions: the side-by-side peer of `vkem
+reconstruct`.
 
     pip install astra-toolbox numpy     # optional; only this script needs them
     python3 benches/astra_mlem.py PROJ --truth TRUTH --iterations 30 \
-        --log astra.log.csv [--projector linear] [--processes 2]
+        --log astra.log.csv [--subsets S] [--projector linear] [--processes 2] \
+        [--summary astra.json]
 
 PROJ and TRUTH are vkem files (NAME.raw + NAME.json, raw data only): the
 projections `[M][Nv][Nu]` and the ground truth on a CC lattice whose slices
@@ -15,8 +17,18 @@ own definitions (DESIGN section 1: e_u = (cos t, sin t), rays along
 start checks ASTRA's image orientation against them. MLEM follows vkem's
 safety rules (model floor 1e-30 times the data scale, ratio cap 1e6, unseen
 points held at 0), starts from 1 and writes the same CSV columns as vkem's
-log that both share: iteration, seconds (wall time of the iteration, the
-slowest process), log_likelihood, rmse. Slices are split over processes.
+log that both share: iteration, subset, seconds (wall time of the
+(sub-)iteration, the slowest process), log_likelihood, rmse. Slices are
+split over processes.
+
+With --subsets S it is OSEM as vkem runs it (DESIGN section 9): subset q
+holds the angles q, q + S, q + 2S, ..., visited in bit-reversed order of q;
+each sub-iteration is MLEM on one subset with that subset's own
+sensitivity, a point the subset does not see keeps its value, and a point no
+angle sees starts and stays at 0. As in vkem, only the final estimate's
+log-likelihood is computed (one projection of every angle; the other rows
+leave it empty). --summary writes the whole run's wall time and its parts
+(sensitivities, iterations) as JSON.
 """
 
 import argparse
@@ -105,20 +117,83 @@ def orientation(vol, proj, shape, projector, vectors, h, origin):
     return flip
 
 
+def ordered_subsets(angles, subsets):
+    """vkem's subsets (src/mlem/subsets.rs): interleaved, in bit-reversed
+    order of q."""
+    bits = (subsets - 1).bit_length()
+    order = [int(format(q, f"0{bits}b")[::-1], 2) if bits else 0 for q in range(1 << bits)]
+    return [list(range(q, angles, subsets)) for q in order if q < subsets]
+
+
+def log_likelihood(y, p, floor):
+    ok = p > floor
+    return np.sum(np.where(ok & (y > 0), y * np.log(np.where(ok, p, 1.0)), 0.0) - np.where(ok, p, 0.0))
+
+
+def osem_slices(task):
+    """OSEM on a set of slices; per sub-iteration: seconds and the sum of
+    squared errors; the final estimate's log-likelihood; the seconds of
+    the sensitivities."""
+    (vol, proj, projector, sinos, truths, iterations, scale, subsets) = task
+    vectors = proj["Vectors"]
+    order = ordered_subsets(vectors.shape[0], subsets)
+    ops, pids = [], []
+    for angles in order:
+        sub = astra.create_proj_geom("parallel_vec", proj["DetectorCount"], vectors[angles])
+        pid = astra.create_projector(projector, sub, vol)
+        pids.append(pid)
+        ops.append(astra.OpTomo(pid))
+    whole_pid = astra.create_projector(projector, proj, vol)
+    W = astra.OpTomo(whole_pid)
+    floor, cap = 1e-30 * scale, 1e6
+    started = time.perf_counter()
+    states = []
+    for y in sinos:
+        y = y.astype(np.float64)
+        parts = [y[angles] for angles in order]
+        sens = [op.BP(np.ones_like(part)) for op, part in zip(ops, parts)]
+        whole = np.sum(sens, axis=0)
+        states.append([y, parts, sens, np.where(whole > 0, 1.0, 0.0)])
+    setup = time.perf_counter() - started
+    n = iterations * subsets
+    seconds, sse = np.zeros(n), np.zeros(n)
+    for g in range(n):
+        q = g % subsets
+        started = time.perf_counter()
+        for st in states:
+            _, parts, sens, l = st
+            p = ops[q].FP(l)
+            ok = p > floor
+            c = np.where(ok, parts[q] / np.where(ok, p, 1.0), 0.0)
+            np.minimum(c, cap, out=c)
+            b = ops[q].BP(c)
+            s = sens[q]
+            st[3] = np.where(s > 0, l * b / np.where(s > 0, s, 1.0), l)
+        seconds[g] = time.perf_counter() - started
+        sse[g] = sum(float(np.sum((st[3] - t) ** 2)) for st, t in zip(states, truths))
+    loglik = sum(log_likelihood(st[0], W.FP(st[3]), floor) for st in states)
+    for pid in pids + [whole_pid]:
+        astra.projector.delete(pid)
+    return seconds, loglik, sse, setup
+
+
 def mlem_slices(task):
     """MLEM on a set of slices; per iteration: seconds, log-likelihood and
-    the sum of squared errors against the truth."""
-    (vol, proj, projector, sinos, truths, iterations, scale) = task
+    the sum of squared errors against the truth; the seconds of the
+    sensitivities."""
+    (vol, proj, projector, sinos, truths, iterations, scale, _) = task
     pid = astra.create_projector(projector, proj, vol)
     W = astra.OpTomo(pid)
     seconds = np.zeros(iterations)
     loglik = np.zeros(iterations + 1)
     sse = np.zeros(iterations)
     floor, cap = 1e-30 * scale, 1e6
+    started = time.perf_counter()
     states = []
     for y in sinos:
         sens = W.BP(np.ones_like(y))
         states.append([y.astype(np.float64), sens, np.ones(sens.shape)])
+    setup = time.perf_counter() - started
     for n in range(iterations + 1):
         started = time.perf_counter()
         for st in states:
@@ -137,7 +212,7 @@ def mlem_slices(task):
             seconds[n] = time.perf_counter() - started
             sse[n] = sum(float(np.sum((st[2] - t) ** 2)) for st, t in zip(states, truths))
     astra.projector.delete(pid)
-    return seconds, loglik, sse
+    return seconds, loglik, sse, setup
 
 
 def main():
@@ -148,7 +223,11 @@ def main():
     ap.add_argument("--log", required=True)
     ap.add_argument("--projector", default="linear", help="ASTRA CPU 2D projector: linear, line or strip")
     ap.add_argument("--processes", type=int, default=2)
+    ap.add_argument("--subsets", type=int, default=1, help="ordered subsets (OSEM) as vkem's; 1 is MLEM")
+    ap.add_argument("--summary", help="JSON file for the whole run's wall time and its parts")
     a = ap.parse_args()
+    if a.subsets < 1:
+        sys.exit(f"--subsets {a.subsets}: must be at least 1")
     meta, data = read_pair(a.projections, "projections")
     tmeta, truth = read_pair(a.truth, "volume")
     vol, proj, shape = geometry(meta, tmeta)
@@ -160,24 +239,39 @@ def main():
     positive = data[data > 0]
     scale = 2.0 ** round(math.log2(positive.mean())) if positive.size else 1.0
     parts = np.array_split(np.arange(nz), max(1, a.processes))
-    tasks = [(vol, proj, a.projector, [sinos[k] for k in p], [truth_slices[k] for k in p], a.iterations, scale)
+    S = a.subsets
+    if S > data.shape[0]:
+        sys.exit(f"--subsets {S}: more than the {data.shape[0]} angles")
+    tasks = [(vol, proj, a.projector, [sinos[k] for k in p], [truth_slices[k] for k in p], a.iterations, scale, S)
              for p in parts if len(p)]
     started = time.perf_counter()
     with Pool(len(tasks)) as pool:
-        results = pool.map(mlem_slices, tasks)
+        results = pool.map(mlem_slices if S == 1 else osem_slices, tasks)
     wall = time.perf_counter() - started
     seconds = np.max([r[0] for r in results], axis=0)
     loglik = np.sum([r[1] for r in results], axis=0)
     sse = np.sum([r[2] for r in results], axis=0)
+    setup = max(r[3] for r in results)
     rmse = np.sqrt(sse / truth.size)
     with open(a.log + ".tmp", "w") as f:
-        f.write("iteration,seconds,log_likelihood,rmse\n")
-        for n in range(a.iterations):
-            f.write(f"{n + 1},{seconds[n]:.6f},{loglik[n + 1]:.10e},{rmse[n]:.8e}\n")
+        f.write("iteration,subset,seconds,log_likelihood,rmse\n")
+        for g in range(a.iterations * S):
+            if S == 1:
+                ll = f"{loglik[g + 1]:.10e}"
+            else:
+                ll = f"{loglik:.10e}" if g + 1 == a.iterations * S else ""
+            f.write(f"{g // S + 1},{g % S + 1},{seconds[g]:.6f},{ll},{rmse[g]:.8e}\n")
     os.replace(a.log + ".tmp", a.log)
-    print(f"ASTRA {astra.__version__} '{a.projector}', {len(tasks)} processes: "
-          f"{seconds.mean():.4f} s per iteration (wall {wall:.1f} s with setup); "
-          f"RMSE after {a.iterations}: {rmse[-1]:.4f}, best {rmse.min():.4f}; wrote {a.log}")
+    if a.summary:
+        with open(a.summary, "w") as f:
+            json.dump({"wall_seconds": wall, "sensitivity_seconds": setup,
+                       "iteration_seconds": float(np.sum(seconds)), "subsets": S,
+                       "iterations": a.iterations, "processes": len(tasks)}, f, indent=1)
+    kind = "MLEM" if S == 1 else f"OSEM, {S} subsets"
+    print(f"ASTRA {astra.__version__} '{a.projector}', {kind}, {len(tasks)} processes: "
+          f"{np.sum(seconds) / a.iterations:.4f} s per iteration (wall {wall:.1f} s with setup, "
+          f"sensitivities {setup:.1f} s); RMSE after {a.iterations}: {rmse[-1]:.4f}, "
+          f"best {rmse.min():.4f}; wrote {a.log}")
 
 
 if __name__ == "__main__":
