@@ -4,9 +4,12 @@
 // points the subset does not see keep their value, and are counted). A negative quotient (only with a
 // prefiltered pair, whose b and s can be negative) is set to 0 and counted.
 // It keeps the slice occupancy and, for the zero-ray skip, the projection
-// total of what it leaves.
+// total of what it leaves. The counts and rectangles are reduced per
+// subgroup, with no barrier: lavapipe runs a workgroup barrier as a
+// coroutine switch per invocation group, which had cost 85% of the update.
 #extension GL_GOOGLE_include_directive : require
-
+#extension GL_KHR_shader_subgroup_arithmetic : require
+#extension GL_KHR_shader_subgroup_ballot : require
 
 #include "bindings.glsl"
 #include "sampling.glsl"
@@ -23,20 +26,19 @@ layout(std430, set = 0, binding = BINDING_COUNTERS) buffer Counters {
 layout(std430, set = 0, binding = BINDING_SLICE_OCCUPANCY) buffer SliceOccupancy {
     uint bounds[];
 };
-// What each invocation's point came to (the bits below), then, per layer
-// of the workgroup, that layer's counts and rectangle: scanned by one
-// invocation per layer after a barrier instead of shared atomics per point
-// (which a CPU driver serialises).
+// Whether it sums the projection total (MLEM with the zero-ray skip; the
+// push constant skip_zero_rays says the same): a specialisation constant,
+// because the total's workgroup barriers, present in a pipeline at all, make
+// lavapipe run the whole update as coroutines (three times its time).
+layout(constant_id = 11) const bool PROJECTION_TOTAL = false;
+
+// What each invocation's point came to.
 #define POINT_LIVE 1u
 #define POINT_ZERO 2u
 #define POINT_UNSEEN 4u
 #define POINT_NEGATIVE 8u
-shared uint point_state[WORKGROUP_INVOCATIONS];
-// Per layer: unseen, negative, zero counts.
-shared uint layer_counts[WORKGROUP_Z][3];
 
 void main() {
-    uint lid = gl_LocalInvocationIndex;
     ivec3 t = ivec3(gl_GlobalInvocationID);
     uint state = 0u;
     // The projection of what it leaves: l s.
@@ -62,45 +64,35 @@ void main() {
         imageStore(volume, t, vec4(l));
         projected = l * s;
     }
-    point_state[lid] = state;
     // The zero-ray skip (MLEM): the next slot's correction, of the
     // estimate left here, takes its rays' projections from this total.
-    if (pc.skip_zero_rays != 0u) store_projection_total(pc.slot + 1u, projected);
-    barrier();
-    const uint layer = WORKGROUP_X * WORKGROUP_Y;
-    uint slice = gl_WorkGroupID.z * WORKGROUP_Z + lid;
-    if (lid < WORKGROUP_Z) {
-        uint counts[3] = uint[3](0u, 0u, 0u);
-        // nx - x_min, x_max + 1, ny - y_min, y_max + 1 (occupancy.glsl).
-        uvec4 box = uvec4(0u);
-        for (uint i = 0u; i < layer; ++i) {
-            uint st = point_state[lid * layer + i];
-            counts[0] += (st & POINT_UNSEEN) != 0u ? 1u : 0u;
-            counts[1] += (st & POINT_NEGATIVE) != 0u ? 1u : 0u;
-            counts[2] += (st & POINT_ZERO) != 0u ? 1u : 0u;
-            if ((st & POINT_LIVE) != 0u) {
-                uint x = gl_WorkGroupID.x * WORKGROUP_X + i % WORKGROUP_X;
-                uint y = gl_WorkGroupID.y * WORKGROUP_Y + i / WORKGROUP_X;
-                box = max(box, uvec4(g.nx - x, x + 1u, g.ny - y, y + 1u));
-            }
-        }
-        for (int c = 0; c < 3; ++c) layer_counts[lid][c] = counts[c];
-        if (slice < g.nz && box.y != 0u) {
+    if (PROJECTION_TOTAL) store_projection_total(pc.slot + 1u, projected);
+    // Every invocation gets here (none returned), so the subgroup is whole.
+    uint unseen = subgroupBallotBitCount(subgroupBallot((state & POINT_UNSEEN) != 0u));
+    uint negative = subgroupBallotBitCount(subgroupBallot((state & POINT_NEGATIVE) != 0u));
+    uint zero = subgroupBallotBitCount(subgroupBallot((state & POINT_ZERO) != 0u));
+    if (subgroupElect()) {
+        uint base = pc.slot * COUNTERS_PER_SLOT;
+        if (unseen > 0u) atomicAdd(counters[base + COUNTER_UNSEEN_POINTS], unseen);
+        if (negative > 0u) atomicAdd(counters[base + COUNTER_NEGATIVE_UPDATES], negative);
+        if (zero > 0u) atomicAdd(counters[base + COUNTER_ZERO_POINTS], zero);
+    }
+    // Each slice's rectangle of live points: nx - x_min, x_max + 1,
+    // ny - y_min, y_max + 1 (occupancy.glsl), one slice of the subgroup's
+    // at a time (a subgroup may span several layers of the workgroup).
+    bool live = (state & POINT_LIVE) != 0u;
+    uint z = uint(t.z);
+    uint first = subgroupMin(z), last = subgroupMax(z);
+    for (uint slice = first; slice <= last; ++slice) {
+        bool mine = live && z == slice;
+        uvec4 box = mine ? uvec4(g.nx - uint(t.x), uint(t.x) + 1u, g.ny - uint(t.y), uint(t.y) + 1u)
+                         : uvec4(0u);
+        box = subgroupMax(box);
+        if (subgroupElect() && slice < g.nz && box.y != 0u) {
             for (uint w = 0u; w < 4u; ++w) {
-                // Read first: most workgroups of a slice do not widen it.
+                // Read first: most subgroups of a slice do not widen it.
                 if (bounds[4u * slice + w] < box[w]) atomicMax(bounds[4u * slice + w], box[w]);
             }
         }
-    }
-    barrier();
-    if (lid == 0u) {
-        uint counts[3] = uint[3](0u, 0u, 0u);
-        for (uint z = 0u; z < WORKGROUP_Z; ++z) {
-            for (int c = 0; c < 3; ++c) counts[c] += layer_counts[z][c];
-        }
-        uint base = pc.slot * COUNTERS_PER_SLOT;
-        if (counts[0] > 0u) atomicAdd(counters[base + COUNTER_UNSEEN_POINTS], counts[0]);
-        if (counts[1] > 0u) atomicAdd(counters[base + COUNTER_NEGATIVE_UPDATES], counts[1]);
-        if (counts[2] > 0u) atomicAdd(counters[base + COUNTER_ZERO_POINTS], counts[2]);
     }
 }

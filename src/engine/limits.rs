@@ -30,6 +30,21 @@ pub fn loop_budget(device_name: &str) -> u64 {
     }
 }
 
+/// Upper bound on the correction's workgroups on a device: each ends with
+/// a reduction whose barriers lavapipe runs as coroutine switches on a CPU
+/// thread, and a subset's correction (1/S of the data) still pays them all,
+/// so there 32 (of 64 invocations, enough for every core); a GPU wants
+/// [`MAX_CORRECTION_GROUPS`](super::recording::MAX_CORRECTION_GROUPS).
+/// At 64^3, 128 views, 8 subsets: 0.22 s of correction per iteration with
+/// 1024, 0.028 s with 32.
+pub fn correction_groups(device_name: &str) -> u32 {
+    if device_name.contains("llvmpipe") {
+        32
+    } else {
+        super::recording::MAX_CORRECTION_GROUPS
+    }
+}
+
 /// Angles per dispatch of the transmission pass: its march from a point to
 /// the support box is at most a ray's samples long per angle.
 pub(crate) fn angles_per_transmission(sampling: &Sampling, budget: u64) -> u32 {

@@ -38,7 +38,7 @@ use crate::model::kernel::BackProjector;
 use crate::vk::{Commands, Device, Timestamps};
 use anyhow::{bail, ensure, Context as _, Result};
 use ash::vk;
-use pipelines::{Pipelines, SceneTerms};
+use pipelines::{EngineConstants, Pipelines};
 use recording::{plan_barriers, Dispatches, PassConstants, SubsetSensitivity};
 use resources::{Problem, Resources};
 use std::sync::Arc;
@@ -372,6 +372,13 @@ impl Engine {
             options.column_forward && options.collimator.is_none(),
             limits::loop_budget(&device.info.name),
         );
+        dispatches.correction_groups_most = limits::correction_groups(&device.info.name);
+        ensure!(
+            device.info.subgroup_reductions,
+            "{}: vkem needs subgroup arithmetic and ballot operations in compute shaders \
+             (Vulkan 1.1 subgroupSupportedOperations), which this device lacks",
+            device.info.name
+        );
         let psf = match options.psf {
             Some(psf) => Some(psf.weights_for(&sampling)?),
             None => None,
@@ -477,10 +484,11 @@ impl Engine {
             std::mem::size_of::<PassConstants>() as u32,
             host_volume,
         )?;
-        let scene = SceneTerms {
+        let scene = EngineConstants {
             attenuation: dispatches.attenuation,
             psf: dispatches.psf_steps > 0,
             collimator: dispatches.collimator_planes > 0,
+            update_projection_total: dispatches.update_projection_total(),
         };
         let pipelines = Pipelines::new(device, &resources.layout, pair, scene, |pass| {
             dispatches.dispatches(pass)

@@ -83,24 +83,29 @@ impl PairKey {
     }
 }
 
-/// The scene's terms every pipeline is specialised for (constant_id 8, 9
-/// and 10 of glsl/include/pass_constants.glsl): a pipeline without a term
-/// carries none of its code.
+/// What every pipeline of an engine is specialised for: the scene's terms
+/// (constant_id 8, 9 and 10 of glsl/include/pass_constants.glsl), so that
+/// a pipeline without a term carries none of its code, and whether the
+/// update sums the projection total of what it leaves (constant_id 11 of
+/// glsl/update.comp; MLEM with the zero-ray skip), whose workgroup barriers
+/// would otherwise make lavapipe run every update as coroutines.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
-pub(crate) struct SceneTerms {
+pub(crate) struct EngineConstants {
     pub attenuation: bool,
     pub psf: bool,
     pub collimator: bool,
+    pub update_projection_total: bool,
 }
 
-impl SceneTerms {
+impl EngineConstants {
     /// The specialisation entries: (constant_id, VkBool32).
-    fn entries(self) -> [(u32, [u8; 4]); 3] {
+    fn entries(self) -> [(u32, [u8; 4]); 4] {
         let flag = |on: bool| u32::from(on).to_le_bytes();
         [
             (8, flag(self.attenuation)),
             (9, flag(self.psf)),
             (10, flag(self.collimator)),
+            (11, flag(self.update_projection_total)),
         ]
     }
 }
@@ -114,12 +119,12 @@ impl Pipelines {
     /// Builds the pipeline of every pass of `pair` that the problem can
     /// dispatch (`dispatched`: the PSF's and the transmission's only where
     /// the problem has them, so that no engine pays for compiling them
-    /// otherwise), specialised for the scene's terms.
+    /// otherwise), specialised for the engine's constants.
     pub(crate) fn new(
         device: &Arc<Device>,
         layout: &PipelineLayout,
         pair: PairKey,
-        scene: SceneTerms,
+        scene: EngineConstants,
         dispatched: impl Fn(Pass) -> bool,
     ) -> Result<Self> {
         let policy = CorrectionPolicy::default();

@@ -38,6 +38,10 @@ pub struct AdapterInfo {
     pub device_id: u32,
     pub driver_version: u32,
     pub pipeline_cache_uuid: [u8; vk::UUID_SIZE],
+    /// The subgroup size of compute shaders.
+    pub subgroup_size: u32,
+    /// Compute shaders have subgroup arithmetic and ballot operations.
+    pub subgroup_reductions: bool,
 }
 
 impl AdapterInfo {
@@ -217,6 +221,16 @@ fn adapter_info(instance: &ash::Instance, index: usize, pd: vk::PhysicalDevice) 
         .map(|h| h.size)
         .max()
         .unwrap_or(0);
+    let mut subgroup = vk::PhysicalDeviceSubgroupProperties::default();
+    let mut props2 = vk::PhysicalDeviceProperties2::default().push_next(&mut subgroup);
+    // SAFETY: `pd` came from this instance, which is Vulkan 1.1 (core
+    // vkGetPhysicalDeviceProperties2); the chain outlives the call.
+    unsafe { instance.get_physical_device_properties2(pd, &mut props2) };
+    let needed = vk::SubgroupFeatureFlags::ARITHMETIC | vk::SubgroupFeatureFlags::BALLOT;
+    let subgroup_reductions = subgroup
+        .supported_stages
+        .contains(vk::ShaderStageFlags::COMPUTE)
+        && subgroup.supported_operations.contains(needed);
     let name = props
         .device_name_as_c_str()
         .map(|s| s.to_string_lossy().into_owned())
@@ -232,6 +246,8 @@ fn adapter_info(instance: &ash::Instance, index: usize, pd: vk::PhysicalDevice) 
         device_id: props.device_id,
         driver_version: props.driver_version,
         pipeline_cache_uuid: props.pipeline_cache_uuid,
+        subgroup_size: subgroup.subgroup_size,
+        subgroup_reductions,
     }
 }
 

@@ -9,7 +9,8 @@ use crate::engine::table::{ROW_BLOCK, SLICE_BLOCK};
 use crate::model::geometry::Sampling;
 use crate::model::kernel::{BackProjector, Prefilter};
 
-/// Upper bound on correction workgroups (each strides over the data).
+/// Upper bound on correction workgroups (each strides over the data) on a
+/// GPU; [`Dispatches::correction_groups_most`] is the device's.
 pub const MAX_CORRECTION_GROUPS: u32 = 1024;
 
 /// How a kernel's interpolation prefilter is dispatched.
@@ -108,6 +109,9 @@ pub struct Dispatches {
     /// Depth planes of the collimator response ([`Pass::Detector`] after
     /// each forward projection and before each gather); 0 without one.
     pub collimator_planes: u32,
+    /// At most this many correction workgroups ([`limits::correction_groups`]
+    /// of the device).
+    pub correction_groups_most: u32,
 }
 
 /// The angles a pass covers, in the engine's order: all of them for MLEM,
@@ -195,6 +199,7 @@ impl Dispatches {
             angles_per_transmission: limits::angles_per_transmission(sampling, budget),
             psf_steps: 0,
             collimator_planes: 0,
+            correction_groups_most: MAX_CORRECTION_GROUPS,
         }
     }
 
@@ -239,7 +244,7 @@ impl Dispatches {
             Threads::PointColumnBlocks => [nx, ny, nz.div_ceil(SLICE_BLOCK)],
             Threads::PointColumns => [nx, ny, 1],
             Threads::DataStriding => {
-                let most = MAX_CORRECTION_GROUPS * pass.workgroup()[0];
+                let most = self.correction_groups_most * pass.workgroup()[0];
                 [self.n_data.clamp(1, most), 1, 1]
             }
             Threads::Lines => match pass {
@@ -267,10 +272,17 @@ impl Dispatches {
         x * y
     }
 
-    /// The workgroups of the passes with one invocation per lattice point
-    /// (one projection-total partial each).
+    /// The workgroups of the passes with one invocation per lattice point.
     pub fn point_groups(&self) -> u32 {
         self.groups(Pass::Update, self.angles).iter().product()
+    }
+
+    /// Whether the updates sum the projection total of the estimate they
+    /// leave, for the next correction: MLEM with the zero-ray skip (with
+    /// subsets an update keeps unseen points and the next correction sees
+    /// one subset, so none does).
+    pub fn update_projection_total(&self) -> bool {
+        self.skip_zero_rays && self.subset_sensitivity == SubsetSensitivity::Whole
     }
 
     /// The dispatch of `pass` over every angle, writing statistics slot

@@ -471,8 +471,9 @@ pub fn osem_ops(first: u32, n: u32, d: &Dispatches, recorded: Recorded) -> Vec<O
         ops.push(d.op_with(Pass::Update, i, |c| {
             c.keep_unseen = u32::from(d.subset_sensitivity != SubsetSensitivity::Whole);
             // The projection total of the estimate it leaves, for the
-            // correction of the next slot.
-            c.skip_zero_rays = u32::from(d.skip_zero_rays && c.keep_unseen == 0);
+            // correction of the next slot (the pipeline is specialised for
+            // it: EngineConstants::update_projection_total).
+            c.skip_zero_rays = u32::from(d.update_projection_total());
         }));
         stamp(&mut ops, Phase::Update, i);
         if metrics {

@@ -62,6 +62,7 @@ fn dispatches() -> Dispatches {
         angles_per_transmission: 1,
         psf_steps: 0,
         collimator_planes: 0,
+        correction_groups_most: MAX_CORRECTION_GROUPS,
     }
 }
 
