@@ -57,7 +57,7 @@ def run_astra(y, geometry, lattice, truth, iterations, projector):
     sinos = [np.ascontiguousarray(y[:, k, :]) for k in range(truth.shape[0])]
     positive = y[y > 0]
     scale = 2.0 ** round(np.log2(positive.mean()))
-    seconds, _, sse = astra_mlem.mlem_slices((vol, proj, projector, sinos, truths, iterations, scale))
+    seconds, _, sse, _ = astra_mlem.mlem_slices((vol, proj, projector, sinos, truths, iterations, scale, 1))
     return np.sqrt(sse / truth.size), seconds
 
 

@@ -61,6 +61,25 @@ def test_mlem_equals_the_cli_on_the_same_file_bit_for_bit(tmp_path, lattice, ext
     np.testing.assert_array_equal(ll[~np.isnan(ll)], cli_log["log_likelihood"][~np.isnan(ll)])
 
 
+def test_osem_logs_the_log_likelihood_of_the_final_estimate_or_of_each_iteration():
+    g, y = small_problem()
+    p = vkem.Projector(g, vkem.Lattice.cc(geometry=g))
+    final, log_final = vkem.mlem(y, p, iterations=3, subsets=4)
+    each, log_each = vkem.mlem(y, p, iterations=3, subsets=4, log_likelihood="each")
+    # The extra projections change nothing but the log.
+    assert np.array_equal(final.view(np.uint32), each.view(np.uint32))
+    ll_final = np.asarray(log_final["log_likelihood"])
+    ll_each = np.asarray(log_each["log_likelihood"])
+    ends = np.asarray(log_each["subset"]) == 4
+    assert list(np.flatnonzero(~np.isnan(ll_final))) == [11]
+    assert list(np.flatnonzero(~np.isnan(ll_each))) == list(np.flatnonzero(ends))
+    assert ll_each[-1] == ll_final[-1]
+    # A full iteration of OSEM on consistent data raises it here.
+    assert np.all(np.diff(ll_each[ends]) > 0)
+    with pytest.raises(ValueError, match="log_likelihood"):
+        vkem.mlem(y, p, iterations=1, subsets=2, log_likelihood="every")
+
+
 def test_the_log_has_the_cli_columns_and_the_truth_figures():
     g, y = small_problem()
     lat = vkem.Lattice.cc(geometry=g)

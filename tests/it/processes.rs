@@ -363,3 +363,58 @@ fn reconstruct_reports_where_its_wall_time_went() {
         "{line}: total below the recorded stages' {sum}"
     );
 }
+
+/// With subsets the log has the log-likelihood of the final estimate only,
+/// or with `--log-likelihood each` of every full iteration's; another value
+/// is refused by name before anything is written.
+#[test]
+fn reconstruct_logs_the_log_likelihood_it_is_asked_for() {
+    let dir = scratch("log-likelihood");
+    let proj = simulate(&dir, "12,12", "8");
+    let logged = |name: &str, schedule: &str| -> Vec<bool> {
+        let o = dir.join(name);
+        let out = vkem()
+            .arg("reconstruct")
+            .arg(&proj)
+            .arg("-o")
+            .arg(&o)
+            .args([
+                "--iterations",
+                "3",
+                "--subsets",
+                "4",
+                "--log-likelihood",
+                schedule,
+            ])
+            .output()
+            .unwrap();
+        check("reconstruct", &out);
+        let log = std::fs::read_to_string(dir.join(format!("{name}.log.csv"))).unwrap();
+        let mut lines = log.lines();
+        let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+        let column = header.iter().position(|&h| h == "log_likelihood").unwrap();
+        lines
+            .map(|l| !l.split(',').nth(column).unwrap().is_empty())
+            .collect()
+    };
+    let mut last_only = vec![false; 12];
+    last_only[11] = true;
+    assert_eq!(logged("final", "final"), last_only);
+    let ends: Vec<bool> = (0..12).map(|g| g % 4 == 3).collect();
+    assert_eq!(logged("each", "each"), ends);
+    let out = vkem()
+        .arg("reconstruct")
+        .arg(&proj)
+        .arg("-o")
+        .arg(dir.join("bad"))
+        .args(["--subsets", "4", "--log-likelihood", "sometimes"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        stderr.contains("--log-likelihood \"sometimes\""),
+        "{stderr}"
+    );
+    assert!(!dir.join("bad.raw").exists());
+}
