@@ -28,16 +28,24 @@ pub fn default_dir() -> Option<PathBuf> {
         .or_else(|| var("HOME").map(|d| d.join(".cache").join("vkem")))
 }
 
+/// How vkem computes sensitivities, in the key: an entry from another way
+/// of computing them holds other roundings of the same values, which would
+/// break a batch's bit identity with a single run. 2 (2026-12-17): the
+/// whole one summed from the subsets', and the opposite pairs' ones and
+/// factors folded.
+const SENSITIVITY_REVISION: u32 = 2;
+
 /// Everything a problem's sensitivities depend on, as text: vkem's
-/// version, the device and driver, the problem (geometry, lattice, kernel,
-/// model, rays per pixel, step: the whole `Sampling`) and the options that
+/// version and sensitivity revision (`SENSITIVITY_REVISION`), the device
+/// and driver, the problem (geometry, lattice, kernel, model, rays per
+/// pixel, step: the whole `Sampling`) and the options that
 /// change the engine's angle order or gather (back-projector, column
 /// gather, subsets, stored subset sensitivities, opposite-angle pairs) or
 /// the pair itself (the image-space PSF).
 pub fn sensitivity_key(device: &Device, sampling: &Sampling, options: &EngineOptions) -> String {
     let d = &device.info;
     format!(
-        "vkem {}\ndevice {} vendor {:#x} id {:#x} driver {:#x} cache {:02x?}\n\
+        "vkem {} sensitivities {SENSITIVITY_REVISION}\ndevice {} vendor {:#x} id {:#x} driver {:#x} cache {:02x?}\n\
          back {:?} column_gather {} subsets {} store_subset_sensitivities {} \
          pair_opposite_angles {} psf {:?}\n{sampling:?}",
         env!("CARGO_PKG_VERSION"),
