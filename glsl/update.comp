@@ -5,8 +5,9 @@
 // prefiltered pair, whose b and s can be negative) is set to 0 and counted.
 // It keeps the slice occupancy and, for the zero-ray skip, the projection
 // total of what it leaves. The counts and rectangles are reduced per
-// subgroup, with no barrier: lavapipe runs a workgroup barrier as a
-// coroutine switch per invocation group, which had cost 85% of the update.
+// subgroup, with no barrier: lavapipe runs a shader with a workgroup
+// barrier as coroutines, which had made the update 2.5 times slower
+// (docs/choices.md).
 #extension GL_GOOGLE_include_directive : require
 #extension GL_KHR_shader_subgroup_arithmetic : require
 #extension GL_KHR_shader_subgroup_ballot : require
