@@ -48,7 +48,8 @@ layout(push_constant) uniform PassConstants {
     // 0 are skipped (their correction is 0 whatever they project; the
     // log-likelihood takes the sum of every projection from the slot's
     // projection total instead). Update: 1 when it stores the projection
-    // total of what it leaves into slot + 1.
+    // total of what it leaves into slot + 1 (the recording's account; the
+    // update's pipeline is specialised for it, glsl/update.comp).
     uint skip_zero_rays;
     // Forward projection of opposite pairs' firsts: how many angles after
     // each its partner is stored (0: no partner). Gather of ones: non-zero

@@ -920,15 +920,8 @@ impl Projector {
                 "initial = \"matched\": y is zero everywhere, so no count-matched start exists",
             ));
         }
-        let log_likelihood = match log_likelihood {
-            "final" => LikelihoodSchedule::Final,
-            "each" => LikelihoodSchedule::EachIteration,
-            other => {
-                return Err(PyValueError::new_err(format!(
-                    "log_likelihood = {other:?}: expected \"final\" or \"each\""
-                )))
-            }
-        };
+        let log_likelihood = LikelihoodSchedule::from_name(log_likelihood, "log_likelihood =")
+            .map_err(|e| PyValueError::new_err(e.to_string()))?;
         let settings = MlemSettings {
             iterations,
             iterations_per_submit: iterations_per_submit.max(1),

@@ -39,6 +39,18 @@ pub enum LikelihoodSchedule {
     EachIteration,
 }
 
+impl LikelihoodSchedule {
+    /// The schedule a name gives (`final`, `each`), or an error naming
+    /// `what` (the option or keyword) and the names it takes.
+    pub fn from_name(name: &str, what: &str) -> Result<Self> {
+        match name {
+            "final" => Ok(LikelihoodSchedule::Final),
+            "each" => Ok(LikelihoodSchedule::EachIteration),
+            other => bail!("{what} {other:?}: expected \"final\" or \"each\""),
+        }
+    }
+}
+
 impl Default for MlemSettings {
     fn default() -> Self {
         MlemSettings {
@@ -420,7 +432,6 @@ impl Engine {
                     *l = 0.0;
                 }
             }
-            self.whole_sensitivity = Some(sensitivity);
             self.prepare_subset_stack()?;
             // From here on the image holds one subset's (copied in or
             // gathered before each update).
@@ -445,6 +456,7 @@ impl Engine {
         let total = settings.iterations * subsets;
         let mut records: Vec<IterationRecord> = Vec::with_capacity(total as usize);
         let mut initial_log_likelihood = f64::NAN;
+        let each = subsets > 1 && settings.log_likelihood == LikelihoodSchedule::EachIteration;
         let mut done = 0;
         while done < total {
             if crate::interrupt::requested() {
@@ -455,7 +467,6 @@ impl Engine {
                 ))
                 .into());
             }
-            let each = subsets > 1 && settings.log_likelihood == LikelihoodSchedule::EachIteration;
             let mut n = per_submit.min(total - done);
             if each {
                 // A submit ends where an iteration does, for its tail.

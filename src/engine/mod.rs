@@ -788,10 +788,7 @@ impl Engine {
     /// a reconstruction keeps it).
     pub fn prepare_sensitivities(&mut self) -> Result<()> {
         if self.dispatches.subsets.len() > 1 {
-            if self.whole_sensitivity.is_none() {
-                let whole = self.sensitivity()?;
-                self.whole_sensitivity = Some(whole);
-            }
+            self.sensitivity()?;
             self.prepare_subset_stack()
         } else {
             self.compute_sensitivity()
@@ -800,26 +797,22 @@ impl Engine {
 
     /// `s = A^T 1`, downloaded. With a stack of subset sensitivities it is
     /// their sum (in f64, rounded once), which costs no gather of its own.
+    /// With subsets it is kept on the host: each sub-iteration overwrites
+    /// the image with its subset's.
     pub fn sensitivity(&mut self) -> Result<Vec<f32>> {
         if let Some(whole) = &self.whole_sensitivity {
             return Ok(whole.clone());
         }
         if self.dispatches.subset_sensitivity == SubsetSensitivity::Stored {
-            self.prepare_subset_stack()?;
-            let stack = self.download(Resource::SubsetSensitivities)?;
-            let n = self.sampling.lattice.len();
-            let mut sum = vec![0.0f64; n];
-            for subset in stack.chunks_exact(n) {
-                for (s, &v) in sum.iter_mut().zip(subset) {
-                    *s += f64::from(v);
-                }
-            }
-            let whole: Vec<f32> = sum.iter().map(|&s| s as f32).collect();
-            self.whole_sensitivity = Some(whole.clone());
-            return Ok(whole);
+            let stack = self.subset_stack()?;
+            return Ok(self.whole_of_stack(&stack));
         }
         self.compute_sensitivity()?;
-        self.download(Resource::Sensitivity)
+        let whole = self.download(Resource::Sensitivity)?;
+        if self.dispatches.subsets.len() > 1 {
+            self.whole_sensitivity = Some(whole.clone());
+        }
+        Ok(whole)
     }
 
     /// Every sensitivity a reconstruction of this engine uses, computed
@@ -828,18 +821,44 @@ impl Engine {
     /// subset order). For a cache: [`Engine::set_sensitivities`] gives
     /// them back to an engine of the same problem and options.
     pub fn sensitivities(&mut self) -> Result<Sensitivities> {
-        let whole = self.sensitivity()?;
-        if self.dispatches.subsets.len() > 1 {
-            // The stack below overwrites the image; keep the whole one.
-            self.whole_sensitivity = Some(whole.clone());
+        if self.dispatches.subset_sensitivity != SubsetSensitivity::Stored {
+            let whole = self.sensitivity()?;
+            return Ok(Sensitivities {
+                whole,
+                subsets: None,
+            });
         }
-        let subsets = if self.dispatches.subset_sensitivity == SubsetSensitivity::Stored {
-            self.prepare_subset_stack()?;
-            Some(self.download(Resource::SubsetSensitivities)?)
-        } else {
-            None
+        let stack = self.subset_stack()?;
+        let whole = match &self.whole_sensitivity {
+            Some(whole) => whole.clone(),
+            None => self.whole_of_stack(&stack),
         };
-        Ok(Sensitivities { whole, subsets })
+        Ok(Sensitivities {
+            whole,
+            subsets: Some(stack),
+        })
+    }
+
+    /// The stack of subset sensitivities, filled where it is not yet,
+    /// downloaded.
+    fn subset_stack(&mut self) -> Result<Vec<f32>> {
+        self.prepare_subset_stack()?;
+        self.download(Resource::SubsetSensitivities)
+    }
+
+    /// The whole sensitivity as the sum of the subsets' in `stack`, kept
+    /// on the host.
+    fn whole_of_stack(&mut self, stack: &[f32]) -> Vec<f32> {
+        let n = self.sampling.lattice.len();
+        let mut sum = vec![0.0f64; n];
+        for subset in stack.chunks_exact(n) {
+            for (s, &v) in sum.iter_mut().zip(subset) {
+                *s += f64::from(v);
+            }
+        }
+        let whole: Vec<f32> = sum.iter().map(|&s| s as f32).collect();
+        self.whole_sensitivity = Some(whole.clone());
+        whole
     }
 
     /// Takes the sensitivities [`Engine::sensitivities`] gave for the same

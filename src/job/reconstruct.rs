@@ -696,11 +696,10 @@ impl Reconstructor {
         let settings = MlemSettings {
             iterations: args.iterations,
             iterations_per_submit: args.iterations_per_submit.max(1),
-            log_likelihood: match args.log_likelihood.as_str() {
-                "final" => LikelihoodSchedule::Final,
-                "each" => LikelihoodSchedule::EachIteration,
-                other => bail!("--log-likelihood {other:?}: expected \"final\" or \"each\""),
-            },
+            log_likelihood: LikelihoodSchedule::from_name(
+                &args.log_likelihood,
+                "--log-likelihood",
+            )?,
             ..Default::default()
         };
         let truth = match &args.truth {

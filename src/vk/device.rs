@@ -38,8 +38,6 @@ pub struct AdapterInfo {
     pub device_id: u32,
     pub driver_version: u32,
     pub pipeline_cache_uuid: [u8; vk::UUID_SIZE],
-    /// The subgroup size of compute shaders.
-    pub subgroup_size: u32,
     /// Compute shaders have subgroup arithmetic and ballot operations.
     pub subgroup_reductions: bool,
 }
@@ -246,7 +244,6 @@ fn adapter_info(instance: &ash::Instance, index: usize, pd: vk::PhysicalDevice) 
         device_id: props.device_id,
         driver_version: props.driver_version,
         pipeline_cache_uuid: props.pipeline_cache_uuid,
-        subgroup_size: subgroup.subgroup_size,
         subgroup_reductions,
     }
 }
