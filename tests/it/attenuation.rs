@@ -759,17 +759,10 @@ fn vkem_project_gives_n_a_mu_l_plus_b_on_a_scans_geometry() {
 #[test]
 fn exact_attenuated_data_agree_with_the_projection_of_the_sampled_scene() {
     let dir = scratch("attenuation-simulate");
-    let write = |name: &str, text: &str| {
-        let p = dir.join(name);
-        std::fs::write(&p, text).unwrap();
-        p
-    };
     // An off-centre hot ball in a water ball, and a denser ball of mu.
-    let activity = write(
-        "activity.txt",
-        "0.6 0.6 0.6 0 0 0 0 1\n0.2 0.2 0.2 0.25 0.1 0 0 2\n",
-    );
-    let mu = write(
+    let activity = write_text(&dir, "activity.txt", HOT_BALL_IN_WATER);
+    let mu = write_text(
+        &dir,
         "mu.txt",
         "0.7 0.7 0.7 0 0 0 0 1.5\n0.15 0.15 0.15 -0.3 0 0 0 1.0\n",
     );
@@ -797,28 +790,23 @@ fn exact_attenuated_data_agree_with_the_projection_of_the_sampled_scene() {
         .output()
         .unwrap();
     check_run("simulate", &out);
-    let projected = dir.join("projected");
-    let out = vkem_command()
-        .arg("project")
-        .arg(dir.join("truth"))
-        .arg("-o")
-        .arg(&projected)
-        .arg("--like")
-        .arg(&scan)
-        .arg("--attenuation")
-        .arg(dir.join("mu"))
-        .arg("--background")
-        .arg(dir.join("scan-background"))
-        .args(["--rays-per-pixel", "3"])
-        .output()
-        .unwrap();
-    check_run("project", &out);
-    let read = |p: &std::path::Path| {
-        vkem::io::read_projections_with(p, vkem::io::NegativeData::Reject)
-            .unwrap()
-            .1
-    };
-    let (exact, model) = (read(&scan), read(&projected));
+    let (truth, mu_truth) = (dir.join("truth"), dir.join("mu"));
+    let background = dir.join("scan-background");
+    let model = project_like(
+        &dir,
+        "projected",
+        &truth,
+        &scan,
+        &[
+            "--attenuation".as_ref(),
+            mu_truth.as_os_str(),
+            "--background".as_ref(),
+            background.as_os_str(),
+            "--rays-per-pixel".as_ref(),
+            "3".as_ref(),
+        ],
+    );
+    let exact = projection_values(&scan);
     let (mean, n) = mean_relative_error_where_bright(&exact, &model, 0.3);
     eprintln!(
         "exact attenuated data against the sampled scene's projection: {mean:.4} over {n} rays"
@@ -828,17 +816,7 @@ fn exact_attenuated_data_agree_with_the_projection_of_the_sampled_scene() {
         "mean relative difference {mean:.4} over {n} rays"
     );
     // Without the attenuation the projection is far off: the test sees it.
-    let plain = dir.join("plain");
-    let out = vkem_command()
-        .arg("project")
-        .arg(dir.join("truth"))
-        .arg("-o")
-        .arg(&plain)
-        .arg("--like")
-        .arg(&scan)
-        .output()
-        .unwrap();
-    check_run("project plain", &out);
-    let (off, _) = mean_relative_error_where_bright(&exact, &read(&plain), 0.3);
+    let plain = project_like(&dir, "plain", &truth, &scan, &[]);
+    let (off, _) = mean_relative_error_where_bright(&exact, &plain, 0.3);
     assert!(off > 0.3, "the plain projection is only {off:.3} off");
 }

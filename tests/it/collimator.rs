@@ -370,16 +370,8 @@ fn what_the_response_cannot_take_is_refused() {
 #[test]
 fn the_cli_simulates_projects_and_reconstructs_with_the_response() {
     let dir = scratch("collimator-cli");
-    let write = |name: &str, text: &str| {
-        let p = dir.join(name);
-        std::fs::write(&p, text).unwrap();
-        p
-    };
-    let activity = write(
-        "activity.txt",
-        "0.6 0.6 0.6 0 0 0 0 1\n0.2 0.2 0.2 0.25 0.1 0 0 2\n",
-    );
-    let mu = write("mu.txt", "0.7 0.7 0.7 0 0 0 0 1.5\n");
+    let activity = write_text(&dir, "activity.txt", HOT_BALL_IN_WATER);
+    let mu = write_text(&dir, "mu.txt", "0.7 0.7 0.7 0 0 0 0 1.5\n");
     let scan = dir.join("scan");
     let out = vkem_command()
         .args(["simulate", "-o"])
@@ -401,46 +393,30 @@ fn the_cli_simulates_projects_and_reconstructs_with_the_response() {
     let sidecar: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("scan.json")).unwrap()).unwrap();
     assert_eq!(sidecar["radii"], serde_json::json!(vec![1.6; 8]));
-    let projected = dir.join("projected");
-    let out = vkem_command()
-        .arg("project")
-        .arg(dir.join("truth"))
-        .arg("-o")
-        .arg(&projected)
-        .arg("--like")
-        .arg(&scan)
-        .arg("--attenuation")
-        .arg(dir.join("mu"))
-        .args(["--collimator", "0.03,0.05", "--rays-per-pixel", "3"])
-        .arg("--validate")
-        .output()
-        .unwrap();
-    check_run("project", &out);
-    let read = |p: &std::path::Path| {
-        vkem::io::read_projections_with(p, vkem::io::NegativeData::Reject)
-            .unwrap()
-            .1
-    };
-    let (exact, model) = (read(&scan), read(&projected));
+    let (truth, mu_truth) = (dir.join("truth"), dir.join("mu"));
+    let attenuated: [&std::ffi::OsStr; 4] = [
+        "--attenuation".as_ref(),
+        mu_truth.as_os_str(),
+        "--rays-per-pixel".as_ref(),
+        "3".as_ref(),
+    ];
+    let collimated = [
+        &attenuated[..],
+        &[
+            "--collimator".as_ref(),
+            "0.03,0.05".as_ref(),
+            "--validate".as_ref(),
+        ],
+    ]
+    .concat();
+    let model = project_like(&dir, "projected", &truth, &scan, &collimated);
+    let exact = projection_values(&scan);
     let (mean, n) = mean_relative_error_where_bright(&exact, &model, 0.3);
     eprintln!("exact collimated data against the sampled scene's projection: {mean:.4} over {n}");
     assert!(n > 100 && mean <= 0.04, "mean {mean} over {n} rays");
     // Without the response in the model the same comparison is far worse.
-    let plain = dir.join("plain");
-    let out = vkem_command()
-        .arg("project")
-        .arg(dir.join("truth"))
-        .arg("-o")
-        .arg(&plain)
-        .arg("--like")
-        .arg(&scan)
-        .arg("--attenuation")
-        .arg(dir.join("mu"))
-        .args(["--rays-per-pixel", "3"])
-        .output()
-        .unwrap();
-    check_run("project", &out);
-    let (worst, _) = mean_relative_error_where_bright(&exact, &read(&plain), 0.3);
+    let plain = project_like(&dir, "plain", &truth, &scan, &attenuated);
+    let (worst, _) = mean_relative_error_where_bright(&exact, &plain, 0.3);
     assert!(worst > 2.0 * mean, "unblurred {worst} vs blurred {mean}");
 
     let (out_path, out) = reconstruct_three(

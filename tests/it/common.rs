@@ -301,3 +301,45 @@ pub fn mean_relative_error_where_bright(
     }
     (sum / n.max(1) as f64, n)
 }
+
+/// An off-centre hot ball in a water ball (a phantom file's lines): the
+/// activity of the attenuation and collimator CLI tests.
+pub const HOT_BALL_IN_WATER: &str = "0.6 0.6 0.6 0 0 0 0 1\n0.2 0.2 0.2 0.25 0.1 0 0 2\n";
+
+/// Writes `text` to `dir/name` (a phantom file) and gives its path.
+pub fn write_text(dir: &std::path::Path, name: &str, text: &str) -> std::path::PathBuf {
+    let p = dir.join(name);
+    std::fs::write(&p, text).unwrap();
+    p
+}
+
+/// The values of a projection file (negative values refused).
+pub fn projection_values(p: &std::path::Path) -> Vec<f32> {
+    vkem::io::read_projections_with(p, vkem::io::NegativeData::Reject)
+        .unwrap()
+        .1
+}
+
+/// `vkem project TRUTH -o DIR/NAME --like SCAN EXTRA`, which must succeed:
+/// the projections it wrote.
+pub fn project_like(
+    dir: &std::path::Path,
+    name: &str,
+    truth: &std::path::Path,
+    scan: &std::path::Path,
+    extra: &[&std::ffi::OsStr],
+) -> Vec<f32> {
+    let o = dir.join(name);
+    let out = vkem_command()
+        .arg("project")
+        .arg(truth)
+        .arg("-o")
+        .arg(&o)
+        .arg("--like")
+        .arg(scan)
+        .args(extra)
+        .output()
+        .unwrap();
+    check_run(&format!("project {name}"), &out);
+    projection_values(&o)
+}
