@@ -164,14 +164,15 @@ fn bindings_glsl() -> String {
     }
     writeln!(
         s,
-        "\n#define COUNTERS_PER_SLOT {}\n#define SLICE_BLOCK {}\n#define ROW_BLOCK {}\n\n\
+        "\n#define COUNTERS_PER_SLOT {}\n#define SLICE_BLOCK {}\n#define ROW_BLOCK {}\n#define HERE_CHUNK {}\n\n\
          // The workgroup shape of this variant (pass_table.rs), #defined by build.rs.\n\
          layout(local_size_x = WORKGROUP_X, local_size_y = WORKGROUP_Y, local_size_z = WORKGROUP_Z) in;\n\
          #define WORKGROUP_INVOCATIONS (WORKGROUP_X * WORKGROUP_Y * WORKGROUP_Z)\n\n\
          #include \"pass_constants.glsl\"\n\n#endif",
         table::COUNTERS_PER_SLOT,
         table::SLICE_BLOCK,
-        table::ROW_BLOCK
+        table::ROW_BLOCK,
+        table::HERE_CHUNK
     )
     .unwrap();
     s

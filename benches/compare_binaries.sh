@@ -3,9 +3,10 @@
 # data, in one run, so that their figures compare on a noisy machine:
 #   benches/compare_binaries.sh OLD NEW [SIZE] [ANGLES] [OUT]
 # Simulates Shepp-Logan (SIZE^3 CC, default 64; ANGLES views, default 128;
-# PSNR 32.9 dB, seed 1) with NEW, then runs each binary with the chord
-# model and S subsets for S in SUBSETS (default "1 8 16"), ITERATIONS full
-# iterations (default 4), and prints one Markdown row per run: seconds per
+# PSNR 32.9 dB, seed 1) with NEW, then runs each binary on LATTICE
+# (default cc; bcc at equal density) with MODEL (default chord; or
+# sampled) and S subsets for S in SUBSETS (default "1 8 16"), ITERATIONS
+# full iterations (default 4), and prints one Markdown row per run: seconds per
 # full iteration and per phase (device), the sensitivities', iterations'
 # and whole run's wall seconds (the sidecar's vkem.wall_seconds) and the
 # final RMSE.
@@ -17,15 +18,17 @@ angles=${4:-128}
 out=${5:-vkem-compare-$size}
 subsets=${SUBSETS:-1 8 16}
 iterations=${ITERATIONS:-4}
+lattice=${LATTICE:-cc}
+model=${MODEL:-chord}
 mkdir -p "$out"
 "$new" simulate -o "$out/proj" --angles "$angles" --detector "$size,$size" \
-  --psnr 32.9 --seed 1 --truth "$out/truth-cc" >/dev/null
+  --psnr 32.9 --seed 1 --lattice "$lattice" --truth "$out/truth" --overwrite >/dev/null
 echo "| binary | S | s/iter | forward | correction | gather | update | sensitivities | iterations | whole run | RMSE |"
 echo "|---|---|---|---|---|---|---|---|---|---|---|"
 for bin in "$old" "$new"; do
   for s in $subsets; do
-    "$bin" reconstruct "$out/proj" -o "$out/run" --model chord --subsets "$s" \
-      --iterations "$iterations" --truth "$out/truth-cc" --overwrite >"$out/run.txt" 2>&1
+    "$bin" reconstruct "$out/proj" -o "$out/run" --lattice "$lattice" --model "$model" \
+      --subsets "$s" --iterations "$iterations" --truth "$out/truth" --overwrite >"$out/run.txt" 2>&1
     python3 - "$out" "$bin" "$s" <<'PY'
 import csv, json, sys
 out, binary, subsets = sys.argv[1:]

@@ -224,9 +224,20 @@ void main() {
             hit = hit && clip_samples_to(e, uv.x, occupied, lo, hi);
 #endif
             if (hit) {
+#if KERNEL_RADIUS == 0 && defined(LATTICE_BCC)
+                // The ray's height parts, once for all its samples (each
+                // sample's lookup is then nearest_texel's, to the bit; a
+                // point not stored adds nothing, as its 0 would).
+                BccHeight height = bcc_height(sample_coords(e, uv.x, uv.y, lo).z);
+                for (uint s = lo; s <= hi; ++s) {
+                    ivec3 t = nearest_bcc_at(sample_coords(e, uv.x, uv.y, s).xy, height);
+                    if (texel_stored(t)) sum += routed(projected_value(t) * transmission(t, k), t);
+                }
+#else
                 for (uint s = lo; s <= hi; ++s) {
                     sum += interpolate(sample_coords(e, uv.x, uv.y, s), k);
                 }
+#endif
             }
 #endif
         }

@@ -5,11 +5,16 @@
 // (i, j, k/2), odd ones (i + 1/2, j + 1/2, (k - 1)/2 + 1/2), in index units).
 // On BCC the nearest-neighbour decision is not separable, but its parts
 // are: a sample's (x, y) depends only on (u, t, angle) and its height only
-// on the row. So each sample's (x, y), its two candidate columns and their
-// squared distances in x and y are computed once for the whole block, and
-// each row then adds its z parts and decides, with the operations of
-// nearest_texel in the same order, which point holds the sample. The
-// matrix is the per-point gather's (backproject.comp), entry for entry.
+// on the row, and every ray lies in a plane z = v, so each sub-lattice's
+// z offset is the row's alone along the whole ray. So per sub-ray the
+// samples whose (x, y) fall in the column's even or odd square are found
+// once, with their squared distances in x and y (held, HERE_CHUNK at a
+// time), and each row of the block then computes its z parts once, adds
+// them and decides, with the operations of nearest_texel in the same
+// order, which point holds each held sample: the row gives the count to
+// the even slice and the odd slice its height meets, one ratio load per
+// row. The matrix is the per-point gather's (backproject.comp), entry for
+// entry.
 // With MODEL_CHORD the parts are the chord's: each sub-ray's interval in
 // the x and y slabs and the diagonal slabs' in-plane terms, for the even
 // and the odd point, once for the block (chord_plane_bcc); each row then
@@ -36,6 +41,14 @@ layout(set = 0, binding = BINDING_BACKPROJECTION, r32f) uniform image3D gathered
 #endif
 
 float acc[SLICE_BLOCK];
+#ifndef MODEL_CHORD
+// The held samples (sampled model): their squared in-plane distances to
+// the column's even and odd point, and which of the two squares they fall
+// in (bit 0: the even point's, bit 1: the odd point's).
+float here_even_d2[HERE_CHUNK];
+float here_odd_d2[HERE_CHUNK];
+int here_where[HERE_CHUNK];
+#endif
 
 void main() {
     ivec3 id = ivec3(gl_GlobalInvocationID);
@@ -113,46 +126,79 @@ void main() {
                     }
                 }
 #else
-                for (int s = s_lo; s <= s_hi; ++s) {
-                    // nearest_texel's x and y parts.
-                    vec3 q = sample_coords(e, u, 0.0, uint(s));
-                    precise vec2 ev = floor(q.xy + 0.5);
-                    precise vec2 ov = floor(q.xy);
-                    bool even_here = ivec2(ev) == id.xy;
-                    bool odd_here = ivec2(ov) == id.xy;
-                    if (!even_here && !odd_here) continue;
-                    precise vec2 de = q.xy - ev;
-                    precise vec2 dd = (q.xy - ov) - 0.5;
-                    precise float d2e_xy = de.x * de.x + de.y * de.y;
-                    precise float d2o_xy = dd.x * dd.x + dd.y * dd.y;
+                // The sub-ray's samples whose (x, y) fall in the column's
+                // even or odd square, HERE_CHUNK at a time: their in-plane
+                // squared distances, then, per row of the block, which of
+                // the two points the height makes nearest (the z parts are
+                // the row's alone, the same along the whole ray).
+                int s = s_lo;
+                while (s <= s_hi) {
+                    int held = 0;
+                    for (; s <= s_hi && held < HERE_CHUNK; ++s) {
+                        // nearest_texel's x and y parts.
+                        vec3 q = sample_coords(e, u, 0.0, uint(s));
+                        precise vec2 ev = floor(q.xy + 0.5);
+                        precise vec2 ov = floor(q.xy);
+                        bool even_here = ivec2(ev) == id.xy;
+                        bool odd_here = ivec2(ov) == id.xy;
+                        if (!even_here && !odd_here) continue;
+                        precise vec2 de = q.xy - ev;
+                        precise vec2 dd = (q.xy - ov) - 0.5;
+                        precise float d2e_xy = de.x * de.x + de.y * de.y;
+                        precise float d2o_xy = dd.x * dd.x + dd.y * dd.y;
+                        // Stored by constant index (the loop unrolls), so that
+                        // the held samples stay in registers.
+                        int where = (even_here ? 1 : 0) | (odd_here ? 2 : 0);
+                        for (int h = 0; h < HERE_CHUNK; ++h) {
+                            if (h == held) {
+                                here_even_d2[h] = d2e_xy;
+                                here_odd_d2[h] = d2o_xy;
+                                here_where[h] = where;
+                            }
+                        }
+                        ++held;
+                    }
+                    if (held == 0) continue;
                     for (int b = b_lo; b <= b_hi; ++b) {
+#ifdef SENSITIVITY
+                        float c = 1.0;
+#else
+                        float c = imageLoad(ratio, ivec3(a, b, int(k))).x;
+#endif
                         vec2 centre = pixel_uv(uint(a), uint(b));
                         for (uint j = 0u; j < g.rays; ++j) {
                             vec2 uv = sub_ray(centre, i, j);
                             // sample_coords' height and nearest_texel's z parts.
                             precise float qz = (uv.y - g.origin_z) * g.inv_spacing;
-                            precise float ez = floor(qz + 0.5);
-                            precise float oz = floor(qz);
-                            precise float dez = qz - ez;
-                            precise float ddz = (qz - oz) - 0.5;
-                            precise float d2e = d2e_xy + dez * dez;
-                            precise float d2o = d2o_xy + ddz * ddz;
-                            int slice;
-                            if (d2e <= d2o) {
-                                if (!even_here) continue;
-                                slice = 2 * int(ez);
-                            } else {
-                                if (!odd_here) continue;
-                                slice = 2 * int(oz) + 1;
+                            BccHeight height = bcc_height(qz);
+                            int even_slice = height.even_slice;
+                            int odd_slice = height.odd_slice;
+                            bool even_live = even_slice >= live.x && even_slice <= live.y;
+                            bool odd_live = odd_slice >= live.x && odd_slice <= live.y;
+                            if (!even_live && !odd_live) continue;
+                            // How many of the held samples this row gives
+                            // to the even point, and how many to the odd.
+                            int n_even = 0;
+                            int n_odd = 0;
+                            for (int h = 0; h < HERE_CHUNK; ++h) {
+                                if (h >= held) break;
+                                precise float d2e = here_even_d2[h] + height.even_z2;
+                                precise float d2o = here_odd_d2[h] + height.odd_z2;
+                                if (d2e <= d2o) {
+                                    n_even += here_where[h] & 1;
+                                } else {
+                                    n_odd += here_where[h] >> 1;
+                                }
                             }
-                            if (slice < live.x || slice > live.y) continue;
-                            int kk = slice - k0;
-#ifdef SENSITIVITY
-                            float c = 1.0;
-#else
-                            float c = imageLoad(ratio, ivec3(a, b, int(k))).x;
-#endif
-                            acc[kk] += c * transmission(ivec3(id.xy, slice), k);
+                            float to_even = (n_even > 0 && even_live)
+                                ? float(n_even) * (c * transmission(ivec3(id.xy, even_slice), k)) : 0.0;
+                            float to_odd = (n_odd > 0 && odd_live)
+                                ? float(n_odd) * (c * transmission(ivec3(id.xy, odd_slice), k)) : 0.0;
+                            // By constant index, so that acc stays in registers.
+                            for (int kk = 0; kk < SLICE_BLOCK; ++kk) {
+                                if (kk == even_slice - k0) acc[kk] += to_even;
+                                if (kk == odd_slice - k0) acc[kk] += to_odd;
+                            }
                         }
                     }
                 }

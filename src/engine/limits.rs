@@ -2,7 +2,7 @@
 //! the device's image and workgroup limits, its memory, and lavapipe's loop
 //! limit, with the loop budget that splits a gather over angles.
 
-use super::table::{ROW_BLOCK, SLICE_BLOCK};
+use super::table::{HERE_CHUNK, ROW_BLOCK, SLICE_BLOCK};
 use crate::model::chord::Model;
 use crate::model::geometry::Sampling;
 use crate::model::kernel::BackProjector;
@@ -154,10 +154,15 @@ pub(crate) fn bcc_column_iterations_per_angle(sampling: &Sampling) -> u64 {
     // along e_u and e_d.
     let pixels = f.pixels + (c.spacing / c.du) as u64 + 1;
     let samples = f.samples + (c.spacing / c.dt) as u64 + 1;
+    // The held samples come HERE_CHUNK at a time, each chunk walking the rows.
+    let chunks = samples / u64::from(HERE_CHUNK) + 1;
     let span = 0.5 * c.spacing * (SLICE_BLOCK - 1) as f32;
     let rows = f.rows + (span / c.dv) as u64 + 1;
     match sampling.model {
-        Model::Sampled => 1 + pixels * (1 + f.rays * (1 + samples * (1 + rows * (1 + f.rays)))),
+        Model::Sampled => {
+            let rows_walk = 1 + rows * (1 + f.rays * (1 + u64::from(HERE_CHUNK)));
+            1 + pixels * (1 + f.rays * (1 + samples + chunks * rows_walk))
+        }
         // Per row and sub-ray, the up to 3 slices its height meets.
         Model::Chord => 1 + pixels * (1 + f.rays * (1 + rows * (1 + f.rays * (1 + 3)))),
     }

@@ -386,5 +386,8 @@ pub const SLICE_BLOCK: u32 = 32;
 /// Detector rows one invocation of the column-form forward projection
 /// serves (`ROW_BLOCK` in GLSL).
 pub const ROW_BLOCK: u32 = 8;
+/// Samples near its column the sampled BCC column gather holds at once
+/// before it walks the block's rows for them (`HERE_CHUNK` in GLSL).
+pub const HERE_CHUNK: u32 = 8;
 /// Workgroup shape of the correction (a fixed grid striding over the data).
 pub const CORRECTION_GROUP: [u32; 3] = [256, 1, 1];

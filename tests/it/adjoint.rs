@@ -19,6 +19,17 @@ fn problems(kind: LatticeKind) -> Vec<Sampling> {
         center_offset: [0.0, 0.05],
     };
     v.push(Sampling::new(geometry, lattice, 1.3 * 0.2).unwrap());
+    // A step a tenth of the spacing: BCC's column gather holds more samples
+    // near a column than one chunk (HERE_CHUNK) and walks the rows per chunk.
+    let lattice = Lattice::centred(kind, [7, 6, 8], 0.25).unwrap();
+    let geometry = ParallelBeam {
+        angles: deg(&[0.0, 30.0, 100.0, 200.0]),
+        nu: 9,
+        nv: 7,
+        pixel_size: [0.21, 0.3],
+        center_offset: [0.03, -0.02],
+    };
+    v.push(Sampling::new(geometry, lattice, 0.025).unwrap());
     v
 }
 
