@@ -14,6 +14,9 @@
 #    on lavapipe: SIZE=64 ANGLES=32 SPACING=1.6 ITERATIONS=2).
 # 4. Forward samples per second and per-pass seconds from the projector
 #    bench (cargo bench --bench projectors) where cargo can build it.
+# 5. The roofline (`vkem roofline`): the device's FP32 rate, bandwidth and
+#    image-load rate from the probes, and each MLEM phase against them, at
+#    ROOFLINE_SIZE (default 128) with the run's angles.
 # Writes OUT/summary.md (device seconds per iteration and per phase, the
 # whole run's wall seconds by stage, the RMSE, forward samples per second)
 # beside every log, sidecar and printed line.
@@ -49,6 +52,8 @@ for lattice in cc bcc; do
     --spacing "$a" --iterations "$iterations" --truth "$out/truth-$lattice" \
     >"$out/reconstruct-$lattice.txt" 2>&1
 done
+"$vkem" roofline --size "${ROOFLINE_SIZE:-128}" --angles "$angles" \
+  --out "$out/roofline.md" >"$out/roofline.txt" 2>&1 || true
 if command -v cargo >/dev/null && [ -z "${NO_PROJECTOR_BENCH:-}" ]; then
   (cd "$here" && cargo bench --bench projectors -- --sizes "$((size * 10 / 16))" \
     --angles "$angles" --iterations 3) >"$out/projectors.txt" 2>&1 || true
@@ -76,6 +81,8 @@ for lattice in ("cc", "bcc"):
 if os.path.exists(f"{out}/projectors.txt"):
     lines += ["", "Projector bench (forward samples per second, per-pass seconds):", "", "```",
               *open(f"{out}/projectors.txt").read().strip().splitlines()[-30:], "```"]
+if os.path.exists(f"{out}/roofline.md"):
+    lines += ["", "Roofline (`vkem roofline`):", "", *open(f"{out}/roofline.md").read().strip().splitlines()]
 lines += ["", f"Script wall time: {int(time.time()) - started} s."]
 open(f"{out}/summary.md", "w").write("\n".join(lines) + "\n")
 print("\n".join(lines))

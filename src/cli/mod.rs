@@ -9,6 +9,7 @@ mod experiment;
 mod info;
 mod project;
 mod render;
+mod roofline;
 mod simulate;
 
 use crate::job;
@@ -59,6 +60,10 @@ pub enum Command {
     /// Run time against error for every projector pair (lattice, forward
     /// kernel, matched or voxel-driven back-projector, step, noise level).
     Bench(bench::BenchArgs),
+    /// This machine's bounds (FP32 rate, buffer bandwidth, storage-image
+    /// load rate, from three probe shaders) and each MLEM phase's rate
+    /// against them, with the work counted per phase (BENCHMARKS.md).
+    Roofline(roofline::RooflineArgs),
 }
 
 /// Parses the command line and runs the subcommand; on an error exits with
@@ -81,6 +86,7 @@ pub fn main() {
         Command::Project(a) => project::run(&a),
         Command::Render(a) => render::run(&a),
         Command::Bench(a) => bench::run(&a),
+        Command::Roofline(a) => roofline::run(&a),
     };
     if let Err(e) = result {
         eprintln!("vkem: error: {e:#}");

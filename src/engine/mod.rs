@@ -21,6 +21,7 @@ mod driver;
 pub mod limits;
 pub mod pass_table;
 pub mod pipelines;
+pub mod probe;
 pub mod recording;
 pub mod resources;
 pub mod shaders;

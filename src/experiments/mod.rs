@@ -5,4 +5,5 @@
 
 pub mod bench;
 pub mod paper;
+pub mod roofline;
 pub mod spect;

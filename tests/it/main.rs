@@ -27,6 +27,7 @@ mod physics;
 mod processes;
 mod psf;
 mod reference_agreement;
+mod roofline;
 mod skips;
 mod stability;
 mod stress;
