@@ -48,13 +48,14 @@ pub struct ProbeSizes {
 }
 
 impl ProbeSizes {
-    /// Sizes for a CPU driver (lavapipe): each probe well under a second.
+    /// Sizes for a CPU driver (lavapipe): each run of a probe tens to
+    /// hundreds of milliseconds, long against the timer and the scheduler.
     pub const CPU: ProbeSizes = ProbeSizes {
         fma_invocations: 1 << 14,
         fma_iterations: 1 << 12,
         stream_vec4s: 1 << 22,
-        image: [128, 128, 128],
-        repeats: 3,
+        image: [256, 256, 128],
+        repeats: 5,
     };
     /// Sizes for a discrete GPU: enough work to fill it.
     pub const GPU: ProbeSizes = ProbeSizes {

@@ -66,8 +66,9 @@ pub fn forward_work(s: &Sampling) -> Work {
 
 /// The gather: per column and angle, the footprint's scan (glsl footprint():
 /// pixel columns times samples, each sample_coords and a rounding, 13
-/// flops; BCC's union footprint and in-plane distances, 21), and the ratio
-/// loads with one multiply-add each.
+/// flops; BCC's union footprint and in-plane distances, 21), the ratio
+/// loads with one multiply-add each, and BCC's decisions (per row, each
+/// held sample's two additions and comparison).
 pub fn gather_work(s: &Sampling) -> Work {
     let c = &s.constants;
     let lattice = &s.lattice;
@@ -78,6 +79,9 @@ pub fn gather_work(s: &Sampling) -> Work {
     let reach_u = c.margin;
     let mut scanned = 0f64;
     let mut loads = 0f64;
+    // BCC: each row's decision of each held sample (two additions and a
+    // comparison).
+    let mut decisions = 0f64;
     // Rows of each block (row_range over its first and last slice's height).
     let rows_of_block = |k0: u32| -> f64 {
         let k1 = (k0 + block - 1).min(nz - 1);
@@ -153,6 +157,7 @@ pub fn gather_work(s: &Sampling) -> Work {
                     if bcc {
                         if let Some(&n) = held.get(&key) {
                             loads += f64::from(n.div_ceil(8)) * block_rows;
+                            decisions += f64::from(n) * block_rows;
                         }
                     } else if met.contains(&key) {
                         loads += f64::from(nz);
@@ -164,7 +169,7 @@ pub fn gather_work(s: &Sampling) -> Work {
     let scan_flops = if bcc { 21.0 } else { 13.0 };
     Work {
         accesses: loads + f64::from(nx * ny * nz),
-        flops: scan_flops * scanned + 2.0 * loads,
+        flops: scan_flops * scanned + 2.0 * loads + 3.0 * decisions,
     }
 }
 
