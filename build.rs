@@ -471,16 +471,8 @@ fn layouts_rs(reflected: &[(&Variant, &Reflected)], named: &[Reflected]) -> Stri
 
 /// `v`'s SPIR-V; `optimise` off keeps the debug names (the members of the
 /// mirrored blocks), which the optimiser strips.
-fn compile(
-    compiler: &shaderc::Compiler,
-    dirs: &[PathBuf; 2],
-    glsl: &Path,
-    v: &Variant,
-    optimise: bool,
-) -> Vec<u32> {
-    let path = glsl.join(v.row.file);
-    let source = std::fs::read_to_string(&path)
-        .unwrap_or_else(|e| panic!("cannot read {}: {e}", path.display()));
+/// Vulkan 1.1 SPIR-V, warnings as errors, optimised or not.
+fn compile_options(optimise: bool) -> shaderc::CompileOptions<'static> {
     let mut options = shaderc::CompileOptions::new().expect("shaderc: cannot create options");
     options.set_target_env(
         shaderc::TargetEnv::Vulkan,
@@ -492,6 +484,20 @@ fn compile(
         shaderc::OptimizationLevel::Zero
     });
     options.set_warnings_as_errors();
+    options
+}
+
+fn compile(
+    compiler: &shaderc::Compiler,
+    dirs: &[PathBuf; 2],
+    glsl: &Path,
+    v: &Variant,
+    optimise: bool,
+) -> Vec<u32> {
+    let path = glsl.join(v.row.file);
+    let source = std::fs::read_to_string(&path)
+        .unwrap_or_else(|e| panic!("cannot read {}: {e}", path.display()));
+    let mut options = compile_options(optimise);
     for (axis, n) in ["X", "Y", "Z"].iter().zip(v.row.workgroup) {
         options.add_macro_definition(&format!("WORKGROUP_{axis}"), Some(&format!("{n}u")));
     }
@@ -640,13 +646,7 @@ fn probes_rs(compiler: &shaderc::Compiler, glsl: &Path, out: &Path) -> String {
         let path = glsl.join("probe").join(format!("{name}.comp"));
         let source = std::fs::read_to_string(&path)
             .unwrap_or_else(|e| panic!("cannot read {}: {e}", path.display()));
-        let mut options = shaderc::CompileOptions::new().expect("shaderc: cannot create options");
-        options.set_target_env(
-            shaderc::TargetEnv::Vulkan,
-            shaderc::EnvVersion::Vulkan1_1 as u32,
-        );
-        options.set_optimization_level(shaderc::OptimizationLevel::Performance);
-        options.set_warnings_as_errors();
+        let options = compile_options(true);
         let artifact = compiler
             .compile_into_spirv(
                 &source,

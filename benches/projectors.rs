@@ -70,23 +70,6 @@ fn options() -> Result<Options> {
     Ok(o)
 }
 
-/// Samples the forward pass visits (the clipped range of every ray).
-fn visited_samples(s: &Sampling) -> u64 {
-    let g = &s.geometry;
-    let mut n = 0u64;
-    for k in 0..g.angles.len() {
-        for b in 0..g.nv {
-            for a in 0..g.nu {
-                let (u, v) = s.pixel_uv(a, b);
-                if let Some((lo, hi)) = s.ray_sample_range(k, u, v) {
-                    n += u64::from(hi - lo + 1);
-                }
-            }
-        }
-    }
-    n
-}
-
 fn bench(
     device: &Arc<Device>,
     o: &Options,
@@ -98,7 +81,7 @@ fn bench(
     let pitch = geometry.pixel_size[0];
     let lattice = Lattice::for_box(kind, 2.0, 2.0, kind.comparable_spacing(pitch, false))?;
     let sampling = Sampling::with_kernel(geometry, lattice, pitch / 2.0, kernel)?;
-    let samples = visited_samples(&sampling);
+    let samples = vkem::experiments::roofline::visited_samples(&sampling);
     let updates = sampling.lattice.len() as u64 * u64::from(o.angles);
     let data: Vec<f32> = Phantom::shepp_logan()
         .project(&sampling.geometry)

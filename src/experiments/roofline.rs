@@ -38,29 +38,34 @@ pub struct Work {
     pub flops: f64,
 }
 
-/// The forward pass: every ray's clipped sample range, one load per sample;
-/// sample_coords (11 flops), the rounding (3; BCC's nearest_bcc_at 16) and
-/// the sum (1).
-pub fn forward_work(s: &Sampling) -> Work {
+/// The samples the forward pass visits: the clipped range of every ray.
+pub fn visited_samples(s: &Sampling) -> u64 {
     let g = &s.geometry;
-    let mut samples = 0u64;
+    let mut n = 0u64;
     for k in 0..g.angles.len() {
         for b in 0..g.nv {
             for a in 0..g.nu {
                 let (u, v) = s.pixel_uv(a, b);
                 if let Some((lo, hi)) = s.ray_sample_range(k, u, v) {
-                    samples += u64::from(hi - lo + 1);
+                    n += u64::from(hi - lo + 1);
                 }
             }
         }
     }
+    n
+}
+
+/// The forward pass: one load per visited sample; sample_coords (11
+/// flops), the rounding (3; BCC's nearest_bcc_at 16) and the sum (1).
+pub fn forward_work(s: &Sampling) -> Work {
+    let samples = visited_samples(s) as f64;
     let per_sample = match s.lattice.kind {
         LatticeKind::Cc => 15.0,
         LatticeKind::Bcc => 28.0,
     };
     Work {
-        accesses: samples as f64,
-        flops: per_sample * samples as f64,
+        accesses: samples,
+        flops: per_sample * samples,
     }
 }
 
