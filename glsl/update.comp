@@ -78,6 +78,9 @@ void main() {
         if (negative > 0u) atomicAdd(counters[base + COUNTER_NEGATIVE_UPDATES], negative);
         if (zero > 0u) atomicAdd(counters[base + COUNTER_ZERO_POINTS], zero);
     }
+    // The rectangles only with track_occupancy (uniform): the last ones
+    // still bound the live points, since a point at 0 stays at 0.
+    if (pc.track_occupancy == 0u) return;
     // Each slice's rectangle of live points: nx - x_min, x_max + 1,
     // ny - y_min, y_max + 1 (occupancy.glsl), one slice of the subgroup's
     // at a time (a subgroup may span several layers of the workgroup).

@@ -59,6 +59,9 @@ layout(push_constant) uniform PassConstants {
     // the additive background b, of ybar = n p + b (DESIGN section 12).
     uint ray_factors;
     uint background;
+    // Update: 1 when it marks each slice's rectangle of non-zero points
+    // (the recording cleared them first), 0 when it keeps the last ones.
+    uint track_occupancy;
 } pc;
 
 // The scene's terms, fixed per engine when its pipelines are built

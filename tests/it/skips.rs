@@ -232,3 +232,62 @@ fn the_update_keeps_the_occupied_rectangles() {
     }
     assert_clean(&device);
 }
+
+/// With ordered subsets the update remakes the slices' rectangles only at
+/// a full iteration's first subset: the ones left after a run must still
+/// contain every non-zero point of the final estimate (a point at 0 stays
+/// 0, so the support only shrinks), and still clip something.
+#[test]
+fn osem_keeps_rectangles_that_bound_the_support() {
+    let device = device();
+    let geometry = ParallelBeam::unit_square(12, 16);
+    let data: Vec<f32> = small_centred_head()
+        .project(&geometry)
+        .iter()
+        .map(|&v| v as f32)
+        .collect();
+    for kind in [LatticeKind::Cc, LatticeKind::Bcc] {
+        let spacing = kind.comparable_spacing(geometry.pixel_size[0], false);
+        let lattice = Lattice::for_box(kind, 2.0, 2.0, spacing).unwrap();
+        let sampling = Sampling::new(geometry.clone(), lattice, spacing / 2.0)
+            .unwrap()
+            .with_model(Model::Chord)
+            .unwrap();
+        let dims = sampling.lattice.dims;
+        let start = support_start(&sampling.lattice);
+        let options = EngineOptions {
+            subsets: 4,
+            ..Default::default()
+        };
+        let mut e = Engine::with_options(&device, sampling, options).unwrap();
+        let settings = MlemSettings {
+            iterations: 2,
+            ..Default::default()
+        };
+        e.reconstruct_from(&data, &start, &settings, |_, _| {})
+            .unwrap();
+        let volume = e.download(Resource::Volume).unwrap();
+        let kept: Vec<u32> = e
+            .download(Resource::SliceOccupancy)
+            .unwrap()
+            .iter()
+            .map(|v| v.to_bits())
+            .collect();
+        let truth = slice_bounds(&volume, dims);
+        // Each word is nx - x_min, x_max + 1, ny - y_min, y_max + 1 (0: empty):
+        // containing means every word at least the truth's.
+        for (z, (k, t)) in kept.chunks(4).zip(truth.chunks(4)).enumerate() {
+            assert!(
+                k.iter().zip(t).all(|(k, t)| k >= t),
+                "{kind:?} slice {z}: kept {k:?} does not contain {t:?}"
+            );
+        }
+        let [nx, ny, _] = dims;
+        let tighter = kept
+            .chunks(4)
+            .filter(|b| (nx - b[0], b[1], ny - b[2], b[3]) != (0, nx, 0, ny))
+            .count();
+        assert!(tighter > 0, "{kind:?}: the kept rectangles clip nothing");
+    }
+    assert_clean(&device);
+}

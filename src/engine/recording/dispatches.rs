@@ -351,6 +351,8 @@ impl Dispatches {
             partner_offset: 0,
             ray_factors: 0,
             background: 0,
+            // An update marks the rectangles unless the recording says not.
+            track_occupancy: 1,
         };
         adjust(&mut constants);
         Op::Dispatch {

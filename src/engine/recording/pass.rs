@@ -108,4 +108,8 @@ pub struct PassConstants {
     pub ray_factors: u32,
     /// Correction: read the additive background b.
     pub background: u32,
+    /// Update: mark each slice's rectangle of non-zero points (cleared
+    /// before it), or keep the last ones, which still bound them: a point
+    /// at 0 stays 0, so the support only shrinks.
+    pub track_occupancy: u32,
 }

@@ -467,8 +467,17 @@ pub fn osem_ops(first: u32, n: u32, d: &Dispatches, recorded: Recorded) -> Vec<O
             SubsetSensitivity::Recomputed => {}
         }
         stamp(&mut ops, Phase::Gather, i);
-        ops.push(Op::Clear(Resource::SliceOccupancy));
+        // The slices' rectangles of non-zero points, remade once per full
+        // iteration (at its first subset): a point at 0 stays 0, so the
+        // last rectangles still bound the support, and the forward pass's
+        // clip to them stays exact. Remaking them costs the update more
+        // than its arithmetic on lavapipe (docs/choices.md).
+        let track_occupancy = (first + i) % s == 0;
+        if track_occupancy {
+            ops.push(Op::Clear(Resource::SliceOccupancy));
+        }
         ops.push(d.op_with(Pass::Update, i, |c| {
+            c.track_occupancy = u32::from(track_occupancy);
             c.keep_unseen = u32::from(d.subset_sensitivity != SubsetSensitivity::Whole);
             // The projection total of the estimate it leaves, for the
             // correction of the next slot (the pipeline is specialised for

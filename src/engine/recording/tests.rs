@@ -357,10 +357,34 @@ fn one_subset_is_mlem_and_more_bring_each_subsets_sensitivity() {
     // The update waits for its subset's sensitivity to be copied in.
     let plan = plan_barriers(&ops, access);
     let u = position_of(&ops, Pass::Update);
-    // The slice occupancy is cleared for the update to mark.
-    assert_eq!(ops[u - 1], Op::Clear(Resource::SliceOccupancy));
+    // The slices' rectangles are remade at a full iteration's first subset
+    // only (cleared, then marked): this submit starts at subset 1, whose
+    // update keeps the last ones; subset 0's remakes them.
+    let updates: Vec<usize> = ops
+        .iter()
+        .enumerate()
+        .filter_map(|(i, op)| match op {
+            Op::Dispatch {
+                pass: Pass::Update,
+                constants,
+                ..
+            } => Some((i, constants.track_occupancy)),
+            _ => None,
+        })
+        .map(|(i, track)| {
+            let cleared = ops[i - 1] == Op::Clear(Resource::SliceOccupancy);
+            assert_eq!(
+                cleared,
+                track == 1,
+                "update at {i}: a clear exactly where it marks"
+            );
+            i
+        })
+        .collect();
+    assert_eq!(updates.len(), 2);
+    assert!(ops[updates[1] - 1] == Op::Clear(Resource::SliceOccupancy));
     assert!(matches!(
-        ops[u - 2],
+        ops[u - 1],
         Op::Copy {
             dst: Resource::Sensitivity,
             ..
