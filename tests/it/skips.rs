@@ -184,36 +184,8 @@ fn skips_change_no_bit(
 #[test]
 fn the_update_keeps_the_occupied_rectangles() {
     let device = device();
-    let geometry = ParallelBeam::unit_square(12, 16);
-    let phantom = small_centred_head();
-    let data: Vec<f32> = phantom
-        .project(&geometry)
-        .iter()
-        .map(|&v| v as f32)
-        .collect();
     for kind in [LatticeKind::Cc, LatticeKind::Bcc] {
-        let spacing = kind.comparable_spacing(geometry.pixel_size[0], false);
-        let lattice = Lattice::for_box(kind, 2.0, 2.0, spacing).unwrap();
-        let sampling = Sampling::new(geometry.clone(), lattice, spacing / 2.0)
-            .unwrap()
-            .with_model(Model::Chord)
-            .unwrap();
-        let dims = sampling.lattice.dims;
-        let start = support_start(&sampling.lattice);
-        let mut e = Engine::new(&device, sampling).unwrap();
-        let settings = MlemSettings {
-            iterations: 3,
-            ..Default::default()
-        };
-        e.reconstruct_from(&data, &start, &settings, |_, _| {})
-            .unwrap();
-        let volume = e.download(Resource::Volume).unwrap();
-        let kept: Vec<u32> = e
-            .download(Resource::SliceOccupancy)
-            .unwrap()
-            .iter()
-            .map(|v| v.to_bits())
-            .collect();
+        let (volume, kept, dims) = head_run(&device, kind, 1, 3);
         let truth = slice_bounds(&volume, dims);
         assert_eq!(kept, truth, "{kind:?}");
         let [nx, ny, _] = dims;
@@ -240,39 +212,8 @@ fn the_update_keeps_the_occupied_rectangles() {
 #[test]
 fn osem_keeps_rectangles_that_bound_the_support() {
     let device = device();
-    let geometry = ParallelBeam::unit_square(12, 16);
-    let data: Vec<f32> = small_centred_head()
-        .project(&geometry)
-        .iter()
-        .map(|&v| v as f32)
-        .collect();
     for kind in [LatticeKind::Cc, LatticeKind::Bcc] {
-        let spacing = kind.comparable_spacing(geometry.pixel_size[0], false);
-        let lattice = Lattice::for_box(kind, 2.0, 2.0, spacing).unwrap();
-        let sampling = Sampling::new(geometry.clone(), lattice, spacing / 2.0)
-            .unwrap()
-            .with_model(Model::Chord)
-            .unwrap();
-        let dims = sampling.lattice.dims;
-        let start = support_start(&sampling.lattice);
-        let options = EngineOptions {
-            subsets: 4,
-            ..Default::default()
-        };
-        let mut e = Engine::with_options(&device, sampling, options).unwrap();
-        let settings = MlemSettings {
-            iterations: 2,
-            ..Default::default()
-        };
-        e.reconstruct_from(&data, &start, &settings, |_, _| {})
-            .unwrap();
-        let volume = e.download(Resource::Volume).unwrap();
-        let kept: Vec<u32> = e
-            .download(Resource::SliceOccupancy)
-            .unwrap()
-            .iter()
-            .map(|v| v.to_bits())
-            .collect();
+        let (volume, kept, dims) = head_run(&device, kind, 4, 2);
         let truth = slice_bounds(&volume, dims);
         // Each word is nx - x_min, x_max + 1, ny - y_min, y_max + 1 (0: empty):
         // containing means every word at least the truth's.
@@ -290,4 +231,49 @@ fn osem_keeps_rectangles_that_bound_the_support() {
         assert!(tighter > 0, "{kind:?}: the kept rectangles clip nothing");
     }
     assert_clean(&device);
+}
+
+/// The small centred head reconstructed from its exact projections (12
+/// views, chord model, from the support start) with `subsets` subsets:
+/// the final estimate, the slices' rectangles the device kept, the
+/// lattice's dims.
+fn head_run(
+    device: &Arc<Device>,
+    kind: LatticeKind,
+    subsets: u32,
+    iterations: u32,
+) -> (Vec<f32>, Vec<u32>, [u32; 3]) {
+    let geometry = ParallelBeam::unit_square(12, 16);
+    let data: Vec<f32> = small_centred_head()
+        .project(&geometry)
+        .iter()
+        .map(|&v| v as f32)
+        .collect();
+    let spacing = kind.comparable_spacing(geometry.pixel_size[0], false);
+    let lattice = Lattice::for_box(kind, 2.0, 2.0, spacing).unwrap();
+    let sampling = Sampling::new(geometry, lattice, spacing / 2.0)
+        .unwrap()
+        .with_model(Model::Chord)
+        .unwrap();
+    let dims = sampling.lattice.dims;
+    let start = support_start(&sampling.lattice);
+    let options = EngineOptions {
+        subsets,
+        ..Default::default()
+    };
+    let mut e = Engine::with_options(device, sampling, options).unwrap();
+    let settings = MlemSettings {
+        iterations,
+        ..Default::default()
+    };
+    e.reconstruct_from(&data, &start, &settings, |_, _| {})
+        .unwrap();
+    let volume = e.download(Resource::Volume).unwrap();
+    let kept = e
+        .download(Resource::SliceOccupancy)
+        .unwrap()
+        .iter()
+        .map(|v| v.to_bits())
+        .collect();
+    (volume, kept, dims)
 }
