@@ -238,24 +238,16 @@ pub fn measure(device: &Arc<Device>, sizes: ProbeSizes) -> Result<Bounds> {
 /// Moves the probe image to GENERAL and fills it with ones.
 fn clear_to_general(device: &Arc<Device>, commands: &mut Commands, image: &Image3d) -> Result<()> {
     let cmd = commands.begin()?;
-    let to_general = vk::ImageMemoryBarrier::default()
-        .src_access_mask(vk::AccessFlags::empty())
-        .dst_access_mask(vk::AccessFlags::TRANSFER_WRITE)
-        .old_layout(vk::ImageLayout::UNDEFINED)
-        .new_layout(vk::ImageLayout::GENERAL)
-        .src_queue_family_index(vk::QUEUE_FAMILY_IGNORED)
-        .dst_queue_family_index(vk::QUEUE_FAMILY_IGNORED)
-        .image(image.raw)
-        .subresource_range(Image3d::range());
-    let cleared = vk::ImageMemoryBarrier::default()
-        .src_access_mask(vk::AccessFlags::TRANSFER_WRITE)
-        .dst_access_mask(vk::AccessFlags::SHADER_READ)
-        .old_layout(vk::ImageLayout::GENERAL)
-        .new_layout(vk::ImageLayout::GENERAL)
-        .src_queue_family_index(vk::QUEUE_FAMILY_IGNORED)
-        .dst_queue_family_index(vk::QUEUE_FAMILY_IGNORED)
-        .image(image.raw)
-        .subresource_range(Image3d::range());
+    let to_general = image.to_general(
+        vk::ImageLayout::UNDEFINED,
+        vk::AccessFlags::empty(),
+        vk::AccessFlags::TRANSFER_WRITE,
+    );
+    let cleared = image.to_general(
+        vk::ImageLayout::GENERAL,
+        vk::AccessFlags::TRANSFER_WRITE,
+        vk::AccessFlags::SHADER_READ,
+    );
     let d = &device.raw;
     // SAFETY: `cmd` is recording; the image is live and unused by any
     // other submission; the barriers order the clear before the loads.

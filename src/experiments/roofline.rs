@@ -16,6 +16,7 @@
 //! bytes from memory and the flops per access counted in the GLSL.
 
 use crate::engine::probe::{self, Bounds, ProbeSizes};
+use crate::engine::table::{HERE_CHUNK, SLICE_BLOCK};
 use crate::engine::{Engine, MlemSettings};
 use crate::model::geometry::{ParallelBeam, Sampling};
 use crate::model::lattice::{Lattice, LatticeKind};
@@ -79,7 +80,7 @@ pub fn gather_work(s: &Sampling) -> Work {
     let lattice = &s.lattice;
     let [nx, ny, nz] = lattice.dims;
     let bcc = lattice.kind == LatticeKind::Bcc;
-    let block = 32u32;
+    let block = SLICE_BLOCK;
     let blocks = nz.div_ceil(block);
     let reach_u = c.margin;
     let mut scanned = 0f64;
@@ -161,7 +162,7 @@ pub fn gather_work(s: &Sampling) -> Work {
                     let key = (i64::from(i), i64::from(j), a);
                     if bcc {
                         if let Some(&n) = held.get(&key) {
-                            loads += f64::from(n.div_ceil(8)) * block_rows;
+                            loads += f64::from(n.div_ceil(HERE_CHUNK)) * block_rows;
                             decisions += f64::from(n) * block_rows;
                         }
                     } else if met.contains(&key) {

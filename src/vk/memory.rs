@@ -245,6 +245,26 @@ impl Image3d {
         }
     }
 
+    /// A barrier on the whole image into GENERAL, the layout vkem keeps its
+    /// images in, from `old` (UNDEFINED the first time, else GENERAL),
+    /// ordering the accesses `src` before `dst`.
+    pub(crate) fn to_general(
+        &self,
+        old: vk::ImageLayout,
+        src: vk::AccessFlags,
+        dst: vk::AccessFlags,
+    ) -> vk::ImageMemoryBarrier<'static> {
+        vk::ImageMemoryBarrier::default()
+            .src_access_mask(src)
+            .dst_access_mask(dst)
+            .old_layout(old)
+            .new_layout(vk::ImageLayout::GENERAL)
+            .src_queue_family_index(vk::QUEUE_FAMILY_IGNORED)
+            .dst_queue_family_index(vk::QUEUE_FAMILY_IGNORED)
+            .image(self.raw)
+            .subresource_range(Image3d::range())
+    }
+
     /// Number of texels.
     pub fn texel_count(&self) -> usize {
         self.extent.iter().map(|&n| n as usize).product()
