@@ -127,6 +127,7 @@ fn devices(py: Python<'_>) -> PyResult<Vec<Py<PyDict>>> {
             d.set_item("type", a.type_name())?;
             d.set_item("vulkan", a.vulkan_version())?;
             d.set_item("heap_bytes", a.heap_bytes)?;
+            d.set_item("max_allocation_bytes", a.max_allocation_bytes)?;
             d.set_item("default", Some(a.index) == chosen)?;
             Ok(d.unbind())
         })

@@ -18,9 +18,10 @@ pub fn run(args: &DeviceArgs) -> Result<()> {
             a.vulkan_version()
         );
         println!(
-            "      maxImageDimension3D {}, maxStorageBufferRange {} MiB, device-local heap {} MiB",
+            "      maxImageDimension3D {}, maxStorageBufferRange {} MiB, maxMemoryAllocationSize {} MiB, device-local heap {} MiB",
             l.max_image_dimension3_d,
             l.max_storage_buffer_range >> 20,
+            a.max_allocation_bytes >> 20,
             a.heap_bytes >> 20
         );
         println!(

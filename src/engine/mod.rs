@@ -21,6 +21,7 @@ mod driver;
 pub mod limits;
 pub mod pass_table;
 pub mod pipelines;
+pub mod plan;
 pub mod probe;
 pub mod recording;
 pub mod resources;
@@ -30,6 +31,7 @@ mod transfer;
 
 pub use driver::{check_start, LikelihoodSchedule, MlemResult, MlemSettings, ReconstructionWall};
 pub use pipelines::PairKey;
+pub use plan::MemoryPlan;
 pub use recording::{Op, Pass};
 pub use resources::Resource;
 pub use transfer::slice_bounds;
@@ -135,6 +137,9 @@ pub struct EngineOptions {
     /// theta and theta + pi see a point at other depths).
     /// [`Engine::with_orbit`] gives each view its own radius.
     pub collimator: Option<crate::model::collimator::CollimatorOrbit>,
+    /// The most device memory the engine may take, in bytes
+    /// (`--max-device-memory`); the device's largest heap without it.
+    pub max_device_bytes: Option<u64>,
 }
 
 impl Default for EngineOptions {
@@ -156,6 +161,7 @@ impl Default for EngineOptions {
             attenuation: false,
             psf: None,
             collimator: None,
+            max_device_bytes: None,
         }
     }
 }
@@ -229,6 +235,198 @@ impl AngleLayout {
     }
 }
 
+/// What an engine is built from, decided before anything is allocated:
+/// the angle layout, the engine's copy of the problem, the pair, the
+/// dispatches and the scene's terms.
+struct Prepared {
+    slots: u32,
+    layout: AngleLayout,
+    device_sampling: Sampling,
+    pair: PairKey,
+    dispatches: Dispatches,
+    psf: Option<crate::model::psf::PsfWeights>,
+    response: Option<crate::model::collimator::DetectorResponse>,
+}
+
+impl Prepared {
+    fn new(
+        device: &Arc<Device>,
+        sampling: &Sampling,
+        options: &EngineOptions,
+        radii: Option<&[f64]>,
+    ) -> Result<Prepared> {
+        let slots = options.iterations_per_submit.max(1) + 1;
+        let layout = AngleLayout::of(sampling, options)?;
+        // The engine's own copy of the problem, its angles in its order.
+        let mut device_sampling = sampling.clone();
+        if let Some(order) = &layout.order {
+            device_sampling.geometry.angles =
+                order.iter().map(|&k| sampling.geometry.angles[k]).collect();
+            device_sampling.angle_table = order.iter().map(|&k| sampling.angle_table[k]).collect();
+            device_sampling.chord_table = order.iter().map(|&k| sampling.chord_table[k]).collect();
+        }
+        let pair = PairKey {
+            lattice: sampling.lattice.kind,
+            kernel: sampling.kernel,
+            back: options.back_projector,
+            model: sampling.model,
+        };
+        let mut dispatches = Dispatches::new(
+            &device_sampling,
+            options.back_projector,
+            &pair.passes(),
+            options.column_gather && options.collimator.is_none(),
+            options.column_forward && options.collimator.is_none(),
+            limits::loop_budget(&device.info.name),
+        );
+        dispatches.correction_groups_most = limits::correction_groups(&device.info.name);
+        ensure!(
+            device.info.subgroup_reductions,
+            "{}: vkem needs subgroup arithmetic and ballot operations in compute shaders \
+             (Vulkan 1.1 subgroupSupportedOperations), which this device lacks",
+            device.info.name
+        );
+        let psf = match options.psf {
+            Some(psf) => Some(psf.weights_for(sampling)?),
+            None => None,
+        };
+        // The PSF mixes each point into its neighbours: a point at 0 still
+        // takes a blurred gather, and the blurred volume's occupancy is not
+        // the estimate's.
+        dispatches.skip_zero_points =
+            options.skip_zero_points && !sampling.kernel.prefiltered() && psf.is_none();
+        dispatches.clip_rays = options.clip_rays_to_occupancy && psf.is_none();
+        dispatches.psf_steps = match psf {
+            Some(_) => pass_table::psf_steps(match sampling.lattice.kind {
+                crate::model::lattice::LatticeKind::Cc => "Cc",
+                crate::model::lattice::LatticeKind::Bcc => "Bcc",
+            }),
+            None => 0,
+        };
+        // The collimator response mixes neighbouring rays: a ray that
+        // measured 0 still adds its planes to theirs.
+        dispatches.skip_zero_rays = options.skip_zero_rays
+            && options.back_projector == BackProjector::Matched
+            && options.collimator.is_none();
+        let response = match options.collimator {
+            Some(orbit) => {
+                ensure!(
+                    options.back_projector == BackProjector::Matched,
+                    "the collimator response needs the matched back-projector, not the {} one",
+                    options.back_projector.name()
+                );
+                let radii: Vec<f64> = match (radii, &layout.order) {
+                    (Some(r), Some(order)) if r.len() > 1 => {
+                        ensure!(
+                            r.len() == order.len(),
+                            "{} radii for {} angles (give one, or one per angle)",
+                            r.len(),
+                            order.len()
+                        );
+                        order.iter().map(|&k| r[k]).collect()
+                    }
+                    (Some(r), _) => r.to_vec(),
+                    (None, _) => vec![orbit.radius],
+                };
+                let r = crate::model::collimator::DetectorResponse::new(
+                    &device_sampling,
+                    orbit.collimator,
+                    &radii,
+                )?;
+                dispatches.collimator_planes = r.planes;
+                Some(r)
+            }
+            None => None,
+        };
+        dispatches.ray_factors = options.ray_factors;
+        dispatches.background = options.background;
+        dispatches.attenuation = options.attenuation;
+
+        // Each subset's sensitivity is stored where the stack fits the
+        // device's image depth and memory, else gathered before each update.
+        let mut dispatches = if options.subsets > 1 {
+            let stored = dispatches
+                .clone()
+                .with_subsets(layout.subsets.clone(), SubsetSensitivity::Stored);
+            let fits = {
+                let problem = Prepared::problem_of(
+                    &device_sampling,
+                    &stored,
+                    slots,
+                    options,
+                    psf.as_ref(),
+                    response.as_ref(),
+                );
+                // The stack's depth first: an image past the limit is not
+                // asked for its memory.
+                u64::from(sampling.lattice.dims[2]) * u64::from(options.subsets)
+                    <= u64::from(device.info.limits.max_image_dimension3_d)
+                    && MemoryPlan::of(
+                        &problem,
+                        plan::DeviceLimits::of(&device.info, options.max_device_bytes),
+                        &mut |row, extent| resources::memory_bytes(device, row, extent),
+                    )?
+                    .fits()
+            };
+            if fits && options.store_subset_sensitivities {
+                stored
+            } else {
+                dispatches.with_subsets(layout.subsets.clone(), SubsetSensitivity::Recomputed)
+            }
+        } else {
+            dispatches
+        };
+        dispatches.pairs = layout.pairs.clone();
+        Ok(Prepared {
+            slots,
+            layout,
+            device_sampling,
+            pair,
+            dispatches,
+            psf,
+            response,
+        })
+    }
+
+    /// The problem whose resources the table sizes.
+    fn problem_of<'a>(
+        sampling: &'a Sampling,
+        dispatches: &'a Dispatches,
+        slots: u32,
+        options: &EngineOptions,
+        psf: Option<&'a crate::model::psf::PsfWeights>,
+        response: Option<&'a crate::model::collimator::DetectorResponse>,
+    ) -> Problem<'a> {
+        Problem {
+            sampling,
+            dispatches,
+            slots,
+            figures_of_merit: options.figures_of_merit,
+            ray_factors: options.ray_factors,
+            background: options.background,
+            attenuation: options.attenuation,
+            psf,
+            response,
+        }
+    }
+
+    fn plan(&self, device: &Device, options: &EngineOptions) -> Result<MemoryPlan> {
+        let problem = Self::problem_of(
+            &self.device_sampling,
+            &self.dispatches,
+            self.slots,
+            options,
+            self.psf.as_ref(),
+            self.response.as_ref(),
+        );
+        MemoryPlan::of(
+            &problem,
+            plan::DeviceLimits::of(&device.info, options.max_device_bytes),
+            &mut |row, extent| resources::memory_bytes(device, row, extent),
+        )
+    }
+}
+
 /// The GPU state of one problem.
 pub struct Engine {
     sampling: Sampling,
@@ -262,6 +460,8 @@ pub struct Engine {
     ray_factors: Option<Vec<f32>>,
     background: Option<Vec<f32>>,
     figures_of_merit: bool,
+    /// Its memory plan's total ([`MemoryPlan::total_bytes`]).
+    planned_bytes: u64,
     device: Arc<Device>,
 }
 
@@ -340,6 +540,19 @@ impl Engine {
         unsafe { Self::build(device, sampling, options, None, Some(radii)) }
     }
 
+    /// The memory plan of the engine [`Engine::with_options`] (or, with
+    /// `radii`, [`Engine::with_orbit`]) would build: every resource's
+    /// extent and bytes against the device's limits, computed without
+    /// allocating anything (`vkem reconstruct --plan`).
+    pub fn plan(
+        device: &Arc<Device>,
+        sampling: &Sampling,
+        options: &EngineOptions,
+        radii: Option<&[f64]>,
+    ) -> Result<MemoryPlan> {
+        Prepared::new(device, sampling, options, radii)?.plan(device, options)
+    }
+
     /// # Safety
     /// `host_volume`: [`Engine::with_host_volume`]'s contract.
     unsafe fn build(
@@ -349,136 +562,30 @@ impl Engine {
         host_volume: Option<vk::Image>,
         radii: Option<&[f64]>,
     ) -> Result<Engine> {
-        let slots = options.iterations_per_submit.max(1) + 1;
-        let layout = AngleLayout::of(&sampling, &options)?;
-        // The engine's own copy of the problem, its angles in its order.
-        let mut device_sampling = sampling.clone();
-        if let Some(order) = &layout.order {
-            device_sampling.geometry.angles =
-                order.iter().map(|&k| sampling.geometry.angles[k]).collect();
-            device_sampling.angle_table = order.iter().map(|&k| sampling.angle_table[k]).collect();
-            device_sampling.chord_table = order.iter().map(|&k| sampling.chord_table[k]).collect();
-        }
-        let pair = PairKey {
-            lattice: sampling.lattice.kind,
-            kernel: sampling.kernel,
-            back: options.back_projector,
-            model: sampling.model,
-        };
-        let mut dispatches = Dispatches::new(
-            &device_sampling,
-            options.back_projector,
-            &pair.passes(),
-            options.column_gather && options.collimator.is_none(),
-            options.column_forward && options.collimator.is_none(),
-            limits::loop_budget(&device.info.name),
-        );
-        dispatches.correction_groups_most = limits::correction_groups(&device.info.name);
-        ensure!(
-            device.info.subgroup_reductions,
-            "{}: vkem needs subgroup arithmetic and ballot operations in compute shaders \
-             (Vulkan 1.1 subgroupSupportedOperations), which this device lacks",
-            device.info.name
-        );
-        let psf = match options.psf {
-            Some(psf) => Some(psf.weights_for(&sampling)?),
-            None => None,
-        };
-        // The PSF mixes each point into its neighbours: a point at 0 still
-        // takes a blurred gather, and the blurred volume's occupancy is not
-        // the estimate's.
-        dispatches.skip_zero_points =
-            options.skip_zero_points && !sampling.kernel.prefiltered() && psf.is_none();
-        dispatches.clip_rays = options.clip_rays_to_occupancy && psf.is_none();
-        dispatches.psf_steps = match psf {
-            Some(_) => pass_table::psf_steps(match sampling.lattice.kind {
-                crate::model::lattice::LatticeKind::Cc => "Cc",
-                crate::model::lattice::LatticeKind::Bcc => "Bcc",
-            }),
-            None => 0,
-        };
-        // The collimator response mixes neighbouring rays: a ray that
-        // measured 0 still adds its planes to theirs.
-        dispatches.skip_zero_rays = options.skip_zero_rays
-            && options.back_projector == BackProjector::Matched
-            && options.collimator.is_none();
-        let response = match options.collimator {
-            Some(orbit) => {
-                ensure!(
-                    options.back_projector == BackProjector::Matched,
-                    "the collimator response needs the matched back-projector, not the {} one",
-                    options.back_projector.name()
-                );
-                let radii: Vec<f64> = match (radii, &layout.order) {
-                    (Some(r), Some(order)) if r.len() > 1 => {
-                        ensure!(
-                            r.len() == order.len(),
-                            "{} radii for {} angles (give one, or one per angle)",
-                            r.len(),
-                            order.len()
-                        );
-                        order.iter().map(|&k| r[k]).collect()
-                    }
-                    (Some(r), _) => r.to_vec(),
-                    (None, _) => vec![orbit.radius],
-                };
-                let r = crate::model::collimator::DetectorResponse::new(
-                    &device_sampling,
-                    orbit.collimator,
-                    &radii,
-                )?;
-                dispatches.collimator_planes = r.planes;
-                Some(r)
-            }
-            None => None,
-        };
-        dispatches.ray_factors = options.ray_factors;
-        dispatches.background = options.background;
-        dispatches.attenuation = options.attenuation;
-
-        // Each subset's sensitivity is stored where the stack fits the
-        // device's image depth and memory, else gathered before each update.
-        let mut dispatches = if options.subsets > 1 {
-            let stored = dispatches
-                .clone()
-                .with_subsets(layout.subsets.clone(), SubsetSensitivity::Stored);
-            let fits = {
-                let problem = Problem {
-                    sampling: &device_sampling,
-                    dispatches: &stored,
-                    slots,
-                    figures_of_merit: options.figures_of_merit,
-                    ray_factors: options.ray_factors,
-                    background: options.background,
-                    attenuation: options.attenuation,
-                    psf: psf.as_ref(),
-                    response: response.as_ref(),
-                };
-                u64::from(sampling.lattice.dims[2]) * u64::from(options.subsets)
-                    <= u64::from(device.info.limits.max_image_dimension3_d)
-                    && problem.total_bytes() <= device.info.heap_bytes
-            };
-            if fits && options.store_subset_sensitivities {
-                stored
-            } else {
-                dispatches.with_subsets(layout.subsets, SubsetSensitivity::Recomputed)
-            }
-        } else {
-            dispatches
-        };
-        dispatches.pairs = layout.pairs;
-        let problem = Problem {
-            sampling: &device_sampling,
-            dispatches: &dispatches,
+        let Prepared {
             slots,
-            figures_of_merit: options.figures_of_merit,
-            ray_factors: options.ray_factors,
-            background: options.background,
-            attenuation: options.attenuation,
-            psf: psf.as_ref(),
-            response: response.as_ref(),
-        };
+            layout,
+            device_sampling,
+            pair,
+            dispatches,
+            psf,
+            response,
+        } = Prepared::new(device, &sampling, &options, radii)?;
+        let problem = Prepared::problem_of(
+            &device_sampling,
+            &dispatches,
+            slots,
+            &options,
+            psf.as_ref(),
+            response.as_ref(),
+        );
         resources::check_limits(device, &problem)?;
+        let plan = plan::MemoryPlan::of(
+            &problem,
+            plan::DeviceLimits::of(&device.info, options.max_device_bytes),
+            &mut |row, extent| resources::memory_bytes(device, row, extent),
+        )?;
+        plan.check()?;
         let resources = Resources::new(
             device,
             &problem,
@@ -521,6 +628,7 @@ impl Engine {
             ray_factors: None,
             background: None,
             figures_of_merit: options.figures_of_merit,
+            planned_bytes: plan.total_bytes(),
             device: device.clone(),
         };
         // Until a volume is uploaded, every slice counts as occupied (so
@@ -531,6 +639,12 @@ impl Engine {
             &transfer::every_slice_occupied(dims),
         )?;
         Ok(engine)
+    }
+
+    /// The device memory its resources take by its memory plan (checked
+    /// before they were allocated).
+    pub fn planned_device_bytes(&self) -> u64 {
+        self.planned_bytes
     }
 
     /// The problem this engine solves.

@@ -80,7 +80,7 @@ fn host_data(
 
 /// What a resource's size rule resolves to for one problem.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub(crate) enum Extent {
+pub enum Extent {
     /// A 3D image of r32f texels.
     Image([u32; 3]),
     /// A buffer of this many bytes.
@@ -191,10 +191,28 @@ impl Problem<'_> {
             }
         }
     }
+}
 
-    /// Device bytes of every resource together.
-    pub(crate) fn total_bytes(&self) -> u64 {
-        Resource::ALL.iter().map(|&r| self.extent(r).bytes()).sum()
+/// How a row's buffer is used: host data is written once through its
+/// mapping, the others are copied to and from.
+fn buffer_usage(row: &ResourceRow) -> vk::BufferUsageFlags {
+    match (row.kind, row.size) {
+        (ResourceKind::UniformBuffer, _) => vk::BufferUsageFlags::UNIFORM_BUFFER,
+        (_, Size::HostData) => vk::BufferUsageFlags::STORAGE_BUFFER,
+        _ => {
+            vk::BufferUsageFlags::STORAGE_BUFFER
+                | vk::BufferUsageFlags::TRANSFER_SRC
+                | vk::BufferUsageFlags::TRANSFER_DST
+        }
+    }
+}
+
+/// The device memory `row`'s resource of `extent` takes on `device` (its
+/// memory requirements), without allocating it.
+pub(crate) fn memory_bytes(device: &Device, row: &ResourceRow, extent: Extent) -> Result<u64> {
+    match extent {
+        Extent::Image(dims) => Image3d::memory_bytes(device, dims),
+        Extent::Buffer(bytes) => Buffer::memory_bytes(device, bytes, buffer_usage(row)),
     }
 }
 
@@ -247,11 +265,8 @@ impl Resources {
                 (ResourceKind::StorageImage, Extent::Image(dims)) => {
                     Allocation::Image(Image3d::new(device, row.label, dims)?)
                 }
-                (kind, Extent::Buffer(bytes)) if row.size == Size::HostData => {
-                    let usage = match kind {
-                        ResourceKind::UniformBuffer => vk::BufferUsageFlags::UNIFORM_BUFFER,
-                        _ => vk::BufferUsageFlags::STORAGE_BUFFER,
-                    };
+                (_, Extent::Buffer(bytes)) if row.size == Size::HostData => {
+                    let usage = buffer_usage(row);
                     let data = host_data(r, problem.sampling, problem.psf, problem.response)
                         .ok_or_else(|| {
                             anyhow!("table row {}: host data without contents", row.name)
@@ -260,9 +275,7 @@ impl Resources {
                     Allocation::Buffer(Buffer::with_data(device, row.label, &data, usage)?)
                 }
                 (ResourceKind::StorageBuffer, Extent::Buffer(bytes)) => {
-                    let usage = vk::BufferUsageFlags::STORAGE_BUFFER
-                        | vk::BufferUsageFlags::TRANSFER_SRC
-                        | vk::BufferUsageFlags::TRANSFER_DST;
+                    let usage = buffer_usage(row);
                     Allocation::Buffer(Buffer::new(
                         device,
                         row.label,
@@ -361,7 +374,6 @@ pub(crate) fn check_limits(device: &Device, problem: &Problem) -> Result<()> {
              maxImageDimension3D = {max3d}"
         );
     }
-    let data_bytes = sampling.geometry.len() as u64 * 4;
     let g = &sampling.geometry;
     for (what, n) in [
         ("Nu", g.nu),
@@ -435,14 +447,8 @@ pub(crate) fn check_limits(device: &Device, problem: &Problem) -> Result<()> {
             sampling.lattice.len()
         );
     }
-    let total = problem.total_bytes();
-    let heap = device.info.heap_bytes;
-    ensure!(
-        total <= heap,
-        "the problem needs {total} bytes of device memory (a volume is {} bytes, a projection \
-         set {data_bytes}) but the device's largest heap has {heap}",
-        sampling.lattice.len() as u64 * 4
-    );
+    // The heap, the budget and every allocation's limits: the memory plan
+    // (plan.rs) checks them next, naming the resources.
     Ok(())
 }
 

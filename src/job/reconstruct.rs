@@ -363,6 +363,8 @@ pub enum Setup {
     Cached,
     /// The previous reconstruction's engine (same problem and options).
     Reused,
+    /// No engine: only its memory plan was computed (`--plan`).
+    Planned,
 }
 
 impl Setup {
@@ -371,6 +373,7 @@ impl Setup {
             Setup::Built => "built",
             Setup::Cached => "cached",
             Setup::Reused => "reused",
+            Setup::Planned => "planned",
         }
     }
 }
@@ -499,10 +502,13 @@ impl Reconstructor {
         let key = format!("{sampling:?}\n{options:?}\n{factors_key:?}\n{mu_key:?}\n{radii:?}");
         let reuse = matches!(&self.engine, Some((k, _)) if *k == key);
         let setup = if reuse {
+            self.device.reset_peak_bytes();
             Setup::Reused
         } else {
-            // The old engine's memory goes back before the new one's is taken.
+            // The old engine's memory goes back before the new one's is
+            // taken, and this run's peak starts from there.
             self.engine = None;
+            self.device.reset_peak_bytes();
             let clock = std::time::Instant::now();
             let mut engine = match radii {
                 Some(r) => Engine::with_orbit(&self.device, sampling.clone(), options, r)?,
@@ -619,7 +625,10 @@ impl Reconstructor {
             .collect();
         let mut planned: Vec<&Path> = vec![&pair_data, &pair_sidecar, &log_path];
         planned.extend(export_paths.iter().map(PathBuf::as_path));
-        crate::io::refuse_existing(&planned, args.overwrite, self.overwrite_hint)?;
+        // A plan writes nothing.
+        if !args.plan {
+            crate::io::refuse_existing(&planned, args.overwrite, self.overwrite_hint)?;
+        }
         ensure!(
             matches!(args.fov.as_str(), "box" | "cylinder"),
             "--fov {:?}: expected \"box\" or \"cylinder\"",
@@ -748,9 +757,30 @@ impl Reconstructor {
             clip_rays_to_occupancy: !args.no_ray_clip,
             skip_zero_rays: !args.no_skip_zero_rays,
             pair_opposite_angles: !args.no_opposite_pairs,
+            max_device_bytes: args
+                .max_device_memory
+                .as_deref()
+                .map(|t| {
+                    crate::engine::plan::parse_bytes(t)
+                        .map_err(|e| anyhow::anyhow!("--max-device-memory {e}"))
+                })
+                .transpose()?,
             ..Default::default()
         };
         wall.reading = run_clock.elapsed().as_secs_f64();
+        if args.plan {
+            let radii = collimator.as_ref().map(|c| c.1.as_slice());
+            let plan = Engine::plan(&self.device, &sampling, &options, radii)?;
+            println!("{}", plan.to_markdown());
+            plan.check()?;
+            return Ok(Outcome {
+                iterations: 0,
+                device_seconds: 0.0,
+                log_likelihood: 0.0,
+                setup: Setup::Planned,
+                wall,
+            });
+        }
         let (engine, setup) = self.engine(
             sampling,
             options,
@@ -877,6 +907,14 @@ impl Reconstructor {
             "iterations": wall.iterations,
             "read_back": wall.read_back,
         });
+        // The device memory the plan gave and the most the run held
+        // (its resources and staging buffers, up to the read-back).
+        let planned_bytes = engine.planned_device_bytes();
+        let peak_bytes = device.peak_bytes();
+        extra["device_memory"] = serde_json::json!({
+            "planned_bytes": planned_bytes,
+            "peak_bytes": peak_bytes,
+        });
         // The data model's terms as given (DESIGN section 12).
         let path_of = |p: &Option<PathBuf>| p.as_ref().map(|p| p.display().to_string());
         extra["data_model"] = serde_json::json!({
@@ -973,6 +1011,12 @@ impl Reconstructor {
             share(wall.iterations),
             wall.read_back,
             wall.writing
+        ));
+        say(format!(
+            "device memory: {} planned for the resources, {} held at most (with the staging \
+             buffers)",
+            crate::engine::plan::human_bytes(planned_bytes),
+            crate::engine::plan::human_bytes(peak_bytes)
         ));
         Ok(Outcome {
             iterations: args.iterations,

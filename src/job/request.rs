@@ -186,6 +186,20 @@ pub struct Request {
     #[arg(long, value_delimiter = ',')]
     #[serde(deserialize_with = "words")]
     pub export: Vec<String>,
+    /// The most device memory the run may take (bytes, or with a unit:
+    /// 512MiB, 8G, 16GB): a problem whose resources need more is refused
+    /// before anything is allocated, naming the largest (as on a device
+    /// whose heap is that small).
+    #[arg(long, value_name = "SIZE")]
+    #[serde(deserialize_with = "text_of_value")]
+    pub max_device_memory: Option<String>,
+    /// Print the memory plan (every resource's extent and bytes against the
+    /// device's heap and limits, and whether the problem fits) and stop:
+    /// nothing is allocated or written; the exit status is 2 where it does
+    /// not fit.
+    #[arg(long)]
+    #[serde(skip)]
+    pub plan: bool,
     #[command(flatten)]
     #[serde(skip)]
     pub device: DeviceArgs,
@@ -194,7 +208,7 @@ pub struct Request {
 /// The options the caller of [`Request::from_options`] gives, not the
 /// options object: the input and output (a manifest's scan fields, or
 /// --out-dir), the device, the log (OUTPUT.log.csv) and `overwrite`.
-const CALLER_OWNED: [&str; 7] = [
+const CALLER_OWNED: [&str; 8] = [
     "projections",
     "output",
     "o",
@@ -202,6 +216,7 @@ const CALLER_OWNED: [&str; 7] = [
     "validate",
     "log",
     "overwrite",
+    "plan",
 ];
 
 /// `vkem reconstruct`'s command line around a request, for parsing one.
@@ -225,6 +240,9 @@ impl Request {
     pub fn from_words(projections: PathBuf, output: PathBuf, words: &[String]) -> Result<Request> {
         for w in words {
             let name = w.trim_start_matches('-').split('=').next().unwrap_or("");
+            if w.starts_with('-') && name == "plan" {
+                bail!("option {w:?}: a plan is one run's (vkem reconstruct --plan)");
+            }
             if w.starts_with('-') && CALLER_OWNED.contains(&name) {
                 bail!("option {w:?} {OWNED_WHY}");
             }

@@ -6,6 +6,7 @@ use ash::vk;
 use gpu_allocator::vulkan::{Allocator, AllocatorCreateDesc};
 use std::ffi::{c_void, CStr};
 use std::mem::ManuallyDrop;
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex, MutexGuard};
 
 const VALIDATION_LAYER: &CStr = c"VK_LAYER_KHRONOS_validation";
@@ -32,6 +33,8 @@ pub struct AdapterInfo {
     pub api_version: u32,
     pub limits: vk::PhysicalDeviceLimits,
     pub heap_bytes: u64,
+    /// The largest single allocation (Vulkan 1.1 maxMemoryAllocationSize).
+    pub max_allocation_bytes: u64,
     /// What a pipeline cache's header must match (and what identifies the
     /// driver build for vkem's on-disk caches).
     pub vendor_id: u32,
@@ -135,6 +138,10 @@ pub struct Device {
     /// run on several threads (a Python program's, for one).
     queue_lock: Mutex<()>,
     allocator: ManuallyDrop<Mutex<Allocator>>,
+    /// Bytes of vkem's live allocations, and the most they have been since
+    /// the device was made or [`Device::reset_peak_bytes`].
+    live_bytes: AtomicU64,
+    peak_bytes: AtomicU64,
     /// Every pipeline vkem builds goes through it; a batch saves it to disk
     /// and merges it back ([`Device::merge_pipeline_cache`]).
     pub(crate) pipeline_cache: vk::PipelineCache,
@@ -220,7 +227,10 @@ fn adapter_info(instance: &ash::Instance, index: usize, pd: vk::PhysicalDevice) 
         .max()
         .unwrap_or(0);
     let mut subgroup = vk::PhysicalDeviceSubgroupProperties::default();
-    let mut props2 = vk::PhysicalDeviceProperties2::default().push_next(&mut subgroup);
+    let mut maintenance3 = vk::PhysicalDeviceMaintenance3Properties::default();
+    let mut props2 = vk::PhysicalDeviceProperties2::default()
+        .push_next(&mut subgroup)
+        .push_next(&mut maintenance3);
     // SAFETY: `pd` came from this instance, which is Vulkan 1.1 (core
     // vkGetPhysicalDeviceProperties2); the chain outlives the call.
     unsafe { instance.get_physical_device_properties2(pd, &mut props2) };
@@ -240,6 +250,7 @@ fn adapter_info(instance: &ash::Instance, index: usize, pd: vk::PhysicalDevice) 
         api_version: props.api_version,
         limits: props.limits,
         heap_bytes,
+        max_allocation_bytes: maintenance3.max_memory_allocation_size,
         vendor_id: props.vendor_id,
         device_id: props.device_id,
         driver_version: props.driver_version,
@@ -436,6 +447,8 @@ impl Device {
             queue_family,
             queue_lock: Mutex::new(()),
             allocator: ManuallyDrop::new(Mutex::new(allocator)),
+            live_bytes: AtomicU64::new(0),
+            peak_bytes: AtomicU64::new(0),
             pipeline_cache,
             info,
             timestamp_period_ns,
@@ -469,6 +482,8 @@ impl Device {
             queue_family: host.queue_family,
             queue_lock: Mutex::new(()),
             allocator: ManuallyDrop::new(Mutex::new(allocator)),
+            live_bytes: AtomicU64::new(0),
+            peak_bytes: AtomicU64::new(0),
             pipeline_cache,
             info,
             timestamp_period_ns,
@@ -479,6 +494,37 @@ impl Device {
     /// The allocator (locked).
     pub(crate) fn allocator(&self) -> MutexGuard<'_, Allocator> {
         self.allocator.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
+    /// Bytes of device memory held now by vkem's live allocations (each
+    /// as large as its resource's memory requirements), from the
+    /// allocator's report: what a memory plan's total is measured against.
+    pub fn allocated_bytes(&self) -> u64 {
+        self.allocator().generate_report().total_allocated_bytes
+    }
+
+    /// Counts an allocation of `bytes` made (vk::memory's allocate).
+    pub(crate) fn count_allocation(&self, bytes: u64) {
+        let live = self.live_bytes.fetch_add(bytes, Ordering::Relaxed) + bytes;
+        self.peak_bytes.fetch_max(live, Ordering::Relaxed);
+    }
+
+    /// Counts an allocation of `bytes` given back.
+    pub(crate) fn count_free(&self, bytes: u64) {
+        self.live_bytes.fetch_sub(bytes, Ordering::Relaxed);
+    }
+
+    /// The most device memory vkem's allocations (resources and staging
+    /// buffers, each as large as its memory requirements) have held at
+    /// once since the device was made or the last reset.
+    pub fn peak_bytes(&self) -> u64 {
+        self.peak_bytes.load(Ordering::Relaxed)
+    }
+
+    /// Starts a new peak from what is held now.
+    pub fn reset_peak_bytes(&self) {
+        self.peak_bytes
+            .store(self.live_bytes.load(Ordering::Relaxed), Ordering::Relaxed);
     }
 
     /// Errors the validation layer reported so far (empty when it is off).

@@ -14,7 +14,7 @@ fn allocate(
     location: MemoryLocation,
     linear: bool,
 ) -> Result<Allocation> {
-    device
+    let allocation = device
         .allocator()
         .allocate(&AllocationCreateDesc {
             name,
@@ -29,7 +29,15 @@ fn allocate(
                 requirements.size,
                 device.info.name
             )
-        })
+        })?;
+    device.count_allocation(allocation.size());
+    Ok(allocation)
+}
+
+/// Gives `allocation` back to the device's allocator.
+fn free(device: &Device, allocation: Allocation) {
+    device.count_free(allocation.size());
+    let _ = device.allocator().free(allocation);
 }
 
 /// A buffer and its memory.
@@ -41,6 +49,27 @@ pub struct Buffer {
 }
 
 impl Buffer {
+    /// The device memory a buffer of `size` bytes and `usage` takes (its
+    /// memory requirements), found without allocating any: the buffer is
+    /// created, asked and destroyed.
+    pub fn memory_bytes(device: &Device, size: u64, usage: vk::BufferUsageFlags) -> Result<u64> {
+        let info = vk::BufferCreateInfo::default()
+            .size(size.max(4))
+            .usage(usage)
+            .sharing_mode(vk::SharingMode::EXCLUSIVE);
+        // SAFETY: valid create info on a live device.
+        let raw = unsafe { device.raw.create_buffer(&info, None) }
+            .with_context(|| format!("vkCreateBuffer failed for a buffer of {size} bytes"))?;
+        // SAFETY: `raw` was just created from this device, has no memory
+        // bound and is used by nothing.
+        let bytes = unsafe {
+            let r = device.raw.get_buffer_memory_requirements(raw);
+            device.raw.destroy_buffer(raw, None);
+            r.size
+        };
+        Ok(bytes)
+    }
+
     /// Creates a buffer of `size` bytes in `location`.
     pub fn new(
         device: &Arc<Device>,
@@ -125,7 +154,7 @@ impl Drop for Buffer {
         // memory is freed after the buffer that used it is destroyed.
         unsafe { self.device.raw.destroy_buffer(self.raw, None) };
         if let Some(a) = self.allocation.take() {
-            let _ = self.device.allocator().free(a);
+            free(&self.device, a);
         }
     }
 }
@@ -143,9 +172,8 @@ pub struct Image3d {
 }
 
 impl Image3d {
-    /// Creates the image (layout UNDEFINED: the first use transitions it).
-    pub fn new(device: &Arc<Device>, name: &str, extent: [u32; 3]) -> Result<Image3d> {
-        let info = vk::ImageCreateInfo::default()
+    fn create_info(extent: [u32; 3]) -> vk::ImageCreateInfo<'static> {
+        vk::ImageCreateInfo::default()
             .image_type(vk::ImageType::TYPE_3D)
             .format(vk::Format::R32_SFLOAT)
             .extent(vk::Extent3D {
@@ -163,7 +191,31 @@ impl Image3d {
                     | vk::ImageUsageFlags::TRANSFER_DST,
             )
             .sharing_mode(vk::SharingMode::EXCLUSIVE)
-            .initial_layout(vk::ImageLayout::UNDEFINED);
+            .initial_layout(vk::ImageLayout::UNDEFINED)
+    }
+
+    /// The device memory an image of `extent` takes (its memory
+    /// requirements: drivers pad rows and slices), found without
+    /// allocating any: the image is created, asked and destroyed.
+    pub fn memory_bytes(device: &Device, extent: [u32; 3]) -> Result<u64> {
+        let info = Self::create_info(extent);
+        // SAFETY: valid create info; the caller checked the extent against
+        // the device's limits.
+        let raw = unsafe { device.raw.create_image(&info, None) }
+            .with_context(|| format!("vkCreateImage failed for an image of {extent:?}"))?;
+        // SAFETY: `raw` was just created from this device, has no memory
+        // bound and is used by nothing.
+        let bytes = unsafe {
+            let r = device.raw.get_image_memory_requirements(raw);
+            device.raw.destroy_image(raw, None);
+            r.size
+        };
+        Ok(bytes)
+    }
+
+    /// Creates the image (layout UNDEFINED: the first use transitions it).
+    pub fn new(device: &Arc<Device>, name: &str, extent: [u32; 3]) -> Result<Image3d> {
+        let info = Self::create_info(extent);
         // SAFETY: valid create info; limits were checked by the caller.
         let raw = unsafe { device.raw.create_image(&info, None) }
             .with_context(|| format!("vkCreateImage failed for {name} {extent:?}"))?;
@@ -305,7 +357,7 @@ impl Drop for Image3d {
             }
         }
         if let Some(a) = self.allocation.take() {
-            let _ = self.device.allocator().free(a);
+            free(&self.device, a);
         }
     }
 }

@@ -24,6 +24,7 @@ mod kernels;
 mod mlem;
 mod osem;
 mod physics;
+mod plan;
 mod processes;
 mod psf;
 mod reference_agreement;
