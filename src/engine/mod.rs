@@ -361,12 +361,7 @@ impl Prepared {
                 // asked for its memory.
                 u64::from(sampling.lattice.dims[2]) * u64::from(options.subsets)
                     <= u64::from(device.info.limits.max_image_dimension3_d)
-                    && MemoryPlan::of(
-                        &problem,
-                        plan::DeviceLimits::of(&device.info, options.max_device_bytes),
-                        &mut |row, extent| resources::memory_bytes(device, row, extent),
-                    )?
-                    .fits()
+                    && MemoryPlan::on_device(device, &problem, options.max_device_bytes)?.fits()
             };
             if fits && options.store_subset_sensitivities {
                 stored
@@ -419,11 +414,7 @@ impl Prepared {
             self.psf.as_ref(),
             self.response.as_ref(),
         );
-        MemoryPlan::of(
-            &problem,
-            plan::DeviceLimits::of(&device.info, options.max_device_bytes),
-            &mut |row, extent| resources::memory_bytes(device, row, extent),
-        )
+        MemoryPlan::on_device(device, &problem, options.max_device_bytes)
     }
 }
 
@@ -580,11 +571,7 @@ impl Engine {
             response.as_ref(),
         );
         resources::check_limits(device, &problem)?;
-        let plan = plan::MemoryPlan::of(
-            &problem,
-            plan::DeviceLimits::of(&device.info, options.max_device_bytes),
-            &mut |row, extent| resources::memory_bytes(device, row, extent),
-        )?;
+        let plan = plan::MemoryPlan::on_device(device, &problem, options.max_device_bytes)?;
         plan.check()?;
         let resources = Resources::new(
             device,

@@ -8,7 +8,7 @@
 
 use super::resources::{Extent, Problem, Resource};
 use super::table::{ResourceKind, ResourceRow, Size};
-use crate::vk::AdapterInfo;
+use crate::vk::{AdapterInfo, Device};
 use anyhow::{bail, Result};
 use std::fmt::Write as _;
 
@@ -238,6 +238,20 @@ impl MemoryPlan {
             })
             .collect::<Result<_>>()?;
         Ok(MemoryPlan { resources, limits })
+    }
+
+    /// The plan of `problem` on `device`, with the user's budget: each
+    /// resource's memory requirements asked of the device.
+    pub(crate) fn on_device(
+        device: &Device,
+        problem: &Problem,
+        budget_bytes: Option<u64>,
+    ) -> Result<MemoryPlan> {
+        Self::of(
+            problem,
+            DeviceLimits::of(&device.info, budget_bytes),
+            &mut |row, extent| super::resources::memory_bytes(device, row, extent),
+        )
     }
 
     /// Device memory of every resource together.
