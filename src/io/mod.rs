@@ -495,6 +495,31 @@ pub fn read_projections_with(
     path: &Path,
     negatives: NegativeData,
 ) -> Result<(ParallelBeam, Vec<f32>, u64)> {
+    let (geometry, json_path, map) = projection_header(path)?;
+    let [nu, nv, m] = [geometry.nu, geometry.nv, geometry.angles.len() as u32];
+    let mut data = read_data(&json_path, &map, [nu, nv, m])?;
+    let mut clamped = 0;
+    if negatives == NegativeData::Reject {
+        let file = data_location(&json_path, &map)?.0.display().to_string();
+        check_no_negative_counts(&file, &data, nu, nv)
+            .map_err(|e| anyhow!("{e}; --clamp-negative sets them to 0"))?;
+    } else {
+        for v in data.iter_mut().filter(|v| **v < 0.0) {
+            *v = 0.0;
+            clamped += 1;
+        }
+    }
+    Ok((geometry, data, clamped))
+}
+
+/// The geometry of a projection stack in vkem's files, from its sidecar
+/// alone (the data file is not opened): what a memory plan needs.
+pub fn read_projection_geometry(path: &Path) -> Result<ParallelBeam> {
+    Ok(projection_header(path)?.0)
+}
+
+/// A projection stack's sidecar: its geometry (checked), path and fields.
+fn projection_header(path: &Path) -> Result<(ParallelBeam, PathBuf, Map<String, Value>)> {
     let json_path = sibling(path, ".json");
     let map = read_header(&json_path, "projections")?;
     let f = Fields {
@@ -538,19 +563,7 @@ pub fn read_projections_with(
     geometry
         .validate()
         .with_context(|| format!("{}", json_path.display()))?;
-    let mut data = read_data(&json_path, &map, [nu, nv, m])?;
-    let mut clamped = 0;
-    if negatives == NegativeData::Reject {
-        let file = data_location(&json_path, &map)?.0.display().to_string();
-        check_no_negative_counts(&file, &data, nu, nv)
-            .map_err(|e| anyhow!("{e}; --clamp-negative sets them to 0"))?;
-    } else {
-        for v in data.iter_mut().filter(|v| **v < 0.0) {
-            *v = 0.0;
-            clamped += 1;
-        }
-    }
-    Ok((geometry, data, clamped))
+    Ok((geometry, json_path, map))
 }
 
 /// The per-view orbit radii of a projection stack's sidecar (field

@@ -639,7 +639,9 @@ impl Reconstructor {
         } else {
             crate::io::NegativeData::Reject
         };
-        let scan = super::scan::read_scan(&args.projections, negatives, &args.geometry)?;
+        // A plan needs the geometry, not the values.
+        let scan =
+            super::scan::read_scan_with(&args.projections, negatives, &args.geometry, !args.plan)?;
         let (geometry, data, clamped) = (scan.geometry, scan.data, scan.clamped);
         // The geometry as the run used it (the command line may have set it).
         let geometry_record = serde_json::json!({

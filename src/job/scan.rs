@@ -130,6 +130,20 @@ pub fn is_image_stack(path: &Path) -> bool {
 
 /// Reads `path` with `geometry`'s overrides.
 pub fn read_scan(path: &Path, negatives: NegativeData, g: &GeometryArgs) -> Result<ScanInput> {
+    read_scan_with(path, negatives, g, true)
+}
+
+/// As [`read_scan`]; without `values`, the geometry alone for vkem's
+/// files (the data file is not read, `data` is empty, and
+/// `--center-offset auto`, which needs the data, keeps the sidecar's
+/// offset): what a memory plan needs. An image stack is read whole
+/// either way (its shape is its pages').
+pub fn read_scan_with(
+    path: &Path,
+    negatives: NegativeData,
+    g: &GeometryArgs,
+    values: bool,
+) -> Result<ScanInput> {
     let images = is_image_stack(path);
     let angles = g.angles.as_deref().map(parse_angles).transpose()?;
     let (mut geometry, mut data, mut clamped, files) = if images {
@@ -150,7 +164,11 @@ pub fn read_scan(path: &Path, negatives: NegativeData, g: &GeometryArgs) -> Resu
         };
         (geometry, data, 0, vec![path.to_path_buf()])
     } else {
-        let (geometry, data, clamped) = crate::io::read_projections_with(path, negatives)?;
+        let (geometry, data, clamped) = if values {
+            crate::io::read_projections_with(path, negatives)?
+        } else {
+            (crate::io::read_projection_geometry(path)?, Vec::new(), 0)
+        };
         let (raw, json) = crate::io::input_paths(path)?;
         (geometry, data, clamped, vec![raw, json])
     };
@@ -179,6 +197,7 @@ pub fn read_scan(path: &Path, negatives: NegativeData, g: &GeometryArgs) -> Resu
         }
         match u {
             Some(u) => geometry.center_offset[0] = u,
+            None if data.is_empty() => {}
             None => {
                 let estimate = estimate_center_offset(&geometry, &data)?;
                 geometry.center_offset[0] = estimate.offset_u;

@@ -140,4 +140,22 @@ fn plan_prints_writes_nothing_and_a_small_budget_is_refused() {
         stderr.contains("--max-device-memory \"12 parsecs\""),
         "{stderr}"
     );
+    // A plan reads the sidecar, not the data: with the data file emptied
+    // it gives the same plan, where a run refuses the file.
+    std::fs::write(proj.with_extension("raw"), b"").unwrap();
+    let replan = vkem_command()
+        .arg("reconstruct")
+        .arg(&proj)
+        .arg("-o")
+        .arg(&out)
+        .args(["--lattice", "cc", "--plan"])
+        .output()
+        .unwrap();
+    check_run("--plan without the data", &replan);
+    assert!(
+        String::from_utf8_lossy(&replan.stdout).contains(&format!("({total} bytes) on the device"))
+    );
+    let unread = run(total);
+    assert_eq!(unread.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&unread.stderr).contains("scan.raw"));
 }
