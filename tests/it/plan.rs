@@ -57,6 +57,22 @@ fn the_plan_is_what_the_engine_allocates() {
     assert_clean(&device);
 }
 
+/// `vkem reconstruct PROJ -o OUT WORDS`'s result.
+fn reconstruct(
+    proj: &std::path::Path,
+    out: &std::path::Path,
+    words: &[&str],
+) -> std::process::Output {
+    vkem_command()
+        .arg("reconstruct")
+        .arg(proj)
+        .arg("-o")
+        .arg(out)
+        .args(words)
+        .output()
+        .unwrap()
+}
+
 /// `--plan` prints the table and the verdict and writes nothing; a budget
 /// below the plan's total is refused before anything is allocated, naming
 /// the budget and the largest resources, with the input's exit status.
@@ -65,14 +81,7 @@ fn plan_prints_writes_nothing_and_a_small_budget_is_refused() {
     let dir = scratch("plan-cli");
     let proj = simulated_scan(&dir, &["--angles", "6", "--detector", "9,8"]);
     let out = dir.join("rec");
-    let plan = vkem_command()
-        .arg("reconstruct")
-        .arg(&proj)
-        .arg("-o")
-        .arg(&out)
-        .args(["--lattice", "cc", "--plan", "--validate"])
-        .output()
-        .unwrap();
+    let plan = reconstruct(&proj, &out, &["--lattice", "cc", "--plan", "--validate"]);
     check_run("--plan", &plan);
     let text = String::from_utf8_lossy(&plan.stdout);
     assert!(text.contains("# Memory plan"), "{text}");
@@ -93,23 +102,20 @@ fn plan_prints_writes_nothing_and_a_small_budget_is_refused() {
         .and_then(|t| t.trim().parse().ok())
         .unwrap_or_else(|| panic!("no total in {text}"));
     let run = |budget: u64| {
-        vkem_command()
-            .arg("reconstruct")
-            .arg(&proj)
-            .arg("-o")
-            .arg(&out)
-            .args([
-                "--lattice",
-                "cc",
-                "--iterations",
-                "1",
-                "--overwrite",
-                "--validate",
-            ])
-            .arg("--max-device-memory")
-            .arg(budget.to_string())
-            .output()
-            .unwrap()
+        let budget = budget.to_string();
+        let words = [
+            "--lattice",
+            "cc",
+            "--iterations",
+            "1",
+            "--overwrite",
+            "--validate",
+        ];
+        reconstruct(
+            &proj,
+            &out,
+            &[&words[..], &["--max-device-memory", &budget]].concat(),
+        )
     };
     check_run("a budget of the plan's total", &run(total));
     // The run records the plan's total and the most it held, staging
@@ -126,14 +132,11 @@ fn plan_prints_writes_nothing_and_a_small_budget_is_refused() {
     let stderr = String::from_utf8_lossy(&refused.stderr);
     assert!(stderr.contains("beyond --max-device-memory"), "{stderr}");
     assert!(stderr.contains("the largest resources: the "), "{stderr}");
-    let bad = vkem_command()
-        .arg("reconstruct")
-        .arg(&proj)
-        .arg("-o")
-        .arg(&out)
-        .args(["--max-device-memory", "12 parsecs", "--overwrite"])
-        .output()
-        .unwrap();
+    let bad = reconstruct(
+        &proj,
+        &out,
+        &["--max-device-memory", "12 parsecs", "--overwrite"],
+    );
     assert_eq!(bad.status.code(), Some(2));
     let stderr = String::from_utf8_lossy(&bad.stderr);
     assert!(
@@ -143,14 +146,7 @@ fn plan_prints_writes_nothing_and_a_small_budget_is_refused() {
     // A plan reads the sidecar, not the data: with the data file emptied
     // it gives the same plan, where a run refuses the file.
     std::fs::write(proj.with_extension("raw"), b"").unwrap();
-    let replan = vkem_command()
-        .arg("reconstruct")
-        .arg(&proj)
-        .arg("-o")
-        .arg(&out)
-        .args(["--lattice", "cc", "--plan"])
-        .output()
-        .unwrap();
+    let replan = reconstruct(&proj, &out, &["--lattice", "cc", "--plan"]);
     check_run("--plan without the data", &replan);
     assert!(
         String::from_utf8_lossy(&replan.stdout).contains(&format!("({total} bytes) on the device"))
