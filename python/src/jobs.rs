@@ -1,5 +1,6 @@
 //! `vkem.reconstruct`: a reconstruction from files, the request of `vkem
-//! reconstruct` built from Python's keywords ([`vkem::job::Request`]'s
+//! reconstruct` built from Python's keywords (and `vkem.plan`, its memory
+//! plan) ([`vkem::job::Request`]'s
 //! options, the same names and defaults) and run by the same
 //! [`vkem::job::Reconstructor`], so that it writes what the CLI writes.
 
@@ -42,5 +43,62 @@ pub(crate) fn reconstruct_file<'py>(
     result.set_item("iterations", outcome.iterations)?;
     result.set_item("device_seconds", outcome.device_seconds)?;
     result.set_item("log_likelihood", outcome.log_likelihood)?;
+    Ok(result)
+}
+
+/// The memory plan of `vkem reconstruct PROJECTIONS --plan` with the
+/// keyword options (JSON text): nothing allocated or written. Returns a
+/// dict: fits, error (the refusal's message, or None), total_bytes,
+/// usable_bytes, heap_bytes, device, markdown, and resources (per
+/// resource: name, holds, kind, extent, bytes, device_bytes, used,
+/// exceeds).
+#[pyfunction]
+#[pyo3(signature = (projections, options, device = None))]
+pub(crate) fn plan_file<'py>(
+    py: Python<'py>,
+    projections: PathBuf,
+    options: &str,
+    device: Option<String>,
+) -> PyResult<Bound<'py, PyDict>> {
+    let options: serde_json::Map<String, serde_json::Value> = serde_json::from_str(options)
+        .map_err(|e| PyValueError::new_err(format!("plan(): the options: {e}")))?;
+    let mut request = Request::from_options(&options, "plan()").map_err(py_error)?;
+    request.projections = projections;
+    request.output = PathBuf::from("-");
+    request.plan = true;
+    let device = open_device(device)?;
+    let mut reconstructor = Reconstructor::new(device, None, true);
+    let outcome = py
+        .detach(|| reconstructor.run(&request, None))
+        .map_err(py_error)?;
+    let plan = outcome
+        .plan
+        .ok_or_else(|| PyRuntimeError::new_err("plan(): the run gave no plan"))?;
+    let resources = PyList::empty(py);
+    for r in &plan.resources {
+        let d = PyDict::new(py);
+        d.set_item("name", r.name)?;
+        d.set_item("holds", r.label)?;
+        d.set_item("kind", r.kind_name())?;
+        match r.extent {
+            vkem::engine::resources::Extent::Image(dims) => d.set_item("extent", dims.to_vec())?,
+            vkem::engine::resources::Extent::Buffer(b) => d.set_item("extent", b)?,
+        }
+        d.set_item("bytes", r.bytes)?;
+        d.set_item("device_bytes", r.device_bytes)?;
+        d.set_item("used", r.used)?;
+        d.set_item("exceeds", r.exceeds.as_deref())?;
+        resources.append(d)?;
+    }
+    let result = PyDict::new(py);
+    let check = plan.check();
+    result.set_item("fits", check.is_ok())?;
+    result.set_item("error", check.err().map(|e| e.to_string()))?;
+    result.set_item("total_bytes", plan.total_bytes())?;
+    result.set_item("usable_bytes", plan.limits.usable_bytes())?;
+    result.set_item("heap_bytes", plan.limits.heap_bytes)?;
+    result.set_item("device", &plan.limits.device)?;
+    result.set_item("markdown", plan.to_markdown())?;
+    result.set_item("resources", resources)?;
     Ok(result)
 }

@@ -22,7 +22,7 @@ use pyo3::exceptions::{
     PyRuntimeError, PyUserWarning, PyValueError,
 };
 use pyo3::prelude::*;
-use pyo3::types::PyDict;
+use pyo3::types::{PyDict, PyList};
 use std::path::PathBuf;
 use std::sync::{Arc, Mutex};
 use vkem::engine::{Engine, EngineOptions, LikelihoodSchedule, MlemSettings};
@@ -1020,7 +1020,7 @@ impl Projector {
 mod files;
 mod jobs;
 use files::{read, write};
-use jobs::reconstruct_file;
+use jobs::{plan_file, reconstruct_file};
 
 /// The native module `vkem._vkem`.
 #[pymodule]
@@ -1035,5 +1035,6 @@ fn _vkem(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(read, m)?)?;
     m.add_function(wrap_pyfunction!(write, m)?)?;
     m.add_function(wrap_pyfunction!(reconstruct_file, m)?)?;
+    m.add_function(wrap_pyfunction!(plan_file, m)?)?;
     Ok(())
 }

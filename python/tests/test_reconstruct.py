@@ -58,3 +58,19 @@ def test_bad_keywords_and_existing_outputs_are_refused_naming_them(tmp_path):
     assert (tmp_path / "v.raw").read_bytes() == first
     vkem.reconstruct(data, out, iterations=2, overwrite=True)
     assert (tmp_path / "v.raw").read_bytes() != first
+
+
+def test_plan_lists_the_resources_and_refuses_a_small_budget(tmp_path):
+    data = scan(tmp_path)
+    p = vkem.plan(data, lattice="cc", pixel_size=1)
+    assert p["fits"] and p["error"] is None
+    assert p["total_bytes"] == sum(r["device_bytes"] for r in p["resources"])
+    volume = next(r for r in p["resources"] if r["name"] == "Volume")
+    assert volume["kind"] == "image" and volume["device_bytes"] >= volume["bytes"]
+    assert "# Memory plan" in p["markdown"]
+    small = vkem.plan(data, lattice="cc", pixel_size=1,
+                      max_device_memory=p["total_bytes"] - 1)
+    assert not small["fits"] and "beyond --max-device-memory" in small["error"]
+    with pytest.raises(ValueError, match='"plan": a plan is one run.s'):
+        vkem.reconstruct(data, tmp_path / "v", plan=True)
+    assert not list(tmp_path.glob("v*"))

@@ -48,6 +48,7 @@ __all__ = [
     "Projector",
     "mlem",
     "reconstruct",
+    "plan",
     "devices",
     "read",
     "write",
@@ -175,6 +176,32 @@ def reconstruct(projections, output, *, overwrite=False, log=None, device=None, 
 
     Returns a dict: ``iterations``, ``device_seconds``, ``log_likelihood``.
     """
+    text = _options_text(options)
+    log = None if log is None else os.fspath(log)
+    return _vkem.reconstruct_file(
+        os.fspath(projections), os.fspath(output), text, bool(overwrite), log, device
+    )
+
+
+def plan(projections, *, device=None, **options):
+    """The memory plan of ``vkem reconstruct PROJECTIONS --plan`` with the
+    same ``options`` as :func:`reconstruct`: every resource the run would
+    allocate with its device memory (the driver's own requirements),
+    against the device's heap and limits. Nothing is allocated or written;
+    vkem's files are planned from their sidecar alone.
+
+    Returns a dict: ``fits``, ``error`` (the message a run would refuse
+    with, or None), ``total_bytes``, ``usable_bytes`` (the heap, or
+    ``max_device_memory`` where smaller), ``heap_bytes``, ``device``,
+    ``markdown`` (the CLI's table) and ``resources``, a list of dicts
+    (``name``, ``holds``, ``kind``, ``extent``, ``bytes``, ``device_bytes``,
+    ``used``, ``exceeds``).
+    """
+    return _vkem.plan_file(os.fspath(projections), _options_text(options), device)
+
+
+def _options_text(options):
+    """Keyword options as the JSON text the request is read from."""
     def plain(value):
         if isinstance(value, os.PathLike):
             return os.fspath(value)
@@ -184,8 +211,4 @@ def reconstruct(projections, output, *, overwrite=False, log=None, device=None, 
             return value.item()
         return value
 
-    text = json.dumps({k: plain(v) for k, v in options.items()})
-    log = None if log is None else os.fspath(log)
-    return _vkem.reconstruct_file(
-        os.fspath(projections), os.fspath(output), text, bool(overwrite), log, device
-    )
+    return json.dumps({k: plain(v) for k, v in options.items()})

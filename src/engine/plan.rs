@@ -71,6 +71,13 @@ pub struct PlannedResource {
     pub exceeds: Option<String>,
 }
 
+impl PlannedResource {
+    /// Its kind in words: "image", "storage buffer" or "uniform buffer".
+    pub fn kind_name(&self) -> &'static str {
+        kind_name(self.kind)
+    }
+}
+
 /// Every resource of one problem with its bytes, and the device's limits.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct MemoryPlan {

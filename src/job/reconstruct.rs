@@ -350,7 +350,12 @@ enum Start {
 /// Runs `vkem reconstruct`.
 pub fn run(args: &Request) -> Result<()> {
     let mut r = Reconstructor::new(open_device(&args.device)?, None, false);
-    r.run(args, None)?;
+    let outcome = r.run(args, None)?;
+    // --plan: the plan printed, and the exit status says whether it fits.
+    if let Some(plan) = &outcome.plan {
+        println!("{}", plan.to_markdown());
+        plan.check()?;
+    }
     r.finish()
 }
 
@@ -390,6 +395,8 @@ pub struct Outcome {
     pub setup: Setup,
     /// Where the run's wall time went.
     pub wall: WallSeconds,
+    /// With `--plan`: the memory plan, and nothing else was done.
+    pub plan: Option<crate::engine::MemoryPlan>,
 }
 
 /// When the process began its work (the CLI's `main`), for the wall-time
@@ -773,14 +780,13 @@ impl Reconstructor {
         if args.plan {
             let radii = collimator.as_ref().map(|c| c.1.as_slice());
             let plan = Engine::plan(&self.device, &sampling, &options, radii)?;
-            println!("{}", plan.to_markdown());
-            plan.check()?;
             return Ok(Outcome {
                 iterations: 0,
                 device_seconds: 0.0,
                 log_likelihood: 0.0,
                 setup: Setup::Planned,
                 wall,
+                plan: Some(plan),
             });
         }
         let (engine, setup) = self.engine(
@@ -1026,6 +1032,7 @@ impl Reconstructor {
             log_likelihood: last.log_likelihood,
             setup,
             wall,
+            plan: None,
         })
     }
 }

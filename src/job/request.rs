@@ -241,7 +241,7 @@ impl Request {
         for w in words {
             let name = w.trim_start_matches('-').split('=').next().unwrap_or("");
             if w.starts_with('-') && name == "plan" {
-                bail!("option {w:?}: a plan is one run's (vkem reconstruct --plan)");
+                bail!("option {w:?}: {PLAN_WHY}");
             }
             if w.starts_with('-') && CALLER_OWNED.contains(&name) {
                 bail!("option {w:?} {OWNED_WHY}");
@@ -274,6 +274,9 @@ impl Request {
         let mut named = Map::new();
         for (key, value) in options {
             let name = key.replace('_', "-");
+            if name == "plan" {
+                bail!("{what}: option {key:?}: {PLAN_WHY}");
+            }
             if CALLER_OWNED.contains(&name.as_str()) {
                 bail!("{what}: option {key:?} {OWNED_WHY}");
             }
@@ -308,6 +311,9 @@ impl Request {
         }
     }
 }
+
+const PLAN_WHY: &str = "a plan is one run's, asked for by itself (vkem reconstruct --plan; \
+     Python: vkem.plan())";
 
 const OWNED_WHY: &str = "is not an option here: the caller gives it (a batch: the scan's \
      input and output or --out-dir, OUTPUT.log.csv, vkem batch --device and --overwrite; \
