@@ -237,7 +237,7 @@ impl AngleLayout {
 
 /// What an engine is built from, decided before anything is allocated:
 /// the angle layout, the engine's copy of the problem, the pair, the
-/// dispatches and the scene's terms.
+/// dispatches, the scene's terms and their memory plan.
 struct Prepared {
     slots: u32,
     layout: AngleLayout,
@@ -246,6 +246,8 @@ struct Prepared {
     dispatches: Dispatches,
     psf: Option<crate::model::psf::PsfWeights>,
     response: Option<crate::model::collimator::DetectorResponse>,
+    /// The memory plan of the resources these dispatches need.
+    plan: MemoryPlan,
 }
 
 impl Prepared {
@@ -342,35 +344,47 @@ impl Prepared {
         dispatches.background = options.background;
         dispatches.attenuation = options.attenuation;
 
+        let plan_of = |d: &Dispatches| {
+            let problem = Prepared::problem_of(
+                &device_sampling,
+                d,
+                slots,
+                options,
+                psf.as_ref(),
+                response.as_ref(),
+            );
+            MemoryPlan::on_device(device, &problem, options.max_device_bytes)
+        };
         // Each subset's sensitivity is stored where the stack fits the
         // device's image depth and memory, else gathered before each update.
-        let mut dispatches = if options.subsets > 1 {
+        let (mut dispatches, plan) = if options.subsets > 1 {
             let stored = dispatches
                 .clone()
                 .with_subsets(layout.subsets.clone(), SubsetSensitivity::Stored);
-            let fits = {
-                let problem = Prepared::problem_of(
-                    &device_sampling,
-                    &stored,
-                    slots,
-                    options,
-                    psf.as_ref(),
-                    response.as_ref(),
-                );
-                // The stack's depth first: an image past the limit is not
-                // asked for its memory.
-                u64::from(sampling.lattice.dims[2]) * u64::from(options.subsets)
+            // The stack's depth first: an image past the limit is not
+            // asked for its memory.
+            let stored_plan = if options.store_subset_sensitivities
+                && u64::from(sampling.lattice.dims[2]) * u64::from(options.subsets)
                     <= u64::from(device.info.limits.max_image_dimension3_d)
-                    && MemoryPlan::on_device(device, &problem, options.max_device_bytes)?.fits()
-            };
-            if fits && options.store_subset_sensitivities {
-                stored
+            {
+                Some(plan_of(&stored)?)
             } else {
-                dispatches.with_subsets(layout.subsets.clone(), SubsetSensitivity::Recomputed)
+                None
+            };
+            match stored_plan {
+                Some(plan) if plan.fits() => (stored, plan),
+                _ => {
+                    let recomputed = dispatches
+                        .with_subsets(layout.subsets.clone(), SubsetSensitivity::Recomputed);
+                    let plan = plan_of(&recomputed)?;
+                    (recomputed, plan)
+                }
             }
         } else {
-            dispatches
+            let plan = plan_of(&dispatches)?;
+            (dispatches, plan)
         };
+        // The opposite pairs enter no resource's extent: the plan stands.
         dispatches.pairs = layout.pairs.clone();
         Ok(Prepared {
             slots,
@@ -380,6 +394,7 @@ impl Prepared {
             dispatches,
             psf,
             response,
+            plan,
         })
     }
 
@@ -403,18 +418,6 @@ impl Prepared {
             psf,
             response,
         }
-    }
-
-    fn plan(&self, device: &Device, options: &EngineOptions) -> Result<MemoryPlan> {
-        let problem = Self::problem_of(
-            &self.device_sampling,
-            &self.dispatches,
-            self.slots,
-            options,
-            self.psf.as_ref(),
-            self.response.as_ref(),
-        );
-        MemoryPlan::on_device(device, &problem, options.max_device_bytes)
     }
 }
 
@@ -541,7 +544,7 @@ impl Engine {
         options: &EngineOptions,
         radii: Option<&[f64]>,
     ) -> Result<MemoryPlan> {
-        Prepared::new(device, sampling, options, radii)?.plan(device, options)
+        Ok(Prepared::new(device, sampling, options, radii)?.plan)
     }
 
     /// # Safety
@@ -561,6 +564,7 @@ impl Engine {
             dispatches,
             psf,
             response,
+            plan,
         } = Prepared::new(device, &sampling, &options, radii)?;
         let problem = Prepared::problem_of(
             &device_sampling,
@@ -571,7 +575,6 @@ impl Engine {
             response.as_ref(),
         );
         resources::check_limits(device, &problem)?;
-        let plan = plan::MemoryPlan::on_device(device, &problem, options.max_device_bytes)?;
         plan.check()?;
         let resources = Resources::new(
             device,

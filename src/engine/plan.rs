@@ -222,16 +222,13 @@ impl MemoryPlan {
                     _ => true,
                 };
                 let bytes = extent.bytes();
-                let mut exceeds = exceeded(row.kind, extent, bytes, &limits);
-                let device_bytes = if exceeds.is_none() {
-                    requirement(row, extent)?
-                } else {
-                    bytes
+                // Only a resource within the limits is asked of the device.
+                let device_bytes = match exceeded(row.kind, extent, bytes, &limits) {
+                    None => requirement(row, extent)?,
+                    Some(_) => bytes,
                 };
                 // Padding can take an allocation past its limit.
-                if exceeds.is_none() {
-                    exceeds = exceeded(row.kind, extent, device_bytes, &limits);
-                }
+                let exceeds = exceeded(row.kind, extent, device_bytes, &limits);
                 Ok(PlannedResource {
                     name: row.name,
                     label: row.label,
