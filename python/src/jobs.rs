@@ -1,11 +1,21 @@
 //! `vkem.reconstruct`: a reconstruction from files, the request of `vkem
-//! reconstruct` built from Python's keywords (and `vkem.plan`, its memory
-//! plan) ([`vkem::job::Request`]'s
+//! reconstruct` built from Python's keywords ([`vkem::job::Request`]'s
 //! options, the same names and defaults) and run by the same
-//! [`vkem::job::Reconstructor`], so that it writes what the CLI writes.
+//! [`vkem::job::Reconstructor`], so that it writes what the CLI writes;
+//! and `vkem.plan`, the same request's memory plan.
 
 use super::*;
 use vkem::job::{Reconstructor, Request};
+
+/// The request for `projections` from the keyword options' JSON text;
+/// `what` names the caller in errors.
+fn request_of(projections: PathBuf, options: &str, what: &str) -> PyResult<Request> {
+    let options: serde_json::Map<String, serde_json::Value> = serde_json::from_str(options)
+        .map_err(|e| PyValueError::new_err(format!("{what}: the options: {e}")))?;
+    let mut request = Request::from_options(&options, what).map_err(py_error)?;
+    request.projections = projections;
+    Ok(request)
+}
 
 /// Reconstructs `projections` into `output` as `vkem reconstruct` does;
 /// `options` is the JSON text of the keyword options (the CLI's flag names
@@ -21,10 +31,7 @@ pub(crate) fn reconstruct_file<'py>(
     log: Option<PathBuf>,
     device: Option<String>,
 ) -> PyResult<Bound<'py, PyDict>> {
-    let options: serde_json::Map<String, serde_json::Value> = serde_json::from_str(options)
-        .map_err(|e| PyValueError::new_err(format!("reconstruct(): the options: {e}")))?;
-    let mut request = Request::from_options(&options, "reconstruct()").map_err(py_error)?;
-    request.projections = projections;
+    let mut request = request_of(projections, options, "reconstruct()")?;
     request.output = output;
     request.overwrite = overwrite;
     request.log = log;
@@ -60,10 +67,7 @@ pub(crate) fn plan_file<'py>(
     options: &str,
     device: Option<String>,
 ) -> PyResult<Bound<'py, PyDict>> {
-    let options: serde_json::Map<String, serde_json::Value> = serde_json::from_str(options)
-        .map_err(|e| PyValueError::new_err(format!("plan(): the options: {e}")))?;
-    let mut request = Request::from_options(&options, "plan()").map_err(py_error)?;
-    request.projections = projections;
+    let mut request = request_of(projections, options, "plan()")?;
     request.output = PathBuf::from("-");
     request.plan = true;
     let device = open_device(device)?;

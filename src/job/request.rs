@@ -208,7 +208,7 @@ pub struct Request {
 /// The options the caller of [`Request::from_options`] gives, not the
 /// options object: the input and output (a manifest's scan fields, or
 /// --out-dir), the device, the log (OUTPUT.log.csv) and `overwrite`.
-const CALLER_OWNED: [&str; 8] = [
+const CALLER_OWNED: [&str; 7] = [
     "projections",
     "output",
     "o",
@@ -216,7 +216,6 @@ const CALLER_OWNED: [&str; 8] = [
     "validate",
     "log",
     "overwrite",
-    "plan",
 ];
 
 /// `vkem reconstruct`'s command line around a request, for parsing one.
