@@ -33,11 +33,13 @@ float basis_weight(vec3 q, ivec3 self) {
     return (nearest_texel(q, t) && t == self) ? 1.0 : 0.0;
 #else
     // This point in index units, as forward.comp places it.
+    // (The whole problem's slice: a slab's offset is even on BCC.)
+    int z = self.z + int(g.slice_offset);
 #ifdef LATTICE_CC
-    precise vec3 p = vec3(self);
+    precise vec3 p = vec3(self.xy, z);
 #else
-    float shift = 0.5 * float(self.z & 1);
-    precise vec3 p = vec3(ivec3(self.x, self.y, self.z >> 1)) + shift;
+    float shift = 0.5 * float(z & 1);
+    precise vec3 p = vec3(ivec3(self.x, self.y, z >> 1)) + shift;
 #endif
     precise vec3 d = q - p;
     return kernel_weight(d);

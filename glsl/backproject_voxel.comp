@@ -48,8 +48,10 @@ void main() {
 #endif
     float weight = cell * g.inv_du * g.inv_dv;
     float fb = (x.z - g.v0) * g.inv_dv;
-    int b0 = int(floor(fb));
-    float wb = fb - float(b0);
+    int b_global = int(floor(fb));
+    float wb = fb - float(b_global);
+    // The slab's storage row.
+    int b0 = b_global - int(g.row_offset);
     float acc = 0.0;
     for (uint k = pc.angle_begin; k < pc.angle_end; ++k) {
         vec4 e = angle_table[k];

@@ -24,7 +24,9 @@ void main() {
     // The dispatch covers the angles [angle_begin, angle_end).
     ivec3 id = ivec3(gl_GlobalInvocationID) + ivec3(0, 0, int(pc.angle_begin));
     if (id.x >= int(g.nu) || id.y >= int(g.nz) || id.z >= int(pc.angle_end)) return;
-    float z = g.origin_z + g.spacing * float(id.y);
+    // The slice's height in the whole problem (id.y is the slab's slice).
+    int slice = id.y + int(g.slice_offset);
+    float z = g.origin_z + g.spacing * float(slice);
     ivec2 rows = row_range(z, z);
     int b_lo = rows.x;
     int b_hi = rows.y;
@@ -37,7 +39,7 @@ void main() {
             vec2 uv = sub_ray(centre, 0u, j);
             precise float qz = (uv.y - g.origin_z) * g.inv_spacing;
             precise float r = floor(qz + 0.5);
-            if (int(r) == id.y) m += 1.0;
+            if (int(r) == slice) m += 1.0;
         }
 #ifdef SENSITIVITY
         acc += m;

@@ -52,6 +52,8 @@ void main() {
         float b = pc.background != 0u ? imageLoad(background, t).x : 0.0;
         float c;
         bool skip = pc.skip_zero_rays != 0u && y == 0.0;
+        // Only a slab's own rows count in its sums (every row unsplit).
+        bool mine = owned_row(t.y);
         // Not read where it was not projected.
         float p = skip || n == 0.0 ? 0.0 : imageLoad(model, t).x;
         if (n == 0.0) {
@@ -63,24 +65,30 @@ void main() {
             // every ray comes from the slot's projection total
             // (include/projection_total.glsl), its -b from here.
             c = 0.0;
-            skipped += 1u;
-            ll -= b;
+            if (mine) {
+                skipped += 1u;
+                ll -= b;
+            }
         } else {
             float ybar = n * p + b;
             if (ybar <= MODEL_FLOOR) {
                 c = 0.0;
-                if (y > 0.0) unexplained += 1u; else empty += 1u;
+                if (mine) {
+                    if (y > 0.0) unexplained += 1u; else empty += 1u;
+                }
             } else {
                 c = (n * y) / ybar;
                 if (c > RATIO_CAP) {
                     c = RATIO_CAP;
-                    capped += 1u;
+                    if (mine) capped += 1u;
                 }
                 // In the data's units, divided by the scale:
                 // y (log ybar + log scale) - ybar.
-                ll += (y > 0.0 ? y * (log(ybar) + pc.log_data_scale) : 0.0);
-                if (pc.skip_zero_rays == 0u) ll -= ybar;
-                else ll -= b;
+                if (mine) {
+                    ll += (y > 0.0 ? y * (log(ybar) + pc.log_data_scale) : 0.0);
+                    if (pc.skip_zero_rays == 0u) ll -= ybar;
+                    else ll -= b;
+                }
             }
         }
         imageStore(ratio, t, vec4(c));

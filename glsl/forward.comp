@@ -113,10 +113,11 @@ float interpolate(vec3 q, uint k) {
                     ivec3 c = base + ivec3(x, y, z);
                     precise vec3 p = vec3(c) + shift;
                     precise vec3 d = q - p;
+                    // Its storage texel (the slab's slice; c is global).
 #ifdef LATTICE_CC
-                    ivec3 t = c;
+                    ivec3 t = c - ivec3(0, 0, int(g.slice_offset));
 #else
-                    ivec3 t = ivec3(c.x, c.y, 2 * c.z + odd);
+                    ivec3 t = ivec3(c.x, c.y, 2 * c.z + odd - int(g.slice_offset));
 #endif
                     if (all(greaterThanEqual(t, ivec3(0))) && all(lessThan(t, dims))) {
                         acc += routed(kernel_weight(d) * (projected_value(t) * transmission(t, k)), t);
@@ -142,9 +143,11 @@ float ray_chord_sum(vec4 e, ChordEntry ce, float u, float v, uint k) {
     int k_hi = k_lo;
 #else
     // Slices kz a/2 apart; a cell reaches a/2 from its point along z.
+    // (q2 is the whole problem's; the slices are the slab's.)
     float q2 = 2.0 * (v - g.origin_z) * g.inv_spacing;
-    int k_lo = int(clamp(ceil(q2 - 1.001), 0.0, float(g.nz)));
-    int k_hi = int(clamp(floor(q2 + 1.001), -1.0, float(g.nz) - 1.0));
+    float offset = float(g.slice_offset);
+    int k_lo = int(clamp(ceil(q2 - 1.001) - offset, 0.0, float(g.nz)));
+    int k_hi = int(clamp(floor(q2 + 1.001) - offset, -1.0, float(g.nz) - 1.0));
 #endif
     bool y_major = chord_y_major(e);
     int n_minor = int(y_major ? g.nx : g.ny);

@@ -40,7 +40,7 @@ int slice_of(float v) {
     if (v < g.box_lo_z - g.margin || v > g.box_hi_z + g.margin) return -1;
     precise float qz = (v - g.origin_z) * g.inv_spacing;
     precise float r = floor(qz + 0.5);
-    int k = int(r);
+    int k = int(r) - int(g.slice_offset);
     return (k >= 0 && k < int(g.nz)) ? k : -1;
 }
 
@@ -91,8 +91,8 @@ void main() {
     // skipped for their 0 measurement hold 0 too, as forward.comp's).
     vec2 first = sub_ray(pixel_uv(a, uint(b0)), 0u, 0u);
     vec2 last = sub_ray(pixel_uv(a, uint(b0 + rows - 1)), 0u, g.rays - 1u);
-    int k_first = int(floor((first.y - g.origin_z) * g.inv_spacing + 0.5));
-    int k_last = int(floor((last.y - g.origin_z) * g.inv_spacing + 0.5));
+    int k_first = int(floor((first.y - g.origin_z) * g.inv_spacing + 0.5)) - int(g.slice_offset);
+    int k_last = int(floor((last.y - g.origin_z) * g.inv_spacing + 0.5)) - int(g.slice_offset);
     // Rows that measured 0 need no projection: a block of them is skipped.
     bool measured_row = false;
     for (int rr = 0; rr < rows; ++rr) measured_row = measured_row || !measured_zero(a, uint(b0 + rr), k);

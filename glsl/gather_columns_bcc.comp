@@ -115,9 +115,11 @@ void main() {
                     for (uint j = 0u; j < g.rays; ++j) {
                         float v = sub_ray(centre, i, j).y;
                         // The block's slices within a/2 of the height.
+                        // (q2 is the whole problem's; kz the slab's.)
                         float q2 = 2.0 * (v - g.origin_z) * g.inv_spacing;
-                        int kz_lo = max(live.x, int(clamp(ceil(q2 - 1.001), -1.0, float(g.nz))));
-                        int kz_hi = min(live.y, int(clamp(floor(q2 + 1.001), -1.0, float(g.nz))));
+                        float offset = float(g.slice_offset);
+                        int kz_lo = max(live.x, int(clamp(ceil(q2 - 1.001) - offset, -1.0, float(g.nz))));
+                        int kz_hi = min(live.y, int(clamp(floor(q2 + 1.001) - offset, -1.0, float(g.nz))));
                         for (int kz = kz_lo; kz <= kz_hi; ++kz) {
                             precise float dv = v - texel_position(ivec3(id.xy, kz)).z;
                             float w = chord_bcc_at((kz & 1) == 1 ? po : pe, ce, dv);

@@ -26,6 +26,8 @@ void main() {
     ivec2 xy = ivec2(gl_GlobalInvocationID.xy);
     if (xy.x < int(g.nx) && xy.y < int(g.ny)) {
         for (int z = int(gl_LocalInvocationID.z); z < int(g.nz); z += int(WORKGROUP_Z)) {
+            // A slab's own slices only (src/model/geometry.rs, SamplingConstants).
+            if (!owned_slice(z)) continue;
             ivec3 t = ivec3(xy, z);
             // In the scaled units the estimate is held in (the data scale is a
             // power of two, so the division is exact): the squares stay in

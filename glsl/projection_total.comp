@@ -14,7 +14,8 @@ layout(set = 0, binding = BINDING_SENSITIVITY, r32f) uniform readonly image3D se
 void main() {
     ivec3 t = ivec3(gl_GlobalInvocationID);
     float value = 0.0;
-    if (all(lessThan(t, ivec3(g.nx, g.ny, g.nz)))) {
+    // A slab's own slices only (src/model/geometry.rs, SamplingConstants).
+    if (all(lessThan(t, ivec3(g.nx, g.ny, g.nz))) && owned_slice(t.z)) {
         value = imageLoad(volume, t).x * imageLoad(sensitivity, t).x;
     }
     store_projection_total(pc.slot, value);

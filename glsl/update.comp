@@ -64,6 +64,12 @@ void main() {
         state |= l == 0.0 ? POINT_ZERO : POINT_LIVE;
         imageStore(volume, t, vec4(l));
         projected = l * s;
+        // A slab's other slices (its halo) count in no sum; their live
+        // state still marks the occupancy, which only the slab reads.
+        if (!owned_slice(t.z)) {
+            projected = 0.0;
+            state &= POINT_LIVE;
+        }
     }
     // The zero-ray skip (MLEM): the next slot's correction, of the
     // estimate left here, takes its rays' projections from this total.

@@ -30,7 +30,7 @@ float point_u(vec4 e, vec3 x) {
 int cc_slice(float v) {
     precise float q = (v - g.origin_z) * g.inv_spacing;
     precise float r = floor(q + 0.5);
-    int k = int(r);
+    int k = int(r) - int(g.slice_offset);
     return (k >= 0 && k < int(g.nz)) ? k : -1;
 }
 

@@ -29,7 +29,9 @@ BccHeight bcc_height(float qz) {
     precise float ddz = (qz - oz) - 0.5;
     precise float even_z2 = dez * dez;
     precise float odd_z2 = ddz * ddz;
-    return BccHeight(even_z2, odd_z2, 2 * int(ez), 2 * int(oz) + 1);
+    // Storage slices of the slab (its offset is even: parity is kept).
+    int offset = int(g.slice_offset);
+    return BccHeight(even_z2, odd_z2, 2 * int(ez) - offset, 2 * int(oz) + 1 - offset);
 }
 
 // The nearest BCC point of in-plane index coordinates qxy at height h:
@@ -57,7 +59,7 @@ bool texel_stored(ivec3 t) {
 bool nearest_texel(vec3 q, out ivec3 t) {
 #ifdef LATTICE_CC
     precise vec3 r = floor(q + 0.5);
-    t = ivec3(r);
+    t = ivec3(r) - ivec3(0, 0, int(g.slice_offset));
 #else
     t = nearest_bcc_at(q.xy, bcc_height(q.z));
 #endif
@@ -67,11 +69,13 @@ bool nearest_texel(vec3 q, out ivec3 t) {
 // World position of a stored texel: conservative footprints, and the
 // chord model's cell centres (chord::texel_position_f32 on the CPU).
 vec3 texel_position(ivec3 t) {
+    // The whole problem's slice (a slab's offset is even on BCC).
+    int z = t.z + int(g.slice_offset);
 #ifdef LATTICE_CC
-    precise vec3 d = vec3(t);
+    precise vec3 d = vec3(t.xy, z);
 #else
-    precise float odd = float(t.z & 1) * 0.5;
-    precise vec3 d = vec3(float(t.x) + odd, float(t.y) + odd, float(t.z) * 0.5);
+    precise float odd = float(z & 1) * 0.5;
+    precise vec3 d = vec3(float(t.x) + odd, float(t.y) + odd, float(z) * 0.5);
 #endif
     precise vec3 x = vec3(g.origin_x, g.origin_y, g.origin_z) + g.spacing * d;
     return x;

@@ -49,11 +49,12 @@ bool empty_slices(int lo, int hi) {
 // slices a/2 apart), each grown by one slice against rounding.
 ivec2 ray_slices(float v) {
     float q = (v - g.origin_z) * g.inv_spacing;
+    int offset = int(g.slice_offset);
 #ifdef LATTICE_CC
-    int k = int(floor(q + 0.5));
+    int k = int(floor(q + 0.5)) - offset;
     return ivec2(k - 1, k + 1);
 #else
-    return ivec2(int(floor(2.0 * q - 2.0)), int(ceil(2.0 * q + 2.0)));
+    return ivec2(int(floor(2.0 * q - 2.0)) - offset, int(ceil(2.0 * q + 2.0)) - offset);
 #endif
 }
 

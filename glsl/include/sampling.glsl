@@ -16,7 +16,21 @@ layout(std140, set = 0, binding = BINDING_SAMPLING_CONSTANTS) uniform SamplingCo
     float origin_x, origin_y, origin_z, inv_spacing;
     float box_lo_x, box_lo_y, box_lo_z, sub_du;
     float box_hi_x, box_hi_y, box_hi_z, sub_dv;
+    // A slab's place in the whole problem (0 for the whole problem): every
+    // position comes from global indices, every storage index is the
+    // slab's own (src/model/geometry.rs, SamplingConstants).
+    uint row_offset, slice_offset, owned_row_lo, owned_row_hi;
+    uint owned_slice_lo, owned_slice_hi, slab_pad0, slab_pad1;
 } g;
+
+// Whether the slab's own rows hold detector row b, and its own slices
+// storage slice k (storage indices): only theirs count in the sums.
+bool owned_row(int b) {
+    return b >= int(g.owned_row_lo) && b < int(g.owned_row_hi);
+}
+bool owned_slice(int k) {
+    return k >= int(g.owned_slice_lo) && k < int(g.owned_slice_hi);
+}
 
 // Per angle: (cos, sin, cell half-extent along e_u, along e_d).
 layout(std430, set = 0, binding = BINDING_ANGLE_TABLE) readonly buffer AngleTable {
@@ -26,7 +40,7 @@ layout(std430, set = 0, binding = BINDING_ANGLE_TABLE) readonly buffer AngleTabl
 // Detector coordinates of pixel (a, b).
 vec2 pixel_uv(uint a, uint b) {
     precise float u = float(a) * g.du + g.u0;
-    precise float v = float(b) * g.dv + g.v0;
+    precise float v = float(b + g.row_offset) * g.dv + g.v0;
     return vec2(u, v);
 }
 
@@ -88,13 +102,14 @@ bool ray_sample_range(vec4 e, float u, float v, out uint lo, out uint hi) {
     return true;
 }
 
-// The detector rows [x, y] whose sub-rays can meet a cell (half-extent
-// cell_half_v along z, grown by the margin) centred at a height in
-// [z_lo, z_hi]; sub-rays reach half a pixel from the pixel centre.
+// The detector rows [x, y] (storage indices) whose sub-rays can meet a
+// cell (half-extent cell_half_v along z, grown by the margin) centred at a
+// height in [z_lo, z_hi]; sub-rays reach half a pixel from the pixel centre.
 ivec2 row_range(float z_lo, float z_hi) {
     float reach = g.cell_half_v + g.margin + (g.rays > 1u ? 0.5 * g.dv : 0.0);
-    return ivec2(max(0, int(ceil((z_lo - reach - g.v0) * g.inv_dv))),
-                 min(int(g.nv) - 1, int(floor((z_hi + reach - g.v0) * g.inv_dv))));
+    int offset = int(g.row_offset);
+    return ivec2(max(0, int(ceil((z_lo - reach - g.v0) * g.inv_dv)) - offset),
+                 min(int(g.nv) - 1, int(floor((z_hi + reach - g.v0) * g.inv_dv)) - offset));
 }
 
 // The pixel columns [x, y] and ray samples [z, w] that can meet a cell

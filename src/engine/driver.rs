@@ -117,9 +117,56 @@ pub fn check_start(lattice: &crate::model::lattice::Lattice, start: &[f32]) -> R
     Ok(largest)
 }
 
+/// The count-matched start `sum(y - b) / sum(n p)` over the measured rays
+/// (n > 0) from the projection `p = A 1`.
+pub(super) fn count_matched(
+    projected: &[f32],
+    measured: &[f32],
+    factors: Option<&[f32]>,
+    background: Option<&[f32]>,
+) -> Result<f32> {
+    let n = |i: usize| factors.map_or(1.0, |n| f64::from(n[i]));
+    let b = |i: usize| background.map_or(0.0, |b| f64::from(b[i]));
+    let model: f64 = projected
+        .iter()
+        .enumerate()
+        .map(|(i, &v)| n(i) * f64::from(v))
+        .sum();
+    let counts: f64 = measured
+        .iter()
+        .enumerate()
+        .filter(|&(i, _)| n(i) > 0.0)
+        .map(|(i, &v)| f64::from(v) - b(i))
+        .sum();
+    ensure!(
+        model > 0.0,
+        "no ray meets the lattice: the geometry sees nothing to reconstruct"
+    );
+    ensure!(
+        counts > 0.0,
+        "the measured projections are all zero (or no more than the background): no \
+         count-matched start exists"
+    );
+    Ok((counts / model) as f32)
+}
+
+/// Checks that a start whose largest value is `largest` stays in f32's
+/// safe range once divided by the data's power-of-two `scale`.
+pub(super) fn check_start_scale(largest: f32, scale: f32) -> Result<()> {
+    let ratio = largest / scale;
+    ensure!(
+        (2f32.powi(-60)..=2f32.powi(60)).contains(&ratio),
+        "the start's largest value {largest} is {ratio:.1e} times the mean of the data \
+         ({scale:.3e}), beyond the range 2^-60 to 2^60 that keeps f32 safe; MLEM's iterates \
+         do not depend on the start's scale, so choose one near the data's (or the \
+         count-matched start, `--initial matched`)"
+    );
+    Ok(())
+}
+
 /// Checks a projection-shaped term of the data model (DESIGN section 12):
 /// `n_data` finite, non-negative values.
-fn check_term(values: &[f32], n_data: usize, what: &str) -> Result<()> {
+pub(super) fn check_term(values: &[f32], n_data: usize, what: &str) -> Result<()> {
     ensure!(
         values.len() == n_data,
         "{what}: {} values, the projections {n_data}",
@@ -241,29 +288,12 @@ impl Engine {
     pub fn count_matched_start(&mut self, measured: &[f32]) -> Result<f32> {
         let ones = vec![1.0f32; self.sampling.lattice.len()];
         let projected = self.forward(&ones)?;
-        let n = |i: usize| self.ray_factors.as_ref().map_or(1.0, |n| f64::from(n[i]));
-        let b = |i: usize| self.background.as_ref().map_or(0.0, |b| f64::from(b[i]));
-        let model: f64 = projected
-            .iter()
-            .enumerate()
-            .map(|(i, &v)| n(i) * f64::from(v))
-            .sum();
-        let counts: f64 = measured
-            .iter()
-            .enumerate()
-            .filter(|&(i, _)| n(i) > 0.0)
-            .map(|(i, &v)| f64::from(v) - b(i))
-            .sum();
-        ensure!(
-            model > 0.0,
-            "no ray meets the lattice: the geometry sees nothing to reconstruct"
-        );
-        ensure!(
-            counts > 0.0,
-            "the measured projections are all zero (or no more than the background): no \
-             count-matched start exists"
-        );
-        Ok((counts / model) as f32)
+        count_matched(
+            &projected,
+            measured,
+            self.ray_factors.as_deref(),
+            self.background.as_deref(),
+        )
     }
 
     /// MLEM from the constant start `settings.initial`; `progress(done,
@@ -397,14 +427,7 @@ impl Engine {
         } else {
             1.0
         };
-        let ratio = largest / scale;
-        ensure!(
-            (2f32.powi(-60)..=2f32.powi(60)).contains(&ratio),
-            "the start's largest value {largest} is {ratio:.1e} times the mean of the data \
-             ({scale:.3e}), beyond the range 2^-60 to 2^60 that keeps f32 safe; MLEM's iterates \
-             do not depend on the start's scale, so choose one near the data's (or the \
-             count-matched start, `--initial matched`)"
-        );
+        check_start_scale(largest, scale)?;
         let scaled: Vec<f32> = measured.iter().map(|&v| v / scale).collect();
         self.upload(Resource::Measured, &scaled)?;
         ensure!(
@@ -585,7 +608,7 @@ impl Engine {
 
     /// Log-likelihood, safety counts, zero points (after the update) and
     /// skipped rays of the first `slots` slots.
-    fn read_statistics(&mut self, slots: u32) -> Result<SlotStatistics> {
+    pub(super) fn read_statistics(&mut self, slots: u32) -> Result<SlotStatistics> {
         let partials = self.download(Resource::LogLikelihood)?;
         let totals = self.download(Resource::ProjectionTotals)?;
         let counters: Vec<u32> = self.download_as(Resource::Counters)?;
@@ -626,14 +649,14 @@ impl Engine {
 
 /// What the statistics slots of a submit hold, one entry per slot
 /// (glsl/include/pass_constants.glsl's counters).
-struct SlotStatistics {
-    log_likelihood: Vec<f64>,
-    counts: Vec<SafetyCounts>,
+pub(super) struct SlotStatistics {
+    pub(super) log_likelihood: Vec<f64>,
+    pub(super) counts: Vec<SafetyCounts>,
     /// Lattice points the update left at 0.
-    zero_points: Vec<u64>,
+    pub(super) zero_points: Vec<u64>,
     /// Rays that measured 0, neither corrected nor (unless their
     /// opposite partner measured more) projected.
-    skipped_rays: Vec<u64>,
+    pub(super) skipped_rays: Vec<u64>,
 }
 
 /// The records of the `n` sub-iterations from `first` of one submit, from

@@ -26,6 +26,7 @@ pub mod probe;
 pub mod recording;
 pub mod resources;
 pub mod shaders;
+pub mod slabs;
 pub mod table;
 mod transfer;
 
@@ -34,6 +35,7 @@ pub use pipelines::PairKey;
 pub use plan::MemoryPlan;
 pub use recording::{Op, Pass};
 pub use resources::Resource;
+pub use slabs::{SlabEngine, SlabSplit, SlabWindow};
 pub use transfer::slice_bounds;
 
 use crate::model::geometry::Sampling;

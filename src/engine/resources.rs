@@ -318,6 +318,14 @@ impl Resources {
         }
     }
 
+    /// A host-data buffer, to rewrite between submits (a slab's constants).
+    pub(crate) fn host_buffer_mut(&mut self, r: Resource) -> Option<&mut Buffer> {
+        match &mut self.items[r as usize] {
+            Allocation::Buffer(b) if r.is_host_data() => Some(b),
+            _ => None,
+        }
+    }
+
     /// The resource's size in 4-byte values.
     pub(crate) fn len(&self, r: Resource) -> usize {
         match &self.items[r as usize] {

@@ -180,6 +180,25 @@ pub struct SamplingConstants {
     pub box_hi_z: f32,
     /// Sub-ray pitch along v, dv / r.
     pub sub_dv: f32,
+
+    /// A slab (src/engine/slabs.rs): the whole problem's detector row and
+    /// storage slice of the engine's row 0 and slice 0. Every position is
+    /// computed from these global indices, so that a slab's f32 values are
+    /// the whole problem's to the bit; storage indices are the slab's own
+    /// (0 for the whole problem).
+    pub row_offset: u32,
+    pub slice_offset: u32,
+    /// The slab's own rows `[owned_row_lo, owned_row_hi)` and storage
+    /// slices `[owned_slice_lo, owned_slice_hi)`, in its storage indices:
+    /// only theirs count in the log-likelihood, the projection total, the
+    /// safety counts and the figures of merit (every row and slice for the
+    /// whole problem).
+    pub owned_row_lo: u32,
+    pub owned_row_hi: u32,
+    pub owned_slice_lo: u32,
+    pub owned_slice_hi: u32,
+    pub slab_pad0: u32,
+    pub slab_pad1: u32,
 }
 
 /// A geometry, a lattice and a step: everything that places ray samples.
@@ -345,6 +364,14 @@ impl Sampling {
             rays: 1,
             sub_du: f(du),
             sub_dv: f(dv),
+            row_offset: 0,
+            slice_offset: 0,
+            owned_row_lo: 0,
+            owned_row_hi: geometry.nv,
+            owned_slice_lo: 0,
+            owned_slice_hi: lattice.dims[2],
+            slab_pad0: 0,
+            slab_pad1: 0,
         };
         Ok(Sampling {
             geometry,

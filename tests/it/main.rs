@@ -30,6 +30,7 @@ mod psf;
 mod reference_agreement;
 mod roofline;
 mod skips;
+mod slabs;
 mod stability;
 mod stress;
 mod validation;

@@ -1,0 +1,856 @@
+//! Problems past one device's memory or limits, split into z-slabs and
+//! streamed through one engine (DESIGN section 13).
+//!
+//! With the rotation axis along z every ray lies in a plane z = v, so a
+//! detector row meets only the storage slices near its height, and a
+//! lattice point only the rows near its own. A slab owns a run of storage
+//! slices; its window holds those slices and the detector rows whose rays
+//! can meet them, grown by the slices those rows can meet (the halo). One
+//! sub-iteration of a slab uploads the window's estimate, data and
+//! sensitivity, projects, corrects, gathers and updates, and keeps only
+//! the owned slices of the result: every owned point gathers from every
+//! row that can see it, and every such row was projected from every slice
+//! it can meet, so the result is the whole problem's to the bit (the
+//! shaders compute every position from global indices, SamplingConstants'
+//! offsets). What the window's halo slices come to is discarded; the host
+//! holds the estimate between sub-iterations (the Jacobi form of MLEM and
+//! OSEM, which update every point from the same estimate).
+//!
+//! The log-likelihood, the projection total and the safety counts are the
+//! one place slabs meet: each slab counts its own rows (a partition of the
+//! detector's) and its own slices, and the host adds the slabs' shares.
+//! The counts are the whole problem's exactly; the log-likelihood is
+//! summed in another order (equal to rounding).
+//!
+//! Not split: the PSF and the collimator response (their halos are not
+//! built yet), and the prefiltered kernels, whose interpolation prefilter
+//! solves along every z line of the whole lattice (no finite halo holds
+//! it exactly).
+
+use super::driver::{check_start, check_start_scale, check_term, MlemResult, MlemSettings};
+use super::driver::{LikelihoodSchedule, ReconstructionWall, SlotStatistics};
+use super::recording::{osem_ops, Recorded};
+use super::{Engine, EngineOptions, MemoryPlan, Resource, Sensitivities};
+use crate::mlem::{data_scale, CorrectionPolicy, Figures, IterationRecord, SafetyCounts};
+use crate::model::geometry::{Sampling, SamplingConstants};
+use crate::model::lattice::LatticeKind;
+use crate::vk::Device;
+use anyhow::{bail, ensure, Context, Result};
+use std::ops::Range;
+use std::sync::Arc;
+use std::time::Instant;
+
+/// One slab's place in the whole problem (global indices).
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct SlabWindow {
+    /// The detector rows the engine holds while it works on this slab.
+    pub rows: Range<u32>,
+    /// The storage slices it holds.
+    pub slices: Range<u32>,
+    /// The rows whose log-likelihood terms and counts are this slab's
+    /// (the slabs' own rows partition the detector's).
+    pub owned_rows: Range<u32>,
+    /// The slices whose values this slab computes (the slabs' own slices
+    /// partition the lattice's).
+    pub owned_slices: Range<u32>,
+}
+
+/// A problem's split into slabs: every window has the same number of rows
+/// and slices, so that one engine serves them all.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct SlabSplit {
+    pub windows: Vec<SlabWindow>,
+    /// Rows per window.
+    pub rows: u32,
+    /// Storage slices per window.
+    pub slices: u32,
+}
+
+/// The window engine's options: the figures of merit are the host's.
+fn window_options(options: &EngineOptions) -> EngineOptions {
+    EngineOptions {
+        figures_of_merit: false,
+        ..*options
+    }
+}
+
+/// Why a problem cannot be split (None: it can), for the error.
+pub fn unsplittable(sampling: &Sampling, options: &EngineOptions) -> Option<&'static str> {
+    if options.psf.is_some() {
+        Some("the PSF (its halo is not built yet)")
+    } else if options.collimator.is_some() {
+        Some("the collimator response (its halo is not built yet)")
+    } else if sampling.kernel.prefiltered() {
+        Some(
+            "a prefiltered kernel (its interpolation prefilter solves along every z line of \
+             the whole lattice, which no finite halo holds exactly)",
+        )
+    } else {
+        None
+    }
+}
+
+impl SlabSplit {
+    /// `slabs` slabs of (nearly) equal owned slices (even counts on BCC,
+    /// whose slab offsets must keep the sub-lattices' parity), each with
+    /// the rows that can see its slices and the slices those rows can meet.
+    pub fn new(sampling: &Sampling, slabs: u32) -> Result<SlabSplit> {
+        let c = &sampling.constants;
+        let (nv, nz) = (c.nv, c.nz);
+        let bcc = sampling.lattice.kind == LatticeKind::Bcc;
+        // Slices are split in units of one (CC) or two (BCC) slices.
+        let unit = if bcc { 2 } else { 1 };
+        let units = nz.div_ceil(unit);
+        ensure!(
+            (1..=units).contains(&slabs),
+            "{slabs} slabs for a lattice of {nz} storage slices: give 1 to {units}{}",
+            if bcc {
+                " (BCC slabs own pairs of slices)"
+            } else {
+                ""
+            }
+        );
+        let a = f64::from(c.spacing);
+        let pitch = if bcc { 0.5 * a } else { a };
+        let (dv, v0, z0) = (f64::from(c.dv), f64::from(c.v0), f64::from(c.origin_z));
+        // How far from a slice's height a row's rays can reach it (and a
+        // row's slices from its height): the basis function's half-extent
+        // along z (the cell's, or the kernel's), the margin and sub-rays'
+        // half pixel, as the shaders' row_range; the bounds below take a
+        // row and a slice more against rounding (a wider halo costs time,
+        // never a bit).
+        let reach = f64::from(c.cell_half_v) + f64::from(c.margin) + 0.5 * dv;
+        let z = |k: u32| z0 + f64::from(k) * pitch;
+        let v = |b: u32| v0 + f64::from(b) * dv;
+        let clamp = |x: f64, n: u32| x.clamp(0.0, f64::from(n)) as u32;
+        let bounds: Vec<u32> = (0..=slabs)
+            .map(|j| ((u64::from(j) * u64::from(units) / u64::from(slabs)) as u32 * unit).min(nz))
+            .collect();
+        let mut needs = Vec::with_capacity(slabs as usize);
+        for j in 0..slabs as usize {
+            let owned = bounds[j]..bounds[j + 1];
+            let first = j == 0;
+            let last = j + 1 == slabs as usize;
+            // The rows that can see the owned slices; the first and last
+            // slabs also take the rows below and above the lattice.
+            let lo = if first {
+                0
+            } else {
+                clamp(((z(owned.start) - reach - v0) / dv).ceil() - 1.0, nv)
+            };
+            let hi = if last {
+                nv
+            } else {
+                clamp(((z(owned.end - 1) + reach - v0) / dv).floor() + 2.0, nv)
+            };
+            let rows = lo..hi.max(lo);
+            // The slices those rows can meet, and the owned ones.
+            let slices = if rows.is_empty() {
+                owned.clone()
+            } else {
+                let lo = clamp(((v(rows.start) - reach - z0) / pitch).floor() - 1.0, nz);
+                let hi = clamp(((v(rows.end - 1) + reach - z0) / pitch).ceil() + 2.0, nz);
+                lo.min(owned.start)..hi.max(owned.end)
+            };
+            needs.push((owned, rows, slices));
+        }
+        let rows = needs
+            .iter()
+            .map(|n| n.1.len() as u32)
+            .max()
+            .unwrap_or(0)
+            .max(1);
+        // On BCC one slice more, of nz's parity, so that every window can
+        // start at an even slice and still hold what it needs.
+        let most = needs.iter().map(|n| n.2.len() as u32).max().unwrap_or(1);
+        let slices = if bcc {
+            (most + 1 + ((most + 1) ^ nz) % 2).min(nz)
+        } else {
+            most
+        };
+        let mut windows = Vec::with_capacity(needs.len());
+        let mut row_end = 0;
+        for (j, (owned, need_rows, need_slices)) in needs.iter().enumerate() {
+            let row_start = need_rows.start.min(nv - rows);
+            let mut slice_start = need_slices.start.min(nz - slices);
+            if bcc {
+                slice_start &= !1;
+            }
+            // The slab's own rows: from where the last slab's ended to
+            // where the next slab's rows begin, all among the rows it
+            // projects from every slice they meet.
+            let own_start = row_end;
+            let own_end = match needs.get(j + 1) {
+                Some(next) => next.1.start.max(own_start),
+                None => nv,
+            };
+            ensure!(
+                own_start == own_end || (need_rows.start <= own_start && own_end <= need_rows.end),
+                "slab {j}: its own rows {own_start}..{own_end} are not among the rows it \
+                 projects, {need_rows:?} (internal)"
+            );
+            row_end = own_end;
+            windows.push(SlabWindow {
+                rows: row_start..row_start + rows,
+                slices: slice_start..slice_start + slices,
+                owned_rows: own_start..own_end,
+                owned_slices: owned.clone(),
+            });
+        }
+        let split = SlabSplit {
+            windows,
+            rows,
+            slices,
+        };
+        split.check(nv, nz, bcc)?;
+        Ok(split)
+    }
+
+    /// The split's invariants: windows inside the problem and holding
+    /// what they own, owned rows and slices partitions, BCC offsets even.
+    fn check(&self, nv: u32, nz: u32, bcc: bool) -> Result<()> {
+        let mut row = 0;
+        let mut slice = 0;
+        for (j, w) in self.windows.iter().enumerate() {
+            let inside = |r: &Range<u32>, o: &Range<u32>| {
+                o.is_empty() || (r.start <= o.start && o.end <= r.end)
+            };
+            ensure!(
+                w.rows.end <= nv
+                    && w.slices.end <= nz
+                    && inside(&w.rows, &w.owned_rows)
+                    && inside(&w.slices, &w.owned_slices)
+                    && w.owned_rows.start == row
+                    && w.owned_slices.start == slice
+                    && (!bcc || w.slices.start % 2 == 0),
+                "slab {j} of {}: window {w:?} breaks the split (internal)",
+                self.windows.len()
+            );
+            row = w.owned_rows.end;
+            slice = w.owned_slices.end;
+        }
+        ensure!(
+            row == nv && slice == nz,
+            "the slabs own rows 0..{row} of {nv} and slices 0..{slice} of {nz} (internal)"
+        );
+        Ok(())
+    }
+
+    /// The problem one window holds: the whole problem's constants, with
+    /// the window's rows, slices, offsets and own parts.
+    pub fn window_sampling(&self, whole: &Sampling, w: &SlabWindow) -> Sampling {
+        let mut s = whole.clone();
+        s.geometry.nv = self.rows;
+        s.lattice.dims[2] = self.slices;
+        let pitch = match whole.lattice.kind {
+            LatticeKind::Cc => whole.lattice.spacing,
+            LatticeKind::Bcc => 0.5 * whole.lattice.spacing,
+        };
+        s.lattice.origin[2] += pitch * f64::from(w.slices.start);
+        s.geometry.center_offset[1] += whole.geometry.pixel_size[1]
+            * (f64::from(w.rows.start)
+                + 0.5 * (f64::from(self.rows) - f64::from(whole.geometry.nv)));
+        s.constants.nv = self.rows;
+        s.constants.nz = self.slices;
+        place(&mut s.constants, w);
+        s
+    }
+}
+
+/// A window's offsets and own parts in the constants of its engine.
+fn place(c: &mut SamplingConstants, w: &SlabWindow) {
+    c.row_offset = w.rows.start;
+    c.slice_offset = w.slices.start;
+    c.owned_row_lo = w.owned_rows.start - w.rows.start;
+    c.owned_row_hi = w.owned_rows.end - w.rows.start;
+    c.owned_slice_lo = w.owned_slices.start - w.slices.start;
+    c.owned_slice_hi = w.owned_slices.end - w.slices.start;
+}
+
+/// The rows `rows` of every view of projections `[M][Nv][Nu]`.
+fn rows_of(values: &[f32], nu: u32, nv: u32, rows: &Range<u32>) -> Vec<f32> {
+    let (nu, nv) = (nu as usize, nv as usize);
+    let (lo, hi) = (rows.start as usize, rows.end as usize);
+    values
+        .chunks_exact(nu * nv)
+        .flat_map(|view| &view[lo * nu..hi * nu])
+        .copied()
+        .collect()
+}
+
+/// The storage slices `slices` of a volume (x fastest, then y, then z).
+fn slices_of<'a>(values: &'a [f32], plane: usize, slices: &Range<u32>) -> &'a [f32] {
+    &values[slices.start as usize * plane..slices.end as usize * plane]
+}
+
+/// Copies a window's own rows (of `window_rows` per view, the window
+/// starting at row `start`) into the whole projections.
+fn put_rows(whole: &mut [f32], window: &[f32], nu: u32, nv: u32, w: &SlabWindow, rows: u32) {
+    let (nu, nv, rows) = (nu as usize, nv as usize, rows as usize);
+    let (lo, hi) = (w.owned_rows.start as usize, w.owned_rows.end as usize);
+    let at = w.rows.start as usize;
+    for (dst, src) in whole
+        .chunks_exact_mut(nu * nv)
+        .zip(window.chunks_exact(nu * rows))
+    {
+        dst[lo * nu..hi * nu].copy_from_slice(&src[(lo - at) * nu..(hi - at) * nu]);
+    }
+}
+
+/// Copies a window's own slices into the whole volume.
+fn put_slices(whole: &mut [f32], window: &[f32], plane: usize, w: &SlabWindow) {
+    let (lo, hi) = (w.owned_slices.start as usize, w.owned_slices.end as usize);
+    let at = w.slices.start as usize;
+    whole[lo * plane..hi * plane].copy_from_slice(&window[(lo - at) * plane..(hi - at) * plane]);
+}
+
+impl Engine {
+    /// Moves an engine built for a window's problem
+    /// ([`SlabSplit::window_sampling`]) to window `w` of the same split:
+    /// its constants only (the images' contents are the caller's).
+    fn set_window(&mut self, split: &SlabSplit, w: &SlabWindow) -> Result<()> {
+        let c = &mut self.sampling.constants;
+        ensure!(
+            c.nv == split.rows && c.nz == split.slices,
+            "an engine of {} rows and {} slices for windows of {} and {} (internal)",
+            c.nv,
+            c.nz,
+            split.rows,
+            split.slices
+        );
+        place(c, w);
+        let bytes = bytemuck::bytes_of(&self.sampling.constants).to_vec();
+        self.resources
+            .host_buffer_mut(Resource::SamplingConstants)
+            .context("the sampling constants are not a host buffer (internal)")?
+            .write(&bytes)
+    }
+}
+
+/// The data terms of a reconstruction, whole (acquisition order).
+#[derive(Default)]
+struct Terms {
+    factors: Option<Vec<f32>>,
+    background: Option<Vec<f32>>,
+    attenuation: Option<Vec<f32>>,
+}
+
+/// One problem reconstructed slab by slab through one engine: the whole
+/// problem's results, with the device memory of one window.
+pub struct SlabEngine {
+    whole: Sampling,
+    split: SlabSplit,
+    engine: Engine,
+    options: EngineOptions,
+    terms: Terms,
+    /// Each window's sensitivities (computed once per geometry and terms).
+    sensitivities: Option<Vec<Sensitivities>>,
+    /// The ground truth and homogeneous region of the figures of merit.
+    truth: Option<(Vec<f32>, Option<Vec<f32>>)>,
+}
+
+impl SlabEngine {
+    /// An engine for the windows of `slabs` slabs of the problem.
+    pub fn new(
+        device: &Arc<Device>,
+        sampling: Sampling,
+        options: EngineOptions,
+        slabs: u32,
+    ) -> Result<SlabEngine> {
+        if let Some(what) = unsplittable(&sampling, &options) {
+            bail!("the problem cannot be split into slabs with {what}");
+        }
+        let split = SlabSplit::new(&sampling, slabs)?;
+        let first = split.window_sampling(&sampling, &split.windows[0]);
+        let engine = Engine::with_options(device, first, window_options(&options))?;
+        Ok(SlabEngine {
+            whole: sampling,
+            split,
+            engine,
+            options,
+            terms: Terms::default(),
+            sensitivities: None,
+            truth: None,
+        })
+    }
+
+    /// The memory plan of one window's engine (what the split needs on
+    /// the device).
+    pub fn plan(
+        device: &Arc<Device>,
+        sampling: &Sampling,
+        options: &EngineOptions,
+        slabs: u32,
+    ) -> Result<(SlabSplit, MemoryPlan)> {
+        if let Some(what) = unsplittable(sampling, options) {
+            bail!("the problem cannot be split into slabs with {what}");
+        }
+        let split = SlabSplit::new(sampling, slabs)?;
+        let first = split.window_sampling(sampling, &split.windows[0]);
+        let plan = Engine::plan(device, &first, &window_options(options), None)?;
+        Ok((split, plan))
+    }
+
+    /// The fewest slabs whose window fits the device and the options'
+    /// budget, with its split and plan; an error naming what does not fit
+    /// where even the thinnest slabs do not.
+    pub fn fewest_slabs(
+        device: &Arc<Device>,
+        sampling: &Sampling,
+        options: &EngineOptions,
+    ) -> Result<(SlabSplit, MemoryPlan)> {
+        if let Some(what) = unsplittable(sampling, options) {
+            bail!("the problem cannot be split into slabs with {what}");
+        }
+        let unit = match sampling.lattice.kind {
+            LatticeKind::Cc => 1,
+            LatticeKind::Bcc => 2,
+        };
+        let most = sampling.lattice.dims[2].div_ceil(unit);
+        // More slabs make thinner windows, down to the halo alone.
+        let mut n = 1;
+        loop {
+            let (split, plan) = Self::plan(device, sampling, options, n)?;
+            if plan.fits() {
+                return Ok((split, plan));
+            }
+            if n == most {
+                let refusal = plan.check().err().context("the plan does not fit")?;
+                return Err(refusal.context(format!(
+                    "even {most} slabs (the thinnest, {} slices and {} rows a window) do not \
+                     fit the device",
+                    split.slices, split.rows
+                )));
+            }
+            n = (n + 1).max(n * 5 / 4).min(most);
+        }
+    }
+
+    /// The split.
+    pub fn split(&self) -> &SlabSplit {
+        &self.split
+    }
+
+    /// The window engine's planned device memory.
+    pub fn planned_device_bytes(&self) -> u64 {
+        self.engine.planned_device_bytes()
+    }
+
+    /// The whole problem.
+    pub fn sampling(&self) -> &Sampling {
+        &self.whole
+    }
+
+    fn plane(&self) -> usize {
+        (self.whole.lattice.dims[0] * self.whole.lattice.dims[1]) as usize
+    }
+
+    fn n_data(&self) -> usize {
+        self.whole.geometry.pixels_per_view() * self.whole.geometry.angles.len()
+    }
+
+    /// As [`Engine::set_ray_factors`], for the whole problem.
+    pub fn set_ray_factors(&mut self, factors: &[f32]) -> Result<()> {
+        ensure!(
+            self.options.ray_factors,
+            "this engine was built without ray factors (EngineOptions::ray_factors)"
+        );
+        check_term(factors, self.n_data(), "ray factors")?;
+        ensure!(
+            factors.iter().any(|&v| v > 0.0),
+            "ray factors: every factor is 0, so no ray is measured"
+        );
+        self.terms.factors = Some(factors.to_vec());
+        self.sensitivities = None;
+        Ok(())
+    }
+
+    /// As [`Engine::set_background`], for the whole problem.
+    pub fn set_background(&mut self, background: &[f32]) -> Result<()> {
+        ensure!(
+            self.options.background,
+            "this engine was built without a background (EngineOptions::background)"
+        );
+        check_term(background, self.n_data(), "background")?;
+        self.terms.background = Some(background.to_vec());
+        Ok(())
+    }
+
+    /// As [`Engine::set_attenuation`], for the whole problem.
+    pub fn set_attenuation(&mut self, mu: &[f32]) -> Result<()> {
+        ensure!(
+            self.options.attenuation,
+            "this engine was built without attenuation (EngineOptions::attenuation)"
+        );
+        let points = self.whole.lattice.len();
+        ensure!(
+            mu.len() == points,
+            "attenuation map: {} values, the lattice {points}",
+            mu.len()
+        );
+        crate::io::check_non_negative("attenuation map", mu)?;
+        self.terms.attenuation = Some(mu.to_vec());
+        self.sensitivities = None;
+        Ok(())
+    }
+
+    /// Moves the engine to window `j` with its ray factors and
+    /// attenuation (whose transmission table it computes).
+    fn enter(&mut self, j: usize) -> Result<()> {
+        let w = self.split.windows[j].clone();
+        self.engine.set_window(&self.split, &w)?;
+        let (nu, nv) = (self.whole.geometry.nu, self.whole.geometry.nv);
+        if let Some(n) = &self.terms.factors {
+            let window = rows_of(n, nu, nv, &w.rows);
+            self.engine.upload(Resource::RayFactors, &window)?;
+            self.engine.ray_factors = Some(window);
+        }
+        if let Some(mu) = &self.terms.attenuation {
+            let window = slices_of(mu, self.plane(), &w.slices).to_vec();
+            self.engine.upload(Resource::Attenuation, &window)?;
+            let ops = self.engine.dispatches.transmission_ops();
+            self.engine.run(&ops, "transmission table")?;
+        }
+        Ok(())
+    }
+
+    /// Computes every window's sensitivities where they are not yet.
+    pub fn prepare_sensitivities(&mut self) -> Result<()> {
+        if self.sensitivities.is_some() {
+            return Ok(());
+        }
+        let mut all = Vec::with_capacity(self.split.windows.len());
+        for j in 0..self.split.windows.len() {
+            self.enter(j)?;
+            self.engine.sensitivity_ready = false;
+            self.engine.subset_stack_ready = false;
+            self.engine.whole_sensitivity = None;
+            all.push(self.engine.sensitivities()?);
+        }
+        self.sensitivities = Some(all);
+        Ok(())
+    }
+
+    /// The whole sensitivity `s = A^T n`, from the windows' own slices.
+    pub fn sensitivity(&mut self) -> Result<Vec<f32>> {
+        self.prepare_sensitivities()?;
+        let plane = self.plane();
+        let mut whole = vec![0.0; self.whole.lattice.len()];
+        let all = self.sensitivities.as_ref().expect("prepared above");
+        for (w, s) in self.split.windows.iter().zip(all) {
+            put_slices(&mut whole, &s.whole, plane, w);
+        }
+        Ok(whole)
+    }
+
+    /// `p = A l` for a whole volume, window by window.
+    pub fn forward(&mut self, volume: &[f32]) -> Result<Vec<f32>> {
+        ensure!(
+            volume.len() == self.whole.lattice.len(),
+            "a volume of {} values for a lattice of {}",
+            volume.len(),
+            self.whole.lattice.len()
+        );
+        let (nu, nv) = (self.whole.geometry.nu, self.whole.geometry.nv);
+        let mut out = vec![0.0; self.n_data()];
+        for j in 0..self.split.windows.len() {
+            self.enter(j)?;
+            let w = &self.split.windows[j];
+            let window = slices_of(volume, self.plane(), &w.slices).to_vec();
+            let p = self.engine.forward(&window)?;
+            put_rows(
+                &mut out,
+                &p,
+                nu,
+                nv,
+                &self.split.windows[j],
+                self.split.rows,
+            );
+        }
+        Ok(out)
+    }
+
+    /// `b = A^T c` for whole projections, window by window.
+    pub fn back(&mut self, projections: &[f32]) -> Result<Vec<f32>> {
+        ensure!(
+            projections.len() == self.n_data(),
+            "projections of {} values for a detector of {}",
+            projections.len(),
+            self.n_data()
+        );
+        let (nu, nv) = (self.whole.geometry.nu, self.whole.geometry.nv);
+        let plane = self.plane();
+        let mut out = vec![0.0; self.whole.lattice.len()];
+        for j in 0..self.split.windows.len() {
+            self.enter(j)?;
+            let w = self.split.windows[j].clone();
+            let b = self.engine.back(&rows_of(projections, nu, nv, &w.rows))?;
+            put_slices(&mut out, &b, plane, &w);
+        }
+        Ok(out)
+    }
+
+    /// As [`Engine::count_matched_start`]: the same sums over the whole
+    /// projections, in the same order.
+    pub fn count_matched_start(&mut self, measured: &[f32]) -> Result<f32> {
+        let ones = vec![1.0f32; self.whole.lattice.len()];
+        let projected = self.forward(&ones)?;
+        super::driver::count_matched(
+            &projected,
+            measured,
+            self.terms.factors.as_deref(),
+            self.terms.background.as_deref(),
+        )
+    }
+
+    /// As [`Engine::reconstruct`].
+    pub fn reconstruct(
+        &mut self,
+        measured: &[f32],
+        settings: &MlemSettings,
+        progress: impl FnMut(u32, u32),
+    ) -> Result<MlemResult> {
+        ensure!(
+            settings.initial.is_finite() && settings.initial > 0.0,
+            "the start value must be positive and finite, got {}",
+            settings.initial
+        );
+        let start = vec![settings.initial; self.whole.lattice.len()];
+        self.reconstruct_from(measured, &start, settings, progress)
+    }
+
+    /// As [`Engine::reconstruct_from`], slab by slab: the same estimates
+    /// to the bit, the same counts, and the log-likelihood summed over
+    /// the slabs' own rows (equal to rounding). The figures of merit
+    /// ([`SlabEngine::set_truth`]) are computed on the host.
+    pub fn reconstruct_from(
+        &mut self,
+        measured: &[f32],
+        start: &[f32],
+        settings: &MlemSettings,
+        mut progress: impl FnMut(u32, u32),
+    ) -> Result<MlemResult> {
+        ensure!(settings.iterations > 0, "iterations must be at least 1");
+        ensure!(
+            settings.policy == CorrectionPolicy::default(),
+            "the correction policy is built into the pipelines; only the default is supported"
+        );
+        let clock = Instant::now();
+        let largest = check_start(&self.whole.lattice, start)?;
+        ensure!(
+            measured.len() == self.n_data(),
+            "measured projections: {} values, the detector {}",
+            measured.len(),
+            self.n_data()
+        );
+        crate::io::check_non_negative("measured projections", measured)?;
+        let scale = data_scale(measured);
+        check_start_scale(largest, scale)?;
+        let measured: Vec<f32> = measured.iter().map(|&v| v / scale).collect();
+        let background: Option<Vec<f32>> = self
+            .terms
+            .background
+            .as_ref()
+            .map(|b| b.iter().map(|&v| v / scale).collect());
+        ensure!(
+            !self.options.background || background.is_some(),
+            "this engine models a background: set it (SlabEngine::set_background) first"
+        );
+        ensure!(
+            !self.options.ray_factors || self.terms.factors.is_some(),
+            "this engine models ray factors: set them (SlabEngine::set_ray_factors) first"
+        );
+        let mut estimate: Vec<f32> = start.iter().map(|&v| v / scale).collect();
+        self.prepare_sensitivities()?;
+        let subsets = self.engine.dispatches.subsets.len() as u32;
+        if subsets > 1 {
+            // As Engine::prepare: points no subset sees start at 0.
+            for (l, s) in estimate.iter_mut().zip(self.sensitivity()?) {
+                if s <= 0.0 {
+                    *l = 0.0;
+                }
+            }
+        }
+        let prepared = clock.elapsed().as_secs_f64();
+        let data = Data {
+            measured: &measured,
+            background: background.as_deref(),
+            scale,
+        };
+        let total = settings.iterations * subsets;
+        let each = subsets > 1 && settings.log_likelihood == LikelihoodSchedule::EachIteration;
+        let mut records: Vec<IterationRecord> = Vec::with_capacity(total as usize);
+        let mut initial_log_likelihood = f64::NAN;
+        for i in 0..total {
+            if crate::interrupt::requested() {
+                return Err(crate::error::Interrupted(format!(
+                    "interrupted (Ctrl-C) after iteration {} of {}; nothing was written",
+                    i / subsets,
+                    settings.iterations
+                ))
+                .into());
+            }
+            let started = Instant::now();
+            let (next, stats) = self.sub_iteration(&data, &estimate, Some(i))?;
+            estimate = next;
+            if subsets == 1 {
+                // The correction of the estimate this iteration started from.
+                match records.last_mut() {
+                    None => initial_log_likelihood = stats.log_likelihood,
+                    Some(r) => r.log_likelihood = stats.log_likelihood,
+                }
+            }
+            let mut record = IterationRecord {
+                iteration: i / subsets + 1,
+                subset: i % subsets + 1,
+                subsets,
+                seconds: 0.0,
+                log_likelihood: f64::NAN,
+                counts: stats.counts,
+                zero_points: stats.zero_points,
+                skipped_rays: stats.skipped_rays,
+                figures: self.figures(&estimate, scale),
+                phases: None,
+            };
+            // The last estimate's log-likelihood, and with `each` every
+            // iteration's: a projection and correction of every angle.
+            if i + 1 == total || (each && (i + 1) % subsets == 0) {
+                record.log_likelihood =
+                    self.sub_iteration(&data, &estimate, None)?.1.log_likelihood;
+            }
+            record.seconds = started.elapsed().as_secs_f64();
+            records.push(record);
+            progress(i + 1, total);
+        }
+        let iterated = clock.elapsed().as_secs_f64();
+        let volume = estimate.iter().map(|&v| v * scale).collect();
+        Ok(MlemResult {
+            volume,
+            initial_log_likelihood,
+            records,
+            wall: ReconstructionWall {
+                prepare: prepared,
+                iterations: iterated - prepared,
+                read_back: clock.elapsed().as_secs_f64() - iterated,
+            },
+        })
+    }
+
+    /// Sub-iteration `i` of every slab from `estimate` (scaled units),
+    /// giving the next estimate and the statistics of the correction of
+    /// `estimate` and of the updates; with `None`, only the projection and
+    /// correction of every angle (the estimate's log-likelihood).
+    fn sub_iteration(
+        &mut self,
+        data: &Data,
+        estimate: &[f32],
+        i: Option<u32>,
+    ) -> Result<(Vec<f32>, Statistics)> {
+        let (nu, nv) = (self.whole.geometry.nu, self.whole.geometry.nv);
+        let plane = self.plane();
+        let mut next = if i.is_some() {
+            vec![0.0; estimate.len()]
+        } else {
+            Vec::new()
+        };
+        let mut total = Statistics::default();
+        for j in 0..self.split.windows.len() {
+            self.enter(j)?;
+            let w = self.split.windows[j].clone();
+            let sensitivities = &self.sensitivities.as_ref().expect("prepared")[j];
+            let e = &mut self.engine;
+            e.set_sensitivities(sensitivities)?;
+            e.upload(Resource::Measured, &rows_of(data.measured, nu, nv, &w.rows))?;
+            if let Some(b) = data.background {
+                e.upload(Resource::Background, &rows_of(b, nu, nv, &w.rows))?;
+            }
+            e.upload(Resource::Volume, slices_of(estimate, plane, &w.slices))?;
+            let recorded = Recorded {
+                timestamps: false,
+                metrics: false,
+                tail: i.is_none(),
+            };
+            let ops = match i {
+                Some(i) => osem_ops(i, 1, &e.dispatches, recorded),
+                None => osem_ops(0, 0, &e.dispatches, recorded),
+            };
+            // The statistics are read in the data's units, as the run's.
+            e.data_scale = data.scale;
+            let statistics = e
+                .run(&ops, "slab sub-iteration")
+                .and_then(|_| e.read_statistics(1));
+            e.data_scale = 1.0;
+            total.add(&statistics?);
+            if i.is_some() {
+                put_slices(&mut next, &e.download(Resource::Volume)?, plane, &w);
+            }
+        }
+        Ok((next, total))
+    }
+
+    /// The figures of merit of `estimate` (scaled units) against the
+    /// truth, when one was set.
+    fn figures(&self, estimate: &[f32], scale: f32) -> Option<Figures> {
+        let (truth, region) = self.truth.as_ref()?;
+        let volume: Vec<f32> = estimate.iter().map(|&v| v * scale).collect();
+        Some(crate::mlem::figures::host_figures(
+            &volume,
+            truth,
+            region.as_deref(),
+        ))
+    }
+
+    /// As [`Engine::set_truth`]; the figures of merit are computed on the
+    /// host, in f64, from the whole estimate after each sub-iteration (equal
+    /// to the device's f32 sums to rounding).
+    pub fn set_truth(&mut self, truth: &[f32], region: Option<&[f32]>) -> Result<()> {
+        let n = self.whole.lattice.len();
+        ensure!(
+            truth.len() == n,
+            "ground truth has {} values, the lattice {n}",
+            truth.len()
+        );
+        if let Some((i, v)) = truth.iter().enumerate().find(|(_, v)| !v.is_finite()) {
+            bail!("ground truth: value {v} at index {i} is not finite");
+        }
+        if let Some(r) = region {
+            ensure!(
+                r.len() == n,
+                "region has {} values, the lattice {n}",
+                r.len()
+            );
+        }
+        self.truth = Some((truth.to_vec(), region.map(<[f32]>::to_vec)));
+        Ok(())
+    }
+}
+
+/// The scaled data of one reconstruction.
+struct Data<'a> {
+    measured: &'a [f32],
+    background: Option<&'a [f32]>,
+    scale: f32,
+}
+
+/// The slabs' statistics of one slot, added.
+#[derive(Default)]
+struct Statistics {
+    log_likelihood: f64,
+    counts: SafetyCounts,
+    zero_points: u64,
+    skipped_rays: u64,
+}
+
+impl Statistics {
+    fn add(&mut self, s: &SlotStatistics) {
+        self.log_likelihood += s.log_likelihood[0];
+        let c = &s.counts[0];
+        self.counts.empty_rays += c.empty_rays;
+        self.counts.unexplained_rays += c.unexplained_rays;
+        self.counts.capped_ratios += c.capped_ratios;
+        self.counts.unseen_lattice_points += c.unseen_lattice_points;
+        self.counts.negative_updates += c.negative_updates;
+        self.zero_points += s.zero_points[0];
+        self.skipped_rays += s.skipped_rays[0];
+    }
+}

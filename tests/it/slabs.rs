@@ -1,0 +1,411 @@
+//! Slabs through one device (DESIGN section 13): a problem split into
+//! z-slabs and streamed through one engine gives the whole problem's
+//! forward projection, back-projection and reconstruction bit for bit, on
+//! both lattices, with every kernel a slab can hold, both models, sub-rays,
+//! the unmatched back-projector, OSEM, every skip on and off, and the
+//! physics terms; its counts are the whole problem's and its
+//! log-likelihood equal to rounding.
+
+use crate::common::*;
+use std::sync::Arc;
+use vkem::engine::{Engine, EngineOptions, MlemSettings, SlabEngine, SlabSplit};
+use vkem::model::chord::Model;
+use vkem::model::geometry::{ParallelBeam, Sampling};
+use vkem::model::kernel::{BackProjector, Kernel};
+use vkem::model::lattice::{Lattice, LatticeKind};
+use vkem::vk::Device;
+
+/// A problem with tall slabs' worth of slices, rows that do not line up
+/// with them (dv / spacing irrational-ish) and a centre offset.
+fn problem(kind: LatticeKind, kernel: Kernel, model: Model, rays: u32) -> Sampling {
+    // Tall enough for slabs thinner than the lattice with the halo of the
+    // widest kernel (the quintic box spline reaches 2 spacings).
+    let wide = kernel.radius() >= 2;
+    let lattice = match (kind, wide) {
+        (LatticeKind::Cc, false) => Lattice::centred(kind, [9, 8, 20], 0.2).unwrap(),
+        (LatticeKind::Cc, true) => Lattice::centred(kind, [7, 6, 36], 0.2).unwrap(),
+        (LatticeKind::Bcc, false) => Lattice::centred(kind, [7, 6, 28], 0.26).unwrap(),
+        (LatticeKind::Bcc, true) => Lattice::centred(kind, [6, 5, 52], 0.26).unwrap(),
+    };
+    let dv = 0.173;
+    let height = lattice.position(lattice.texel(lattice.len() - 1))[2] * 2.0;
+    let geometry = ParallelBeam {
+        angles: deg(&[0.0, 45.0, 90.0, 180.0, 17.3, 123.4, 301.7]),
+        nu: 13,
+        nv: (height / dv).ceil() as u32 + 2,
+        pixel_size: [0.19, dv],
+        center_offset: [0.031, -0.027],
+    };
+    let dt = 0.37 * lattice.spacing;
+    Sampling::with_kernel(geometry, lattice, dt, kernel)
+        .unwrap()
+        .with_model(model)
+        .unwrap()
+        .with_rays_per_pixel(rays)
+        .unwrap()
+}
+
+/// Every pair a slab holds: (lattice, kernel, model, rays, back-projector).
+fn pairs() -> Vec<(LatticeKind, Kernel, Model, u32, BackProjector)> {
+    use BackProjector::{Matched, VoxelDriven};
+    use Kernel::*;
+    use LatticeKind::{Bcc, Cc};
+    use Model::{Chord, Sampled};
+    vec![
+        (Cc, Nearest, Chord, 1, Matched),
+        (Cc, Nearest, Sampled, 1, Matched),
+        (Cc, Nearest, Sampled, 2, Matched),
+        (Cc, Nearest, Chord, 2, Matched),
+        (Cc, Trilinear, Sampled, 1, Matched),
+        (Cc, CubicBspline, Sampled, 1, Matched),
+        (Cc, Nearest, Sampled, 1, VoxelDriven),
+        (Bcc, Nearest, Chord, 1, Matched),
+        (Bcc, Nearest, Sampled, 1, Matched),
+        (Bcc, Nearest, Sampled, 2, Matched),
+        (Bcc, LinearBox, Sampled, 1, Matched),
+        (Bcc, QuinticBox, Sampled, 1, Matched),
+    ]
+}
+
+/// A volume with empty space (a block of zeros and scattered zeros), so
+/// that the skips have something to skip.
+fn volume(lattice: &Lattice, seed: u64) -> Vec<f32> {
+    let mut rng = Rng::new(seed);
+    let values = rng.values(lattice.len(), 0.2, 1.0);
+    values
+        .iter()
+        .enumerate()
+        .map(|(j, &v)| {
+            let [x, y, _] = lattice.texel(j);
+            if (x < 2 && y < 3) || j % 7 == 0 {
+                0.0
+            } else {
+                v
+            }
+        })
+        .collect()
+}
+
+fn bits(v: &[f32]) -> Vec<u32> {
+    v.iter().map(|x| x.to_bits()).collect()
+}
+
+/// The index and values of the first difference, for the message.
+fn first_difference(a: &[f32], b: &[f32]) -> String {
+    match a
+        .iter()
+        .zip(b)
+        .position(|(x, y)| x.to_bits() != y.to_bits())
+    {
+        Some(i) => format!("first at {i}: {} against {}", a[i], b[i]),
+        None => "none".into(),
+    }
+}
+
+fn options(back: BackProjector) -> EngineOptions {
+    EngineOptions {
+        back_projector: back,
+        ..Default::default()
+    }
+}
+
+/// The split's windows are the same size, partition the rows and slices
+/// among themselves, and on BCC start at even slices.
+#[test]
+fn splits_partition_rows_and_slices() {
+    for (kind, kernel, model, rays, _) in pairs() {
+        let s = problem(kind, kernel, model, rays);
+        let units = match kind {
+            LatticeKind::Cc => s.lattice.dims[2],
+            LatticeKind::Bcc => s.lattice.dims[2] / 2,
+        };
+        for slabs in [1, 2, 3, 5, units] {
+            let split = SlabSplit::new(&s, slabs).unwrap();
+            assert_eq!(split.windows.len(), slabs as usize);
+            let (mut row, mut slice) = (0, 0);
+            for w in &split.windows {
+                assert_eq!(w.rows.len() as u32, split.rows);
+                assert_eq!(w.slices.len() as u32, split.slices);
+                assert_eq!(w.owned_rows.start, row);
+                assert_eq!(w.owned_slices.start, slice);
+                assert!(w.rows.start <= w.owned_rows.start && w.owned_rows.end <= w.rows.end);
+                assert!(!w.owned_slices.is_empty());
+                assert!(
+                    w.slices.start <= w.owned_slices.start && w.owned_slices.end <= w.slices.end
+                );
+                if kind == LatticeKind::Bcc {
+                    assert_eq!(w.slices.start % 2, 0, "{w:?}");
+                }
+                row = w.owned_rows.end;
+                slice = w.owned_slices.end;
+            }
+            assert_eq!((row, slice), (s.geometry.nv, s.lattice.dims[2]));
+        }
+        let err = SlabSplit::new(&s, units + 1).unwrap_err().to_string();
+        assert!(err.contains("slabs for a lattice of"), "{err}");
+    }
+}
+
+/// Forward and back-projection through slabs equal the whole engine's,
+/// bit for bit, for every pair.
+#[test]
+fn slab_projections_are_the_whole_problems_to_the_bit() {
+    let device = device();
+    for (kind, kernel, model, rays, back) in pairs() {
+        let s = problem(kind, kernel, model, rays);
+        let l = volume(&s.lattice, 7);
+        let mut whole = Engine::with_options(&device, s.clone(), options(back)).unwrap();
+        let p = whole.forward(&l).unwrap();
+        let c = Rng::new(11).values(p.len(), 0.5, 1.5);
+        let b = whole.back(&c).unwrap();
+        assert!(p.iter().any(|&v| v > 0.0) && b.iter().any(|&v| v > 0.0));
+        for slabs in [3, 5] {
+            let what = format!("{kind:?} {kernel:?} {model:?} r={rays} {back:?}, {slabs} slabs");
+            let mut split = SlabEngine::new(&device, s.clone(), options(back), slabs).unwrap();
+            assert!(
+                split.split().slices < s.lattice.dims[2],
+                "{what}: not split"
+            );
+            let ps = split.forward(&l).unwrap();
+            assert!(
+                bits(&ps) == bits(&p),
+                "{what}: forward differs, {}",
+                first_difference(&ps, &p)
+            );
+            let bs = split.back(&c).unwrap();
+            assert!(
+                bits(&bs) == bits(&b),
+                "{what}: back differs, {}",
+                first_difference(&bs, &b)
+            );
+        }
+    }
+    assert_clean(&device);
+}
+
+/// Measured data with rays of 0 (for the zero-ray skip): the projection
+/// of a volume with empty space, every fifth ray set to 0.
+fn measured(device: &Arc<Device>, s: &Sampling) -> Vec<f32> {
+    let mut e = Engine::new(device, s.clone()).unwrap();
+    let mut p = e.forward(&volume(&s.lattice, 3)).unwrap();
+    for (i, v) in p.iter_mut().enumerate() {
+        if i % 5 == 0 {
+            *v = 0.0;
+        }
+        *v *= 40.0;
+    }
+    p
+}
+
+/// Reconstructs with the whole engine and through `slabs` slabs and
+/// checks the estimates bit for bit, the counts and the log-likelihood.
+fn reconstructions_agree(
+    device: &Arc<Device>,
+    s: &Sampling,
+    options: EngineOptions,
+    slabs: u32,
+    terms: &Terms,
+    what: &str,
+) {
+    let data = measured(device, s);
+    let settings = MlemSettings {
+        iterations: 3,
+        ..Default::default()
+    };
+    let mut whole = Engine::with_options(device, s.clone(), options).unwrap();
+    let mut split = SlabEngine::new(device, s.clone(), options, slabs).unwrap();
+    if let Some(n) = &terms.factors {
+        whole.set_ray_factors(n).unwrap();
+        split.set_ray_factors(n).unwrap();
+    }
+    if let Some(b) = &terms.background {
+        whole.set_background(b).unwrap();
+        split.set_background(b).unwrap();
+    }
+    if let Some(mu) = &terms.attenuation {
+        whole.set_attenuation(mu).unwrap();
+        split.set_attenuation(mu).unwrap();
+    }
+    if options.figures_of_merit {
+        let truth = volume(&s.lattice, 3);
+        let region: Vec<f32> = (0..truth.len()).map(|j| f32::from(j % 3 == 0)).collect();
+        whole.set_truth(&truth, Some(&region)).unwrap();
+        split.set_truth(&truth, Some(&region)).unwrap();
+    }
+    let start_whole = whole.count_matched_start(&data).unwrap();
+    let start_split = split.count_matched_start(&data).unwrap();
+    assert_eq!(
+        start_whole.to_bits(),
+        start_split.to_bits(),
+        "{what}: the matched start"
+    );
+    let settings = MlemSettings {
+        initial: start_whole,
+        ..settings
+    };
+    let a = whole.reconstruct(&data, &settings, |_, _| {}).unwrap();
+    let b = split.reconstruct(&data, &settings, |_, _| {}).unwrap();
+    assert!(
+        bits(&a.volume) == bits(&b.volume),
+        "{what}: the estimates differ, {}",
+        first_difference(&b.volume, &a.volume)
+    );
+    assert!(
+        a.volume.iter().any(|&v| v > 0.0),
+        "{what}: nothing reconstructed"
+    );
+    assert_eq!(a.records.len(), b.records.len(), "{what}");
+    let close = |x: f64, y: f64| (x - y).abs() <= 1e-5 * x.abs().max(1.0);
+    assert!(
+        close(a.initial_log_likelihood, b.initial_log_likelihood) || a.records[0].subsets > 1,
+        "{what}: start log-likelihood {} against {}",
+        b.initial_log_likelihood,
+        a.initial_log_likelihood
+    );
+    for (ra, rb) in a.records.iter().zip(&b.records) {
+        assert_eq!(ra.counts, rb.counts, "{what}: iteration {}", ra.iteration);
+        assert_eq!(
+            ra.zero_points, rb.zero_points,
+            "{what}: iteration {}",
+            ra.iteration
+        );
+        assert_eq!(
+            ra.skipped_rays, rb.skipped_rays,
+            "{what}: iteration {}",
+            ra.iteration
+        );
+    }
+    let (la, lb) = (
+        a.records.last().unwrap().log_likelihood,
+        b.records.last().unwrap().log_likelihood,
+    );
+    assert!(
+        la.is_finite() && close(la, lb),
+        "{what}: final log-likelihood {lb} against {la}"
+    );
+    if a.records[0].subsets == 1 {
+        for (ra, rb) in a.records.iter().zip(&b.records) {
+            assert!(
+                close(ra.log_likelihood, rb.log_likelihood),
+                "{what}: iteration {} log-likelihood {} against {}",
+                ra.iteration,
+                rb.log_likelihood,
+                ra.log_likelihood
+            );
+        }
+    }
+}
+
+#[derive(Default)]
+struct Terms {
+    factors: Option<Vec<f32>>,
+    background: Option<Vec<f32>>,
+    attenuation: Option<Vec<f32>>,
+}
+
+/// MLEM through slabs is the whole problem's MLEM, for every pair.
+#[test]
+fn slab_mlem_is_the_whole_problems_to_the_bit() {
+    let device = device();
+    for (kind, kernel, model, rays, back) in pairs() {
+        let s = problem(kind, kernel, model, rays);
+        let what = format!("{kind:?} {kernel:?} {model:?} r={rays} {back:?} MLEM");
+        let o = EngineOptions {
+            figures_of_merit: true,
+            ..options(back)
+        };
+        reconstructions_agree(&device, &s, o, 3, &Terms::default(), &what);
+    }
+    assert_clean(&device);
+}
+
+/// OSEM, and every skip off, through slabs.
+#[test]
+fn slab_osem_and_the_skips_off_are_the_whole_problems_to_the_bit() {
+    let device = device();
+    for kind in [LatticeKind::Cc, LatticeKind::Bcc] {
+        for model in [Model::Chord, Model::Sampled] {
+            let s = problem(kind, Kernel::Nearest, model, 1);
+            for (subsets, stored) in [(3, true), (3, false)] {
+                let o = EngineOptions {
+                    subsets,
+                    store_subset_sensitivities: stored,
+                    ..Default::default()
+                };
+                let what = format!("{kind:?} {model:?} OSEM S={subsets} stored={stored}");
+                reconstructions_agree(&device, &s, o, 4, &Terms::default(), &what);
+            }
+            let o = EngineOptions {
+                skip_zero_points: false,
+                clip_rays_to_occupancy: false,
+                skip_zero_rays: false,
+                pair_opposite_angles: false,
+                column_gather: false,
+                column_forward: false,
+                ..Default::default()
+            };
+            let what = format!("{kind:?} {model:?} MLEM, skips and column forms off");
+            reconstructions_agree(&device, &s, o, 3, &Terms::default(), &what);
+        }
+    }
+    assert_clean(&device);
+}
+
+/// Ray factors with gaps, a background and attenuation through slabs.
+#[test]
+fn slab_physics_terms_are_the_whole_problems_to_the_bit() {
+    let device = device();
+    for kind in [LatticeKind::Cc, LatticeKind::Bcc] {
+        let s = problem(kind, Kernel::Nearest, Model::Chord, 1);
+        let n_data = s.geometry.pixels_per_view() * s.geometry.angles.len();
+        let mut rng = Rng::new(5);
+        let factors: Vec<f32> = rng
+            .values(n_data, 0.6, 1.4)
+            .iter()
+            .enumerate()
+            .map(|(i, &v)| if i % 11 == 0 { 0.0 } else { v })
+            .collect();
+        let background = rng.values(n_data, 0.0, 2.0);
+        let attenuation = rng.values(s.lattice.len(), 0.0, 0.8);
+        let terms = Terms {
+            factors: Some(factors),
+            background: Some(background),
+            attenuation: Some(attenuation),
+        };
+        for subsets in [1, 3] {
+            let o = EngineOptions {
+                subsets,
+                ray_factors: true,
+                background: true,
+                attenuation: true,
+                ..Default::default()
+            };
+            let what = format!("{kind:?} factors, background, attenuation, S={subsets}");
+            reconstructions_agree(&device, &s, o, 3, &terms, &what);
+        }
+    }
+    assert_clean(&device);
+}
+
+/// What a slab cannot hold is refused, naming it.
+#[test]
+fn what_slabs_cannot_hold_is_refused() {
+    let device = device();
+    let s = problem(LatticeKind::Cc, Kernel::CubicPrefiltered, Model::Sampled, 1);
+    let err = SlabEngine::new(&device, s, EngineOptions::default(), 2)
+        .err()
+        .expect("a prefiltered kernel cannot be split")
+        .to_string();
+    assert!(err.contains("prefiltered kernel"), "{err}");
+    let s = problem(LatticeKind::Cc, Kernel::Nearest, Model::Chord, 1);
+    let o = EngineOptions {
+        psf: Some(vkem::model::psf::Psf::new(0.3).unwrap()),
+        ..Default::default()
+    };
+    let err = SlabEngine::new(&device, s, o, 2)
+        .err()
+        .expect("the PSF cannot be split yet")
+        .to_string();
+    assert!(err.contains("PSF"), "{err}");
+    assert_clean(&device);
+}
