@@ -56,9 +56,10 @@ pub(crate) fn reconstruct_file<'py>(
 /// The memory plan of `vkem reconstruct PROJECTIONS --plan` with the
 /// keyword options (JSON text): nothing allocated or written. Returns a
 /// dict: fits, error (the refusal's message, or None), total_bytes,
-/// usable_bytes, heap_bytes, device, markdown, and resources (per
-/// resource: name, holds, kind, extent, bytes, device_bytes, used,
-/// exceeds).
+/// usable_bytes, heap_bytes, device, markdown, slabs (None for the whole
+/// problem; else slabs, window_slices, window_rows, owned_slices, slices:
+/// the resources are then one window's), and resources (per resource:
+/// name, holds, kind, extent, bytes, device_bytes, used, exceeds).
 #[pyfunction]
 #[pyo3(signature = (projections, options, device = None))]
 pub(crate) fn plan_file<'py>(
@@ -103,6 +104,18 @@ pub(crate) fn plan_file<'py>(
     result.set_item("heap_bytes", plan.limits.heap_bytes)?;
     result.set_item("device", &plan.limits.device)?;
     result.set_item("markdown", plan.to_markdown())?;
+    match &plan.split {
+        Some(w) => {
+            let d = PyDict::new(py);
+            d.set_item("slabs", w.slabs)?;
+            d.set_item("window_slices", w.window_slices)?;
+            d.set_item("window_rows", w.window_rows)?;
+            d.set_item("owned_slices", w.owned_slices)?;
+            d.set_item("slices", w.slices)?;
+            result.set_item("slabs", d)?;
+        }
+        None => result.set_item("slabs", py.None())?,
+    }
     result.set_item("resources", resources)?;
     Ok(result)
 }

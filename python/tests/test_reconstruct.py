@@ -68,9 +68,17 @@ def test_plan_lists_the_resources_and_refuses_a_small_budget(tmp_path):
     volume = next(r for r in p["resources"] if r["name"] == "Volume")
     assert volume["kind"] == "image" and volume["device_bytes"] >= volume["bytes"]
     assert "# Memory plan" in p["markdown"]
-    small = vkem.plan(data, lattice="cc", pixel_size=1,
+    assert p["slabs"] is None
+    # One byte short: split into slabs (the default), or refused whole.
+    split = vkem.plan(data, lattice="cc", pixel_size=1,
+                      max_device_memory=p["total_bytes"] - 1)
+    assert split["fits"] and split["slabs"]["slabs"] >= 2
+    assert split["total_bytes"] < p["total_bytes"]
+    assert split["slabs"]["window_slices"] < split["slabs"]["slices"]
+    small = vkem.plan(data, lattice="cc", pixel_size=1, slabs=1,
                       max_device_memory=p["total_bytes"] - 1)
     assert not small["fits"] and "beyond --max-device-memory" in small["error"]
+    assert small["slabs"] is None
     with pytest.raises(ValueError, match='"plan": a plan is one run.s'):
         vkem.reconstruct(data, tmp_path / "v", plan=True)
     assert not list(tmp_path.glob("v*"))

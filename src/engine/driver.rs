@@ -117,6 +117,21 @@ pub fn check_start(lattice: &crate::model::lattice::Lattice, start: &[f32]) -> R
     Ok(largest)
 }
 
+/// The rays with factor 0 (not measured), and how many of them hold
+/// counts (which are left out); none without factors.
+pub fn unmeasured_rays(factors: Option<&[f32]>, measured: &[f32]) -> (u64, u64) {
+    let Some(n) = factors else {
+        return (0, 0);
+    };
+    let gaps = n.iter().filter(|&&v| v == 0.0).count() as u64;
+    let counted = n
+        .iter()
+        .zip(measured)
+        .filter(|(&n, &y)| n == 0.0 && y > 0.0)
+        .count() as u64;
+    (gaps, counted)
+}
+
 /// The count-matched start `sum(y - b) / sum(n p)` over the measured rays
 /// (n > 0) from the projection `p = A 1`.
 pub(super) fn count_matched(
@@ -269,16 +284,7 @@ impl Engine {
     /// The rays with factor 0 (not measured), and how many of them hold
     /// counts (which are left out).
     pub fn unmeasured_rays(&self, measured: &[f32]) -> (u64, u64) {
-        let Some(n) = &self.ray_factors else {
-            return (0, 0);
-        };
-        let gaps = n.iter().filter(|&&v| v == 0.0).count() as u64;
-        let counted = n
-            .iter()
-            .zip(measured)
-            .filter(|(&n, &y)| n == 0.0 && y > 0.0)
-            .count() as u64;
-        (gaps, counted)
+        unmeasured_rays(self.ray_factors.as_deref(), measured)
     }
 
     /// The constant start whose expected data have the data's total

@@ -30,7 +30,9 @@ pub mod slabs;
 pub mod table;
 mod transfer;
 
-pub use driver::{check_start, LikelihoodSchedule, MlemResult, MlemSettings, ReconstructionWall};
+pub use driver::{
+    check_start, unmeasured_rays, LikelihoodSchedule, MlemResult, MlemSettings, ReconstructionWall,
+};
 pub use pipelines::PairKey;
 pub use plan::MemoryPlan;
 pub use recording::{Op, Pass};

@@ -83,6 +83,21 @@ impl PlannedResource {
 pub struct MemoryPlan {
     pub resources: Vec<PlannedResource>,
     pub limits: DeviceLimits,
+    /// Where the problem is split into z-slabs (src/engine/slabs.rs), how:
+    /// the resources are then one window's.
+    pub split: Option<SplitSummary>,
+}
+
+/// A split's shape, for the plan's reader.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct SplitSummary {
+    pub slabs: u32,
+    /// Storage slices and detector rows each window holds.
+    pub window_slices: u32,
+    pub window_rows: u32,
+    /// The most slices one slab owns, and the whole problem's.
+    pub owned_slices: u32,
+    pub slices: u32,
 }
 
 /// Bytes in binary units, as people read them (3 significant digits).
@@ -241,7 +256,11 @@ impl MemoryPlan {
                 })
             })
             .collect::<Result<_>>()?;
-        Ok(MemoryPlan { resources, limits })
+        Ok(MemoryPlan {
+            resources,
+            limits,
+            split: None,
+        })
     }
 
     /// The plan of `problem` on `device`, with the user's budget: each
@@ -378,9 +397,16 @@ impl MemoryPlan {
             stand_ins,
             human_bytes(self.staging_bytes())
         );
-        let _ = match self.check() {
-            Ok(()) => writeln!(s, "\nFits: yes, as one slab."),
-            Err(e) => writeln!(s, "\nFits: no. {e}"),
+        let _ = match (self.check(), &self.split) {
+            (Ok(()), None) => writeln!(s, "\nFits: yes, as one slab."),
+            (Ok(()), Some(w)) => writeln!(
+                s,
+                "\nFits: yes, as {} slabs streamed through the device, the resources above \
+                 being one window's: {} of the {} storage slices (a slab owns at most {}, the \
+                 rest is its halo) and {} detector rows.",
+                w.slabs, w.window_slices, w.slices, w.owned_slices, w.window_rows
+            ),
+            (Err(e), _) => writeln!(s, "\nFits: no. {e}"),
         };
         s
     }
@@ -459,6 +485,7 @@ mod tests {
     #[test]
     fn the_total_is_held_to_the_heap_or_the_smaller_budget() {
         let mut plan = MemoryPlan {
+            split: None,
             resources: vec![resource("a", 300 << 10), resource("b", 700 << 10)],
             limits: limits(),
         };

@@ -1,5 +1,5 @@
 //! Problems past one device's memory or limits, split into z-slabs and
-//! streamed through one engine (DESIGN section 13).
+//! streamed through one engine (docs/how-it-works.md, "Slabs").
 //!
 //! With the rotation axis along z every ray lies in a plane z = v, so a
 //! detector row meets only the storage slices near its height, and a
@@ -119,7 +119,8 @@ impl SlabSplit {
         // half pixel, as the shaders' row_range; the bounds below take a
         // row and a slice more against rounding (a wider halo costs time,
         // never a bit).
-        let reach = f64::from(c.cell_half_v) + f64::from(c.margin) + 0.5 * dv;
+        let sub_rays = if c.rays > 1 { 0.5 * dv } else { 0.0 };
+        let reach = f64::from(c.cell_half_v) + f64::from(c.margin) + sub_rays;
         let z = |k: u32| z0 + f64::from(k) * pitch;
         let v = |b: u32| v0 + f64::from(b) * dv;
         let clamp = |x: f64, n: u32| x.clamp(0.0, f64::from(n)) as u32;
@@ -204,6 +205,22 @@ impl SlabSplit {
         };
         split.check(nv, nz, bcc)?;
         Ok(split)
+    }
+
+    /// Its shape, for the memory plan.
+    pub fn summary(&self) -> super::plan::SplitSummary {
+        let w = &self.windows;
+        super::plan::SplitSummary {
+            slabs: w.len() as u32,
+            window_slices: self.slices,
+            window_rows: self.rows,
+            owned_slices: w
+                .iter()
+                .map(|w| w.owned_slices.len() as u32)
+                .max()
+                .unwrap_or(0),
+            slices: w.last().map_or(0, |w| w.owned_slices.end),
+        }
     }
 
     /// The split's invariants: windows inside the problem and holding
@@ -387,7 +404,8 @@ impl SlabEngine {
         }
         let split = SlabSplit::new(sampling, slabs)?;
         let first = split.window_sampling(sampling, &split.windows[0]);
-        let plan = Engine::plan(device, &first, &window_options(options), None)?;
+        let mut plan = Engine::plan(device, &first, &window_options(options), None)?;
+        plan.split = (slabs > 1).then(|| split.summary());
         Ok((split, plan))
     }
 

@@ -6,12 +6,14 @@
 
 use super::options::{check_validation, choose_lattice, open_device, progress, step};
 use super::Request;
-use crate::engine::{Engine, EngineOptions, LikelihoodSchedule, MlemSettings};
+use crate::engine::{
+    Engine, EngineOptions, LikelihoodSchedule, MemoryPlan, MlemResult, MlemSettings, SlabEngine,
+};
 use crate::mlem::{IterationRecord, PhaseSeconds};
 use crate::model::geometry::Sampling;
 use crate::model::phantom::Phantom;
 use crate::vk::Device;
-use anyhow::{bail, ensure, Result};
+use anyhow::{bail, ensure, Context, Result};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
@@ -345,6 +347,118 @@ pub(crate) fn read_attenuation(
 enum Start {
     Constant(f32),
     Volume(Vec<f32>),
+}
+
+/// How a run holds its problem, from `--slabs`: whole (`None`) or in `n`
+/// slabs, with the memory plan of what the device holds (the whole
+/// problem's, or one window's).
+fn hold(
+    device: &Arc<Device>,
+    sampling: &Sampling,
+    options: &EngineOptions,
+    radii: Option<&[f64]>,
+    slabs: &str,
+    say: impl Fn(String),
+) -> Result<(MemoryPlan, Option<u32>)> {
+    let whole = || Engine::plan(device, sampling, options, radii);
+    match slabs {
+        "auto" => {
+            let plan = whole()?;
+            if plan.fits() {
+                return Ok((plan, None));
+            }
+            if let Some(what) = crate::engine::slabs::unsplittable(sampling, options) {
+                say(format!(
+                    "the problem does not fit the device, and cannot be split into slabs with \
+                     {what}"
+                ));
+                return Ok((plan, None));
+            }
+            let (split, plan) = SlabEngine::fewest_slabs(device, sampling, options)?;
+            let n = split.windows.len() as u32;
+            Ok((plan, (n > 1).then_some(n)))
+        }
+        text => {
+            let n: u32 =
+                text.parse().ok().filter(|&n| n >= 1).with_context(|| {
+                    format!("--slabs {text:?}: expected auto or a count from 1")
+                })?;
+            if n == 1 {
+                return Ok((whole()?, None));
+            }
+            let (_, plan) = SlabEngine::plan(device, sampling, options, n)
+                .map_err(|e| anyhow::anyhow!("--slabs {n}: {e}"))?;
+            Ok((plan, Some(n)))
+        }
+    }
+}
+
+/// The engine of a run: whole, or the slabs' (the same calls).
+enum Holder<'a> {
+    Whole(&'a mut Engine),
+    Slabs(&'a mut SlabEngine),
+}
+
+impl Holder<'_> {
+    fn set_background(&mut self, b: &[f32]) -> Result<()> {
+        match self {
+            Holder::Whole(e) => e.set_background(b),
+            Holder::Slabs(e) => e.set_background(b),
+        }
+    }
+
+    fn set_truth(&mut self, truth: &[f32], region: Option<&[f32]>) -> Result<()> {
+        match self {
+            Holder::Whole(e) => e.set_truth(truth, region),
+            Holder::Slabs(e) => e.set_truth(truth, region),
+        }
+    }
+
+    fn count_matched_start(&mut self, data: &[f32]) -> Result<f32> {
+        match self {
+            Holder::Whole(e) => e.count_matched_start(data),
+            Holder::Slabs(e) => e.count_matched_start(data),
+        }
+    }
+
+    fn sampling(&self) -> &Sampling {
+        match self {
+            Holder::Whole(e) => e.sampling(),
+            Holder::Slabs(e) => e.sampling(),
+        }
+    }
+
+    fn planned_device_bytes(&self) -> u64 {
+        match self {
+            Holder::Whole(e) => e.planned_device_bytes(),
+            Holder::Slabs(e) => e.planned_device_bytes(),
+        }
+    }
+
+    fn reconstruct(
+        &mut self,
+        data: &[f32],
+        settings: &MlemSettings,
+        progress: impl FnMut(u32, u32),
+    ) -> Result<MlemResult> {
+        match self {
+            Holder::Whole(e) => e.reconstruct(data, settings, progress),
+            Holder::Slabs(e) => e.reconstruct(data, settings, progress),
+        }
+    }
+
+    fn reconstruct_from(
+        &mut self,
+        data: &[f32],
+        start: &[f32],
+        settings: &MlemSettings,
+        progress: impl FnMut(u32, u32),
+    ) -> Result<MlemResult> {
+        match self {
+            Holder::Whole(e) => e.reconstruct_from(data, start, settings, progress),
+            Holder::Slabs(e) => e.reconstruct_from(data, start, settings, progress),
+        }
+    }
 }
 
 /// Runs `vkem reconstruct`.
@@ -777,9 +891,9 @@ impl Reconstructor {
             ..Default::default()
         };
         wall.reading = run_clock.elapsed().as_secs_f64();
+        let radii = collimator.as_ref().map(|c| c.1.as_slice());
+        let (plan, slabs) = hold(&self.device, &sampling, &options, radii, &args.slabs, &say)?;
         if args.plan {
-            let radii = collimator.as_ref().map(|c| c.1.as_slice());
-            let plan = Engine::plan(&self.device, &sampling, &options, radii)?;
             return Ok(Outcome {
                 iterations: 0,
                 device_seconds: 0.0,
@@ -789,19 +903,55 @@ impl Reconstructor {
                 plan: Some(plan),
             });
         }
-        let (engine, setup) = self.engine(
-            sampling,
-            options,
-            factors.as_deref(),
-            attenuation.as_deref(),
-            collimator.as_ref().map(|c| c.1.as_slice()),
-            &mut wall,
-        )?;
+        // Refused here where nothing fits, naming what does not.
+        plan.check()?;
+        let mut split_engine = None;
+        let (mut engine, setup) = match slabs {
+            None => {
+                let (e, setup) = self.engine(
+                    sampling,
+                    options,
+                    factors.as_deref(),
+                    attenuation.as_deref(),
+                    radii,
+                    &mut wall,
+                )?;
+                (Holder::Whole(e), setup)
+            }
+            Some(n) => {
+                self.engine = None;
+                self.device.reset_peak_bytes();
+                let clock = std::time::Instant::now();
+                let mut e = SlabEngine::new(&self.device, sampling, options, n)?;
+                if let Some(n) = factors.as_deref() {
+                    e.set_ray_factors(n)?;
+                }
+                if let Some(mu) = attenuation.as_deref() {
+                    e.set_attenuation(mu)?;
+                }
+                let w = e.split().summary();
+                say(format!(
+                    "{} slabs streamed through the device: windows of {} of the {} storage \
+                     slices (at most {} a slab's own) and {} of the {} detector rows",
+                    w.slabs,
+                    w.window_slices,
+                    w.slices,
+                    w.owned_slices,
+                    w.window_rows,
+                    e.sampling().geometry.nv
+                ));
+                wall.engine = clock.elapsed().as_secs_f64();
+                let clock = std::time::Instant::now();
+                e.prepare_sensitivities()?;
+                wall.sensitivities = clock.elapsed().as_secs_f64();
+                (Holder::Slabs(split_engine.insert(e)), Setup::Built)
+            }
+        };
         let engine_ready = std::time::Instant::now();
         if let Some(b) = &background {
             engine.set_background(b)?;
         }
-        let (gaps, gap_counts) = engine.unmeasured_rays(&data);
+        let (gaps, gap_counts) = crate::engine::unmeasured_rays(factors.as_deref(), &data);
         if gaps > 0 {
             say(format!(
                 "--factors: {gaps} rays are not measured (factor 0){}",
@@ -923,6 +1073,19 @@ impl Reconstructor {
             "planned_bytes": planned_bytes,
             "peak_bytes": peak_bytes,
         });
+        // How the problem was held: whole (null) or in slabs.
+        extra["slabs"] = match &engine {
+            Holder::Whole(_) => serde_json::Value::Null,
+            Holder::Slabs(e) => {
+                let w = e.split().summary();
+                serde_json::json!({
+                    "slabs": w.slabs,
+                    "window_slices": w.window_slices,
+                    "window_rows": w.window_rows,
+                    "owned_slices_most": w.owned_slices,
+                })
+            }
+        };
         // The data model's terms as given (DESIGN section 12).
         let path_of = |p: &Option<PathBuf>| p.as_ref().map(|p| p.display().to_string());
         extra["data_model"] = serde_json::json!({

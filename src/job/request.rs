@@ -193,6 +193,14 @@ pub struct Request {
     #[arg(long, value_name = "SIZE")]
     #[serde(deserialize_with = "text_of_value")]
     pub max_device_memory: Option<String>,
+    /// Split the problem into this many z-slabs, streamed through the
+    /// device one at a time (each with the halo of slices and detector rows
+    /// its rays need), with the same result to the bit: `auto` splits only a
+    /// problem that does not fit the device or --max-device-memory, into the
+    /// fewest slabs that fit; 1 never splits.
+    #[arg(long, value_name = "N|auto", default_value = "auto")]
+    #[serde(deserialize_with = "text_or_number")]
+    pub slabs: String,
     /// Print the memory plan (every resource's extent and bytes against the
     /// device's heap and limits, and whether the problem fits) and stop:
     /// nothing is allocated or written; the exit status is 2 where it does

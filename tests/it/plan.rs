@@ -127,7 +127,21 @@ fn plan_prints_writes_nothing_and_a_small_budget_is_refused() {
     assert_eq!(memory["planned_bytes"].as_u64(), Some(total), "{memory}");
     let peak = memory["peak_bytes"].as_u64().unwrap();
     assert!(peak > total && peak <= 2 * total, "{memory}");
-    let refused = run(total - 1);
+    // Whole (--slabs 1), one byte less is refused; by default it is split
+    // into slabs instead (tests/it/slabs.rs).
+    let refused = reconstruct(
+        &proj,
+        &out,
+        &[
+            "--lattice",
+            "cc",
+            "--overwrite",
+            "--slabs",
+            "1",
+            "--max-device-memory",
+            &(total - 1).to_string(),
+        ],
+    );
     assert_eq!(refused.status.code(), Some(2));
     let stderr = String::from_utf8_lossy(&refused.stderr);
     assert!(stderr.contains("beyond --max-device-memory"), "{stderr}");

@@ -1,4 +1,4 @@
-//! Slabs through one device (DESIGN section 13): a problem split into
+//! Slabs through one device (docs/how-it-works.md, "Slabs"): a problem split into
 //! z-slabs and streamed through one engine gives the whole problem's
 //! forward projection, back-projection and reconstruction bit for bit, on
 //! both lattices, with every kernel a slab can hold, both models, sub-rays,
@@ -408,4 +408,88 @@ fn what_slabs_cannot_hold_is_refused() {
         .to_string();
     assert!(err.contains("PSF"), "{err}");
     assert_clean(&device);
+}
+
+/// `vkem reconstruct` with a budget the whole problem does not fit splits
+/// it (the default `--slabs auto`) and writes the whole problem's volume to
+/// the bit, as `--slabs 3` does; the plan says how, the sidecar records
+/// it, and a count that cannot be is refused, naming the flag.
+#[test]
+fn the_command_splits_what_does_not_fit_and_writes_the_same_volume() {
+    let dir = scratch("slabs-cli");
+    let proj = simulated_scan(
+        &dir,
+        &["--angles", "10", "--detector", "20,22", "--counts", "30"],
+    );
+    let run = |name: &str, words: &[&str]| {
+        let out = vkem_command()
+            .arg("reconstruct")
+            .arg(&proj)
+            .arg("-o")
+            .arg(dir.join(name))
+            .args(["--iterations", "3", "--subsets", "2", "--validate"])
+            .args(words)
+            .output()
+            .unwrap();
+        (out, dir.join(name).with_extension("raw"))
+    };
+    let (whole, whole_raw) = run("whole", &["--slabs", "1"]);
+    check_run("--slabs 1", &whole);
+    let sidecar = |name: &str| -> serde_json::Value {
+        let text = std::fs::read_to_string(dir.join(name).with_extension("json")).unwrap();
+        serde_json::from_str(&text).unwrap()
+    };
+    let whole_json = sidecar("whole");
+    assert!(
+        whole_json["vkem"]["slabs"].is_null(),
+        "{}",
+        whole_json["vkem"]["slabs"]
+    );
+    let planned = whole_json["vkem"]["device_memory"]["planned_bytes"]
+        .as_u64()
+        .unwrap();
+    // Half of it: below even the whole problem without its stored subset
+    // sensitivities (which the plan drops first).
+    let budget = (planned / 2).to_string();
+    let (plan, _) = run("plan", &["--plan", "--max-device-memory", &budget]);
+    check_run("--plan with a small budget", &plan);
+    let text = String::from_utf8_lossy(&plan.stdout);
+    assert!(text.contains("slabs streamed through the device"), "{text}");
+    let expected = std::fs::read(&whole_raw).unwrap();
+    for (name, words) in [
+        ("auto", vec!["--max-device-memory", budget.as_str()]),
+        ("three", vec!["--slabs", "3"]),
+    ] {
+        let (out, raw) = run(name, &words);
+        check_run(name, &out);
+        assert!(
+            std::fs::read(&raw).unwrap() == expected,
+            "{name}: another volume"
+        );
+        let slabs = &sidecar(name)["vkem"]["slabs"];
+        assert!(slabs["slabs"].as_u64().unwrap() >= 2, "{name}: {slabs}");
+        let said = String::from_utf8_lossy(&out.stdout);
+        assert!(said.contains("slabs streamed through the device"), "{said}");
+    }
+    for (words, says) in [
+        (
+            vec!["--slabs", "0"],
+            "--slabs \"0\": expected auto or a count from 1",
+        ),
+        (vec!["--slabs", "many"], "--slabs \"many\""),
+        (
+            vec!["--slabs", "99"],
+            "--slabs 99: 99 slabs for a lattice of",
+        ),
+        (
+            vec!["--slabs", "2", "--psf", "0.2"],
+            "cannot be split into slabs with the PSF",
+        ),
+    ] {
+        let (out, raw) = run("bad", &words);
+        assert_eq!(out.status.code(), Some(2), "{words:?}");
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(stderr.contains(says), "{words:?}: {stderr}");
+        assert!(!raw.exists());
+    }
 }
