@@ -892,7 +892,7 @@ impl Reconstructor {
         };
         wall.reading = run_clock.elapsed().as_secs_f64();
         let radii = collimator.as_ref().map(|c| c.1.as_slice());
-        let (plan, slabs) = hold(&self.device, &sampling, &options, radii, &args.slabs, &say)?;
+        let (plan, slabs) = hold(&self.device, &sampling, &options, radii, &args.slabs, say)?;
         if args.plan {
             return Ok(Outcome {
                 iterations: 0,
