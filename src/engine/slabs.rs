@@ -872,3 +872,57 @@ impl Statistics {
         self.skipped_rays += s.skipped_rays[0];
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn window(
+        rows: Range<u32>,
+        owned_rows: Range<u32>,
+        slices: Range<u32>,
+        owned: Range<u32>,
+    ) -> SlabWindow {
+        SlabWindow {
+            rows,
+            slices,
+            owned_rows,
+            owned_slices: owned,
+        }
+    }
+
+    /// A window's rows and slices come out of the whole arrays and its own
+    /// parts go back where they came from, and nowhere else.
+    #[test]
+    fn windows_cut_and_put_back_their_own_parts() {
+        let (nu, nv, views) = (3u32, 7u32, 2usize);
+        let whole: Vec<f32> = (0..(nu * nv) as usize * views).map(|i| i as f32).collect();
+        let w = window(2..6, 3..5, 0..0, 0..0);
+        let cut = rows_of(&whole, nu, nv, &w.rows);
+        assert_eq!(cut.len(), (nu * 4) as usize * views);
+        // View 1, window row 0 is whole row 2.
+        assert_eq!(cut[(nu * 4) as usize], whole[(nu * nv + 2 * nu) as usize]);
+        let mut back = vec![-1.0; whole.len()];
+        put_rows(&mut back, &cut, nu, nv, &w, 4);
+        for (i, (&b, &v)) in back.iter().zip(&whole).enumerate() {
+            let row = (i as u32 / nu) % nv;
+            let expected = if (3..5).contains(&row) { v } else { -1.0 };
+            assert_eq!(b, expected, "index {i}");
+        }
+        let plane = 4;
+        let volume: Vec<f32> = (0..plane * 9).map(|i| i as f32).collect();
+        let w = window(0..0, 0..0, 2..7, 4..6);
+        let cut = slices_of(&volume, plane, &w.slices);
+        assert_eq!(cut, &volume[2 * plane..7 * plane]);
+        let mut back = vec![-1.0; volume.len()];
+        put_slices(&mut back, cut, plane, &w);
+        for (i, (&b, &v)) in back.iter().zip(&volume).enumerate() {
+            let expected = if (4..6).contains(&(i / plane)) {
+                v
+            } else {
+                -1.0
+            };
+            assert_eq!(b, expected, "index {i}");
+        }
+    }
+}
