@@ -41,6 +41,20 @@ def test_reconstruct_writes_the_clis_volume_and_viewer_file_bit_for_bit(tmp_path
     assert meta["lattice"].kind == "bcc" and volume.shape == meta["lattice"].shape
 
 
+def test_slabs_give_the_whole_problems_volume_bit_for_bit(tmp_path):
+    data = scan(tmp_path)
+    whole = vkem.reconstruct(data, tmp_path / "whole", lattice="bcc", iterations=2,
+                             pixel_size=1.0, slabs=1)
+    split = vkem.reconstruct(data, tmp_path / "split", lattice="bcc", iterations=2,
+                             pixel_size=1.0, slabs=2)
+    assert whole["iterations"] == split["iterations"] == 2
+    a = (tmp_path / "whole.raw").read_bytes()
+    b = (tmp_path / "split.raw").read_bytes()
+    assert a == b
+    with pytest.raises(ValueError, match="slabs"):
+        vkem.reconstruct(data, tmp_path / "bad", slabs=0)
+
+
 def test_bad_keywords_and_existing_outputs_are_refused_naming_them(tmp_path):
     data = scan(tmp_path)
     out = tmp_path / "v"

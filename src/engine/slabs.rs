@@ -314,11 +314,23 @@ fn put_rows(whole: &mut [f32], window: &[f32], nu: u32, nv: u32, w: &SlabWindow,
     }
 }
 
-/// Copies a window's own slices into the whole volume.
-fn put_slices(whole: &mut [f32], window: &[f32], plane: usize, w: &SlabWindow) {
+/// The slab's own slices of what a window holds.
+fn own_slices<'a>(window: &'a [f32], plane: usize, w: &SlabWindow) -> &'a [f32] {
     let (lo, hi) = (w.owned_slices.start as usize, w.owned_slices.end as usize);
     let at = w.slices.start as usize;
-    whole[lo * plane..hi * plane].copy_from_slice(&window[(lo - at) * plane..(hi - at) * plane]);
+    &window[(lo - at) * plane..(hi - at) * plane]
+}
+
+/// Puts a slab's own slices (as [`own_slices`] gave them) into the whole
+/// volume.
+fn put_owned(whole: &mut [f32], owned: &[f32], plane: usize, w: &SlabWindow) {
+    let lo = w.owned_slices.start as usize * plane;
+    whole[lo..lo + owned.len()].copy_from_slice(owned);
+}
+
+/// Copies a window's own slices into the whole volume.
+fn put_slices(whole: &mut [f32], window: &[f32], plane: usize, w: &SlabWindow) {
+    put_owned(whole, own_slices(window, plane, w), plane, w);
 }
 
 impl Engine {
@@ -633,8 +645,12 @@ impl SlabEngine {
             "the start value must be positive and finite, got {}",
             settings.initial
         );
-        let start = vec![settings.initial; self.whole.lattice.len()];
-        self.reconstruct_from(measured, &start, settings, progress)
+        self.run(
+            measured,
+            Start::Constant(settings.initial),
+            settings,
+            progress,
+        )
     }
 
     /// As [`Engine::reconstruct_from`], slab by slab: the same estimates
@@ -646,6 +662,19 @@ impl SlabEngine {
         measured: &[f32],
         start: &[f32],
         settings: &MlemSettings,
+        progress: impl FnMut(u32, u32),
+    ) -> Result<MlemResult> {
+        self.run(measured, Start::Volume(start), settings, progress)
+    }
+
+    /// [`SlabEngine::reconstruct_from`] from a start volume or a constant
+    /// (which is never made a volume of its own: at 1024^3 each whole
+    /// volume the host holds is 4 GiB).
+    fn run(
+        &mut self,
+        measured: &[f32],
+        start: Start,
+        settings: &MlemSettings,
         mut progress: impl FnMut(u32, u32),
     ) -> Result<MlemResult> {
         ensure!(settings.iterations > 0, "iterations must be at least 1");
@@ -654,7 +683,10 @@ impl SlabEngine {
             "the correction policy is built into the pipelines; only the default is supported"
         );
         let clock = Instant::now();
-        let largest = check_start(&self.whole.lattice, start)?;
+        let largest = match start {
+            Start::Volume(v) => check_start(&self.whole.lattice, v)?,
+            Start::Constant(x) => x,
+        };
         ensure!(
             measured.len() == self.n_data(),
             "measured projections: {} values, the detector {}",
@@ -678,7 +710,10 @@ impl SlabEngine {
             !self.options.ray_factors || self.terms.factors.is_some(),
             "this engine models ray factors: set them (SlabEngine::set_ray_factors) first"
         );
-        let mut estimate: Vec<f32> = start.iter().map(|&v| v / scale).collect();
+        let mut estimate: Vec<f32> = match start {
+            Start::Volume(v) => v.iter().map(|&v| v / scale).collect(),
+            Start::Constant(x) => vec![x / scale; self.whole.lattice.len()],
+        };
         self.prepare_sensitivities()?;
         let subsets = self.engine.dispatches.subsets.len() as u32;
         if subsets > 1 {
@@ -709,8 +744,7 @@ impl SlabEngine {
                 .into());
             }
             let started = Instant::now();
-            let (next, stats) = self.sub_iteration(&data, &estimate, Some(i))?;
-            estimate = next;
+            let stats = self.sub_iteration(&data, &mut estimate, Some(i))?;
             if subsets == 1 {
                 // The correction of the estimate this iteration started from.
                 match records.last_mut() {
@@ -733,15 +767,20 @@ impl SlabEngine {
             // The last estimate's log-likelihood, and with `each` every
             // iteration's: a projection and correction of every angle.
             if i + 1 == total || (each && (i + 1) % subsets == 0) {
-                record.log_likelihood =
-                    self.sub_iteration(&data, &estimate, None)?.1.log_likelihood;
+                record.log_likelihood = self
+                    .sub_iteration(&data, &mut estimate, None)?
+                    .log_likelihood;
             }
             record.seconds = started.elapsed().as_secs_f64();
             records.push(record);
             progress(i + 1, total);
         }
         let iterated = clock.elapsed().as_secs_f64();
-        let volume = estimate.iter().map(|&v| v * scale).collect();
+        // In place: the estimate becomes the volume.
+        for v in &mut estimate {
+            *v *= scale;
+        }
+        let volume = estimate;
         Ok(MlemResult {
             volume,
             initial_log_likelihood,
@@ -755,26 +794,35 @@ impl SlabEngine {
     }
 
     /// Sub-iteration `i` of every slab from `estimate` (scaled units),
-    /// giving the next estimate and the statistics of the correction of
-    /// `estimate` and of the updates; with `None`, only the projection and
-    /// correction of every angle (the estimate's log-likelihood).
+    /// which it leaves holding the next estimate, with the statistics of
+    /// the correction of `estimate` and of the updates; with `None`, only
+    /// the projection and correction of every angle (the estimate's
+    /// log-likelihood), the estimate unchanged. A slab's own slices are
+    /// written back once no later window reads their old values (windows
+    /// overlap by their halos), so the host holds one estimate and a few
+    /// slabs' results, not two estimates.
     fn sub_iteration(
         &mut self,
         data: &Data,
-        estimate: &[f32],
+        estimate: &mut [f32],
         i: Option<u32>,
-    ) -> Result<(Vec<f32>, Statistics)> {
+    ) -> Result<Statistics> {
         let (nu, nv) = (self.whole.geometry.nu, self.whole.geometry.nv);
         let plane = self.plane();
-        let mut next = if i.is_some() {
-            vec![0.0; estimate.len()]
-        } else {
-            Vec::new()
-        };
+        let mut pending: std::collections::VecDeque<(SlabWindow, Vec<f32>)> = Default::default();
         let mut total = Statistics::default();
         for j in 0..self.split.windows.len() {
-            self.enter(j)?;
             let w = self.split.windows[j].clone();
+            // The results no window from this one on reads (windows start
+            // in z order).
+            while let Some((done, _)) = pending.front() {
+                if done.owned_slices.end > w.slices.start {
+                    break;
+                }
+                let (done, owned) = pending.pop_front().expect("just seen");
+                put_owned(estimate, &owned, plane, &done);
+            }
+            self.enter(j)?;
             let sensitivities = &self.sensitivities.as_ref().expect("prepared")[j];
             let e = &mut self.engine;
             e.set_sensitivities(sensitivities)?;
@@ -800,10 +848,15 @@ impl SlabEngine {
             e.data_scale = 1.0;
             total.add(&statistics?);
             if i.is_some() {
-                put_slices(&mut next, &e.download(Resource::Volume)?, plane, &w);
+                let result = e.download(Resource::Volume)?;
+                let owned = own_slices(&result, plane, &w).to_vec();
+                pending.push_back((w, owned));
             }
         }
-        Ok((next, total))
+        for (done, owned) in pending {
+            put_owned(estimate, &owned, plane, &done);
+        }
+        Ok(total)
     }
 
     /// The figures of merit of `estimate` (scaled units) against the
@@ -841,6 +894,13 @@ impl SlabEngine {
         self.truth = Some((truth.to_vec(), region.map(<[f32]>::to_vec)));
         Ok(())
     }
+}
+
+/// Where a reconstruction starts.
+#[derive(Clone, Copy)]
+enum Start<'a> {
+    Constant(f32),
+    Volume(&'a [f32]),
 }
 
 /// The scaled data of one reconstruction.
