@@ -88,6 +88,18 @@ pub struct ReconstructionWall {
 
 /// Refuses a start volume MLEM cannot start from: of another size than
 /// `lattice`, with a negative or non-finite value, or zero everywhere;
+impl ReconstructionWall {
+    /// From a reconstruction's clock and the seconds on it at which it
+    /// had prepared and iterated (read back: until now).
+    pub(super) fn of(clock: Instant, prepared: f64, iterated: f64) -> Self {
+        ReconstructionWall {
+            prepare: prepared,
+            iterations: iterated - prepared,
+            read_back: clock.elapsed().as_secs_f64() - iterated,
+        }
+    }
+}
+
 /// returns its largest value.
 pub fn check_start(lattice: &crate::model::lattice::Lattice, start: &[f32]) -> Result<f32> {
     ensure!(
@@ -179,9 +191,56 @@ pub(super) fn check_start_scale(largest: f32, scale: f32) -> Result<()> {
     Ok(())
 }
 
+/// Checks a constant start.
+pub(super) fn check_initial(initial: f32) -> Result<()> {
+    ensure!(
+        initial.is_finite() && initial > 0.0,
+        "the start value must be positive and finite, got {initial}"
+    );
+    Ok(())
+}
+
+/// Checks ray factors for an engine `built` with them or not.
+pub(super) fn check_ray_factors(built: bool, factors: &[f32], n_data: usize) -> Result<()> {
+    ensure!(
+        built,
+        "this engine was built without ray factors (EngineOptions::ray_factors)"
+    );
+    check_term(factors, n_data, "ray factors")?;
+    ensure!(
+        factors.iter().any(|&v| v > 0.0),
+        "ray factors: every factor is 0, so no ray is measured"
+    );
+    Ok(())
+}
+
+/// Checks a background for an engine `built` with one or not.
+pub(super) fn check_background(built: bool, background: &[f32], n_data: usize) -> Result<()> {
+    ensure!(
+        built,
+        "this engine was built without a background (EngineOptions::background)"
+    );
+    check_term(background, n_data, "background")
+}
+
+/// Checks an attenuation map of `points` values for an engine `built`
+/// with attenuation or not.
+pub(super) fn check_attenuation(built: bool, mu: &[f32], points: usize) -> Result<()> {
+    ensure!(
+        built,
+        "this engine was built without attenuation (EngineOptions::attenuation)"
+    );
+    ensure!(
+        mu.len() == points,
+        "attenuation map: {} values, the lattice {points}",
+        mu.len()
+    );
+    crate::io::check_non_negative("attenuation map", mu)
+}
+
 /// Checks a projection-shaped term of the data model (DESIGN section 12):
 /// `n_data` finite, non-negative values.
-pub(super) fn check_term(values: &[f32], n_data: usize, what: &str) -> Result<()> {
+fn check_term(values: &[f32], n_data: usize, what: &str) -> Result<()> {
     ensure!(
         values.len() == n_data,
         "{what}: {} values, the projections {n_data}",
@@ -197,19 +256,8 @@ impl Engine {
     /// that is not measured. The sensitivity becomes `A^T n` (computed
     /// again). The engine must be built with [`EngineOptions::ray_factors`](super::EngineOptions::ray_factors).
     pub fn set_ray_factors(&mut self, factors: &[f32]) -> Result<()> {
-        ensure!(
-            self.dispatches.ray_factors,
-            "this engine was built without ray factors (EngineOptions::ray_factors)"
-        );
-        check_term(
-            factors,
-            self.sampling.geometry.pixels_per_view() * self.sampling.geometry.angles.len(),
-            "ray factors",
-        )?;
-        ensure!(
-            factors.iter().any(|&v| v > 0.0),
-            "ray factors: every factor is 0, so no ray is measured"
-        );
+        let n_data = self.sampling.geometry.pixels_per_view() * self.sampling.geometry.angles.len();
+        check_ray_factors(self.dispatches.ray_factors, factors, n_data)?;
         self.upload(Resource::RayFactors, factors)?;
         self.ray_factors = Some(factors.to_vec());
         self.sensitivity_ready = false;
@@ -224,15 +272,8 @@ impl Engine {
     /// correction's denominator and the log-likelihood. The engine must be
     /// built with [`EngineOptions::background`](super::EngineOptions::background).
     pub fn set_background(&mut self, background: &[f32]) -> Result<()> {
-        ensure!(
-            self.dispatches.background,
-            "this engine was built without a background (EngineOptions::background)"
-        );
-        check_term(
-            background,
-            self.sampling.geometry.pixels_per_view() * self.sampling.geometry.angles.len(),
-            "background",
-        )?;
+        let n_data = self.sampling.geometry.pixels_per_view() * self.sampling.geometry.angles.len();
+        check_background(self.dispatches.background, background, n_data)?;
         self.background = Some(background.to_vec());
         Ok(())
     }
@@ -244,17 +285,7 @@ impl Engine {
     /// sensitivity is computed again. The engine must be built with
     /// [`EngineOptions::attenuation`](super::EngineOptions::attenuation).
     pub fn set_attenuation(&mut self, mu: &[f32]) -> Result<()> {
-        ensure!(
-            self.dispatches.attenuation,
-            "this engine was built without attenuation (EngineOptions::attenuation)"
-        );
-        let points = self.sampling.lattice.len();
-        ensure!(
-            mu.len() == points,
-            "attenuation map: {} values, the lattice {points}",
-            mu.len()
-        );
-        crate::io::check_non_negative("attenuation map", mu)?;
+        check_attenuation(self.dispatches.attenuation, mu, self.sampling.lattice.len())?;
         self.upload(Resource::Attenuation, mu)?;
         let ops = self.dispatches.transmission_ops();
         self.run(&ops, "transmission table")?;
@@ -310,11 +341,7 @@ impl Engine {
         settings: &MlemSettings,
         progress: impl FnMut(u32, u32),
     ) -> Result<MlemResult> {
-        ensure!(
-            settings.initial.is_finite() && settings.initial > 0.0,
-            "the start value must be positive and finite, got {}",
-            settings.initial
-        );
+        check_initial(settings.initial)?;
         let start = vec![settings.initial; self.sampling.lattice.len()];
         self.reconstruct_from(measured, &start, settings, progress)
     }
@@ -349,11 +376,7 @@ impl Engine {
             volume,
             initial_log_likelihood,
             records,
-            wall: ReconstructionWall {
-                prepare: prepared,
-                iterations: iterated - prepared,
-                read_back: clock.elapsed().as_secs_f64() - iterated,
-            },
+            wall: ReconstructionWall::of(clock, prepared, iterated),
         })
     }
 

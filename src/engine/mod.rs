@@ -425,6 +425,26 @@ impl Prepared {
     }
 }
 
+/// Checks a ground truth and its region for a lattice of `n` points.
+fn check_truth(truth: &[f32], region: Option<&[f32]>, n: usize) -> Result<()> {
+    ensure!(
+        truth.len() == n,
+        "ground truth has {} values, the lattice {n}",
+        truth.len()
+    );
+    if let Some((i, v)) = truth.iter().enumerate().find(|(_, v)| !v.is_finite()) {
+        bail!("ground truth: value {v} at index {i} is not finite");
+    }
+    if let Some(r) = region {
+        ensure!(
+            r.len() == n,
+            "region has {} values, the lattice {n}",
+            r.len()
+        );
+    }
+    Ok(())
+}
+
 /// The GPU state of one problem.
 pub struct Engine {
     sampling: Sampling,
@@ -1018,21 +1038,9 @@ impl Engine {
             "this engine was built without figures of merit (EngineOptions::figures_of_merit)"
         );
         let n = self.sampling.lattice.len();
-        ensure!(
-            truth.len() == n,
-            "ground truth has {} values, the lattice {n}",
-            truth.len()
-        );
-        if let Some((i, v)) = truth.iter().enumerate().find(|(_, v)| !v.is_finite()) {
-            bail!("ground truth: value {v} at index {i} is not finite");
-        }
+        check_truth(truth, region, n)?;
         let inside = match region {
             Some(r) => {
-                ensure!(
-                    r.len() == n,
-                    "region has {} values, the lattice {n}",
-                    r.len()
-                );
                 let mask: Vec<f32> = r.iter().map(|&v| if v > 0.0 { 1.0 } else { 0.0 }).collect();
                 self.upload(Resource::Region, &mask)?;
                 mask.iter().filter(|&&v| v > 0.0).count() as u64

@@ -27,7 +27,8 @@
 //! solves along every z line of the whole lattice (no finite halo holds
 //! it exactly).
 
-use super::driver::{check_start, check_start_scale, check_term, MlemResult, MlemSettings};
+use super::driver::{check_attenuation, check_background, check_ray_factors};
+use super::driver::{check_initial, check_start, check_start_scale, MlemResult, MlemSettings};
 use super::driver::{LikelihoodSchedule, ReconstructionWall, SlotStatistics};
 use super::recording::{osem_ops, Recorded};
 use super::{Engine, EngineOptions, MemoryPlan, Resource, Sensitivities};
@@ -481,15 +482,7 @@ impl SlabEngine {
 
     /// As [`Engine::set_ray_factors`], for the whole problem.
     pub fn set_ray_factors(&mut self, factors: &[f32]) -> Result<()> {
-        ensure!(
-            self.options.ray_factors,
-            "this engine was built without ray factors (EngineOptions::ray_factors)"
-        );
-        check_term(factors, self.n_data(), "ray factors")?;
-        ensure!(
-            factors.iter().any(|&v| v > 0.0),
-            "ray factors: every factor is 0, so no ray is measured"
-        );
+        check_ray_factors(self.options.ray_factors, factors, self.n_data())?;
         self.terms.factors = Some(factors.to_vec());
         self.sensitivities = None;
         Ok(())
@@ -497,28 +490,15 @@ impl SlabEngine {
 
     /// As [`Engine::set_background`], for the whole problem.
     pub fn set_background(&mut self, background: &[f32]) -> Result<()> {
-        ensure!(
-            self.options.background,
-            "this engine was built without a background (EngineOptions::background)"
-        );
-        check_term(background, self.n_data(), "background")?;
+        check_background(self.options.background, background, self.n_data())?;
         self.terms.background = Some(background.to_vec());
         Ok(())
     }
 
     /// As [`Engine::set_attenuation`], for the whole problem.
     pub fn set_attenuation(&mut self, mu: &[f32]) -> Result<()> {
-        ensure!(
-            self.options.attenuation,
-            "this engine was built without attenuation (EngineOptions::attenuation)"
-        );
         let points = self.whole.lattice.len();
-        ensure!(
-            mu.len() == points,
-            "attenuation map: {} values, the lattice {points}",
-            mu.len()
-        );
-        crate::io::check_non_negative("attenuation map", mu)?;
+        check_attenuation(self.options.attenuation, mu, points)?;
         self.terms.attenuation = Some(mu.to_vec());
         self.sensitivities = None;
         Ok(())
@@ -640,11 +620,7 @@ impl SlabEngine {
         settings: &MlemSettings,
         progress: impl FnMut(u32, u32),
     ) -> Result<MlemResult> {
-        ensure!(
-            settings.initial.is_finite() && settings.initial > 0.0,
-            "the start value must be positive and finite, got {}",
-            settings.initial
-        );
+        check_initial(settings.initial)?;
         self.run(
             measured,
             Start::Constant(settings.initial),
@@ -785,11 +761,7 @@ impl SlabEngine {
             volume,
             initial_log_likelihood,
             records,
-            wall: ReconstructionWall {
-                prepare: prepared,
-                iterations: iterated - prepared,
-                read_back: clock.elapsed().as_secs_f64() - iterated,
-            },
+            wall: ReconstructionWall::of(clock, prepared, iterated),
         })
     }
 
@@ -875,22 +847,7 @@ impl SlabEngine {
     /// host, in f64, from the whole estimate after each sub-iteration (equal
     /// to the device's f32 sums to rounding).
     pub fn set_truth(&mut self, truth: &[f32], region: Option<&[f32]>) -> Result<()> {
-        let n = self.whole.lattice.len();
-        ensure!(
-            truth.len() == n,
-            "ground truth has {} values, the lattice {n}",
-            truth.len()
-        );
-        if let Some((i, v)) = truth.iter().enumerate().find(|(_, v)| !v.is_finite()) {
-            bail!("ground truth: value {v} at index {i} is not finite");
-        }
-        if let Some(r) = region {
-            ensure!(
-                r.len() == n,
-                "region has {} values, the lattice {n}",
-                r.len()
-            );
-        }
+        super::check_truth(truth, region, self.whole.lattice.len())?;
         self.truth = Some((truth.to_vec(), region.map(<[f32]>::to_vec)));
         Ok(())
     }
