@@ -19,9 +19,9 @@ mkdir -p "$out"
 "$vkem" simulate -o "$out/proj" --angles "$angles" --detector "$n,$n" --psnr 32.9 \
   --overwrite >/dev/null
 echo "## Whole (--slabs 1 --plan)"
-"$vkem" reconstruct "$out/proj" -o "$out/rec" --lattice cc --slabs 1 --plan 2>&1 | tail -1 || true
+"$vkem" reconstruct "$out/proj" -o "$out/rec" --lattice cc --slabs 1 --plan 2>&1 | grep "^Fits" || true
 echo "## Split (--plan)"
-"$vkem" reconstruct "$out/proj" -o "$out/rec" --lattice cc --plan 2>&1 | tail -2 || true
+"$vkem" reconstruct "$out/proj" -o "$out/rec" --lattice cc --plan 2>&1 | grep "^Fits" || true
 echo "## Run"
 "$vkem" reconstruct "$out/proj" -o "$out/rec" --lattice cc --iterations "$iterations" \
   --overwrite 2>&1 | grep -E "slabs|iterations in|wall time|device memory"
