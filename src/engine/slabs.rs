@@ -95,7 +95,13 @@ impl SlabSplit {
     /// `slabs` slabs of (nearly) equal owned slices (even counts on BCC,
     /// whose slab offsets must keep the sub-lattices' parity), each with
     /// the rows that can see its slices and the slices those rows can meet.
-    pub fn new(sampling: &Sampling, slabs: u32) -> Result<SlabSplit> {
+    ///
+    /// On CC with nearest neighbour, one ray per pixel and the matched
+    /// back-projector every row meets exactly one slice, the one its
+    /// height rounds to (`cc_slice`, the same f32 operations as the
+    /// shaders'): a slab then takes exactly the rows that round into its
+    /// slices, and needs no halo.
+    pub fn new(sampling: &Sampling, options: &EngineOptions, slabs: u32) -> Result<SlabSplit> {
         let c = &sampling.constants;
         let (nv, nz) = (c.nv, c.nz);
         let bcc = sampling.lattice.kind == LatticeKind::Bcc;
@@ -128,11 +134,41 @@ impl SlabSplit {
         let bounds: Vec<u32> = (0..=slabs)
             .map(|j| ((u64::from(j) * u64::from(units) / u64::from(slabs)) as u32 * unit).min(nz))
             .collect();
+        let one_slice_a_row = !bcc
+            && sampling.kernel == crate::model::kernel::Kernel::Nearest
+            && c.rays == 1
+            && options.back_projector == crate::model::kernel::BackProjector::Matched;
+        // The slice row b's height rounds to (unclamped), as cc_slice.
+        let row_slice = |b: u32| {
+            let (_, v) = sampling.pixel_uv(0, b);
+            ((v - c.origin_z) * c.inv_spacing + 0.5).floor() as i64
+        };
         let mut needs = Vec::with_capacity(slabs as usize);
         for j in 0..slabs as usize {
             let owned = bounds[j]..bounds[j + 1];
             let first = j == 0;
             let last = j + 1 == slabs as usize;
+            if one_slice_a_row {
+                // Heights rise with the row: the rows that round into the
+                // owned slices are a run (with those below and above the
+                // lattice for the first and last slabs).
+                let lo = if first {
+                    0
+                } else {
+                    (0..nv)
+                        .find(|&b| row_slice(b) >= i64::from(owned.start))
+                        .unwrap_or(nv)
+                };
+                let hi = if last {
+                    nv
+                } else {
+                    (0..nv)
+                        .find(|&b| row_slice(b) >= i64::from(owned.end))
+                        .unwrap_or(nv)
+                };
+                needs.push((owned.clone(), lo..hi.max(lo), owned));
+                continue;
+            }
             // The rows that can see the owned slices; the first and last
             // slabs also take the rows below and above the lattice.
             let lo = if first {
@@ -390,7 +426,7 @@ impl SlabEngine {
         if let Some(what) = unsplittable(&sampling, &options) {
             bail!("the problem cannot be split into slabs with {what}");
         }
-        let split = SlabSplit::new(&sampling, slabs)?;
+        let split = SlabSplit::new(&sampling, &options, slabs)?;
         let first = split.window_sampling(&sampling, &split.windows[0]);
         let engine = Engine::with_options(device, first, window_options(&options))?;
         Ok(SlabEngine {
@@ -415,7 +451,7 @@ impl SlabEngine {
         if let Some(what) = unsplittable(sampling, options) {
             bail!("the problem cannot be split into slabs with {what}");
         }
-        let split = SlabSplit::new(sampling, slabs)?;
+        let split = SlabSplit::new(sampling, options, slabs)?;
         let first = split.window_sampling(sampling, &split.windows[0]);
         let mut plan = Engine::plan(device, &first, &window_options(options), None)?;
         plan.split = (slabs > 1).then(|| split.summary());

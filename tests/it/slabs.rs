@@ -113,14 +113,14 @@ fn options(back: BackProjector) -> EngineOptions {
 /// among themselves, and on BCC start at even slices.
 #[test]
 fn splits_partition_rows_and_slices() {
-    for (kind, kernel, model, rays, _) in pairs() {
+    for (kind, kernel, model, rays, back) in pairs() {
         let s = problem(kind, kernel, model, rays);
         let units = match kind {
             LatticeKind::Cc => s.lattice.dims[2],
             LatticeKind::Bcc => s.lattice.dims[2] / 2,
         };
         for slabs in [1, 2, 3, 5, units] {
-            let split = SlabSplit::new(&s, slabs).unwrap();
+            let split = SlabSplit::new(&s, &options(back), slabs).unwrap();
             assert_eq!(split.windows.len(), slabs as usize);
             let (mut row, mut slice) = (0, 0);
             for w in &split.windows {
@@ -140,8 +140,24 @@ fn splits_partition_rows_and_slices() {
                 slice = w.owned_slices.end;
             }
             assert_eq!((row, slice), (s.geometry.nv, s.lattice.dims[2]));
+            // One slice a row (CC, nearest neighbour, one ray, matched):
+            // no halo at all.
+            let most = split
+                .windows
+                .iter()
+                .map(|w| w.owned_slices.len() as u32)
+                .max();
+            let exact = kind == LatticeKind::Cc
+                && kernel == Kernel::Nearest
+                && rays == 1
+                && back == BackProjector::Matched;
+            if exact {
+                assert_eq!(most, Some(split.slices), "{kind:?} {model:?}: a halo");
+            }
         }
-        let err = SlabSplit::new(&s, units + 1).unwrap_err().to_string();
+        let err = SlabSplit::new(&s, &options(back), units + 1)
+            .unwrap_err()
+            .to_string();
         assert!(err.contains("slabs for a lattice of"), "{err}");
     }
 }
