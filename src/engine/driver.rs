@@ -260,9 +260,7 @@ impl Engine {
         check_ray_factors(self.dispatches.ray_factors, factors, n_data)?;
         self.upload(Resource::RayFactors, factors)?;
         self.ray_factors = Some(factors.to_vec());
-        self.sensitivity_ready = false;
-        self.subset_stack_ready = false;
-        self.whole_sensitivity = None;
+        self.forget_sensitivities();
         Ok(())
     }
 
@@ -289,10 +287,17 @@ impl Engine {
         self.upload(Resource::Attenuation, mu)?;
         let ops = self.dispatches.transmission_ops();
         self.run(&ops, "transmission table")?;
+        self.forget_sensitivities();
+        Ok(())
+    }
+
+    /// Forgets every sensitivity computed so far (the ray factors or the
+    /// attenuation they were computed through changed): the next
+    /// reconstruction computes them again.
+    pub(super) fn forget_sensitivities(&mut self) {
         self.sensitivity_ready = false;
         self.subset_stack_ready = false;
         self.whole_sensitivity = None;
-        Ok(())
     }
 
     /// The transmission table: per acquisition angle (its order, not the

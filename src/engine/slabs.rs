@@ -568,9 +568,8 @@ impl SlabEngine {
         let mut all = Vec::with_capacity(self.split.windows.len());
         for j in 0..self.split.windows.len() {
             self.enter(j)?;
-            self.engine.sensitivity_ready = false;
-            self.engine.subset_stack_ready = false;
-            self.engine.whole_sensitivity = None;
+            // This window's, through its own factors and attenuation.
+            self.engine.forget_sensitivities();
             all.push(self.engine.sensitivities()?);
         }
         self.sensitivities = Some(all);
