@@ -993,6 +993,18 @@ impl Engine {
     /// Takes the sensitivities [`Engine::sensitivities`] gave for the same
     /// problem and options (checked by size only: the caller keys them).
     pub fn set_sensitivities(&mut self, s: &Sensitivities) -> Result<()> {
+        self.upload_sensitivities(s)?;
+        if self.dispatches.subsets.len() > 1 {
+            self.whole_sensitivity = Some(s.whole.clone());
+        }
+        Ok(())
+    }
+
+    /// Uploads sensitivities into their images, without the host's copy
+    /// of the whole one that a reconstruction's start needs (a slab's
+    /// window, whose start the slab engine makes, uploads its own every
+    /// sub-iteration).
+    fn upload_sensitivities(&mut self, s: &Sensitivities) -> Result<()> {
         let stored = self.dispatches.subset_sensitivity == SubsetSensitivity::Stored;
         ensure!(
             s.subsets.is_some() == stored,
@@ -1005,9 +1017,6 @@ impl Engine {
             if stored { "stores" } else { "does not store" }
         );
         self.upload(Resource::Sensitivity, &s.whole)?;
-        if self.dispatches.subsets.len() > 1 {
-            self.whole_sensitivity = Some(s.whole.clone());
-        }
         if let Some(stack) = &s.subsets {
             self.upload(Resource::SubsetSensitivities, stack)?;
             self.subset_stack_ready = true;

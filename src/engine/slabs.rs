@@ -832,7 +832,7 @@ impl SlabEngine {
             self.enter(j)?;
             let sensitivities = &self.sensitivities.as_ref().expect("prepared")[j];
             let e = &mut self.engine;
-            e.set_sensitivities(sensitivities)?;
+            e.upload_sensitivities(sensitivities)?;
             e.upload(Resource::Measured, &rows_of(data.measured, nu, nv, &w.rows))?;
             if let Some(b) = data.background {
                 e.upload(Resource::Background, &rows_of(b, nu, nv, &w.rows))?;
