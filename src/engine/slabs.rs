@@ -337,8 +337,8 @@ fn slices_of<'a>(values: &'a [f32], plane: usize, slices: &Range<u32>) -> &'a [f
     &values[slices.start as usize * plane..slices.end as usize * plane]
 }
 
-/// Copies a window's own rows (of `window_rows` per view, the window
-/// starting at row `start`) into the whole projections.
+/// Copies a window's own rows (the window holding `rows` rows of every
+/// view, from `w.rows.start`) into the whole projections.
 fn put_rows(whole: &mut [f32], window: &[f32], nu: u32, nv: u32, w: &SlabWindow, rows: u32) {
     let (nu, nv, rows) = (nu as usize, nv as usize, rows as usize);
     let (lo, hi) = (w.owned_rows.start as usize, w.owned_rows.end as usize);
@@ -546,14 +546,14 @@ impl SlabEngine {
         let w = self.split.windows[j].clone();
         self.engine.set_window(&self.split, &w)?;
         let (nu, nv) = (self.whole.geometry.nu, self.whole.geometry.nv);
+        let plane = self.plane();
         if let Some(n) = &self.terms.factors {
-            let window = rows_of(n, nu, nv, &w.rows);
-            self.engine.upload(Resource::RayFactors, &window)?;
-            self.engine.ray_factors = Some(window);
+            self.engine
+                .upload(Resource::RayFactors, &rows_of(n, nu, nv, &w.rows))?;
         }
         if let Some(mu) = &self.terms.attenuation {
-            let window = slices_of(mu, self.plane(), &w.slices).to_vec();
-            self.engine.upload(Resource::Attenuation, &window)?;
+            self.engine
+                .upload(Resource::Attenuation, slices_of(mu, plane, &w.slices))?;
             let ops = self.engine.dispatches.transmission_ops();
             self.engine.run(&ops, "transmission table")?;
         }
@@ -597,20 +597,13 @@ impl SlabEngine {
             self.whole.lattice.len()
         );
         let (nu, nv) = (self.whole.geometry.nu, self.whole.geometry.nv);
+        let plane = self.plane();
         let mut out = vec![0.0; self.n_data()];
         for j in 0..self.split.windows.len() {
             self.enter(j)?;
             let w = &self.split.windows[j];
-            let window = slices_of(volume, self.plane(), &w.slices).to_vec();
-            let p = self.engine.forward(&window)?;
-            put_rows(
-                &mut out,
-                &p,
-                nu,
-                nv,
-                &self.split.windows[j],
-                self.split.rows,
-            );
+            let p = self.engine.forward(slices_of(volume, plane, &w.slices))?;
+            put_rows(&mut out, &p, nu, nv, w, self.split.rows);
         }
         Ok(out)
     }
