@@ -75,6 +75,22 @@ fn window_options(options: &EngineOptions) -> EngineOptions {
     }
 }
 
+/// The split of a problem into `slabs` slabs and the problem its first
+/// window holds (the one a window engine is built for), or why it cannot
+/// be split.
+fn first_window(
+    sampling: &Sampling,
+    options: &EngineOptions,
+    slabs: u32,
+) -> Result<(SlabSplit, Sampling)> {
+    if let Some(what) = unsplittable(sampling, options) {
+        bail!("the problem cannot be split into slabs with {what}");
+    }
+    let split = SlabSplit::new(sampling, options, slabs)?;
+    let first = split.window_sampling(sampling, &split.windows[0]);
+    Ok((split, first))
+}
+
 /// Why a problem cannot be split (None: it can), for the error.
 pub fn unsplittable(sampling: &Sampling, options: &EngineOptions) -> Option<&'static str> {
     if options.psf.is_some() {
@@ -423,11 +439,7 @@ impl SlabEngine {
         options: EngineOptions,
         slabs: u32,
     ) -> Result<SlabEngine> {
-        if let Some(what) = unsplittable(&sampling, &options) {
-            bail!("the problem cannot be split into slabs with {what}");
-        }
-        let split = SlabSplit::new(&sampling, &options, slabs)?;
-        let first = split.window_sampling(&sampling, &split.windows[0]);
+        let (split, first) = first_window(&sampling, &options, slabs)?;
         let engine = Engine::with_options(device, first, window_options(&options))?;
         Ok(SlabEngine {
             whole: sampling,
@@ -448,11 +460,7 @@ impl SlabEngine {
         options: &EngineOptions,
         slabs: u32,
     ) -> Result<(SlabSplit, MemoryPlan)> {
-        if let Some(what) = unsplittable(sampling, options) {
-            bail!("the problem cannot be split into slabs with {what}");
-        }
-        let split = SlabSplit::new(sampling, options, slabs)?;
-        let first = split.window_sampling(sampling, &split.windows[0]);
+        let (split, first) = first_window(sampling, options, slabs)?;
         let mut plan = Engine::plan(device, &first, &window_options(options), None)?;
         plan.split = (slabs > 1).then(|| split.summary());
         Ok((split, plan))
@@ -466,9 +474,6 @@ impl SlabEngine {
         sampling: &Sampling,
         options: &EngineOptions,
     ) -> Result<(SlabSplit, MemoryPlan)> {
-        if let Some(what) = unsplittable(sampling, options) {
-            bail!("the problem cannot be split into slabs with {what}");
-        }
         let unit = match sampling.lattice.kind {
             LatticeKind::Cc => 1,
             LatticeKind::Bcc => 2,
