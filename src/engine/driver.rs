@@ -191,6 +191,15 @@ pub(super) fn check_start_scale(largest: f32, scale: f32) -> Result<()> {
     Ok(())
 }
 
+/// The error of a reconstruction stopped by Ctrl-C after `done` of its
+/// `iterations` full iterations.
+pub(super) fn interrupted(done: u32, iterations: u32) -> anyhow::Error {
+    crate::error::Interrupted(format!(
+        "interrupted (Ctrl-C) after iteration {done} of {iterations}; nothing was written"
+    ))
+    .into()
+}
+
 /// Checks a constant start.
 pub(super) fn check_initial(initial: f32) -> Result<()> {
     ensure!(
@@ -517,12 +526,7 @@ impl Engine {
         let mut done = 0;
         while done < total {
             if crate::interrupt::requested() {
-                return Err(crate::error::Interrupted(format!(
-                    "interrupted (Ctrl-C) after iteration {} of {}; nothing was written",
-                    done / subsets,
-                    settings.iterations
-                ))
-                .into());
+                return Err(interrupted(done / subsets, settings.iterations));
             }
             let mut n = per_submit.min(total - done);
             if each {

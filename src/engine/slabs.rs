@@ -28,8 +28,9 @@
 //! it exactly).
 
 use super::driver::{check_attenuation, check_background, check_ray_factors};
-use super::driver::{check_initial, check_start, check_start_scale, MlemResult, MlemSettings};
+use super::driver::{check_initial, check_start, check_start_scale, interrupted};
 use super::driver::{LikelihoodSchedule, ReconstructionWall, SlotStatistics};
+use super::driver::{MlemResult, MlemSettings};
 use super::recording::{osem_ops, Recorded};
 use super::{Engine, EngineOptions, MemoryPlan, Resource, Sensitivities};
 use crate::mlem::{data_scale, CorrectionPolicy, Figures, IterationRecord, SafetyCounts};
@@ -745,12 +746,7 @@ impl SlabEngine {
         let mut initial_log_likelihood = f64::NAN;
         for i in 0..total {
             if crate::interrupt::requested() {
-                return Err(crate::error::Interrupted(format!(
-                    "interrupted (Ctrl-C) after iteration {} of {}; nothing was written",
-                    i / subsets,
-                    settings.iterations
-                ))
-                .into());
+                return Err(interrupted(i / subsets, settings.iterations));
             }
             let started = Instant::now();
             let stats = self.sub_iteration(&data, &mut estimate, Some(i))?;
