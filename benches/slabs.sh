@@ -10,6 +10,8 @@
 # time over the iterations), that against one slab's (measured in the same
 # run of the script), the device memory planned and held, the window's
 # slices, and whether the volume is the one-slab volume to the bit (cmp).
+# With DEVICES (a --devices list, say "0,1"), every count of at least that
+# many slabs runs again spread over those devices (one more row each).
 set -euo pipefail
 n=${1:-128}
 angles=${2:-128}
@@ -26,14 +28,23 @@ mkdir -p "$out"
   --overwrite >/dev/null
 echo "N = $n, $angles angles of $n x $n, $iterations iterations, $subsets subset(s)"
 echo
-echo "| lattice | slabs | window slices | s / iteration | against 1 slab | planned | peak held | same volume |"
-echo "|---|---|---|---|---|---|---|---|"
+devices=${DEVICES:-}
+spread=$(python3 -c "print(len('$devices'.split(',')) if '$devices' else 0)")
+echo "| lattice | slabs | devices | window slices | s / iteration | against 1 slab | planned | peak held | same volume |"
+echo "|---|---|---|---|---|---|---|---|---|"
 for lattice in $lattices; do
   base=""
   for s in $counts; do
+   for on in one spread; do
+    words=()
     rec="$out/rec-$lattice-$s"
+    if [ "$on" = spread ]; then
+      { [ "$spread" -gt 0 ] && [ "$s" -ge "$spread" ]; } || continue
+      words=(--devices "$devices")
+      rec="$out/rec-$lattice-$s-spread"
+    fi
     "$vkem" reconstruct "$out/proj" -o "$rec" --lattice "$lattice" --slabs "$s" \
-      --iterations "$iterations" --subsets "$subsets" --overwrite >"$rec.txt" 2>&1
+      --iterations "$iterations" --subsets "$subsets" --overwrite "${words[@]}" >"$rec.txt" 2>&1
     read -r seconds planned peak window < <(python3 - "$rec.json" "$iterations" <<'EOF'
 import json, sys
 v = json.load(open(sys.argv[1]))["vkem"]
@@ -48,6 +59,9 @@ EOF
     same=yes
     cmp -s "$rec.raw" "$out/rec-$lattice-1.raw" || same=no
     ratio=$(python3 -c "print(f'{$seconds / $base:.2f}')")
-    echo "| $lattice | $s | $window | $seconds | $ratio | $planned MiB | $peak MiB | $same |"
+    shown=1
+    [ "$on" = one ] || shown="$devices"
+    echo "| $lattice | $s | $shown | $window | $seconds | $ratio | $planned MiB | $peak MiB | $same |"
+   done
   done
 done

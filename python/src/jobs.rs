@@ -108,6 +108,7 @@ pub(crate) fn plan_file<'py>(
         Some(w) => {
             let d = PyDict::new(py);
             d.set_item("slabs", w.slabs)?;
+            d.set_item("devices", w.devices)?;
             d.set_item("window_slices", w.window_slices)?;
             d.set_item("window_rows", w.window_rows)?;
             d.set_item("owned_slices", w.owned_slices)?;

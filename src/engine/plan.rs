@@ -92,6 +92,8 @@ pub struct MemoryPlan {
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct SplitSummary {
     pub slabs: u32,
+    /// The devices the slabs are spread over.
+    pub devices: u32,
     /// Storage slices and detector rows each window holds.
     pub window_slices: u32,
     pub window_rows: u32,
@@ -401,10 +403,18 @@ impl MemoryPlan {
             (Ok(()), None) => writeln!(s, "\nFits: yes, as one slab."),
             (Ok(()), Some(w)) => writeln!(
                 s,
-                "\nFits: yes, as {} slabs streamed through the device, the resources above \
-                 being one window's: {} of the {} storage slices (a slab owns at most {}, the \
-                 rest is its halo) and {} detector rows.",
-                w.slabs, w.window_slices, w.slices, w.owned_slices, w.window_rows
+                "\nFits: yes, as {} slabs streamed through {}, the resources above being one \
+                 window's: {} of the {} storage slices (a slab owns at most {}, the rest is \
+                 its halo) and {} detector rows.",
+                w.slabs,
+                match w.devices {
+                    1 => "the device".to_string(),
+                    d => format!("{d} devices (a window engine on each)"),
+                },
+                w.window_slices,
+                w.slices,
+                w.owned_slices,
+                w.window_rows
             ),
             (Err(e), _) => writeln!(s, "\nFits: no. {e}"),
         };

@@ -37,9 +37,9 @@ use crate::mlem::{data_scale, CorrectionPolicy, Figures, IterationRecord, Safety
 use crate::model::geometry::{Sampling, SamplingConstants};
 use crate::model::lattice::LatticeKind;
 use crate::vk::Device;
-use anyhow::{bail, ensure, Context, Result};
+use anyhow::{anyhow, bail, ensure, Context, Result};
 use std::ops::Range;
-use std::sync::Arc;
+use std::sync::{Arc, Mutex, RwLock};
 use std::time::Instant;
 
 /// One slab's place in the whole problem (global indices).
@@ -90,6 +90,17 @@ fn first_window(
     let split = SlabSplit::new(sampling, options, slabs)?;
     let first = split.window_sampling(sampling, &split.windows[0]);
     Ok((split, first))
+}
+
+/// Refuses fewer slabs than devices (a device without a slab) and no
+/// device.
+fn check_devices(devices: usize, slabs: u32) -> Result<()> {
+    ensure!(devices > 0, "no device for the slabs (internal)");
+    ensure!(
+        slabs as usize >= devices,
+        "{slabs} slabs for {devices} devices: give at least one slab a device"
+    );
+    Ok(())
 }
 
 /// Why a problem cannot be split (None: it can), for the error.
@@ -261,11 +272,12 @@ impl SlabSplit {
         Ok(split)
     }
 
-    /// Its shape, for the memory plan.
-    pub fn summary(&self) -> super::plan::SplitSummary {
+    /// Its shape over `devices` devices, for the memory plan.
+    pub fn summary(&self, devices: u32) -> super::plan::SplitSummary {
         let w = &self.windows;
         super::plan::SplitSummary {
             slabs: w.len() as u32,
+            devices,
             window_slices: self.slices,
             window_rows: self.rows,
             owned_slices: w
@@ -418,12 +430,99 @@ struct Terms {
     attenuation: Option<Vec<f32>>,
 }
 
-/// One problem reconstructed slab by slab through one engine: the whole
-/// problem's results, with the device memory of one window.
+/// What every device's worker reads: the problem, its split, its terms.
+#[derive(Clone, Copy)]
+struct Shared<'a> {
+    whole: &'a Sampling,
+    split: &'a SlabSplit,
+    terms: &'a Terms,
+}
+
+impl Shared<'_> {
+    fn plane(&self) -> usize {
+        (self.whole.lattice.dims[0] * self.whole.lattice.dims[1]) as usize
+    }
+}
+
+/// One device's window engine and the window it is at.
+struct Worker {
+    engine: Engine,
+    /// The window whose constants, ray factors and transmission table the
+    /// engine holds (with a window a device, it stays there).
+    holds: Option<usize>,
+}
+
+impl Worker {
+    /// Moves the engine to window `j` with its ray factors and attenuation
+    /// (whose transmission table it computes), where it is not there yet.
+    fn enter(&mut self, s: Shared, j: usize) -> Result<()> {
+        if self.holds == Some(j) {
+            return Ok(());
+        }
+        self.holds = None;
+        let w = &s.split.windows[j];
+        self.engine.set_window(s.split, w)?;
+        let (nu, nv) = (s.whole.geometry.nu, s.whole.geometry.nv);
+        if let Some(n) = &s.terms.factors {
+            self.engine
+                .upload(Resource::RayFactors, &rows_of(n, nu, nv, &w.rows))?;
+        }
+        if let Some(mu) = &s.terms.attenuation {
+            self.engine
+                .upload(Resource::Attenuation, slices_of(mu, s.plane(), &w.slices))?;
+            let ops = self.engine.dispatches.transmission_ops();
+            self.engine.run(&ops, "transmission table")?;
+        }
+        self.holds = Some(j);
+        Ok(())
+    }
+}
+
+/// The windows each of `workers` devices takes: runs in z order, as
+/// nearly equal as the count allows.
+fn groups(windows: usize, workers: usize) -> Vec<Range<usize>> {
+    (0..workers)
+        .map(|g| g * windows / workers..(g + 1) * windows / workers)
+        .collect()
+}
+
+/// Runs `work` on every worker with its group of windows, each worker on
+/// a thread of its own (the devices work at once), and gives the groups'
+/// results in group order.
+fn across<T: Send>(
+    workers: &mut [Worker],
+    groups: &[Range<usize>],
+    work: impl Fn(&mut Worker, Range<usize>) -> Result<T> + Sync,
+) -> Result<Vec<T>> {
+    std::thread::scope(|scope| {
+        let work = &work;
+        let handles: Vec<_> = workers
+            .iter_mut()
+            .zip(groups.iter().cloned())
+            .map(|(worker, group)| scope.spawn(move || work(worker, group)))
+            .collect();
+        handles
+            .into_iter()
+            .map(|h| {
+                h.join()
+                    .map_err(|_| anyhow!("a device's slab worker panicked (internal)"))?
+            })
+            .collect()
+    })
+}
+
+fn lock_error<T>(_: T) -> anyhow::Error {
+    anyhow!("another device's slab worker failed while it held the estimate (internal)")
+}
+
+/// One problem reconstructed slab by slab through the engines of one or
+/// more devices: the whole problem's results, with the device memory of
+/// one window a device. Each device takes a run of windows in z order and
+/// the devices work at once (docs/how-it-works.md, "Slabs").
 pub struct SlabEngine {
     whole: Sampling,
     split: SlabSplit,
-    engine: Engine,
+    workers: Vec<Worker>,
     options: EngineOptions,
     terms: Terms,
     /// Each window's sensitivities (computed once per geometry and terms).
@@ -440,12 +539,33 @@ impl SlabEngine {
         options: EngineOptions,
         slabs: u32,
     ) -> Result<SlabEngine> {
+        Self::across(std::slice::from_ref(device), sampling, options, slabs)
+    }
+
+    /// An engine for the windows of `slabs` slabs of the problem spread
+    /// over `devices` (one window engine on each; a device named twice
+    /// holds two), at least one slab a device.
+    pub fn across(
+        devices: &[Arc<Device>],
+        sampling: Sampling,
+        options: EngineOptions,
+        slabs: u32,
+    ) -> Result<SlabEngine> {
+        check_devices(devices.len(), slabs)?;
         let (split, first) = first_window(&sampling, &options, slabs)?;
-        let engine = Engine::with_options(device, first, window_options(&options))?;
+        let workers = devices
+            .iter()
+            .map(|device| {
+                Ok(Worker {
+                    engine: Engine::with_options(device, first.clone(), window_options(&options))?,
+                    holds: None,
+                })
+            })
+            .collect::<Result<Vec<_>>>()?;
         Ok(SlabEngine {
             whole: sampling,
             split,
-            engine,
+            workers,
             options,
             terms: Terms::default(),
             sensitivities: None,
@@ -461,9 +581,33 @@ impl SlabEngine {
         options: &EngineOptions,
         slabs: u32,
     ) -> Result<(SlabSplit, MemoryPlan)> {
+        Self::plan_across(std::slice::from_ref(device), sampling, options, slabs)
+    }
+
+    /// The memory plan of one window's engine on each of `devices`: the
+    /// first device's where the window fits them all, else the first one
+    /// it does not fit.
+    pub fn plan_across(
+        devices: &[Arc<Device>],
+        sampling: &Sampling,
+        options: &EngineOptions,
+        slabs: u32,
+    ) -> Result<(SlabSplit, MemoryPlan)> {
+        check_devices(devices.len(), slabs)?;
         let (split, first) = first_window(sampling, options, slabs)?;
-        let mut plan = Engine::plan(device, &first, &window_options(options), None)?;
-        plan.split = (slabs > 1).then(|| split.summary());
+        let mut chosen = None;
+        for device in devices {
+            let plan = Engine::plan(device, &first, &window_options(options), None)?;
+            let fits = plan.fits();
+            if chosen.is_none() || !fits {
+                chosen = Some(plan);
+            }
+            if !fits {
+                break;
+            }
+        }
+        let mut plan = chosen.context("no device (internal)")?;
+        plan.split = (slabs > 1).then(|| split.summary(devices.len() as u32));
         Ok((split, plan))
     }
 
@@ -475,15 +619,37 @@ impl SlabEngine {
         sampling: &Sampling,
         options: &EngineOptions,
     ) -> Result<(SlabSplit, MemoryPlan)> {
+        Self::fewest_slabs_across(std::slice::from_ref(device), sampling, options)
+    }
+
+    /// As [`SlabEngine::fewest_slabs`] for `devices`: the fewest slabs, a
+    /// multiple of the device count (an equal share each) where the
+    /// lattice has the slices, whose window fits every device.
+    pub fn fewest_slabs_across(
+        devices: &[Arc<Device>],
+        sampling: &Sampling,
+        options: &EngineOptions,
+    ) -> Result<(SlabSplit, MemoryPlan)> {
         let unit = match sampling.lattice.kind {
             LatticeKind::Cc => 1,
             LatticeKind::Bcc => 2,
         };
         let most = sampling.lattice.dims[2].div_ceil(unit);
+        let d = devices.len() as u32;
+        ensure!(
+            d <= most,
+            "{d} devices for a lattice of {} storage slices: at most {most} (a slab a device{})",
+            sampling.lattice.dims[2],
+            if unit == 2 {
+                ", BCC slabs own pairs of slices"
+            } else {
+                ""
+            }
+        );
         // More slabs make thinner windows, down to the halo alone.
-        let mut n = 1;
+        let mut n = d;
         loop {
-            let (split, plan) = Self::plan(device, sampling, options, n)?;
+            let (split, plan) = Self::plan_across(devices, sampling, options, n)?;
             if plan.fits() {
                 return Ok((split, plan));
             }
@@ -495,7 +661,7 @@ impl SlabEngine {
                     split.slices, split.rows
                 )));
             }
-            n = (n + 1).max(n * 5 / 4).min(most);
+            n = (n + 1).max(n * 5 / 4).next_multiple_of(d).min(most);
         }
     }
 
@@ -504,9 +670,18 @@ impl SlabEngine {
         &self.split
     }
 
-    /// The window engine's planned device memory.
+    /// The devices' count.
+    pub fn devices(&self) -> usize {
+        self.workers.len()
+    }
+
+    /// The most device memory a window engine planned (on any device).
     pub fn planned_device_bytes(&self) -> u64 {
-        self.engine.planned_device_bytes()
+        self.workers
+            .iter()
+            .map(|w| w.engine.planned_device_bytes())
+            .max()
+            .unwrap_or(0)
     }
 
     /// The whole problem.
@@ -522,11 +697,30 @@ impl SlabEngine {
         self.whole.geometry.pixels_per_view() * self.whole.geometry.angles.len()
     }
 
+    /// The devices' workers with what they read, and their groups.
+    fn parts(&mut self) -> (&mut [Worker], Shared<'_>, Vec<Range<usize>>) {
+        let groups = groups(self.split.windows.len(), self.workers.len());
+        let shared = Shared {
+            whole: &self.whole,
+            split: &self.split,
+            terms: &self.terms,
+        };
+        (&mut self.workers, shared, groups)
+    }
+
+    /// The terms changed: every window is entered again.
+    fn leave_windows(&mut self) {
+        for w in &mut self.workers {
+            w.holds = None;
+        }
+        self.sensitivities = None;
+    }
+
     /// As [`Engine::set_ray_factors`], for the whole problem.
     pub fn set_ray_factors(&mut self, factors: &[f32]) -> Result<()> {
         check_ray_factors(self.options.ray_factors, factors, self.n_data())?;
         self.terms.factors = Some(factors.to_vec());
-        self.sensitivities = None;
+        self.leave_windows();
         Ok(())
     }
 
@@ -542,27 +736,7 @@ impl SlabEngine {
         let points = self.whole.lattice.len();
         check_attenuation(self.options.attenuation, mu, points)?;
         self.terms.attenuation = Some(mu.to_vec());
-        self.sensitivities = None;
-        Ok(())
-    }
-
-    /// Moves the engine to window `j` with its ray factors and
-    /// attenuation (whose transmission table it computes).
-    fn enter(&mut self, j: usize) -> Result<()> {
-        let w = self.split.windows[j].clone();
-        self.engine.set_window(&self.split, &w)?;
-        let (nu, nv) = (self.whole.geometry.nu, self.whole.geometry.nv);
-        let plane = self.plane();
-        if let Some(n) = &self.terms.factors {
-            self.engine
-                .upload(Resource::RayFactors, &rows_of(n, nu, nv, &w.rows))?;
-        }
-        if let Some(mu) = &self.terms.attenuation {
-            self.engine
-                .upload(Resource::Attenuation, slices_of(mu, plane, &w.slices))?;
-            let ops = self.engine.dispatches.transmission_ops();
-            self.engine.run(&ops, "transmission table")?;
-        }
+        self.leave_windows();
         Ok(())
     }
 
@@ -571,14 +745,18 @@ impl SlabEngine {
         if self.sensitivities.is_some() {
             return Ok(());
         }
-        let mut all = Vec::with_capacity(self.split.windows.len());
-        for j in 0..self.split.windows.len() {
-            self.enter(j)?;
-            // This window's, through its own factors and attenuation.
-            self.engine.forget_sensitivities();
-            all.push(self.engine.sensitivities()?);
-        }
-        self.sensitivities = Some(all);
+        let (workers, shared, groups) = self.parts();
+        let per_group = across(workers, &groups, |worker, group| {
+            group
+                .map(|j| {
+                    worker.enter(shared, j)?;
+                    // This window's, through its own factors and attenuation.
+                    worker.engine.forget_sensitivities();
+                    worker.engine.sensitivities()
+                })
+                .collect::<Result<Vec<_>>>()
+        })?;
+        self.sensitivities = Some(per_group.into_iter().flatten().collect());
         Ok(())
     }
 
@@ -602,16 +780,22 @@ impl SlabEngine {
             volume.len(),
             self.whole.lattice.len()
         );
-        let (nu, nv) = (self.whole.geometry.nu, self.whole.geometry.nv);
-        let plane = self.plane();
-        let mut out = vec![0.0; self.n_data()];
-        for j in 0..self.split.windows.len() {
-            self.enter(j)?;
-            let w = &self.split.windows[j];
-            let p = self.engine.forward(slices_of(volume, plane, &w.slices))?;
-            put_rows(&mut out, &p, nu, nv, w, self.split.rows);
-        }
-        Ok(out)
+        let out = Mutex::new(vec![0.0; self.n_data()]);
+        let (workers, shared, groups) = self.parts();
+        let (nu, nv) = (shared.whole.geometry.nu, shared.whole.geometry.nv);
+        across(workers, &groups, |worker, group| {
+            for j in group {
+                worker.enter(shared, j)?;
+                let w = &shared.split.windows[j];
+                let p = worker
+                    .engine
+                    .forward(slices_of(volume, shared.plane(), &w.slices))?;
+                let mut out = out.lock().map_err(lock_error)?;
+                put_rows(&mut out, &p, nu, nv, w, shared.split.rows);
+            }
+            Ok(())
+        })?;
+        out.into_inner().map_err(lock_error)
     }
 
     /// `b = A^T c` for whole projections, window by window.
@@ -622,16 +806,20 @@ impl SlabEngine {
             projections.len(),
             self.n_data()
         );
-        let (nu, nv) = (self.whole.geometry.nu, self.whole.geometry.nv);
-        let plane = self.plane();
-        let mut out = vec![0.0; self.whole.lattice.len()];
-        for j in 0..self.split.windows.len() {
-            self.enter(j)?;
-            let w = self.split.windows[j].clone();
-            let b = self.engine.back(&rows_of(projections, nu, nv, &w.rows))?;
-            put_slices(&mut out, &b, plane, &w);
-        }
-        Ok(out)
+        let out = Mutex::new(vec![0.0; self.whole.lattice.len()]);
+        let (workers, shared, groups) = self.parts();
+        let (nu, nv) = (shared.whole.geometry.nu, shared.whole.geometry.nv);
+        across(workers, &groups, |worker, group| {
+            for j in group {
+                worker.enter(shared, j)?;
+                let w = &shared.split.windows[j];
+                let b = worker.engine.back(&rows_of(projections, nu, nv, &w.rows))?;
+                let mut out = out.lock().map_err(lock_error)?;
+                put_slices(&mut out, &b, shared.plane(), w);
+            }
+            Ok(())
+        })?;
+        out.into_inner().map_err(lock_error)
     }
 
     /// As [`Engine::count_matched_start`]: the same sums over the whole
@@ -725,7 +913,7 @@ impl SlabEngine {
             Start::Constant(x) => vec![x / scale; self.whole.lattice.len()],
         };
         self.prepare_sensitivities()?;
-        let subsets = self.engine.dispatches.subsets.len() as u32;
+        let subsets = self.workers[0].engine.dispatches.subsets.len() as u32;
         if subsets > 1 {
             // As Engine::prepare: points no subset sees start at 0.
             for (l, s) in estimate.iter_mut().zip(self.sensitivity()?) {
@@ -796,67 +984,119 @@ impl SlabEngine {
 
     /// Sub-iteration `i` of every slab from `estimate` (scaled units),
     /// which it leaves holding the next estimate, with the statistics of
-    /// the correction of `estimate` and of the updates; with `None`, only
-    /// the projection and correction of every angle (the estimate's
-    /// log-likelihood), the estimate unchanged. A slab's own slices are
-    /// written back once no later window reads their old values (windows
-    /// overlap by their halos), so the host holds one estimate and a few
-    /// slabs' results, not two estimates.
+    /// the correction of `estimate` and of the updates (added in window
+    /// order, whatever the devices); with `None`, only the projection and
+    /// correction of every angle (the estimate's log-likelihood), the
+    /// estimate unchanged.
+    ///
+    /// Windows overlap by their halos, so a slab's own slices go back into
+    /// the estimate only once every window that reads their old values has
+    /// read them: by its device, as soon as those windows are all its own
+    /// and uploaded; after every device is done where another device's
+    /// window reads them. The host holds one estimate and a few slabs'
+    /// results, not two estimates.
     fn sub_iteration(
         &mut self,
         data: &Data,
-        estimate: &mut [f32],
+        estimate: &mut Vec<f32>,
         i: Option<u32>,
     ) -> Result<Statistics> {
-        let (nu, nv) = (self.whole.geometry.nu, self.whole.geometry.nv);
-        let plane = self.plane();
-        let mut pending: std::collections::VecDeque<(SlabWindow, Vec<f32>)> = Default::default();
-        let mut total = Statistics::default();
-        for j in 0..self.split.windows.len() {
-            let w = self.split.windows[j].clone();
-            // The results no window from this one on reads (windows start
-            // in z order).
-            while let Some((done, _)) = pending.front() {
-                if done.owned_slices.end > w.slices.start {
-                    break;
+        let sensitivities = self
+            .sensitivities
+            .take()
+            .context("sensitivities (internal)")?;
+        let (workers, shared, groups) = self.parts();
+        let windows = &shared.split.windows;
+        // The other windows whose slices hold window j's own.
+        let readers: Vec<Vec<usize>> = windows
+            .iter()
+            .enumerate()
+            .map(|(j, w)| {
+                (0..windows.len())
+                    .filter(|&k| {
+                        k != j
+                            && windows[k].slices.start < w.owned_slices.end
+                            && w.owned_slices.start < windows[k].slices.end
+                    })
+                    .collect()
+            })
+            .collect();
+        let (nu, nv) = (shared.whole.geometry.nu, shared.whole.geometry.nv);
+        let plane = shared.plane();
+        let shared_estimate = RwLock::new(std::mem::take(estimate));
+        let per_group = across(workers, &groups, |worker, group| {
+            let mut statistics = Vec::with_capacity(group.len());
+            let mut pending: Vec<(usize, Vec<f32>)> = Vec::new();
+            // The results whose readers are this device's windows before
+            // `read`, back into the estimate.
+            let put_back = |pending: &mut Vec<(usize, Vec<f32>)>, read: usize| -> Result<()> {
+                let ready = |k: &usize| {
+                    readers[*k]
+                        .iter()
+                        .all(|&r| group.start <= r && r < read.min(group.end))
+                };
+                if pending.iter().any(|(k, _)| ready(k)) {
+                    let mut estimate = shared_estimate.write().map_err(lock_error)?;
+                    pending.retain(|(k, owned)| {
+                        let done = ready(k);
+                        if done {
+                            put_owned(&mut estimate, owned, plane, &windows[*k]);
+                        }
+                        !done
+                    });
                 }
-                let (done, owned) = pending.pop_front().expect("just seen");
-                put_owned(estimate, &owned, plane, &done);
-            }
-            self.enter(j)?;
-            let sensitivities = &self.sensitivities.as_ref().expect("prepared")[j];
-            let e = &mut self.engine;
-            e.upload_sensitivities(sensitivities)?;
-            e.upload(Resource::Measured, &rows_of(data.measured, nu, nv, &w.rows))?;
-            if let Some(b) = data.background {
-                e.upload(Resource::Background, &rows_of(b, nu, nv, &w.rows))?;
-            }
-            e.upload(Resource::Volume, slices_of(estimate, plane, &w.slices))?;
-            let recorded = Recorded {
-                timestamps: false,
-                metrics: false,
-                tail: i.is_none(),
+                Ok(())
             };
-            let ops = match i {
-                Some(i) => osem_ops(i, 1, &e.dispatches, recorded),
-                None => osem_ops(0, 0, &e.dispatches, recorded),
-            };
-            // The statistics are read in the data's units, as the run's.
-            e.data_scale = data.scale;
-            let statistics = e
-                .run(&ops, "slab sub-iteration")
-                .and_then(|_| e.read_statistics(1));
-            e.data_scale = 1.0;
-            total.add(&statistics?);
-            if i.is_some() {
-                let result = e.download(Resource::Volume)?;
-                let owned = own_slices(&result, plane, &w).to_vec();
-                pending.push_back((w, owned));
+            for j in group.clone() {
+                let w = &windows[j];
+                worker.enter(shared, j)?;
+                let e = &mut worker.engine;
+                e.upload_sensitivities(&sensitivities[j])?;
+                e.upload(Resource::Measured, &rows_of(data.measured, nu, nv, &w.rows))?;
+                if let Some(b) = data.background {
+                    e.upload(Resource::Background, &rows_of(b, nu, nv, &w.rows))?;
+                }
+                {
+                    let estimate = shared_estimate.read().map_err(lock_error)?;
+                    e.upload(Resource::Volume, slices_of(&estimate, plane, &w.slices))?;
+                }
+                put_back(&mut pending, j + 1)?;
+                let recorded = Recorded {
+                    timestamps: false,
+                    metrics: false,
+                    tail: i.is_none(),
+                };
+                let ops = match i {
+                    Some(i) => osem_ops(i, 1, &e.dispatches, recorded),
+                    None => osem_ops(0, 0, &e.dispatches, recorded),
+                };
+                // The statistics are read in the data's units, as the run's.
+                e.data_scale = data.scale;
+                let read = e
+                    .run(&ops, "slab sub-iteration")
+                    .and_then(|_| e.read_statistics(1));
+                e.data_scale = 1.0;
+                statistics.push(read?);
+                if i.is_some() {
+                    let result = e.download(Resource::Volume)?;
+                    pending.push((j, own_slices(&result, plane, w).to_vec()));
+                }
+            }
+            put_back(&mut pending, group.end)?;
+            Ok((statistics, pending))
+        });
+        self.sensitivities = Some(sensitivities);
+        let mut next = shared_estimate.into_inner().map_err(lock_error)?;
+        let mut total = Statistics::default();
+        for (statistics, pending) in per_group? {
+            for s in &statistics {
+                total.add(s);
+            }
+            for (k, owned) in pending {
+                put_owned(&mut next, &owned, plane, &self.split.windows[k]);
             }
         }
-        for (done, owned) in pending {
-            put_owned(estimate, &owned, plane, &done);
-        }
+        *estimate = next;
         Ok(total)
     }
 

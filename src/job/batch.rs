@@ -4,7 +4,7 @@
 //! (pipelines, resources, sensitivities); the caches on disk, the shard,
 //! the resume check and the summary come from [`crate::batch`].
 
-use super::options::{open_device, DeviceArgs};
+use super::options::{device_selectors, open_device, DeviceArgs};
 use crate::batch::{self, cache, Row, Shard, Status};
 use crate::job::{Reconstructor, Request};
 use anyhow::{anyhow, bail, ensure, Result};
@@ -73,35 +73,6 @@ pub struct BatchArgs {
     pub devices: Option<String>,
     #[command(flatten)]
     pub device: DeviceArgs,
-}
-
-/// The selectors of `--devices`.
-fn device_selectors(list: &str) -> Result<Vec<String>> {
-    if list == "all" {
-        let adapters = crate::vk::list_adapters()?;
-        let gpus: Vec<String> = adapters
-            .iter()
-            .filter(|a| a.device_type != ash::vk::PhysicalDeviceType::CPU)
-            .map(|a| a.index.to_string())
-            .collect();
-        return Ok(if gpus.is_empty() {
-            adapters
-                .iter()
-                .take(1)
-                .map(|a| a.index.to_string())
-                .collect()
-        } else {
-            gpus
-        });
-    }
-    let names: Vec<String> = list
-        .split(',')
-        .map(str::trim)
-        .filter(|n| !n.is_empty())
-        .map(str::to_owned)
-        .collect();
-    ensure!(!names.is_empty(), "--devices {list:?}: no device named");
-    Ok(names)
 }
 
 fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {

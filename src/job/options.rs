@@ -50,6 +50,35 @@ pub fn open_device(args: &DeviceArgs) -> Result<Arc<Device>> {
     })
 }
 
+/// The selectors of `--devices`.
+pub fn device_selectors(list: &str) -> Result<Vec<String>> {
+    if list == "all" {
+        let adapters = crate::vk::list_adapters()?;
+        let gpus: Vec<String> = adapters
+            .iter()
+            .filter(|a| a.device_type != ash::vk::PhysicalDeviceType::CPU)
+            .map(|a| a.index.to_string())
+            .collect();
+        return Ok(if gpus.is_empty() {
+            adapters
+                .iter()
+                .take(1)
+                .map(|a| a.index.to_string())
+                .collect()
+        } else {
+            gpus
+        });
+    }
+    let names: Vec<String> = list
+        .split(',')
+        .map(str::trim)
+        .filter(|n| !n.is_empty())
+        .map(str::to_owned)
+        .collect();
+    ensure!(!names.is_empty(), "--devices {list:?}: no device named");
+    Ok(names)
+}
+
 pub fn check_validation(device: &Device) -> Result<()> {
     let errors = device.validation_errors();
     if !errors.is_empty() {

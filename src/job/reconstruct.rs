@@ -4,7 +4,8 @@
 //! [`StartSpec::parse`], the sidecar's run record built by
 //! [`run_record`]; both are library functions the tests call directly.
 
-use super::options::{check_validation, choose_lattice, open_device, progress, step};
+use super::options::{check_validation, choose_lattice, device_selectors, open_device};
+use super::options::{progress, step, DeviceArgs};
 use super::Request;
 use crate::engine::{
     Engine, EngineOptions, LikelihoodSchedule, MemoryPlan, MlemResult, MlemSettings, SlabEngine,
@@ -349,32 +350,48 @@ enum Start {
     Volume(Vec<f32>),
 }
 
-/// How a run holds its problem, from `--slabs`: whole (`None`) or in `n`
-/// slabs, with the memory plan of what the device holds (the whole
-/// problem's, or one window's).
+/// How a run holds its problem, from `--slabs` and the devices (more than
+/// one with `--devices`): whole (`None`) or in `n` slabs, with the memory
+/// plan of what a device holds (the whole problem's, or one window's).
 fn hold(
-    device: &Arc<Device>,
+    devices: &[Arc<Device>],
     sampling: &Sampling,
     options: &EngineOptions,
     radii: Option<&[f64]>,
     slabs: &str,
     say: impl Fn(String),
 ) -> Result<(MemoryPlan, Option<u32>)> {
-    let whole = || Engine::plan(device, sampling, options, radii);
+    let whole = || Engine::plan(&devices[0], sampling, options, radii);
+    let spread = devices.len() > 1;
     match slabs {
         "auto" => {
-            let plan = whole()?;
-            if plan.fits() {
-                return Ok((plan, None));
+            if !spread {
+                let plan = whole()?;
+                if plan.fits() {
+                    return Ok((plan, None));
+                }
+                if let Some(what) = crate::engine::slabs::unsplittable(sampling, options) {
+                    say(format!(
+                        "the problem does not fit the device, and cannot be split into slabs \
+                         with {what}"
+                    ));
+                    return Ok((plan, None));
+                }
+            } else if let Some(what) = crate::engine::slabs::unsplittable(sampling, options) {
+                bail!(
+                    "--devices: the problem cannot be spread over {} devices, as it cannot be \
+                     split into slabs with {what}",
+                    devices.len()
+                );
             }
-            if let Some(what) = crate::engine::slabs::unsplittable(sampling, options) {
-                say(format!(
-                    "the problem does not fit the device, and cannot be split into slabs with \
-                     {what}"
-                ));
-                return Ok((plan, None));
-            }
-            let (split, plan) = SlabEngine::fewest_slabs(device, sampling, options)?;
+            let (split, plan) = SlabEngine::fewest_slabs_across(devices, sampling, options)
+                .map_err(|e| {
+                    if spread {
+                        e.context(format!("--devices: {} devices", devices.len()))
+                    } else {
+                        e
+                    }
+                })?;
             let n = split.windows.len() as u32;
             Ok((plan, (n > 1).then_some(n)))
         }
@@ -383,10 +400,10 @@ fn hold(
                 text.parse().ok().filter(|&n| n >= 1).with_context(|| {
                     format!("--slabs {text:?}: expected auto or a count from 1")
                 })?;
-            if n == 1 {
+            if n == 1 && !spread {
                 return Ok((whole()?, None));
             }
-            let (_, plan) = SlabEngine::plan(device, sampling, options, n)
+            let (_, plan) = SlabEngine::plan_across(devices, sampling, options, n)
                 .map_err(|e| anyhow::anyhow!("--slabs {n}: {e}"))?;
             Ok((plan, Some(n)))
         }
@@ -463,7 +480,22 @@ impl Holder<'_> {
 
 /// Runs `vkem reconstruct`.
 pub fn run(args: &Request) -> Result<()> {
-    let mut r = Reconstructor::new(open_device(&args.device)?, None, false);
+    let mut r = match &args.devices {
+        None => Reconstructor::new(open_device(&args.device)?, None, false),
+        Some(list) => {
+            let devices = device_selectors(list)?
+                .into_iter()
+                .map(|selector| {
+                    open_device(&DeviceArgs {
+                        device: Some(selector),
+                        validate: args.device.validate,
+                    })
+                })
+                .collect::<Result<Vec<_>>>()
+                .with_context(|| format!("--devices {list:?}"))?;
+            Reconstructor::across(devices, false)
+        }
+    };
     let outcome = r.run(args, None)?;
     // --plan: the plan printed, and the exit status says whether it fits.
     if let Some(plan) = &outcome.plan {
@@ -566,6 +598,9 @@ impl WallSeconds {
 /// `vkem batch` many.
 pub struct Reconstructor {
     device: Arc<Device>,
+    /// With `--devices`, every device the slabs are spread over (the
+    /// first is `device`).
+    devices: Vec<Arc<Device>>,
     engine: Option<(String, Engine)>,
     cache: Option<crate::batch::cache::SensitivityCache>,
     /// Only errors and the progress on a terminal (a batch's scans).
@@ -585,6 +620,7 @@ impl Reconstructor {
     ) -> Self {
         Reconstructor {
             device,
+            devices: Vec::new(),
             engine: None,
             cache,
             quiet,
@@ -593,14 +629,33 @@ impl Reconstructor {
         }
     }
 
+    /// Runs on `devices` (the first the one of its whole problems): every
+    /// problem is split into at least a slab a device, spread over them.
+    pub fn across(devices: Vec<Arc<Device>>, quiet: bool) -> Self {
+        let mut r = Reconstructor::new(devices[0].clone(), None, quiet);
+        r.devices = devices;
+        r
+    }
+
     pub fn device(&self) -> &Arc<Device> {
         &self.device
     }
 
-    /// Drops the engine and fails if the validation layer reported an error.
+    /// The devices the slabs of a split problem go to.
+    fn slab_devices(&self) -> &[Arc<Device>] {
+        if self.devices.is_empty() {
+            std::slice::from_ref(&self.device)
+        } else {
+            &self.devices
+        }
+    }
+
+    /// Drops the engine and fails if the validation layer reported an
+    /// error on any of its devices.
     pub fn finish(mut self) -> Result<()> {
         self.engine = None;
-        check_validation(&self.device)
+        check_validation(&self.device)?;
+        self.devices.iter().try_for_each(|d| check_validation(d))
     }
 
     /// The engine for `sampling` and `options`: the last one if it was
@@ -811,6 +866,7 @@ impl Reconstructor {
             .with_rays_per_pixel(args.rays_per_pixel)
             .map_err(|e| anyhow::anyhow!("--rays-per-pixel: {e}"))?;
         let device = self.device.clone();
+        let slab_devices = self.slab_devices().to_vec();
         say(format!(
             "device: {}; lattice {} {:?} (spacing {:.6}), {} angles of {} x {}, {}",
             device.info.name,
@@ -892,7 +948,14 @@ impl Reconstructor {
         };
         wall.reading = run_clock.elapsed().as_secs_f64();
         let radii = collimator.as_ref().map(|c| c.1.as_slice());
-        let (plan, slabs) = hold(&self.device, &sampling, &options, radii, &args.slabs, say)?;
+        let (plan, slabs) = hold(
+            self.slab_devices(),
+            &sampling,
+            &options,
+            radii,
+            &args.slabs,
+            say,
+        )?;
         if args.plan {
             return Ok(Outcome {
                 iterations: 0,
@@ -920,20 +983,26 @@ impl Reconstructor {
             }
             Some(n) => {
                 self.engine = None;
-                self.device.reset_peak_bytes();
+                for d in self.slab_devices() {
+                    d.reset_peak_bytes();
+                }
                 let clock = std::time::Instant::now();
-                let mut e = SlabEngine::new(&self.device, sampling, options, n)?;
+                let mut e = SlabEngine::across(self.slab_devices(), sampling, options, n)?;
                 if let Some(n) = factors.as_deref() {
                     e.set_ray_factors(n)?;
                 }
                 if let Some(mu) = attenuation.as_deref() {
                     e.set_attenuation(mu)?;
                 }
-                let w = e.split().summary();
+                let w = e.split().summary(e.devices() as u32);
                 say(format!(
-                    "{} slabs streamed through the device: windows of {} of the {} storage \
-                     slices (at most {} a slab's own) and {} of the {} detector rows",
+                    "{} slabs streamed through {}: windows of {} of the {} storage slices (at \
+                     most {} a slab's own) and {} of the {} detector rows",
                     w.slabs,
+                    match w.devices {
+                        1 => "the device".to_string(),
+                        d => format!("{d} devices at once"),
+                    },
                     w.window_slices,
                     w.slices,
                     w.owned_slices,
@@ -1068,7 +1137,15 @@ impl Reconstructor {
         // The device memory the plan gave and the most the run held
         // (its resources and staging buffers, up to the read-back).
         let planned_bytes = engine.planned_device_bytes();
-        let peak_bytes = device.peak_bytes();
+        // With slabs over several devices, the most one of them held.
+        let peak_bytes = match &engine {
+            Holder::Slabs(_) => slab_devices
+                .iter()
+                .map(|d| d.peak_bytes())
+                .max()
+                .unwrap_or(0),
+            Holder::Whole(_) => device.peak_bytes(),
+        };
         extra["device_memory"] = serde_json::json!({
             "planned_bytes": planned_bytes,
             "peak_bytes": peak_bytes,
@@ -1077,9 +1154,10 @@ impl Reconstructor {
         extra["slabs"] = match &engine {
             Holder::Whole(_) => serde_json::Value::Null,
             Holder::Slabs(e) => {
-                let w = e.split().summary();
+                let w = e.split().summary(e.devices() as u32);
                 serde_json::json!({
                     "slabs": w.slabs,
+                    "devices": w.devices,
                     "window_slices": w.window_slices,
                     "window_rows": w.window_rows,
                     "owned_slices_most": w.owned_slices,

@@ -201,6 +201,16 @@ pub struct Request {
     #[arg(long, value_name = "N|auto", default_value = "auto")]
     #[serde(deserialize_with = "text_or_number")]
     pub slabs: String,
+    /// Spread the slabs over these devices, a window engine on each, all
+    /// working at once, with the same result to the bit: `all` (every
+    /// Vulkan device but CPU ones, or the CPU one where there is no other)
+    /// or a comma-separated list of device indices or names (`vkem info`; a
+    /// device named twice holds two engines, in its one memory). The
+    /// problem is split into at least a slab a device, also where it fits
+    /// one; --slabs auto takes the fewest that fit, in equal shares.
+    #[arg(long, value_name = "all|I,J", conflicts_with = "device")]
+    #[serde(skip)]
+    pub devices: Option<String>,
     /// Print the memory plan (every resource's extent and bytes against the
     /// device's heap and limits, and whether the problem fits) and stop:
     /// nothing is allocated or written; the exit status is 2 where it does
@@ -216,11 +226,12 @@ pub struct Request {
 /// The options the caller of [`Request::from_options`] gives, not the
 /// options object: the input and output (a manifest's scan fields, or
 /// --out-dir), the device, the log (OUTPUT.log.csv) and `overwrite`.
-const CALLER_OWNED: [&str; 7] = [
+const CALLER_OWNED: [&str; 8] = [
     "projections",
     "output",
     "o",
     "device",
+    "devices",
     "validate",
     "log",
     "overwrite",

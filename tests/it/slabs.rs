@@ -223,13 +223,28 @@ fn reconstructions_agree(
     terms: &Terms,
     what: &str,
 ) {
+    reconstructions_agree_across(std::slice::from_ref(device), s, options, slabs, terms, what);
+}
+
+/// As [`reconstructions_agree`], the slabs spread over `devices` (the
+/// whole engine on the first).
+fn reconstructions_agree_across(
+    devices: &[Arc<Device>],
+    s: &Sampling,
+    options: EngineOptions,
+    slabs: u32,
+    terms: &Terms,
+    what: &str,
+) {
+    let device = &devices[0];
     let data = measured(device, s);
     let settings = MlemSettings {
         iterations: 3,
         ..Default::default()
     };
     let mut whole = Engine::with_options(device, s.clone(), options).unwrap();
-    let mut split = SlabEngine::new(device, s.clone(), options, slabs).unwrap();
+    let mut split = SlabEngine::across(devices, s.clone(), options, slabs).unwrap();
+    assert_eq!(split.devices(), devices.len(), "{what}");
     if let Some(n) = &terms.factors {
         whole.set_ray_factors(n).unwrap();
         split.set_ray_factors(n).unwrap();
@@ -403,6 +418,77 @@ fn slab_physics_terms_are_the_whole_problems_to_the_bit() {
     assert_clean(&device);
 }
 
+/// Slabs spread over several devices, working at once, give the one
+/// device's results to the bit: two devices of their own (each with its
+/// instance and queue) and three engines of which two share one device
+/// (and its queue), with groups of equal and unequal length, for the
+/// projections, MLEM, OSEM and the physics terms.
+#[test]
+fn slabs_over_several_devices_are_the_whole_problems_to_the_bit() {
+    let one = device();
+    let other = device();
+    let two = [one.clone(), other.clone()];
+    let three = [one.clone(), other.clone(), one.clone()];
+    for kind in [LatticeKind::Cc, LatticeKind::Bcc] {
+        let s = problem(kind, Kernel::Nearest, Model::Sampled, 2);
+        let l = volume(&s.lattice, 7);
+        let mut whole = Engine::new(&one, s.clone()).unwrap();
+        let p = whole.forward(&l).unwrap();
+        let c = Rng::new(11).values(p.len(), 0.5, 1.5);
+        let b = whole.back(&c).unwrap();
+        for (devices, slabs) in [(&two[..], 2), (&two[..], 3), (&three[..], 5)] {
+            let what = format!("{kind:?}, {slabs} slabs over {} engines", devices.len());
+            let mut split =
+                SlabEngine::across(devices, s.clone(), EngineOptions::default(), slabs).unwrap();
+            let ps = split.forward(&l).unwrap();
+            assert!(
+                bits(&ps) == bits(&p),
+                "{what}: forward, {}",
+                first_difference(&ps, &p)
+            );
+            let bs = split.back(&c).unwrap();
+            assert!(
+                bits(&bs) == bits(&b),
+                "{what}: back, {}",
+                first_difference(&bs, &b)
+            );
+            let o = EngineOptions {
+                figures_of_merit: true,
+                ..Default::default()
+            };
+            reconstructions_agree_across(devices, &s, o, slabs, &Terms::default(), &what);
+        }
+        let n_data = s.geometry.pixels_per_view() * s.geometry.angles.len();
+        let mut rng = Rng::new(9);
+        let terms = Terms {
+            factors: Some(rng.values(n_data, 0.6, 1.4)),
+            background: Some(rng.values(n_data, 0.0, 2.0)),
+            attenuation: Some(rng.values(s.lattice.len(), 0.0, 0.8)),
+        };
+        let o = EngineOptions {
+            subsets: 3,
+            ray_factors: true,
+            background: true,
+            attenuation: true,
+            ..Default::default()
+        };
+        let what = format!("{kind:?} OSEM with every term, 4 slabs over 2 devices");
+        reconstructions_agree_across(&two, &s, o, 4, &terms, &what);
+    }
+    let err = SlabEngine::across(
+        &three,
+        problem(LatticeKind::Cc, Kernel::Nearest, Model::Chord, 1),
+        EngineOptions::default(),
+        2,
+    )
+    .err()
+    .expect("fewer slabs than devices")
+    .to_string();
+    assert!(err.contains("2 slabs for 3 devices"), "{err}");
+    assert_clean(&one);
+    assert_clean(&other);
+}
+
 /// What a slab cannot hold is refused, naming it.
 #[test]
 fn what_slabs_cannot_hold_is_refused() {
@@ -487,7 +573,51 @@ fn the_command_splits_what_does_not_fit_and_writes_the_same_volume() {
         let said = String::from_utf8_lossy(&out.stdout);
         assert!(said.contains("slabs streamed through the device"), "{said}");
     }
+    // Over two devices (the test device named twice: two engines on it,
+    // each with its instance and queue), the same bits as on it whole.
+    let name = std::env::var("VKEM_TEST_DEVICE").unwrap_or_else(|_| "llvmpipe".into());
+    let twice = format!("{name},{name}");
+    let (on_it, on_it_raw) = run("on-it", &["--slabs", "1", "--device", &name]);
+    check_run("--slabs 1 on the test device", &on_it);
+    let expected = std::fs::read(&on_it_raw).unwrap();
+    let (plan, _) = run("plan-two", &["--plan", "--devices", &twice]);
+    check_run("--plan --devices", &plan);
+    let text = String::from_utf8_lossy(&plan.stdout);
+    assert!(
+        text.contains("as 2 slabs streamed through 2 devices"),
+        "{text}"
+    );
+    for (label, words) in [
+        ("two", vec!["--devices", twice.as_str()]),
+        (
+            "two-five",
+            vec!["--devices", twice.as_str(), "--slabs", "5"],
+        ),
+    ] {
+        let (out, raw) = run(label, &words);
+        check_run(label, &out);
+        assert!(
+            std::fs::read(&raw).unwrap() == expected,
+            "{label}: another volume"
+        );
+        let slabs = &sidecar(label)["vkem"]["slabs"];
+        assert_eq!(slabs["devices"], 2, "{label}: {slabs}");
+        let said = String::from_utf8_lossy(&out.stdout);
+        assert!(
+            said.contains("streamed through 2 devices at once"),
+            "{said}"
+        );
+    }
     for (words, says) in [
+        (
+            vec!["--devices", twice.as_str(), "--slabs", "1"],
+            "--slabs 1: 1 slabs for 2 devices: give at least one slab a device",
+        ),
+        (
+            vec!["--devices", twice.as_str(), "--psf", "0.2"],
+            "--devices: the problem cannot be spread over 2 devices",
+        ),
+        (vec!["--devices", "0,9"], "--devices \"0,9\""),
         (
             vec!["--slabs", "0"],
             "--slabs \"0\": expected auto or a count from 1",
