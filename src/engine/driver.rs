@@ -6,6 +6,7 @@ use super::recording::{osem_ops, Op, Phase, Recorded};
 use super::table::COUNTERS_PER_SLOT;
 use super::{Engine, Resource};
 use crate::mlem::figures::figures_from_sums;
+use crate::mlem::ExactSum;
 use crate::mlem::{
     data_scale, CorrectionPolicy, Figures, IterationRecord, PhaseSeconds, SafetyCounts,
 };
@@ -152,19 +153,38 @@ pub(super) fn count_matched(
     factors: Option<&[f32]>,
     background: Option<&[f32]>,
 ) -> Result<f32> {
+    let (model, counts) = count_matched_shares(projected, measured, factors, background);
+    count_matched_of(&model, &counts)
+}
+
+/// The exact sums `sum(n p)` and `sum(y - b)` (over the measured rays) of
+/// the count-matched start, of the whole data or of a share of it (the
+/// shares of a split problem add to the whole's).
+pub fn count_matched_shares(
+    projected: &[f32],
+    measured: &[f32],
+    factors: Option<&[f32]>,
+    background: Option<&[f32]>,
+) -> (ExactSum, ExactSum) {
     let n = |i: usize| factors.map_or(1.0, |n| f64::from(n[i]));
     let b = |i: usize| background.map_or(0.0, |b| f64::from(b[i]));
-    let model: f64 = projected
+    let model: ExactSum = projected
         .iter()
         .enumerate()
         .map(|(i, &v)| n(i) * f64::from(v))
-        .sum();
-    let counts: f64 = measured
+        .collect();
+    let counts: ExactSum = measured
         .iter()
         .enumerate()
         .filter(|&(i, _)| n(i) > 0.0)
         .map(|(i, &v)| f64::from(v) - b(i))
-        .sum();
+        .collect();
+    (model, counts)
+}
+
+/// The count-matched start from its sums ([`count_matched_shares`]).
+pub fn count_matched_of(model: &ExactSum, counts: &ExactSum) -> Result<f32> {
+    let (model, counts) = (model.value(), counts.value());
     ensure!(
         model > 0.0,
         "no ray meets the lattice: the geometry sees nothing to reconstruct"

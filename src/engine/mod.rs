@@ -18,6 +18,7 @@
 //! - `driver`: the MLEM loop, forward, correct, back-project, update.
 
 mod driver;
+pub mod exchange;
 pub mod limits;
 pub mod pass_table;
 pub mod pipelines;
@@ -33,11 +34,12 @@ mod transfer;
 pub use driver::{
     check_start, unmeasured_rays, LikelihoodSchedule, MlemResult, MlemSettings, ReconstructionWall,
 };
+pub use exchange::{DirectoryExchange, SlabExchange};
 pub use pipelines::PairKey;
 pub use plan::MemoryPlan;
 pub use recording::{Op, Pass};
 pub use resources::Resource;
-pub use slabs::{SlabEngine, SlabSplit, SlabWindow};
+pub use slabs::{Held, SlabEngine, SlabSplit, SlabWindow};
 pub use transfer::slice_bounds;
 
 use crate::model::geometry::Sampling;

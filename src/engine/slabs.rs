@@ -29,11 +29,14 @@
 
 use super::driver::{check_attenuation, check_background, check_ray_factors};
 use super::driver::{check_initial, check_start, check_start_scale, interrupted};
+use super::driver::{count_matched_of, count_matched_shares};
 use super::driver::{LikelihoodSchedule, ReconstructionWall, SlotStatistics};
 use super::driver::{MlemResult, MlemSettings};
+use super::exchange::SlabExchange;
 use super::recording::{osem_ops, Recorded};
 use super::{Engine, EngineOptions, MemoryPlan, Resource, Sensitivities};
-use crate::mlem::{data_scale, CorrectionPolicy, Figures, IterationRecord, SafetyCounts};
+use crate::mlem::{data_scale_of, data_sum, CorrectionPolicy, ExactSum, Figures};
+use crate::mlem::{IterationRecord, SafetyCounts};
 use crate::model::geometry::{Sampling, SamplingConstants};
 use crate::model::lattice::LatticeKind;
 use crate::vk::Device;
@@ -430,17 +433,66 @@ struct Terms {
     attenuation: Option<Vec<f32>>,
 }
 
+/// The detector rows and storage slices of the host's arrays: the whole
+/// problem's, or a part's (the union of its windows').
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Held {
+    pub rows: Range<u32>,
+    pub slices: Range<u32>,
+}
+
 /// What every device's worker reads: the problem, its split, its terms.
 #[derive(Clone, Copy)]
 struct Shared<'a> {
     whole: &'a Sampling,
     split: &'a SlabSplit,
     terms: &'a Terms,
+    held: &'a Held,
 }
 
 impl Shared<'_> {
     fn plane(&self) -> usize {
         (self.whole.lattice.dims[0] * self.whole.lattice.dims[1]) as usize
+    }
+
+    /// Window `w` in the held arrays' indices.
+    fn local(&self, w: &SlabWindow) -> SlabWindow {
+        let (r, z) = (self.held.rows.start, self.held.slices.start);
+        let shift = |x: &Range<u32>, by: u32| x.start - by..x.end - by;
+        SlabWindow {
+            rows: shift(&w.rows, r),
+            slices: shift(&w.slices, z),
+            owned_rows: shift(&w.owned_rows, r),
+            owned_slices: shift(&w.owned_slices, z),
+        }
+    }
+
+    /// Window `w`'s rows of held projections.
+    fn rows(&self, values: &[f32], w: &SlabWindow) -> Vec<f32> {
+        let nv = self.held.rows.len() as u32;
+        rows_of(values, self.whole.geometry.nu, nv, &self.local(w).rows)
+    }
+
+    /// Window `w`'s slices of a held volume.
+    fn slices<'v>(&self, values: &'v [f32], w: &SlabWindow) -> &'v [f32] {
+        slices_of(values, self.plane(), &self.local(w).slices)
+    }
+
+    /// A window's own rows into held projections.
+    fn put_rows(&self, out: &mut [f32], window: &[f32], w: &SlabWindow) {
+        let nv = self.held.rows.len() as u32;
+        let (nu, rows) = (self.whole.geometry.nu, self.split.rows);
+        put_rows(out, window, nu, nv, &self.local(w), rows);
+    }
+
+    /// A slab's own slices ([`own_slices`]) into a held volume.
+    fn put_owned(&self, out: &mut [f32], owned: &[f32], w: &SlabWindow) {
+        put_owned(out, owned, self.plane(), &self.local(w));
+    }
+
+    /// A window's own slices into a held volume.
+    fn put_slices(&self, out: &mut [f32], window: &[f32], w: &SlabWindow) {
+        put_slices(out, window, self.plane(), &self.local(w));
     }
 }
 
@@ -462,14 +514,11 @@ impl Worker {
         self.holds = None;
         let w = &s.split.windows[j];
         self.engine.set_window(s.split, w)?;
-        let (nu, nv) = (s.whole.geometry.nu, s.whole.geometry.nv);
         if let Some(n) = &s.terms.factors {
-            self.engine
-                .upload(Resource::RayFactors, &rows_of(n, nu, nv, &w.rows))?;
+            self.engine.upload(Resource::RayFactors, &s.rows(n, w))?;
         }
         if let Some(mu) = &s.terms.attenuation {
-            self.engine
-                .upload(Resource::Attenuation, slices_of(mu, s.plane(), &w.slices))?;
+            self.engine.upload(Resource::Attenuation, s.slices(mu, w))?;
             let ops = self.engine.dispatches.transmission_ops();
             self.engine.run(&ops, "transmission table")?;
         }
@@ -529,6 +578,35 @@ pub struct SlabEngine {
     sensitivities: Option<Vec<Sensitivities>>,
     /// The ground truth and homogeneous region of the figures of merit.
     truth: Option<(Vec<f32>, Option<Vec<f32>>)>,
+    /// The windows this process computes: all, or a part's run of them
+    /// when the problem is spread over processes.
+    mine: Range<usize>,
+    /// The rows and slices of the host arrays the calls take and give.
+    held: Held,
+    /// How a part meets the others (None: it is the whole problem).
+    exchange: Option<Box<dyn SlabExchange>>,
+    /// The exchange's step.
+    step: u64,
+}
+
+/// The windows part `index` of `parts` computes, and its held rows and
+/// slices (the union of theirs) and own slices.
+fn part_extent(split: &SlabSplit, index: u32, parts: u32) -> (Range<usize>, Held, Range<u32>) {
+    let mine = groups(split.windows.len(), parts as usize)[index as usize].clone();
+    let w = &split.windows[mine.clone()];
+    let held = Held {
+        rows: w.iter().map(|w| w.rows.start).min().unwrap_or(0)
+            ..w.iter().map(|w| w.rows.end).max().unwrap_or(0),
+        slices: w.iter().map(|w| w.slices.start).min().unwrap_or(0)
+            ..w.iter().map(|w| w.slices.end).max().unwrap_or(0),
+    };
+    let owned =
+        w.first().map_or(0, |w| w.owned_slices.start)..w.last().map_or(0, |w| w.owned_slices.end);
+    (mine, held, owned)
+}
+
+fn overlap(a: &Range<u32>, b: &Range<u32>) -> Range<u32> {
+    a.start.max(b.start)..a.end.min(b.end).max(a.start.max(b.start))
 }
 
 impl SlabEngine {
@@ -562,15 +640,75 @@ impl SlabEngine {
                 })
             })
             .collect::<Result<Vec<_>>>()?;
+        let held = Held {
+            rows: 0..sampling.geometry.nv,
+            slices: 0..sampling.lattice.dims[2],
+        };
         Ok(SlabEngine {
             whole: sampling,
+            mine: 0..split.windows.len(),
             split,
             workers,
             options,
             terms: Terms::default(),
             sensitivities: None,
             truth: None,
+            held,
+            exchange: None,
+            step: 0,
         })
+    }
+
+    /// One part of a problem spread over processes (machines): the run of
+    /// the `slabs` slabs that part `exchange.part()` takes, computed on
+    /// `devices`, meeting the other parts through `exchange` after every
+    /// sub-iteration. Its arrays are the held ones ([`SlabEngine::held`]):
+    /// the rows and slices of its windows.
+    pub fn part(
+        devices: &[Arc<Device>],
+        sampling: Sampling,
+        options: EngineOptions,
+        slabs: u32,
+        exchange: Box<dyn SlabExchange>,
+    ) -> Result<SlabEngine> {
+        let (index, parts) = exchange.part();
+        ensure!(
+            slabs >= parts && slabs as usize >= devices.len() * parts as usize,
+            "{slabs} slabs for {parts} parts of {} devices each: give at least a slab a device",
+            devices.len()
+        );
+        let mut e = Self::across(devices, sampling, options, slabs)?;
+        // Every device of the part takes a slab of its own.
+        let (mine, held, _) = part_extent(&e.split, index, parts);
+        ensure!(
+            mine.len() >= devices.len(),
+            "part {index} of {parts} has {} slabs for {} devices",
+            mine.len(),
+            devices.len()
+        );
+        e.mine = mine;
+        e.held = held;
+        e.exchange = Some(exchange);
+        Ok(e)
+    }
+
+    /// The rows and slices of the arrays the calls take and give: the
+    /// whole problem's, or a part's.
+    pub fn held(&self) -> &Held {
+        &self.held
+    }
+
+    /// The slices this engine computes (all, or its part's own).
+    pub fn owned_slices(&self) -> Range<u32> {
+        let w = &self.split.windows[self.mine.clone()];
+        w[0].owned_slices.start..w[w.len() - 1].owned_slices.end
+    }
+
+    /// The detector rows whose terms this engine counts (all, or its
+    /// part's own).
+    pub fn owned_rows(&self) -> Range<u32> {
+        let w = &self.split.windows[self.mine.clone()];
+        w[0].owned_rows.start..w[w.len() - 1].owned_rows.end
     }
 
     /// The memory plan of one window's engine (what the split needs on
@@ -693,17 +831,29 @@ impl SlabEngine {
         (self.whole.lattice.dims[0] * self.whole.lattice.dims[1]) as usize
     }
 
+    /// The values of held projections.
     fn n_data(&self) -> usize {
-        self.whole.geometry.pixels_per_view() * self.whole.geometry.angles.len()
+        self.whole.geometry.nu as usize * self.held.rows.len() * self.whole.geometry.angles.len()
     }
 
-    /// The devices' workers with what they read, and their groups.
+    /// The values of a held volume.
+    fn n_points(&self) -> usize {
+        self.plane() * self.held.slices.len()
+    }
+
+    /// The devices' workers with what they read, and their groups of this
+    /// engine's windows.
     fn parts(&mut self) -> (&mut [Worker], Shared<'_>, Vec<Range<usize>>) {
-        let groups = groups(self.split.windows.len(), self.workers.len());
+        let base = self.mine.start;
+        let groups = groups(self.mine.len(), self.workers.len())
+            .into_iter()
+            .map(|g| g.start + base..g.end + base)
+            .collect();
         let shared = Shared {
             whole: &self.whole,
             split: &self.split,
             terms: &self.terms,
+            held: &self.held,
         };
         (&mut self.workers, shared, groups)
     }
@@ -733,7 +883,7 @@ impl SlabEngine {
 
     /// As [`Engine::set_attenuation`], for the whole problem.
     pub fn set_attenuation(&mut self, mu: &[f32]) -> Result<()> {
-        let points = self.whole.lattice.len();
+        let points = self.n_points();
         check_attenuation(self.options.attenuation, mu, points)?;
         self.terms.attenuation = Some(mu.to_vec());
         self.leave_windows();
@@ -760,38 +910,41 @@ impl SlabEngine {
         Ok(())
     }
 
-    /// The whole sensitivity `s = A^T n`, from the windows' own slices.
+    /// The sensitivity `s = A^T n` of the held slices, from the windows'
+    /// own slices (a part's: 0 on the slices another part owns).
     pub fn sensitivity(&mut self) -> Result<Vec<f32>> {
         self.prepare_sensitivities()?;
-        let plane = self.plane();
-        let mut whole = vec![0.0; self.whole.lattice.len()];
+        let mut held = vec![0.0; self.n_points()];
+        let shared = Shared {
+            whole: &self.whole,
+            split: &self.split,
+            terms: &self.terms,
+            held: &self.held,
+        };
         let all = self.sensitivities.as_ref().expect("prepared above");
-        for (w, s) in self.split.windows.iter().zip(all) {
-            put_slices(&mut whole, &s.whole, plane, w);
+        for (w, s) in self.split.windows[self.mine.clone()].iter().zip(all) {
+            shared.put_slices(&mut held, &s.whole, w);
         }
-        Ok(whole)
+        Ok(held)
     }
 
     /// `p = A l` for a whole volume, window by window.
     pub fn forward(&mut self, volume: &[f32]) -> Result<Vec<f32>> {
         ensure!(
-            volume.len() == self.whole.lattice.len(),
-            "a volume of {} values for a lattice of {}",
+            volume.len() == self.n_points(),
+            "a volume of {} values for {} lattice points",
             volume.len(),
-            self.whole.lattice.len()
+            self.n_points()
         );
         let out = Mutex::new(vec![0.0; self.n_data()]);
         let (workers, shared, groups) = self.parts();
-        let (nu, nv) = (shared.whole.geometry.nu, shared.whole.geometry.nv);
         across(workers, &groups, |worker, group| {
             for j in group {
                 worker.enter(shared, j)?;
                 let w = &shared.split.windows[j];
-                let p = worker
-                    .engine
-                    .forward(slices_of(volume, shared.plane(), &w.slices))?;
+                let p = worker.engine.forward(shared.slices(volume, w))?;
                 let mut out = out.lock().map_err(lock_error)?;
-                put_rows(&mut out, &p, nu, nv, w, shared.split.rows);
+                shared.put_rows(&mut out, &p, w);
             }
             Ok(())
         })?;
@@ -806,16 +959,15 @@ impl SlabEngine {
             projections.len(),
             self.n_data()
         );
-        let out = Mutex::new(vec![0.0; self.whole.lattice.len()]);
+        let out = Mutex::new(vec![0.0; self.n_points()]);
         let (workers, shared, groups) = self.parts();
-        let (nu, nv) = (shared.whole.geometry.nu, shared.whole.geometry.nv);
         across(workers, &groups, |worker, group| {
             for j in group {
                 worker.enter(shared, j)?;
                 let w = &shared.split.windows[j];
-                let b = worker.engine.back(&rows_of(projections, nu, nv, &w.rows))?;
+                let b = worker.engine.back(&shared.rows(projections, w))?;
                 let mut out = out.lock().map_err(lock_error)?;
-                put_slices(&mut out, &b, shared.plane(), w);
+                shared.put_slices(&mut out, &b, w);
             }
             Ok(())
         })?;
@@ -825,14 +977,154 @@ impl SlabEngine {
     /// As [`Engine::count_matched_start`]: the same sums over the whole
     /// projections, in the same order.
     pub fn count_matched_start(&mut self, measured: &[f32]) -> Result<f32> {
-        let ones = vec![1.0f32; self.whole.lattice.len()];
+        let r = self.count_matched_here(measured);
+        self.failing(r)
+    }
+
+    fn count_matched_here(&mut self, measured: &[f32]) -> Result<f32> {
+        ensure!(
+            measured.len() == self.n_data(),
+            "measured projections: {} values, the detector {}",
+            measured.len(),
+            self.n_data()
+        );
+        let ones = vec![1.0f32; self.n_points()];
         let projected = self.forward(&ones)?;
-        super::driver::count_matched(
-            &projected,
-            measured,
-            self.terms.factors.as_deref(),
-            self.terms.background.as_deref(),
+        // Over this engine's own rows (a partition of the detector's), in
+        // exact sums: the parts' shares add to the whole's.
+        let own = |v: &[f32]| self.owned_rows_of(v).into_owned();
+        let (model, counts) = count_matched_shares(
+            &own(&projected),
+            &own(measured),
+            self.terms.factors.as_deref().map(own).as_deref(),
+            self.terms.background.as_deref().map(own).as_deref(),
+        );
+        let (sums, _) = self.meet(None, vec![model, counts], vec![])?;
+        count_matched_of(&sums[0], &sums[1])
+    }
+
+    /// The rows of held projections this engine owns (all of them, not
+    /// copied, for the whole problem).
+    fn owned_rows_of<'v>(&self, values: &'v [f32]) -> std::borrow::Cow<'v, [f32]> {
+        let own = self.owned_rows();
+        if own == self.held.rows {
+            return values.into();
+        }
+        let r = self.held.rows.start;
+        let nv = self.held.rows.len() as u32;
+        rows_of(
+            values,
+            self.whole.geometry.nu,
+            nv,
+            &(own.start - r..own.end - r),
         )
+        .into()
+    }
+
+    /// Where this engine is a part, tells the others that it failed.
+    fn failing<T>(&mut self, r: Result<T>) -> Result<T> {
+        if let (Err(e), Some(x)) = (&r, self.exchange.as_mut()) {
+            x.fail(&format!("{e:#}"));
+        }
+        r
+    }
+
+    /// Where this engine is a part of a problem spread over processes,
+    /// meets the others (one exchange step): sends them its own slices
+    /// their windows hold and receives theirs into `estimate` (held), and
+    /// gives every part's `sums` and `counts` added (exactly, so in any
+    /// order the same bits). For the whole problem, gives them back.
+    fn meet(
+        &mut self,
+        estimate: Option<&mut [f32]>,
+        sums: Vec<ExactSum>,
+        counts: Vec<u64>,
+    ) -> Result<(Vec<ExactSum>, Vec<u64>)> {
+        let Some(x) = self.exchange.as_mut() else {
+            return Ok((sums, counts));
+        };
+        let (me, parts) = x.part();
+        let step = self.step;
+        self.step += 1;
+        let plane = (self.whole.lattice.dims[0] * self.whole.lattice.dims[1]) as usize;
+        if let Some(estimate) = estimate {
+            let at = self.held.slices.start;
+            let local =
+                |r: &Range<u32>| (r.start - at) as usize * plane..(r.end - at) as usize * plane;
+            let w = &self.split.windows[self.mine.clone()];
+            let own = w[0].owned_slices.start..w[w.len() - 1].owned_slices.end;
+            for q in (0..parts).filter(|&q| q != me) {
+                let (_, theirs, _) = part_extent(&self.split, q, parts);
+                let r = overlap(&own, &theirs.slices);
+                if !r.is_empty() {
+                    x.send(step, q, &estimate[local(&r)])?;
+                }
+            }
+            for p in (0..parts).filter(|&p| p != me) {
+                let (_, _, owned) = part_extent(&self.split, p, parts);
+                let r = overlap(&owned, &self.held.slices);
+                if !r.is_empty() {
+                    x.receive(step, p, &mut estimate[local(&r)])?;
+                }
+            }
+        }
+        // The share: the counts (exact in f64 below 2^53), then each sum's
+        // partials, each run led by its length.
+        let mut share: Vec<f64> = counts.iter().map(|&c| c as f64).collect();
+        for s in &sums {
+            share.push(s.partials().len() as f64);
+            share.extend_from_slice(s.partials());
+        }
+        let all = x.gather(step, &share)?;
+        let mut total_sums = vec![ExactSum::default(); sums.len()];
+        let mut total_counts = vec![0u64; counts.len()];
+        for (p, share) in all.iter().enumerate() {
+            let bad = || anyhow!("part {p}'s sums at step {step} do not parse (another problem?)");
+            let mut at = counts.len();
+            ensure!(share.len() >= at, bad());
+            for (t, &c) in total_counts.iter_mut().zip(share) {
+                *t += c as u64;
+            }
+            for t in &mut total_sums {
+                let n = *share.get(at).ok_or_else(bad)? as usize;
+                let partials = share.get(at + 1..at + 1 + n).ok_or_else(bad)?;
+                t.merge(&ExactSum::from_partials(partials)?);
+                at += 1 + n;
+            }
+            ensure!(at == share.len(), bad());
+        }
+        Ok((total_sums, total_counts))
+    }
+
+    /// A sub-iteration's statistics, this part's and the others' added.
+    fn meet_statistics(
+        &mut self,
+        estimate: Option<&mut [f32]>,
+        s: Statistics,
+    ) -> Result<Statistics> {
+        let c = &s.counts;
+        let counts = vec![
+            c.empty_rays,
+            c.unexplained_rays,
+            c.capped_ratios,
+            c.unseen_lattice_points,
+            c.negative_updates,
+            s.zero_points,
+            s.skipped_rays,
+        ];
+        let (mut sums, n) = self.meet(estimate, vec![s.log_likelihood], counts)?;
+        Ok(Statistics {
+            log_likelihood: sums.pop().expect("one sum"),
+            counts: SafetyCounts {
+                empty_rays: n[0],
+                unexplained_rays: n[1],
+                capped_ratios: n[2],
+                unseen_lattice_points: n[3],
+                negative_updates: n[4],
+            },
+            zero_points: n[5],
+            skipped_rays: n[6],
+        })
     }
 
     /// As [`Engine::reconstruct`].
@@ -843,12 +1135,13 @@ impl SlabEngine {
         progress: impl FnMut(u32, u32),
     ) -> Result<MlemResult> {
         check_initial(settings.initial)?;
-        self.run(
+        let r = self.run(
             measured,
             Start::Constant(settings.initial),
             settings,
             progress,
-        )
+        );
+        self.failing(r)
     }
 
     /// As [`Engine::reconstruct_from`], slab by slab: the same estimates
@@ -862,7 +1155,8 @@ impl SlabEngine {
         settings: &MlemSettings,
         progress: impl FnMut(u32, u32),
     ) -> Result<MlemResult> {
-        self.run(measured, Start::Volume(start), settings, progress)
+        let r = self.run(measured, Start::Volume(start), settings, progress);
+        self.failing(r)
     }
 
     /// [`SlabEngine::reconstruct_from`] from a start volume or a constant
@@ -881,8 +1175,10 @@ impl SlabEngine {
             "the correction policy is built into the pipelines; only the default is supported"
         );
         let clock = Instant::now();
+        let mut held_lattice = self.whole.lattice.clone();
+        held_lattice.dims[2] = self.held.slices.len() as u32;
         let largest = match start {
-            Start::Volume(v) => check_start(&self.whole.lattice, v)?,
+            Start::Volume(v) => check_start(&held_lattice, v)?,
             Start::Constant(x) => x,
         };
         ensure!(
@@ -892,7 +1188,11 @@ impl SlabEngine {
             self.n_data()
         );
         crate::io::check_non_negative("measured projections", measured)?;
-        let scale = data_scale(measured);
+        // The power of two of the whole data's mean, from every part's
+        // exact share.
+        let (sum, n) = data_sum(&self.owned_rows_of(measured));
+        let (sum, n) = self.meet(None, vec![sum], vec![n])?;
+        let scale = data_scale_of(&sum[0], n[0]);
         check_start_scale(largest, scale)?;
         let measured: Vec<f32> = measured.iter().map(|&v| v / scale).collect();
         let background: Option<Vec<f32>> = self
@@ -910,18 +1210,26 @@ impl SlabEngine {
         );
         let mut estimate: Vec<f32> = match start {
             Start::Volume(v) => v.iter().map(|&v| v / scale).collect(),
-            Start::Constant(x) => vec![x / scale; self.whole.lattice.len()],
+            Start::Constant(x) => vec![x / scale; self.n_points()],
         };
         self.prepare_sensitivities()?;
         let subsets = self.workers[0].engine.dispatches.subsets.len() as u32;
         if subsets > 1 {
-            // As Engine::prepare: points no subset sees start at 0.
-            for (l, s) in estimate.iter_mut().zip(self.sensitivity()?) {
+            // As Engine::prepare: points no subset sees start at 0 (a
+            // part's own; the others' come with the exchange below).
+            let plane = self.plane();
+            let own = self.owned_slices();
+            let at = self.held.slices.start;
+            let own = (own.start - at) as usize * plane..(own.end - at) as usize * plane;
+            let sensitivity = self.sensitivity()?;
+            for (l, &s) in estimate[own.clone()].iter_mut().zip(&sensitivity[own]) {
                 if s <= 0.0 {
                     *l = 0.0;
                 }
             }
         }
+        // A part's halo starts as its owners' start.
+        self.meet(Some(&mut estimate), vec![], vec![])?;
         let prepared = clock.elapsed().as_secs_f64();
         let data = Data {
             measured: &measured,
@@ -938,11 +1246,12 @@ impl SlabEngine {
             }
             let started = Instant::now();
             let stats = self.sub_iteration(&data, &mut estimate, Some(i))?;
+            let stats = self.meet_statistics(Some(&mut estimate), stats)?;
             if subsets == 1 {
                 // The correction of the estimate this iteration started from.
                 match records.last_mut() {
-                    None => initial_log_likelihood = stats.log_likelihood,
-                    Some(r) => r.log_likelihood = stats.log_likelihood,
+                    None => initial_log_likelihood = stats.log_likelihood.value(),
+                    Some(r) => r.log_likelihood = stats.log_likelihood.value(),
                 }
             }
             let mut record = IterationRecord {
@@ -960,9 +1269,8 @@ impl SlabEngine {
             // The last estimate's log-likelihood, and with `each` every
             // iteration's: a projection and correction of every angle.
             if i + 1 == total || (each && (i + 1) % subsets == 0) {
-                record.log_likelihood = self
-                    .sub_iteration(&data, &mut estimate, None)?
-                    .log_likelihood;
+                let stats = self.sub_iteration(&data, &mut estimate, None)?;
+                record.log_likelihood = self.meet_statistics(None, stats)?.log_likelihood.value();
             }
             record.seconds = started.elapsed().as_secs_f64();
             records.push(record);
@@ -1005,14 +1313,16 @@ impl SlabEngine {
             .sensitivities
             .take()
             .context("sensitivities (internal)")?;
+        let mine = self.mine.clone();
         let (workers, shared, groups) = self.parts();
         let windows = &shared.split.windows;
-        // The other windows whose slices hold window j's own.
+        // The other windows of this engine whose slices hold window j's
+        // own (another part's windows read that part's own copy).
         let readers: Vec<Vec<usize>> = windows
             .iter()
             .enumerate()
             .map(|(j, w)| {
-                (0..windows.len())
+                mine.clone()
                     .filter(|&k| {
                         k != j
                             && windows[k].slices.start < w.owned_slices.end
@@ -1021,8 +1331,6 @@ impl SlabEngine {
                     .collect()
             })
             .collect();
-        let (nu, nv) = (shared.whole.geometry.nu, shared.whole.geometry.nv);
-        let plane = shared.plane();
         let shared_estimate = RwLock::new(std::mem::take(estimate));
         let per_group = across(workers, &groups, |worker, group| {
             let mut statistics = Vec::with_capacity(group.len());
@@ -1040,7 +1348,7 @@ impl SlabEngine {
                     pending.retain(|(k, owned)| {
                         let done = ready(k);
                         if done {
-                            put_owned(&mut estimate, owned, plane, &windows[*k]);
+                            shared.put_owned(&mut estimate, owned, &windows[*k]);
                         }
                         !done
                     });
@@ -1051,14 +1359,14 @@ impl SlabEngine {
                 let w = &windows[j];
                 worker.enter(shared, j)?;
                 let e = &mut worker.engine;
-                e.upload_sensitivities(&sensitivities[j])?;
-                e.upload(Resource::Measured, &rows_of(data.measured, nu, nv, &w.rows))?;
+                e.upload_sensitivities(&sensitivities[j - mine.start])?;
+                e.upload(Resource::Measured, &shared.rows(data.measured, w))?;
                 if let Some(b) = data.background {
-                    e.upload(Resource::Background, &rows_of(b, nu, nv, &w.rows))?;
+                    e.upload(Resource::Background, &shared.rows(b, w))?;
                 }
                 {
                     let estimate = shared_estimate.read().map_err(lock_error)?;
-                    e.upload(Resource::Volume, slices_of(&estimate, plane, &w.slices))?;
+                    e.upload(Resource::Volume, shared.slices(&estimate, w))?;
                 }
                 put_back(&mut pending, j + 1)?;
                 let recorded = Recorded {
@@ -1079,13 +1387,12 @@ impl SlabEngine {
                 statistics.push(read?);
                 if i.is_some() {
                     let result = e.download(Resource::Volume)?;
-                    pending.push((j, own_slices(&result, plane, w).to_vec()));
+                    pending.push((j, own_slices(&result, shared.plane(), w).to_vec()));
                 }
             }
             put_back(&mut pending, group.end)?;
             Ok((statistics, pending))
         });
-        self.sensitivities = Some(sensitivities);
         let mut next = shared_estimate.into_inner().map_err(lock_error)?;
         let mut total = Statistics::default();
         for (statistics, pending) in per_group? {
@@ -1093,9 +1400,10 @@ impl SlabEngine {
                 total.add(s);
             }
             for (k, owned) in pending {
-                put_owned(&mut next, &owned, plane, &self.split.windows[k]);
+                shared.put_owned(&mut next, &owned, &windows[k]);
             }
         }
+        self.sensitivities = Some(sensitivities);
         *estimate = next;
         Ok(total)
     }
@@ -1116,6 +1424,11 @@ impl SlabEngine {
     /// host, in f64, from the whole estimate after each sub-iteration (equal
     /// to the device's f32 sums to rounding).
     pub fn set_truth(&mut self, truth: &[f32], region: Option<&[f32]>) -> Result<()> {
+        ensure!(
+            self.exchange.is_none(),
+            "the figures of merit need the whole estimate, which no part of a problem spread \
+             over processes holds: stitch the parts and compare the volume (vkem stitch)"
+        );
         super::check_truth(truth, region, self.whole.lattice.len())?;
         self.truth = Some((truth.to_vec(), region.map(<[f32]>::to_vec)));
         Ok(())
@@ -1136,10 +1449,11 @@ struct Data<'a> {
     scale: f32,
 }
 
-/// The slabs' statistics of one slot, added.
+/// The slabs' statistics of one slot, added (the log-likelihood exactly,
+/// so that any grouping of the slabs gives the same bits).
 #[derive(Default)]
 struct Statistics {
-    log_likelihood: f64,
+    log_likelihood: ExactSum,
     counts: SafetyCounts,
     zero_points: u64,
     skipped_rays: u64,
@@ -1147,7 +1461,7 @@ struct Statistics {
 
 impl Statistics {
     fn add(&mut self, s: &SlotStatistics) {
-        self.log_likelihood += s.log_likelihood[0];
+        self.log_likelihood.add(s.log_likelihood[0]);
         let c = &s.counts[0];
         self.counts.empty_rays += c.empty_rays;
         self.counts.unexplained_rays += c.unexplained_rays;

@@ -65,14 +65,29 @@ pub fn host_figures(volume: &[f32], truth: &[f32], region: Option<&[f32]>) -> Fi
 /// The power of two nearest the mean of the positive values (1 when there
 /// are none): dividing by it is exact in f32.
 pub fn data_scale(measured: &[f32]) -> f32 {
-    let (sum, n) = measured
-        .iter()
-        .filter(|&&v| v > 0.0)
-        .fold((0.0f64, 0u64), |(s, n), &v| (s + f64::from(v), n + 1));
+    let (sum, n) = data_sum(measured);
+    data_scale_of(&sum, n)
+}
+
+/// The exact sum and the count of the positive values of (a share of) the
+/// data, for [`data_scale_of`]: shares of a split problem add to the
+/// whole data's.
+pub fn data_sum(measured: &[f32]) -> (super::ExactSum, u64) {
+    let mut sum = super::ExactSum::default();
+    let mut n = 0u64;
+    for &v in measured.iter().filter(|&&v| v > 0.0) {
+        sum.add(f64::from(v));
+        n += 1;
+    }
+    (sum, n)
+}
+
+/// [`data_scale`] from the exact sum and count of the positive values.
+pub fn data_scale_of(sum: &super::ExactSum, n: u64) -> f32 {
     if n == 0 {
         return 1.0;
     }
-    let exponent = (sum / n as f64).log2().round().clamp(-120.0, 120.0);
+    let exponent = (sum.value() / n as f64).log2().round().clamp(-120.0, 120.0);
     2f32.powi(exponent as i32)
 }
 

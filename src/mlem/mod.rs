@@ -22,12 +22,14 @@
 //!   entries (P = B^-1 does), so `b` and `s` can be negative and MLEM's
 //!   non-negativity is no longer automatic.
 
+pub mod exact_sum;
 pub mod figures;
 pub mod function_space;
 pub mod log;
 pub mod subsets;
 
-pub use figures::{data_scale, host_figures, Figures};
+pub use exact_sum::ExactSum;
+pub use figures::{data_scale, data_scale_of, data_sum, host_figures, Figures};
 pub use log::{IterationRecord, PhaseSeconds};
 
 /// The numbers behind the rules above, identical on CPU and GPU.

@@ -489,6 +489,207 @@ fn slabs_over_several_devices_are_the_whole_problems_to_the_bit() {
     assert_clean(&other);
 }
 
+/// The rows `rows` of projections `[M][nv][nu]`.
+fn cut_rows(values: &[f32], nu: u32, nv: u32, rows: &std::ops::Range<u32>) -> Vec<f32> {
+    let (nu, nv) = (nu as usize, nv as usize);
+    values
+        .chunks_exact(nu * nv)
+        .flat_map(|view| &view[rows.start as usize * nu..rows.end as usize * nu])
+        .copied()
+        .collect()
+}
+
+/// Reconstructs `s` as `parts` parts of `slabs` slabs, each part on a
+/// thread of its own meeting the others through a folder, and checks the
+/// joined parts' own slices against the whole engine (bits), the parts'
+/// records against each other's and the single process's (bits: the
+/// global sums are exact) and the counts against the whole engine's.
+fn parts_agree(
+    device: &Arc<Device>,
+    s: &Sampling,
+    options: EngineOptions,
+    slabs: u32,
+    parts: u32,
+    terms: &Terms,
+    what: &str,
+) {
+    let data = measured(device, s);
+    let settings = MlemSettings {
+        iterations: 3,
+        ..Default::default()
+    };
+    let set_terms = |e: &mut SlabEngine, cut: &dyn Fn(&[f32], bool) -> Vec<f32>| {
+        if let Some(n) = &terms.factors {
+            e.set_ray_factors(&cut(n, true)).unwrap();
+        }
+        if let Some(b) = &terms.background {
+            e.set_background(&cut(b, true)).unwrap();
+        }
+        if let Some(mu) = &terms.attenuation {
+            e.set_attenuation(&cut(mu, false)).unwrap();
+        }
+    };
+    let mut whole = Engine::with_options(device, s.clone(), options).unwrap();
+    if let Some(n) = &terms.factors {
+        whole.set_ray_factors(n).unwrap();
+    }
+    if let Some(b) = &terms.background {
+        whole.set_background(b).unwrap();
+    }
+    if let Some(mu) = &terms.attenuation {
+        whole.set_attenuation(mu).unwrap();
+    }
+    let start = whole.count_matched_start(&data).unwrap();
+    let settings = MlemSettings {
+        initial: start,
+        ..settings
+    };
+    let expected = whole.reconstruct(&data, &settings, |_, _| {}).unwrap();
+    let mut one = SlabEngine::new(device, s.clone(), options, slabs).unwrap();
+    set_terms(&mut one, &|v, _| v.to_vec());
+    let single = one.reconstruct(&data, &settings, |_, _| {}).unwrap();
+    let dir = scratch(&format!("parts-{}", what.replace([' ', ','], "-")));
+    let plane = (s.lattice.dims[0] * s.lattice.dims[1]) as usize;
+    let (nu, nv) = (s.geometry.nu, s.geometry.nv);
+    let results: Vec<_> = std::thread::scope(|scope| {
+        let handles: Vec<_> = (0..parts)
+            .map(|p| {
+                let (dir, data) = (&dir, &data);
+                scope.spawn(move || {
+                    let exchange = vkem::engine::DirectoryExchange::new(
+                        dir,
+                        p,
+                        parts,
+                        std::time::Duration::from_secs(120),
+                    )
+                    .unwrap();
+                    let mut e = SlabEngine::part(
+                        std::slice::from_ref(device),
+                        s.clone(),
+                        options,
+                        slabs,
+                        Box::new(exchange),
+                    )
+                    .unwrap();
+                    let held = e.held().clone();
+                    let cut = |v: &[f32], rows: bool| {
+                        if rows {
+                            cut_rows(v, nu, nv, &held.rows)
+                        } else {
+                            v[held.slices.start as usize * plane..held.slices.end as usize * plane]
+                                .to_vec()
+                        }
+                    };
+                    set_terms(&mut e, &cut);
+                    let mine = cut(data, true);
+                    let start = e.count_matched_start(&mine).unwrap();
+                    let settings = MlemSettings {
+                        initial: start,
+                        ..settings
+                    };
+                    let r = e.reconstruct(&mine, &settings, |_, _| {}).unwrap();
+                    let own = e.owned_slices();
+                    let at = held.slices.start;
+                    let volume = r.volume
+                        [(own.start - at) as usize * plane..(own.end - at) as usize * plane]
+                        .to_vec();
+                    (start, own, volume, r)
+                })
+            })
+            .collect();
+        handles.into_iter().map(|h| h.join().unwrap()).collect()
+    });
+    let mut joined = Vec::new();
+    for (p, (start, own, volume, r)) in results.iter().enumerate() {
+        let what = format!("{what}, part {p}");
+        assert_eq!(start.to_bits(), settings.initial.to_bits(), "{what}: start");
+        assert_eq!(
+            own.start as usize * plane,
+            joined.len(),
+            "{what}: own slices"
+        );
+        joined.extend_from_slice(volume);
+        assert_eq!(r.records.len(), single.records.len(), "{what}");
+        for (a, b) in r.records.iter().zip(&single.records) {
+            assert_eq!(a.counts, b.counts, "{what}: iteration {}", a.iteration);
+            assert_eq!(a.zero_points, b.zero_points, "{what}");
+            assert_eq!(a.skipped_rays, b.skipped_rays, "{what}");
+            assert_eq!(
+                a.log_likelihood.to_bits(),
+                b.log_likelihood.to_bits(),
+                "{what}: iteration {} log-likelihood {} against one process's {}",
+                a.iteration,
+                a.log_likelihood,
+                b.log_likelihood
+            );
+        }
+        for (a, b) in r.records.iter().zip(&expected.records) {
+            assert_eq!(a.counts, b.counts, "{what}: iteration {}", a.iteration);
+        }
+        let (la, lb) = (
+            r.records.last().unwrap().log_likelihood,
+            expected.records.last().unwrap().log_likelihood,
+        );
+        assert!(
+            (la - lb).abs() <= 1e-5 * lb.abs().max(1.0),
+            "{what}: {la} against {lb}"
+        );
+    }
+    assert!(
+        bits(&joined) == bits(&expected.volume),
+        "{what}: the joined parts differ, {}",
+        first_difference(&joined, &expected.volume)
+    );
+    assert!(
+        bits(&single.volume) == bits(&expected.volume),
+        "{what}: one process"
+    );
+}
+
+/// A problem spread over processes (here threads, each a part with an
+/// engine of its own, meeting through a folder as machines on a shared
+/// file system do) gives the whole problem's estimate to the bit, and
+/// every part the same global figures as one process.
+#[test]
+fn parts_meeting_through_a_folder_are_the_whole_problems_to_the_bit() {
+    let device = device();
+    for kind in [LatticeKind::Cc, LatticeKind::Bcc] {
+        for (model, rays) in [(Model::Chord, 1), (Model::Sampled, 2)] {
+            let s = problem(kind, Kernel::Nearest, model, rays);
+            for (slabs, parts) in [(3, 3), (4, 2)] {
+                let what = format!("{kind:?} {model:?} r={rays}, {slabs} slabs in {parts} parts");
+                parts_agree(
+                    &device,
+                    &s,
+                    EngineOptions::default(),
+                    slabs,
+                    parts,
+                    &Terms::default(),
+                    &what,
+                );
+            }
+        }
+        let s = problem(kind, Kernel::Nearest, Model::Chord, 1);
+        let n_data = s.geometry.pixels_per_view() * s.geometry.angles.len();
+        let mut rng = Rng::new(13);
+        let terms = Terms {
+            factors: Some(rng.values(n_data, 0.6, 1.4)),
+            background: Some(rng.values(n_data, 0.0, 2.0)),
+            attenuation: Some(rng.values(s.lattice.len(), 0.0, 0.8)),
+        };
+        let o = EngineOptions {
+            subsets: 3,
+            ray_factors: true,
+            background: true,
+            attenuation: true,
+            ..Default::default()
+        };
+        let what = format!("{kind:?} OSEM with every term, 3 slabs in 3 parts");
+        parts_agree(&device, &s, o, 3, 3, &terms, &what);
+    }
+    assert_clean(&device);
+}
+
 /// What a slab cannot hold is refused, naming it.
 #[test]
 fn what_slabs_cannot_hold_is_refused() {
