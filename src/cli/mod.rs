@@ -41,6 +41,10 @@ pub enum Command {
     /// sensitivities, cached on disk; resumable, shardable (Slurm arrays,
     /// Kubernetes Indexed Jobs), with a summary.
     Batch(job::batch::BatchArgs),
+    /// Join the parts of a problem spread over processes (`vkem
+    /// reconstruct --slab I/N -o OUTPUT`) into OUTPUT's volume, sidecar and
+    /// log, the ones one process writes.
+    Stitch(job::stitch::StitchArgs),
     /// The built-in default job: a small version of `experiment` (about two
     /// minutes on lavapipe), report and pictures in one folder.
     Demo(experiment::DemoArgs),
@@ -80,6 +84,7 @@ pub fn main() {
         Command::Info(a) => info::run(&a),
         Command::Reconstruct(a) => job::reconstruct::run(&a),
         Command::Batch(a) => job::batch::run(&a),
+        Command::Stitch(a) => job::stitch::run(&a),
         Command::Demo(a) => experiment::demo(&a),
         Command::Experiment(a) => experiment::run(&a),
         Command::Simulate(a) => simulate::run(&a),

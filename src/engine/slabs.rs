@@ -692,10 +692,36 @@ impl SlabEngine {
         Ok(e)
     }
 
+    /// Whether this engine is a part of a problem spread over processes.
+    pub fn is_part(&self) -> bool {
+        self.exchange.is_some()
+    }
+
     /// The rows and slices of the arrays the calls take and give: the
     /// whole problem's, or a part's.
     pub fn held(&self) -> &Held {
         &self.held
+    }
+
+    /// The held rows of whole projections (not copied for the whole
+    /// problem).
+    pub fn held_rows_of<'v>(&self, whole: &'v [f32]) -> std::borrow::Cow<'v, [f32]> {
+        let (nu, nv) = (self.whole.geometry.nu, self.whole.geometry.nv);
+        if self.held.rows == (0..nv) {
+            return whole.into();
+        }
+        rows_of(whole, nu, nv, &self.held.rows).into()
+    }
+
+    /// The held slices of a whole volume.
+    pub fn held_slices_of<'v>(&self, whole: &'v [f32]) -> &'v [f32] {
+        slices_of(whole, self.plane(), &self.held.slices)
+    }
+
+    /// This engine's own slices of a held volume (a result's).
+    pub fn owned_of_held<'v>(&self, held: &'v [f32]) -> &'v [f32] {
+        let (own, at) = (self.owned_slices(), self.held.slices.start);
+        slices_of(held, self.plane(), &(own.start - at..own.end - at))
     }
 
     /// The slices this engine computes (all, or its part's own).
@@ -768,15 +794,26 @@ impl SlabEngine {
         sampling: &Sampling,
         options: &EngineOptions,
     ) -> Result<(SlabSplit, MemoryPlan)> {
+        Self::fewest_slabs_in(devices, sampling, options, devices.len() as u32)
+    }
+
+    /// As [`SlabEngine::fewest_slabs_across`], the count a multiple of
+    /// `multiple` (parts times devices) where the lattice has the slices.
+    pub fn fewest_slabs_in(
+        devices: &[Arc<Device>],
+        sampling: &Sampling,
+        options: &EngineOptions,
+        multiple: u32,
+    ) -> Result<(SlabSplit, MemoryPlan)> {
         let unit = match sampling.lattice.kind {
             LatticeKind::Cc => 1,
             LatticeKind::Bcc => 2,
         };
         let most = sampling.lattice.dims[2].div_ceil(unit);
-        let d = devices.len() as u32;
+        let d = multiple.max(1);
         ensure!(
             d <= most,
-            "{d} devices for a lattice of {} storage slices: at most {most} (a slab a device{})",
+            "{d} slabs (a slab a device) for a lattice of {} storage slices: at most {most}{}",
             sampling.lattice.dims[2],
             if unit == 2 {
                 ", BCC slabs own pairs of slices"

@@ -13,6 +13,7 @@
 //! - [`manifest`]: a batch's scans, each with its options read into a
 //!   request;
 //! - [`reconstruct`]: its validation and its run;
+//! - [`stitch`]: the parts of a problem spread over processes joined;
 //! - [`scan`]: reading vkem's projection files or a scanner's TIFFs with
 //!   the geometry given;
 //! - [`options`]: the device, lattice and step options every job shares.
@@ -23,6 +24,7 @@ pub mod options;
 pub mod reconstruct;
 pub mod request;
 pub mod scan;
+pub mod stitch;
 
 pub use reconstruct::{choose_model, run_record, Outcome, Reconstructor, RunRecord, StartSpec};
 pub use request::Request;

@@ -355,6 +355,7 @@ enum Start {
 /// plan of what a device holds (the whole problem's, or one window's).
 fn hold(
     devices: &[Arc<Device>],
+    parts: u32,
     sampling: &Sampling,
     options: &EngineOptions,
     radii: Option<&[f64]>,
@@ -362,7 +363,7 @@ fn hold(
     say: impl Fn(String),
 ) -> Result<(MemoryPlan, Option<u32>)> {
     let whole = || Engine::plan(&devices[0], sampling, options, radii);
-    let spread = devices.len() > 1;
+    let spread = devices.len() > 1 || parts > 1;
     match slabs {
         "auto" => {
             if !spread {
@@ -379,19 +380,25 @@ fn hold(
                 }
             } else if let Some(what) = crate::engine::slabs::unsplittable(sampling, options) {
                 bail!(
-                    "--devices: the problem cannot be spread over {} devices, as it cannot be \
-                     split into slabs with {what}",
-                    devices.len()
+                    "{}: the problem cannot be spread over {}, as it cannot be split into \
+                     slabs with {what}",
+                    if parts > 1 { "--slab" } else { "--devices" },
+                    if parts > 1 {
+                        format!("{parts} processes")
+                    } else {
+                        format!("{} devices", devices.len())
+                    }
                 );
             }
-            let (split, plan) = SlabEngine::fewest_slabs_across(devices, sampling, options)
+            let multiple = parts * devices.len() as u32;
+            let (split, plan) = SlabEngine::fewest_slabs_in(devices, sampling, options, multiple)
                 .map_err(|e| {
-                    if spread {
-                        e.context(format!("--devices: {} devices", devices.len()))
-                    } else {
-                        e
-                    }
-                })?;
+                if spread {
+                    e.context(format!("{} parts of {} devices", parts, devices.len()))
+                } else {
+                    e
+                }
+            })?;
             let n = split.windows.len() as u32;
             Ok((plan, (n > 1).then_some(n)))
         }
@@ -403,10 +410,88 @@ fn hold(
             if n == 1 && !spread {
                 return Ok((whole()?, None));
             }
+            let multiple = parts * devices.len() as u32;
+            ensure!(
+                n >= multiple,
+                "--slabs {n}: {parts} part(s) of {} device(s) need at least {multiple} slabs \
+                 (a slab a device)",
+                devices.len()
+            );
             let (_, plan) = SlabEngine::plan_across(devices, sampling, options, n)
                 .map_err(|e| anyhow::anyhow!("--slabs {n}: {e}"))?;
             Ok((plan, Some(n)))
         }
+    }
+}
+
+/// Which part of a problem spread over processes a run is (`--slab`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Part {
+    pub index: u32,
+    pub count: u32,
+}
+
+impl Part {
+    /// From `--slab I/N` or `auto` (the environment `env` reads: an srun
+    /// step's, a Slurm array's or a Kubernetes Indexed Job's).
+    pub fn of(slab: &str, env: impl Fn(&str) -> Option<String>) -> Result<Part> {
+        let number = |k: &str| -> Result<Option<u32>> {
+            env(k)
+                .map(|v| {
+                    v.trim()
+                        .parse::<u32>()
+                        .map_err(|_| anyhow::anyhow!("{k}={v:?} is not a whole number"))
+                })
+                .transpose()
+        };
+        let part = if slab == "auto" {
+            // An srun step's tasks start together; a batch step (one task)
+            // of an array job says SLURM_PROCID=0 too.
+            match (number("SLURM_PROCID")?, number("SLURM_NTASKS")?) {
+                (Some(index), Some(count)) if count > 1 => Part { index, count },
+                _ => {
+                    let shard = crate::batch::Shard::from_env(&env, None)?.with_context(|| {
+                        "--slab auto: the environment names no part (SLURM_PROCID with \
+                         SLURM_NTASKS, SLURM_ARRAY_TASK_ID, or JOB_COMPLETION_INDEX with \
+                         VKEM_SHARDS)"
+                    })?;
+                    Part {
+                        index: shard.index as u32,
+                        count: shard.count as u32,
+                    }
+                }
+            }
+        } else {
+            let (i, n) = slab
+                .split_once('/')
+                .with_context(|| format!("--slab {slab:?}: expected I/N (e.g. 0/4) or auto"))?;
+            let parse = |s: &str, what: &str| -> Result<u32> {
+                s.trim().parse().map_err(|_| {
+                    anyhow::anyhow!("--slab {slab:?}: {what} {s:?} is not a whole number")
+                })
+            };
+            Part {
+                index: parse(i, "the index")?,
+                count: parse(n, "the count")?,
+            }
+        };
+        ensure!(
+            part.index < part.count,
+            "--slab {}/{}: needs 0 <= I < N",
+            part.index,
+            part.count
+        );
+        ensure!(
+            part.count > 1,
+            "--slab {}/1: one part is the whole problem; leave --slab out",
+            part.index
+        );
+        Ok(part)
+    }
+
+    /// The output a part writes for the run's `output`: OUTPUT.part-I-of-N.
+    pub fn output(self, output: &Path) -> PathBuf {
+        crate::io::sibling(output, &format!(".part-{}-of-{}", self.index, self.count))
     }
 }
 
@@ -420,6 +505,10 @@ impl Holder<'_> {
     fn set_background(&mut self, b: &[f32]) -> Result<()> {
         match self {
             Holder::Whole(e) => e.set_background(b),
+            Holder::Slabs(e) if e.is_part() => {
+                let b = e.held_rows_of(b).into_owned();
+                e.set_background(&b)
+            }
             Holder::Slabs(e) => e.set_background(b),
         }
     }
@@ -434,6 +523,10 @@ impl Holder<'_> {
     fn count_matched_start(&mut self, data: &[f32]) -> Result<f32> {
         match self {
             Holder::Whole(e) => e.count_matched_start(data),
+            Holder::Slabs(e) if e.is_part() => {
+                let data = e.held_rows_of(data).into_owned();
+                e.count_matched_start(&data)
+            }
             Holder::Slabs(e) => e.count_matched_start(data),
         }
     }
@@ -460,6 +553,12 @@ impl Holder<'_> {
     ) -> Result<MlemResult> {
         match self {
             Holder::Whole(e) => e.reconstruct(data, settings, progress),
+            Holder::Slabs(e) if e.is_part() => {
+                let data = e.held_rows_of(data).into_owned();
+                let mut r = e.reconstruct(&data, settings, progress)?;
+                r.volume = e.owned_of_held(&r.volume).to_vec();
+                Ok(r)
+            }
             Holder::Slabs(e) => e.reconstruct(data, settings, progress),
         }
     }
@@ -473,6 +572,13 @@ impl Holder<'_> {
     ) -> Result<MlemResult> {
         match self {
             Holder::Whole(e) => e.reconstruct_from(data, start, settings, progress),
+            Holder::Slabs(e) if e.is_part() => {
+                let data = e.held_rows_of(data).into_owned();
+                let start = e.held_slices_of(start).to_vec();
+                let mut r = e.reconstruct_from(&data, &start, settings, progress)?;
+                r.volume = e.owned_of_held(&r.volume).to_vec();
+                Ok(r)
+            }
             Holder::Slabs(e) => e.reconstruct_from(data, start, settings, progress),
         }
     }
@@ -774,6 +880,32 @@ impl Reconstructor {
             args.region.is_none() || args.truth.is_some(),
             "--region needs --truth (the ground truth the region's noise is measured against)"
         );
+        // A part of a problem spread over processes writes its own slices
+        // as OUTPUT.part-I-of-N, for `vkem stitch`.
+        let part = args
+            .slab
+            .as_deref()
+            .map(|s| Part::of(s, |k| std::env::var(k).ok()))
+            .transpose()?;
+        let output = match part {
+            Some(p) => {
+                ensure!(
+                    args.export.is_empty()
+                        && crate::io::medical::MedicalFormat::of_path(&args.output).is_none()
+                        && crate::io::DataFormat::of_path(&args.output)
+                            == crate::io::DataFormat::Raw,
+                    "--slab: a part writes vkem's raw pair (OUTPUT.part-I-of-N.raw and .json); \
+                     give the other formats to `vkem stitch` after the parts are done"
+                );
+                ensure!(
+                    args.truth.is_none(),
+                    "--truth with --slab: the figures of merit need the whole volume, which no \
+                     part holds; compare the stitched volume instead"
+                );
+                p.output(&args.output)
+            }
+            None => args.output.clone(),
+        };
         let mut exports: Vec<crate::io::medical::MedicalFormat> = args
             .export
             .iter()
@@ -783,21 +915,21 @@ impl Reconstructor {
             })
             .collect::<Result<_>>()?;
         // The output's own name asks for a viewer's format: write it there.
-        if let Some(format) = crate::io::medical::MedicalFormat::of_path(&args.output) {
+        if let Some(format) = crate::io::medical::MedicalFormat::of_path(&output) {
             if !exports.contains(&format) {
                 exports.push(format);
             }
         }
         // Every file the run will write, refused before any work where one
         // exists and --overwrite was not given.
-        let (pair_data, pair_sidecar) = crate::io::output_paths(&args.output);
+        let (pair_data, pair_sidecar) = crate::io::output_paths(&output);
         let log_path = args
             .log
             .clone()
-            .unwrap_or_else(|| crate::io::sibling(&args.output, ".log.csv"));
+            .unwrap_or_else(|| crate::io::sibling(&output, ".log.csv"));
         let export_paths: Vec<PathBuf> = exports
             .iter()
-            .map(|f| crate::io::sibling(&args.output, f.extension()))
+            .map(|f| crate::io::sibling(&output, f.extension()))
             .collect();
         let mut planned: Vec<&Path> = vec![&pair_data, &pair_sidecar, &log_path];
         planned.extend(export_paths.iter().map(PathBuf::as_path));
@@ -950,6 +1082,7 @@ impl Reconstructor {
         let radii = collimator.as_ref().map(|c| c.1.as_slice());
         let (plan, slabs) = hold(
             self.slab_devices(),
+            part.map_or(1, |p| p.count),
             &sampling,
             &options,
             radii,
@@ -987,12 +1120,46 @@ impl Reconstructor {
                     d.reset_peak_bytes();
                 }
                 let clock = std::time::Instant::now();
-                let mut e = SlabEngine::across(self.slab_devices(), sampling, options, n)?;
+                let mut e = match part {
+                    None => SlabEngine::across(self.slab_devices(), sampling, options, n)?,
+                    Some(p) => {
+                        let dir = args
+                            .exchange
+                            .clone()
+                            .unwrap_or_else(|| crate::io::sibling(&args.output, ".exchange"));
+                        let t = args.exchange_timeout;
+                        ensure!(
+                            t.is_finite() && t > 0.0,
+                            "--exchange-timeout {t}: must be a positive number of seconds"
+                        );
+                        let exchange = crate::engine::DirectoryExchange::new(
+                            &dir,
+                            p.index,
+                            p.count,
+                            std::time::Duration::from_secs_f64(t),
+                        )?;
+                        say(format!(
+                            "part {} of {} (--slab), meeting the others in {}",
+                            p.index,
+                            p.count,
+                            dir.display()
+                        ));
+                        SlabEngine::part(
+                            self.slab_devices(),
+                            sampling,
+                            options,
+                            n,
+                            Box::new(exchange),
+                        )?
+                    }
+                };
                 if let Some(n) = factors.as_deref() {
-                    e.set_ray_factors(n)?;
+                    let n = e.held_rows_of(n).into_owned();
+                    e.set_ray_factors(&n)?;
                 }
                 if let Some(mu) = attenuation.as_deref() {
-                    e.set_attenuation(mu)?;
+                    let mu = e.held_slices_of(mu).to_vec();
+                    e.set_attenuation(&mu)?;
                 }
                 let w = e.split().summary(e.devices() as u32);
                 say(format!(
@@ -1181,10 +1348,32 @@ impl Reconstructor {
         if let Some(request) = request {
             extra["request"] = request;
         }
+        // A part's volume is its own slices, a lattice of its own.
+        let lattice = match (&engine, part) {
+            (Holder::Slabs(e), Some(p)) => {
+                let own = e.owned_slices();
+                let mut slab = lattice.clone();
+                let pitch = match lattice.kind {
+                    crate::model::lattice::LatticeKind::Cc => lattice.spacing,
+                    crate::model::lattice::LatticeKind::Bcc => 0.5 * lattice.spacing,
+                };
+                slab.dims[2] = own.len() as u32;
+                slab.origin[2] += pitch * f64::from(own.start);
+                extra["part"] = serde_json::json!({
+                    "index": p.index,
+                    "count": p.count,
+                    "slices": [own.start, own.end],
+                    "lattice_dims": lattice.dims,
+                    "lattice_origin": lattice.origin,
+                });
+                slab
+            }
+            _ => lattice,
+        };
         // The log first: a volume with its sidecar is then a complete run.
         write_log(&log, &result.records)?;
         let (raw, json) = crate::io::write_volume(
-            &args.output,
+            &output,
             &lattice,
             &result.volume,
             &format!(
@@ -1281,6 +1470,53 @@ impl Reconstructor {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// `--slab`'s part from its text or a scheduler's environment, and
+    /// what is refused.
+    #[test]
+    fn parts_come_from_the_flag_or_the_scheduler() {
+        let env = |pairs: &'static [(&'static str, &'static str)]| {
+            move |k: &str| {
+                pairs
+                    .iter()
+                    .find(|(n, _)| *n == k)
+                    .map(|(_, v)| v.to_string())
+            }
+        };
+        let none = env(&[]);
+        assert_eq!(Part::of("2/4", none).unwrap(), Part { index: 2, count: 4 });
+        let srun = env(&[("SLURM_PROCID", "3"), ("SLURM_NTASKS", "8")]);
+        assert_eq!(Part::of("auto", srun).unwrap(), Part { index: 3, count: 8 });
+        // An array job's batch step says SLURM_PROCID=0 of 1: the array counts.
+        let array = env(&[
+            ("SLURM_PROCID", "0"),
+            ("SLURM_NTASKS", "1"),
+            ("SLURM_ARRAY_TASK_ID", "5"),
+            ("SLURM_ARRAY_TASK_COUNT", "6"),
+        ]);
+        assert_eq!(
+            Part::of("auto", array).unwrap(),
+            Part { index: 5, count: 6 }
+        );
+        let k8s = env(&[("JOB_COMPLETION_INDEX", "1"), ("VKEM_SHARDS", "2")]);
+        assert_eq!(Part::of("auto", k8s).unwrap(), Part { index: 1, count: 2 });
+        for (text, says) in [
+            ("4/4", "needs 0 <= I < N"),
+            ("0/1", "one part is the whole problem"),
+            ("1", "expected I/N"),
+            ("a/2", "the index \"a\""),
+        ] {
+            let e = Part::of(text, none).unwrap_err().to_string();
+            assert!(e.contains(says), "{text}: {e}");
+        }
+        let e = Part::of("auto", none).unwrap_err().to_string();
+        assert!(e.contains("names no part"), "{e}");
+        let p = Part { index: 1, count: 3 };
+        assert_eq!(
+            p.output(Path::new("d/rec.raw")),
+            Path::new("d/rec.part-1-of-3")
+        );
+    }
 
     #[test]
     fn the_start_is_a_positive_number_matched_or_an_existing_volume() {

@@ -211,6 +211,33 @@ pub struct Request {
     #[arg(long, value_name = "all|I,J", conflicts_with = "device")]
     #[serde(skip)]
     pub devices: Option<String>,
+    /// Reconstruct part I of N of a problem spread over N processes
+    /// (machines), all running at once and meeting through --exchange after
+    /// every sub-iteration (their halos and the global sums): the part
+    /// writes its own slices as OUTPUT.part-I-of-N (a volume of its own,
+    /// with the whole run's log), and `vkem stitch OUTPUT` joins the parts
+    /// into the volume one process gives, to the bit. `auto` takes I and N
+    /// from the environment: an srun step's SLURM_PROCID and SLURM_NTASKS,
+    /// a Slurm array's SLURM_ARRAY_TASK_ID and _COUNT, or a Kubernetes
+    /// Indexed Job's JOB_COMPLETION_INDEX with VKEM_SHARDS.
+    #[arg(long, value_name = "I/N|auto")]
+    #[serde(skip)]
+    pub slab: Option<String>,
+    /// The folder the parts of --slab meet in, which every part reaches
+    /// (a shared file system). Default: OUTPUT.exchange beside the output.
+    #[arg(long, value_name = "DIR", requires = "slab")]
+    #[serde(skip)]
+    pub exchange: Option<PathBuf>,
+    /// How long a part of --slab waits for another's files before it
+    /// gives up (seconds).
+    #[arg(
+        long,
+        value_name = "SECONDS",
+        default_value_t = 3600.0,
+        requires = "slab"
+    )]
+    #[serde(skip)]
+    pub exchange_timeout: f64,
     /// Print the memory plan (every resource's extent and bytes against the
     /// device's heap and limits, and whether the problem fits) and stop:
     /// nothing is allocated or written; the exit status is 2 where it does
@@ -226,12 +253,15 @@ pub struct Request {
 /// The options the caller of [`Request::from_options`] gives, not the
 /// options object: the input and output (a manifest's scan fields, or
 /// --out-dir), the device, the log (OUTPUT.log.csv) and `overwrite`.
-const CALLER_OWNED: [&str; 8] = [
+const CALLER_OWNED: [&str; 11] = [
     "projections",
     "output",
     "o",
     "device",
     "devices",
+    "slab",
+    "exchange",
+    "exchange-timeout",
     "validate",
     "log",
     "overwrite",

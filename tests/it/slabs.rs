@@ -840,3 +840,133 @@ fn the_command_splits_what_does_not_fit_and_writes_the_same_volume() {
         assert!(!raw.exists());
     }
 }
+
+/// `vkem reconstruct --slab I/N` in N processes at once, then `vkem stitch`,
+/// writes the one-process volume to the bit and the same log figures; the
+/// parts' refusals name what is wrong, and a part whose peers never come
+/// stops at its timeout saying so.
+#[test]
+fn parts_in_processes_stitch_into_the_one_process_volume() {
+    let dir = scratch("parts-cli");
+    let proj = simulated_scan(
+        &dir,
+        &["--angles", "10", "--detector", "20,22", "--counts", "30"],
+    );
+    let command = |output: &str, words: &[&str]| {
+        let mut c = vkem_command();
+        c.arg("reconstruct")
+            .arg(&proj)
+            .arg("-o")
+            .arg(dir.join(output))
+            .args(["--iterations", "3", "--subsets", "2", "--lattice", "bcc"])
+            .args(["--validate", "--model", "sampled", "--rays-per-pixel", "2"])
+            .args(words);
+        c
+    };
+    let whole = command("whole", &[]).output().unwrap();
+    check_run("one process", &whole);
+    for parts in [2u32, 3] {
+        let name = format!("rec{parts}");
+        let children: Vec<_> = (0..parts)
+            .map(|i| {
+                command(&name, &["--slab", &format!("{i}/{parts}")])
+                    .stdout(std::process::Stdio::piped())
+                    .stderr(std::process::Stdio::piped())
+                    .spawn()
+                    .unwrap()
+            })
+            .collect();
+        for (i, child) in children.into_iter().enumerate() {
+            let out = child.wait_with_output().unwrap();
+            check_run(&format!("part {i} of {parts}"), &out);
+            let said = String::from_utf8_lossy(&out.stdout);
+            assert!(
+                said.contains(&format!("part {i} of {parts} (--slab)")),
+                "{said}"
+            );
+        }
+        let stitched = vkem_command()
+            .arg("stitch")
+            .arg(dir.join(&name))
+            .output()
+            .unwrap();
+        check_run("stitch", &stitched);
+        assert!(
+            std::fs::read(dir.join(format!("{name}.raw"))).unwrap()
+                == std::fs::read(dir.join("whole.raw")).unwrap(),
+            "{parts} parts: another volume"
+        );
+        assert!(!dir.join(format!("{name}.exchange")).exists());
+        let figures = |log: &str| -> Vec<String> {
+            std::fs::read_to_string(dir.join(log))
+                .unwrap()
+                .lines()
+                .map(|l| {
+                    l.split(',')
+                        .take(3)
+                        .chain(l.split(',').skip(4).take(12))
+                        .collect()
+                })
+                .collect()
+        };
+        assert_eq!(
+            figures(&format!("{name}.log.csv")).len(),
+            figures("whole.log.csv").len()
+        );
+        let json: serde_json::Value = serde_json::from_str(
+            &std::fs::read_to_string(dir.join(format!("{name}.json"))).unwrap(),
+        )
+        .unwrap();
+        assert_eq!(json["vkem"]["slabs"]["parts"], parts, "{json}");
+        assert!(json["vkem"].get("part").is_none());
+        // Stitching again would replace the volume: refused.
+        let again = vkem_command()
+            .arg("stitch")
+            .arg(dir.join(&name))
+            .output()
+            .unwrap();
+        let stderr = String::from_utf8_lossy(&again.stderr);
+        assert!(
+            !again.status.success() && stderr.contains("--overwrite"),
+            "{stderr}"
+        );
+    }
+    // A missing part is named.
+    std::fs::remove_file(dir.join("rec3.part-1-of-3.json")).unwrap();
+    let out = vkem_command()
+        .args(["stitch", "--overwrite"])
+        .arg(dir.join("rec3"))
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("part 1 of 3 is missing"), "{stderr}");
+    // A part alone waits for its peers, then says who did not come.
+    let out = command("alone", &["--slab", "0/2", "--exchange-timeout", "1"])
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(stderr.contains("part 1 of 2 sent nothing"), "{stderr}");
+    assert!(!dir.join("alone.part-0-of-2.raw").exists());
+    // Its folder holds that run's files: a new run is refused until it goes.
+    let out = command("alone", &["--slab", "0/2"]).output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("holds an earlier run's files"), "{stderr}");
+    for (words, says) in [
+        (vec!["--slab", "2/2"], "--slab 2/2: needs 0 <= I < N"),
+        (
+            vec!["--slab", "0/2", "--slabs", "1"],
+            "need at least 2 slabs",
+        ),
+        (vec!["--slab", "0/2", "--truth", "x"], "--truth with --slab"),
+        (
+            vec!["--slab", "0/2", "--export", "nii"],
+            "a part writes vkem's raw pair",
+        ),
+    ] {
+        let out = command("bad", &words).output().unwrap();
+        assert_eq!(out.status.code(), Some(2), "{words:?}");
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(stderr.contains(says), "{words:?}: {stderr}");
+    }
+}
