@@ -35,8 +35,11 @@ use anyhow::{anyhow, bail, ensure, Context as _, Result};
 use serde_json::{json, Map, Value};
 use std::path::{Path, PathBuf};
 
-/// Largest number of values one file may declare (2^31 floats, 8 GiB).
-const MAX_VALUES: u64 = 1 << 31;
+/// Largest number of values one file may declare (2^34 floats, 64 GiB: a
+/// 2048^3 volume, or 2048 views of 2048 x 2048, which slabs reconstruct),
+/// against a corrupt shape asking for absurd allocations (a shape larger
+/// than its data file is refused apart).
+const MAX_VALUES: u64 = 1 << 34;
 
 /// How the values of a data file are stored.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
