@@ -12,12 +12,7 @@ n=${1:-1024}
 angles=${2:-16}
 out=${3:-vkem-big}
 iterations=${ITERATIONS:-2}
-here="$(cd "$(dirname "$0")/.." && pwd)"
-vkem="${CARGO_TARGET_DIR:-$here/target}/release/vkem"
-[ -x "$vkem" ] || { echo "build vkem first: cargo build --release" >&2; exit 1; }
-mkdir -p "$out"
-"$vkem" simulate -o "$out/proj" --angles "$angles" --detector "$n,$n" --psnr 32.9 \
-  --overwrite >/dev/null
+. "$(dirname "$0")/scan.sh"
 echo "## Whole (--slabs 1 --plan)"
 "$vkem" reconstruct "$out/proj" -o "$out/rec" --lattice cc --slabs 1 --plan 2>&1 | grep "^Fits" || true
 echo "## Split (--plan)"

@@ -20,12 +20,7 @@ lattices=${LATTICES:-cc bcc}
 counts=${SLABS:-1 2 4 8}
 iterations=${ITERATIONS:-2}
 subsets=${SUBSETS:-1}
-here="$(cd "$(dirname "$0")/.." && pwd)"
-vkem="${CARGO_TARGET_DIR:-$here/target}/release/vkem"
-[ -x "$vkem" ] || { echo "build vkem first: cargo build --release" >&2; exit 1; }
-mkdir -p "$out"
-"$vkem" simulate -o "$out/proj" --angles "$angles" --detector "$n,$n" --psnr 32.9 \
-  --overwrite >/dev/null
+. "$(dirname "$0")/scan.sh"
 echo "N = $n, $angles angles of $n x $n, $iterations iterations, $subsets subset(s)"
 echo
 devices=${DEVICES:-}

@@ -335,6 +335,19 @@ pub fn summary_json(rows: &[Row], shard: Shard) -> Value {
     })
 }
 
+/// An environment of `pairs`, for the tests of what reads one.
+#[cfg(test)]
+pub(crate) fn fake_env(
+    pairs: &'static [(&'static str, &'static str)],
+) -> impl Fn(&str) -> Option<String> + Copy {
+    move |k| {
+        pairs
+            .iter()
+            .find(|(n, _)| *n == k)
+            .map(|(_, v)| v.to_string())
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -363,14 +376,7 @@ mod tests {
 
     #[test]
     fn the_environment_names_slurm_and_kubernetes_shards() {
-        let env = |pairs: &'static [(&'static str, &'static str)]| {
-            move |k: &str| {
-                pairs
-                    .iter()
-                    .find(|(n, _)| *n == k)
-                    .map(|(_, v)| v.to_string())
-            }
-        };
+        let env = fake_env;
         // --array=1-7:2 gives the tasks 1, 3, 5, 7.
         let slurm = env(&[
             ("SLURM_ARRAY_TASK_ID", "5"),

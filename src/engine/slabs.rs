@@ -973,15 +973,29 @@ impl SlabEngine {
             volume.len(),
             self.n_points()
         );
-        let out = Mutex::new(vec![0.0; self.n_data()]);
+        self.each_window(
+            self.n_data(),
+            |e, s, w| e.forward(s.slices(volume, w)),
+            |s, out, p, w| s.put_rows(out, p, w),
+        )
+    }
+
+    /// Runs `project` on every window of this engine (the devices at
+    /// once) and `put` each result into a held array of `len` values.
+    fn each_window(
+        &mut self,
+        len: usize,
+        project: impl Fn(&mut Engine, Shared, &SlabWindow) -> Result<Vec<f32>> + Sync,
+        put: impl Fn(Shared, &mut [f32], &[f32], &SlabWindow) + Sync,
+    ) -> Result<Vec<f32>> {
+        let out = Mutex::new(vec![0.0; len]);
         let (workers, shared, groups) = self.parts();
         across(workers, &groups, |worker, group| {
             for j in group {
                 worker.enter(shared, j)?;
                 let w = &shared.split.windows[j];
-                let p = worker.engine.forward(shared.slices(volume, w))?;
-                let mut out = out.lock().map_err(lock_error)?;
-                shared.put_rows(&mut out, &p, w);
+                let result = project(&mut worker.engine, shared, w)?;
+                put(shared, &mut out.lock().map_err(lock_error)?, &result, w);
             }
             Ok(())
         })?;
@@ -996,19 +1010,11 @@ impl SlabEngine {
             projections.len(),
             self.n_data()
         );
-        let out = Mutex::new(vec![0.0; self.n_points()]);
-        let (workers, shared, groups) = self.parts();
-        across(workers, &groups, |worker, group| {
-            for j in group {
-                worker.enter(shared, j)?;
-                let w = &shared.split.windows[j];
-                let b = worker.engine.back(&shared.rows(projections, w))?;
-                let mut out = out.lock().map_err(lock_error)?;
-                shared.put_slices(&mut out, &b, w);
-            }
-            Ok(())
-        })?;
-        out.into_inner().map_err(lock_error)
+        self.each_window(
+            self.n_points(),
+            |e, s, w| e.back(&s.rows(projections, w)),
+            |s, out, b, w| s.put_slices(out, b, w),
+        )
     }
 
     /// As [`Engine::count_matched_start`]: the same sums over the whole

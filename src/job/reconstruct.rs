@@ -413,9 +413,12 @@ fn hold(
             let multiple = parts * devices.len() as u32;
             ensure!(
                 n >= multiple,
-                "--slabs {n}: {parts} part(s) of {} device(s) need at least {multiple} slabs \
-                 (a slab a device)",
-                devices.len()
+                "--slabs {n}: {} need at least {multiple} slabs (a slab a device)",
+                if parts > 1 {
+                    format!("{parts} parts of {} device(s) each", devices.len())
+                } else {
+                    format!("{} devices", devices.len())
+                }
             );
             let (_, plan) = SlabEngine::plan_across(devices, sampling, options, n)
                 .map_err(|e| anyhow::anyhow!("--slabs {n}: {e}"))?;
@@ -1475,14 +1478,7 @@ mod tests {
     /// what is refused.
     #[test]
     fn parts_come_from_the_flag_or_the_scheduler() {
-        let env = |pairs: &'static [(&'static str, &'static str)]| {
-            move |k: &str| {
-                pairs
-                    .iter()
-                    .find(|(n, _)| *n == k)
-                    .map(|(_, v)| v.to_string())
-            }
-        };
+        let env = crate::batch::fake_env;
         let none = env(&[]);
         assert_eq!(Part::of("2/4", none).unwrap(), Part { index: 2, count: 4 });
         let srun = env(&[("SLURM_PROCID", "3"), ("SLURM_NTASKS", "8")]);

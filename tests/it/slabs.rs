@@ -245,18 +245,8 @@ fn reconstructions_agree_across(
     let mut whole = Engine::with_options(device, s.clone(), options).unwrap();
     let mut split = SlabEngine::across(devices, s.clone(), options, slabs).unwrap();
     assert_eq!(split.devices(), devices.len(), "{what}");
-    if let Some(n) = &terms.factors {
-        whole.set_ray_factors(n).unwrap();
-        split.set_ray_factors(n).unwrap();
-    }
-    if let Some(b) = &terms.background {
-        whole.set_background(b).unwrap();
-        split.set_background(b).unwrap();
-    }
-    if let Some(mu) = &terms.attenuation {
-        whole.set_attenuation(mu).unwrap();
-        split.set_attenuation(mu).unwrap();
-    }
+    terms.set_on(&mut whole);
+    terms.set_on_slabs(&mut split, &|v, _| v.to_vec());
     if options.figures_of_merit {
         let truth = volume(&s.lattice, 3);
         let region: Vec<f32> = (0..truth.len()).map(|j| f32::from(j % 3 == 0)).collect();
@@ -327,11 +317,59 @@ fn reconstructions_agree_across(
     }
 }
 
+/// Ray factors, a background and attenuation drawn from `seed`, and
+/// OSEM options of 3 subsets that model them all.
+fn every_term(s: &Sampling, seed: u64) -> (Terms, EngineOptions) {
+    let n_data = s.geometry.pixels_per_view() * s.geometry.angles.len();
+    let mut rng = Rng::new(seed);
+    let terms = Terms {
+        factors: Some(rng.values(n_data, 0.6, 1.4)),
+        background: Some(rng.values(n_data, 0.0, 2.0)),
+        attenuation: Some(rng.values(s.lattice.len(), 0.0, 0.8)),
+    };
+    let options = EngineOptions {
+        subsets: 3,
+        ray_factors: true,
+        background: true,
+        attenuation: true,
+        ..Default::default()
+    };
+    (terms, options)
+}
+
 #[derive(Default)]
 struct Terms {
     factors: Option<Vec<f32>>,
     background: Option<Vec<f32>>,
     attenuation: Option<Vec<f32>>,
+}
+
+impl Terms {
+    fn set_on(&self, e: &mut Engine) {
+        if let Some(n) = &self.factors {
+            e.set_ray_factors(n).unwrap();
+        }
+        if let Some(b) = &self.background {
+            e.set_background(b).unwrap();
+        }
+        if let Some(mu) = &self.attenuation {
+            e.set_attenuation(mu).unwrap();
+        }
+    }
+
+    /// On slabs, each term through `cut` (rows: true for the detector's
+    /// terms, false for the lattice's).
+    fn set_on_slabs(&self, e: &mut SlabEngine, cut: &dyn Fn(&[f32], bool) -> Vec<f32>) {
+        if let Some(n) = &self.factors {
+            e.set_ray_factors(&cut(n, true)).unwrap();
+        }
+        if let Some(b) = &self.background {
+            e.set_background(&cut(b, true)).unwrap();
+        }
+        if let Some(mu) = &self.attenuation {
+            e.set_attenuation(&cut(mu, false)).unwrap();
+        }
+    }
 }
 
 /// MLEM through slabs is the whole problem's MLEM, for every pair.
@@ -458,20 +496,7 @@ fn slabs_over_several_devices_are_the_whole_problems_to_the_bit() {
             };
             reconstructions_agree_across(devices, &s, o, slabs, &Terms::default(), &what);
         }
-        let n_data = s.geometry.pixels_per_view() * s.geometry.angles.len();
-        let mut rng = Rng::new(9);
-        let terms = Terms {
-            factors: Some(rng.values(n_data, 0.6, 1.4)),
-            background: Some(rng.values(n_data, 0.0, 2.0)),
-            attenuation: Some(rng.values(s.lattice.len(), 0.0, 0.8)),
-        };
-        let o = EngineOptions {
-            subsets: 3,
-            ray_factors: true,
-            background: true,
-            attenuation: true,
-            ..Default::default()
-        };
+        let (terms, o) = every_term(&s, 9);
         let what = format!("{kind:?} OSEM with every term, 4 slabs over 2 devices");
         reconstructions_agree_across(&two, &s, o, 4, &terms, &what);
     }
@@ -518,27 +543,8 @@ fn parts_agree(
         iterations: 3,
         ..Default::default()
     };
-    let set_terms = |e: &mut SlabEngine, cut: &dyn Fn(&[f32], bool) -> Vec<f32>| {
-        if let Some(n) = &terms.factors {
-            e.set_ray_factors(&cut(n, true)).unwrap();
-        }
-        if let Some(b) = &terms.background {
-            e.set_background(&cut(b, true)).unwrap();
-        }
-        if let Some(mu) = &terms.attenuation {
-            e.set_attenuation(&cut(mu, false)).unwrap();
-        }
-    };
     let mut whole = Engine::with_options(device, s.clone(), options).unwrap();
-    if let Some(n) = &terms.factors {
-        whole.set_ray_factors(n).unwrap();
-    }
-    if let Some(b) = &terms.background {
-        whole.set_background(b).unwrap();
-    }
-    if let Some(mu) = &terms.attenuation {
-        whole.set_attenuation(mu).unwrap();
-    }
+    terms.set_on(&mut whole);
     let start = whole.count_matched_start(&data).unwrap();
     let settings = MlemSettings {
         initial: start,
@@ -546,7 +552,7 @@ fn parts_agree(
     };
     let expected = whole.reconstruct(&data, &settings, |_, _| {}).unwrap();
     let mut one = SlabEngine::new(device, s.clone(), options, slabs).unwrap();
-    set_terms(&mut one, &|v, _| v.to_vec());
+    terms.set_on_slabs(&mut one, &|v, _| v.to_vec());
     let single = one.reconstruct(&data, &settings, |_, _| {}).unwrap();
     let dir = scratch(&format!("parts-{}", what.replace([' ', ','], "-")));
     let plane = (s.lattice.dims[0] * s.lattice.dims[1]) as usize;
@@ -580,7 +586,7 @@ fn parts_agree(
                                 .to_vec()
                         }
                     };
-                    set_terms(&mut e, &cut);
+                    terms.set_on_slabs(&mut e, &cut);
                     let mine = cut(data, true);
                     let start = e.count_matched_start(&mine).unwrap();
                     let settings = MlemSettings {
@@ -670,20 +676,7 @@ fn parts_meeting_through_a_folder_are_the_whole_problems_to_the_bit() {
             }
         }
         let s = problem(kind, Kernel::Nearest, Model::Chord, 1);
-        let n_data = s.geometry.pixels_per_view() * s.geometry.angles.len();
-        let mut rng = Rng::new(13);
-        let terms = Terms {
-            factors: Some(rng.values(n_data, 0.6, 1.4)),
-            background: Some(rng.values(n_data, 0.0, 2.0)),
-            attenuation: Some(rng.values(s.lattice.len(), 0.0, 0.8)),
-        };
-        let o = EngineOptions {
-            subsets: 3,
-            ray_factors: true,
-            background: true,
-            attenuation: true,
-            ..Default::default()
-        };
+        let (terms, o) = every_term(&s, 13);
         let what = format!("{kind:?} OSEM with every term, 3 slabs in 3 parts");
         parts_agree(&device, &s, o, 3, 3, &terms, &what);
     }
@@ -812,7 +805,7 @@ fn the_command_splits_what_does_not_fit_and_writes_the_same_volume() {
     for (words, says) in [
         (
             vec!["--devices", twice.as_str(), "--slabs", "1"],
-            "--slabs 1: 1 slabs for 2 devices: give at least one slab a device",
+            "--slabs 1: 2 devices need at least 2 slabs (a slab a device)",
         ),
         (
             vec!["--devices", twice.as_str(), "--psf", "0.2"],
