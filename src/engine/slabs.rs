@@ -587,6 +587,10 @@ pub struct SlabEngine {
     exchange: Option<Box<dyn SlabExchange>>,
     /// The exchange's step.
     step: u64,
+    /// What every part of one run shares (the problem, the options, the
+    /// split and, in a reconstruction, its settings), checked at every
+    /// meeting: parts started with other options stop at once.
+    key: u64,
 }
 
 /// The windows part `index` of `parts` computes, and its held rows and
@@ -656,6 +660,7 @@ impl SlabEngine {
             held,
             exchange: None,
             step: 0,
+            key: 0,
         })
     }
 
@@ -689,6 +694,7 @@ impl SlabEngine {
         e.mine = mine;
         e.held = held;
         e.exchange = Some(exchange);
+        e.key = crate::io::fnv1a64(format!("{:?} {:?} {slabs}", e.whole, e.options).as_bytes());
         Ok(e)
     }
 
@@ -1111,9 +1117,12 @@ impl SlabEngine {
                 }
             }
         }
-        // The share: the counts (exact in f64 below 2^53), then each sum's
-        // partials, each run led by its length.
-        let mut share: Vec<f64> = counts.iter().map(|&c| c as f64).collect();
+        // The share: the run's key (two halves, exact in f64), the counts
+        // (exact below 2^53), then each sum's partials, each run led by its
+        // length.
+        let key = [(self.key >> 32) as f64, (self.key & 0xffff_ffff) as f64];
+        let mut share: Vec<f64> = key.to_vec();
+        share.extend(counts.iter().map(|&c| c as f64));
         for s in &sums {
             share.push(s.partials().len() as f64);
             share.extend_from_slice(s.partials());
@@ -1123,9 +1132,14 @@ impl SlabEngine {
         let mut total_counts = vec![0u64; counts.len()];
         for (p, share) in all.iter().enumerate() {
             let bad = || anyhow!("part {p}'s sums at step {step} do not parse (another problem?)");
-            let mut at = counts.len();
+            ensure!(
+                share.get(..2) == Some(&key[..]),
+                "part {p} of {parts} runs another problem, other options or other settings than \
+                 part {me}: start every part with the same command but for --slab"
+            );
+            let mut at = 2 + counts.len();
             ensure!(share.len() >= at, bad());
-            for (t, &c) in total_counts.iter_mut().zip(share) {
+            for (t, &c) in total_counts.iter_mut().zip(&share[2..]) {
                 *t += c as u64;
             }
             for t in &mut total_sums {
@@ -1231,6 +1245,10 @@ impl SlabEngine {
             self.n_data()
         );
         crate::io::check_non_negative("measured projections", measured)?;
+        if self.exchange.is_some() {
+            // This reconstruction's settings are the parts' to share too.
+            self.key = crate::io::fnv1a64(format!("{} {settings:?}", self.key).as_bytes());
+        }
         // The power of two of the whole data's mean, from every part's
         // exact share.
         let (sum, n) = data_sum(&self.owned_rows_of(measured));

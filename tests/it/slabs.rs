@@ -530,7 +530,7 @@ fn cut_rows(values: &[f32], nu: u32, nv: u32, rows: &std::ops::Range<u32>) -> Ve
 /// records against each other's and the single process's (bits: the
 /// global sums are exact) and the counts against the whole engine's.
 fn parts_agree(
-    device: &Arc<Device>,
+    devices: &[Arc<Device>],
     s: &Sampling,
     options: EngineOptions,
     slabs: u32,
@@ -538,6 +538,7 @@ fn parts_agree(
     terms: &Terms,
     what: &str,
 ) {
+    let device = &devices[0];
     let data = measured(device, s);
     let settings = MlemSettings {
         iterations: 3,
@@ -569,14 +570,9 @@ fn parts_agree(
                         std::time::Duration::from_secs(120),
                     )
                     .unwrap();
-                    let mut e = SlabEngine::part(
-                        std::slice::from_ref(device),
-                        s.clone(),
-                        options,
-                        slabs,
-                        Box::new(exchange),
-                    )
-                    .unwrap();
+                    let mut e =
+                        SlabEngine::part(devices, s.clone(), options, slabs, Box::new(exchange))
+                            .unwrap();
                     let held = e.held().clone();
                     let cut = |v: &[f32], rows: bool| {
                         if rows {
@@ -662,10 +658,15 @@ fn parts_meeting_through_a_folder_are_the_whole_problems_to_the_bit() {
     for kind in [LatticeKind::Cc, LatticeKind::Bcc] {
         for (model, rays) in [(Model::Chord, 1), (Model::Sampled, 2)] {
             let s = problem(kind, Kernel::Nearest, model, rays);
-            for (slabs, parts) in [(3, 3), (4, 2)] {
-                let what = format!("{kind:?} {model:?} r={rays}, {slabs} slabs in {parts} parts");
+            // A part may spread its slabs over engines of its own too.
+            let two = [device.clone(), device.clone()];
+            for (slabs, parts, engines) in [(3, 3, 1), (4, 2, 1), (4, 2, 2)] {
+                let what = format!(
+                    "{kind:?} {model:?} r={rays}, {slabs} slabs in {parts} parts of {engines} \
+                     engines"
+                );
                 parts_agree(
-                    &device,
+                    &two[..engines],
                     &s,
                     EngineOptions::default(),
                     slabs,
@@ -678,7 +679,7 @@ fn parts_meeting_through_a_folder_are_the_whole_problems_to_the_bit() {
         let s = problem(kind, Kernel::Nearest, Model::Chord, 1);
         let (terms, o) = every_term(&s, 13);
         let what = format!("{kind:?} OSEM with every term, 3 slabs in 3 parts");
-        parts_agree(&device, &s, o, 3, 3, &terms, &what);
+        parts_agree(std::slice::from_ref(&device), &s, o, 3, 3, &terms, &what);
     }
     assert_clean(&device);
 }
@@ -933,6 +934,28 @@ fn parts_in_processes_stitch_into_the_one_process_volume() {
         .unwrap();
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(stderr.contains("part 1 of 3 is missing"), "{stderr}");
+    // Parts started with other settings stop at their first meeting,
+    // saying so, and write nothing.
+    let children: Vec<_> = [("1", "0/2"), ("2", "1/2")]
+        .iter()
+        .map(|(initial, slab)| {
+            command("mixed", &["--slab", slab, "--initial", initial])
+                .stdout(std::process::Stdio::piped())
+                .stderr(std::process::Stdio::piped())
+                .spawn()
+                .unwrap()
+        })
+        .collect();
+    for child in children {
+        let out = child.wait_with_output().unwrap();
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "{stderr}");
+        assert!(
+            stderr.contains("runs another problem, other options or other settings"),
+            "{stderr}"
+        );
+    }
+    assert!(!dir.join("mixed.part-0-of-2.raw").exists());
     // A part alone waits for its peers, then says who did not come.
     let out = command("alone", &["--slab", "0/2", "--exchange-timeout", "1"])
         .output()
