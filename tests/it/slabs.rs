@@ -226,6 +226,23 @@ fn reconstructions_agree(
     reconstructions_agree_across(std::slice::from_ref(device), s, options, slabs, terms, what);
 }
 
+/// The measured data of `s`, the settings of three iterations and the
+/// whole engine with `terms` set, the reference of the slabs' runs.
+fn whole_problem(
+    device: &Arc<Device>,
+    s: &Sampling,
+    options: EngineOptions,
+    terms: &Terms,
+) -> (Vec<f32>, MlemSettings, Engine) {
+    let settings = MlemSettings {
+        iterations: 3,
+        ..Default::default()
+    };
+    let mut whole = Engine::with_options(device, s.clone(), options).unwrap();
+    terms.set_on(&mut whole);
+    (measured(device, s), settings, whole)
+}
+
 /// As [`reconstructions_agree`], the slabs spread over `devices` (the
 /// whole engine on the first).
 fn reconstructions_agree_across(
@@ -236,16 +253,9 @@ fn reconstructions_agree_across(
     terms: &Terms,
     what: &str,
 ) {
-    let device = &devices[0];
-    let data = measured(device, s);
-    let settings = MlemSettings {
-        iterations: 3,
-        ..Default::default()
-    };
-    let mut whole = Engine::with_options(device, s.clone(), options).unwrap();
+    let (data, settings, mut whole) = whole_problem(&devices[0], s, options, terms);
     let mut split = SlabEngine::across(devices, s.clone(), options, slabs).unwrap();
     assert_eq!(split.devices(), devices.len(), "{what}");
-    terms.set_on(&mut whole);
     terms.set_on_slabs(&mut split, &|v, _| v.to_vec());
     if options.figures_of_merit {
         let truth = volume(&s.lattice, 3);
@@ -539,13 +549,7 @@ fn parts_agree(
     what: &str,
 ) {
     let device = &devices[0];
-    let data = measured(device, s);
-    let settings = MlemSettings {
-        iterations: 3,
-        ..Default::default()
-    };
-    let mut whole = Engine::with_options(device, s.clone(), options).unwrap();
-    terms.set_on(&mut whole);
+    let (data, settings, mut whole) = whole_problem(device, s, options, terms);
     let start = whole.count_matched_start(&data).unwrap();
     let settings = MlemSettings {
         initial: start,
