@@ -87,8 +87,6 @@ pub struct ReconstructionWall {
     pub read_back: f64,
 }
 
-/// Refuses a start volume MLEM cannot start from: of another size than
-/// `lattice`, with a negative or non-finite value, or zero everywhere;
 impl ReconstructionWall {
     /// From a reconstruction's clock and the seconds on it at which it
     /// had prepared and iterated (read back: until now).
@@ -101,6 +99,8 @@ impl ReconstructionWall {
     }
 }
 
+/// Refuses a start volume MLEM cannot start from: of another size than
+/// `lattice`, with a negative or non-finite value, or zero everywhere;
 /// returns its largest value.
 pub fn check_start(lattice: &crate::model::lattice::Lattice, start: &[f32]) -> Result<f32> {
     ensure!(
