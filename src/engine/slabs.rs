@@ -38,7 +38,7 @@ use super::{Engine, EngineOptions, MemoryPlan, Resource, Sensitivities};
 use crate::mlem::{data_scale_of, data_sum, CorrectionPolicy, ExactSum, Figures};
 use crate::mlem::{IterationRecord, SafetyCounts};
 use crate::model::geometry::{Sampling, SamplingConstants};
-use crate::model::lattice::LatticeKind;
+use crate::model::lattice::{Lattice, LatticeKind};
 use crate::vk::Device;
 use anyhow::{anyhow, bail, ensure, Context, Result};
 use std::ops::Range;
@@ -327,12 +327,7 @@ impl SlabSplit {
     pub fn window_sampling(&self, whole: &Sampling, w: &SlabWindow) -> Sampling {
         let mut s = whole.clone();
         s.geometry.nv = self.rows;
-        s.lattice.dims[2] = self.slices;
-        let pitch = match whole.lattice.kind {
-            LatticeKind::Cc => whole.lattice.spacing,
-            LatticeKind::Bcc => 0.5 * whole.lattice.spacing,
-        };
-        s.lattice.origin[2] += pitch * f64::from(w.slices.start);
+        s.lattice = slab_lattice(&whole.lattice, &w.slices);
         s.geometry.center_offset[1] += whole.geometry.pixel_size[1]
             * (f64::from(w.rows.start)
                 + 0.5 * (f64::from(self.rows) - f64::from(whole.geometry.nv)));
@@ -341,6 +336,19 @@ impl SlabSplit {
         place(&mut s.constants, w);
         s
     }
+}
+
+/// The lattice of a run of storage `slices` of `lattice`: its points, at
+/// their places (a window's, or a part's own slices written as a volume).
+pub fn slab_lattice(lattice: &Lattice, slices: &Range<u32>) -> Lattice {
+    let pitch = match lattice.kind {
+        LatticeKind::Cc => lattice.spacing,
+        LatticeKind::Bcc => 0.5 * lattice.spacing,
+    };
+    let mut slab = lattice.clone();
+    slab.dims[2] = slices.len() as u32;
+    slab.origin[2] += pitch * f64::from(slices.start);
+    slab
 }
 
 /// A window's offsets and own parts in the constants of its engine.
@@ -439,6 +447,15 @@ struct Terms {
 pub struct Held {
     pub rows: Range<u32>,
     pub slices: Range<u32>,
+}
+
+impl Held {
+    /// The values of `slices` (global, held) in a held volume of `plane`
+    /// values a slice.
+    fn values(&self, slices: &Range<u32>, plane: usize) -> Range<usize> {
+        let at = self.slices.start;
+        (slices.start - at) as usize * plane..(slices.end - at) as usize * plane
+    }
 }
 
 /// What every device's worker reads: the problem, its split, its terms.
@@ -726,8 +743,12 @@ impl SlabEngine {
 
     /// This engine's own slices of a held volume (a result's).
     pub fn owned_of_held<'v>(&self, held: &'v [f32]) -> &'v [f32] {
-        let (own, at) = (self.owned_slices(), self.held.slices.start);
-        slices_of(held, self.plane(), &(own.start - at..own.end - at))
+        &held[self.held_values(&self.owned_slices())]
+    }
+
+    /// The values of held `slices` (global) in a held volume.
+    fn held_values(&self, slices: &Range<u32>) -> Range<usize> {
+        self.held.values(slices, self.plane())
     }
 
     /// The slices this engine computes (all, or its part's own).
@@ -789,23 +810,14 @@ impl SlabEngine {
         sampling: &Sampling,
         options: &EngineOptions,
     ) -> Result<(SlabSplit, MemoryPlan)> {
-        Self::fewest_slabs_across(std::slice::from_ref(device), sampling, options)
+        Self::fewest_slabs_across(std::slice::from_ref(device), sampling, options, 1)
     }
 
-    /// As [`SlabEngine::fewest_slabs`] for `devices`: the fewest slabs, a
-    /// multiple of the device count (an equal share each) where the
-    /// lattice has the slices, whose window fits every device.
+    /// As [`SlabEngine::fewest_slabs`] for `devices`: the fewest slabs,
+    /// a multiple of `multiple` (the devices' count, or parts times
+    /// devices: an equal share each) where the lattice has the slices,
+    /// whose window fits every device.
     pub fn fewest_slabs_across(
-        devices: &[Arc<Device>],
-        sampling: &Sampling,
-        options: &EngineOptions,
-    ) -> Result<(SlabSplit, MemoryPlan)> {
-        Self::fewest_slabs_in(devices, sampling, options, devices.len() as u32)
-    }
-
-    /// As [`SlabEngine::fewest_slabs_across`], the count a multiple of
-    /// `multiple` (parts times devices) where the lattice has the slices.
-    pub fn fewest_slabs_in(
         devices: &[Arc<Device>],
         sampling: &Sampling,
         options: &EngineOptions,
@@ -1089,29 +1101,27 @@ impl SlabEngine {
         sums: Vec<ExactSum>,
         counts: Vec<u64>,
     ) -> Result<(Vec<ExactSum>, Vec<u64>)> {
-        let Some(x) = self.exchange.as_mut() else {
+        if self.exchange.is_none() {
             return Ok((sums, counts));
-        };
-        let (me, parts) = x.part();
+        }
+        let own = self.owned_slices();
         let step = self.step;
         self.step += 1;
-        let plane = (self.whole.lattice.dims[0] * self.whole.lattice.dims[1]) as usize;
+        let (split, held, plane) = (&self.split, &self.held, self.plane());
+        let local = |r: &Range<u32>| held.values(r, plane);
+        let x = self.exchange.as_mut().expect("checked above");
+        let (me, parts) = x.part();
         if let Some(estimate) = estimate {
-            let at = self.held.slices.start;
-            let local =
-                |r: &Range<u32>| (r.start - at) as usize * plane..(r.end - at) as usize * plane;
-            let w = &self.split.windows[self.mine.clone()];
-            let own = w[0].owned_slices.start..w[w.len() - 1].owned_slices.end;
             for q in (0..parts).filter(|&q| q != me) {
-                let (_, theirs, _) = part_extent(&self.split, q, parts);
+                let (_, theirs, _) = part_extent(split, q, parts);
                 let r = overlap(&own, &theirs.slices);
                 if !r.is_empty() {
                     x.send(step, q, &estimate[local(&r)])?;
                 }
             }
             for p in (0..parts).filter(|&p| p != me) {
-                let (_, _, owned) = part_extent(&self.split, p, parts);
-                let r = overlap(&owned, &self.held.slices);
+                let (_, _, owned) = part_extent(split, p, parts);
+                let r = overlap(&owned, &held.slices);
                 if !r.is_empty() {
                     x.receive(step, p, &mut estimate[local(&r)])?;
                 }
@@ -1278,10 +1288,7 @@ impl SlabEngine {
         if subsets > 1 {
             // As Engine::prepare: points no subset sees start at 0 (a
             // part's own; the others' come with the exchange below).
-            let plane = self.plane();
-            let own = self.owned_slices();
-            let at = self.held.slices.start;
-            let own = (own.start - at) as usize * plane..(own.end - at) as usize * plane;
+            let own = self.held_values(&self.owned_slices());
             let sensitivity = self.sensitivity()?;
             for (l, &s) in estimate[own.clone()].iter_mut().zip(&sensitivity[own]) {
                 if s <= 0.0 {

@@ -364,6 +364,14 @@ fn hold(
 ) -> Result<(MemoryPlan, Option<u32>)> {
     let whole = || Engine::plan(&devices[0], sampling, options, radii);
     let spread = devices.len() > 1 || parts > 1;
+    // What the problem is spread over, for the messages, and the slabs'
+    // multiple that gives each device an equal share.
+    let multiple = parts * devices.len() as u32;
+    let spread_over = if parts > 1 {
+        format!("{parts} parts of {} device(s) each", devices.len())
+    } else {
+        format!("{} devices", devices.len())
+    };
     match slabs {
         "auto" => {
             if !spread {
@@ -380,21 +388,17 @@ fn hold(
                 }
             } else if let Some(what) = crate::engine::slabs::unsplittable(sampling, options) {
                 bail!(
-                    "{}: the problem cannot be spread over {}, as it cannot be split into \
-                     slabs with {what}",
+                    "{}: the problem cannot be spread over {spread_over}, as it cannot be split \
+                     into slabs with {what}",
                     if parts > 1 { "--slab" } else { "--devices" },
-                    if parts > 1 {
-                        format!("{parts} processes")
-                    } else {
-                        format!("{} devices", devices.len())
-                    }
                 );
             }
-            let multiple = parts * devices.len() as u32;
-            let (split, plan) = SlabEngine::fewest_slabs_in(devices, sampling, options, multiple)
-                .map_err(|e| {
+            let (split, plan) = SlabEngine::fewest_slabs_across(
+                devices, sampling, options, multiple,
+            )
+            .map_err(|e| {
                 if spread {
-                    e.context(format!("{} parts of {} devices", parts, devices.len()))
+                    e.context(spread_over.clone())
                 } else {
                     e
                 }
@@ -410,15 +414,9 @@ fn hold(
             if n == 1 && !spread {
                 return Ok((whole()?, None));
             }
-            let multiple = parts * devices.len() as u32;
             ensure!(
                 n >= multiple,
-                "--slabs {n}: {} need at least {multiple} slabs (a slab a device)",
-                if parts > 1 {
-                    format!("{parts} parts of {} device(s) each", devices.len())
-                } else {
-                    format!("{} devices", devices.len())
-                }
+                "--slabs {n}: {spread_over} need at least {multiple} slabs (a slab a device)"
             );
             let (_, plan) = SlabEngine::plan_across(devices, sampling, options, n)
                 .map_err(|e| anyhow::anyhow!("--slabs {n}: {e}"))?;
@@ -1355,13 +1353,7 @@ impl Reconstructor {
         let lattice = match (&engine, part) {
             (Holder::Slabs(e), Some(p)) => {
                 let own = e.owned_slices();
-                let mut slab = lattice.clone();
-                let pitch = match lattice.kind {
-                    crate::model::lattice::LatticeKind::Cc => lattice.spacing,
-                    crate::model::lattice::LatticeKind::Bcc => 0.5 * lattice.spacing,
-                };
-                slab.dims[2] = own.len() as u32;
-                slab.origin[2] += pitch * f64::from(own.start);
+                let slab = crate::engine::slabs::slab_lattice(&lattice, &own);
                 extra["part"] = serde_json::json!({
                     "index": p.index,
                     "count": p.count,
