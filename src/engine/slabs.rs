@@ -1053,12 +1053,15 @@ impl SlabEngine {
         let projected = self.forward(&ones)?;
         // Over this engine's own rows (a partition of the detector's), in
         // exact sums: the parts' shares add to the whole's.
-        let own = |v: &[f32]| self.owned_rows_of(v).into_owned();
+        // (Borrowed, not copied, where they are the whole detector's.)
+        let own = |v| self.owned_rows_of(v);
+        let factors = self.terms.factors.as_deref().map(own);
+        let background = self.terms.background.as_deref().map(own);
         let (model, counts) = count_matched_shares(
             &own(&projected),
             &own(measured),
-            self.terms.factors.as_deref().map(own).as_deref(),
-            self.terms.background.as_deref().map(own).as_deref(),
+            factors.as_deref(),
+            background.as_deref(),
         );
         let (sums, _) = self.meet(None, vec![model, counts], vec![])?;
         count_matched_of(&sums[0], &sums[1])
