@@ -44,7 +44,8 @@ struct PartFiles {
     log: String,
 }
 
-fn read_part(output: &Path, index: u32, count: u32) -> Result<PartFiles> {
+/// A part's output and sidecar, refused where the sidecar is missing.
+fn part_paths(output: &Path, index: u32, count: u32) -> Result<(PathBuf, PathBuf)> {
     let stem = super::reconstruct::Part { index, count }.output(output);
     let (_, sidecar) = crate::io::output_paths(&stem);
     ensure!(
@@ -53,6 +54,11 @@ fn read_part(output: &Path, index: u32, count: u32) -> Result<PartFiles> {
          {index}/{count}` finish?)",
         sidecar.display()
     );
+    Ok((stem, sidecar))
+}
+
+fn read_part(output: &Path, index: u32, count: u32) -> Result<PartFiles> {
+    let (stem, sidecar) = part_paths(output, index, count)?;
     let text = std::fs::read_to_string(&sidecar)
         .with_context(|| format!("cannot read {}", sidecar.display()))?;
     let header: Value =
@@ -145,10 +151,12 @@ pub fn run(args: &StitchArgs) -> Result<()> {
         args.overwrite,
         "pass --overwrite",
     )?;
-    let parts: Vec<PartFiles> = (0..count)
-        .map(|i| read_part(output, i, count))
-        .collect::<Result<_>>()?;
-    let first = &parts[0];
+    // Every part is there before any is read; then one at a time, so that
+    // the host holds the whole volume and one part, not every part twice.
+    for i in 0..count {
+        part_paths(output, i, count)?;
+    }
+    let first = &read_part(output, 0, count)?;
     let whole_of = |p: &PartFiles| -> Result<([u32; 3], [f64; 3], [u32; 2])> {
         let part = p
             .record
@@ -182,9 +190,16 @@ pub fn run(args: &StitchArgs) -> Result<()> {
     };
     let run = run_of(first);
     let figures = figures_of_log(&first.log);
-    let mut values = Vec::with_capacity(first.values.len() * count as usize);
+    let mut values = Vec::with_capacity(dims.iter().map(|&d| d as usize).product());
     let mut next_slice = 0;
-    for (i, p) in parts.iter().enumerate() {
+    let mut sidecars = Vec::with_capacity(count as usize);
+    for i in 0..count {
+        let read = match i {
+            0 => None,
+            _ => Some(read_part(output, i, count)?),
+        };
+        let p = read.as_ref().unwrap_or(first);
+        sidecars.push(Value::String(p.sidecar.display().to_string()));
         let what = p.sidecar.display();
         let (d, o, slices) = whole_of(p)?;
         ensure!(
@@ -235,15 +250,7 @@ pub fn run(args: &StitchArgs) -> Result<()> {
         "values_fnv1a64".into(),
         serde_json::json!(crate::io::values_checksum(&values)),
     );
-    record.insert(
-        "stitched_from".into(),
-        Value::Array(
-            parts
-                .iter()
-                .map(|p| Value::String(p.sidecar.display().to_string()))
-                .collect(),
-        ),
-    );
+    record.insert("stitched_from".into(), Value::Array(sidecars));
     if let Some(Value::Object(slabs)) = record.get_mut("slabs") {
         slabs.insert("parts".into(), serde_json::json!(count));
     }
