@@ -99,57 +99,91 @@ void main() {
 #endif
     vec3 x = texel_position(self);
 
-    // Detector rows do not depend on the angle.
-    // Sub-rays reach up to half a pixel from the pixel centre.
-    ivec2 rows = row_range(x.z, x.z);
-    int b_lo = rows.x;
-    int b_hi = rows.y;
-
     float acc = 0.0;
-    for (uint k = pc.angle_begin; k < pc.angle_end; ++k) {
-        vec4 e = angle_table[k];
-#ifdef MODEL_CHORD
-        ChordEntry ce = chord_table[k];
-        float uj = point_u(e, x);
+    if (VIEW_FRAMES) {
+#ifndef MODEL_CHORD
+        // A per-view geometry: the point's detector coordinates and depth
+        // in each view's frame, and the pixels and samples its support can
+        // meet there (every row's own: rows no longer follow z alone).
+        for (uint k = pc.angle_begin; k < pc.angle_end; ++k) {
+            ViewEntry w = view_table[k];
+            vec3 r = x - w.origin.xyz;
+            ivec4 f = view_pixels(w, dot(r, w.u_dual.xyz), dot(r, w.v_dual.xyz));
+            ivec2 s_range = view_samples(w, dot(r, w.ray.xyz));
+            for (int b = f.z; b <= f.w; ++b) {
+                for (int a = f.x; a <= f.y; ++a) {
+                    vec2 centre = pixel_uv(uint(a), uint(b));
+                    float weight = 0.0;
+                    for (uint j = 0u; j < g.rays; ++j) {
+                        for (uint i = 0u; i < g.rays; ++i) {
+                            vec2 uv = sub_ray(centre, i, j);
+                            for (int s = s_range.x; s <= s_range.y; ++s) {
+                                weight += basis_weight(view_sample_coords(w, uv.x, uv.y, uint(s)), self);
+                            }
+                        }
+                    }
+                    if (weight > 0.0) {
+#ifdef SENSITIVITY
+                        acc += weight;
 #else
-        ChordEntry ce = 0;
-        float uj = x.x * e.x + x.y * e.y;
+                        acc += weight * imageLoad(ratio, ivec3(a, b, int(k))).x;
 #endif
-        float tj = x.y * e.x - x.x * e.y;
-        ivec4 f = footprint(e, uj, uj, tj, tj);
-        int a_lo = f.x, a_hi = f.y, s_lo = f.z, s_hi = f.w;
-        // The forward pass weighs this point by its transmission in view k.
-        float tk = transmission(self, k);
-#ifndef SENSITIVITY
-        float upper = 0.0;
-        int plane = 0;
-        if (COLLIMATOR) {
-            plane = int(k * collimator_planes() + plane_of(self, e, upper));
-        }
-#endif
-        for (int b = b_lo; b <= b_hi; ++b) {
-            for (int a = a_lo; a <= a_hi; ++a) {
-                vec2 centre = pixel_uv(uint(a), uint(b));
-                float weight = 0.0;
-                for (uint j = 0u; j < g.rays; ++j) {
-                    for (uint i = 0u; i < g.rays; ++i) {
-                        vec2 uv = sub_ray(centre, i, j);
-                        add_sub_ray_weight(e, ce, x, uj, tj, ivec2(s_lo, s_hi), uv, self, weight);
                     }
                 }
-                if (weight > 0.0) {
-#ifdef SENSITIVITY
-                    float c = 1.0;
-#else
-                    float c;
-                    if (COLLIMATOR) {
-                        c = (1.0 - upper) * imageLoad(plane_ratios, ivec3(a, b, plane)).x;
-                        if (upper > 0.0) c += upper * imageLoad(plane_ratios, ivec3(a, b, plane + 1)).x;
-                    } else {
-                        c = imageLoad(ratio, ivec3(a, b, int(k))).x;
-                    }
+            }
+        }
 #endif
-                    acc += weight * c * tk;
+    } else {
+        // Detector rows do not depend on the angle.
+        // Sub-rays reach up to half a pixel from the pixel centre.
+        ivec2 rows = row_range(x.z, x.z);
+        int b_lo = rows.x;
+        int b_hi = rows.y;
+        for (uint k = pc.angle_begin; k < pc.angle_end; ++k) {
+            vec4 e = angle_table[k];
+#ifdef MODEL_CHORD
+            ChordEntry ce = chord_table[k];
+            float uj = point_u(e, x);
+#else
+            ChordEntry ce = 0;
+            float uj = x.x * e.x + x.y * e.y;
+#endif
+            float tj = x.y * e.x - x.x * e.y;
+            ivec4 f = footprint(e, uj, uj, tj, tj);
+            int a_lo = f.x, a_hi = f.y, s_lo = f.z, s_hi = f.w;
+            // The forward pass weighs this point by its transmission in view k.
+            float tk = transmission(self, k);
+#ifndef SENSITIVITY
+            float upper = 0.0;
+            int plane = 0;
+            if (COLLIMATOR) {
+                plane = int(k * collimator_planes() + plane_of(self, e, upper));
+            }
+#endif
+            for (int b = b_lo; b <= b_hi; ++b) {
+                for (int a = a_lo; a <= a_hi; ++a) {
+                    vec2 centre = pixel_uv(uint(a), uint(b));
+                    float weight = 0.0;
+                    for (uint j = 0u; j < g.rays; ++j) {
+                        for (uint i = 0u; i < g.rays; ++i) {
+                            vec2 uv = sub_ray(centre, i, j);
+                            add_sub_ray_weight(e, ce, x, uj, tj, ivec2(s_lo, s_hi), uv, self, weight);
+                        }
+                    }
+                    if (weight > 0.0) {
+#ifdef SENSITIVITY
+                        float c = 1.0;
+#else
+                        float c;
+                        if (COLLIMATOR) {
+                            c = (1.0 - upper) * imageLoad(plane_ratios, ivec3(a, b, plane)).x;
+                            if (upper > 0.0) c += upper * imageLoad(plane_ratios, ivec3(a, b, plane + 1)).x;
+                        } else {
+                            c = imageLoad(ratio, ivec3(a, b, int(k))).x;
+                        }
+#endif
+                        acc += weight * c * tk;
+                    }
                 }
             }
         }

@@ -53,15 +53,34 @@ void main() {
     // The slab's storage row.
     int b0 = b_global - int(g.row_offset);
     float acc = 0.0;
-    for (uint k = pc.angle_begin; k < pc.angle_end; ++k) {
-        vec4 e = angle_table[k];
-        float fa = (x.x * e.x + x.y * e.y - g.u0) * g.inv_du;
-        int a0 = int(floor(fa));
-        float wa = fa - float(a0);
-        // Attenuation weighs the point in view k as the forward passes do.
-        acc += ((1.0 - wb) * ((1.0 - wa) * pixel(k, a0, b0) + wa * pixel(k, a0 + 1, b0))
-             + wb * ((1.0 - wa) * pixel(k, a0, b0 + 1) + wa * pixel(k, a0 + 1, b0 + 1)))
-             * transmission(self, k);
+    if (VIEW_FRAMES) {
+        // A per-view geometry: the point's (u, v) in each view's frame, and
+        // the path length per pixel of a detector seen at a slant.
+        for (uint k = pc.angle_begin; k < pc.angle_end; ++k) {
+            ViewEntry w = view_table[k];
+            vec3 r = x - w.origin.xyz;
+            float fu = (dot(r, w.u_dual.xyz) - g.u0) * g.inv_du;
+            float fv = (dot(r, w.v_dual.xyz) - g.v0) * g.inv_dv;
+            int a0 = int(floor(fu));
+            int bv = int(floor(fv));
+            float wa = fu - float(a0);
+            float wv = fv - float(bv);
+            int b = bv - int(g.row_offset);
+            acc += ((1.0 - wv) * ((1.0 - wa) * pixel(k, a0, b) + wa * pixel(k, a0 + 1, b))
+                 + wv * ((1.0 - wa) * pixel(k, a0, b + 1) + wa * pixel(k, a0 + 1, b + 1)))
+                 * w.ray.w;
+        }
+    } else {
+        for (uint k = pc.angle_begin; k < pc.angle_end; ++k) {
+            vec4 e = angle_table[k];
+            float fa = (x.x * e.x + x.y * e.y - g.u0) * g.inv_du;
+            int a0 = int(floor(fa));
+            float wa = fa - float(a0);
+            // Attenuation weighs the point in view k as the forward passes do.
+            acc += ((1.0 - wb) * ((1.0 - wa) * pixel(k, a0, b0) + wa * pixel(k, a0 + 1, b0))
+                 + wb * ((1.0 - wa) * pixel(k, a0, b0 + 1) + wa * pixel(k, a0 + 1, b0 + 1)))
+                 * transmission(self, k);
+        }
     }
     float value = weight * acc;
     // Later angle chunks add to the earlier ones (the recording orders them).

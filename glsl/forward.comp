@@ -208,6 +208,26 @@ void main() {
 #endif
     vec2 centre = pixel_uv(a, b);
     float sum = 0.0;
+#ifndef MODEL_CHORD
+    if (VIEW_FRAMES) {
+        // A per-view geometry: the view's frame places the samples in 3D
+        // (a ray may cross every slice: no slice skip, no occupancy clip).
+        ViewEntry w = view_table[k];
+        for (uint j = 0u; j < g.rays; ++j) {
+            for (uint i = 0u; i < g.rays; ++i) {
+                vec2 uv = sub_ray(centre, i, j);
+                uint lo, hi;
+                if (view_sample_range(w, uv.x, uv.y, lo, hi)) {
+                    for (uint s = lo; s <= hi; ++s) {
+                        sum += interpolate(view_sample_coords(w, uv.x, uv.y, s), k);
+                    }
+                }
+            }
+        }
+        imageStore(model, ivec3(a, b, k), vec4(g.dt * sum / float(g.rays * g.rays)));
+        return;
+    }
+#endif
     for (uint j = 0u; j < g.rays; ++j) {
         for (uint i = 0u; i < g.rays; ++i) {
             vec2 uv = sub_ray(centre, i, j);

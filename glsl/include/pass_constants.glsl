@@ -78,5 +78,9 @@ layout(constant_id = 9) const bool PSF = false;
 // Forward projection and per-point gather: they go through the collimator
 // response's depth planes (glsl/include/planes.glsl).
 layout(constant_id = 10) const bool COLLIMATOR = false;
+// Forward projection and gathers: every view has its own detector frame
+// (glsl/include/sampling.glsl, ViewTable), which places the samples instead
+// of the angle table's circular orbit.
+layout(constant_id = 12) const bool VIEW_FRAMES = false;
 
 #endif

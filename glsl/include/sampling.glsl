@@ -37,6 +37,86 @@ layout(std430, set = 0, binding = BINDING_ANGLE_TABLE) readonly buffer AngleTabl
     vec4 angle_table[];
 };
 
+// Per view of a per-view geometry (VIEW_FRAMES; src/model/angles.rs,
+// ViewEntry): sample s of the ray through (u, v) sits at origin + u u_axis +
+// v v_axis + t_s ray, the axes across the ray; the duals give a point's
+// (u, v); the w components are the basis function's reach along u, v and
+// t and the pixels per unit area across the rays.
+struct ViewEntry {
+    vec4 origin;   // w: reach along u
+    vec4 u_axis;   // w: reach along v
+    vec4 v_axis;   // w: reach along t
+    vec4 ray;      // w: 1 / |u_axis x v_axis|
+    vec4 u_dual;
+    vec4 v_dual;
+};
+
+layout(std430, set = 0, binding = BINDING_VIEW_TABLE) readonly buffer ViewTable {
+    ViewEntry view_table[];
+};
+
+// Lattice index coordinates of sample s on the ray through (u, v) of view
+// w (Sampling::sample_coords with views).
+vec3 view_sample_coords(ViewEntry w, float u, float v, uint s) {
+    precise float t = float(s) * g.dt + g.t0;
+    precise vec3 x = w.origin.xyz + u * w.u_axis.xyz + v * w.v_axis.xyz + t * w.ray.xyz;
+    precise vec3 q = (x - vec3(g.origin_x, g.origin_y, g.origin_z)) * g.inv_spacing;
+    return q;
+}
+
+// ray_sample_range for the ray through (u, v) of view w: clipped to the
+// support box on all three axes (Sampling::view_sample_range).
+bool view_sample_range(ViewEntry w, float u, float v, out uint lo, out uint hi) {
+    lo = 1u;
+    hi = 0u;
+    float m = g.margin;
+    vec3 box_lo = vec3(g.box_lo_x, g.box_lo_y, g.box_lo_z) - m;
+    vec3 box_hi = vec3(g.box_hi_x, g.box_hi_y, g.box_hi_z) + m;
+    precise vec3 o = w.origin.xyz + u * w.u_axis.xyz + v * w.v_axis.xyz;
+    float t_in = -3.0e38;
+    float t_out = 3.0e38;
+    for (int i = 0; i < 3; ++i) {
+        float d = w.ray[i];
+        if (abs(d) > 1e-6) {
+            float t1 = (box_lo[i] - o[i]) / d;
+            float t2 = (box_hi[i] - o[i]) / d;
+            t_in = max(t_in, min(t1, t2));
+            t_out = min(t_out, max(t1, t2));
+        } else if (o[i] < box_lo[i] || o[i] > box_hi[i]) {
+            return false;
+        }
+    }
+    if (t_in > t_out) return false;
+    float flo = max(floor((t_in - g.t0) * g.inv_dt), 0.0);
+    float fhi = min(ceil((t_out - g.t0) * g.inv_dt), float(g.n_samples) - 1.0);
+    if (flo > fhi) return false;
+    lo = uint(flo);
+    hi = uint(fhi);
+    return true;
+}
+
+// The pixel columns [x, y] and detector rows [z, w] (storage indices)
+// whose sub-rays can meet the support of the basis function at detector
+// coordinates (pu, pv) of view w; sub-rays reach half a pixel from the
+// pixel centre.
+ivec4 view_pixels(ViewEntry w, float pu, float pv) {
+    float ru = w.origin.w + (g.rays > 1u ? 0.5 * g.du : 0.0);
+    float rv = w.u_axis.w + (g.rays > 1u ? 0.5 * g.dv : 0.0);
+    int offset = int(g.row_offset);
+    return ivec4(max(0, int(ceil((pu - ru - g.u0) * g.inv_du))),
+                 min(int(g.nu) - 1, int(floor((pu + ru - g.u0) * g.inv_du))),
+                 max(0, int(ceil((pv - rv - g.v0) * g.inv_dv)) - offset),
+                 min(int(g.nv) - 1, int(floor((pv + rv - g.v0) * g.inv_dv)) - offset));
+}
+
+// The ray samples [x, y] that can meet the support of the basis function
+// at position pt along the rays of view w.
+ivec2 view_samples(ViewEntry w, float pt) {
+    float rt = w.v_axis.w;
+    return ivec2(max(0, int(ceil((pt - rt - g.t0) * g.inv_dt))),
+                 min(int(g.n_samples) - 1, int(floor((pt + rt - g.t0) * g.inv_dt))));
+}
+
 // Detector coordinates of pixel (a, b).
 vec2 pixel_uv(uint a, uint b) {
     precise float u = float(a) * g.du + g.u0;

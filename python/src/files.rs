@@ -76,6 +76,7 @@ pub(crate) fn read<'py>(
             "geometry",
             Geometry {
                 inner: scan.geometry,
+                views: None,
             },
         )?;
         meta.set_item("camera", camera)?;
@@ -99,7 +100,13 @@ pub(crate) fn read<'py>(
         vkem::io::DataFile::Projections(geometry, data) => {
             let a = array_of(py, data, &projection_shape(&geometry))?;
             meta.set_item("kind", "projections")?;
-            meta.set_item("geometry", Geometry { inner: geometry })?;
+            meta.set_item(
+                "geometry",
+                Geometry {
+                    inner: geometry,
+                    views: None,
+                },
+            )?;
             // The orbit's per-view radii, where the file gives them.
             if let Some(radii) = vkem::io::read_orbit_radii(&path).map_err(py_error)? {
                 meta.set_item("radii", radii)?;

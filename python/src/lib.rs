@@ -268,6 +268,9 @@ fn array_of<'py>(
 #[derive(Clone)]
 struct Geometry {
     inner: ParallelBeam,
+    /// A per-view set beyond a circular orbit: `inner` is its nominal
+    /// orbit, and the projector runs the views' frames.
+    views: Option<vkem::model::vectors::ViewVectors>,
 }
 
 #[pymethods]
@@ -307,15 +310,17 @@ impl Geometry {
             center_offset: [center_offset.0, center_offset.1],
         };
         inner.validate().map_err(py_error)?;
-        Ok(Geometry { inner })
+        Ok(Geometry { inner, views: None })
     }
 
     /// A geometry from per-view vectors, an (M, 12) array in the order of
     /// ASTRA's parallel3d_vec (ray direction, detector centre, pixel step
-    /// along u, along v), on a detector of (columns, rows). Today's engine
-    /// runs the sets that are a circular orbit about z with one centre
-    /// offset (rays along vkem's e_d or, ASTRA's convention, against it);
-    /// others raise ValueError naming the view.
+    /// along u, along v), on a detector of (columns, rows). A circular
+    /// orbit about z with one centre offset (rays along vkem's e_d or,
+    /// ASTRA's convention, against it) becomes that orbit; any other set
+    /// (per-view shifts, a tilted axis, free vectors) keeps its views, which
+    /// the Projector runs as they are (without attenuation and the
+    /// collimator response).
     #[staticmethod]
     #[pyo3(signature = (vectors, detector))]
     fn from_vectors(vectors: Vec<Vec<f64>>, detector: (u32, u32)) -> PyResult<Self> {
@@ -340,19 +345,31 @@ impl Geometry {
             ));
         }
         let set = vkem::model::vectors::ViewVectors { views };
-        let found = set
-            .circular(detector.0, detector.1)
-            .map_err(|e| PyValueError::new_err(format!("vectors: {e:#}")))?;
-        Ok(Geometry {
-            inner: found.geometry,
-        })
+        match set.circular(detector.0, detector.1) {
+            Ok(found) => Ok(Geometry {
+                inner: found.geometry,
+                views: None,
+            }),
+            Err(_) => {
+                let inner = set
+                    .nominal(detector.0, detector.1)
+                    .map_err(|e| PyValueError::new_err(format!("vectors: {e:#}")))?;
+                Ok(Geometry {
+                    inner,
+                    views: Some(set),
+                })
+            }
+        }
     }
 
     /// The per-view vectors of this geometry, an (M, 12) array in ASTRA's
     /// parallel3d_vec order with vkem's rays (along e_d, towards the
     /// detector).
     fn vectors<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
-        let rows: Vec<Vec<f64>> = vkem::model::vectors::ViewVectors::of(&self.inner)
+        let rows: Vec<Vec<f64>> = self
+            .views
+            .clone()
+            .unwrap_or_else(|| vkem::model::vectors::ViewVectors::of(&self.inner))
             .views
             .iter()
             .map(|v| v.to_row().to_vec())
@@ -391,6 +408,14 @@ impl Geometry {
 
     fn __repr__(&self) -> String {
         let g = &self.inner;
+        if self.views.is_some() {
+            return format!(
+                "Geometry({} per-view vectors, detector=({}, {}))",
+                g.angles.len(),
+                g.nu,
+                g.nv
+            );
+        }
         format!(
             "Geometry({} angles, detector=({}, {}), pixel_size=({}, {}), center_offset=({}, {}))",
             g.angles.len(),
@@ -606,6 +631,8 @@ struct Built {
 struct Projector {
     /// The geometry, lattice, kernel and forward model.
     sampling: Sampling,
+    /// The per-view vectors the sampling's frames came from, if any.
+    views: Option<vkem::model::vectors::ViewVectors>,
     back: BackProjector,
     device: Arc<Device>,
     /// The engine: of the last reconstruction (rebuilt when the next one
@@ -739,7 +766,13 @@ impl Projector {
     ) -> PyResult<Self> {
         let kernel =
             Kernel::parse(kernel, lattice.inner.kind).map_err(|e| py_error(e.context("kernel")))?;
-        let model = vkem::job::choose_model(model, kernel, step.is_some()).map_err(py_error)?;
+        let model = vkem::job::reconstruct::choose_model_on(
+            model,
+            kernel,
+            step.is_some(),
+            geometry.views.is_some(),
+        )
+        .map_err(py_error)?;
         let back = BackProjector::parse(back).map_err(|e| py_error(e.context("back")))?;
         let dt = step.unwrap_or(geometry.inner.pixel_size[0] / 2.0);
         if !(dt.is_finite() && dt > 0.0) {
@@ -751,6 +784,10 @@ impl Projector {
             Sampling::with_kernel(geometry.inner.clone(), lattice.inner.clone(), dt, kernel)
                 .and_then(|s| s.with_model(model))
                 .and_then(|s| s.with_rays_per_pixel(rays_per_pixel))
+                .and_then(|s| match &geometry.views {
+                    Some(views) => s.with_views(views),
+                    None => Ok(s),
+                })
                 .map_err(py_error)?;
         let selector = match device {
             None => None,
@@ -813,6 +850,7 @@ impl Projector {
         };
         Ok(Projector {
             sampling,
+            views: geometry.views.clone(),
             back,
             device,
             built: None,
@@ -827,6 +865,7 @@ impl Projector {
     fn geometry(&self) -> Geometry {
         Geometry {
             inner: self.sampling.geometry.clone(),
+            views: self.views.clone(),
         }
     }
 

@@ -50,8 +50,12 @@ pub(crate) fn phantom_projections<'py>(
     }
     let p = phantom_named(phantom)?;
     let g = geometry.inner.clone();
+    let views = geometry.views.clone();
     let values: Vec<f32> = py
-        .detach(|| p.project_supersampled(&g, rays_per_pixel))
+        .detach(|| match &views {
+            Some(v) => p.project_views(v, g.nu, g.nv, rays_per_pixel),
+            None => p.project_supersampled(&g, rays_per_pixel),
+        })
         .iter()
         .map(|&v| v as f32)
         .collect();

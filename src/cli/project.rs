@@ -30,6 +30,11 @@ pub struct ProjectArgs {
     pub like: Option<PathBuf>,
     #[command(flatten)]
     pub detector: DetectorArgs,
+    /// Per-view geometry (as `simulate --geometry`): ASTRA's parallel3d_vec
+    /// rows, one view per line, on the detector's pixels (--detector or
+    /// --like's).
+    #[arg(long = "geometry", value_name = "FILE")]
+    pub vectors: Option<PathBuf>,
     /// Forward kernel (as `reconstruct --forward`).
     #[arg(long, default_value = "nn")]
     pub forward: String,
@@ -93,6 +98,16 @@ pub fn run(args: &ProjectArgs) -> Result<()> {
         }
         None => args.detector.geometry()?,
     };
+    let vectors = match &args.vectors {
+        Some(file) => Some(crate::model::vectors::ViewVectors::read(file)?),
+        None => None,
+    };
+    let geometry = match &vectors {
+        Some(v) => v
+            .nominal(geometry.nu, geometry.nv)
+            .map_err(|e| anyhow::anyhow!("--geometry: {e:#}"))?,
+        None => geometry,
+    };
     ensure!(
         (1..=64).contains(&args.rays_per_pixel),
         "--rays-per-pixel {}: must be 1 to 64",
@@ -100,13 +115,24 @@ pub fn run(args: &ProjectArgs) -> Result<()> {
     );
     let kernel = crate::model::kernel::Kernel::parse(&args.forward, lattice.kind)
         .map_err(|e| anyhow::anyhow!("--forward: {e}"))?;
-    let model = crate::job::choose_model(args.model.as_deref(), kernel, args.step.is_some())?;
+    let model = crate::job::reconstruct::choose_model_on(
+        args.model.as_deref(),
+        kernel,
+        args.step.is_some(),
+        vectors.is_some(),
+    )?;
     let dt = crate::job::options::step(args.step, &geometry)?;
     let sampling = Sampling::with_kernel(geometry.clone(), lattice.clone(), dt, kernel)?
         .with_model(model)
         .map_err(|e| anyhow::anyhow!("--model: {e}"))?
         .with_rays_per_pixel(args.rays_per_pixel)
         .map_err(|e| anyhow::anyhow!("--rays-per-pixel: {e}"))?;
+    let sampling = match &vectors {
+        Some(v) => sampling
+            .with_views(v)
+            .map_err(|e| anyhow::anyhow!("--geometry: {e:#}"))?,
+        None => sampling,
+    };
     let say = |text: String| println!("{text}");
     let mu = crate::job::reconstruct::read_attenuation(
         args.attenuation.as_deref(),
@@ -162,6 +188,7 @@ pub fn run(args: &ProjectArgs) -> Result<()> {
         "forward": kernel.name(),
         "model": model.name(),
         "rays_per_pixel": args.rays_per_pixel,
+        "geometry_file": path_of(&args.vectors),
         "data_model": {
             "attenuation": path_of(&args.attenuation),
             "psf_fwhm": args.psf,

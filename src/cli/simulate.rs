@@ -83,6 +83,12 @@ pub struct SimulateArgs {
     /// Each datum is the mean of r x r rays through its pixel.
     #[arg(long, default_value_t = 1)]
     pub rays_per_pixel: u32,
+    /// Per-view geometry: one view per line, the 12 numbers of ASTRA's
+    /// parallel3d_vec (ray, detector centre, u and v pixel steps), on the
+    /// --detector's pixels; replaces --angles, --angle-list, --pixel-size
+    /// and --center-offset. Reconstruct with the same --geometry.
+    #[arg(long = "geometry", value_name = "FILE", conflicts_with_all = ["angles", "angle_list", "pixel_size", "center_offset", "mu_phantom", "collimator"])]
+    pub vectors: Option<PathBuf>,
     /// Poisson noise with count scale n: datum = Poisson(n p) / n.
     #[arg(long, conflicts_with = "psnr")]
     pub counts: Option<f64>,
@@ -137,7 +143,17 @@ pub fn run(args: &SimulateArgs) -> Result<()> {
         .flat_map(|(data, sidecar)| [data.as_path(), sidecar.as_path()])
         .collect();
     crate::io::refuse_existing(&planned, args.overwrite, "pass --overwrite")?;
-    let geometry = args.detector.geometry()?;
+    let mut geometry = args.detector.geometry()?;
+    let vectors = match &args.vectors {
+        Some(file) => {
+            let vectors = crate::model::vectors::ViewVectors::read(file)?;
+            geometry = vectors
+                .nominal(geometry.nu, geometry.nv)
+                .map_err(|e| anyhow::anyhow!("--geometry {}: {e:#}", file.display()))?;
+            Some(vectors)
+        }
+        None => None,
+    };
     let [nu, nv] = [geometry.nu, geometry.nv];
     let pixel_size = geometry.pixel_size;
     ensure!(
@@ -177,7 +193,10 @@ pub fn run(args: &SimulateArgs) -> Result<()> {
             radii,
         )?,
         (None, Some(mu)) => phantom.project_attenuated(mu, &geometry, args.rays_per_pixel),
-        (None, None) => phantom.project_supersampled(&geometry, args.rays_per_pixel),
+        (None, None) => match &vectors {
+            Some(v) => phantom.project_views(v, geometry.nu, geometry.nv, args.rays_per_pixel),
+            None => phantom.project_supersampled(&geometry, args.rays_per_pixel),
+        },
     };
     let mut extra = serde_json::json!({
         "phantom": args.phantom,
@@ -185,6 +204,7 @@ pub fn run(args: &SimulateArgs) -> Result<()> {
         "rays_per_pixel": args.rays_per_pixel,
         "mu_phantom": args.mu_phantom,
         "collimator": args.collimator,
+        "geometry_file": args.vectors,
     });
     if let Some(fraction) = args.background_fraction {
         ensure!(

@@ -70,6 +70,18 @@ impl Footprint {
         // Sub-rays reach up to half a pixel from the pixel centre.
         let sub_u = if c.rays > 1 { 0.5 * c.du } else { 0.0 };
         let sub_v = if c.rays > 1 { 0.5 * c.dv } else { 0.0 };
+        if let Some(views) = &sampling.views {
+            // The reaches of a per-view geometry hold the margin already.
+            let widest = |f: fn(&crate::model::geometry::ViewEntry) -> f32| {
+                views.iter().map(f).fold(0.0f32, f32::max)
+            };
+            return Footprint {
+                rows: reach(widest(|w| w.reach_v), sub_v, c.dv),
+                pixels: reach(widest(|w| w.reach_u), sub_u, c.du),
+                samples: reach(widest(|w| w.reach_t), 0.0, c.dt),
+                rays: u64::from(c.rays),
+            };
+        }
         let widest = |f: fn(&crate::model::geometry::AngleEntry) -> f32| {
             sampling.angle_table.iter().map(f).fold(0.0f32, f32::max)
         };

@@ -272,6 +272,23 @@ impl Prepared {
                 order.iter().map(|&k| sampling.geometry.angles[k]).collect();
             device_sampling.angle_table = order.iter().map(|&k| sampling.angle_table[k]).collect();
             device_sampling.chord_table = order.iter().map(|&k| sampling.chord_table[k]).collect();
+            if let Some(views) = &sampling.views {
+                device_sampling.views = Some(order.iter().map(|&k| views[k]).collect());
+            }
+        }
+        if sampling.views.is_some() {
+            // Attenuation's march and the collimator's depth planes are
+            // written for the circular orbit's views.
+            ensure!(
+                !options.attenuation && options.collimator.is_none(),
+                "a per-view geometry runs without {}: its transmission march and depth planes \
+                 are written for a circular orbit about z",
+                if options.attenuation {
+                    "attenuation"
+                } else {
+                    "the collimator response"
+                }
+            );
         }
         let pair = PairKey {
             lattice: sampling.lattice.kind,
@@ -303,7 +320,10 @@ impl Prepared {
         // the estimate's.
         dispatches.skip_zero_points =
             options.skip_zero_points && !sampling.kernel.prefiltered() && psf.is_none();
-        dispatches.clip_rays = options.clip_rays_to_occupancy && psf.is_none();
+        // A per-view geometry's rays may cross every slice (no slice
+        // rectangle to clip them to).
+        dispatches.clip_rays =
+            options.clip_rays_to_occupancy && psf.is_none() && sampling.views.is_none();
         dispatches.psf_steps = match psf {
             Some(_) => pass_table::psf_steps(match sampling.lattice.kind {
                 crate::model::lattice::LatticeKind::Cc => "Cc",
@@ -613,6 +633,7 @@ impl Engine {
             psf: dispatches.psf_steps > 0,
             collimator: dispatches.collimator_planes > 0,
             update_projection_total: dispatches.update_projection_total(),
+            view_frames: sampling.views.is_some(),
         };
         let pipelines = Pipelines::new(device, &resources.layout, pair, scene, |pass| {
             dispatches.dispatches(pass)

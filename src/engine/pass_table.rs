@@ -803,6 +803,10 @@ pub const MIRRORS: &[(&str, Mirror)] = &[
         "crate::model::chord::ChordEntry",
         Mirror::Elements("ChordTable"),
     ),
+    (
+        "crate::model::angles::ViewEntry",
+        Mirror::Elements("ViewTable"),
+    ),
 ];
 
 /// The index in [`RESOURCES`] of a resource a row names.

@@ -84,7 +84,7 @@ impl PairKey {
 }
 
 /// What every pipeline of an engine is specialised for: the scene's terms
-/// (constant_id 8, 9 and 10 of glsl/include/pass_constants.glsl), so that
+/// (constant_id 8, 9, 10 and 12 of glsl/include/pass_constants.glsl), so that
 /// a pipeline without a term carries none of its code, and whether the
 /// update sums the projection total of what it leaves (constant_id 11 of
 /// glsl/update.comp; MLEM with the zero-ray skip), whose workgroup barriers
@@ -95,17 +95,20 @@ pub(crate) struct EngineConstants {
     pub psf: bool,
     pub collimator: bool,
     pub update_projection_total: bool,
+    /// A per-view geometry (constant_id 12 of pass_constants.glsl).
+    pub view_frames: bool,
 }
 
 impl EngineConstants {
     /// The specialisation entries: (constant_id, VkBool32).
-    fn entries(self) -> [(u32, [u8; 4]); 4] {
+    fn entries(self) -> [(u32, [u8; 4]); 5] {
         let flag = |on: bool| u32::from(on).to_le_bytes();
         [
             (8, flag(self.attenuation)),
             (9, flag(self.psf)),
             (10, flag(self.collimator)),
             (11, flag(self.update_projection_total)),
+            (12, flag(self.view_frames)),
         ]
     }
 }

@@ -49,6 +49,11 @@ fn host_data(
         Resource::SamplingConstants => bytemuck::bytes_of(&sampling.constants).to_vec(),
         Resource::AngleTable => bytemuck::cast_slice(&sampling.angle_table).to_vec(),
         Resource::ChordTable => bytemuck::cast_slice(&sampling.chord_table).to_vec(),
+        // One zero entry for a circular orbit (no pass reads it then).
+        Resource::ViewTable => match &sampling.views {
+            Some(views) => bytemuck::cast_slice(views).to_vec(),
+            None => bytemuck::bytes_of(&crate::model::angles::ViewEntry::default()).to_vec(),
+        },
         Resource::PrefilterFactors => {
             let dims = sampling.lattice.dims;
             let factors: Vec<[f32; 2]> = match sampling.kernel.prefilter() {

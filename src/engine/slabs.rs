@@ -112,6 +112,8 @@ pub fn unsplittable(sampling: &Sampling, options: &EngineOptions) -> Option<&'st
         Some("the PSF (its halo is not built yet)")
     } else if options.collimator.is_some() {
         Some("the collimator response (its halo is not built yet)")
+    } else if sampling.views.is_some() {
+        Some("a per-view geometry (its rays may cross the slabs' rows and slices)")
     } else if sampling.kernel.prefiltered() {
         Some(
             "a prefiltered kernel (its interpolation prefilter solves along every z line of \

@@ -369,6 +369,13 @@ pub const RESOURCES: &[ResourceRow] = &[
         "slice-binned correction ratios",
         "The correction ratios of each pixel column and angle summed over the rows that fall in each lattice slice (CC nearest neighbour).",
     ),
+    row(
+        "ViewTable",
+        StorageBuffer,
+        Size::HostData,
+        "view table",
+        "Per view of a per-view geometry: its detector frame, the axes' duals and a basis function's reach (`angles::ViewEntry`; one zero entry for a circular orbit).",
+    ),
 ];
 
 /// Safety-rule counters per statistics slot (`COUNTER_*` in GLSL).

@@ -109,12 +109,31 @@ pub fn choose_model(
     kernel: crate::model::kernel::Kernel,
     step_given: bool,
 ) -> Result<crate::model::chord::Model> {
+    choose_model_on(name, kernel, step_given, false)
+}
+
+/// [`choose_model`] on a per-view geometry (`per_view`), which runs the
+/// sampled model only: it is then the default, and the chord model is
+/// refused.
+pub fn choose_model_on(
+    name: Option<&str>,
+    kernel: crate::model::kernel::Kernel,
+    step_given: bool,
+    per_view: bool,
+) -> Result<crate::model::chord::Model> {
     use crate::model::chord::Model;
     let model = match name {
         Some(n) => Model::parse(n).map_err(|e| anyhow::anyhow!("--model: {e}"))?,
-        None if kernel == crate::model::kernel::Kernel::Nearest && !step_given => Model::Chord,
+        None if kernel == crate::model::kernel::Kernel::Nearest && !step_given && !per_view => {
+            Model::Chord
+        }
         None => Model::Sampled,
     };
+    ensure!(
+        model == Model::Sampled || !per_view,
+        "--model chord: a per-view geometry (--geometry) runs the sampled model only (the \
+         chord model's cell walk is written for rays that stay in a plane z = v)"
+    );
     ensure!(
         model == Model::Sampled || !step_given,
         "--step: the chord model has no step (it integrates each cell's chord exactly); \
@@ -1006,6 +1025,7 @@ impl Reconstructor {
             "pixel_size": geometry.pixel_size,
             "center_offset": geometry.center_offset,
             "center_offset_estimated": scan.axis.is_some(),
+            "per_view": scan.views.is_some(),
             "rotation_axis_column": scan.axis.map(|a| a.axis_column()),
             "camera": scan.camera.as_ref().map(|(nm, peak)| super::scan::camera_record(nm, *peak)),
         });
@@ -1039,7 +1059,12 @@ impl Reconstructor {
         let dt = step(args.step, &geometry)?;
         let kernel = crate::model::kernel::Kernel::parse(&args.forward, lattice.kind)
             .map_err(|e| anyhow::anyhow!("--forward: {e}"))?;
-        let model = choose_model(args.model.as_deref(), kernel, args.step.is_some())?;
+        let model = choose_model_on(
+            args.model.as_deref(),
+            kernel,
+            args.step.is_some(),
+            scan.views.is_some(),
+        )?;
         let back = crate::model::kernel::BackProjector::parse(&args.back)
             .map_err(|e| anyhow::anyhow!("--back: {e}"))?;
         let sampling = Sampling::with_kernel(geometry, lattice.clone(), dt, kernel)?
@@ -1047,6 +1072,20 @@ impl Reconstructor {
             .map_err(|e| anyhow::anyhow!("--model: {e}"))?
             .with_rays_per_pixel(args.rays_per_pixel)
             .map_err(|e| anyhow::anyhow!("--rays-per-pixel: {e}"))?;
+        let sampling = match &scan.views {
+            Some((views, why)) => {
+                let file = args.geometry.vectors.as_deref().unwrap_or(Path::new(""));
+                say(format!(
+                    "--geometry {}: per-view geometry ({why}): every view's own frame places \
+                     the samples; the column forms, the occupancy clip and slabs step aside",
+                    file.display()
+                ));
+                sampling
+                    .with_views(views)
+                    .map_err(|e| anyhow::anyhow!("--geometry {}: {e:#}", file.display()))?
+            }
+            None => sampling,
+        };
         let device = self.device.clone();
         let slab_devices = self.slab_devices().to_vec();
         say(format!(
@@ -1096,6 +1135,19 @@ impl Reconstructor {
                  collimator depend on it; reverse the rays (the direction photons travel to the \
                  detector)",
                 args.geometry.vectors.as_deref().unwrap_or(Path::new("")).display()
+            );
+        }
+        if scan.views.is_some() {
+            ensure!(
+                args.attenuation.is_none() && args.collimator.is_none(),
+                "--geometry {}: a per-view geometry runs without --attenuation and --collimator \
+                 (the transmission march and the depth planes are written for a circular orbit \
+                 about z)",
+                args.geometry
+                    .vectors
+                    .as_deref()
+                    .unwrap_or(Path::new(""))
+                    .display()
             );
         }
         if let (Some(spec), Some(file)) = (&args.scatter, &args.background) {

@@ -8,6 +8,7 @@ use crate::io::dicom::NmProjections;
 use crate::io::NegativeData;
 use crate::model::axis::{estimate_center_offset, AxisEstimate};
 use crate::model::geometry::ParallelBeam;
+use crate::model::vectors::ViewVectors;
 use anyhow::{anyhow, bail, ensure, Context as _, Result};
 use clap::Args;
 use serde::{Deserialize, Serialize};
@@ -141,6 +142,12 @@ pub struct ScanInput {
     /// `--geometry`'s rays run against vkem's e_d (ASTRA's convention):
     /// the detector's side is unknown to the attenuation and collimator.
     pub rays_reversed: bool,
+    /// `--geometry`'s views where they are not a circular orbit (per-view
+    /// shifts, a tilted axis, free vectors): `geometry` is then their
+    /// nominal orbit ([`ViewVectors::nominal`]), and the sampling takes
+    /// the views ([`crate::model::geometry::Sampling::with_views`]); with
+    /// why the circular orbit did not hold them.
+    pub views: Option<(ViewVectors, String)>,
 }
 
 /// Whether `path` is a scanner's TIFF stack or folder of TIFFs (no
@@ -231,6 +238,7 @@ pub fn read_scan_with(
         geometry.pixel_size = [p[0], *p.get(1).unwrap_or(&p[0])];
     }
     let mut rays_reversed = false;
+    let mut views = None;
     if let Some(file) = &g.vectors {
         ensure!(
             g.angles.is_none() && g.pixel_size.is_none() && g.center_offset.is_none(),
@@ -238,7 +246,7 @@ pub fn read_scan_with(
              --center-offset",
             file.display()
         );
-        let vectors = crate::model::vectors::ViewVectors::read(file)?;
+        let vectors = ViewVectors::read(file)?;
         ensure!(
             vectors.views.len() == geometry.angles.len(),
             "--geometry {}: {} views, but {} holds {} projections",
@@ -247,11 +255,19 @@ pub fn read_scan_with(
             path.display(),
             geometry.angles.len()
         );
-        let found = vectors
-            .circular(geometry.nu, geometry.nv)
-            .map_err(|e| anyhow!("--geometry {}: {e:#}", file.display()))?;
-        geometry = found.geometry;
-        rays_reversed = found.rays_reversed;
+        match vectors.circular(geometry.nu, geometry.nv) {
+            Ok(found) => {
+                geometry = found.geometry;
+                rays_reversed = found.rays_reversed;
+            }
+            // Not a circular orbit: the engine runs the views as they are.
+            Err(why) => {
+                geometry = vectors
+                    .nominal(geometry.nu, geometry.nv)
+                    .map_err(|e| anyhow!("--geometry {}: {e:#}", file.display()))?;
+                views = Some((vectors, format!("{why:#}")));
+            }
+        }
     }
     let mut axis = None;
     if let Some(text) = &g.center_offset {
@@ -302,6 +318,7 @@ pub fn read_scan_with(
         axis,
         camera,
         rays_reversed,
+        views,
     })
 }
 

@@ -9,7 +9,7 @@
 //! the per-angle table [`AngleEntry`]; the f32 arithmetic of
 //! [`Sampling::sample_coords`] is the one of `glsl/include/sampling.glsl`.
 
-pub use crate::model::angles::AngleEntry;
+pub use crate::model::angles::{AngleEntry, ViewEntry};
 use crate::model::chord::{self, ChordEntry, Model};
 use crate::model::kernel::Kernel;
 use crate::model::lattice::{Lattice, LatticeF32, LatticeKind};
@@ -217,7 +217,24 @@ pub struct Sampling {
     /// Per angle, the chord model's slab constants (uploaded for every
     /// model; only the chord passes read them).
     pub chord_table: Vec<ChordEntry>,
+    /// Per-view geometry ([`Sampling::with_views`]): each view's frame,
+    /// which then places every sample instead of the angle table's circular
+    /// orbit. `None` for the circular orbit.
+    pub views: Option<Vec<ViewEntry>>,
     pub(crate) lookup: LatticeF32,
+}
+
+/// The margin and the global sample grid `(margin, n_samples, t0)` of rays
+/// that must cover a domain of `radius` about the origin with step `dt`.
+fn ray_grid(radius: f64, spacing: f64, dt: f64) -> Result<(f64, u64, f64)> {
+    let margin = 1e-3 * spacing + 1e-5 * radius;
+    let r = radius + 2.0 * margin;
+    let n_samples = (2.0 * r / dt).ceil() as u64;
+    ensure!(
+        n_samples <= MAX_SAMPLES_PER_RAY,
+        "step dt = {dt} needs {n_samples} samples per ray over a domain of radius {radius:.4} (limit {MAX_SAMPLES_PER_RAY})"
+    );
+    Ok((margin, n_samples, -r + dt / 2.0))
 }
 
 impl Sampling {
@@ -232,6 +249,9 @@ impl Sampling {
     /// pair at most, the first its lower index.
     pub fn opposite_angle_pairs(&self) -> Vec<(usize, usize)> {
         let sampling = self;
+        if sampling.views.is_some() {
+            return Vec::new();
+        }
         let g = &sampling.geometry;
         let r = sampling.constants.rays;
         for a in 0..g.nu {
@@ -301,13 +321,7 @@ impl Sampling {
         .iter()
         .map(|&(x, y)| x.hypot(y))
         .fold(0.0, f64::max);
-        let margin = 1e-3 * lattice.spacing + 1e-5 * radius;
-        let r = radius + 2.0 * margin;
-        let n_samples = (2.0 * r / dt).ceil() as u64;
-        ensure!(
-            n_samples <= MAX_SAMPLES_PER_RAY,
-            "step dt = {dt} needs {n_samples} samples per ray over a domain of radius {radius:.4} (limit {MAX_SAMPLES_PER_RAY})"
-        );
+        let (margin, n_samples, t0) = ray_grid(radius, lattice.spacing, dt)?;
         let angle_table = geometry
             .angles
             .iter()
@@ -344,7 +358,7 @@ impl Sampling {
             u0: f(geometry.u(0)),
             v0: f(geometry.v(0)),
             dt: f(dt),
-            t0: f(-r + dt / 2.0),
+            t0: f(t0),
             inv_du: f(1.0 / du),
             inv_dv: f(1.0 / dv),
             inv_dt: f(1.0 / dt),
@@ -382,14 +396,54 @@ impl Sampling {
             constants,
             angle_table,
             chord_table,
+            views: None,
             lookup,
         })
+    }
+
+    /// The same problem on a per-view geometry: every view's frame from
+    /// `vectors` (ASTRA's `parallel3d_vec`, [`crate::model::vectors`]) on
+    /// this geometry's detector, and rays long enough for the support box
+    /// seen from any direction. The angle table stays the nominal orbit's,
+    /// which only orders and names the views. The sampled model only: the
+    /// chord model's cell walk is written for rays in planes z = v.
+    pub fn with_views(mut self, vectors: &crate::model::vectors::ViewVectors) -> Result<Self> {
+        ensure!(
+            self.model == Model::Sampled,
+            "per-view geometry runs the sampled model, not the chord model (its cell walk is \
+             written for rays that stay in a plane z = v)"
+        );
+        let (lo, hi) = support_box(&self.lattice, self.kernel);
+        let mut radius = 0.0f64;
+        for x in [lo[0], hi[0]] {
+            for y in [lo[1], hi[1]] {
+                for z in [lo[2], hi[2]] {
+                    radius = radius.max((x * x + y * y + z * z).sqrt());
+                }
+            }
+        }
+        let (margin, n_samples, t0) = ray_grid(radius, self.lattice.spacing, self.dt)?;
+        let (lattice, kernel) = (&self.lattice, self.kernel);
+        let frames = vectors.frames(
+            &self.geometry,
+            |d| support_half_extent(lattice, kernel, d),
+            margin,
+        )?;
+        self.constants.margin = margin as f32;
+        self.constants.n_samples = n_samples as u32;
+        self.constants.t0 = t0 as f32;
+        self.views = Some(frames);
+        Ok(self)
     }
 
     /// The same problem under another forward model. The chord model is
     /// nearest neighbour's exact limit, so it needs that kernel; its
     /// matrix does not depend on `dt`.
     pub fn with_model(mut self, model: Model) -> Result<Self> {
+        ensure!(
+            model == Model::Sampled || self.views.is_none(),
+            "the chord model runs a circular orbit only, not a per-view geometry"
+        );
         ensure!(
             model == Model::Sampled || self.kernel == Kernel::Nearest,
             "the chord model exists for the nearest-neighbour kernel (nn) only, not {}",
@@ -427,8 +481,16 @@ impl Sampling {
     /// at angle `k`, in f32 with the operation order of the shaders.
     pub fn sample_coords(&self, k: usize, u: f32, v: f32, s: u32) -> [f32; 3] {
         let c = &self.constants;
-        let e = &self.angle_table[k];
         let t = s as f32 * c.dt + c.t0;
+        if let Some(views) = &self.views {
+            // view_sample_coords in glsl/include/sampling.glsl.
+            let w = &views[k];
+            let x: [f32; 3] = std::array::from_fn(|i| {
+                w.origin[i] + u * w.u_axis[i] + v * w.v_axis[i] + t * w.ray[i]
+            });
+            return crate::model::lattice::index_coords(&self.lookup, x);
+        }
+        let e = &self.angle_table[k];
         let x = u * e.cos - t * e.sin;
         let y = u * e.sin + t * e.cos;
         crate::model::lattice::index_coords(&self.lookup, [x, y, v])
@@ -439,6 +501,9 @@ impl Sampling {
     /// Mirrors `ray_sample_range` in `glsl/include/sampling.glsl`.
     pub fn ray_sample_range(&self, k: usize, u: f32, v: f32) -> Option<(u32, u32)> {
         let c = &self.constants;
+        if let Some(views) = &self.views {
+            return self.view_sample_range(&views[k], u, v);
+        }
         let e = &self.angle_table[k];
         let m = c.margin;
         if v < c.box_lo_z - m || v > c.box_hi_z + m {
@@ -465,6 +530,38 @@ impl Sampling {
             t_out = t_out.min(t1.max(t2));
         } else if py < c.box_lo_y - m || py > c.box_hi_y + m {
             return None;
+        }
+        if t_in > t_out {
+            return None;
+        }
+        let lo = ((t_in - c.t0) * c.inv_dt).floor().max(0.0);
+        let hi = ((t_out - c.t0) * c.inv_dt)
+            .ceil()
+            .min(c.n_samples as f32 - 1.0);
+        (lo <= hi).then_some((lo as u32, hi as u32))
+    }
+
+    /// [`Sampling::ray_sample_range`] of a per-view geometry: the ray
+    /// through `(u, v)` of view `w` clipped to the support box on all three
+    /// axes. Mirrors `view_sample_range` in `glsl/include/sampling.glsl`.
+    fn view_sample_range(&self, w: &ViewEntry, u: f32, v: f32) -> Option<(u32, u32)> {
+        let c = &self.constants;
+        let m = c.margin;
+        let lo = [c.box_lo_x - m, c.box_lo_y - m, c.box_lo_z - m];
+        let hi = [c.box_hi_x + m, c.box_hi_y + m, c.box_hi_z + m];
+        let mut t_in = f32::NEG_INFINITY;
+        let mut t_out = f32::INFINITY;
+        for i in 0..3 {
+            let o = w.origin[i] + u * w.u_axis[i] + v * w.v_axis[i];
+            let d = w.ray[i];
+            if d.abs() > 1e-6 {
+                let t1 = (lo[i] - o) / d;
+                let t2 = (hi[i] - o) / d;
+                t_in = t_in.max(t1.min(t2));
+                t_out = t_out.min(t1.max(t2));
+            } else if o < lo[i] || o > hi[i] {
+                return None;
+            }
         }
         if t_in > t_out {
             return None;

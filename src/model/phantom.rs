@@ -536,6 +536,47 @@ impl Phantom {
         out
     }
 
+    /// Exact line integrals on a per-view geometry (`vkem simulate
+    /// --geometry`): the mean of the r x r rays of every pixel of an `nu` x
+    /// `nv` detector, pixel `(a, b)` of view k centred at `centre + (a -
+    /// (nu-1)/2) u + (b - (nv-1)/2) v`, its rays along the view's `ray`.
+    pub fn project_views(
+        &self,
+        vectors: &crate::model::vectors::ViewVectors,
+        nu: u32,
+        nv: u32,
+        r: u32,
+    ) -> Vec<f64> {
+        let r = r.max(1);
+        let offsets: Vec<f64> = (0..r)
+            .map(|i| (f64::from(i) + 0.5) / f64::from(r) - 0.5)
+            .collect();
+        let weight = 1.0 / f64::from(r * r);
+        let (cu, cv) = ((f64::from(nu) - 1.0) / 2.0, (f64::from(nv) - 1.0) / 2.0);
+        let mut out = Vec::with_capacity(vectors.views.len() * (nu * nv) as usize);
+        for view in &vectors.views {
+            let n = view.ray.iter().map(|x| x * x).sum::<f64>().sqrt();
+            let d = view.ray.map(|x| x / n);
+            for b in 0..nv {
+                for a in 0..nu {
+                    let mut sum = 0.0;
+                    for ov in &offsets {
+                        let sv = f64::from(b) - cv + ov;
+                        for ou in &offsets {
+                            let su = f64::from(a) - cu + ou;
+                            let p: [f64; 3] = std::array::from_fn(|i| {
+                                view.centre[i] + su * view.u[i] + sv * view.v[i]
+                            });
+                            sum += self.line_integral(p, d);
+                        }
+                    }
+                    out.push(sum * weight);
+                }
+            }
+        }
+        out
+    }
+
     /// Point samples of the density at every stored lattice point.
     pub fn sample(&self, lattice: &Lattice) -> Vec<f64> {
         (0..lattice.len())

@@ -16,11 +16,14 @@
 //! which then refuse the set.
 //!
 //! [`ViewVectors::circular`] recognises the sets that are a circular orbit
-//! about z with one centre offset, which the engine runs as they are. A
-//! set beyond it (per-view shifts, a tilted axis, rays out of the plane)
-//! is refused naming the first view and what differs: the engine's passes
-//! for per-view geometry are the rest of issue 24.
+//! about z with one centre offset, which the engine runs with all its
+//! forms and skips; it names the first view that departs and how. Any
+//! other set (per-view shifts, a tilted axis, rays out of the plane, a
+//! slanted detector) runs on its views' frames ([`ViewVectors::frames`],
+//! [`crate::model::geometry::Sampling::with_views`]), with the per-ray
+//! forward pass and the per-point gathers.
 
+use crate::model::angles::ViewEntry;
 use crate::model::geometry::ParallelBeam;
 use anyhow::{anyhow, bail, ensure, Context as _, Result};
 use std::path::Path;
@@ -141,13 +144,7 @@ impl ViewVectors {
         let mut reversed = None;
         for (k, view) in self.views.iter().enumerate() {
             let r = norm(view.ray);
-            let why = |what: String| -> anyhow::Error {
-                anyhow!(
-                    "view {k}: {what}; the engine runs a circular orbit about z with one centre \
-                     offset (per-view shifts, a tilted axis and free vectors are the rest of \
-                     issue 24)"
-                )
-            };
+            let why = |what: String| -> anyhow::Error { anyhow!("view {k}: {what}") };
             if r == 0.0 {
                 bail!("view {k}: the ray direction {:?} is zero", view.ray);
             }
@@ -230,6 +227,141 @@ impl ViewVectors {
     }
 }
 
+fn scaled(a: [f64; 3], k: f64) -> [f64; 3] {
+    a.map(|x| x * k)
+}
+
+fn minus(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
+    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
+}
+
+fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
+    [
+        a[1] * b[2] - a[2] * b[1],
+        a[2] * b[0] - a[0] * b[2],
+        a[0] * b[1] - a[1] * b[0],
+    ]
+}
+
+/// `a` without its component along the unit vector `d`.
+fn across(a: [f64; 3], d: [f64; 3]) -> [f64; 3] {
+    minus(a, scaled(d, dot(a, d)))
+}
+
+impl ViewVectors {
+    /// The nominal circular geometry of a per-view set on a detector of
+    /// `nu` x `nv` pixels: view 0's pitches, no centre offset, and as each
+    /// view's angle that of its row step across the ray in the xy-plane.
+    /// The engine places every sample from the views' frames
+    /// ([`ViewVectors::frames`]); the angles only order the subsets and
+    /// name the views.
+    pub fn nominal(&self, nu: u32, nv: u32) -> Result<ParallelBeam> {
+        let first = &self.views[0];
+        let mut angles = Vec::with_capacity(self.views.len());
+        for (k, view) in self.views.iter().enumerate() {
+            let r = norm(view.ray);
+            ensure!(
+                r > 0.0 && r.is_finite(),
+                "view {k}: the ray direction {:?} is zero or not finite",
+                view.ray
+            );
+            let u = across(view.u, scaled(view.ray, 1.0 / r));
+            angles.push(u[1].atan2(u[0]).rem_euclid(std::f64::consts::TAU));
+        }
+        let geometry = ParallelBeam {
+            angles,
+            nu,
+            nv,
+            pixel_size: [norm(first.u), norm(first.v)],
+            center_offset: [0.0, 0.0],
+        };
+        geometry
+            .validate()
+            .context("view 0's pixel steps give the detector's pitch")?;
+        Ok(geometry)
+    }
+
+    /// Each view's frame for the engine ([`ViewEntry`]) on `geometry`'s
+    /// detector (its pitches and centre offset place the pixels' (u, v)):
+    /// the axes and the origin taken across the ray (parallel rays do not
+    /// see a shift along them), the duals of the axes in that plane, and
+    /// the reach of a basis function whose support has the half-extent
+    /// `half_extent(n)` along each unit vector n, grown by `margin` per
+    /// world axis. An error names the first view whose pixel steps are
+    /// parallel seen along its ray, or whose numbers are not finite.
+    pub fn frames(
+        &self,
+        geometry: &ParallelBeam,
+        half_extent: impl Fn([f64; 3]) -> f64,
+        margin: f64,
+    ) -> Result<Vec<ViewEntry>> {
+        ensure!(
+            self.views.len() == geometry.angles.len(),
+            "{} views for {} projections",
+            self.views.len(),
+            geometry.angles.len()
+        );
+        let [du, dv] = geometry.pixel_size;
+        let [u_off, v_off] = geometry.center_offset;
+        let f = |a: [f64; 3]| a.map(|x| x as f32);
+        // The reach of the support along a dual vector w: its half-extent
+        // along w / |w| times |w|, and the margin on each world axis.
+        let reach = |w: [f64; 3]| {
+            let n = norm(w);
+            n * half_extent(scaled(w, 1.0 / n)) + margin * w.iter().map(|x| x.abs()).sum::<f64>()
+        };
+        let mut out = Vec::with_capacity(self.views.len());
+        for (k, view) in self.views.iter().enumerate() {
+            let numbers = view.to_row();
+            if let Some(x) = numbers.iter().find(|x| !x.is_finite()) {
+                bail!("view {k}: {x} is not a finite number");
+            }
+            let r = norm(view.ray);
+            ensure!(
+                r > 0.0,
+                "view {k}: the ray direction {:?} is zero",
+                view.ray
+            );
+            let d = scaled(view.ray, 1.0 / r);
+            let u = scaled(across(view.u, d), 1.0 / du);
+            let v = scaled(across(view.v, d), 1.0 / dv);
+            let (uu, uv, vv) = (dot(u, u), dot(u, v), dot(v, v));
+            let det = uu * vv - uv * uv;
+            ensure!(
+                det > 1e-9 * uu * vv && uu > 0.0 && vv > 0.0,
+                "view {k}: its pixel steps u {:?} and v {:?} are parallel (or zero) seen along                  its ray {:?}: the detector is seen edge-on",
+                view.u,
+                view.v,
+                view.ray
+            );
+            let u_dual = scaled(minus(scaled(u, vv), scaled(v, uv)), 1.0 / det);
+            let v_dual = scaled(minus(scaled(v, uu), scaled(u, uv)), 1.0 / det);
+            let origin = minus(
+                minus(across(view.centre, d), scaled(u, u_off)),
+                scaled(v, v_off),
+            );
+            let [ox, oy, oz] = f(origin);
+            let [ux, uy, uz] = f(u);
+            let [vx, vy, vz] = f(v);
+            out.push(ViewEntry {
+                origin: [ox, oy, oz],
+                reach_u: reach(u_dual) as f32,
+                u_axis: [ux, uy, uz],
+                reach_v: reach(v_dual) as f32,
+                v_axis: [vx, vy, vz],
+                reach_t: reach(d) as f32,
+                ray: f(d),
+                inv_area: (1.0 / norm(cross(u, v))) as f32,
+                u_dual: f(u_dual),
+                pad0: 0.0,
+                v_dual: f(v_dual),
+                pad1: 0.0,
+            });
+        }
+        Ok(out)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -286,7 +418,70 @@ mod tests {
     }
 
     #[test]
-    fn what_the_engine_does_not_run_yet_is_refused_naming_the_view() {
+    fn frames_put_every_pixel_on_its_ray_and_invert_their_axes() {
+        let mut g = ParallelBeam::unit_square(5, 10);
+        g.nv = 6;
+        g.pixel_size = [0.2, 0.25];
+        g.center_offset = [0.03, -0.05];
+        // The circular orbit's own frames: e_u, e_z, e_d, at the origin.
+        let frames = ViewVectors::of(&g).frames(&g, |_| 0.1, 0.0).unwrap();
+        for (w, theta) in frames.iter().zip(&g.angles) {
+            let (s, c) = theta.sin_cos();
+            for (i, x) in [c, s, 0.0].iter().enumerate() {
+                assert!(
+                    (w.u_axis[i] as f64 - x).abs() < 1e-6 && (w.u_dual[i] as f64 - x).abs() < 1e-6
+                );
+            }
+            assert!((w.v_axis[2] - 1.0).abs() < 1e-6 && (w.ray[0] as f64 + s).abs() < 1e-6);
+            assert!(w.origin.iter().all(|x| x.abs() < 1e-7), "{:?}", w.origin);
+            assert!((w.reach_u - 0.1).abs() < 1e-7 && (w.inv_area - 1.0).abs() < 1e-6);
+        }
+        // A slanted, rolled, tilted view shifted along its ray.
+        let view = View {
+            ray: [0.3, 0.9, 0.25],
+            centre: [0.1, -0.2, 0.3],
+            u: [0.19, -0.05, 0.02],
+            v: [0.03, 0.01, 0.24],
+        };
+        let set = ViewVectors { views: vec![view] };
+        let mut one = g.clone();
+        one.angles = vec![0.0];
+        let [w] = set
+            .frames(&one, |n| n[0].abs() + 2.0 * n[2].abs(), 0.0)
+            .unwrap()[..]
+        else {
+            panic!()
+        };
+        let f = |a: [f32; 3]| a.map(f64::from);
+        let (o, u, v, d) = (f(w.origin), f(w.u_axis), f(w.v_axis), f(w.ray));
+        let (ud, vd) = (f(w.u_dual), f(w.v_dual));
+        for (x, y, want) in [
+            (ud, u, 1.0),
+            (ud, v, 0.0),
+            (vd, u, 0.0),
+            (vd, v, 1.0),
+            (u, d, 0.0),
+        ] {
+            assert!((dot(x, y) - want).abs() < 1e-6, "{x:?} . {y:?}");
+        }
+        let n = norm(view.ray);
+        for (a, b) in [(0, 0), (9, 5), (3, 2)] {
+            let (pu, pv) = (one.u(a), one.v(b));
+            let here: [f64; 3] = std::array::from_fn(|i| o[i] + pu * u[i] + pv * v[i]);
+            let (sa, sb) = (f64::from(a) - 4.5, f64::from(b) - 2.5);
+            let astra: [f64; 3] =
+                std::array::from_fn(|i| view.centre[i] + sa * view.u[i] + sb * view.v[i]);
+            // On the same ray: no offset across it.
+            let off = across(minus(here, astra), scaled(view.ray, 1.0 / n));
+            assert!(norm(off) < 1e-6, "pixel ({a}, {b}) is {off:?} off its ray");
+        }
+        // The reach along u: the support's half-extent along the dual.
+        let expect = norm(ud) * (ud[0].abs() + 2.0 * ud[2].abs()) / norm(ud);
+        assert!((f64::from(w.reach_u) - expect).abs() < 1e-6);
+    }
+
+    #[test]
+    fn what_is_not_a_circular_orbit_is_named_by_view() {
         let g = ParallelBeam::unit_square(6, 8);
         let shift = |k: usize, du: f64| {
             let mut v = ViewVectors::of(&g);

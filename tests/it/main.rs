@@ -34,3 +34,4 @@ mod slabs;
 mod stability;
 mod stress;
 mod validation;
+mod views;

@@ -4,7 +4,9 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use crate::common::{check_run as check, scratch};
+use crate::common::{
+    check_run as check, mean_relative_error_where_bright, projection_values, scratch, write_text,
+};
 
 fn vkem() -> Command {
     crate::common::vkem_command()
@@ -507,10 +509,29 @@ fn per_view_vectors_of_the_circular_orbit_give_its_volume() {
         let text = String::from_utf8_lossy(&out.stderr).into_owned();
         assert!(text.contains(says), "{text}");
     };
+    // A per-view shift runs on the views' frames, and the log says why.
     let shifted = write("shifted.txt", false, Some(6));
+    let out = run("shifted", &["--geometry".as_ref(), shifted.as_os_str()]);
+    check("shifted", &out);
+    let log = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        log.contains("per-view geometry (view 6: the detector centre")
+            && log.contains("step aside"),
+        "{log}"
+    );
     refused(
-        run("shifted", &["--geometry".as_ref(), shifted.as_os_str()]),
-        "view 6: the detector centre",
+        run(
+            "shifted-ac",
+            &[
+                "--geometry".as_ref(),
+                shifted.as_os_str(),
+                "--collimator".as_ref(),
+                "0.01,0.01".as_ref(),
+                "--radius".as_ref(),
+                "2".as_ref(),
+            ],
+        ),
+        "a per-view geometry runs without --attenuation and --collimator",
     );
     refused(
         run(
@@ -538,4 +559,101 @@ fn per_view_vectors_of_the_circular_orbit_give_its_volume() {
         ),
         "not with --angles",
     );
+}
+
+/// `simulate --geometry` of tilted, shifted views and `reconstruct
+/// --geometry` of them: the reconstruction with the views is closer to the
+/// truth than the one that takes the nominal circular orbit, and `project
+/// --geometry` of it gives back the data it was fitted to.
+#[test]
+fn tilted_and_shifted_views_reconstruct_from_the_command_line() {
+    let dir = scratch("tilted-views");
+    let phantom = write_text(&dir, "blob.txt", "0.45 0.35 0.4 0.15 -0.1 0.1 20 1\n");
+    let mut text = String::new();
+    let (du, m) = (2.0 / 24.0, 24);
+    for k in 0..m {
+        // A rotation axis tilted by 0.12 rad towards the detector's v, and
+        // per-view shifts of up to a pixel and a half.
+        let theta = std::f64::consts::TAU * f64::from(k) / f64::from(m);
+        let (s, c) = theta.sin_cos();
+        let phi: f64 = 0.12;
+        let ray = [-s * phi.cos(), c * phi.cos(), phi.sin()];
+        let u = [du * c, du * s, 0.0];
+        let v = [du * s * phi.sin(), -du * c * phi.sin(), du * phi.cos()];
+        let shift = 1.5 * (theta * 3.0).sin();
+        let centre = [shift * u[0], shift * u[1], 0.5 * shift * v[2]];
+        let row: Vec<String> = [ray, centre, u, v]
+            .iter()
+            .flatten()
+            .map(|x| format!("{x:e}"))
+            .collect();
+        text.push_str(&(row.join(" ") + "\n"));
+    }
+    let vectors = write_text(&dir, "tilted.txt", &text);
+    let scan = dir.join("scan");
+    let truth = dir.join("truth");
+    let out = vkem()
+        .args(["simulate", "-o"])
+        .arg(&scan)
+        .arg("--phantom")
+        .arg(&phantom)
+        .args(["--detector", "24,24", "--geometry"])
+        .arg(&vectors)
+        .arg("--truth")
+        .arg(&truth)
+        .output()
+        .unwrap();
+    check("simulate --geometry", &out);
+    let (_, truth_values) = vkem::io::read_volume(&truth.with_extension("raw")).unwrap();
+    let run = |name: &str, extra: &[&std::ffi::OsStr]| {
+        let out = vkem()
+            .arg("reconstruct")
+            .arg(&scan)
+            .arg("-o")
+            .arg(dir.join(name))
+            .args(["--iterations", "12", "--validate"])
+            .args(extra)
+            .output()
+            .unwrap();
+        check(name, &out);
+        let (_, values) = vkem::io::read_volume(&dir.join(name).with_extension("raw")).unwrap();
+        let err: f64 = values
+            .iter()
+            .zip(&truth_values)
+            .map(|(a, b)| f64::from(a - b).powi(2))
+            .sum::<f64>()
+            .sqrt();
+        (err, String::from_utf8_lossy(&out.stdout).into_owned())
+    };
+    let (nominal, _) = run("nominal", &[]);
+    let (views, log) = run("views", &["--geometry".as_ref(), vectors.as_os_str()]);
+    eprintln!("L2 error against the truth: nominal orbit {nominal:.4}, per-view {views:.4}");
+    assert!(log.contains("per-view geometry (view 0"), "{log}");
+    assert!(
+        views < 0.7 * nominal,
+        "the views' reconstruction ({views:.4}) is not clearly closer to the truth than the \
+         nominal orbit's ({nominal:.4})"
+    );
+    let fitted = dir.join("fitted");
+    let out = vkem()
+        .arg("project")
+        .arg(dir.join("views"))
+        .arg("-o")
+        .arg(&fitted)
+        .arg("--like")
+        .arg(&scan)
+        .arg("--geometry")
+        .arg(&vectors)
+        .output()
+        .unwrap();
+    check("project --geometry", &out);
+    let (mean, n) = mean_relative_error_where_bright(
+        &projection_values(&scan),
+        &projection_values(&fitted),
+        0.3,
+    );
+    eprintln!(
+        "project --geometry of the reconstruction: mean relative error {mean:.4} over {n} rays"
+    );
+    assert!(n > 1000 && mean < 0.1, "{mean} over {n}");
 }

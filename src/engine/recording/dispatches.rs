@@ -151,7 +151,11 @@ impl Dispatches {
         budget: u64,
     ) -> Dispatches {
         let c = &sampling.constants;
-        let has = |pass: Pass| passes.contains(&pass);
+        // The column forms rest on rows at one height and the circular
+        // orbit's footprints: a per-view geometry takes the per-ray and
+        // per-point passes.
+        let circular = sampling.views.is_none();
+        let has = |pass: Pass| circular && passes.contains(&pass);
         Dispatches {
             rays: [c.nu, c.nv, c.n_angles],
             points: [c.nx, c.ny, c.nz],
