@@ -354,6 +354,7 @@ mod tests {
                 (Resource::Coefficients, true, false),
                 (Resource::PlaneProjections, true, true),
                 (Resource::CollimatorKernels, true, false),
+                (Resource::ViewTable, true, false),
             ]
         );
         let sensitivity = pair.variant(Pass::Sensitivity).unwrap();
