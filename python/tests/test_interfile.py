@@ -58,8 +58,27 @@ def test_geometry_from_vectors_is_the_geometry_and_astras_convention_is_taken():
     assert np.allclose(a.angles, t, atol=1e-14) and a.pixel_size == (0.5, 0.5)
     shifted = astra.copy()
     shifted[2, 3:6] += 0.25 * shifted[2, 6:9]
-    with pytest.raises(ValueError, match=r"view 2: the detector centre .*\(a per-view shift\)"):
-        vkem.Geometry.from_vectors(shifted, detector=(8, 8))
+    # A per-view shift keeps its views: the projector runs them as they are.
+    per_view = vkem.Geometry.from_vectors(shifted, detector=(8, 8))
+    assert "per-view" in repr(per_view)
+    assert np.allclose(per_view.vectors(), shifted)
+    lat = vkem.Lattice.cc(geometry=per_view)
+    ones = np.ones(lat.shape, np.float32)
+    z, y, x = np.meshgrid(*(np.arange(n) - (n - 1) / 2 for n in lat.shape), indexing="ij")
+    blob = np.exp(-(x**2 + (y - 1) ** 2 + z**2) / 4).astype(np.float32)
+    kind = dict(kernel="trilinear", step=0.05)
+    moved = vkem.Projector(per_view, lat, **kind).forward(blob)
+    still = vkem.Projector(a, lat, **kind).forward(blob)
+    # View 2 moved by half a pixel; the others are the orbit's rays (on
+    # another sample grid along them: the per-view grid covers the box
+    # seen from any direction).
+    peak = still.max()
+    assert np.abs(moved[2] - still[2]).max() > 0.1 * peak
+    assert np.abs(np.delete(moved, 2, 0) - np.delete(still, 2, 0)).max() < 0.01 * peak
+    with pytest.raises(ValueError, match=r"per-view geometry runs without attenuation"):
+        vkem.Projector(per_view, lat, attenuation=ones).forward(ones)
+    with pytest.raises(ValueError, match=r"chord model"):
+        vkem.Projector(per_view, lat, model="chord")
     with pytest.raises(ValueError, match=r"vectors\[0\]: 3 numbers"):
         vkem.Geometry.from_vectors([[1, 2, 3]], detector=(8, 8))
 

@@ -6,10 +6,14 @@ on the same views given as vectors (taken from RTK's own matrices, so
 that the check is of the projectors, not of a hand-made convention)."""
 
 import numpy as np
+import pytest
 import itk
 from itk import RTK as rtk
 
 import vkem
+
+# ITK's SWIG wrappers warn on import about their own types.
+pytestmark = pytest.mark.filterwarnings("ignore::DeprecationWarning")
 
 
 def rtk_views(m, nu, nv, du, dv):
