@@ -117,8 +117,9 @@ void main() {
                     for (uint j = 0u; j < g.rays; ++j) {
                         for (uint i = 0u; i < g.rays; ++i) {
                             vec2 uv = sub_ray(centre, i, j);
+                            vec3 o = view_ray_origin(w, uv.x, uv.y);
                             for (int s = s_range.x; s <= s_range.y; ++s) {
-                                weight += basis_weight(view_sample_coords(w, uv.x, uv.y, uint(s)), self);
+                                weight += basis_weight(view_sample_coords(w, o, uint(s)), self);
                             }
                         }
                     }

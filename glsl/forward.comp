@@ -216,10 +216,11 @@ void main() {
         for (uint j = 0u; j < g.rays; ++j) {
             for (uint i = 0u; i < g.rays; ++i) {
                 vec2 uv = sub_ray(centre, i, j);
+                vec3 o = view_ray_origin(w, uv.x, uv.y);
                 uint lo, hi;
-                if (view_sample_range(w, uv.x, uv.y, lo, hi)) {
+                if (view_sample_range(w, o, lo, hi)) {
                     for (uint s = lo; s <= hi; ++s) {
-                        sum += interpolate(view_sample_coords(w, uv.x, uv.y, s), k);
+                        sum += interpolate(view_sample_coords(w, o, s), k);
                     }
                 }
             }

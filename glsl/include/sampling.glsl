@@ -55,24 +55,30 @@ layout(std430, set = 0, binding = BINDING_VIEW_TABLE) readonly buffer ViewTable 
     ViewEntry view_table[];
 };
 
-// Lattice index coordinates of sample s on the ray through (u, v) of view
-// w (Sampling::sample_coords with views).
-vec3 view_sample_coords(ViewEntry w, float u, float v, uint s) {
+// The point at t = 0 of the ray through (u, v) of view w: every sample of
+// the ray is o + t ray (view_ray_origin in src/model/geometry.rs).
+vec3 view_ray_origin(ViewEntry w, float u, float v) {
+    precise vec3 o = w.origin.xyz + u * w.u_axis.xyz + v * w.v_axis.xyz;
+    return o;
+}
+
+// Lattice index coordinates of sample s of the ray of view w whose point
+// at t = 0 is o (Sampling::sample_coords with views).
+vec3 view_sample_coords(ViewEntry w, vec3 o, uint s) {
     precise float t = float(s) * g.dt + g.t0;
-    precise vec3 x = w.origin.xyz + u * w.u_axis.xyz + v * w.v_axis.xyz + t * w.ray.xyz;
+    precise vec3 x = o + t * w.ray.xyz;
     precise vec3 q = (x - vec3(g.origin_x, g.origin_y, g.origin_z)) * g.inv_spacing;
     return q;
 }
 
-// ray_sample_range for the ray through (u, v) of view w: clipped to the
-// support box on all three axes (Sampling::view_sample_range).
-bool view_sample_range(ViewEntry w, float u, float v, out uint lo, out uint hi) {
+// ray_sample_range for the ray of view w whose point at t = 0 is o:
+// clipped to the support box on all three axes (Sampling::view_sample_range).
+bool view_sample_range(ViewEntry w, vec3 o, out uint lo, out uint hi) {
     lo = 1u;
     hi = 0u;
     float m = g.margin;
     vec3 box_lo = vec3(g.box_lo_x, g.box_lo_y, g.box_lo_z) - m;
     vec3 box_hi = vec3(g.box_hi_x, g.box_hi_y, g.box_hi_z) + m;
-    precise vec3 o = w.origin.xyz + u * w.u_axis.xyz + v * w.v_axis.xyz;
     float t_in = -3.0e38;
     float t_out = 3.0e38;
     for (int i = 0; i < 3; ++i) {

@@ -224,6 +224,13 @@ pub struct Sampling {
     pub(crate) lookup: LatticeF32,
 }
 
+/// The point at t = 0 of the ray through `(u, v)` of view `w`, in f32 as
+/// `view_ray_origin` in glsl/include/sampling.glsl: each sample of the ray
+/// is this plus `t` times the ray.
+fn view_ray_origin(w: &ViewEntry, u: f32, v: f32) -> [f32; 3] {
+    std::array::from_fn(|i| w.origin[i] + u * w.u_axis[i] + v * w.v_axis[i])
+}
+
 /// The margin and the global sample grid `(margin, n_samples, t0)` of rays
 /// that must cover a domain of `radius` about the origin with step `dt`.
 fn ray_grid(radius: f64, spacing: f64, dt: f64) -> Result<(f64, u64, f64)> {
@@ -485,9 +492,8 @@ impl Sampling {
         if let Some(views) = &self.views {
             // view_sample_coords in glsl/include/sampling.glsl.
             let w = &views[k];
-            let x: [f32; 3] = std::array::from_fn(|i| {
-                w.origin[i] + u * w.u_axis[i] + v * w.v_axis[i] + t * w.ray[i]
-            });
+            let o = view_ray_origin(w, u, v);
+            let x: [f32; 3] = std::array::from_fn(|i| o[i] + t * w.ray[i]);
             return crate::model::lattice::index_coords(&self.lookup, x);
         }
         let e = &self.angle_table[k];
@@ -551,8 +557,9 @@ impl Sampling {
         let hi = [c.box_hi_x + m, c.box_hi_y + m, c.box_hi_z + m];
         let mut t_in = f32::NEG_INFINITY;
         let mut t_out = f32::INFINITY;
+        let origin = view_ray_origin(w, u, v);
         for i in 0..3 {
-            let o = w.origin[i] + u * w.u_axis[i] + v * w.v_axis[i];
+            let o = origin[i];
             let d = w.ray[i];
             if d.abs() > 1e-6 {
                 let t1 = (lo[i] - o) / d;
