@@ -1026,6 +1026,7 @@ impl Reconstructor {
             "center_offset": geometry.center_offset,
             "center_offset_estimated": scan.axis.is_some(),
             "per_view": scan.views.is_some(),
+            "geometry_file": args.geometry.vectors,
             "rotation_axis_column": scan.axis.map(|a| a.axis_column()),
             "camera": scan.camera.as_ref().map(|(nm, peak)| super::scan::camera_record(nm, *peak)),
         });

@@ -305,6 +305,39 @@ fn mlem_on_views_follows_the_reference() {
 }
 
 #[test]
+fn osem_on_views_follows_the_reference_with_the_views_in_the_subsets_order() {
+    let device = device();
+    let lattice = Lattice::centred(LatticeKind::Cc, [9, 9, 8], 0.22).unwrap();
+    let vectors = random_views(29, 12, [0.2, 0.2], 0.25, 0.1, 0.0, 0.15);
+    let sampling = view_sampling(lattice, &vectors, 12, 11, 0.1, Kernel::Trilinear, 1);
+    let phantom = Phantom::single(Ellipsoid {
+        semi_axes: [0.6, 0.5, 0.55],
+        centre: [0.1, 0.0, 0.05],
+        phi_degrees: 30.0,
+        density: 1.0,
+    });
+    let y = phantom.project_views(&vectors, 12, 11, 1);
+    let y32: Vec<f32> = y.iter().map(|&v| v as f32).collect();
+    for subsets in [3, 4] {
+        let options = EngineOptions {
+            subsets,
+            ..Default::default()
+        };
+        let mut engine = Engine::with_options(&device, sampling.clone(), options).unwrap();
+        let settings = MlemSettings {
+            iterations: 3,
+            ..Default::default()
+        };
+        let gpu = engine.reconstruct(&y32, &settings, |_, _| {}).unwrap();
+        let cpu = reference::osem(&sampling, &y, 1.0, 3, subsets, &Default::default());
+        let (rel, _) = relative_l2(&to_f64(&gpu.volume), &cpu.volume);
+        eprintln!("OSEM on views, {subsets} subsets: GPU vs CPU relative L2 {rel:.2e}");
+        assert!(rel <= 2e-5, "{subsets} subsets: {rel:.3e}");
+    }
+    assert_clean(&device);
+}
+
+#[test]
 fn the_voxel_driven_projector_on_a_circular_orbit_as_views_is_its_own() {
     let device = device();
     for kind in [LatticeKind::Cc, LatticeKind::Bcc] {
