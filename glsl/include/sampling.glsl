@@ -37,6 +37,20 @@ layout(std430, set = 0, binding = BINDING_ANGLE_TABLE) readonly buffer AngleTabl
     vec4 angle_table[];
 };
 
+// The samples [lo, hi] of the global grid that cover [t_in, t_out],
+// conservatively; false when none does (Sampling::samples_between).
+bool samples_between(float t_in, float t_out, out uint lo, out uint hi) {
+    lo = 1u;
+    hi = 0u;
+    if (t_in > t_out) return false;
+    float flo = max(floor((t_in - g.t0) * g.inv_dt), 0.0);
+    float fhi = min(ceil((t_out - g.t0) * g.inv_dt), float(g.n_samples) - 1.0);
+    if (flo > fhi) return false;
+    lo = uint(flo);
+    hi = uint(fhi);
+    return true;
+}
+
 // Per view of a per-view geometry (VIEW_FRAMES; src/model/angles.rs,
 // ViewEntry): sample s of the ray through (u, v) sits at origin + u u_axis +
 // v v_axis + t_s ray, the axes across the ray; the duals give a point's
@@ -92,13 +106,7 @@ bool view_sample_range(ViewEntry w, vec3 o, out uint lo, out uint hi) {
             return false;
         }
     }
-    if (t_in > t_out) return false;
-    float flo = max(floor((t_in - g.t0) * g.inv_dt), 0.0);
-    float fhi = min(ceil((t_out - g.t0) * g.inv_dt), float(g.n_samples) - 1.0);
-    if (flo > fhi) return false;
-    lo = uint(flo);
-    hi = uint(fhi);
-    return true;
+    return samples_between(t_in, t_out, lo, hi);
 }
 
 // The pixel columns [x, y] and detector rows [z, w] (storage indices)
@@ -179,13 +187,7 @@ bool ray_sample_range(vec4 e, float u, float v, out uint lo, out uint hi) {
     } else if (py < g.box_lo_y - m || py > g.box_hi_y + m) {
         return false;
     }
-    if (t_in > t_out) return false;
-    float flo = max(floor((t_in - g.t0) * g.inv_dt), 0.0);
-    float fhi = min(ceil((t_out - g.t0) * g.inv_dt), float(g.n_samples) - 1.0);
-    if (flo > fhi) return false;
-    lo = uint(flo);
-    hi = uint(fhi);
-    return true;
+    return samples_between(t_in, t_out, lo, hi);
 }
 
 // The detector rows [x, y] (storage indices) whose sub-rays can meet a

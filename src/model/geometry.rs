@@ -537,6 +537,14 @@ impl Sampling {
         } else if py < c.box_lo_y - m || py > c.box_hi_y + m {
             return None;
         }
+        self.samples_between(t_in, t_out)
+    }
+
+    /// The samples `[lo, hi]` of the global grid that cover `[t_in,
+    /// t_out]`, conservatively; `None` when none does (`samples_between` in
+    /// glsl/include/sampling.glsl).
+    fn samples_between(&self, t_in: f32, t_out: f32) -> Option<(u32, u32)> {
+        let c = &self.constants;
         if t_in > t_out {
             return None;
         }
@@ -570,14 +578,7 @@ impl Sampling {
                 return None;
             }
         }
-        if t_in > t_out {
-            return None;
-        }
-        let lo = ((t_in - c.t0) * c.inv_dt).floor().max(0.0);
-        let hi = ((t_out - c.t0) * c.inv_dt)
-            .ceil()
-            .min(c.n_samples as f32 - 1.0);
-        (lo <= hi).then_some((lo as u32, hi as u32))
+        self.samples_between(t_in, t_out)
     }
 
     /// Calls `visit(texel_index, a_ij)` for the matrix entries of row
