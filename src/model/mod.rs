@@ -17,6 +17,7 @@ pub mod geometry;
 pub mod kernel;
 pub mod lattice;
 pub mod phantom;
+pub mod prior;
 pub mod psf;
 pub mod simulate;
 pub mod vectors;
