@@ -19,6 +19,9 @@
 layout(set = 0, binding = BINDING_VOLUME, r32f) uniform image3D volume;
 layout(set = 0, binding = BINDING_BACKPROJECTION, r32f) uniform readonly image3D backprojection;
 layout(set = 0, binding = BINDING_SENSITIVITY, r32f) uniform readonly image3D sensitivity;
+// MAP by one-step-late (PRIOR, a specialisation constant): the prior's
+// gradient at the estimate this sub-iteration started from (glsl/prior.comp).
+layout(set = 0, binding = BINDING_PRIOR_GRADIENT, r32f) uniform readonly image3D prior_gradient;
 layout(std430, set = 0, binding = BINDING_COUNTERS) buffer Counters {
     uint counters[];
 };
@@ -38,6 +41,7 @@ layout(constant_id = 11) const bool PROJECTION_TOTAL = false;
 #define POINT_ZERO 2u
 #define POINT_UNSEEN 4u
 #define POINT_NEGATIVE 8u
+#define POINT_GUARDED 16u
 
 void main() {
     ivec3 t = ivec3(gl_GlobalInvocationID);
@@ -53,7 +57,16 @@ void main() {
             // A point at 0 stays 0 (its b, 0 under the zero-point skip, is
             // not needed).
             float l0 = imageLoad(volume, t).x;
-            l = l0 == 0.0 ? 0.0 : l0 * imageLoad(backprojection, t).x / s;
+            // One step late: s + beta grad R(l0) (s + 0 is s to the bit at
+            // beta = 0); where that is not positive the point keeps l0.
+            float den = s;
+            if (PRIOR != 0u) den = s + PRIOR_BETA * imageLoad(prior_gradient, t).x;
+            if (den > 0.0) {
+                l = l0 == 0.0 ? 0.0 : l0 * imageLoad(backprojection, t).x / den;
+            } else {
+                l = l0;
+                state |= POINT_GUARDED;
+            }
             if (l < 0.0) {
                 l = 0.0;
                 state |= POINT_NEGATIVE;
@@ -78,11 +91,13 @@ void main() {
     uint unseen = subgroupBallotBitCount(subgroupBallot((state & POINT_UNSEEN) != 0u));
     uint negative = subgroupBallotBitCount(subgroupBallot((state & POINT_NEGATIVE) != 0u));
     uint zero = subgroupBallotBitCount(subgroupBallot((state & POINT_ZERO) != 0u));
+    uint guarded = subgroupBallotBitCount(subgroupBallot((state & POINT_GUARDED) != 0u));
     if (subgroupElect()) {
         uint base = pc.slot * COUNTERS_PER_SLOT;
         if (unseen > 0u) atomicAdd(counters[base + COUNTER_UNSEEN_POINTS], unseen);
         if (negative > 0u) atomicAdd(counters[base + COUNTER_NEGATIVE_UPDATES], negative);
         if (zero > 0u) atomicAdd(counters[base + COUNTER_ZERO_POINTS], zero);
+        if (guarded > 0u) atomicAdd(counters[base + COUNTER_PRIOR_GUARDED], guarded);
     }
     // The rectangles only with track_occupancy (uniform): the last ones
     // still bound the live points, since a point at 0 stays at 0.

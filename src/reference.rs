@@ -118,10 +118,25 @@ pub struct MlemTrace {
 /// The multiplicative update `l <- l b / s` with the engine's rules
 /// (`glsl/update.comp`): a negative quotient is 0 and counted; a point with
 /// `s <= 0` is 0, or with `keep_unseen` (ordered subsets) keeps its value.
-fn update(l: &mut [f64], b: &[f64], s: &[f64], keep_unseen: bool, counts: &mut SafetyCounts) {
-    for ((lj, bj), sj) in l.iter_mut().zip(b).zip(s) {
+///
+/// With `penalty` (MAP, one step late: beta / S times the prior's gradient
+/// at `l`) the denominator is `s + penalty`, and a point where that is
+/// not positive keeps its value.
+fn update(
+    l: &mut [f64],
+    b: &[f64],
+    s: &[f64],
+    keep_unseen: bool,
+    counts: &mut SafetyCounts,
+    penalty: Option<&[f64]>,
+) {
+    for (j, ((lj, bj), sj)) in l.iter_mut().zip(b).zip(s).enumerate() {
         if *sj > 0.0 {
-            *lj = *lj * bj / sj;
+            let den = sj + penalty.map_or(0.0, |p| p[j]);
+            if den <= 0.0 {
+                continue;
+            }
+            *lj = *lj * bj / den;
             if *lj < 0.0 {
                 *lj = 0.0;
                 counts.negative_updates += 1;
@@ -157,7 +172,7 @@ pub fn mlem(
             .map(|(&y, &p)| policy.correction(y, p, &mut counts))
             .collect();
         let b = back(sampling, &c);
-        update(&mut l, &b, &sens, false, &mut counts);
+        update(&mut l, &b, &sens, false, &mut counts, None);
     }
     ll.push(log_likelihood(measured, &forward(sampling, &l), policy));
     MlemTrace {
@@ -180,6 +195,9 @@ pub struct DataTerms {
     pub psf: Option<crate::model::psf::Psf>,
     /// The collimator-detector response, in the sampling's view order.
     pub response: Option<crate::model::collimator::DetectorResponse>,
+    /// MAP by one-step-late: the prior, whose gradient at the estimate a
+    /// sub-iteration starts from joins its sensitivity (`glsl/update.comp`).
+    pub prior: Option<crate::model::prior::Prior>,
 }
 
 impl DataTerms {
@@ -299,7 +317,21 @@ pub fn osem_with(
             }
             let b = back(&c, angles);
             let keep_unseen = order.len() > 1;
-            update(&mut l, &b, &sens_q[q], keep_unseen, &mut counts);
+            let penalty = terms.prior.map(|prior| {
+                let weight = prior.beta / order.len() as f64;
+                crate::model::prior::gradient(&prior, &sampling.lattice, &l)
+                    .iter()
+                    .map(|g| weight * g)
+                    .collect::<Vec<f64>>()
+            });
+            update(
+                &mut l,
+                &b,
+                &sens_q[q],
+                keep_unseen,
+                &mut counts,
+                penalty.as_deref(),
+            );
         }
         ll.push(ll_of(&l));
     }

@@ -16,6 +16,9 @@
 // Not a safety rule: rays that measured 0, whose correction (and, with
 // their opposite partner's 0, projection) was skipped.
 #define COUNTER_SKIPPED_RAYS 6
+// Not a safety rule: points whose one-step-late denominator s + beta grad R
+// was not positive, which kept their value (MAP, glsl/update.comp).
+#define COUNTER_PRIOR_GUARDED 7
 
 // Per-dispatch values.
 layout(push_constant) uniform PassConstants {
@@ -82,5 +85,13 @@ layout(constant_id = 10) const bool COLLIMATOR = false;
 // (glsl/include/sampling.glsl, ViewTable), which places the samples instead
 // of the angle table's circular orbit.
 layout(constant_id = 12) const bool VIEW_FRAMES = false;
+// The prior's gradient (glsl/prior.comp; src/model/prior.rs): 1 quadratic,
+// 2 relative difference with its gamma and epsilon.
+layout(constant_id = 13) const uint PRIOR = 0u;
+layout(constant_id = 14) const float PRIOR_GAMMA = 0.0;
+layout(constant_id = 15) const float PRIOR_EPSILON = 0.0;
+// The update's weight of the prior's gradient: beta over the subsets per
+// iteration (each sub-iteration's sensitivity is about 1/S of the whole).
+layout(constant_id = 16) const float PRIOR_BETA = 0.0;
 
 #endif

@@ -574,12 +574,21 @@ impl Engine {
             let (seconds, phases) = self.phase_seconds(n, wall)?;
             let stats = self.read_statistics(n + 1)?;
             let figures = self.read_figures(n)?;
+            // Slot 0 corrected the estimate this submit starts from (and,
+            // with a prior, took its value): the start's, or the previous
+            // submit's last result's.
+            if let Some(r) = records.last_mut() {
+                if r.prior_value.is_nan() {
+                    r.prior_value = stats.prior_values[0];
+                }
+            }
             if subsets == 1 {
-                // Slot 0 corrected the estimate this submit starts from:
-                // the start's, or the previous submit's last result's.
                 match records.last_mut() {
                     None => initial_log_likelihood = stats.log_likelihood[0],
-                    Some(r) => r.log_likelihood = stats.log_likelihood[0],
+                    Some(r) => {
+                        r.log_likelihood = stats.log_likelihood[0];
+                        r.objective = r.log_likelihood - stats.beta * r.prior_value;
+                    }
                 }
             }
             records.extend(records_of(
@@ -696,11 +705,25 @@ impl Engine {
             })
             .collect();
         let word = |w: usize| (0..slots as usize).map(|s| u64::from(slot(s)[w])).collect();
+        // MAP: the prior's value of each slot's estimate (its partials are
+        // written where the slot ran the prior's pass).
+        let prior_values = match self.prior {
+            Some(_) => {
+                let p = self.download(Resource::PriorValues)?;
+                (0..slots as usize)
+                    .map(|s| sum(&p[s * t..(s + 1) * t]))
+                    .collect()
+            }
+            None => vec![f64::NAN; slots as usize],
+        };
         Ok(SlotStatistics {
             log_likelihood,
             counts,
             zero_points: word(5),
             skipped_rays: word(6),
+            prior_guarded: word(7),
+            prior_values,
+            beta: self.prior.map_or(0.0, |p| p.beta),
         })
     }
 }
@@ -715,6 +738,12 @@ pub(super) struct SlotStatistics {
     /// Rays that measured 0, neither corrected nor (unless their
     /// opposite partner measured more) projected.
     pub(super) skipped_rays: Vec<u64>,
+    /// MAP: points the one-step-late update left as they were.
+    pub(super) prior_guarded: Vec<u64>,
+    /// MAP: the prior's value R of each slot's estimate (NaN without).
+    pub(super) prior_values: Vec<f64>,
+    /// MAP: beta (0 without a prior).
+    pub(super) beta: f64,
 }
 
 /// The records of the `n` sub-iterations from `first` of one submit, from
@@ -736,6 +765,20 @@ fn records_of(
     (0..n as usize)
         .map(|i| {
             let g = first + i as u32;
+            // The estimate after sub-iteration i is slot i + 1's: the next
+            // sub-iteration's or the tail's.
+            let next = i + 1 < n as usize || tail;
+            let log_likelihood =
+                if (subsets == 1 && i + 1 < n as usize) || (tail && i + 1 == n as usize) {
+                    stats.log_likelihood[i + 1]
+                } else {
+                    f64::NAN
+                };
+            let prior_value = if next {
+                stats.prior_values[i + 1]
+            } else {
+                f64::NAN
+            };
             IterationRecord {
                 iteration: g / subsets + 1,
                 subset: g % subsets + 1,
@@ -744,18 +787,15 @@ fn records_of(
                 // With subsets a slot's correction sees one subset's rays;
                 // only the tail's, after the submit's last sub-iteration,
                 // sees every ray.
-                log_likelihood: if (subsets == 1 && i + 1 < n as usize)
-                    || (tail && i + 1 == n as usize)
-                {
-                    stats.log_likelihood[i + 1]
-                } else {
-                    f64::NAN
-                },
+                log_likelihood,
                 counts: stats.counts[i],
                 zero_points: stats.zero_points[i],
                 skipped_rays: stats.skipped_rays[i],
                 figures: figures.get(i).copied(),
                 phases: phases.get(i).copied(),
+                prior_value,
+                objective: log_likelihood - stats.beta * prior_value,
+                prior_guarded: stats.prior_guarded[i],
             }
         })
         .collect()

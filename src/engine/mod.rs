@@ -146,6 +146,9 @@ pub struct EngineOptions {
     /// The most device memory the engine may take, in bytes
     /// (`--max-device-memory`); the device's largest heap without it.
     pub max_device_bytes: Option<u64>,
+    /// A prior for MAP reconstruction ([`crate::model::prior`]): the
+    /// engine holds its gradient pass ([`Engine::prior_gradient`]).
+    pub prior: Option<crate::model::prior::Prior>,
 }
 
 impl Default for EngineOptions {
@@ -168,6 +171,7 @@ impl Default for EngineOptions {
             psf: None,
             collimator: None,
             max_device_bytes: None,
+            prior: None,
         }
     }
 }
@@ -369,6 +373,7 @@ impl Prepared {
         dispatches.ray_factors = options.ray_factors;
         dispatches.background = options.background;
         dispatches.attenuation = options.attenuation;
+        dispatches.prior = options.prior.is_some();
 
         let plan_of = |d: &Dispatches| {
             let problem = Prepared::problem_of(
@@ -500,6 +505,8 @@ pub struct Engine {
     ray_factors: Option<Vec<f32>>,
     background: Option<Vec<f32>>,
     figures_of_merit: bool,
+    /// MAP reconstruction's prior ([`EngineOptions::prior`]).
+    prior: Option<crate::model::prior::Prior>,
     /// Its memory plan's total ([`MemoryPlan::total_bytes`]).
     planned_bytes: u64,
     device: Arc<Device>,
@@ -634,6 +641,26 @@ impl Engine {
             collimator: dispatches.collimator_planes > 0,
             update_projection_total: dispatches.update_projection_total(),
             view_frames: sampling.views.is_some(),
+            prior: match options.prior.map(|p| p.kind) {
+                None => 0,
+                Some(crate::model::prior::PriorKind::Quadratic) => 1,
+                Some(crate::model::prior::PriorKind::RelativeDifference { .. }) => 2,
+            },
+            prior_gamma: match options.prior.map(|p| p.kind) {
+                Some(crate::model::prior::PriorKind::RelativeDifference { gamma, .. }) => {
+                    gamma as f32
+                }
+                _ => 0.0,
+            },
+            prior_epsilon: match options.prior.map(|p| p.kind) {
+                Some(crate::model::prior::PriorKind::RelativeDifference { epsilon, .. }) => {
+                    epsilon as f32
+                }
+                _ => 0.0,
+            },
+            prior_beta: options
+                .prior
+                .map_or(0.0, |p| (p.beta / f64::from(options.subsets.max(1))) as f32),
         };
         let pipelines = Pipelines::new(device, &resources.layout, pair, scene, |pass| {
             dispatches.dispatches(pass)
@@ -665,6 +692,7 @@ impl Engine {
             ray_factors: None,
             background: None,
             figures_of_merit: options.figures_of_merit,
+            prior: options.prior,
             planned_bytes: plan.total_bytes(),
             device: device.clone(),
         };
@@ -914,6 +942,22 @@ impl Engine {
         let ops = self.dispatches.forward_ops(0);
         self.run(&ops, "forward projection")?;
         self.download(Resource::Model)
+    }
+
+    /// The prior's value `R(l)` and gradient `grad R(l)` (storage order,
+    /// unscaled by beta) at `volume`, on the device.
+    pub fn prior_gradient(&mut self, volume: &[f32]) -> Result<(f64, Vec<f32>)> {
+        ensure!(
+            self.dispatches.prior,
+            "this engine was built without a prior (EngineOptions::prior)"
+        );
+        self.upload(Resource::Volume, volume)?;
+        let ops = self.dispatches.prior_ops(0);
+        self.run(&ops, "prior gradient")?;
+        let groups = self.dispatches.point_groups() as usize;
+        let partials: Vec<f32> = self.download_as(Resource::PriorValues)?;
+        let value = partials[..groups].iter().map(|&v| f64::from(v)).sum();
+        Ok((value, self.download(Resource::PriorGradient)?))
     }
 
     /// `b = A^T c` for projections given as `[M][Nv][Nu]`.

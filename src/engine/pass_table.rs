@@ -507,7 +507,7 @@ pub const PASSES: &[PassRow] = &[
     // for the zero-ray skip, sums the projection of what it leaves.
     row(
         "Update",
-        "The multiplicative update l <- l b / s.",
+        "The multiplicative update l <- l b / s (one step late with a prior: l b / (s + beta grad R)).",
         "update.comp",
         "UPDATE",
         Threads::Points,
@@ -519,6 +519,7 @@ pub const PASSES: &[PassRow] = &[
         "Sensitivity",
         "Counters",
         "SliceOccupancy",
+        "PriorGradient",
     ])
     .writes(&["Volume", "Counters", "SliceOccupancy", "ProjectionTotals"]),
     row(
@@ -712,6 +713,17 @@ pub const PASSES: &[PassRow] = &[
     )
     .reads(&["Attenuation"])
     .writes(&["Transmission"]),
+    // MAP reconstruction: the prior's gradient and value at the estimate.
+    row(
+        "PriorGradient",
+        "A prior's gradient grad R(l) and its value's partial sums.",
+        "prior.comp",
+        "PRIOR_GRADIENT",
+        Threads::Points,
+        EACH_LATTICE,
+    )
+    .reads(&["Volume"])
+    .writes(&["PriorGradient", "PriorValues"]),
     // Before the forward projection (into the coefficients' image) and
     // after every gather, for any pair (C is symmetric).
     row(

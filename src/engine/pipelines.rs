@@ -89,7 +89,7 @@ impl PairKey {
 /// update sums the projection total of what it leaves (constant_id 11 of
 /// glsl/update.comp; MLEM with the zero-ray skip), whose workgroup barriers
 /// would otherwise make lavapipe run every update as coroutines.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub(crate) struct EngineConstants {
     pub attenuation: bool,
     pub psf: bool,
@@ -97,11 +97,18 @@ pub(crate) struct EngineConstants {
     pub update_projection_total: bool,
     /// A per-view geometry (constant_id 12 of pass_constants.glsl).
     pub view_frames: bool,
+    /// The prior's kind (0 none, 1 quadratic, 2 relative difference) and
+    /// the relative difference's gamma and epsilon (constant_id 13 to 15).
+    pub prior: u32,
+    pub prior_gamma: f32,
+    pub prior_epsilon: f32,
+    /// The update's weight of the gradient, beta / subsets (constant_id 16).
+    pub prior_beta: f32,
 }
 
 impl EngineConstants {
     /// The specialisation entries: (constant_id, VkBool32).
-    fn entries(self) -> [(u32, [u8; 4]); 5] {
+    fn entries(self) -> [(u32, [u8; 4]); 9] {
         let flag = |on: bool| u32::from(on).to_le_bytes();
         [
             (8, flag(self.attenuation)),
@@ -109,6 +116,10 @@ impl EngineConstants {
             (10, flag(self.collimator)),
             (11, flag(self.update_projection_total)),
             (12, flag(self.view_frames)),
+            (13, self.prior.to_le_bytes()),
+            (14, self.prior_gamma.to_le_bytes()),
+            (15, self.prior_epsilon.to_le_bytes()),
+            (16, self.prior_beta.to_le_bytes()),
         ]
     }
 }

@@ -137,6 +137,7 @@ impl Problem<'_> {
             Need::RayFactors => self.ray_factors,
             Need::Background => self.background,
             Need::Attenuation => self.attenuation,
+            Need::Prior => self.dispatches.prior,
         }
     }
 

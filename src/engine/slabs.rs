@@ -112,6 +112,8 @@ pub fn unsplittable(sampling: &Sampling, options: &EngineOptions) -> Option<&'st
         Some("the PSF (its halo is not built yet)")
     } else if options.collimator.is_some() {
         Some("the collimator response (its halo is not built yet)")
+    } else if options.prior.is_some() {
+        Some("a prior (its neighbourhoods cross the slabs' edges; no halo is built)")
     } else if sampling.views.is_some() {
         Some("a per-view geometry (its rays may cross the slabs' rows and slices)")
     } else if sampling.kernel.prefiltered() {
@@ -1338,6 +1340,9 @@ impl SlabEngine {
                 skipped_rays: stats.skipped_rays,
                 figures: self.figures(&estimate, scale),
                 phases: None,
+                prior_value: f64::NAN,
+                objective: f64::NAN,
+                prior_guarded: 0,
             };
             // The last estimate's log-likelihood, and with `each` every
             // iteration's: a projection and correction of every angle.

@@ -84,6 +84,8 @@ pub enum Need {
     Background,
     /// Attenuation mu inside the projector pair (DESIGN section 12).
     Attenuation,
+    /// A prior's gradient for MAP reconstruction ([`crate::model::prior`]).
+    Prior,
 }
 
 /// The unit of a [`Size::PerSlot`] resource.
@@ -370,6 +372,23 @@ pub const RESOURCES: &[ResourceRow] = &[
         "The correction ratios of each pixel column and angle summed over the rows that fall in each lattice slice (CC nearest neighbour).",
     ),
     row(
+        "PriorGradient",
+        StorageImage,
+        Size::LatticeIf(Need::Prior),
+        "prior gradient",
+        "A prior's gradient grad R(l) at every lattice point (`model::prior`), unscaled by beta.",
+    ),
+    row(
+        "PriorValues",
+        StorageBuffer,
+        Size::PerSlot {
+            words: 1,
+            per: Per::LatticeGroup,
+        },
+        "prior value partials",
+        "A prior's value R(l): partial sums, one per lattice workgroup, per slot.",
+    ),
+    row(
         "ViewTable",
         StorageBuffer,
         Size::HostData,
@@ -379,7 +398,7 @@ pub const RESOURCES: &[ResourceRow] = &[
 ];
 
 /// Safety-rule counters per statistics slot (`COUNTER_*` in GLSL).
-pub const COUNTERS_PER_SLOT: u32 = 7;
+pub const COUNTERS_PER_SLOT: u32 = 8;
 
 /// Workgroup shape of the passes with one invocation per ray (a, b, k).
 pub const RAY_GROUP: [u32; 3] = [8, 8, 1];

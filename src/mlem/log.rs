@@ -33,6 +33,14 @@ pub struct IterationRecord {
     pub figures: Option<Figures>,
     /// Device seconds of each phase, when the queue has timestamps.
     pub phases: Option<PhaseSeconds>,
+    /// MAP: the prior's value R of the estimate after this iteration,
+    /// where its log-likelihood is known (NaN elsewhere and without a prior).
+    pub prior_value: f64,
+    /// MAP: the objective log-likelihood - beta R (NaN where either is).
+    pub objective: f64,
+    /// MAP, one step late: points whose denominator s + beta grad R was not
+    /// positive in this update, which kept their value.
+    pub prior_guarded: u64,
 }
 
 /// Device seconds of the phases of one iteration; together they are the
@@ -92,7 +100,8 @@ impl IterationRecord {
         "iteration,subset,subsets,seconds,log_likelihood,rmse,psnr_db,region_variance,region_rmse,\
          empty_rays,unexplained_rays,capped_ratios,unseen_lattice_points,negative_updates,zero_points,\
          skipped_rays,\
-         forward_seconds,correction_seconds,gather_seconds,update_seconds,metrics_seconds";
+         forward_seconds,correction_seconds,gather_seconds,update_seconds,metrics_seconds,\
+         prior_value,objective,prior_guarded";
 
     /// One CSV row; figures of merit are empty when there is no truth, the
     /// phases' seconds when the queue has no timestamps.
@@ -103,8 +112,15 @@ impl IterationRecord {
             Some(p) => p.to_array().map(|s| format!("{s:.6}")).join(","),
             None => ",,,,".to_string(),
         };
+        let nan_empty = |v: f64| {
+            if v.is_nan() {
+                String::new()
+            } else {
+                format!("{v:.10e}")
+            }
+        };
         format!(
-            "{},{},{},{:.6},{},{},{},{},{},{},{},{},{},{},{},{},{phases}",
+            "{},{},{},{:.6},{},{},{},{},{},{},{},{},{},{},{},{},{phases},{},{},{}",
             self.iteration,
             self.subset,
             self.subsets,
@@ -124,7 +140,10 @@ impl IterationRecord {
             self.counts.unseen_lattice_points,
             self.counts.negative_updates,
             self.zero_points,
-            self.skipped_rays
+            self.skipped_rays,
+            nan_empty(self.prior_value),
+            nan_empty(self.objective),
+            self.prior_guarded
         )
     }
 }
@@ -147,13 +166,16 @@ mod tests {
             skipped_rays: 0,
             figures: None,
             phases: None,
+            prior_value: f64::NAN,
+            objective: f64::NAN,
+            prior_guarded: 0,
         };
         assert_eq!(r.csv_row().split(',').count(), columns);
         r.phases = Some(PhaseSeconds::from_array([0.1, 0.01, 0.3, 0.02, 0.0]));
         let row = r.csv_row();
         assert_eq!(row.split(',').count(), columns);
         assert!(
-            row.ends_with(",0.100000,0.010000,0.300000,0.020000,0.000000"),
+            row.ends_with(",0.100000,0.010000,0.300000,0.020000,0.000000,,,0"),
             "{row}"
         );
     }

@@ -374,6 +374,7 @@ fn full_scan(
         transmission: Some(t),
         psf: None,
         response: None,
+        prior: None,
     };
     (sampling, mu, terms, n, b, y)
 }

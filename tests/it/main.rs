@@ -25,6 +25,7 @@ mod mlem;
 mod osem;
 mod physics;
 mod plan;
+mod prior;
 mod processes;
 mod psf;
 mod reference_agreement;

@@ -95,6 +95,7 @@ fn against_the_reference(kind: LatticeKind, subsets: u32) {
         transmission: None,
         psf: None,
         response: None,
+        prior: None,
     };
     let policy = CorrectionPolicy::default();
     let ll_scale = to_f64(&y).iter().sum::<f64>();

@@ -99,6 +99,9 @@ pub struct Dispatches {
     /// The forward projections and gathers weigh every point by its
     /// transmission in each view (attenuation, DESIGN section 12).
     pub attenuation: bool,
+    /// MAP reconstruction: the prior's gradient pass runs
+    /// ([`crate::model::prior`]).
+    pub prior: bool,
     /// Angles per dispatch of the transmission pass (its march is up to
     /// a ray's samples long per angle).
     pub angles_per_transmission: u32,
@@ -200,6 +203,7 @@ impl Dispatches {
             ray_factors: false,
             background: false,
             attenuation: false,
+            prior: false,
             angles_per_transmission: limits::angles_per_transmission(sampling, budget),
             psf_steps: 0,
             collimator_planes: 0,
@@ -214,6 +218,7 @@ impl Dispatches {
         match pass {
             Pass::Psf(_, step) => step < self.psf_steps,
             Pass::Transmission => self.attenuation,
+            Pass::PriorGradient => self.prior,
             Pass::Detector(_) => self.collimator_planes > 0,
             _ => true,
         }

@@ -302,6 +302,15 @@ impl Dispatches {
     /// The transmission table of the attenuation map (every angle, in
     /// dispatches of at most `angles_per_transmission` angles); none
     /// without attenuation.
+    /// The prior's gradient and value at the estimate, into `slot`'s
+    /// partial sums; none without a prior.
+    pub fn prior_ops(&self, slot: u32) -> Vec<Op> {
+        if !self.prior {
+            return Vec::new();
+        }
+        vec![self.op(Pass::PriorGradient, slot)]
+    }
+
     pub fn transmission_ops(&self) -> Vec<Op> {
         if !self.attenuation {
             return Vec::new();
@@ -472,6 +481,9 @@ pub fn osem_ops(first: u32, n: u32, d: &Dispatches, recorded: Recorded) -> Vec<O
         // last rectangles still bound the support, and the forward pass's
         // clip to them stays exact. Remaking them costs the update more
         // than its arithmetic on lavapipe (docs/choices.md).
+        // MAP, one step late: the prior's gradient at the estimate this
+        // sub-iteration started from, and its value into slot i.
+        ops.extend(d.prior_ops(i));
         let track_occupancy = (first + i) % s == 0;
         if track_occupancy {
             ops.push(Op::Clear(Resource::SliceOccupancy));
@@ -496,6 +508,7 @@ pub fn osem_ops(first: u32, n: u32, d: &Dispatches, recorded: Recorded) -> Vec<O
         let skip = d.skip_zero_rays && d.subset_sensitivity == SubsetSensitivity::Whole;
         ops.extend(d.forward_ops_skipping(n, &d.all_angles(), skip));
         ops.extend(d.correction_ops(n, &d.all_angles(), skip, n == 0));
+        ops.extend(d.prior_ops(n));
     }
     ops
 }

@@ -59,6 +59,7 @@ fn dispatches() -> Dispatches {
         ray_factors: false,
         background: false,
         attenuation: false,
+        prior: false,
         angles_per_transmission: 1,
         psf_steps: 0,
         collimator_planes: 0,

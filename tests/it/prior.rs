@@ -1,0 +1,228 @@
+//! The device's prior pass against its f64 twin (src/model/prior.rs): the
+//! gradient at every point and the value, quadratic and relative
+//! difference, on CC's 26- and BCC's 14-neighbourhood.
+
+use crate::common::*;
+use vkem::engine::{Engine, EngineOptions};
+use vkem::model::geometry::{ParallelBeam, Sampling};
+use vkem::model::lattice::{Lattice, LatticeKind};
+use vkem::model::prior::{self, Prior, PriorKind};
+
+#[test]
+fn the_device_prior_equals_its_f64_twin_on_both_lattices() {
+    let device = device();
+    let priors = [
+        Prior::new(PriorKind::Quadratic, 1.0).unwrap(),
+        Prior::new(
+            PriorKind::RelativeDifference {
+                gamma: 2.0,
+                epsilon: 1e-3,
+            },
+            1.0,
+        )
+        .unwrap(),
+        Prior::new(
+            PriorKind::RelativeDifference {
+                gamma: 0.0,
+                epsilon: 0.0,
+            },
+            1.0,
+        )
+        .unwrap(),
+    ];
+    for kind in [LatticeKind::Cc, LatticeKind::Bcc] {
+        let lattice = match kind {
+            LatticeKind::Cc => Lattice::centred(kind, [9, 7, 6], 0.2).unwrap(),
+            LatticeKind::Bcc => Lattice::centred(kind, [7, 8, 10], 0.25).unwrap(),
+        };
+        let geometry = ParallelBeam::unit_square(4, 8);
+        let sampling = Sampling::new(geometry, lattice.clone(), 0.1).unwrap();
+        // Values in [0, 2) with a quarter of them 0 (an estimate's
+        // support), where the relative difference's denominator vanishes
+        // between two zeros.
+        let mut x = Rng::new(3).values(lattice.len(), -0.5, 2.0);
+        for v in &mut x {
+            *v = v.max(0.0);
+        }
+        let x64 = to_f64(&x);
+        for p in &priors {
+            let options = EngineOptions {
+                prior: Some(*p),
+                ..Default::default()
+            };
+            let mut engine = Engine::with_options(&device, sampling.clone(), options).unwrap();
+            let (value, gradient) = engine.prior_gradient(&x).unwrap();
+            let cpu_value = prior::value(p, &lattice, &x64);
+            let cpu_gradient = prior::gradient(p, &lattice, &x64);
+            let (rel, largest) = relative_l2(&to_f64(&gradient), &cpu_gradient);
+            let value_error = (value - cpu_value).abs() / cpu_value;
+            eprintln!(
+                "{kind:?} {:?}: gradient relative L2 {rel:.2e} (largest {largest:.2e}), value \
+                 {value:.6e} vs {cpu_value:.6e}",
+                p.kind
+            );
+            assert!(cpu_value > 0.0);
+            assert!(rel <= 1e-6, "{kind:?} {:?}: gradient {rel:.3e}", p.kind);
+            assert!(
+                value_error <= 1e-6,
+                "{kind:?} {:?}: value {value_error:.3e}",
+                p.kind
+            );
+            assert!(gradient.iter().all(|g| g.is_finite()));
+        }
+    }
+    assert_clean(&device);
+}
+
+#[test]
+fn an_engine_without_a_prior_says_so() {
+    let device = device();
+    let sampling = awkward_sampling(LatticeKind::Cc);
+    let n = sampling.lattice.len();
+    let mut engine = Engine::new(&device, sampling).unwrap();
+    let e = format!("{:#}", engine.prior_gradient(&vec![1.0; n]).unwrap_err());
+    assert!(e.contains("without a prior"), "{e}");
+    assert_clean(&device);
+}
+
+/// A scan of one ellipsoid at 1000 counts per unit (so that the engine's
+/// data scale is not 1) on `kind`, and its sampling.
+fn scan(kind: LatticeKind) -> (Sampling, Vec<f64>) {
+    use vkem::model::phantom::{Ellipsoid, Phantom};
+    let geometry = ParallelBeam::unit_square(10, 10);
+    let spacing = kind.comparable_spacing(0.2, false);
+    let lattice = Lattice::for_box(kind, 2.0, 2.0, spacing).unwrap();
+    let sampling =
+        Sampling::with_kernel(geometry, lattice, 0.1, vkem::model::kernel::Kernel::Nearest)
+            .unwrap();
+    let y = Phantom::single(Ellipsoid {
+        semi_axes: [0.6, 0.45, 0.5],
+        centre: [0.1, 0.0, 0.05],
+        phi_degrees: 20.0,
+        density: 1.0,
+    })
+    .project(&sampling.geometry)
+    .iter()
+    .map(|v| 1000.0 * v)
+    .collect();
+    (sampling, y)
+}
+
+fn reconstruct(
+    device: &std::sync::Arc<vkem::vk::Device>,
+    sampling: &Sampling,
+    y: &[f64],
+    subsets: u32,
+    prior: Option<Prior>,
+    iterations: u32,
+) -> vkem::engine::MlemResult {
+    let options = EngineOptions {
+        subsets,
+        prior,
+        ..Default::default()
+    };
+    let mut engine = Engine::with_options(device, sampling.clone(), options).unwrap();
+    let settings = vkem::engine::MlemSettings {
+        iterations,
+        iterations_per_submit: 2,
+        ..Default::default()
+    };
+    let y32: Vec<f32> = y.iter().map(|&v| v as f32).collect();
+    engine.reconstruct(&y32, &settings, |_, _| {}).unwrap()
+}
+
+#[test]
+fn beta_zero_is_mlem_and_osem_to_the_bit() {
+    let device = device();
+    for kind in [LatticeKind::Cc, LatticeKind::Bcc] {
+        let (sampling, y) = scan(kind);
+        for subsets in [1, 5] {
+            let plain = reconstruct(&device, &sampling, &y, subsets, None, 4);
+            for kind_of in [
+                PriorKind::Quadratic,
+                PriorKind::RelativeDifference {
+                    gamma: 2.0,
+                    epsilon: 1e-3,
+                },
+            ] {
+                let zero = Prior::new(kind_of, 0.0).unwrap();
+                let map = reconstruct(&device, &sampling, &y, subsets, Some(zero), 4);
+                assert_eq!(
+                    map.volume, plain.volume,
+                    "{kind:?}, {subsets} subsets, {kind_of:?}"
+                );
+                // The objective is the log-likelihood (beta R = 0).
+                for (a, b) in map.records.iter().zip(&plain.records) {
+                    assert!(a.log_likelihood.is_nan() == b.log_likelihood.is_nan());
+                    if !a.log_likelihood.is_nan() {
+                        assert_eq!(a.objective, a.log_likelihood);
+                        assert!(a.prior_value > 0.0);
+                    }
+                }
+            }
+        }
+    }
+    assert_clean(&device);
+}
+
+#[test]
+fn one_step_late_map_follows_the_reference_and_logs_its_objective() {
+    let device = device();
+    for kind in [LatticeKind::Cc, LatticeKind::Bcc] {
+        let (sampling, y) = scan(kind);
+        let priors = [
+            Prior::new(PriorKind::Quadratic, 2e-5).unwrap(),
+            Prior::new(
+                PriorKind::RelativeDifference {
+                    gamma: 2.0,
+                    epsilon: 1.0,
+                },
+                0.05,
+            )
+            .unwrap(),
+        ];
+        for prior in priors {
+            for subsets in [1, 5] {
+                let gpu = reconstruct(&device, &sampling, &y, subsets, Some(prior), 4);
+                let terms = vkem::reference::DataTerms {
+                    prior: Some(prior),
+                    ..Default::default()
+                };
+                let cpu = vkem::reference::osem_with(
+                    &sampling,
+                    &y,
+                    &terms,
+                    1.0,
+                    4,
+                    subsets,
+                    &Default::default(),
+                );
+                let plain =
+                    vkem::reference::osem(&sampling, &y, 1.0, 4, subsets, &Default::default());
+                let (rel, _) = relative_l2(&to_f64(&gpu.volume), &cpu.volume);
+                let (moved, _) = relative_l2(&cpu.volume, &plain.volume);
+                let last = gpu.records.last().unwrap();
+                let r = prior::value(&prior, &sampling.lattice, &to_f64(&gpu.volume));
+                eprintln!(
+                    "{kind:?} {:?}, {subsets} subsets: GPU vs CPU {rel:.2e}, the prior moved the \
+                     estimate by {moved:.3}; R {:.6e} (CPU of the GPU's volume {r:.6e}), \
+                     objective {:.6e}, guarded {}",
+                    prior.kind, last.prior_value, last.objective, last.prior_guarded
+                );
+                assert!(moved > 1e-3, "the prior did nothing: {moved:.3e}");
+                assert!(
+                    rel <= 1e-4,
+                    "{kind:?} {:?}, {subsets}: {rel:.3e}",
+                    prior.kind
+                );
+                assert!((last.prior_value - r).abs() <= 1e-4 * r);
+                let expect = last.log_likelihood - prior.beta * last.prior_value;
+                assert!((last.objective - expect).abs() <= 1e-9 * expect.abs());
+                // The penalty smooths: its value falls below MLEM's.
+                let rough = prior::value(&prior, &sampling.lattice, &plain.volume);
+                assert!(r < rough, "R {r} against the unpenalised {rough}");
+            }
+        }
+    }
+    assert_clean(&device);
+}
