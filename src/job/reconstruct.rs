@@ -332,6 +332,42 @@ pub(crate) fn read_psf(
     Ok(Some(psf))
 }
 
+/// The prior of MAP reconstruction (`--prior`, `--beta`, `--rdp-gamma`,
+/// `--rdp-epsilon`), if given, checked.
+pub(crate) fn read_prior(
+    args: &Request,
+    say: &dyn Fn(String),
+) -> Result<Option<crate::model::prior::Prior>> {
+    use crate::model::prior::{Prior, PriorKind};
+    let (Some(name), Some(beta)) = (args.prior.as_deref(), args.beta) else {
+        ensure!(
+            args.prior.is_none() && args.beta.is_none(),
+            "--prior and --beta go together"
+        );
+        return Ok(None);
+    };
+    let kind = match name {
+        "quadratic" => PriorKind::Quadratic,
+        "rdp" => PriorKind::RelativeDifference {
+            gamma: args.rdp_gamma,
+            epsilon: args.rdp_epsilon,
+        },
+        other => bail!("--prior {other}: expected quadratic or rdp"),
+    };
+    let prior = Prior::new(kind, beta).map_err(|e| anyhow::anyhow!("--prior {name}: {e:#}"))?;
+    say(format!(
+        "--prior {name} --beta {beta}: MAP by one-step-late{} on the lattice's natural \
+         neighbourhood, weights by inverse distance",
+        match kind {
+            PriorKind::RelativeDifference { gamma, epsilon } => {
+                format!(" (gamma {gamma}, epsilon {epsilon})")
+            }
+            PriorKind::Quadratic => String::new(),
+        }
+    ));
+    Ok(Some(prior))
+}
+
 /// The attenuation map (`--attenuation`), if given: a volume on a CC grid
 /// of its own, finite and non-negative, resampled onto `lattice`
 /// ([`crate::model::attenuation::resample_onto`]), or a folder of a CT
@@ -1176,6 +1212,7 @@ impl Reconstructor {
             &say,
         )?;
         let psf = read_psf(args.psf, &lattice, &say)?;
+        let prior = read_prior(args, &say)?;
         let collimator = read_collimator(
             args.collimator.as_deref(),
             args.radius,
@@ -1185,6 +1222,7 @@ impl Reconstructor {
         )?;
         let options = EngineOptions {
             psf,
+            prior,
             collimator: collimator.as_ref().map(|c| c.0),
             ray_factors: factors.is_some(),
             background: background.is_some(),
@@ -1469,6 +1507,15 @@ impl Reconstructor {
             "factors": path_of(&args.factors),
             "attenuation": path_of(&args.attenuation),
             "psf_fwhm": args.psf,
+            "prior": prior.map(|p| match p.kind {
+                crate::model::prior::PriorKind::Quadratic => serde_json::json!({
+                    "kind": "quadratic", "beta": p.beta, "algorithm": "osl",
+                }),
+                crate::model::prior::PriorKind::RelativeDifference { gamma, epsilon } => serde_json::json!({
+                    "kind": "rdp", "beta": p.beta, "gamma": gamma, "epsilon": epsilon,
+                    "algorithm": "osl",
+                }),
+            }),
             "collimator": collimator.as_ref().map(|(o, radii)| serde_json::json!({
                 "sigma0": o.collimator.sigma0,
                 "slope": o.collimator.slope,

@@ -89,6 +89,23 @@ pub struct Request {
     /// BCC. Not with a prefiltered kernel.
     #[arg(long, value_name = "FWHM")]
     pub psf: Option<f64>,
+    /// MAP reconstruction with a prior, by one-step-late (OSL) over MLEM or
+    /// OSEM: `quadratic` or `rdp` (the relative difference prior), on CC's
+    /// 26- and BCC's 14-neighbourhood, weights by inverse distance; the
+    /// iteration log adds the prior's value and the objective.
+    #[arg(long, value_parser = ["quadratic", "rdp"], requires = "beta")]
+    pub prior: Option<String>,
+    /// The prior's strength beta: the objective is log-likelihood - beta R
+    /// (0 is MLEM or OSEM to the bit).
+    #[arg(long, requires = "prior")]
+    pub beta: Option<f64>,
+    /// The relative difference prior's gamma (edge preservation).
+    #[arg(long, default_value_t = 2.0)]
+    pub rdp_gamma: f64,
+    /// The relative difference prior's epsilon, in the data's units of
+    /// activity (smoothness near 0).
+    #[arg(long, default_value_t = 0.0)]
+    pub rdp_epsilon: f64,
     /// Collimator-detector response of parallel-hole SPECT inside the pair:
     /// a point at distance d from the detector face is seen as a Gaussian
     /// of standard deviation sqrt(SIGMA0^2 + (SLOPE d)^2) (world units) on

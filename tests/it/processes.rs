@@ -657,3 +657,91 @@ fn tilted_and_shifted_views_reconstruct_from_the_command_line() {
     );
     assert!(n > 1000 && mean < 0.1, "{mean} over {n}");
 }
+
+/// `reconstruct --prior rdp --beta B` from the command line: the log adds
+/// the prior's value and the objective, the sidecar records the prior, the
+/// estimate is smoother than without it, and bad parameters are named.
+#[test]
+fn map_with_a_prior_runs_from_the_command_line() {
+    let dir = scratch("map-prior");
+    let scan = dir.join("scan");
+    let out = vkem()
+        .args(["simulate", "-o"])
+        .arg(&scan)
+        .args([
+            "--detector",
+            "24,24",
+            "--angles",
+            "24",
+            "--psnr",
+            "25",
+            "--seed",
+            "4",
+        ])
+        .output()
+        .unwrap();
+    check("simulate", &out);
+    let run = |name: &str, extra: &[&str]| {
+        let out = vkem()
+            .arg("reconstruct")
+            .arg(&scan)
+            .arg("-o")
+            .arg(dir.join(name))
+            .args(["--iterations", "6", "--subsets", "4", "--validate"])
+            .args(extra)
+            .output()
+            .unwrap();
+        (out, dir.join(name))
+    };
+    let roughness = |p: &std::path::Path| {
+        let (lattice, v) = vkem::io::read_volume(&p.with_extension("raw")).unwrap();
+        let nx = lattice.dims[0] as usize;
+        v.chunks(nx)
+            .map(|row| {
+                row.windows(2)
+                    .map(|w| f64::from(w[1] - w[0]).powi(2))
+                    .sum::<f64>()
+            })
+            .sum::<f64>()
+    };
+    let (out, plain) = run("plain", &[]);
+    check("plain", &out);
+    let (out, map) = run(
+        "map",
+        &["--prior", "rdp", "--beta", "0.02", "--rdp-epsilon", "0.01"],
+    );
+    check("map", &out);
+    let log = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        log.contains("--prior rdp --beta 0.02: MAP by one-step-late"),
+        "{log}"
+    );
+    let csv = std::fs::read_to_string(map.with_extension("log.csv")).unwrap();
+    let header: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
+    let column = |name: &str| header.iter().position(|h| *h == name).unwrap();
+    let last: Vec<&str> = csv.lines().last().unwrap().split(',').collect();
+    let objective: f64 = last[column("objective")].parse().unwrap();
+    let prior: f64 = last[column("prior_value")].parse().unwrap();
+    let ll: f64 = last[column("log_likelihood")].parse().unwrap();
+    assert!(prior > 0.0 && (objective - (ll - 0.02 * prior)).abs() <= 1e-6 * ll.abs());
+    let sidecar = std::fs::read_to_string(map.with_extension("json")).unwrap();
+    assert!(
+        sidecar.contains("\"rdp\"") && sidecar.contains("\"algorithm\": \"osl\""),
+        "{sidecar}"
+    );
+    let (smooth, noisy) = (roughness(&map), roughness(&plain));
+    eprintln!("roughness: MAP {smooth:.4e}, OSEM {noisy:.4e}");
+    assert!(smooth < 0.8 * noisy, "MAP {smooth} against OSEM {noisy}");
+    let refused = |extra: &[&str], says: &str| {
+        let (out, _) = run("bad", extra);
+        assert!(!out.status.success());
+        let text = String::from_utf8_lossy(&out.stderr);
+        assert!(text.contains(says), "{text}");
+    };
+    refused(&["--beta", "1"], "--prior");
+    refused(&["--prior", "rdp", "--beta=-1"], "beta = -1");
+    refused(
+        &["--prior", "quadratic", "--beta", "1", "--slabs", "2"],
+        "a prior",
+    );
+}
