@@ -59,13 +59,20 @@ void main() {
             float l0 = imageLoad(volume, t).x;
             // One step late: s + beta grad R(l0) (s + 0 is s to the bit at
             // beta = 0); where that is not positive the point keeps l0.
-            float den = s;
-            if (PRIOR != 0u) den = s + PRIOR_BETA * imageLoad(prior_gradient, t).x;
-            if (den > 0.0) {
-                l = l0 == 0.0 ? 0.0 : l0 * imageLoad(backprojection, t).x / den;
+            float penalty = PRIOR != 0u ? PRIOR_BETA * imageLoad(prior_gradient, t).x : 0.0;
+            if (BSREM) {
+                // BSREM: l + alpha (l / s) grad(L - beta R), with grad L =
+                // b - s; its clamp at 0 follows.
+                float b = imageLoad(backprojection, t).x;
+                l = l0 == 0.0 ? 0.0 : l0 + pc.relaxation * (l0 / s) * ((b - s) - penalty);
             } else {
-                l = l0;
-                state |= POINT_GUARDED;
+                float den = s + penalty;
+                if (den > 0.0) {
+                    l = l0 == 0.0 ? 0.0 : l0 * imageLoad(backprojection, t).x / den;
+                } else {
+                    l = l0;
+                    state |= POINT_GUARDED;
+                }
             }
             if (l < 0.0) {
                 l = 0.0;

@@ -121,7 +121,8 @@ pub struct MlemTrace {
 ///
 /// With `penalty` (MAP, one step late: beta / S times the prior's gradient
 /// at `l`) the denominator is `s + penalty`, and a point where that is
-/// not positive keeps its value.
+/// not positive keeps its value. With `relaxation` it is BSREM's step
+/// `l + alpha (l / s) (b - s - penalty)` instead, clamped at 0.
 fn update(
     l: &mut [f64],
     b: &[f64],
@@ -129,14 +130,20 @@ fn update(
     keep_unseen: bool,
     counts: &mut SafetyCounts,
     penalty: Option<&[f64]>,
+    relaxation: Option<f64>,
 ) {
     for (j, ((lj, bj), sj)) in l.iter_mut().zip(b).zip(s).enumerate() {
         if *sj > 0.0 {
-            let den = sj + penalty.map_or(0.0, |p| p[j]);
-            if den <= 0.0 {
-                continue;
+            let p = penalty.map_or(0.0, |p| p[j]);
+            if let Some(alpha) = relaxation {
+                *lj += alpha * (*lj / sj) * ((bj - sj) - p);
+            } else {
+                let den = sj + p;
+                if den <= 0.0 {
+                    continue;
+                }
+                *lj = *lj * bj / den;
             }
-            *lj = *lj * bj / den;
             if *lj < 0.0 {
                 *lj = 0.0;
                 counts.negative_updates += 1;
@@ -172,7 +179,7 @@ pub fn mlem(
             .map(|(&y, &p)| policy.correction(y, p, &mut counts))
             .collect();
         let b = back(sampling, &c);
-        update(&mut l, &b, &sens, false, &mut counts, None);
+        update(&mut l, &b, &sens, false, &mut counts, None, None);
     }
     ll.push(log_likelihood(measured, &forward(sampling, &l), policy));
     MlemTrace {
@@ -198,6 +205,8 @@ pub struct DataTerms {
     /// MAP by one-step-late: the prior, whose gradient at the estimate a
     /// sub-iteration starts from joins its sensitivity (`glsl/update.comp`).
     pub prior: Option<crate::model::prior::Prior>,
+    /// BSREM's relaxed additive update (with or without the prior).
+    pub bsrem: Option<crate::model::prior::Relaxation>,
 }
 
 impl DataTerms {
@@ -305,7 +314,8 @@ pub fn osem_with(
     let ll_of = |l: &[f64]| terms.log_likelihood(measured, &forward(l, &all), policy);
     let mut ll = vec![ll_of(&l)];
     let (nu, nv) = (sampling.geometry.nu as usize, sampling.geometry.nv as usize);
-    for _ in 0..iterations {
+    for iteration in 0..iterations {
+        let relaxation = terms.bsrem.map(|r| r.at(iteration));
         for (q, angles) in order.iter().enumerate() {
             let p = forward(&l, angles);
             let mut c = vec![0.0; measured.len()];
@@ -331,6 +341,7 @@ pub fn osem_with(
                 keep_unseen,
                 &mut counts,
                 penalty.as_deref(),
+                relaxation,
             );
         }
         ll.push(ll_of(&l));

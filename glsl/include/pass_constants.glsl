@@ -65,6 +65,8 @@ layout(push_constant) uniform PassConstants {
     // Update: 1 when it marks each slice's rectangle of non-zero points
     // (the recording cleared them first), 0 when it keeps the last ones.
     uint track_occupancy;
+    // Update of BSREM: this sub-iteration's relaxation alpha_k.
+    float relaxation;
 } pc;
 
 // The scene's terms, fixed per engine when its pipelines are built
@@ -93,5 +95,8 @@ layout(constant_id = 15) const float PRIOR_EPSILON = 0.0;
 // The update's weight of the prior's gradient: beta over the subsets per
 // iteration (each sub-iteration's sensitivity is about 1/S of the whole).
 layout(constant_id = 16) const float PRIOR_BETA = 0.0;
+// The update is BSREM's relaxed additive step (glsl/update.comp) instead of
+// the multiplicative one.
+layout(constant_id = 17) const bool BSREM = false;
 
 #endif

@@ -149,6 +149,9 @@ pub struct EngineOptions {
     /// A prior for MAP reconstruction ([`crate::model::prior`]): the
     /// engine holds its gradient pass ([`Engine::prior_gradient`]).
     pub prior: Option<crate::model::prior::Prior>,
+    /// BSREM's relaxed additive update with this relaxation instead of
+    /// the multiplicative one (one step late with a prior); clamped at 0.
+    pub bsrem: Option<crate::model::prior::Relaxation>,
 }
 
 impl Default for EngineOptions {
@@ -172,6 +175,7 @@ impl Default for EngineOptions {
             collimator: None,
             max_device_bytes: None,
             prior: None,
+            bsrem: None,
         }
     }
 }
@@ -374,6 +378,7 @@ impl Prepared {
         dispatches.background = options.background;
         dispatches.attenuation = options.attenuation;
         dispatches.prior = options.prior.is_some();
+        dispatches.relaxation = options.bsrem;
 
         let plan_of = |d: &Dispatches| {
             let problem = Prepared::problem_of(
@@ -661,6 +666,7 @@ impl Engine {
             prior_beta: options
                 .prior
                 .map_or(0.0, |p| (p.beta / f64::from(options.subsets.max(1))) as f32),
+            bsrem: options.bsrem.is_some(),
         };
         let pipelines = Pipelines::new(device, &resources.layout, pair, scene, |pass| {
             dispatches.dispatches(pass)

@@ -104,11 +104,13 @@ pub(crate) struct EngineConstants {
     pub prior_epsilon: f32,
     /// The update's weight of the gradient, beta / subsets (constant_id 16).
     pub prior_beta: f32,
+    /// The update is BSREM's (constant_id 17).
+    pub bsrem: bool,
 }
 
 impl EngineConstants {
     /// The specialisation entries: (constant_id, VkBool32).
-    fn entries(self) -> [(u32, [u8; 4]); 9] {
+    fn entries(self) -> [(u32, [u8; 4]); 10] {
         let flag = |on: bool| u32::from(on).to_le_bytes();
         [
             (8, flag(self.attenuation)),
@@ -120,6 +122,7 @@ impl EngineConstants {
             (14, self.prior_gamma.to_le_bytes()),
             (15, self.prior_epsilon.to_le_bytes()),
             (16, self.prior_beta.to_le_bytes()),
+            (17, flag(self.bsrem)),
         ]
     }
 }

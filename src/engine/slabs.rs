@@ -114,6 +114,8 @@ pub fn unsplittable(sampling: &Sampling, options: &EngineOptions) -> Option<&'st
         Some("the collimator response (its halo is not built yet)")
     } else if options.prior.is_some() {
         Some("a prior (its neighbourhoods cross the slabs' edges; no halo is built)")
+    } else if options.bsrem.is_some() {
+        Some("BSREM (the slabs' updates are the multiplicative one)")
     } else if sampling.views.is_some() {
         Some("a per-view geometry (its rays may cross the slabs' rows and slices)")
     } else if sampling.kernel.prefiltered() {

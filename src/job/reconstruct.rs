@@ -1213,6 +1213,19 @@ impl Reconstructor {
         )?;
         let psf = read_psf(args.psf, &lattice, &say)?;
         let prior = read_prior(args, &say)?;
+        let bsrem = match args.algorithm.as_str() {
+            "bsrem" => {
+                let r =
+                    crate::model::prior::Relaxation::new(args.relaxation, args.relaxation_decay)
+                        .map_err(|e| anyhow::anyhow!("--algorithm bsrem: {e:#}"))?;
+                say(format!(
+                    "--algorithm bsrem: relaxed steps alpha_k = {} / (1 + {} k), clamped at 0",
+                    r.initial, r.decay
+                ));
+                Some(r)
+            }
+            _ => None,
+        };
         let collimator = read_collimator(
             args.collimator.as_deref(),
             args.radius,
@@ -1223,6 +1236,7 @@ impl Reconstructor {
         let options = EngineOptions {
             psf,
             prior,
+            bsrem,
             collimator: collimator.as_ref().map(|c| c.0),
             ray_factors: factors.is_some(),
             background: background.is_some(),
@@ -1509,13 +1523,19 @@ impl Reconstructor {
             "psf_fwhm": args.psf,
             "prior": prior.map(|p| match p.kind {
                 crate::model::prior::PriorKind::Quadratic => serde_json::json!({
-                    "kind": "quadratic", "beta": p.beta, "algorithm": "osl",
+                    "kind": "quadratic", "beta": p.beta,
                 }),
                 crate::model::prior::PriorKind::RelativeDifference { gamma, epsilon } => serde_json::json!({
                     "kind": "rdp", "beta": p.beta, "gamma": gamma, "epsilon": epsilon,
-                    "algorithm": "osl",
                 }),
             }),
+            "algorithm": match bsrem {
+                Some(r) => serde_json::json!({
+                    "name": "bsrem", "relaxation": r.initial, "relaxation_decay": r.decay,
+                }),
+                None if prior.is_some() => serde_json::json!({"name": "osl"}),
+                None => serde_json::json!({"name": "em"}),
+            },
             "collimator": collimator.as_ref().map(|(o, radii)| serde_json::json!({
                 "sigma0": o.collimator.sigma0,
                 "slope": o.collimator.slope,

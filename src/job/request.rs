@@ -106,6 +106,18 @@ pub struct Request {
     /// activity (smoothness near 0).
     #[arg(long, default_value_t = 0.0)]
     pub rdp_epsilon: f64,
+    /// The update: `em` (multiplicative; one-step-late with a prior) or
+    /// `bsrem` (relaxed additive steps l + alpha_k (l / s) grad(L - beta
+    /// R), clamped at 0; alpha_k = RELAXATION / (1 + DECAY k) at full
+    /// iteration k), which converges where one-step-late may not.
+    #[arg(long, default_value = "em", value_parser = ["em", "bsrem"])]
+    pub algorithm: String,
+    /// BSREM's first relaxation alpha_0, in (0, 1].
+    #[arg(long, default_value_t = 1.0)]
+    pub relaxation: f64,
+    /// BSREM's relaxation decay: alpha_k = alpha_0 / (1 + DECAY k).
+    #[arg(long, default_value_t = 0.1)]
+    pub relaxation_decay: f64,
     /// Collimator-detector response of parallel-hole SPECT inside the pair:
     /// a point at distance d from the detector face is seen as a Gaussian
     /// of standard deviation sqrt(SIGMA0^2 + (SLOPE d)^2) (world units) on

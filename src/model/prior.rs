@@ -87,6 +87,35 @@ impl Prior {
     }
 }
 
+/// BSREM's relaxation (De Pierro and Yamagishi 2001; Ahn and Fessler 2003):
+/// full iteration k (from 0) steps by `initial / (1 + decay k)`, a
+/// sequence that goes to 0 and whose sum diverges, as convergence asks.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Relaxation {
+    pub initial: f64,
+    pub decay: f64,
+}
+
+impl Relaxation {
+    /// Checks the parameters; the message names the one out of range.
+    pub fn new(initial: f64, decay: f64) -> Result<Relaxation> {
+        ensure!(
+            initial.is_finite() && initial > 0.0 && initial <= 1.0,
+            "relaxation = {initial}: must be in (0, 1]"
+        );
+        ensure!(
+            decay.is_finite() && decay >= 0.0,
+            "relaxation decay = {decay}: must be finite and non-negative"
+        );
+        Ok(Relaxation { initial, decay })
+    }
+
+    /// The step of full iteration `k` (0-based).
+    pub fn at(&self, k: u32) -> f64 {
+        self.initial / (1.0 + self.decay * f64::from(k))
+    }
+}
+
 /// The neighbours of stored texel `t` on `lattice` that are stored: their
 /// texel indices and weights `d_min / d`.
 pub fn neighbours(lattice: &Lattice, t: [u32; 3]) -> Vec<(usize, f64)> {

@@ -375,6 +375,7 @@ fn full_scan(
         psf: None,
         response: None,
         prior: None,
+        bsrem: None,
     };
     (sampling, mu, terms, n, b, y)
 }

@@ -96,6 +96,7 @@ fn against_the_reference(kind: LatticeKind, subsets: u32) {
         psf: None,
         response: None,
         prior: None,
+        bsrem: None,
     };
     let policy = CorrectionPolicy::default();
     let ll_scale = to_f64(&y).iter().sum::<f64>();

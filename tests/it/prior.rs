@@ -6,7 +6,7 @@ use crate::common::*;
 use vkem::engine::{Engine, EngineOptions};
 use vkem::model::geometry::{ParallelBeam, Sampling};
 use vkem::model::lattice::{Lattice, LatticeKind};
-use vkem::model::prior::{self, Prior, PriorKind};
+use vkem::model::prior::{self, Prior, PriorKind, Relaxation};
 
 #[test]
 fn the_device_prior_equals_its_f64_twin_on_both_lattices() {
@@ -116,9 +116,22 @@ fn reconstruct(
     prior: Option<Prior>,
     iterations: u32,
 ) -> vkem::engine::MlemResult {
+    reconstruct_with(device, sampling, y, subsets, prior, None, iterations)
+}
+
+fn reconstruct_with(
+    device: &std::sync::Arc<vkem::vk::Device>,
+    sampling: &Sampling,
+    y: &[f64],
+    subsets: u32,
+    prior: Option<Prior>,
+    bsrem: Option<Relaxation>,
+    iterations: u32,
+) -> vkem::engine::MlemResult {
     let options = EngineOptions {
         subsets,
         prior,
+        bsrem,
         ..Default::default()
     };
     let mut engine = Engine::with_options(device, sampling.clone(), options).unwrap();
@@ -224,5 +237,71 @@ fn one_step_late_map_follows_the_reference_and_logs_its_objective() {
             }
         }
     }
+    assert_clean(&device);
+}
+
+#[test]
+fn bsrem_follows_the_reference_raises_its_objective_and_reaches_one_fixed_point() {
+    let device = device();
+    let (sampling, y) = scan(LatticeKind::Bcc);
+    let prior = Prior::new(
+        PriorKind::RelativeDifference {
+            gamma: 2.0,
+            epsilon: 1.0,
+        },
+        0.05,
+    )
+    .unwrap();
+    let relaxation = Relaxation::new(0.8, 0.3).unwrap();
+    for subsets in [1, 5] {
+        let gpu = reconstruct_with(
+            &device,
+            &sampling,
+            &y,
+            subsets,
+            Some(prior),
+            Some(relaxation),
+            4,
+        );
+        let terms = vkem::reference::DataTerms {
+            prior: Some(prior),
+            bsrem: Some(relaxation),
+            ..Default::default()
+        };
+        let cpu =
+            vkem::reference::osem_with(&sampling, &y, &terms, 1.0, 4, subsets, &Default::default());
+        let (rel, _) = relative_l2(&to_f64(&gpu.volume), &cpu.volume);
+        eprintln!("BSREM, {subsets} subsets: GPU vs CPU {rel:.2e}");
+        assert!(rel <= 1e-4, "{subsets} subsets: {rel:.3e}");
+    }
+    // MLEM-BSREM: the objective rises from iterate to iterate.
+    let run = reconstruct_with(&device, &sampling, &y, 1, Some(prior), Some(relaxation), 12);
+    let objectives: Vec<f64> = run.records.iter().map(|r| r.objective).collect();
+    eprintln!("BSREM objectives: {objectives:?}");
+    for w in objectives.windows(2) {
+        assert!(w[1] >= w[0] - 1e-7 * w[0].abs(), "{objectives:?}");
+    }
+    // One fixed point whatever the subsets: 1 and 8 subsets, run long
+    // with a decreasing relaxation, end at the same objective (to 1% of
+    // its rise from the first iterate) and near the same volume (far
+    // nearer each other than to the unpenalised estimate).
+    let quadratic = Prior::new(PriorKind::Quadratic, 2e-4).unwrap();
+    let slow = Relaxation::new(0.3, 0.02).unwrap();
+    let one = reconstruct_with(&device, &sampling, &y, 1, Some(quadratic), Some(slow), 300);
+    let eight = reconstruct_with(&device, &sampling, &y, 8, Some(quadratic), Some(slow), 300);
+    let plain = reconstruct(&device, &sampling, &y, 1, None, 300);
+    let (gap, _) = relative_l2(&to_f64(&eight.volume), &to_f64(&one.volume));
+    let (map_vs_ml, _) = relative_l2(&to_f64(&one.volume), &to_f64(&plain.volume));
+    let objective = |r: &vkem::engine::MlemResult| r.records.last().unwrap().objective;
+    let rise = objective(&one) - one.records[0].objective;
+    let apart = (objective(&one) - objective(&eight)).abs();
+    eprintln!(
+        "BSREM 1 against 8 subsets: volumes {gap:.2e} apart (MAP against ML {map_vs_ml:.3}); \
+         objectives {:.8e} and {:.8e}, {apart:.3e} apart of a rise of {rise:.3e}",
+        objective(&one),
+        objective(&eight)
+    );
+    assert!(apart < 0.01 * rise, "{apart:.3e} of {rise:.3e}");
+    assert!(gap < 0.2 * map_vs_ml, "{gap:.3e} against {map_vs_ml:.3e}");
     assert_clean(&device);
 }

@@ -726,7 +726,7 @@ fn map_with_a_prior_runs_from_the_command_line() {
     assert!(prior > 0.0 && (objective - (ll - 0.02 * prior)).abs() <= 1e-6 * ll.abs());
     let sidecar = std::fs::read_to_string(map.with_extension("json")).unwrap();
     assert!(
-        sidecar.contains("\"rdp\"") && sidecar.contains("\"algorithm\": \"osl\""),
+        sidecar.contains("\"rdp\"") && sidecar.contains("\"name\": \"osl\""),
         "{sidecar}"
     );
     let (smooth, noisy) = (roughness(&map), roughness(&plain));
@@ -738,7 +738,44 @@ fn map_with_a_prior_runs_from_the_command_line() {
         let text = String::from_utf8_lossy(&out.stderr);
         assert!(text.contains(says), "{text}");
     };
+    // BSREM from the command line: its objective rises at every full
+    // iteration (the log's rows that have it).
+    let (out, bsrem) = run(
+        "bsrem",
+        &[
+            "--prior",
+            "rdp",
+            "--beta",
+            "0.02",
+            "--rdp-epsilon",
+            "0.01",
+            "--algorithm",
+            "bsrem",
+            "--relaxation",
+            "0.5",
+        ],
+    );
+    check("bsrem", &out);
+    assert!(String::from_utf8_lossy(&out.stdout).contains("--algorithm bsrem: relaxed steps"));
+    let csv = std::fs::read_to_string(bsrem.with_extension("log.csv")).unwrap();
+    let objectives: Vec<f64> = csv
+        .lines()
+        .skip(1)
+        .filter_map(|l| {
+            l.split(',')
+                .nth(column("objective"))
+                .and_then(|v| v.parse().ok())
+        })
+        .collect();
+    assert!(!objectives.is_empty(), "{csv}");
+    for w in objectives.windows(2) {
+        assert!(w[1] >= w[0] - 1e-7 * w[0].abs(), "{objectives:?}");
+    }
     refused(&["--beta", "1"], "--prior");
+    refused(
+        &["--algorithm", "bsrem", "--relaxation", "1.5"],
+        "relaxation = 1.5",
+    );
     refused(&["--prior", "rdp", "--beta=-1"], "beta = -1");
     refused(
         &["--prior", "quadratic", "--beta", "1", "--slabs", "2"],

@@ -43,7 +43,7 @@ pub enum GatherForm {
 }
 
 /// The sizes, forms and options of the passes for one problem.
-#[derive(Clone, Debug, PartialEq, Eq)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct Dispatches {
     /// Detector columns, rows and angles.
     pub rays: [u32; 3],
@@ -102,6 +102,8 @@ pub struct Dispatches {
     /// MAP reconstruction: the prior's gradient pass runs
     /// ([`crate::model::prior`]).
     pub prior: bool,
+    /// BSREM: the update's relaxation, per full iteration.
+    pub relaxation: Option<crate::model::prior::Relaxation>,
     /// Angles per dispatch of the transmission pass (its march is up to
     /// a ray's samples long per angle).
     pub angles_per_transmission: u32,
@@ -204,6 +206,7 @@ impl Dispatches {
             background: false,
             attenuation: false,
             prior: false,
+            relaxation: None,
             angles_per_transmission: limits::angles_per_transmission(sampling, budget),
             psf_steps: 0,
             collimator_planes: 0,
@@ -353,6 +356,7 @@ impl Dispatches {
             angle_end: self.angles,
             data_scale: 1.0,
             log_data_scale: 0.0,
+            relaxation: 0.0,
             accumulate: 0,
             keep_unseen: 0,
             skip_zero: 0,

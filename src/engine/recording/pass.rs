@@ -112,4 +112,6 @@ pub struct PassConstants {
     /// before it), or keep the last ones, which still bound them: a point
     /// at 0 stays 0, so the support only shrinks.
     pub track_occupancy: u32,
+    /// Update of BSREM: this sub-iteration's relaxation.
+    pub relaxation: f32,
 }

@@ -495,6 +495,8 @@ pub fn osem_ops(first: u32, n: u32, d: &Dispatches, recorded: Recorded) -> Vec<O
             // correction of the next slot (the pipeline is specialised for
             // it: EngineConstants::update_projection_total).
             c.skip_zero_rays = u32::from(d.update_projection_total());
+            // BSREM's step of this full iteration.
+            c.relaxation = d.relaxation.map_or(0.0, |r| r.at((first + i) / s) as f32);
         }));
         stamp(&mut ops, Phase::Update, i);
         if metrics {

@@ -60,6 +60,7 @@ fn dispatches() -> Dispatches {
         background: false,
         attenuation: false,
         prior: false,
+        relaxation: None,
         angles_per_transmission: 1,
         psf_steps: 0,
         collimator_planes: 0,
