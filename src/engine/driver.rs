@@ -26,6 +26,11 @@ pub struct MlemSettings {
     /// computed: each costs a projection of every angle. MLEM has every
     /// iteration's at no cost (the next iteration's projection is it).
     pub log_likelihood: LikelihoodSchedule,
+    /// A stopping rule: stop once the objective (the log-likelihood, minus
+    /// beta R with a prior) changes by less than this, relative to its
+    /// value, per full iteration between two submits. Every submit then
+    /// ends with a projection of every angle at a full iteration's end.
+    pub stop_objective_change: Option<f64>,
 }
 
 /// When an OSEM run computes the log-likelihood of its estimate over every
@@ -60,6 +65,7 @@ impl Default for MlemSettings {
             iterations_per_submit: 8,
             policy: CorrectionPolicy::default(),
             log_likelihood: LikelihoodSchedule::default(),
+            stop_objective_change: None,
         }
     }
 }
@@ -72,6 +78,9 @@ pub struct MlemResult {
     pub records: Vec<IterationRecord>,
     /// Where the host's wall time went.
     pub wall: ReconstructionWall,
+    /// Why the run stopped before its iterations were done (a stopping
+    /// rule), or `None` when it ran them all.
+    pub stopped: Option<String>,
 }
 
 /// The wall time of [`Engine::reconstruct`] by stage (host clock, seconds).
@@ -399,7 +408,7 @@ impl Engine {
         self.data_scale = scale;
         let result = self.iterate(settings, per_submit, &mut progress);
         self.data_scale = 1.0;
-        let (initial_log_likelihood, records) = result?;
+        let (initial_log_likelihood, records, stopped) = result?;
         let iterated = clock.elapsed().as_secs_f64();
         let volume = self
             .download(Resource::Volume)?
@@ -411,6 +420,7 @@ impl Engine {
             initial_log_likelihood,
             records,
             wall: ReconstructionWall::of(clock, prepared, iterated),
+            stopped,
         })
     }
 
@@ -537,12 +547,22 @@ impl Engine {
         settings: &MlemSettings,
         per_submit: u32,
         progress: &mut impl FnMut(u32, u32),
-    ) -> Result<(f64, Vec<IterationRecord>)> {
+    ) -> Result<(f64, Vec<IterationRecord>, Option<String>)> {
         let subsets = self.dispatches.subsets.len() as u32;
         let total = settings.iterations * subsets;
         let mut records: Vec<IterationRecord> = Vec::with_capacity(total as usize);
         let mut initial_log_likelihood = f64::NAN;
-        let each = subsets > 1 && settings.log_likelihood == LikelihoodSchedule::EachIteration;
+        let stop = settings.stop_objective_change;
+        if let Some(tol) = stop {
+            ensure!(
+                tol.is_finite() && tol > 0.0,
+                "the stopping rule's objective change {tol} must be positive"
+            );
+        }
+        // The objective at the end of the last submit, and its iteration.
+        let mut last_objective: Option<(f64, u32)> = None;
+        let each = subsets > 1
+            && (settings.log_likelihood == LikelihoodSchedule::EachIteration || stop.is_some());
         let mut done = 0;
         while done < total {
             if crate::interrupt::requested() {
@@ -557,7 +577,11 @@ impl Engine {
             // needed for the run's last estimate and, with `each`, an
             // iteration's: MLEM's next submit gets the rest from its own
             // first correction.
-            let tail = done + n == total || (each && (done + n) % subsets == 0);
+            // With a stopping rule every full iteration that ends a submit
+            // ends with its tail (with subsets, `each` already has them).
+            let tail = done + n == total
+                || (each && (done + n) % subsets == 0)
+                || (stop.is_some() && subsets == 1);
             let ops = osem_ops(
                 done,
                 n,
@@ -596,8 +620,31 @@ impl Engine {
             ));
             done += n;
             progress(done, total);
+            if let (Some(tol), true) = (stop, done % subsets == 0) {
+                let last = records.last().expect("a record per sub-iteration");
+                let objective = if last.objective.is_nan() {
+                    last.log_likelihood
+                } else {
+                    last.objective
+                };
+                let iteration = done / subsets;
+                if let Some((before, at)) = last_objective {
+                    let change = (objective - before).abs()
+                        / objective.abs()
+                        / f64::from((iteration - at).max(1));
+                    if change < tol && done < total {
+                        let why = format!(
+                            "stopped after {iteration} of {} iterations: the objective changed \
+                             by {change:.3e} of its value per iteration (--stop-when objective:{tol})",
+                            settings.iterations
+                        );
+                        return Ok((initial_log_likelihood, records, Some(why)));
+                    }
+                }
+                last_objective = Some((objective, iteration));
+            }
         }
-        Ok((initial_log_likelihood, records))
+        Ok((initial_log_likelihood, records, None))
     }
 
     /// Seconds of each of the `n` MLEM iterations of the last submit and,

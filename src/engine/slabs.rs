@@ -1247,6 +1247,10 @@ impl SlabEngine {
     ) -> Result<MlemResult> {
         ensure!(settings.iterations > 0, "iterations must be at least 1");
         ensure!(
+            settings.stop_objective_change.is_none(),
+            "a stopping rule is not applied to slabs yet: run the iterations it allows"
+        );
+        ensure!(
             settings.policy == CorrectionPolicy::default(),
             "the correction policy is built into the pipelines; only the default is supported"
         );
@@ -1367,6 +1371,7 @@ impl SlabEngine {
             initial_log_likelihood,
             records,
             wall: ReconstructionWall::of(clock, prepared, iterated),
+            stopped: None,
         })
     }
 

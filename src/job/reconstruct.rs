@@ -332,6 +332,25 @@ pub(crate) fn read_psf(
     Ok(Some(psf))
 }
 
+/// `--stop-when objective:TOL`: the objective's relative change per
+/// iteration below which a run stops.
+pub(crate) fn parse_stop_rule(text: Option<&str>) -> Result<Option<f64>> {
+    let Some(text) = text else { return Ok(None) };
+    let (what, tol) = text.split_once(':').with_context(|| {
+        format!("--stop-when {text:?}: expected objective:TOL (e.g. objective:1e-5)")
+    })?;
+    ensure!(
+        what == "objective",
+        "--stop-when {text:?}: {what:?} is not a rule; the rule is objective:TOL"
+    );
+    let tol: f64 = tol
+        .parse()
+        .ok()
+        .filter(|t: &f64| t.is_finite() && *t > 0.0)
+        .with_context(|| format!("--stop-when {text:?}: TOL {tol:?} must be a positive number"))?;
+    Ok(Some(tol))
+}
+
 /// The prior of MAP reconstruction (`--prior`, `--beta`, `--rdp-gamma`,
 /// `--rdp-epsilon`), if given, checked.
 pub(crate) fn read_prior(
@@ -1146,6 +1165,7 @@ impl Reconstructor {
                 &args.log_likelihood,
                 "--log-likelihood",
             )?,
+            stop_objective_change: parse_stop_rule(args.stop_when.as_deref())?,
             ..Default::default()
         };
         let truth = match &args.truth {
@@ -1474,6 +1494,7 @@ impl Reconstructor {
         // values it holds.
         extra["values_fnv1a64"] = serde_json::json!(crate::io::values_checksum(&result.volume));
         extra["geometry"] = geometry_record;
+        extra["stopped"] = serde_json::json!(result.stopped);
         // Where the wall time went, up to the writing (which follows).
         extra["wall_seconds"] = serde_json::json!({
             "process_start": wall.process_start,
@@ -1596,10 +1617,20 @@ impl Reconstructor {
         } else {
             format!("final log-likelihood {:.6e}", last.log_likelihood)
         };
+        let ran = result.records.len() as u32 / args.subsets.max(1);
         say(format!(
-            "{} iterations in {:.3} s on the device; {likelihood}",
-            args.iterations, total
+            "{ran} iterations in {:.3} s on the device; {likelihood}",
+            total
         ));
+        match &result.stopped {
+            Some(why) => say(why.clone()),
+            None if args.stop_when.is_some() => say(format!(
+                "ran the maximum of {} iterations (--stop-when {} did not fire)",
+                args.iterations,
+                args.stop_when.as_deref().unwrap_or("")
+            )),
+            None => {}
+        }
         if let Some(p) = PhaseSeconds::total(&result.records) {
             say(format!(
                 "device time by phase: forward {:.3} s, correction {:.3} s, gather {:.3} s, \

@@ -112,6 +112,13 @@ pub struct Request {
     /// iteration k), which converges where one-step-late may not.
     #[arg(long, default_value = "em", value_parser = ["em", "bsrem"])]
     pub algorithm: String,
+    /// A stopping rule: `objective:TOL` stops once the objective (the
+    /// log-likelihood, minus beta R with a prior) changes by less than TOL
+    /// of its value per iteration; --iterations stays the maximum. Each
+    /// submit then ends with a projection of every angle (with subsets, at
+    /// every full iteration's end).
+    #[arg(long, value_name = "objective:TOL")]
+    pub stop_when: Option<String>,
     /// BSREM's first relaxation alpha_0, in (0, 1].
     #[arg(long, default_value_t = 1.0)]
     pub relaxation: f64,

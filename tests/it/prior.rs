@@ -305,3 +305,65 @@ fn bsrem_follows_the_reference_raises_its_objective_and_reaches_one_fixed_point(
     assert!(gap < 0.2 * map_vs_ml, "{gap:.3e} against {map_vs_ml:.3e}");
     assert_clean(&device);
 }
+
+#[test]
+fn the_objective_stopping_rule_stops_when_the_objective_settles() {
+    let device = device();
+    let (sampling, y) = scan(LatticeKind::Cc);
+    let y32: Vec<f32> = y.iter().map(|&v| v as f32).collect();
+    let prior = Prior::new(PriorKind::Quadratic, 2e-5).unwrap();
+    for (subsets, prior) in [(1, None), (5, Some(prior))] {
+        let run = |tol: f64, iterations: u32| {
+            let options = EngineOptions {
+                subsets,
+                prior,
+                ..Default::default()
+            };
+            let mut engine = Engine::with_options(&device, sampling.clone(), options).unwrap();
+            let settings = vkem::engine::MlemSettings {
+                iterations,
+                iterations_per_submit: 4,
+                stop_objective_change: Some(tol),
+                ..Default::default()
+            };
+            engine.reconstruct(&y32, &settings, |_, _| {}).unwrap()
+        };
+        let stopped = run(1e-4, 200);
+        let why = stopped
+            .stopped
+            .clone()
+            .expect("the rule fires before 200 iterations");
+        let ran = stopped.records.len() as u32 / subsets;
+        eprintln!("{subsets} subsets: {why}");
+        assert!(
+            ran < 200 && why.contains(&format!("stopped after {ran} of 200")),
+            "{why}"
+        );
+        // The rule held at the stop: the objectives known at the last two
+        // submits' ends (full iterations) differ by less than the tolerance.
+        let objective = |r: &vkem::mlem::IterationRecord| {
+            if r.objective.is_nan() {
+                r.log_likelihood
+            } else {
+                r.objective
+            }
+        };
+        let known: Vec<(usize, f64)> = stopped
+            .records
+            .iter()
+            .enumerate()
+            .filter(|(_, r)| !objective(r).is_nan())
+            .map(|(i, r)| (i, objective(r)))
+            .collect();
+        let (&(i1, a), &(i2, b)) = (&known[known.len() - 2], &known[known.len() - 1]);
+        let per = ((i2 - i1) as f64 / f64::from(subsets)).max(1.0);
+        assert!((b - a).abs() / b.abs() / per < 1e-4, "{a} {b}");
+        // A tolerance it never meets runs every iteration, to the bit of a
+        // run without the rule.
+        let all = run(1e-14, 8);
+        assert!(all.stopped.is_none() && all.records.len() as u32 == 8 * subsets);
+        let plain = reconstruct(&device, &sampling, &y, subsets, prior, 8);
+        assert_eq!(all.volume, plain.volume);
+    }
+    assert_clean(&device);
+}

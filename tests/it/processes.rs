@@ -771,6 +771,24 @@ fn map_with_a_prior_runs_from_the_command_line() {
     for w in objectives.windows(2) {
         assert!(w[1] >= w[0] - 1e-7 * w[0].abs(), "{objectives:?}");
     }
+    // A stopping rule: the run stops before its 6 iterations, and says so.
+    let (out, stopped) = run("stopped", &["--stop-when", "objective:1e-2"]);
+    check("stop-when", &out);
+    let log = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        log.contains("stopped after ") && log.contains("of 6 iterations"),
+        "{log}"
+    );
+    let sidecar = std::fs::read_to_string(stopped.with_extension("json")).unwrap();
+    assert!(
+        sidecar.contains("\"stopped\": \"stopped after"),
+        "{sidecar}"
+    );
+    refused(&["--stop-when", "change:1e-3"], "is not a rule");
+    refused(
+        &["--stop-when", "objective:-1"],
+        "must be a positive number",
+    );
     refused(&["--beta", "1"], "--prior");
     refused(
         &["--algorithm", "bsrem", "--relaxation", "1.5"],
