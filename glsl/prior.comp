@@ -22,12 +22,16 @@ layout(std430, set = 0, binding = BINDING_PRIOR_VALUES) writeonly buffer PriorVa
     float prior_values[];
 };
 
-// phi(a, b) and d phi / d a (Prior::potential, Prior::potential_slope).
+// phi(a, b) and d phi / d a (Prior::potential, Prior::potential_slope),
+// through r = d / D, which |r| <= 1 bounds for a, b >= 0: d^2 / D^2 would
+// underflow to 0 / 0 for values near f32's least.
 float potential(float a, float b) {
     float d = a - b;
     if (PRIOR == 1u) return 0.5 * d * d;
     float den = a + b + PRIOR_GAMMA * abs(d) + PRIOR_EPSILON;
-    return (d == 0.0 || den <= 0.0) ? 0.0 : d * d / den;
+    if (d == 0.0 || den <= 0.0) return 0.0;
+    float r = d / den;
+    return d * r;
 }
 
 float potential_slope(float a, float b) {
@@ -35,7 +39,8 @@ float potential_slope(float a, float b) {
     if (PRIOR == 1u) return d;
     float den = a + b + PRIOR_GAMMA * abs(d) + PRIOR_EPSILON;
     if (d == 0.0 || den <= 0.0) return 0.0;
-    return (2.0 * d * den - d * d * (1.0 + PRIOR_GAMMA * sign(d))) / (den * den);
+    float r = d / den;
+    return r * (2.0 - r * (1.0 + PRIOR_GAMMA * sign(d)));
 }
 
 float slope_sum = 0.0;

@@ -42,6 +42,9 @@ layout(constant_id = 11) const bool PROJECTION_TOTAL = false;
 #define POINT_UNSEEN 4u
 #define POINT_NEGATIVE 8u
 #define POINT_GUARDED 16u
+// The most a BSREM step may raise a point, in units of its value
+// (src/reference.rs, BSREM_STEP_CAP).
+#define BSREM_STEP_CAP 10.0
 
 void main() {
     ivec3 t = ivec3(gl_GlobalInvocationID);
@@ -62,9 +65,16 @@ void main() {
             float penalty = PRIOR != 0u ? PRIOR_BETA * imageLoad(prior_gradient, t).x : 0.0;
             if (BSREM) {
                 // BSREM: l + alpha (l / s) grad(L - beta R), with grad L =
-                // b - s; its clamp at 0 follows.
+                // b - s; its clamp at 0 follows. A point the subset barely
+                // sees (s near 0) would take the prior's pull times 1 / s:
+                // a step is capped at BSREM_STEP_CAP times l (counted).
                 float b = imageLoad(backprojection, t).x;
-                l = l0 == 0.0 ? 0.0 : l0 + pc.relaxation * (l0 / s) * ((b - s) - penalty);
+                float step = pc.relaxation * (l0 / s) * ((b - s) - penalty);
+                if (step > BSREM_STEP_CAP * l0) {
+                    step = BSREM_STEP_CAP * l0;
+                    state |= POINT_GUARDED;
+                }
+                l = l0 == 0.0 ? 0.0 : l0 + step;
             } else {
                 float den = s + penalty;
                 if (den > 0.0) {

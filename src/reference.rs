@@ -115,6 +115,11 @@ pub struct MlemTrace {
     pub counts: SafetyCounts,
 }
 
+/// The most a BSREM step may raise a point, in units of its value
+/// (`BSREM_STEP_CAP` in glsl/update.comp): where a subset barely sees a
+/// point (s near 0) the prior's pull times 1 / s would send it off.
+const BSREM_STEP_CAP: f64 = 10.0;
+
 /// The multiplicative update `l <- l b / s` with the engine's rules
 /// (`glsl/update.comp`): a negative quotient is 0 and counted; a point with
 /// `s <= 0` is 0, or with `keep_unseen` (ordered subsets) keeps its value.
@@ -136,7 +141,9 @@ fn update(
         if *sj > 0.0 {
             let p = penalty.map_or(0.0, |p| p[j]);
             if let Some(alpha) = relaxation {
-                *lj += alpha * (*lj / sj) * ((bj - sj) - p);
+                // glsl/update.comp's cap on a step (in units of l).
+                let step = alpha * (*lj / sj) * ((bj - sj) - p);
+                *lj += step.min(BSREM_STEP_CAP * *lj);
             } else {
                 let den = sj + p;
                 if den <= 0.0 {

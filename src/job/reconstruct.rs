@@ -375,8 +375,8 @@ pub(crate) fn read_prior(
     };
     let prior = Prior::new(kind, beta).map_err(|e| anyhow::anyhow!("--prior {name}: {e:#}"))?;
     say(format!(
-        "--prior {name} --beta {beta}: MAP by one-step-late{} on the lattice's natural \
-         neighbourhood, weights by inverse distance",
+        "--prior {name} --beta {beta}: MAP{} on the lattice's natural neighbourhood, weights by \
+         inverse distance",
         match kind {
             PriorKind::RelativeDifference { gamma, epsilon } => {
                 format!(" (gamma {gamma}, epsilon {epsilon})")
@@ -1244,7 +1244,12 @@ impl Reconstructor {
                 ));
                 Some(r)
             }
-            _ => None,
+            _ => {
+                if prior.is_some() {
+                    say("--algorithm em with a prior: one-step-late (OSL) updates".to_string());
+                }
+                None
+            }
         };
         let collimator = read_collimator(
             args.collimator.as_deref(),

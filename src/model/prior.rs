@@ -63,7 +63,7 @@ impl Prior {
                 if d == 0.0 || den <= 0.0 {
                     0.0
                 } else {
-                    d * d / den
+                    d * (d / den)
                 }
             }
         }
@@ -79,8 +79,11 @@ impl Prior {
                 if d == 0.0 || den <= 0.0 {
                     0.0
                 } else {
-                    // (2 d D - d^2 (1 + gamma sign d)) / D^2
-                    (2.0 * d * den - d * d * (1.0 + gamma * d.signum())) / (den * den)
+                    // (2 d D - d^2 (1 + gamma sign d)) / D^2 through r = d / D,
+                    // |r| <= 1 for a, b >= 0 (no underflow to 0 / 0; the
+                    // shader's form, glsl/prior.comp).
+                    let r = d / den;
+                    r * (2.0 - r * (1.0 + gamma * d.signum()))
                 }
             }
         }

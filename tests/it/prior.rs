@@ -69,6 +69,25 @@ fn the_device_prior_equals_its_f64_twin_on_both_lattices() {
                 p.kind
             );
             assert!(gradient.iter().all(|g| g.is_finite()));
+            // Values near f32's least (where BSREM drives a point towards
+            // 0): d^2 / D^2 would underflow to 0 / 0; the gradient stays
+            // finite and the twin's.
+            let tiny: Vec<f32> = x
+                .iter()
+                .map(|&v| if v > 1.0 { 1e-38 } else { 0.0 })
+                .collect();
+            let (_, gradient) = engine.prior_gradient(&tiny).unwrap();
+            let cpu = prior::gradient(p, &lattice, &to_f64(&tiny));
+            assert!(
+                gradient.iter().all(|g| g.is_finite()),
+                "{kind:?} {:?}",
+                p.kind
+            );
+            let (rel, _) = relative_l2(&to_f64(&gradient), &cpu);
+            assert!(
+                rel <= 1e-5 || cpu.iter().all(|&g| g.abs() < 1e-30),
+                "{rel:.3e}"
+            );
         }
     }
     assert_clean(&device);

@@ -713,7 +713,7 @@ fn map_with_a_prior_runs_from_the_command_line() {
     check("map", &out);
     let log = String::from_utf8_lossy(&out.stdout);
     assert!(
-        log.contains("--prior rdp --beta 0.02: MAP by one-step-late"),
+        log.contains("--prior rdp --beta 0.02: MAP (gamma 2"),
         "{log}"
     );
     let csv = std::fs::read_to_string(map.with_extension("log.csv")).unwrap();
