@@ -96,3 +96,22 @@ def test_plan_lists_the_resources_and_refuses_a_small_budget(tmp_path):
     with pytest.raises(ValueError, match='"plan": a plan is one run.s'):
         vkem.reconstruct(data, tmp_path / "v", plan=True)
     assert not list(tmp_path.glob("v*"))
+
+
+def test_map_keywords_run_bsrem_with_its_stopping_rule(tmp_path):
+    data = scan(tmp_path)
+    out = tmp_path / "map"
+    result = vkem.reconstruct(data, out, iterations=30, subsets=2, pixel_size=1.0,
+                              prior="rdp", beta=0.02, rdp_epsilon=0.01, algorithm="bsrem",
+                              relaxation=0.5, stop_when="objective:1e-3")
+    _, meta = vkem.read(out.with_suffix(".json"))
+    sidecar = (tmp_path / "map.json").read_text()
+    assert '"name": "bsrem"' in sidecar and '"stopped": "stopped after' in sidecar
+    assert result["iterations"] < 30
+    log = (tmp_path / "map.log.csv").read_text().splitlines()
+    header = log[0].split(",")
+    objectives = [float(r.split(",")[header.index("objective")]) for r in log[1:]
+                  if r.split(",")[header.index("objective")]]
+    assert objectives and all(np.isfinite(objectives))
+    with pytest.raises(ValueError, match="beta"):
+        vkem.reconstruct(data, tmp_path / "bad", prior="rdp", beta=-1.0, pixel_size=1.0)

@@ -1481,8 +1481,10 @@ impl Reconstructor {
         };
         check_validation(&device)?;
         let log = log_path;
+        // The iterations run (a stopping rule may end a run early).
+        let ran = result.records.len() as u32 / args.subsets.max(1);
         let mut extra = run_record(&RunRecord {
-            iterations: args.iterations,
+            iterations: ran,
             step: dt,
             initial,
             kernel,
@@ -1622,7 +1624,6 @@ impl Reconstructor {
         } else {
             format!("final log-likelihood {:.6e}", last.log_likelihood)
         };
-        let ran = result.records.len() as u32 / args.subsets.max(1);
         say(format!(
             "{ran} iterations in {:.3} s on the device; {likelihood}",
             total
@@ -1685,7 +1686,7 @@ impl Reconstructor {
             crate::engine::plan::human_bytes(peak_bytes)
         ));
         Ok(Outcome {
-            iterations: args.iterations,
+            iterations: ran,
             device_seconds: total,
             log_likelihood: last.log_likelihood,
             setup,
