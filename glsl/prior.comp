@@ -1,11 +1,14 @@
 #version 450
-// A prior's gradient grad R(l) and value R(l) at the estimate, for MAP
-// reconstruction (src/model/prior.rs, its f64 twin): each lattice point
+// A prior's gradient grad R(l) at the estimate, or (PRIOR_VALUE) its value
+// R(l), for MAP reconstruction (src/model/prior.rs, its f64 twin): each lattice point
 // against its neighbours, CC's 26 (3 x 3 x 3 cube) or BCC's 14 (the
 // Voronoi cell's faces: 8 of the other sub-lattice at sqrt 3 a / 2, 6 of
 // its own at a), weighted d_min / d; a neighbour outside the stored
 // lattice is none. The gradient is unscaled by beta; the value goes to
-// the slot's partial sums, one per workgroup. Both are of the estimate in
+// the slot's partial sums, one per workgroup. Two variants, because the
+// value's workgroup sum has barriers, which make lavapipe run a whole
+// pipeline as coroutines: the gradient runs every sub-iteration, the value
+// only where the objective is logged. Both are of the estimate in
 // the data's units: during a reconstruction the device holds it divided
 // by the data scale (a power of two, so the product is exact), and R is
 // not homogeneous of one degree (quadratic 2, relative difference 1 but
@@ -14,13 +17,15 @@
 
 #include "bindings.glsl"
 #include "lattice.glsl"
-#include "workgroup_sum.glsl"
-
 layout(set = 0, binding = BINDING_VOLUME, r32f) uniform readonly image3D volume;
-layout(set = 0, binding = BINDING_PRIOR_GRADIENT, r32f) uniform writeonly image3D prior_gradient;
+#ifdef PRIOR_VALUE
+#include "workgroup_sum.glsl"
 layout(std430, set = 0, binding = BINDING_PRIOR_VALUES) writeonly buffer PriorValues {
     float prior_values[];
 };
+#else
+layout(set = 0, binding = BINDING_PRIOR_GRADIENT, r32f) uniform writeonly image3D prior_gradient;
+#endif
 
 // phi(a, b) and d phi / d a (Prior::potential, Prior::potential_slope),
 // through r = d / D, which |r| <= 1 bounds for a, b >= 0: d^2 / D^2 would
@@ -50,8 +55,11 @@ float value_sum = 0.0;
 void visit(float a, ivec3 n, float w) {
     if (!texel_stored(n)) return;
     float b = imageLoad(volume, n).x * pc.data_scale;
-    slope_sum += w * potential_slope(a, b);
+#ifdef PRIOR_VALUE
     value_sum += w * potential(a, b);
+#else
+    slope_sum += w * potential_slope(a, b);
+#endif
 }
 
 void main() {
@@ -89,12 +97,16 @@ void main() {
         visit(a, t + ivec3(0, 0, 2), second);
         visit(a, t + ivec3(0, 0, -2), second);
 #endif
+#ifndef PRIOR_VALUE
         imageStore(prior_gradient, t, vec4(slope_sum));
+#endif
         // Only a slab's own slices count in the value.
         if (!owned_slice(t.z)) value_sum = 0.0;
     }
+#ifdef PRIOR_VALUE
     // Each pair is met from both ends: half of each point's sum.
     uint group;
     float sum = workgroup_sum(0.5 * value_sum, group);
     if (gl_LocalInvocationIndex == 0u) prior_values[pc.slot * workgroup_count() + group] = sum;
+#endif
 }

@@ -462,7 +462,7 @@ impl Engine {
     /// result for MLEM, of the last with subsets; the safety counts; no
     /// seconds, which the host's queue knows).
     pub fn host_records(&mut self, first: u32, n: u32) -> Result<Vec<IterationRecord>> {
-        let stats = self.read_statistics(n + 1)?;
+        let stats = self.submit_statistics(n, true)?;
         Ok(records_of(
             first,
             n,
@@ -596,7 +596,7 @@ impl Engine {
             self.run(&ops, "MLEM iterations")?;
             let wall = started.elapsed().as_secs_f64();
             let (seconds, phases) = self.phase_seconds(n, wall)?;
-            let stats = self.read_statistics(n + 1)?;
+            let stats = self.submit_statistics(n, tail)?;
             let figures = self.read_figures(n)?;
             // Slot 0 corrected the estimate this submit starts from (and,
             // with a prior, took its value): the start's, or the previous
@@ -718,6 +718,18 @@ impl Engine {
                 figures_from_sums(sq, n, max, inside, rsum, rsq)
             })
             .collect())
+    }
+
+    /// The statistics of a submit of `n` sub-iterations (with `tail`): its
+    /// `n + 1` slots, the prior's value only where the submit took it.
+    fn submit_statistics(&mut self, n: u32, tail: bool) -> Result<SlotStatistics> {
+        let mut stats = self.read_statistics(n + 1)?;
+        for (s, v) in stats.prior_values.iter_mut().enumerate() {
+            if !self.dispatches.prior_value_at(s as u32, n, tail) {
+                *v = f64::NAN;
+            }
+        }
+        Ok(stats)
     }
 
     /// Log-likelihood, safety counts, zero points (after the update) and

@@ -958,7 +958,8 @@ impl Engine {
             "this engine was built without a prior (EngineOptions::prior)"
         );
         self.upload(Resource::Volume, volume)?;
-        let ops = self.dispatches.prior_ops(0);
+        let mut ops = self.dispatches.prior_ops(0);
+        ops.extend(self.dispatches.prior_value_ops(0));
         self.run(&ops, "prior gradient")?;
         let groups = self.dispatches.point_groups() as usize;
         let partials: Vec<f32> = self.download_as(Resource::PriorValues)?;

@@ -716,14 +716,25 @@ pub const PASSES: &[PassRow] = &[
     // MAP reconstruction: the prior's gradient and value at the estimate.
     row(
         "PriorGradient",
-        "A prior's gradient grad R(l) and its value's partial sums.",
+        "A prior's gradient grad R(l).",
         "prior.comp",
         "PRIOR_GRADIENT",
         Threads::Points,
         EACH_LATTICE,
     )
     .reads(&["Volume"])
-    .writes(&["PriorGradient", "PriorValues"]),
+    .writes(&["PriorGradient"]),
+    row(
+        "PriorValue",
+        "A prior's value R(l): its partial sums per workgroup.",
+        "prior.comp",
+        "PRIOR_VALUE",
+        Threads::Points,
+        EACH_LATTICE,
+    )
+    .reads(&["Volume"])
+    .writes(&["PriorValues"])
+    .defines(&["PRIOR_VALUE"]),
     // Before the forward projection (into the coefficients' image) and
     // after every gather, for any pair (C is symmetric).
     row(

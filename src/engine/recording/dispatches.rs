@@ -221,7 +221,7 @@ impl Dispatches {
         match pass {
             Pass::Psf(_, step) => step < self.psf_steps,
             Pass::Transmission => self.attenuation,
-            Pass::PriorGradient => self.prior,
+            Pass::PriorGradient | Pass::PriorValue => self.prior,
             Pass::Detector(_) => self.collimator_planes > 0,
             _ => true,
         }

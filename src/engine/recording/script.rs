@@ -302,13 +302,28 @@ impl Dispatches {
     /// The transmission table of the attenuation map (every angle, in
     /// dispatches of at most `angles_per_transmission` angles); none
     /// without attenuation.
-    /// The prior's gradient and value at the estimate, into `slot`'s
-    /// partial sums; none without a prior.
+    /// The prior's gradient at the estimate; none without a prior.
     pub fn prior_ops(&self, slot: u32) -> Vec<Op> {
         if !self.prior {
             return Vec::new();
         }
         vec![self.op(Pass::PriorGradient, slot)]
+    }
+
+    /// The prior's value at the estimate, into `slot`'s partial sums; none
+    /// without a prior.
+    pub fn prior_value_ops(&self, slot: u32) -> Vec<Op> {
+        if !self.prior {
+            return Vec::new();
+        }
+        vec![self.op(Pass::PriorValue, slot)]
+    }
+
+    /// Whether slot `slot` of a submit of `n` sub-iterations (with `tail`)
+    /// takes the prior's value ([`osem_ops`]): where the objective is
+    /// logged, every slot for MLEM, the tail's with subsets.
+    pub fn prior_value_at(&self, slot: u32, n: u32, tail: bool) -> bool {
+        self.prior && (self.subsets.len() == 1 || (tail && slot == n))
     }
 
     pub fn transmission_ops(&self) -> Vec<Op> {
@@ -481,9 +496,12 @@ pub fn osem_ops(first: u32, n: u32, d: &Dispatches, recorded: Recorded) -> Vec<O
         // last rectangles still bound the support, and the forward pass's
         // clip to them stays exact. Remaking them costs the update more
         // than its arithmetic on lavapipe (docs/choices.md).
-        // MAP, one step late: the prior's gradient at the estimate this
-        // sub-iteration started from, and its value into slot i.
+        // MAP: the prior's gradient at the estimate this sub-iteration
+        // started from and, where the objective is logged, its value.
         ops.extend(d.prior_ops(i));
+        if d.prior_value_at(i, n, tail) {
+            ops.extend(d.prior_value_ops(i));
+        }
         let track_occupancy = (first + i) % s == 0;
         if track_occupancy {
             ops.push(Op::Clear(Resource::SliceOccupancy));
@@ -510,7 +528,7 @@ pub fn osem_ops(first: u32, n: u32, d: &Dispatches, recorded: Recorded) -> Vec<O
         let skip = d.skip_zero_rays && d.subset_sensitivity == SubsetSensitivity::Whole;
         ops.extend(d.forward_ops_skipping(n, &d.all_angles(), skip));
         ops.extend(d.correction_ops(n, &d.all_angles(), skip, n == 0));
-        ops.extend(d.prior_ops(n));
+        ops.extend(d.prior_value_ops(n));
     }
     ops
 }
