@@ -11,6 +11,7 @@
 pub mod angles;
 pub mod attenuation;
 pub mod axis;
+pub mod blobs;
 pub mod chord;
 pub mod collimator;
 pub mod geometry;

@@ -487,15 +487,13 @@ impl Phantom {
         self.project_rays(geometry, r, |p, d| self.line_integral(p, d))
     }
 
-    /// `ray(p, d)` for the r x r rays of every pixel (photons along `d`,
-    /// from `p` on the plane through the axis), averaged per pixel.
     fn project_rays(
         &self,
         geometry: &ParallelBeam,
         r: u32,
         ray: impl Fn([f64; 3], [f64; 3]) -> f64,
     ) -> Vec<f64> {
-        self.project_rays_with(geometry, r, 1, |p, d| vec![ray(p, d)])
+        pixel_rays(geometry, r, ray)
     }
 
     /// As `project_rays` for a ray function of `width` values (pixel
@@ -547,34 +545,7 @@ impl Phantom {
         nv: u32,
         r: u32,
     ) -> Vec<f64> {
-        let r = r.max(1);
-        let offsets: Vec<f64> = (0..r)
-            .map(|i| (f64::from(i) + 0.5) / f64::from(r) - 0.5)
-            .collect();
-        let weight = 1.0 / f64::from(r * r);
-        let (cu, cv) = ((f64::from(nu) - 1.0) / 2.0, (f64::from(nv) - 1.0) / 2.0);
-        let mut out = Vec::with_capacity(vectors.views.len() * (nu * nv) as usize);
-        for view in &vectors.views {
-            let n = view.ray.iter().map(|x| x * x).sum::<f64>().sqrt();
-            let d = view.ray.map(|x| x / n);
-            for b in 0..nv {
-                for a in 0..nu {
-                    let mut sum = 0.0;
-                    for ov in &offsets {
-                        let sv = f64::from(b) - cv + ov;
-                        for ou in &offsets {
-                            let su = f64::from(a) - cu + ou;
-                            let p: [f64; 3] = std::array::from_fn(|i| {
-                                view.centre[i] + su * view.u[i] + sv * view.v[i]
-                            });
-                            sum += self.line_integral(p, d);
-                        }
-                    }
-                    out.push(sum * weight);
-                }
-            }
-        }
-        out
+        view_rays(vectors, nu, nv, r, |p, d| self.line_integral(p, d))
     }
 
     /// Point samples of the density at every stored lattice point.
@@ -583,6 +554,57 @@ impl Phantom {
             .map(|i| self.density(lattice.position(lattice.texel(i))))
             .collect()
     }
+}
+
+/// `ray(p, d)` for the r x r rays of every pixel of a circular orbit
+/// (photons along `d`, from `p` on the plane through the axis), averaged
+/// per pixel: the projections of any density with exact line integrals.
+pub(crate) fn pixel_rays(
+    geometry: &ParallelBeam,
+    r: u32,
+    ray: impl Fn([f64; 3], [f64; 3]) -> f64,
+) -> Vec<f64> {
+    Phantom { ellipsoids: vec![] }.project_rays_with(geometry, r, 1, |p, d| vec![ray(p, d)])
+}
+
+/// `ray(p, d)` for the r x r rays of every pixel of a per-view geometry,
+/// averaged per pixel: pixel `(a, b)` of view k centred at `centre + (a -
+/// (nu-1)/2) u + (b - (nv-1)/2) v`, its rays along the view's `ray`.
+pub(crate) fn view_rays(
+    vectors: &crate::model::vectors::ViewVectors,
+    nu: u32,
+    nv: u32,
+    r: u32,
+    ray: impl Fn([f64; 3], [f64; 3]) -> f64,
+) -> Vec<f64> {
+    let r = r.max(1);
+    let offsets: Vec<f64> = (0..r)
+        .map(|i| (f64::from(i) + 0.5) / f64::from(r) - 0.5)
+        .collect();
+    let weight = 1.0 / f64::from(r * r);
+    let (cu, cv) = ((f64::from(nu) - 1.0) / 2.0, (f64::from(nv) - 1.0) / 2.0);
+    let mut out = Vec::with_capacity(vectors.views.len() * (nu * nv) as usize);
+    for view in &vectors.views {
+        let n = view.ray.iter().map(|x| x * x).sum::<f64>().sqrt();
+        let d = view.ray.map(|x| x / n);
+        for b in 0..nv {
+            for a in 0..nu {
+                let mut sum = 0.0;
+                for ov in &offsets {
+                    let sv = f64::from(b) - cv + ov;
+                    for ou in &offsets {
+                        let su = f64::from(a) - cu + ou;
+                        let p: [f64; 3] = std::array::from_fn(|i| {
+                            view.centre[i] + su * view.u[i] + sv * view.v[i]
+                        });
+                        sum += ray(p, d);
+                    }
+                }
+                out.push(sum * weight);
+            }
+        }
+    }
+    out
 }
 
 #[cfg(test)]

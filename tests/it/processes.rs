@@ -5,7 +5,8 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use crate::common::{
-    check_run as check, mean_relative_error_where_bright, projection_values, scratch, write_text,
+    check_run as check, mean_relative_error_where_bright, project_like, projection_values, scratch,
+    write_text,
 };
 
 fn vkem() -> Command {
@@ -799,4 +800,49 @@ fn map_with_a_prior_runs_from_the_command_line() {
         &["--prior", "quadratic", "--beta", "1", "--slabs", "2"],
         "a prior",
     );
+}
+
+/// `simulate --phantom blobs` writes the exact Gaussian line integrals (to
+/// f32), its truth is the blobs' density, and the forward projection of
+/// that truth is close to the data (a smooth object, sampled finely).
+#[test]
+fn blob_phantoms_simulate_their_exact_integrals() {
+    use vkem::model::blobs::Blobs;
+    let dir = scratch("blobs");
+    let file = write_text(&dir, "b.txt", "0 0 0 0.25 1\n0.3 -0.2 0.1 0.1 0.5\n");
+    let scan = dir.join("scan");
+    let truth = dir.join("truth");
+    let out = vkem()
+        .args(["simulate", "-o"])
+        .arg(&scan)
+        .arg("--phantom")
+        .arg(format!("blobs:{}", file.display()))
+        .args(["--detector", "24,20", "--angles", "8", "--truth"])
+        .arg(&truth)
+        .output()
+        .unwrap();
+    check("simulate blobs", &out);
+    let blobs = Blobs::parse(&std::fs::read_to_string(&file).unwrap(), "b.txt").unwrap();
+    let (geometry, data) = vkem::io::read_projections(&scan).unwrap();
+    let exact = blobs.project(&geometry, 1);
+    for (d, e) in data.iter().zip(&exact) {
+        assert_eq!(*d, *e as f32);
+    }
+    let (lattice, t) = vkem::io::read_volume(&truth.with_extension("raw")).unwrap();
+    let expect = blobs.sample(&lattice);
+    assert!(t.iter().zip(&expect).all(|(a, b)| *a == *b as f32));
+    let fitted = project_like(&dir, "fitted", &truth, &scan, &[]);
+    let (mean, n) = mean_relative_error_where_bright(&data, &fitted, 0.2);
+    eprintln!(
+        "forward projection of the blobs' truth: mean relative error {mean:.4} over {n} rays"
+    );
+    assert!(n > 500 && mean < 0.02, "{mean} over {n}");
+    let out = vkem()
+        .args(["simulate", "-o"])
+        .arg(dir.join("bad"))
+        .args(["--phantom", "blobs", "--mu-phantom", "shepp-logan"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("blobs have exact integrals"));
 }
