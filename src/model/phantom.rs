@@ -440,7 +440,7 @@ impl Phantom {
                 angles: vec![geometry.angles[k]],
                 ..geometry.clone()
             };
-            let planes = self.project_rays_with(&view, r, slabs + 1, |p, d| {
+            let planes = pixel_rays_with(&view, r, slabs + 1, |p, d| {
                 let moments = self.attenuated_slab_moments(mu, p, d, &bounds);
                 let mut at = vec![0.0; slabs + 1];
                 for (s, [m0, m1]) in moments.into_iter().enumerate() {
@@ -473,7 +473,7 @@ impl Phantom {
     /// through the attenuation `mu` in `geometry`, each datum the mean of
     /// `r x r` rays through its pixel (as [`Phantom::project_supersampled`]).
     pub fn project_attenuated(&self, mu: &Phantom, geometry: &ParallelBeam, r: u32) -> Vec<f64> {
-        self.project_rays(geometry, r, |p, d| self.attenuated_line_integral(mu, p, d))
+        pixel_rays(geometry, r, |p, d| self.attenuated_line_integral(mu, p, d))
     }
 
     /// Exact projections `[M][Nv][Nu]` of the phantom in `geometry`.
@@ -484,54 +484,7 @@ impl Phantom {
     /// Projections where each datum is the mean of `r x r` exact line
     /// integrals through the pixel, at offsets `((i + 1/2)/r - 1/2)` pitches.
     pub fn project_supersampled(&self, geometry: &ParallelBeam, r: u32) -> Vec<f64> {
-        self.project_rays(geometry, r, |p, d| self.line_integral(p, d))
-    }
-
-    fn project_rays(
-        &self,
-        geometry: &ParallelBeam,
-        r: u32,
-        ray: impl Fn([f64; 3], [f64; 3]) -> f64,
-    ) -> Vec<f64> {
-        pixel_rays(geometry, r, ray)
-    }
-
-    /// As `project_rays` for a ray function of `width` values (pixel
-    /// major: the pixel's `width` values together).
-    fn project_rays_with(
-        &self,
-        geometry: &ParallelBeam,
-        r: u32,
-        width: usize,
-        ray: impl Fn([f64; 3], [f64; 3]) -> Vec<f64>,
-    ) -> Vec<f64> {
-        let r = r.max(1);
-        let offsets: Vec<f64> = (0..r)
-            .map(|i| (f64::from(i) + 0.5) / f64::from(r) - 0.5)
-            .collect();
-        let [du, dv] = geometry.pixel_size;
-        let weight = 1.0 / f64::from(r * r);
-        let mut out = Vec::with_capacity(geometry.len() * width);
-        for &theta in &geometry.angles {
-            let (s, c) = theta.sin_cos();
-            let d = [-s, c, 0.0];
-            for b in 0..geometry.nv {
-                for a in 0..geometry.nu {
-                    let mut sum = vec![0.0; width];
-                    for ov in &offsets {
-                        let v = geometry.v(b) + ov * dv;
-                        for ou in &offsets {
-                            let u = geometry.u(a) + ou * du;
-                            for (acc, x) in sum.iter_mut().zip(ray([u * c, u * s, v], d)) {
-                                *acc += x;
-                            }
-                        }
-                    }
-                    out.extend(sum.iter().map(|x| x * weight));
-                }
-            }
-        }
-        out
+        pixel_rays(geometry, r, |p, d| self.line_integral(p, d))
     }
 
     /// Exact line integrals on a per-view geometry (`vkem simulate
@@ -564,7 +517,44 @@ pub(crate) fn pixel_rays(
     r: u32,
     ray: impl Fn([f64; 3], [f64; 3]) -> f64,
 ) -> Vec<f64> {
-    Phantom { ellipsoids: vec![] }.project_rays_with(geometry, r, 1, |p, d| vec![ray(p, d)])
+    pixel_rays_with(geometry, r, 1, |p, d| vec![ray(p, d)])
+}
+
+/// As [`pixel_rays`] for a ray function of `width` values (pixel
+/// major: the pixel's `width` values together).
+fn pixel_rays_with(
+    geometry: &ParallelBeam,
+    r: u32,
+    width: usize,
+    ray: impl Fn([f64; 3], [f64; 3]) -> Vec<f64>,
+) -> Vec<f64> {
+    let r = r.max(1);
+    let offsets: Vec<f64> = (0..r)
+        .map(|i| (f64::from(i) + 0.5) / f64::from(r) - 0.5)
+        .collect();
+    let [du, dv] = geometry.pixel_size;
+    let weight = 1.0 / f64::from(r * r);
+    let mut out = Vec::with_capacity(geometry.len() * width);
+    for &theta in &geometry.angles {
+        let (s, c) = theta.sin_cos();
+        let d = [-s, c, 0.0];
+        for b in 0..geometry.nv {
+            for a in 0..geometry.nu {
+                let mut sum = vec![0.0; width];
+                for ov in &offsets {
+                    let v = geometry.v(b) + ov * dv;
+                    for ou in &offsets {
+                        let u = geometry.u(a) + ou * du;
+                        for (acc, x) in sum.iter_mut().zip(ray([u * c, u * s, v], d)) {
+                            *acc += x;
+                        }
+                    }
+                }
+                out.extend(sum.iter().map(|x| x * weight));
+            }
+        }
+    }
+    out
 }
 
 /// `ray(p, d)` for the r x r rays of every pixel of a per-view geometry,
