@@ -640,29 +640,23 @@ impl Engine {
             std::mem::size_of::<PassConstants>() as u32,
             host_volume,
         )?;
+        // The prior's kind and the relative difference's parameters.
+        let (prior, prior_gamma, prior_epsilon) = match options.prior.map(|p| p.kind) {
+            None => (0, 0.0, 0.0),
+            Some(crate::model::prior::PriorKind::Quadratic) => (1, 0.0, 0.0),
+            Some(crate::model::prior::PriorKind::RelativeDifference { gamma, epsilon }) => {
+                (2, gamma as f32, epsilon as f32)
+            }
+        };
         let scene = EngineConstants {
             attenuation: dispatches.attenuation,
             psf: dispatches.psf_steps > 0,
             collimator: dispatches.collimator_planes > 0,
             update_projection_total: dispatches.update_projection_total(),
             view_frames: sampling.views.is_some(),
-            prior: match options.prior.map(|p| p.kind) {
-                None => 0,
-                Some(crate::model::prior::PriorKind::Quadratic) => 1,
-                Some(crate::model::prior::PriorKind::RelativeDifference { .. }) => 2,
-            },
-            prior_gamma: match options.prior.map(|p| p.kind) {
-                Some(crate::model::prior::PriorKind::RelativeDifference { gamma, .. }) => {
-                    gamma as f32
-                }
-                _ => 0.0,
-            },
-            prior_epsilon: match options.prior.map(|p| p.kind) {
-                Some(crate::model::prior::PriorKind::RelativeDifference { epsilon, .. }) => {
-                    epsilon as f32
-                }
-                _ => 0.0,
-            },
+            prior,
+            prior_gamma,
+            prior_epsilon,
             prior_beta: options
                 .prior
                 .map_or(0.0, |p| (p.beta / f64::from(options.subsets.max(1))) as f32),
