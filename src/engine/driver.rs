@@ -824,20 +824,15 @@ fn records_of(
     (0..n as usize)
         .map(|i| {
             let g = first + i as u32;
-            // The estimate after sub-iteration i is slot i + 1's: the next
-            // sub-iteration's or the tail's.
-            let next = i + 1 < n as usize || tail;
             let log_likelihood =
                 if (subsets == 1 && i + 1 < n as usize) || (tail && i + 1 == n as usize) {
                     stats.log_likelihood[i + 1]
                 } else {
                     f64::NAN
                 };
-            let prior_value = if next {
-                stats.prior_values[i + 1]
-            } else {
-                f64::NAN
-            };
+            // The estimate after sub-iteration i is slot i + 1's (NaN
+            // where the submit took no value: submit_statistics).
+            let prior_value = stats.prior_values[i + 1];
             IterationRecord {
                 iteration: g / subsets + 1,
                 subset: g % subsets + 1,

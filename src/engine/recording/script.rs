@@ -321,9 +321,9 @@ impl Dispatches {
 
     /// Whether slot `slot` of a submit of `n` sub-iterations (with `tail`)
     /// takes the prior's value ([`osem_ops`]): where the objective is
-    /// logged, every slot for MLEM, the tail's with subsets.
+    /// logged, each sub-iteration's for MLEM and the tail's.
     pub fn prior_value_at(&self, slot: u32, n: u32, tail: bool) -> bool {
-        self.prior && (self.subsets.len() == 1 || (tail && slot == n))
+        self.prior && ((self.subsets.len() == 1 && slot < n) || (tail && slot == n))
     }
 
     pub fn transmission_ops(&self) -> Vec<Op> {
