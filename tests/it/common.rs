@@ -81,6 +81,33 @@ pub fn adjoint_check(engine: &mut Engine, seed: u64) -> Adjoint {
     }
 }
 
+/// The engine's forward and back-projection of random `x`, `y` in [0, 2)
+/// against the f64 CPU reference's.
+pub struct Agreement {
+    /// Relative L2 error and largest element error of the forward pass.
+    pub forward: (f64, f64),
+    /// The same of the back-projection.
+    pub back: (f64, f64),
+    /// The reference's forward projection summed (it saw something).
+    pub forward_total: f64,
+}
+
+pub fn reference_agreement(engine: &mut Engine, seed: u64) -> Agreement {
+    let sampling = engine.sampling().clone();
+    let mut rng = Rng::new(seed);
+    let x = rng.values(sampling.lattice.len(), 0.0, 2.0);
+    let y = rng.values(sampling.geometry.len(), 0.0, 2.0);
+    let cpu_fwd = vkem::reference::forward(&sampling, &to_f64(&x));
+    let cpu_back = vkem::reference::back(&sampling, &to_f64(&y));
+    let gpu_fwd = to_f64(&engine.forward(&x).unwrap());
+    let gpu_back = to_f64(&engine.back(&y).unwrap());
+    Agreement {
+        forward: relative_l2(&gpu_fwd, &cpu_fwd),
+        back: relative_l2(&gpu_back, &cpu_back),
+        forward_total: cpu_fwd.iter().sum(),
+    }
+}
+
 pub fn to_f64(v: &[f32]) -> Vec<f64> {
     v.iter().map(|&x| f64::from(x)).collect()
 }

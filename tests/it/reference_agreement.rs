@@ -9,16 +9,12 @@ use vkem::reference;
 
 fn compare(kind: LatticeKind, sampling: Sampling) {
     let device = device();
-    let mut rng = Rng::new(42);
-    let x = rng.values(sampling.lattice.len(), 0.0, 2.0);
-    let y = rng.values(sampling.geometry.len(), 0.0, 2.0);
-    let cpu_fwd = reference::forward(&sampling, &to_f64(&x));
-    let cpu_back = reference::back(&sampling, &to_f64(&y));
     let mut engine = Engine::new(&device, sampling).unwrap();
-    let gpu_fwd = to_f64(&engine.forward(&x).unwrap());
-    let gpu_back = to_f64(&engine.back(&y).unwrap());
-    let (rf, mf) = relative_l2(&gpu_fwd, &cpu_fwd);
-    let (rb, mb) = relative_l2(&gpu_back, &cpu_back);
+    let Agreement {
+        forward: (rf, mf),
+        back: (rb, mb),
+        ..
+    } = reference_agreement(&mut engine, 42);
     eprintln!("{kind:?}: forward relative L2 {rf:.2e} (largest element error {mf:.2e}); back {rb:.2e} (largest {mb:.2e})");
     assert!(
         rf <= 1e-4,

@@ -120,16 +120,12 @@ fn problems() -> Vec<(&'static str, Sampling)> {
 fn per_view_pair_matches_the_cpu_reference_and_is_its_transpose() {
     let device = device();
     for (n, (what, sampling)) in problems().into_iter().enumerate() {
-        let mut rng = Rng::new(40 + n as u64);
-        let x = rng.values(sampling.lattice.len(), 0.0, 2.0);
-        let y = rng.values(sampling.geometry.len(), 0.0, 2.0);
-        let cpu_fwd = reference::forward(&sampling, &to_f64(&x));
-        let cpu_back = reference::back(&sampling, &to_f64(&y));
         let mut engine = Engine::new(&device, sampling).unwrap();
-        let gpu_fwd = to_f64(&engine.forward(&x).unwrap());
-        let gpu_back = to_f64(&engine.back(&y).unwrap());
-        let (rf, mf) = relative_l2(&gpu_fwd, &cpu_fwd);
-        let (rb, mb) = relative_l2(&gpu_back, &cpu_back);
+        let Agreement {
+            forward: (rf, mf),
+            back: (rb, mb),
+            forward_total,
+        } = reference_agreement(&mut engine, 40 + n as u64);
         let Adjoint {
             lhs, mismatch: rel, ..
         } = adjoint_check(&mut engine, 70 + n as u64);
@@ -138,7 +134,7 @@ fn per_view_pair_matches_the_cpu_reference_and_is_its_transpose() {
              {mb:.2e}), adjoint {rel:.2e}"
         );
         // Every view sees part of the volume, and every point is seen.
-        assert!(cpu_fwd.iter().sum::<f64>() > 0.0 && lhs > 0.0, "{what}");
+        assert!(forward_total > 0.0 && lhs > 0.0, "{what}");
         assert!(
             rf <= 1e-5,
             "{what}: forward differs from the reference: {rf:.3e}"
