@@ -345,21 +345,19 @@ impl Geometry {
             ));
         }
         let set = vkem::model::vectors::ViewVectors { views };
-        match set.circular(detector.0, detector.1) {
-            Ok(found) => Ok(Geometry {
+        let resolved = set
+            .resolve(detector.0, detector.1)
+            .map_err(|e| PyValueError::new_err(format!("vectors: {e:#}")))?;
+        Ok(match resolved {
+            vkem::model::vectors::Resolved::Circular(found) => Geometry {
                 inner: found.geometry,
                 views: None,
-            }),
-            Err(_) => {
-                let inner = set
-                    .nominal(detector.0, detector.1)
-                    .map_err(|e| PyValueError::new_err(format!("vectors: {e:#}")))?;
-                Ok(Geometry {
-                    inner,
-                    views: Some(set),
-                })
-            }
-        }
+            },
+            vkem::model::vectors::Resolved::PerView { geometry, .. } => Geometry {
+                inner: geometry,
+                views: Some(set),
+            },
+        })
     }
 
     /// The per-view vectors of this geometry, an (M, 12) array in ASTRA's

@@ -8,7 +8,7 @@ use crate::io::dicom::NmProjections;
 use crate::io::NegativeData;
 use crate::model::axis::{estimate_center_offset, AxisEstimate};
 use crate::model::geometry::ParallelBeam;
-use crate::model::vectors::ViewVectors;
+use crate::model::vectors::{Resolved, ViewVectors};
 use anyhow::{anyhow, bail, ensure, Context as _, Result};
 use clap::Args;
 use serde::{Deserialize, Serialize};
@@ -255,17 +255,21 @@ pub fn read_scan_with(
             path.display(),
             geometry.angles.len()
         );
-        match vectors.circular(geometry.nu, geometry.nv) {
-            Ok(found) => {
+        let resolved = vectors
+            .resolve(geometry.nu, geometry.nv)
+            .map_err(|e| anyhow!("--geometry {}: {e:#}", file.display()))?;
+        match resolved {
+            Resolved::Circular(found) => {
                 geometry = found.geometry;
                 rays_reversed = found.rays_reversed;
             }
             // Not a circular orbit: the engine runs the views as they are.
-            Err(why) => {
-                geometry = vectors
-                    .nominal(geometry.nu, geometry.nv)
-                    .map_err(|e| anyhow!("--geometry {}: {e:#}", file.display()))?;
-                views = Some((vectors, format!("{why:#}")));
+            Resolved::PerView {
+                geometry: nominal,
+                why,
+            } => {
+                geometry = nominal;
+                views = Some((vectors, why));
             }
         }
     }

@@ -74,6 +74,17 @@ pub struct Circular {
     pub rays_reversed: bool,
 }
 
+/// What a set of vectors runs as ([`ViewVectors::resolve`]).
+#[derive(Clone, Debug, PartialEq)]
+pub enum Resolved {
+    /// A circular orbit about z with one centre offset: the engine's own
+    /// geometry, with every form and skip.
+    Circular(Circular),
+    /// Any other set: its nominal orbit ([`ViewVectors::nominal`]), whose
+    /// views the sampling then takes, and why it is not a circular orbit.
+    PerView { geometry: ParallelBeam, why: String },
+}
+
 /// A set of per-view vectors.
 #[derive(Clone, Debug, PartialEq)]
 pub struct ViewVectors {
@@ -249,6 +260,19 @@ fn across(a: [f64; 3], d: [f64; 3]) -> [f64; 3] {
 }
 
 impl ViewVectors {
+    /// The geometry these vectors run as on a detector of `nu` x `nv`
+    /// pixels: their circular orbit where they are one, else their nominal
+    /// orbit with the reason (the first view that departs, and how).
+    pub fn resolve(&self, nu: u32, nv: u32) -> Result<Resolved> {
+        Ok(match self.circular(nu, nv) {
+            Ok(found) => Resolved::Circular(found),
+            Err(why) => Resolved::PerView {
+                geometry: self.nominal(nu, nv)?,
+                why: format!("{why:#}"),
+            },
+        })
+    }
+
     /// The nominal circular geometry of a per-view set on a detector of
     /// `nu` x `nv` pixels: view 0's pitches, no centre offset, and as each
     /// view's angle that of its row step across the ray in the xy-plane.
