@@ -3,6 +3,7 @@
 
 use super::{choose_lattice, count, LatticeArgs};
 use crate::model::geometry::ParallelBeam;
+use crate::model::objects::TestObject;
 use crate::model::phantom::Phantom;
 use anyhow::{ensure, Result};
 use clap::Args;
@@ -76,8 +77,9 @@ pub struct SimulateArgs {
     pub overwrite: bool,
     /// `shepp-logan`, `small-spheres` (radius 2 pixel pitches), a phantom
     /// file (one ellipsoid per line: a b c x0 y0 z0 phi rho), `blobs` (five
-    /// Gaussian blobs, exact line integrals) or `blobs:FILE` (one blob per
-    /// line: x0 y0 z0 sigma amplitude).
+    /// Gaussian blobs, exact line integrals), `blobs:FILE` (one blob per
+    /// line: x0 y0 z0 sigma amplitude) or `marschner-lobb` (the windowed
+    /// Marschner-Lobb signal, integrals by Gauss-Legendre to ~1e-13).
     #[arg(long, default_value = "shepp-logan")]
     pub phantom: String,
     #[command(flatten)]
@@ -163,19 +165,19 @@ pub fn run(args: &SimulateArgs) -> Result<()> {
         "--rays-per-pixel {}: must be 1 to 64",
         args.rays_per_pixel
     );
-    // A sum of Gaussian blobs (`blobs`, `blobs:FILE`), or ellipsoids.
-    let blobs = crate::model::blobs::Blobs::from_name(&args.phantom).transpose()?;
-    let phantom = match blobs {
-        Some(_) => {
+    let object = TestObject::from_name(&args.phantom, pixel_size[0])?;
+    let phantom = match object.ellipsoids() {
+        Some(p) => p.clone(),
+        None => {
             ensure!(
                 args.mu_phantom.is_none() && args.collimator.is_none(),
-                "--phantom {}: blobs have exact integrals for the plain line integrals only, \
+                "--phantom {}: {} have precise integrals for the plain line integrals only, \
                  not with --mu-phantom or --collimator",
-                args.phantom
+                args.phantom,
+                object.describe()
             );
             Phantom { ellipsoids: vec![] }
         }
-        None => Phantom::from_name(&args.phantom, pixel_size[0])?,
     };
     let mu = match &args.mu_phantom {
         Some(name) => {
@@ -208,19 +210,14 @@ pub fn run(args: &SimulateArgs) -> Result<()> {
             radii,
         )?,
         (None, Some(mu)) => phantom.project_attenuated(mu, &geometry, args.rays_per_pixel),
-        (None, None) => match (&vectors, &blobs) {
-            (Some(v), Some(b)) => b.project_views(v, geometry.nu, geometry.nv, args.rays_per_pixel),
-            (None, Some(b)) => b.project(&geometry, args.rays_per_pixel),
-            (Some(v), None) => {
-                phantom.project_views(v, geometry.nu, geometry.nv, args.rays_per_pixel)
-            }
-            (None, None) => phantom.project_supersampled(&geometry, args.rays_per_pixel),
+        (None, None) => match &vectors {
+            Some(v) => object.project_views(v, geometry.nu, geometry.nv, args.rays_per_pixel),
+            None => object.project(&geometry, args.rays_per_pixel),
         },
     };
     let mut extra = serde_json::json!({
         "phantom": args.phantom,
-        "ellipsoids": phantom.ellipsoids.len(),
-        "blobs": blobs.as_ref().map(|b| b.blobs.len()),
+        "object": object.describe(),
         "rays_per_pixel": args.rays_per_pixel,
         "mu_phantom": args.mu_phantom,
         "collimator": args.collimator,
@@ -303,13 +300,7 @@ pub fn run(args: &SimulateArgs) -> Result<()> {
     }
     if let Some(truth) = &args.truth {
         let lattice = lattice()?;
-        let values: Vec<f32> = match &blobs {
-            Some(b) => b.sample(&lattice),
-            None => phantom.sample(&lattice),
-        }
-        .iter()
-        .map(|&v| v as f32)
-        .collect();
+        let values: Vec<f32> = object.sample(&lattice).iter().map(|&v| v as f32).collect();
         let (raw, json) = crate::io::write_volume(
             truth,
             &lattice,
