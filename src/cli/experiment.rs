@@ -2,6 +2,7 @@
 //! paper's nearest-neighbour experiment, report and pictures in one folder.
 
 use super::{check_validation, open_device, DeviceArgs};
+use crate::model::prior::PriorKind;
 use anyhow::Result;
 use clap::Args;
 use std::io::IsTerminal;
@@ -52,9 +53,33 @@ pub struct ExperimentArgs {
     /// Seed of the noise.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
-    /// Skip the small-spheres test.
+    /// Skip the small-spheres test (run with Shepp-Logan only).
     #[arg(long)]
     pub no_spheres: bool,
+    /// The object: `shepp-logan` (the paper's), `blobs` (five Gaussian
+    /// blobs), `blobs:FILE`, `marschner-lobb` (the windowed band-limited
+    /// test signal) or an ellipsoid file. Any other than Shepp-Logan has no
+    /// flat background: its noise is measured against the noiseless
+    /// reconstruction, so keep the noiseless set.
+    #[arg(long, default_value = "shepp-logan")]
+    pub phantom: String,
+    /// MAP as well: one-step-late EM with this prior, each --beta its own
+    /// reconstruction (the verdicts then add MAP along the sweep at matched
+    /// contrast recovery).
+    #[arg(long, value_parser = ["quadratic", "rdp"], requires = "beta")]
+    pub prior: Option<String>,
+    /// The betas of the MAP sweep (comma separated).
+    #[arg(long, value_delimiter = ',', num_args = 1.., requires = "prior")]
+    pub beta: Vec<f64>,
+    /// The relative difference prior's gamma.
+    #[arg(long, default_value_t = 2.0)]
+    pub rdp_gamma: f64,
+    /// The relative difference prior's epsilon.
+    #[arg(long, default_value_t = 0.0)]
+    pub rdp_epsilon: f64,
+    /// Leave out plain MLEM (with --prior: the sweep alone).
+    #[arg(long, requires = "prior")]
+    pub no_mlem: bool,
     #[command(flatten)]
     pub device: DeviceArgs,
 }
@@ -110,6 +135,21 @@ pub fn run(args: &ExperimentArgs) -> Result<()> {
         noiseless: !args.no_noiseless,
         seed: args.seed,
         small_spheres: !args.no_spheres,
+        object: args.phantom.clone(),
+        map: args
+            .prior
+            .as_deref()
+            .map(|name| crate::experiments::paper::MapSweep {
+                kind: match name {
+                    "quadratic" => PriorKind::Quadratic,
+                    _ => PriorKind::RelativeDifference {
+                        gamma: args.rdp_gamma,
+                        epsilon: args.rdp_epsilon,
+                    },
+                },
+                betas: args.beta.clone(),
+            }),
+        mlem: !args.no_mlem,
         out: args.out.clone(),
     };
     run_experiment(&args.device, &config)

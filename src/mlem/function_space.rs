@@ -14,7 +14,6 @@
 //! on its estimation error.
 
 use crate::model::lattice::Lattice;
-use crate::model::phantom::{Ellipsoid, Phantom};
 
 /// A box `[lo, hi]` in world coordinates.
 pub type WorldBox = ([f64; 3], [f64; 3]);
@@ -192,14 +191,14 @@ pub fn refine(
 pub fn function_space_errors(
     lattice: &Lattice,
     volume: &[f32],
-    phantom: &Phantom,
+    density: &dyn Fn([f64; 3]) -> f64,
     b: &WorldBox,
     sigma: f64,
     tolerance: f64,
     max_cubes: usize,
 ) -> (Estimate, Estimate) {
     let f = |x: [f64; 3]| nearest_neighbour_value(lattice, volume, x);
-    let g = phantom.density_fn();
+    let g = density;
     let h0 = lattice.spacing / 2.0;
     let plain = refine(b, h0, tolerance, max_cubes, |h| {
         rms_difference(b, h, &f, &g)
@@ -211,10 +210,14 @@ pub fn function_space_errors(
 }
 
 /// Contrast recovery and background noise of one reconstruction on its
-/// lattice points: the mean over the points inside `hot`, the mean and
-/// the standard deviation over the points of the `background` mask
-/// (non-zero inside; a homogeneous region, so that its spread is noise),
-/// against the phantom's own values there.
+/// lattice points: the mean over the points inside `hot`, and the mean
+/// and the spread over the points of the `background` mask (non-zero
+/// inside), against the object's own values there. The spread is the
+/// noise: in a homogeneous background the values' own standard deviation;
+/// where the background is not homogeneous (a smooth object has no flat
+/// region) the standard deviation of the difference from `reference`, the
+/// same reconstruction of noiseless data at the same iteration, which
+/// leaves the noise and removes the object's own variation and the bias.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct ContrastNoise {
     /// `(hot / background - 1) / (true hot / true background - 1)`: 1 when
@@ -229,22 +232,23 @@ pub struct ContrastNoise {
 pub fn contrast_noise(
     lattice: &Lattice,
     volume: &[f32],
-    phantom: &Phantom,
-    hot: &Ellipsoid,
+    density: &dyn Fn([f64; 3]) -> f64,
+    hot: &dyn Fn([f64; 3]) -> bool,
     background: &[f32],
+    reference: Option<&[f32]>,
 ) -> Option<ContrastNoise> {
-    let density = phantom.density_fn();
     let (mut hot_sum, mut hot_true, mut hot_n) = (0.0, 0.0, 0usize);
+    // Each background point's value and its noise-free counterpart.
     let mut bg = Vec::new();
     let mut bg_true = 0.0;
     for (j, &v) in volume.iter().enumerate() {
         let x = lattice.position(lattice.texel(j));
-        if hot.contains(x) {
+        if hot(x) {
             hot_sum += f64::from(v);
             hot_true += density(x);
             hot_n += 1;
         } else if background[j] != 0.0 {
-            bg.push(f64::from(v));
+            bg.push((f64::from(v), reference.map(|r| f64::from(r[j]))));
             bg_true += density(x);
         }
     }
@@ -252,8 +256,16 @@ pub fn contrast_noise(
         return None;
     }
     let n = bg.len() as f64;
-    let bg_mean = bg.iter().sum::<f64>() / n;
-    let bg_sd = (bg.iter().map(|v| (v - bg_mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt();
+    let bg_mean = bg.iter().map(|b| b.0).sum::<f64>() / n;
+    // The fluctuation: about the mean, or about the noiseless value.
+    let spread: Vec<f64> = bg.iter().map(|&(v, r)| r.map_or(v, |r| v - r)).collect();
+    let spread_mean = spread.iter().sum::<f64>() / n;
+    let bg_sd = (spread
+        .iter()
+        .map(|v| (v - spread_mean).powi(2))
+        .sum::<f64>()
+        / (n - 1.0))
+        .sqrt();
     let (hot_mean, hot_true, bg_true) =
         (hot_sum / hot_n as f64, hot_true / hot_n as f64, bg_true / n);
     Some(ContrastNoise {
@@ -268,6 +280,7 @@ pub fn contrast_noise(
 mod tests {
     use super::*;
     use crate::model::lattice::LatticeKind;
+    use crate::model::phantom::{Ellipsoid, Phantom};
 
     fn lattice(kind: LatticeKind) -> Lattice {
         Lattice::centred(kind, [8, 8, 16], 0.25).unwrap()
@@ -293,7 +306,7 @@ mod tests {
             let volume = vec![2.5f32; l.len()];
             let b = interior(&l);
             let (plain, smooth) =
-                function_space_errors(&l, &volume, &constant, &b, 0.25, 0.01, 1 << 20);
+                function_space_errors(&l, &volume, &constant.density_fn(), &b, 0.25, 0.01, 1 << 20);
             assert_eq!(plain.value, 0.0, "{kind:?}");
             // Smoothing mixes in the zeros outside the box at its edges,
             // for both functions alike: their difference stays 0.
@@ -358,15 +371,45 @@ mod tests {
                     f32::from(u8::from(background.contains(x) && !hot.contains(x)))
                 })
                 .collect();
-            let c = contrast_noise(&l, &truth, &phantom, &hot, &mask).unwrap();
+            let density = phantom.density_fn();
+            let inside = |x: [f64; 3]| hot.contains(x);
+            let c = contrast_noise(&l, &truth, &density, &inside, &mask, None).unwrap();
             assert!((c.contrast_recovery - 1.0).abs() < 1e-12, "{kind:?}: {c:?}");
             assert_eq!(c.background_relative_sd, 0.0, "{kind:?}");
+            // Against a reference, only the difference counts: a volume
+            // that is the reference plus a constant has no noise, and one
+            // plus +-d alternating has d over the mean.
+            let shifted: Vec<f32> = truth.iter().map(|v| v + 0.25).collect();
+            let c = contrast_noise(&l, &shifted, &density, &inside, &mask, Some(&truth)).unwrap();
+            assert!(c.background_relative_sd < 1e-7, "{kind:?}: {c:?}");
+            let mut k = 0usize;
+            let wobbly: Vec<f32> = truth
+                .iter()
+                .zip(&mask)
+                .map(|(v, &m)| {
+                    k += usize::from(m != 0.0);
+                    if m != 0.0 && k % 2 == 0 {
+                        v + 0.1
+                    } else if m != 0.0 {
+                        v - 0.1
+                    } else {
+                        *v
+                    }
+                })
+                .collect();
+            let c = contrast_noise(&l, &wobbly, &density, &inside, &mask, Some(&truth)).unwrap();
+            let n = c.background_points as f64;
+            let expect = 0.1 * (n / (n - 1.0)).sqrt();
+            assert!(
+                (c.background_relative_sd - expect).abs() < 1e-3 * expect,
+                "{kind:?}: {c:?} against {expect}"
+            );
             // Half the contrast: CRC 1/2.
             let half: Vec<f32> = truth
                 .iter()
                 .map(|&v| if v > 2.0 { 2.5 } else { v })
                 .collect();
-            let c = contrast_noise(&l, &half, &phantom, &hot, &mask).unwrap();
+            let c = contrast_noise(&l, &half, &density, &inside, &mask, None).unwrap();
             assert!((c.contrast_recovery - 0.5).abs() < 1e-6, "{kind:?}: {c:?}");
         }
     }

@@ -21,6 +21,9 @@ fn tiny_experiment_writes_a_consistent_report() {
         noiseless: true,
         seed: 4,
         small_spheres: true,
+        object: "shepp-logan".into(),
+        map: None,
+        mlem: true,
         out: out.to_path_buf(),
     };
     let report = run(&device, &config, |_, _, _| {}).unwrap();
@@ -126,6 +129,73 @@ fn tiny_experiment_writes_a_consistent_report() {
             "{table} of the level alone: {text}"
         );
     }
+}
+
+/// The experiment on Gaussian blobs with MAP at two betas: every setting's
+/// rows are written, MLEM's and each beta's; the noisy runs' noise is
+/// measured against the noiseless ones (finite, and lower at the larger
+/// beta on every lattice: more smoothing, less noise), and the report
+/// judges MAP along the sweep.
+#[test]
+fn a_map_sweep_on_blobs_is_judged_at_matched_contrast() {
+    let device = crate::common::device();
+    let out = crate::common::scratch("experiment-blobs");
+    let config = ExperimentConfig {
+        size: 16,
+        angles: 12,
+        detector_rows: None,
+        data_rays: 1,
+        model_rays: 1,
+        model: vkem::model::chord::Model::Sampled,
+        function_grid_cubes: 1 << 18,
+        iterations: 3,
+        noise_psnr: vec![25.0],
+        noiseless: true,
+        seed: 2,
+        small_spheres: true,
+        object: "blobs".into(),
+        map: Some(vkem::experiments::paper::MapSweep {
+            kind: vkem::model::prior::PriorKind::RelativeDifference {
+                gamma: 2.0,
+                epsilon: 0.0,
+            },
+            betas: vec![0.003, 0.05],
+        }),
+        mlem: true,
+        out: out.to_path_buf(),
+    };
+    let report = run(&device, &config, |_, _, _| {}).unwrap();
+    crate::common::assert_clean(&device);
+    let text = std::fs::read_to_string(&report).unwrap();
+    assert!(text.contains("Gaussian blobs") && text.contains("### MAP along the beta sweep"));
+    // Small spheres belong to Shepp-Logan's experiment.
+    assert!(!text.contains("## Small spheres"));
+    let csv = std::fs::read_to_string(out.join("rmse.csv")).unwrap();
+    // 2 noise levels x 3 regularisers x 3 lattices x iterates 0..=3.
+    assert_eq!(csv.lines().skip(1).count(), 2 * 3 * 3 * 4);
+    let crc = std::fs::read_to_string(out.join("contrast_noise.csv")).unwrap();
+    let noise = |setting: &str, lattice: &str| -> f64 {
+        crc.lines()
+            .find(|l| l.starts_with(&format!("{setting},{lattice},3,")))
+            .unwrap_or_else(|| panic!("{setting} {lattice} in {crc}"))
+            .rsplit(',')
+            .next()
+            .unwrap()
+            .parse()
+            .unwrap()
+    };
+    for lattice in ["cc", "bcc-equal", "bcc-fewer"] {
+        // Noiseless data: no noise to measure.
+        assert!(noise("noiseless", lattice).is_nan(), "{lattice}");
+        let weak = noise("PSNR 25, RDP beta 0.003", lattice);
+        let strong = noise("PSNR 25, RDP beta 0.05", lattice);
+        assert!(
+            weak.is_finite() && strong.is_finite() && strong < weak,
+            "{lattice}: noise {strong} at beta 0.05 against {weak} at 0.003"
+        );
+    }
+    assert!(text.contains("| PSNR 25 | noise at CRC"), "{text}");
+    assert!(image::open(out.join("slice-cc-psnr-25-rdp-beta-0.05.png")).is_ok());
 }
 
 /// The SPECT scene at a small size: the uncorrected image cups, the

@@ -3,15 +3,13 @@
 
 use super::*;
 
-pub(super) fn write_outputs(
-    config: &ExperimentConfig,
-    runs: &[Run],
-    noise_sets: &[(Option<f64>, Vec<f64>, f64)],
-) -> Result<()> {
+pub(super) fn write_outputs(setup: &Setup, runs: &[Run]) -> Result<()> {
+    let (config, judging) = (setup.config, setup.judging);
     let out = &config.out;
+    let settings = settings(runs);
     // RMSE per iteration, CSV.
     let mut csv = String::from(
-        "noise,lattice,points,iteration,rmse,psnr_db,region_variance,region_rmse,log_likelihood,seconds\n",
+        "setting,lattice,points,iteration,rmse,psnr_db,region_variance,region_rmse,log_likelihood,seconds\n",
     );
     for r in runs {
         for (i, f) in r.figures.iter().enumerate() {
@@ -25,7 +23,7 @@ pub(super) fn write_outputs(
             writeln!(
                 csv,
                 "{},{},{},{i},{:.8e},{:.4},{},{},{ll},{s}",
-                r.noise,
+                r.setting,
                 r.case.tag,
                 r.lattice.len(),
                 f.rmse,
@@ -41,16 +39,16 @@ pub(super) fn write_outputs(
     // Function-space errors of the final iterates, and contrast recovery
     // against noise per iteration.
     let mut fs = String::from(
-        "noise,lattice,points,function_rmse,function_rmse_change,function_grid,smoothed_rmse,smoothed_rmse_change,smoothed_grid\n",
+        "setting,lattice,points,function_rmse,function_rmse_change,function_grid,smoothed_rmse,smoothed_rmse_change,smoothed_grid\n",
     );
     let mut crc =
-        String::from("noise,lattice,iteration,contrast_recovery,background_relative_sd\n");
+        String::from("setting,lattice,iteration,contrast_recovery,background_relative_sd\n");
     for r in runs {
         let (plain, smooth) = r.function;
         writeln!(
             fs,
             "{},{},{},{:.8e},{:.3e},{:.6},{:.8e},{:.3e},{:.6}",
-            r.noise,
+            r.setting,
             r.case.tag,
             r.lattice.len(),
             plain.value,
@@ -64,7 +62,7 @@ pub(super) fn write_outputs(
             writeln!(
                 crc,
                 "{},{},{},{:.6e},{:.6e}",
-                r.noise,
+                r.setting,
                 r.case.tag,
                 i + 1,
                 c.contrast_recovery,
@@ -74,10 +72,10 @@ pub(super) fn write_outputs(
     }
     crate::io::write_atomic(&out.join("function_space.csv"), fs.as_bytes())?;
     crate::io::write_atomic(&out.join("contrast_noise.csv"), crc.as_bytes())?;
-    plot_per_noise(
+    plot_per_setting(
         out,
         runs,
-        noise_sets,
+        &settings,
         (
             "contrast-noise",
             "contrast recovery against background noise",
@@ -92,10 +90,10 @@ pub(super) fn write_outputs(
     )?;
 
     // Figure 6: RMSE curves, one plot per noise level.
-    plot_per_noise(
+    plot_per_setting(
         out,
         runs,
-        noise_sets,
+        &settings,
         ("rmse", "RMSE per iteration"),
         ("iteration", "RMSE"),
         |r| {
@@ -108,52 +106,53 @@ pub(super) fn write_outputs(
     )?;
 
     // Figure 8: slices and profiles of every run, and of the truths (once,
-    // with the first noise level's runs).
+    // with the first setting's runs).
     let n = config.size;
-    let first_level = noise_sets.first().map(|s| noise_name(s.0));
+    let window = judging.window;
+    let first_level = settings.first();
     for r in runs {
-        let base = format!("{}-{}", r.case.tag, file_tag(&r.noise));
+        let base = format!("{}-{}", r.case.tag, file_tag(&r.setting));
         let slice = picture::axial_slice(&r.lattice, &r.volume, SLICE_Z, n);
         let zoom = (512 / n).max(1);
-        picture::write_grey_png(&out.join(format!("slice-{base}.png")), &slice, WINDOW, zoom)?;
+        picture::write_grey_png(&out.join(format!("slice-{base}.png")), &slice, window, zoom)?;
         if r.case.kind == LatticeKind::Bcc {
             let native = native_slice(&r.lattice, &r.volume, SLICE_Z);
             picture::write_grey_png(
                 &out.join(format!("slice-{base}-native.png")),
                 &native,
-                WINDOW,
+                window,
                 zoom,
             )?;
         }
-        if first_level.as_ref() == Some(&r.noise) {
+        if first_level == Some(&r.setting) {
             let t = picture::axial_slice(&r.lattice, &r.truth, SLICE_Z, n);
             picture::write_grey_png(
                 &out.join(format!("slice-truth-{}.png", r.case.tag)),
                 &t,
-                WINDOW,
+                window,
                 zoom,
             )?;
         }
     }
-    for (psnr, _, _) in noise_sets {
-        let name = noise_name(*psnr);
+    let y = judging.profile_y;
+    for name in &settings {
         let mut series = vec![Series {
             label: "truth".into(),
-            points: profile(|p| Phantom::shepp_logan().density(p) as f32, n),
+            points: profile(|p| setup.object.density(p) as f32, n, y),
             colour: [0, 0, 0],
             markers: false,
         }];
-        for (k, r) in runs.iter().filter(|r| r.noise == name).enumerate() {
+        for (k, r) in runs.iter().filter(|r| &r.setting == name).enumerate() {
             series.push(Series {
                 label: r.case.label.to_string(),
-                points: profile(|p| picture::sample_nn(&r.lattice, &r.volume, p), n),
+                points: profile(|p| picture::sample_nn(&r.lattice, &r.volume, p), n, y),
                 colour: PALETTE[k],
                 markers: false,
             });
         }
         plot::write_plot(
-            &out.join(format!("profile-{}.png", file_tag(&name))),
-            &format!("profile at y = {PROFILE_Y}, z = {SLICE_Z}, {name}"),
+            &out.join(format!("profile-{}.png", file_tag(name))),
+            &format!("profile at y = {y}, z = {SLICE_Z}, {name}"),
             "x",
             "activity",
             &series,
@@ -162,21 +161,31 @@ pub(super) fn write_outputs(
     Ok(())
 }
 
-/// One plot per noise level, `FILE-NOISE.png` titled `TITLE, NOISE`, of
-/// one series per lattice: `points` of each run of that noise level.
-fn plot_per_noise(
+/// The runs' settings, in the order they ran.
+pub(super) fn settings(runs: &[Run]) -> Vec<String> {
+    let mut out: Vec<String> = Vec::new();
+    for r in runs {
+        if !out.contains(&r.setting) {
+            out.push(r.setting.clone());
+        }
+    }
+    out
+}
+
+/// One plot per setting, `FILE-SETTING.png` titled `TITLE, SETTING`, of
+/// one series per lattice: `points` of each run of that setting.
+fn plot_per_setting(
     out: &std::path::Path,
     runs: &[Run],
-    noise_sets: &[(Option<f64>, Vec<f64>, f64)],
+    settings: &[String],
     (file, title): (&str, &str),
     (x, y): (&str, &str),
     points: impl Fn(&Run) -> Vec<(f64, f64)>,
 ) -> Result<()> {
-    for (psnr, _, _) in noise_sets {
-        let name = noise_name(*psnr);
+    for name in settings {
         let series: Vec<Series> = runs
             .iter()
-            .filter(|r| r.noise == name)
+            .filter(|r| &r.setting == name)
             .enumerate()
             .map(|(k, r)| Series {
                 label: r.case.label.to_string(),
@@ -186,7 +195,7 @@ fn plot_per_noise(
             })
             .collect();
         plot::write_plot(
-            &out.join(format!("{file}-{}.png", file_tag(&name))),
+            &out.join(format!("{file}-{}.png", file_tag(name))),
             &format!("{title}, {name}"),
             x,
             y,
@@ -219,19 +228,29 @@ fn native_slice(lattice: &Lattice, values: &[f32], z: f64) -> Plane {
     }
 }
 
-/// A profile along x at (PROFILE_Y, SLICE_Z), four samples per CC pixel.
-fn profile(f: impl Fn([f64; 3]) -> f32, n: u32) -> Vec<(f64, f64)> {
+/// A profile along x at (y, SLICE_Z), four samples per CC pixel.
+fn profile(f: impl Fn([f64; 3]) -> f32, n: u32, y: f64) -> Vec<(f64, f64)> {
     let m = 4 * n;
     (0..m)
         .map(|i| {
             let x = -1.0 + 2.0 * (f64::from(i) + 0.5) / f64::from(m);
-            (x, f64::from(f([x, PROFILE_Y, SLICE_Z])))
+            (x, f64::from(f([x, y, SLICE_Z])))
         })
         .collect()
 }
 
-pub(super) fn file_tag(noise: &str) -> String {
-    noise.to_lowercase().replace(' ', "-")
+/// A setting's name as a file name's part: `PSNR 22.9, RDP beta 0.01`
+/// becomes `psnr-22.9-rdp-beta-0.01`.
+pub(super) fn file_tag(setting: &str) -> String {
+    let mut tag = String::new();
+    for c in setting.to_lowercase().chars() {
+        if c.is_ascii_alphanumeric() || c == '.' {
+            tag.push(c);
+        } else if !tag.ends_with('-') {
+            tag.push('-');
+        }
+    }
+    tag
 }
 
 /// Small-spheres test: noiseless data, CC and BCC at equal density, MIP and
@@ -262,7 +281,8 @@ pub(super) fn small_spheres(
             case.kind.comparable_spacing(pitch, false),
         )?;
         let label = format!("small spheres {}", case.label);
-        let run = reconstruct(setup, &phantom, lattice, &data, |d, t| {
+        let object = TestObject::Ellipsoids(phantom.clone());
+        let (run, _) = reconstruct(setup, &object, lattice, &data, None, None, false, |d, t| {
             progress(&label, d, t)
         })?;
         let n = config.size;

@@ -1,7 +1,7 @@
 //! The experiment's Markdown report: the tables of every run and the
 //! verdict on each of the paper's claims, computed from the figures.
 
-use super::outputs::file_tag;
+use super::outputs::{file_tag, settings};
 use super::*;
 
 fn verdict(ok: bool) -> &'static str {
@@ -13,22 +13,31 @@ fn verdict(ok: bool) -> &'static str {
 }
 
 pub(super) fn write_report(
-    config: &ExperimentConfig,
-    geometry: &ParallelBeam,
-    dt: f64,
+    setup: &Setup,
     runs: &[Run],
     noise_sets: &[(Option<f64>, Vec<f64>, f64)],
     spheres: Option<&str>,
 ) -> Result<PathBuf> {
+    let (config, geometry, dt, judging) = (setup.config, &setup.geometry, setup.dt, setup.judging);
     let mut md = String::new();
     writeln!(md, "# vkem experiment: NN-MLEM on CC and BCC\n")?;
+    let object = if judging.shepp_logan {
+        "3D Shepp-Logan".to_string()
+    } else {
+        format!("`{}` ({})", config.object, setup.object.describe())
+    };
+    let region = if judging.shepp_logan {
+        "the brain matter three CC spacings from every edge"
+    } else {
+        "the points within 0.6 of the centre where the object is at least a quarter of its \
+         peak there, outside the hot region"
+    };
     writeln!(
         md,
-        "3D Shepp-Logan, {} angles over 360 degrees on a {} x {} detector (pitch {:.5} x {:.5}), \
-         step {:.5}, {} MLEM iterations from a constant 1. RMSE is over every lattice point \
-         against the phantom point-sampled on the same lattice; the region variance is over the \
-         brain matter three CC spacings from every edge. Noise: Poisson(n p)/n with n set for the \
-         target PSNR (seed {}).\n",
+        "{object}, {} angles over 360 degrees on a {} x {} detector (pitch {:.5} x {:.5}), \
+         step {:.5}, {} iterations from a constant 1. RMSE is over every lattice point \
+         against the object point-sampled on the same lattice; the region variance is over \
+         {region}. Noise: Poisson(n p)/n with n set for the target PSNR (seed {}).\n",
         geometry.angles.len(),
         geometry.nu,
         geometry.nv,
@@ -50,7 +59,7 @@ pub(super) fn write_report(
         }
     )?;
     let mut table = Table::new(&[
-        "noise",
+        "setting",
         "realised PSNR",
         "lattice",
         "storage",
@@ -68,7 +77,7 @@ pub(super) fn write_report(
             .map_or(f64::NAN, |s| s.2);
         let secs = r.records.iter().map(|x| x.seconds).sum::<f64>() / r.records.len() as f64;
         table.row(&[
-            r.noise.clone(),
+            r.setting.clone(),
             if realised.is_finite() {
                 format!("{realised:.2} dB")
             } else {
@@ -86,8 +95,19 @@ pub(super) fn write_report(
     }
     md.push_str(&table.finish());
     writeln!(md, "\n## The paper's claims\n")?;
-    let by = |noise: &str, tag: &str| runs.iter().find(|r| r.noise == noise && r.case.tag == tag);
-    let levels: Vec<String> = noise_sets.iter().map(|(p, _, _)| noise_name(*p)).collect();
+    let by = |setting: &str, tag: &str| {
+        runs.iter()
+            .find(|r| r.setting == setting && r.case.tag == tag)
+    };
+    // The claims are the paper's, of MLEM; MAP's settings are judged in
+    // the tables below.
+    let all = settings(runs);
+    let mlem: Vec<String> = all
+        .iter()
+        .filter(|s| runs.iter().any(|r| &r.setting == *s && r.beta.is_none()))
+        .cloned()
+        .collect();
+    let levels = if mlem.is_empty() { all.clone() } else { mlem };
     let mut equal_better = true;
     let mut fewer_ok = true;
     let mut lines = String::new();
@@ -127,7 +147,7 @@ pub(super) fn write_report(
     )?;
     md.push_str(&lines);
     let mut ratios = Vec::new();
-    for l in levels.iter().filter(|l| l.as_str() != "noiseless") {
+    for l in levels.iter().filter(|l| !l.starts_with("noiseless")) {
         if let (Some(cc), Some(be)) = (by(l, "cc"), by(l, "bcc-equal")) {
             ratios.push((l.clone(), be.variance() / cc.variance()));
         }
@@ -141,7 +161,8 @@ pub(super) fn write_report(
     for (l, r) in &ratios {
         writeln!(md, "- {l}: variance BCC equal / CC = {r:.3}")?;
     }
-    md.push_str(&metric_claims(runs, &levels)?);
+    md.push_str(&metric_claims(runs, &all)?);
+    md.push_str(&map_claims(runs)?);
     writeln!(
         md,
         "\nThese verdicts are what this run measured, at this size; nothing was tuned to agree. \
@@ -151,7 +172,7 @@ pub(super) fn write_report(
     )?;
     writeln!(md, "## Pictures\n")?;
     writeln!(md, "RMSE per iteration (Figure 6): ")?;
-    for l in &levels {
+    for l in &all {
         write!(md, "![{l}](rmse-{}.png) ", file_tag(l))?;
     }
     writeln!(
@@ -159,11 +180,11 @@ pub(super) fn write_report(
         "\n\nSlices at z = {SLICE_Z} (window {:.2} to {:.2}), each lattice shown through its own \
          nearest-neighbour function on the CC display grid (same physical size); BCC also as its \
          stored even slice, one texel per pixel (`*-native.png`, same pixel size):\n",
-        WINDOW.0, WINDOW.1
+        judging.window.0, judging.window.1
     )?;
     for r in runs {
-        let base = format!("{}-{}", r.case.tag, file_tag(&r.noise));
-        write!(md, "![{} {}](slice-{base}.png) ", r.case.label, r.noise)?;
+        let base = format!("{}-{}", r.case.tag, file_tag(&r.setting));
+        write!(md, "![{} {}](slice-{base}.png) ", r.case.label, r.setting)?;
     }
     writeln!(
         md,
@@ -171,9 +192,10 @@ pub(super) fn write_report(
     )?;
     writeln!(
         md,
-        "Profiles at y = {PROFILE_Y}, z = {SLICE_Z} (Figure 8, bottom row): "
+        "Profiles at y = {}, z = {SLICE_Z} (Figure 8, bottom row): ",
+        judging.profile_y
     )?;
-    for l in &levels {
+    for l in &all {
         write!(md, "![{l}](profile-{}.png) ", file_tag(l))?;
     }
     if let Some(s) = spheres {
@@ -222,16 +244,20 @@ fn metric_claims(runs: &[Run], levels: &[String]) -> Result<String> {
     writeln!(
         md,
         "The function-space RMSE judges each reconstruction as the function it stands for \
-         (each point's value over its Voronoi cell) against the continuous phantom on one grid \
+         (each point's value over its Voronoi cell) against the continuous object on one grid \
          of [-1, 1]^3 for every lattice (± its last refinement's change); the smoothed one \
          after both are convolved with a Gaussian of the CC spacing. Noise at equal contrast: \
-         the background's relative SD where each curve of contrast recovery (ellipsoid 5, \
-         +2% over the brain, shrunk to 70%) against background noise (the brain matter of \
-         the variance) last passes the lowest final contrast recovery of the three (early \
-         iterates overshoot a small region's contrast while still blurred).\n"
+         the background's relative SD where each curve of contrast recovery (Shepp-Logan: \
+         ellipsoid 5, +2% over the brain, shrunk to 70%; blobs: the hottest blob's ball of one \
+         sigma) against background noise (the region of the variance) last passes the lowest \
+         final contrast recovery of the three (early iterates overshoot a small region's \
+         contrast while still blurred). Where the background is not flat (every object but \
+         Shepp-Logan) the noise is the SD of the difference from the same lattice's \
+         reconstruction of the noiseless data at the same iteration and beta, so it needs the \
+         noiseless set.\n"
     )?;
     let mut table = Table::new(&[
-        "noise",
+        "setting",
         "lattice",
         "RMSE (points)",
         "function RMSE",
@@ -240,13 +266,13 @@ fn metric_claims(runs: &[Run], levels: &[String]) -> Result<String> {
         "noise at equal CRC",
     ]);
     let mut verdicts = Table::new(&[
-        "noise",
+        "setting",
         "metric",
         "BCC equal better than CC",
         "BCC -29% at least as good as CC",
     ]);
     for l in levels {
-        let of = |tag: &str| runs.iter().find(|r| &r.noise == l && r.case.tag == tag);
+        let of = |tag: &str| runs.iter().find(|r| &r.setting == l && r.case.tag == tag);
         let (Some(cc), Some(be), Some(bf)) = (of("cc"), of("bcc-equal"), of("bcc-fewer")) else {
             continue;
         };
@@ -300,6 +326,138 @@ fn metric_claims(runs: &[Run], levels: &[String]) -> Result<String> {
                 metric.to_string(),
                 says(compare(value(be), value(cc), true)).to_string(),
                 says(compare(value(bf), value(cc), false)).to_string(),
+            ]);
+        }
+    }
+    md.push_str(&table.finish());
+    md.push('\n');
+    md.push_str(&verdicts.finish());
+    Ok(md)
+}
+
+/// MAP's verdicts: per noise level and lattice, the final contrast
+/// recovery, noise and RMSE at each beta, and BCC against CC at matched
+/// contrast recovery along the beta sweep (noise against resolution: a
+/// larger beta smooths more, recovering less contrast with less noise)
+/// and at each lattice's best beta.
+fn map_claims(runs: &[Run]) -> Result<String> {
+    let mut md = String::new();
+    let mut levels: Vec<&str> = Vec::new();
+    for r in runs.iter().filter(|r| r.beta.is_some()) {
+        if !levels.contains(&r.noise.as_str()) {
+            levels.push(&r.noise);
+        }
+    }
+    if levels.is_empty() {
+        return Ok(md);
+    }
+    writeln!(md, "\n### MAP along the beta sweep\n")?;
+    writeln!(
+        md,
+        "Each beta is its own reconstruction, judged at its final iterate. Noise at matched \
+         CRC: each lattice's noise interpolated along its sweep (beta falling, contrast rising) \
+         at the lowest of the three lattices' highest contrast recoveries.\n"
+    )?;
+    let mut table = Table::new(&[
+        "noise",
+        "lattice",
+        "beta",
+        "CRC",
+        "noise",
+        "RMSE (points)",
+        "smoothed RMSE",
+    ]);
+    let mut verdicts = Table::new(&[
+        "noise",
+        "figure",
+        "CC",
+        "BCC equal",
+        "BCC -29%",
+        "BCC equal better than CC",
+        "BCC -29% at least as good as CC",
+    ]);
+    for level in levels {
+        // Each lattice's sweep, beta falling.
+        let sweep = |tag: &str| -> Vec<&Run> {
+            let mut v: Vec<&Run> = runs
+                .iter()
+                .filter(|r| r.noise == level && r.case.tag == tag && r.beta.is_some())
+                .collect();
+            v.sort_by(|a, b| b.beta.unwrap_or(0.0).total_cmp(&a.beta.unwrap_or(0.0)));
+            v
+        };
+        let sweeps: Vec<Vec<&Run>> = CASES.iter().map(|c| sweep(c.tag)).collect();
+        for s in &sweeps {
+            for r in s {
+                let last = r.contrast.last();
+                table.row(&[
+                    level.to_string(),
+                    r.case.label.to_string(),
+                    format!("{}", r.beta.unwrap_or(0.0)),
+                    last.map_or("-".into(), |c| format!("{:.3}", c.contrast_recovery)),
+                    last.filter(|c| c.background_relative_sd.is_finite())
+                        .map_or("-".into(), |c| format!("{:.4}", c.background_relative_sd)),
+                    format!("{:.5}", r.final_rmse()),
+                    format!("{:.5}", r.function.1.value),
+                ]);
+            }
+        }
+        let curve = |s: &[&Run]| -> Vec<ContrastNoise> {
+            s.iter()
+                .filter_map(|r| r.contrast.last().copied())
+                .collect()
+        };
+        let reach = |s: &[&Run]| {
+            curve(s)
+                .iter()
+                .map(|c| c.contrast_recovery)
+                .fold(f64::NEG_INFINITY, f64::max)
+        };
+        let common = sweeps
+            .iter()
+            .map(|s| reach(s))
+            .fold(f64::INFINITY, f64::min);
+        let matched: Vec<Option<f64>> = sweeps
+            .iter()
+            .map(|s| noise_at_contrast(&curve(s), common).filter(|v| v.is_finite()))
+            .collect();
+        let best = |f: &dyn Fn(&Run) -> f64| -> Vec<Option<f64>> {
+            sweeps
+                .iter()
+                .map(|s| {
+                    s.iter()
+                        .map(|r| f(r))
+                        .filter(|v| v.is_finite())
+                        .reduce(f64::min)
+                })
+                .collect()
+        };
+        let rows: [(String, Vec<Option<f64>>); 3] = [
+            (format!("noise at CRC {common:.3}"), matched),
+            (
+                "best RMSE (points) over beta".into(),
+                best(&|r| r.final_rmse()),
+            ),
+            (
+                "best smoothed RMSE over beta".into(),
+                best(&|r| r.function.1.value),
+            ),
+        ];
+        for (figure, v) in rows {
+            let show = |x: Option<f64>| x.map_or("-".into(), |x| format!("{x:.5}"));
+            let says = |a: Option<f64>, b: Option<f64>, strict: bool| match (a, b) {
+                (Some(a), Some(b)) if (strict && a < b) || (!strict && a <= b) => "yes",
+                (Some(_), Some(_)) => "no",
+                _ => "-",
+            };
+            verdicts.row(&[
+                level.to_string(),
+                figure,
+                show(v[0]),
+                show(v[1]),
+                show(v[2]),
+                says(v[1], v[0], true).into(),
+                says(v[2], v[0], false).into(),
             ]);
         }
     }
