@@ -115,3 +115,23 @@ def test_map_keywords_run_bsrem_with_its_stopping_rule(tmp_path):
     assert objectives and all(np.isfinite(objectives))
     with pytest.raises(ValueError, match="beta"):
         vkem.reconstruct(data, tmp_path / "bad", prior="rdp", beta=-1.0, pixel_size=1.0)
+
+
+def test_the_change_rule_and_the_post_filter_from_python(tmp_path):
+    data = scan(tmp_path)
+    plain = tmp_path / "plain"
+    vkem.reconstruct(data, plain, iterations=4, pixel_size=1.0)
+    filtered = tmp_path / "filtered"
+    vkem.reconstruct(data, filtered, iterations=4, pixel_size=1.0, post_filter=3.0)
+    raw, _ = vkem.read(plain.with_suffix(".json"))
+    smooth, meta = vkem.read(filtered.with_suffix(".json"))
+    # Smoother: the sum of squared neighbour differences along x falls;
+    # the total activity inside stays about the same.
+    rough = lambda v: float(np.sum(np.diff(np.asarray(v, dtype=np.float64), axis=-1) ** 2))
+    assert rough(smooth) < 0.5 * rough(raw)
+    assert '"post_filter_fwhm": 3.0' in filtered.with_suffix(".json").read_text()
+    stopped = tmp_path / "stopped"
+    result = vkem.reconstruct(data, stopped, iterations=200, pixel_size=1.0,
+                              stop_when="change:0.02")
+    assert result["iterations"] < 200
+    assert "the estimate changed by" in stopped.with_suffix(".json").read_text()

@@ -26,11 +26,67 @@ pub struct MlemSettings {
     /// computed: each costs a projection of every angle. MLEM has every
     /// iteration's at no cost (the next iteration's projection is it).
     pub log_likelihood: LikelihoodSchedule,
-    /// A stopping rule: stop once the objective (the log-likelihood, minus
-    /// beta R with a prior) changes by less than this, relative to its
-    /// value, per full iteration between two submits. Every submit then
-    /// ends with a projection of every angle at a full iteration's end.
-    pub stop_objective_change: Option<f64>,
+    /// The stopping rules; `iterations` stays the maximum.
+    pub stop: StopRule,
+}
+
+/// When a run stops before its maximum of iterations: the first rule that
+/// fires, checked at the end of every full iteration.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct StopRule {
+    /// Stop once the objective (the log-likelihood, minus beta R with a
+    /// prior) changes by less than this, relative to its value, per full
+    /// iteration between two submits. Every submit then ends with a
+    /// projection of every angle at a full iteration's end.
+    pub objective: Option<f64>,
+    /// Stop once the estimate changes by less than this in one full
+    /// iteration: `||l_k - l_(k-1)|| / ||l_k||` (L2 over the stored
+    /// points). Every full iteration then ends a submit, and the estimate
+    /// is read back after it.
+    pub estimate: Option<f64>,
+}
+
+impl StopRule {
+    /// `--stop-when`: comma-separated `objective:TOL` and `change:TOL`
+    /// (either firing stops the run); `None` is no rule.
+    pub fn parse(text: Option<&str>) -> Result<StopRule> {
+        let mut rule = StopRule::default();
+        let Some(text) = text else { return Ok(rule) };
+        for part in text.split(',') {
+            let (what, tol) = part.split_once(':').ok_or_else(|| {
+                anyhow::anyhow!(
+                    "--stop-when {text:?}: expected objective:TOL or change:TOL (e.g. \
+                     objective:1e-6,change:1e-3)"
+                )
+            })?;
+            let tol: f64 = tol
+                .parse()
+                .ok()
+                .filter(|t: &f64| t.is_finite() && *t > 0.0)
+                .ok_or_else(|| {
+                    anyhow::anyhow!("--stop-when {text:?}: TOL {tol:?} must be a positive number")
+                })?;
+            let slot = match what {
+                "objective" => &mut rule.objective,
+                "change" => &mut rule.estimate,
+                other => anyhow::bail!(
+                    "--stop-when {text:?}: {other:?} is not a rule; the rules are objective:TOL \
+                     and change:TOL"
+                ),
+            };
+            ensure!(
+                slot.is_none(),
+                "--stop-when {text:?}: {what} is given twice"
+            );
+            *slot = Some(tol);
+        }
+        Ok(rule)
+    }
+
+    /// Whether any rule is set.
+    pub fn any(&self) -> bool {
+        self.objective.is_some() || self.estimate.is_some()
+    }
 }
 
 /// When an OSEM run computes the log-likelihood of its estimate over every
@@ -65,7 +121,7 @@ impl Default for MlemSettings {
             iterations_per_submit: 8,
             policy: CorrectionPolicy::default(),
             log_likelihood: LikelihoodSchedule::default(),
-            stop_objective_change: None,
+            stop: StopRule::default(),
         }
     }
 }
@@ -552,15 +608,17 @@ impl Engine {
         let total = settings.iterations * subsets;
         let mut records: Vec<IterationRecord> = Vec::with_capacity(total as usize);
         let mut initial_log_likelihood = f64::NAN;
-        let stop = settings.stop_objective_change;
-        if let Some(tol) = stop {
+        let stop = settings.stop.objective;
+        for tol in [stop, settings.stop.estimate].into_iter().flatten() {
             ensure!(
                 tol.is_finite() && tol > 0.0,
-                "the stopping rule's objective change {tol} must be positive"
+                "the stopping rule's tolerance {tol} must be positive"
             );
         }
         // The objective at the end of the last submit, and its iteration.
         let mut last_objective: Option<(f64, u32)> = None;
+        // The estimate after the last full iteration, for the change rule.
+        let mut last_estimate: Option<Vec<f32>> = None;
         let each = subsets > 1
             && (settings.log_likelihood == LikelihoodSchedule::EachIteration || stop.is_some());
         let mut done = 0;
@@ -569,7 +627,10 @@ impl Engine {
                 return Err(interrupted(done / subsets, settings.iterations));
             }
             let mut n = per_submit.min(total - done);
-            if each {
+            if settings.stop.estimate.is_some() {
+                // One full iteration per submit: its estimate is read back.
+                n = n.min(subsets - done % subsets);
+            } else if each {
                 // A submit ends where an iteration does, for its tail.
                 n = n.min(subsets - done % subsets);
             }
@@ -642,6 +703,23 @@ impl Engine {
                     }
                 }
                 last_objective = Some((objective, iteration));
+            }
+            if let (Some(tol), true) = (settings.stop.estimate, done % subsets == 0) {
+                let estimate = self.download_as::<f32>(Resource::Volume)?;
+                if let Some(before) = &last_estimate {
+                    let change = relative_change(before, &estimate);
+                    if change < tol && done < total {
+                        let why = format!(
+                            "stopped after {} of {} iterations: the estimate changed by \
+                             {change:.3e} (relative L2) in the last iteration (--stop-when \
+                             change:{tol})",
+                            done / subsets,
+                            settings.iterations
+                        );
+                        return Ok((initial_log_likelihood, records, Some(why)));
+                    }
+                }
+                last_estimate = Some(estimate);
             }
         }
         Ok((initial_log_likelihood, records, None))
@@ -853,4 +931,19 @@ fn records_of(
             }
         })
         .collect()
+}
+
+/// `||after - before|| / ||after||` in f64 (0 for two zero volumes): the
+/// estimate-change rule's measure, independent of the data's scale.
+pub fn relative_change(before: &[f32], after: &[f32]) -> f64 {
+    let (mut diff, mut norm) = (0.0f64, 0.0f64);
+    for (&b, &a) in before.iter().zip(after) {
+        diff += (f64::from(a) - f64::from(b)).powi(2);
+        norm += f64::from(a).powi(2);
+    }
+    if norm == 0.0 {
+        0.0
+    } else {
+        (diff / norm).sqrt()
+    }
 }

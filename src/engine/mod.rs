@@ -32,7 +32,8 @@ pub mod table;
 mod transfer;
 
 pub use driver::{
-    check_start, unmeasured_rays, LikelihoodSchedule, MlemResult, MlemSettings, ReconstructionWall,
+    check_start, relative_change, unmeasured_rays, LikelihoodSchedule, MlemResult, MlemSettings,
+    ReconstructionWall, StopRule,
 };
 pub use exchange::{DirectoryExchange, SlabExchange};
 pub use pipelines::PairKey;

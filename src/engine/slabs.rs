@@ -1247,7 +1247,7 @@ impl SlabEngine {
     ) -> Result<MlemResult> {
         ensure!(settings.iterations > 0, "iterations must be at least 1");
         ensure!(
-            settings.stop_objective_change.is_none(),
+            !settings.stop.any(),
             "a stopping rule is not applied to slabs yet: run the iterations it allows"
         );
         ensure!(

@@ -332,25 +332,6 @@ pub(crate) fn read_psf(
     Ok(Some(psf))
 }
 
-/// `--stop-when objective:TOL`: the objective's relative change per
-/// iteration below which a run stops.
-pub(crate) fn parse_stop_rule(text: Option<&str>) -> Result<Option<f64>> {
-    let Some(text) = text else { return Ok(None) };
-    let (what, tol) = text.split_once(':').with_context(|| {
-        format!("--stop-when {text:?}: expected objective:TOL (e.g. objective:1e-5)")
-    })?;
-    ensure!(
-        what == "objective",
-        "--stop-when {text:?}: {what:?} is not a rule; the rule is objective:TOL"
-    );
-    let tol: f64 = tol
-        .parse()
-        .ok()
-        .filter(|t: &f64| t.is_finite() && *t > 0.0)
-        .with_context(|| format!("--stop-when {text:?}: TOL {tol:?} must be a positive number"))?;
-    Ok(Some(tol))
-}
-
 /// The prior of MAP reconstruction (`--prior`, `--beta`, `--rdp-gamma`,
 /// `--rdp-epsilon`), if given, checked.
 pub(crate) fn read_prior(
@@ -1165,7 +1146,7 @@ impl Reconstructor {
                 &args.log_likelihood,
                 "--log-likelihood",
             )?,
-            stop_objective_change: parse_stop_rule(args.stop_when.as_deref())?,
+            stop: crate::engine::StopRule::parse(args.stop_when.as_deref())?,
             ..Default::default()
         };
         let truth = match &args.truth {
@@ -1232,6 +1213,24 @@ impl Reconstructor {
             &say,
         )?;
         let psf = read_psf(args.psf, &lattice, &say)?;
+        if let Some(fwhm) = args.post_filter {
+            ensure!(
+                fwhm.is_finite() && fwhm > 0.0,
+                "--post-filter {fwhm}: the FWHM must be a positive length"
+            );
+            // A part holds its own slices only: filtered alone, its
+            // borders would miss their neighbours' activity.
+            ensure!(
+                part.is_none(),
+                "--post-filter with --slab: a part's slices cannot be filtered alone; filter \
+                 the stitched volume"
+            );
+            say(format!(
+                "--post-filter {fwhm}: the final volume smoothed by a Gaussian of {:.3} lattice \
+                 spacings FWHM",
+                fwhm / lattice.spacing
+            ));
+        }
         let prior = read_prior(args, &say)?;
         let bsrem = match args.algorithm.as_str() {
             "bsrem" => {
@@ -1244,9 +1243,15 @@ impl Reconstructor {
                 ));
                 Some(r)
             }
-            _ => {
+            other => {
+                ensure!(
+                    other != "osl" || prior.is_some(),
+                    "--algorithm osl: one-step-late MAP needs --prior and --beta"
+                );
                 if prior.is_some() {
-                    say("--algorithm em with a prior: one-step-late (OSL) updates".to_string());
+                    say(format!(
+                        "--algorithm {other} with a prior: one-step-late (OSL) updates"
+                    ));
                 }
                 None
             }
@@ -1444,7 +1449,7 @@ impl Reconstructor {
             (other, _) => bail!("--fov {other:?}: expected \"box\" or \"cylinder\""),
         };
         let set_up = engine_ready.elapsed().as_secs_f64();
-        let result = match &start {
+        let mut result = match &start {
             Start::Constant(initial) => {
                 let settings = MlemSettings {
                     initial: *initial,
@@ -1472,6 +1477,9 @@ impl Reconstructor {
             }
         };
         let written_from = std::time::Instant::now();
+        if let Some(fwhm) = args.post_filter {
+            result.volume = crate::model::post_filter::gaussian(&lattice, &result.volume, fwhm)?;
+        }
         wall.upload = set_up + result.wall.prepare;
         wall.iterations = result.wall.iterations;
         wall.read_back = result.wall.read_back;
@@ -1549,6 +1557,7 @@ impl Reconstructor {
             "factors": path_of(&args.factors),
             "attenuation": path_of(&args.attenuation),
             "psf_fwhm": args.psf,
+            "post_filter_fwhm": args.post_filter,
             "prior": prior.map(|p| match p.kind {
                 crate::model::prior::PriorKind::Quadratic => serde_json::json!({
                     "kind": "quadratic", "beta": p.beta,

@@ -106,19 +106,28 @@ pub struct Request {
     /// activity (smoothness near 0).
     #[arg(long, default_value_t = 0.0)]
     pub rdp_epsilon: f64,
-    /// The update: `em` (multiplicative; one-step-late with a prior) or
+    /// The update: `em` (multiplicative; one-step-late with a prior),
+    /// `osl` (the same, naming MAP's one-step-late: needs --prior) or
     /// `bsrem` (relaxed additive steps l + alpha_k (l / s) grad(L - beta
     /// R), clamped at 0; alpha_k = RELAXATION / (1 + DECAY k) at full
     /// iteration k), which converges where one-step-late may not.
-    #[arg(long, default_value = "em", value_parser = ["em", "bsrem"])]
+    #[arg(long, default_value = "em", value_parser = ["em", "osl", "bsrem"])]
     pub algorithm: String,
-    /// A stopping rule: `objective:TOL` stops once the objective (the
-    /// log-likelihood, minus beta R with a prior) changes by less than TOL
-    /// of its value per iteration; --iterations stays the maximum. Each
-    /// submit then ends with a projection of every angle (with subsets, at
-    /// every full iteration's end).
-    #[arg(long, value_name = "objective:TOL")]
+    /// Stopping rules, comma separated, the first to fire stops the run;
+    /// --iterations stays the maximum. `objective:TOL` stops once the
+    /// objective (the log-likelihood, minus beta R with a prior) changes by
+    /// less than TOL of its value per iteration (each submit then ends
+    /// with a projection of every angle; with subsets, at every full
+    /// iteration's end); `change:TOL` once the estimate changes by less
+    /// than TOL (relative L2) in one full iteration (each full iteration
+    /// then ends a submit and its estimate is read back).
+    #[arg(long, value_name = "RULE:TOL[,RULE:TOL]")]
     pub stop_when: Option<String>,
+    /// A Gaussian post-filter of this FWHM (world units) on the final
+    /// volume, on the lattice's own points (BCC's two sub-lattices
+    /// exactly); the output and its checksum are the filtered volume.
+    #[arg(long, value_name = "FWHM")]
+    pub post_filter: Option<f64>,
     /// BSREM's first relaxation alpha_0, in (0, 1].
     #[arg(long, default_value_t = 1.0)]
     pub relaxation: f64,

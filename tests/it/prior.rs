@@ -342,7 +342,10 @@ fn the_objective_stopping_rule_stops_when_the_objective_settles() {
             let settings = vkem::engine::MlemSettings {
                 iterations,
                 iterations_per_submit: 4,
-                stop_objective_change: Some(tol),
+                stop: vkem::engine::StopRule {
+                    objective: Some(tol),
+                    estimate: None,
+                },
                 ..Default::default()
             };
             engine.reconstruct(&y32, &settings, |_, _| {}).unwrap()
@@ -383,6 +386,64 @@ fn the_objective_stopping_rule_stops_when_the_objective_settles() {
         assert!(all.stopped.is_none() && all.records.len() as u32 == 8 * subsets);
         let plain = reconstruct(&device, &sampling, &y, subsets, prior, 8);
         assert_eq!(all.volume, plain.volume);
+    }
+    assert_clean(&device);
+}
+
+/// `change:TOL` stops at the first full iteration whose estimate moved by
+/// less than TOL (relative L2), judged against separate runs of k - 2,
+/// k - 1 and k iterations: the stopped volume is iterate k to the bit,
+/// the change it reports is that between iterates k - 1 and k, and the
+/// change before it was not yet below the tolerance. MLEM and OSEM.
+#[test]
+fn the_estimate_change_rule_stops_at_the_first_small_step() {
+    let device = device();
+    let (sampling, y) = scan(LatticeKind::Bcc);
+    let y32: Vec<f32> = y.iter().map(|&v| v as f32).collect();
+    for subsets in [1, 4] {
+        let options = EngineOptions {
+            subsets,
+            ..Default::default()
+        };
+        let mut engine = Engine::with_options(&device, sampling.clone(), options).unwrap();
+        let tol = 2e-3;
+        let settings = vkem::engine::MlemSettings {
+            iterations: 200,
+            stop: vkem::engine::StopRule {
+                objective: None,
+                estimate: Some(tol),
+            },
+            ..Default::default()
+        };
+        let stopped = engine.reconstruct(&y32, &settings, |_, _| {}).unwrap();
+        let why = stopped.stopped.clone().expect("the rule fires");
+        let k = stopped.records.len() as u32 / subsets;
+        eprintln!("{subsets} subsets: {why}");
+        assert!(
+            k >= 3 && why.contains(&format!("stopped after {k} of 200")),
+            "{why}"
+        );
+        let reported: f64 = why
+            .split("changed by ")
+            .nth(1)
+            .and_then(|s| s.split(' ').next())
+            .and_then(|s| s.parse().ok())
+            .expect("the change in the message");
+        let iterate = |n: u32| reconstruct(&device, &sampling, &y, subsets, None, n).volume;
+        let (before, last, now) = (iterate(k - 2), iterate(k - 1), iterate(k));
+        assert_eq!(stopped.volume, now, "the stopped volume is iterate {k}");
+        let change = vkem::engine::relative_change(&last, &now);
+        assert!(change < tol, "{change}");
+        assert!(
+            (change - reported).abs() <= 1e-3 * change,
+            "{change} against {reported}"
+        );
+        let earlier = vkem::engine::relative_change(&before, &last);
+        assert!(
+            earlier >= tol,
+            "iteration {} already moved only {earlier}",
+            k - 1
+        );
     }
     assert_clean(&device);
 }

@@ -785,7 +785,46 @@ fn map_with_a_prior_runs_from_the_command_line() {
         sidecar.contains("\"stopped\": \"stopped after"),
         "{sidecar}"
     );
-    refused(&["--stop-when", "change:1e-3"], "is not a rule");
+    // OSL by name is the EM update with the prior, to the bit.
+    let (out, osl) = run(
+        "osl",
+        &[
+            "--prior",
+            "rdp",
+            "--beta",
+            "0.02",
+            "--rdp-epsilon",
+            "0.01",
+            "--algorithm",
+            "osl",
+        ],
+    );
+    check("osl", &out);
+    let values = |p: &std::path::Path| vkem::io::read_volume(&p.with_extension("raw")).unwrap();
+    assert_eq!(values(&osl).1, values(&map).1);
+    // The post-filter: the output is the Gaussian of the unfiltered one.
+    let (out, filtered) = run("filtered", &["--post-filter", "0.2"]);
+    check("post-filter", &out);
+    let (lattice, unfiltered) = values(&plain);
+    let expect = vkem::model::post_filter::gaussian(&lattice, &unfiltered, 0.2).unwrap();
+    assert_eq!(values(&filtered).1, expect);
+    let sidecar = std::fs::read_to_string(filtered.with_extension("json")).unwrap();
+    assert!(sidecar.contains("\"post_filter_fwhm\": 0.2"), "{sidecar}");
+    refused(&["--post-filter", "0"], "must be a positive length");
+    refused(&["--algorithm", "osl"], "needs --prior");
+    // The estimate-change rule, with the objective's: the first to fire.
+    let (out, _) = run("change", &["--stop-when", "objective:1e-12,change:0.05"]);
+    check("stop-when change", &out);
+    let log = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        log.contains("the estimate changed by") && log.contains("--stop-when change:0.05"),
+        "{log}"
+    );
+    refused(&["--stop-when", "size:1e-3"], "is not a rule");
+    refused(
+        &["--stop-when", "change:1e-3,change:1e-4"],
+        "change is given twice",
+    );
     refused(
         &["--stop-when", "objective:-1"],
         "must be a positive number",
@@ -844,5 +883,36 @@ fn blob_phantoms_simulate_their_exact_integrals() {
         .output()
         .unwrap();
     assert!(!out.status.success());
-    assert!(String::from_utf8_lossy(&out.stderr).contains("blobs have exact integrals"));
+    assert!(String::from_utf8_lossy(&out.stderr)
+        .contains("have precise integrals for the plain line integrals only"));
+    // The Marschner-Lobb signal: its Gauss-Legendre integrals, and a
+    // truth that projects close to them (smooth, sampled finely).
+    let ml_scan = dir.join("ml");
+    let ml_truth = dir.join("ml-truth");
+    let out = vkem()
+        .args(["simulate", "-o"])
+        .arg(&ml_scan)
+        .args([
+            "--phantom",
+            "marschner-lobb",
+            "--detector",
+            "48,48",
+            "--angles",
+            "6",
+        ])
+        .arg("--truth")
+        .arg(&ml_truth)
+        .output()
+        .unwrap();
+    check("simulate marschner-lobb", &out);
+    let (geometry, data) = vkem::io::read_projections(&ml_scan).unwrap();
+    let exact =
+        vkem::model::objects::TestObject::MarschnerLobb(Default::default()).project(&geometry, 1);
+    for (d, e) in data.iter().zip(&exact) {
+        assert_eq!(*d, *e as f32);
+    }
+    let fitted = project_like(&dir, "ml-fitted", &ml_truth, &ml_scan, &[]);
+    let (mean, n) = mean_relative_error_where_bright(&data, &fitted, 0.2);
+    eprintln!("forward projection of the Marschner-Lobb truth: {mean:.4} over {n} rays");
+    assert!(n > 2000 && mean < 0.03, "{mean} over {n}");
 }
