@@ -194,7 +194,25 @@ fn a_map_sweep_on_blobs_is_judged_at_matched_contrast() {
             "{lattice}: noise {strong} at beta 0.05 against {weak} at 0.003"
         );
     }
-    assert!(text.contains("| PSNR 25 | noise at CRC"), "{text}");
+    // Noise at matched contrast for the noisy level (at this size the
+    // sweeps' CRC ranges may not meet: then the row says so), none for the
+    // noiseless one; a noisy run's CRC is its noiseless twin's.
+    assert!(text.contains("| PSNR 25 | noise at"), "{text}");
+    assert!(
+        !text.contains("| noiseless | noise at CRC")
+            && !text.contains("| noiseless | noise at matched"),
+        "{text}"
+    );
+    let crc_of = |noise: &str, lattice: &str| -> String {
+        let row = text
+            .lines()
+            .find(|l| l.starts_with(&format!("| {noise} | {lattice} | 0.05 |")))
+            .unwrap_or_else(|| panic!("{noise} {lattice} in {text}"));
+        row.split('|').nth(4).unwrap().trim().to_string()
+    };
+    for lattice in ["CC", "BCC equal", "BCC -29%"] {
+        assert_eq!(crc_of("PSNR 25", lattice), crc_of("noiseless", lattice));
+    }
     assert!(image::open(out.join("slice-cc-psnr-25-rdp-beta-0.05.png")).is_ok());
 }
 

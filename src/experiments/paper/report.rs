@@ -280,7 +280,8 @@ fn metric_claims(runs: &[Run], levels: &[String]) -> Result<String> {
         // passes it on its way there.
         let reach = |r: &Run| r.contrast.last().map_or(f64::NAN, |c| c.contrast_recovery);
         let common = reach(cc).min(reach(be)).min(reach(bf));
-        let noise = |r: &Run| noise_at_contrast(&r.contrast, common);
+        let noise =
+            |r: &Run| noise_at_contrast(&r.contrast, common).filter(|v: &f64| v.is_finite());
         for r in [cc, be, bf] {
             let last = r.contrast.last();
             table.row(&[
@@ -354,9 +355,12 @@ fn map_claims(runs: &[Run]) -> Result<String> {
     writeln!(md, "\n### MAP along the beta sweep\n")?;
     writeln!(
         md,
-        "Each beta is its own reconstruction, judged at its final iterate. Noise at matched \
-         CRC: each lattice's noise interpolated along its sweep (beta falling, contrast rising) \
-         at the lowest of the three lattices' highest contrast recoveries.\n"
+        "Each beta is its own reconstruction, judged at its final iterate. A noisy run's \
+         resolution is its estimator's, measured without the realisation's noise: the contrast \
+         recovery (CRC) of the same lattice's reconstruction of the noiseless data at the same \
+         beta, where the noiseless set ran (else the noisy run's own). Noise at matched CRC: \
+         each lattice's noise interpolated along its sweep (beta falling, contrast rising) at \
+         the two ends of the CRC range all three lattices span.\n"
     )?;
     let mut table = Table::new(&[
         "noise",
@@ -387,14 +391,22 @@ fn map_claims(runs: &[Run]) -> Result<String> {
             v
         };
         let sweeps: Vec<Vec<&Run>> = CASES.iter().map(|c| sweep(c.tag)).collect();
+        // Each run's point: the noiseless twin's CRC, its own noise.
+        let twin_crc = |r: &Run| -> Option<f64> {
+            runs.iter()
+                .find(|t| t.noise == "noiseless" && t.case.tag == r.case.tag && t.beta == r.beta)
+                .and_then(|t| t.contrast.last())
+                .map(|c| c.contrast_recovery)
+        };
         for s in &sweeps {
             for r in s {
                 let last = r.contrast.last();
+                let crc = twin_crc(r).or(last.map(|c| c.contrast_recovery));
                 table.row(&[
                     level.to_string(),
                     r.case.label.to_string(),
                     format!("{}", r.beta.unwrap_or(0.0)),
-                    last.map_or("-".into(), |c| format!("{:.3}", c.contrast_recovery)),
+                    crc.map_or("-".into(), |c| format!("{c:.3}")),
                     last.filter(|c| c.background_relative_sd.is_finite())
                         .map_or("-".into(), |c| format!("{:.4}", c.background_relative_sd)),
                     format!("{:.5}", r.final_rmse()),
@@ -404,23 +416,33 @@ fn map_claims(runs: &[Run]) -> Result<String> {
         }
         let curve = |s: &[&Run]| -> Vec<ContrastNoise> {
             s.iter()
-                .filter_map(|r| r.contrast.last().copied())
+                .filter_map(|r| {
+                    r.contrast.last().map(|c| ContrastNoise {
+                        contrast_recovery: twin_crc(r).unwrap_or(c.contrast_recovery),
+                        ..*c
+                    })
+                })
                 .collect()
         };
-        let reach = |s: &[&Run]| {
+        let span = |s: &[&Run]| {
             curve(s)
                 .iter()
-                .map(|c| c.contrast_recovery)
-                .fold(f64::NEG_INFINITY, f64::max)
+                .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), c| {
+                    (lo.min(c.contrast_recovery), hi.max(c.contrast_recovery))
+                })
         };
-        let common = sweeps
+        let (low, high) = sweeps
             .iter()
-            .map(|s| reach(s))
-            .fold(f64::INFINITY, f64::min);
-        let matched: Vec<Option<f64>> = sweeps
-            .iter()
-            .map(|s| noise_at_contrast(&curve(s), common).filter(|v| v.is_finite()))
-            .collect();
+            .map(|s| span(s))
+            .fold((f64::NEG_INFINITY, f64::INFINITY), |(lo, hi), (l, h)| {
+                (lo.max(l), hi.min(h))
+            });
+        let matched = |crc: f64| -> Vec<Option<f64>> {
+            sweeps
+                .iter()
+                .map(|s| noise_at_contrast(&curve(s), crc).filter(|v| v.is_finite()))
+                .collect()
+        };
         let best = |f: &dyn Fn(&Run) -> f64| -> Vec<Option<f64>> {
             sweeps
                 .iter()
@@ -432,8 +454,21 @@ fn map_claims(runs: &[Run]) -> Result<String> {
                 })
                 .collect()
         };
-        let rows: [(String, Vec<Option<f64>>); 3] = [
-            (format!("noise at CRC {common:.3}"), matched),
+        let mut rows: Vec<(String, Vec<Option<f64>>)> = Vec::new();
+        if level == "noiseless" {
+            // No noise to compare.
+        } else if low <= high {
+            rows.push((format!("noise at CRC {low:.3}"), matched(low)));
+            if high > low {
+                rows.push((format!("noise at CRC {high:.3}"), matched(high)));
+            }
+        } else {
+            rows.push((
+                "noise at matched CRC (no CRC common to all)".into(),
+                vec![None; 3],
+            ));
+        }
+        rows.extend([
             (
                 "best RMSE (points) over beta".into(),
                 best(&|r| r.final_rmse()),
@@ -442,7 +477,7 @@ fn map_claims(runs: &[Run]) -> Result<String> {
                 "best smoothed RMSE over beta".into(),
                 best(&|r| r.function.1.value),
             ),
-        ];
+        ]);
         for (figure, v) in rows {
             let show = |x: Option<f64>| x.map_or("-".into(), |x| format!("{x:.5}"));
             let says = |a: Option<f64>, b: Option<f64>, strict: bool| match (a, b) {
