@@ -920,6 +920,43 @@ impl Projector {
         array_of(py, s, &self.vol_shape())
     }
 
+    /// A prior's value R(x) and gradient grad R(x) at a volume array, on
+    /// the device (the pass MAP reconstruction runs; unscaled by beta):
+    /// `kind` "rdp" (the relative difference prior, `gamma`, `epsilon`) or
+    /// "quadratic", on CC's 26- or BCC's 14-neighbourhood with weights
+    /// d_min / d. Returns (value, gradient array).
+    #[pyo3(signature = (x, kind = "rdp", gamma = 2.0, epsilon = 0.0))]
+    fn prior<'py>(
+        &mut self,
+        py: Python<'py>,
+        x: &Bound<'py, PyAny>,
+        kind: &str,
+        gamma: f64,
+        epsilon: f64,
+    ) -> PyResult<(f64, Bound<'py, PyAny>)> {
+        use vkem::model::prior::{Prior, PriorKind};
+        let values = values_of(py, x, "x", &self.vol_shape())?;
+        let kind = match kind {
+            "quadratic" => PriorKind::Quadratic,
+            "rdp" => PriorKind::RelativeDifference { gamma, epsilon },
+            other => {
+                return Err(PyValueError::new_err(format!(
+                    "prior kind {other:?}: expected \"rdp\" or \"quadratic\""
+                )))
+            }
+        };
+        let prior = Prior::new(kind, 1.0).map_err(|e| py_error(e.context("prior")))?;
+        let options = EngineOptions {
+            prior: Some(prior),
+            ..self.projection_options()
+        };
+        let volume: &[f32] = &values;
+        let (value, gradient) = py
+            .detach(|| self.engine(options)?.prior_gradient(volume))
+            .map_err(py_error)?;
+        Ok((value, array_of(py, gradient, &self.vol_shape())?))
+    }
+
     /// MLEM (OSEM with `subsets` > 1) as `vkem reconstruct` runs it; the
     /// Python `vkem.mlem` wraps it. Returns the volume, the log's column
     /// names and its rows (one per sub-iteration, empty fields as NaN).
