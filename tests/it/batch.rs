@@ -80,15 +80,22 @@ fn batch_volumes_equal_reconstructs_whether_built_reused_or_cached() {
     for (name, options) in [
         ("mlem", vec!["--iterations", "3"]),
         ("osem", vec!["--iterations", "2", "--subsets", "2"]),
+        // A stopping rule: each scan stops where its own run would.
+        (
+            "stopped",
+            vec!["--iterations", "60", "--stop-when", "change:0.02"],
+        ),
     ] {
         let out_dir = dir.join(name);
         let args = inputs_args(&out_dir, &inputs, &options);
         let args: Vec<&str> = args.iter().map(String::as_str).collect();
         check("batch", &batch(&args, &dir));
         let first = summary(&out_dir.join("batch-summary.json"));
+        // The stopped runs' problem is MLEM's: its sensitivity is cached.
+        let setup = if name == "stopped" { "cached" } else { "built" };
         assert_eq!(
             field(&first, "setup"),
-            [&Value::from("built"), &"reused".into(), &"reused".into()],
+            [&Value::from(setup), &"reused".into(), &"reused".into()],
             "{name}"
         );
         // Again, from the cache (--redo: the outputs are complete).
@@ -116,6 +123,14 @@ fn batch_volumes_equal_reconstructs_whether_built_reused_or_cached() {
             for d in [&out_dir, &redo_dir] {
                 let batched = bytes(&d.join(stem).with_extension("raw"));
                 assert!(batched == single, "{name} {}: batch differs", d.display());
+            }
+            if name == "stopped" {
+                let sidecar =
+                    std::fs::read_to_string(out_dir.join(stem).with_extension("json")).unwrap();
+                assert!(
+                    sidecar.contains("\"stopped\": \"stopped after"),
+                    "{sidecar}"
+                );
             }
         }
     }
