@@ -360,7 +360,9 @@ fn map_claims(runs: &[Run]) -> Result<String> {
          recovery (CRC) of the same lattice's reconstruction of the noiseless data at the same \
          beta, where the noiseless set ran (else the noisy run's own). Noise at matched CRC: \
          each lattice's noise interpolated along its sweep (beta falling, contrast rising) at \
-         the two ends of the CRC range all three lattices span.\n"
+         the two ends of the CRC range all three lattices span. Guarded points: those whose \
+         one-step-late denominator was not positive in the last iteration (kept at their \
+         value): OSL's known breakdown at a large beta, where a run is no longer MAP.\n"
     )?;
     let mut table = Table::new(&[
         "noise",
@@ -370,6 +372,7 @@ fn map_claims(runs: &[Run]) -> Result<String> {
         "noise",
         "RMSE (points)",
         "smoothed RMSE",
+        "guarded points",
     ]);
     let mut verdicts = Table::new(&[
         "noise",
@@ -411,6 +414,7 @@ fn map_claims(runs: &[Run]) -> Result<String> {
                         .map_or("-".into(), |c| format!("{:.4}", c.background_relative_sd)),
                     format!("{:.5}", r.final_rmse()),
                     format!("{:.5}", r.function.1.value),
+                    r.records.last().map_or(0, |x| x.prior_guarded).to_string(),
                 ]);
             }
         }
