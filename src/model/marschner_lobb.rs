@@ -14,9 +14,10 @@
 //! (its first derivative continuous) and fits the reconstruction box.
 //!
 //! Its line integrals have no closed form; they are integrated by the
-//! composite 8-point Gauss-Legendre rule on panels no longer than
-//! 0.05 (half the ripple's shortest wavelength), split where the line crosses the window's two spheres so
-//! that every panel's integrand is analytic: the rule is then accurate to
+//! composite 8-point Gauss-Legendre rule on panels no longer than 0.05
+//! (half the ripple's shortest wavelength), split where the line crosses
+//! the window's two spheres so that every panel's integrand is analytic:
+//! the rule is then accurate to
 //! about 1e-13 of the integral (the test compares it with a Simpson rule
 //! of 600 000 intervals).
 
