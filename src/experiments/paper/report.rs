@@ -336,6 +336,30 @@ fn metric_claims(runs: &[Run], levels: &[String]) -> Result<String> {
     Ok(md)
 }
 
+/// Whether a run's objective fell from its best iterate to its last (by
+/// more than 1e-7 of it): one-step-late past its reach.
+fn objective_fell(r: &Run) -> bool {
+    let objectives: Vec<f64> = r
+        .records
+        .iter()
+        .map(|x| x.objective)
+        .filter(|v| v.is_finite())
+        .collect();
+    let best = objectives.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    objectives
+        .last()
+        .is_some_and(|&last| last < best - 1e-7 * best.abs())
+}
+
+/// A MAP run that is not a MAP estimate: its objective fell, or OSL's
+/// guard held points in its last iteration.
+fn past_reach(r: &Run) -> bool {
+    objective_fell(r) || r.records.last().is_some_and(|x| x.prior_guarded > 0)
+}
+
+/// The contrast recoveries at which MAP's sweeps compare noise.
+const MATCHED_CRC: [f64; 3] = [0.5, 0.7, 0.9];
+
 /// MAP's verdicts: per noise level and lattice, the final contrast
 /// recovery, noise and RMSE at each beta, and BCC against CC at matched
 /// contrast recovery along the beta sweep (noise against resolution: a
@@ -360,9 +384,13 @@ fn map_claims(runs: &[Run]) -> Result<String> {
          recovery (CRC) of the same lattice's reconstruction of the noiseless data at the same \
          beta, where the noiseless set ran (else the noisy run's own). Noise at matched CRC: \
          each lattice's noise interpolated along its sweep (beta falling, contrast rising) at \
-         the two ends of the CRC range all three lattices span. Guarded points: those whose \
+         CRC 0.5, 0.7 and 0.9 where all three lattices' sweeps reach them (else at the \
+         highest CRC they share). Guarded points: those whose \
          one-step-late denominator was not positive in the last iteration (kept at their \
-         value): OSL's known breakdown at a large beta, where a run is no longer MAP.\n"
+         value) and whether the objective fell from its best iterate to the last: OSL's \
+         known breakdown at a large beta, where a run is no longer a MAP estimate; such runs \
+         (or those whose noiseless twin broke down) are left out of the matched-CRC curves and \
+         the best beta.\n"
     )?;
     let mut table = Table::new(&[
         "noise",
@@ -373,6 +401,7 @@ fn map_claims(runs: &[Run]) -> Result<String> {
         "RMSE (points)",
         "smoothed RMSE",
         "guarded points",
+        "objective fell",
     ]);
     let mut verdicts = Table::new(&[
         "noise",
@@ -415,9 +444,25 @@ fn map_claims(runs: &[Run]) -> Result<String> {
                     format!("{:.5}", r.final_rmse()),
                     format!("{:.5}", r.function.1.value),
                     r.records.last().map_or(0, |x| x.prior_guarded).to_string(),
+                    if objective_fell(r) { "yes" } else { "no" }.to_string(),
                 ]);
             }
         }
+        // The curves and the best beta from the runs that are MAP
+        // estimates: neither the run nor its noiseless twin past
+        // one-step-late's reach.
+        let twin = |r: &Run| {
+            runs.iter()
+                .find(|t| t.noise == "noiseless" && t.case.tag == r.case.tag && t.beta == r.beta)
+        };
+        let sweeps: Vec<Vec<&Run>> = sweeps
+            .into_iter()
+            .map(|s| {
+                s.into_iter()
+                    .filter(|r| !past_reach(r) && !twin(r).is_some_and(past_reach))
+                    .collect()
+            })
+            .collect();
         let curve = |s: &[&Run]| -> Vec<ContrastNoise> {
             s.iter()
                 .filter_map(|r| {
@@ -462,9 +507,19 @@ fn map_claims(runs: &[Run]) -> Result<String> {
         if level == "noiseless" {
             // No noise to compare.
         } else if low <= high {
-            rows.push((format!("noise at CRC {low:.3}"), matched(low)));
-            if high > low {
-                rows.push((format!("noise at CRC {high:.3}"), matched(high)));
+            // Fixed levels, comparable across objects, where all three
+            // sweeps reach them; else the highest CRC they share.
+            let levels: Vec<f64> = MATCHED_CRC
+                .iter()
+                .copied()
+                .filter(|c| (low..=high).contains(c))
+                .collect();
+            for crc in if levels.is_empty() {
+                vec![high]
+            } else {
+                levels
+            } {
+                rows.push((format!("noise at CRC {crc:.3}"), matched(crc)));
             }
         } else {
             rows.push((
