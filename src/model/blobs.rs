@@ -7,10 +7,10 @@
 //!
 //! A blob file holds one blob per line: `x0 y0 z0 sigma amplitude`
 //! (world units; `#` comments), read by `vkem simulate --phantom
-//! blobs:FILE`; `blobs` alone is the built-in set [`Blobs::standard`].
+//! blobs:FILE`; `blobs` alone is the built-in set [`Blobs::standard`]. Their
+//! projections and samples are those of any test object
+//! ([`crate::model::objects::TestObject`]).
 
-use crate::model::geometry::ParallelBeam;
-use crate::model::lattice::Lattice;
 use anyhow::{ensure, Context as _, Result};
 
 /// One Gaussian blob.
@@ -107,30 +107,6 @@ impl Blobs {
             })
             .sum()
     }
-
-    /// Exact projections on a circular orbit, the mean of r x r rays per
-    /// pixel.
-    pub fn project(&self, geometry: &ParallelBeam, r: u32) -> Vec<f64> {
-        crate::model::phantom::pixel_rays(geometry, r, |p, d| self.line_integral(p, d))
-    }
-
-    /// Exact projections on a per-view geometry.
-    pub fn project_views(
-        &self,
-        vectors: &crate::model::vectors::ViewVectors,
-        nu: u32,
-        nv: u32,
-        r: u32,
-    ) -> Vec<f64> {
-        crate::model::phantom::view_rays(vectors, nu, nv, r, |p, d| self.line_integral(p, d))
-    }
-
-    /// Point samples at every stored lattice point.
-    pub fn sample(&self, lattice: &Lattice) -> Vec<f64> {
-        (0..lattice.len())
-            .map(|j| self.density(lattice.position(lattice.texel(j))))
-            .collect()
-    }
 }
 
 #[cfg(test)]
@@ -178,8 +154,9 @@ mod tests {
             "b.txt",
         )
         .unwrap();
-        let g = ParallelBeam::unit_square(3, 8);
-        let p = blobs.project(&g, 1);
+        let g = crate::model::geometry::ParallelBeam::unit_square(3, 8);
+        let object = crate::model::objects::TestObject::Blobs(blobs.clone());
+        let p = object.project(&g, 1);
         // Pixel (a, b) of angle k: its ray through u e_u + v e_z along e_d.
         let (k, a, b) = (1usize, 5u32, 2u32);
         let (s, c) = g.angles[k].sin_cos();
@@ -188,8 +165,8 @@ mod tests {
         assert_eq!(p[(k * 8 + b as usize) * 8 + a as usize], expect);
         // Through the views of the same orbit: the same integrals.
         let vectors = crate::model::vectors::ViewVectors::of(&g);
-        let q = blobs.project_views(&vectors, 8, 8, 2);
-        let r2 = blobs.project(&g, 2);
+        let q = object.project_views(&vectors, 8, 8, 2);
+        let r2 = object.project(&g, 2);
         for (x, y) in q.iter().zip(&r2) {
             assert!((x - y).abs() <= 1e-12 * (1.0 + y.abs()));
         }

@@ -863,6 +863,7 @@ fn blob_phantoms_simulate_their_exact_integrals() {
     check("simulate blobs", &out);
     let blobs = Blobs::parse(&std::fs::read_to_string(&file).unwrap(), "b.txt").unwrap();
     let (geometry, data) = vkem::io::read_projections(&scan).unwrap();
+    let blobs = vkem::model::objects::TestObject::Blobs(blobs);
     let exact = blobs.project(&geometry, 1);
     for (d, e) in data.iter().zip(&exact) {
         assert_eq!(*d, *e as f32);
