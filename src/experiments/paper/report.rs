@@ -351,10 +351,11 @@ fn objective_fell(r: &Run) -> bool {
         .is_some_and(|&last| last < best - 1e-7 * best.abs())
 }
 
-/// A MAP run that is not a MAP estimate: its objective fell, or OSL's
-/// guard held points in its last iteration.
+/// A MAP run that is not a MAP estimate: its objective fell. (OSL's guard
+/// holding a few points, where the estimate is near 0, is not enough:
+/// the rest of the volume still climbs the objective.)
 fn past_reach(r: &Run) -> bool {
-    objective_fell(r) || r.records.last().is_some_and(|x| x.prior_guarded > 0)
+    objective_fell(r)
 }
 
 /// The contrast recoveries at which MAP's sweeps compare noise.
@@ -387,10 +388,10 @@ fn map_claims(runs: &[Run]) -> Result<String> {
          CRC 0.5, 0.7 and 0.9 where all three lattices' sweeps reach them (else at the \
          highest CRC they share). Guarded points: those whose \
          one-step-late denominator was not positive in the last iteration (kept at their \
-         value) and whether the objective fell from its best iterate to the last: OSL's \
-         known breakdown at a large beta, where a run is no longer a MAP estimate; such runs \
-         (or those whose noiseless twin broke down) are left out of the matched-CRC curves and \
-         the best beta.\n"
+         value), and whether the objective fell from its best iterate to the last: OSL's \
+         known breakdown at a large beta, where a run is no longer a MAP estimate; runs whose \
+         objective fell (or whose noiseless twin's did) are left out of the matched-CRC curves \
+         and the best beta.\n"
     )?;
     let mut table = Table::new(&[
         "noise",
