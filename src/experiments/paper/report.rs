@@ -505,8 +505,9 @@ fn map_claims(runs: &[Run]) -> Result<String> {
                 .collect()
         };
         let mut rows: Vec<(String, Vec<Option<f64>>)> = Vec::new();
-        if level == "noiseless" {
-            // No noise to compare.
+        let measured = sweeps.iter().flatten().any(|r| !r.contrast.is_empty());
+        if level == "noiseless" || !measured {
+            // No noise to compare, or no hot region to match.
         } else if low <= high {
             // Fixed levels, comparable across objects, where all three
             // sweeps reach them; else the highest CRC they share.
