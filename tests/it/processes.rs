@@ -707,10 +707,10 @@ fn map_with_a_prior_runs_from_the_command_line() {
     };
     let (out, plain) = run("plain", &[]);
     check("plain", &out);
-    let (out, map) = run(
-        "map",
-        &["--prior", "rdp", "--beta", "0.02", "--rdp-epsilon", "0.01"],
-    );
+    // The prior every MAP run below takes.
+    let rdp = ["--prior", "rdp", "--beta", "0.02", "--rdp-epsilon", "0.01"];
+    let with_rdp = |more: &[&'static str]| -> Vec<&'static str> { [&rdp[..], more].concat() };
+    let (out, map) = run("map", &rdp);
     check("map", &out);
     let log = String::from_utf8_lossy(&out.stdout);
     assert!(
@@ -743,18 +743,7 @@ fn map_with_a_prior_runs_from_the_command_line() {
     // iteration (the log's rows that have it).
     let (out, bsrem) = run(
         "bsrem",
-        &[
-            "--prior",
-            "rdp",
-            "--beta",
-            "0.02",
-            "--rdp-epsilon",
-            "0.01",
-            "--algorithm",
-            "bsrem",
-            "--relaxation",
-            "0.5",
-        ],
+        &with_rdp(&["--algorithm", "bsrem", "--relaxation", "0.5"]),
     );
     check("bsrem", &out);
     assert!(String::from_utf8_lossy(&out.stdout).contains("--algorithm bsrem: relaxed steps"));
@@ -786,19 +775,7 @@ fn map_with_a_prior_runs_from_the_command_line() {
         "{sidecar}"
     );
     // OSL by name is the EM update with the prior, to the bit.
-    let (out, osl) = run(
-        "osl",
-        &[
-            "--prior",
-            "rdp",
-            "--beta",
-            "0.02",
-            "--rdp-epsilon",
-            "0.01",
-            "--algorithm",
-            "osl",
-        ],
-    );
+    let (out, osl) = run("osl", &with_rdp(&["--algorithm", "osl"]));
     check("osl", &out);
     let values = |p: &std::path::Path| vkem::io::read_volume(&p.with_extension("raw")).unwrap();
     assert_eq!(values(&osl).1, values(&map).1);
