@@ -627,11 +627,9 @@ impl Engine {
                 return Err(interrupted(done / subsets, settings.iterations));
             }
             let mut n = per_submit.min(total - done);
-            if settings.stop.estimate.is_some() {
-                // One full iteration per submit: its estimate is read back.
-                n = n.min(subsets - done % subsets);
-            } else if each {
-                // A submit ends where an iteration does, for its tail.
+            if each || settings.stop.estimate.is_some() {
+                // A submit ends where an iteration does: for its tail, or
+                // for the change rule to read its estimate back.
                 n = n.min(subsets - done % subsets);
             }
             // The projection of every angle that closes a submit is only

@@ -60,7 +60,9 @@ impl MarschnerLobb {
             cuts.extend([a, b]);
         }
         cuts.push(t1);
-        let (nodes, weights) = gauss_legendre_8();
+        // The rule's nodes, found once (every ray of a projection uses them).
+        static RULE: std::sync::OnceLock<([f64; 8], [f64; 8])> = std::sync::OnceLock::new();
+        let (nodes, weights) = RULE.get_or_init(gauss_legendre_8);
         let mut sum = 0.0;
         for w in cuts.windows(2) {
             let (a, b) = (w[0], w[1]);
@@ -71,7 +73,7 @@ impl MarschnerLobb {
             let h = (b - a) / panels as f64;
             for k in 0..panels {
                 let mid = a + h * (k as f64 + 0.5);
-                for (x, wt) in nodes.iter().zip(&weights) {
+                for (x, wt) in nodes.iter().zip(weights) {
                     let t = mid + 0.5 * h * x;
                     sum += 0.5 * h * wt * self.density(std::array::from_fn(|i| p[i] + t * d[i]));
                 }

@@ -6,7 +6,7 @@ use std::process::Command;
 
 use crate::common::{
     check_run as check, mean_relative_error_where_bright, project_like, projection_values, scratch,
-    write_text,
+    simulated_scan, write_text,
 };
 
 fn vkem() -> Command {
@@ -665,11 +665,9 @@ fn tilted_and_shifted_views_reconstruct_from_the_command_line() {
 #[test]
 fn map_with_a_prior_runs_from_the_command_line() {
     let dir = scratch("map-prior");
-    let scan = dir.join("scan");
-    let out = vkem()
-        .args(["simulate", "-o"])
-        .arg(&scan)
-        .args([
+    let scan = simulated_scan(
+        &dir,
+        &[
             "--detector",
             "24,24",
             "--angles",
@@ -678,10 +676,8 @@ fn map_with_a_prior_runs_from_the_command_line() {
             "25",
             "--seed",
             "4",
-        ])
-        .output()
-        .unwrap();
-    check("simulate", &out);
+        ],
+    );
     let run = |name: &str, extra: &[&str]| {
         let out = vkem()
             .arg("reconstruct")

@@ -513,18 +513,21 @@ fn reconstruct(
         records.push(record);
         volume = r.volume;
         let against = reference.and_then(|r| r.get(i as usize)).map(Vec::as_slice);
-        // Without a flat background, noise needs the noiseless iterate.
-        if judging.homogeneous || against.is_some() {
-            contrast.extend(contrast_noise(
-                &lattice, &volume, &density, &hot, &region, against,
-            ));
-        } else if let Some(c) = contrast_noise(&lattice, &volume, &density, &hot, &region, None) {
-            // The contrast alone (the noise is unknown here).
-            contrast.push(ContrastNoise {
-                background_relative_sd: f64::NAN,
-                ..c
-            });
-        }
+        // Without a flat background, noise needs the noiseless iterate:
+        // without one, the contrast alone (the noise is unknown here).
+        let noise_known = judging.homogeneous || against.is_some();
+        contrast.extend(
+            contrast_noise(&lattice, &volume, &density, &hot, &region, against).map(|c| {
+                ContrastNoise {
+                    background_relative_sd: if noise_known {
+                        c.background_relative_sd
+                    } else {
+                        f64::NAN
+                    },
+                    ..c
+                }
+            }),
+        );
         if keep {
             iterates.push(volume.clone());
         }

@@ -302,17 +302,6 @@ fn metric_claims(runs: &[Run], levels: &[String]) -> Result<String> {
                 noise(r).map_or("-".into(), |v| format!("{v:.4} at CRC {common:.3}")),
             ]);
         }
-        let says = |better: Option<bool>| match better {
-            Some(true) => "yes",
-            Some(false) => "no",
-            None => "-",
-        };
-        let compare = |a: Option<f64>, b: Option<f64>, strict: bool| match (a, b) {
-            (Some(a), Some(b)) if a.is_finite() && b.is_finite() => {
-                Some(if strict { a < b } else { a <= b })
-            }
-            _ => None,
-        };
         for (metric, value) in [
             (
                 "RMSE (points)",
@@ -325,8 +314,8 @@ fn metric_claims(runs: &[Run], levels: &[String]) -> Result<String> {
             verdicts.row(&[
                 l.clone(),
                 metric.to_string(),
-                says(compare(value(be), value(cc), true)).to_string(),
-                says(compare(value(bf), value(cc), false)).to_string(),
+                yes_no(beats(value(be), value(cc), true)).to_string(),
+                yes_no(beats(value(bf), value(cc), false)).to_string(),
             ]);
         }
     }
@@ -334,6 +323,26 @@ fn metric_claims(runs: &[Run], levels: &[String]) -> Result<String> {
     md.push('\n');
     md.push_str(&verdicts.finish());
     Ok(md)
+}
+
+/// Whether figure `a` beats `b` (lower; `strict`: `<`, else `<=`);
+/// `None` where either is missing or not finite.
+fn beats(a: Option<f64>, b: Option<f64>, strict: bool) -> Option<bool> {
+    match (a, b) {
+        (Some(a), Some(b)) if a.is_finite() && b.is_finite() => {
+            Some(if strict { a < b } else { a <= b })
+        }
+        _ => None,
+    }
+}
+
+/// A verdict's cell.
+fn yes_no(verdict: Option<bool>) -> &'static str {
+    match verdict {
+        Some(true) => "yes",
+        Some(false) => "no",
+        None => "-",
+    }
 }
 
 /// Whether a run's objective fell from its best iterate to its last (by
@@ -425,9 +434,12 @@ fn map_claims(runs: &[Run]) -> Result<String> {
         };
         let sweeps: Vec<Vec<&Run>> = CASES.iter().map(|c| sweep(c.tag)).collect();
         // Each run's point: the noiseless twin's CRC, its own noise.
-        let twin_crc = |r: &Run| -> Option<f64> {
+        let twin = |r: &Run| {
             runs.iter()
                 .find(|t| t.noise == "noiseless" && t.case.tag == r.case.tag && t.beta == r.beta)
+        };
+        let twin_crc = |r: &Run| -> Option<f64> {
+            twin(r)
                 .and_then(|t| t.contrast.last())
                 .map(|c| c.contrast_recovery)
         };
@@ -452,10 +464,6 @@ fn map_claims(runs: &[Run]) -> Result<String> {
         // The curves and the best beta from the runs that are MAP
         // estimates: neither the run nor its noiseless twin past
         // one-step-late's reach.
-        let twin = |r: &Run| {
-            runs.iter()
-                .find(|t| t.noise == "noiseless" && t.case.tag == r.case.tag && t.beta == r.beta)
-        };
         let sweeps: Vec<Vec<&Run>> = sweeps
             .into_iter()
             .map(|s| {
@@ -541,19 +549,14 @@ fn map_claims(runs: &[Run]) -> Result<String> {
         ]);
         for (figure, v) in rows {
             let show = |x: Option<f64>| x.map_or("-".into(), |x| format!("{x:.5}"));
-            let says = |a: Option<f64>, b: Option<f64>, strict: bool| match (a, b) {
-                (Some(a), Some(b)) if (strict && a < b) || (!strict && a <= b) => "yes",
-                (Some(_), Some(_)) => "no",
-                _ => "-",
-            };
             verdicts.row(&[
                 level.to_string(),
                 figure,
                 show(v[0]),
                 show(v[1]),
                 show(v[2]),
-                says(v[1], v[0], true).into(),
-                says(v[2], v[0], false).into(),
+                yes_no(beats(v[1], v[0], true)).into(),
+                yes_no(beats(v[2], v[0], false)).into(),
             ]);
         }
     }
